@@ -1,0 +1,153 @@
+"""The one place that decides the order of the stages: source -> AST -> IR -> factor graph.
+
+The CLI, the Python API, the language server and the tests all call these
+functions; nothing else chains stages. Every failure in the program or its
+inputs is raised as ``CompileError`` with its diagnostics.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from . import astnodes as A
+from . import diagnostics as D
+from .elaborate import DEFAULT_MAX_UNROLL, elaborate
+from .ir import IRProgram
+from .parse import parse
+from .source import SourceFile
+
+
+@dataclass
+class Compiled:
+    source: SourceFile
+    ast: A.Program
+    ir: IRProgram
+
+
+def read_source(path: str | Path) -> SourceFile:
+    """Read a .psp file; a missing file or one that is not UTF-8 is a CompileError."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as e:
+        raise CompileError([D.input_error(str(path), f"cannot read the file: {e.strerror or e}")], None) from None
+    return source_from_bytes(str(path), data)
+
+
+def source_from_bytes(name: str, data: bytes) -> SourceFile:
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        good = data[: e.start].decode("utf-8", errors="replace")
+        src = SourceFile(name, good)
+        sp = src.span(len(good), len(good))
+        raise CompileError([D.not_utf8(sp, e.start)], src) from None
+    if text.startswith("\ufeff"):
+        text = text[1:]
+    return SourceFile(name, text)
+
+
+CompileError = D.CompileError
+
+
+def parse_source(source: SourceFile, *, keep_repaired: bool = False) -> A.Program:
+    """The AST. With keep_repaired, a tree whose only syntax errors were repaired is returned too,
+    and its errors are left for the caller (see compile_source)."""
+    program, errors = parse(source)
+    if program is None or (errors and not keep_repaired):
+        raise CompileError(errors, source)
+    return program
+
+
+def entry_function(program: A.Program, entry: str | None) -> A.Function | None:
+    if entry is None:
+        return program.functions[-1] if program.functions else None
+    for fn in program.functions:
+        if fn.name == entry:
+            return fn
+    return None
+
+
+def compile_source(source: SourceFile, *, entry: str | None = None, shapes: dict[str, Any] | None = None,
+                   params: dict[str, Any] | None = None, params_name: str | None = None,
+                   max_unroll: int = DEFAULT_MAX_UNROLL, assume_unknown: bool = False) -> Compiled:
+    """Parse and elaborate. Shapes come from ``shapes`` (name -> dims, or an int's value) and/or ``params``."""
+    from .params import shapes_from_values
+
+    program, syntax_errors = parse(source)
+    if program is None:
+        raise CompileError(syntax_errors, source)
+    all_shapes: dict[str, Any] = {}
+    fn = entry_function(program, entry)
+    if params is not None and fn is not None:
+        found, errors = shapes_from_values(fn, params, params_name)
+        if errors:
+            raise CompileError(syntax_errors + errors, source)
+        all_shapes.update(found)
+    if shapes:
+        for name, dims in shapes.items():
+            decl = next((p for p in fn.params if p.name == name), None) if fn else None
+            if decl is None:
+                cands = [p.name for p in fn.params] if fn else []
+                raise CompileError([D.unknown_param(fn.name_span if fn else source.span(0, 0), name, "--shape",
+                                                    cands)], source)
+            if decl.type.dims is None and decl.type.base == "int" and isinstance(dims, tuple) and len(dims) == 1:
+                dims = dims[0]
+            all_shapes[name] = dims
+    ir, errors = elaborate(program, source.name, entry=entry, shapes=all_shapes, max_unroll=max_unroll,
+                           assume_unknown=assume_unknown)
+    if syntax_errors or errors or ir is None:
+        raise CompileError(syntax_errors + errors or [D.internal("elaboration produced no program")], source)
+    return Compiled(source, program, ir)
+
+
+def check_source(source: SourceFile, *, entry: str | None = None, shapes: dict[str, Any] | None = None,
+                 params: dict[str, Any] | None = None, max_unroll: int = DEFAULT_MAX_UNROLL) -> list[D.Diagnostic]:
+    """Every error the front end finds. Unknown array lengths are assumed, so no shapes are needed."""
+    try:
+        compile_source(source, entry=entry, shapes=shapes, params=params, max_unroll=max_unroll,
+                       assume_unknown=True)
+    except CompileError as e:
+        return e.diagnostics
+    return []
+
+
+def parse_shape_option(text: str) -> tuple[str, tuple[int, ...]]:
+    """``x=300,2`` -> ("x", (300, 2)); ``N=5`` -> ("N", (5,))."""
+    name, sep, dims = text.partition("=")
+    if not sep or not name.strip():
+        raise ValueError(f"--shape expects NAME=N[,M], e.g. x=300,2; got {text!r}")
+    try:
+        values = tuple(int(d) for d in dims.split(","))
+    except ValueError:
+        raise ValueError(f"--shape expects whole numbers after '=', e.g. x=300,2; got {text!r}") from None
+    if any(v < 0 for v in values):
+        raise ValueError(f"--shape sizes cannot be negative; got {text!r}")
+    return name.strip(), values
+
+
+def load_params(path: str | Path) -> dict[str, Any]:
+    """Read a parameter file: one JSON object. Bad JSON is a CompileError pointing at the file."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as e:
+        raise CompileError([D.input_error(str(path), f"cannot read the file: {e.strerror or e}")], None) from None
+    except UnicodeDecodeError:
+        raise CompileError([D.input_error(str(path), "the file is not valid UTF-8")], None) from None
+    try:
+        value = json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as e:
+        raise CompileError([D.input_error(f"{path}:{e.lineno}:{e.colno}", f"invalid JSON: {e.msg}")], None) from None
+    except ValueError as e:
+        raise CompileError([D.input_error(str(path), str(e))], None) from None
+    if not isinstance(value, dict):
+        raise CompileError([D.input_error(str(path), "expected a JSON object mapping parameter names to values")],
+                           None)
+    return value
+
+
+def _reject_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a number a parameter can take (NaN and infinities are rejected)")

@@ -1,0 +1,136 @@
+"""The IR: a straight-line, single-assignment program over parameters, constants and draws.
+
+Built by elaborate.py, read by factor_graph.py and the inference runtime. Every
+node is a scalar (one exception: a multivariate Gaussian draw, whose components
+are read by ``elem`` nodes). Nodes are in topological order: a node's inputs
+always have smaller ids.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .source import Span
+
+CONST, DET, RANDOM = 0, 1, 2
+LEVEL_NAMES = {CONST: "const", DET: "det", RANDOM: "random"}
+
+ARITH = ("add", "sub", "mul", "div", "idiv", "mod", "neg")
+COMPARE = ("lt", "le", "gt", "ge", "eq", "ne")
+LOGIC = ("and", "or", "not")
+BUILTINS = {  # name -> arity
+    "abs": 1, "sqrt": 1, "exp": 1, "log": 1, "sin": 1, "cos": 1, "tan": 1, "atan2": 2,
+    "pow": 2, "min": 2, "max": 2, "floor": 1, "ceil": 1,
+}
+DRAWS = ("gaussian", "bernoulli", "beta", "gamma", "exponential", "poisson", "mvn")
+OPS = ("const", "param", "elem") + ARITH + COMPARE + LOGIC + tuple(BUILTINS) + DRAWS
+
+
+@dataclass(slots=True)
+class Node:
+    """One IR operation. ``attr``: a const's value, a param's (name, flat index), an elem's component."""
+
+    id: int
+    op: str
+    type: str  # "bool" | "int" | "double" (an mvn draw: "double[k]")
+    args: tuple[int, ...]
+    level: int  # CONST, DET (depends on parameters only) or RANDOM (depends on a draw)
+    attr: object
+    span: Span
+    ctx: int  # index into IRProgram.contexts: the loop indices that produced this node
+    witness: int  # a param or draw node this value depends on (-1 for constants)
+    label: str = ""  # the source variable first assigned this value
+
+
+@dataclass(frozen=True)
+class ParamInfo:
+    name: str
+    base: str  # "bool" | "int" | "double"
+    shape: tuple[int, ...]  # () for a scalar
+    span: Span
+    value: int | None = None  # int scalars are compile-time: their value is part of the input shape
+
+    @property
+    def size(self) -> int:
+        n = 1
+        for d in self.shape:
+            n *= d
+        return n
+
+
+@dataclass
+class IRProgram:
+    source_name: str
+    entry: str
+    params: list[ParamInfo]
+    nodes: list[Node]
+    output: int
+    contexts: list[tuple[tuple[str, int], ...]] = field(default_factory=lambda: [()])
+
+    def context_text(self, ctx: int) -> str:
+        return ", ".join(f"{k} = {v}" for k, v in self.contexts[ctx])
+
+    def shape_key(self) -> tuple[tuple[str, tuple[int, ...], int | None], ...]:
+        return tuple((p.name, p.shape, p.value) for p in self.params)
+
+    def draws(self) -> list[Node]:
+        return [n for n in self.nodes if n.op in DRAWS]
+
+
+def draw_dependencies(prog: IRProgram) -> list[int]:
+    """For each node, a bitmask (Python int) of the draw nodes it depends on."""
+    masks = [0] * len(prog.nodes)
+    for n in prog.nodes:
+        m = 0
+        for a in n.args:
+            m |= masks[a]
+        if n.op in DRAWS:
+            m |= 1 << n.id
+        masks[n.id] = m
+    return masks
+
+
+def _bits(mask: int) -> list[int]:
+    out = []
+    while mask:
+        low = mask & -mask
+        out.append(low.bit_length() - 1)
+        mask ^= low
+    return out
+
+
+def format_const(value: object) -> str:
+    if isinstance(value, bool):
+        return "True" if value else "False"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def dump(prog: IRProgram) -> str:
+    """A deterministic text form of the IR (``pspc compile --emit ir``)."""
+    out = [f"; entry {prog.entry} from {prog.source_name}\n"]
+    for p in prog.params:
+        shape = "" if not p.shape else "[" + ", ".join(map(str, p.shape)) + "]"
+        val = "" if p.value is None else f" = {p.value}"
+        out.append(f"param {p.base}{shape} {p.name}{val}\n")
+    masks = draw_dependencies(prog)
+    for n in prog.nodes:
+        if n.op == "const":
+            rhs = f"const {format_const(n.attr)}"
+        elif n.op == "param":
+            name, idx = n.attr  # type: ignore[misc]
+            rhs = f"param {name}[{idx}]" if idx is not None else f"param {name}"
+        else:
+            extra = f" #{n.attr}" if n.op == "elem" else ""
+            rhs = f"{n.op} " + ", ".join(f"%{a}" for a in n.args) + extra
+        info = f"{n.type} {LEVEL_NAMES[n.level]}"
+        if n.level == RANDOM:
+            deps = _bits(masks[n.id])
+            info += " draws{" + (",".join(f"%{d}" for d in deps) if len(deps) <= 8 else f"{len(deps)} draws") + "}"
+        loc = f"@{n.span.line}:{n.span.col}"
+        ctx = prog.context_text(n.ctx)
+        tail = loc + (f" [{ctx}]" if ctx else "") + (f" '{n.label}'" if n.label else "")
+        out.append(f"%{n.id} = {rhs} : {info} {tail}\n")
+    out.append(f"return %{prog.output}\n")
+    return "".join(out)

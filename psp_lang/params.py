@@ -1,0 +1,145 @@
+"""Parameter values: a JSON object in, shapes for the elaborator and checked numpy arrays out."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from . import astnodes as A
+from . import diagnostics as D
+from .ir import IRProgram, ParamInfo
+
+
+def _nested_shape(value: Any) -> tuple[int, ...] | None:
+    """The shape of a rectangular nested list, or None when it is ragged."""
+    shape: list[int] = []
+    v = value
+    while isinstance(v, list):
+        shape.append(len(v))
+        if not v:
+            break
+        v = v[0]
+    # verify rectangular
+    def ok(x: Any, depth: int) -> bool:
+        if depth == len(shape):
+            return not isinstance(x, list)
+        if not isinstance(x, list) or len(x) != shape[depth]:
+            return False
+        return all(ok(y, depth + 1) for y in x)
+    return tuple(shape) if ok(value, 0) else None
+
+
+def shapes_from_values(fn: A.Function, values: dict[str, Any], file: str | None) -> tuple[dict[str, Any], list[D.Diagnostic]]:
+    """Array shapes and int values of the entry parameters, from a parameter object."""
+    out: dict[str, Any] = {}
+    errors: list[D.Diagnostic] = []
+    names = {p.name for p in fn.params}
+    for key in values:
+        if key not in names:
+            errors.append(D.unknown_param(fn.name_span, key, file, names))
+    for p in fn.params:
+        if p.name not in values:
+            errors.append(D.param_error(p.name_span, p.name, "missing from the parameters", file))
+            continue
+        v = values[p.name]
+        if p.type.dims is None:
+            if p.type.base == "int":
+                if isinstance(v, bool) or not isinstance(v, int):
+                    errors.append(D.param_error(p.name_span, p.name, f"expected a JSON integer, found {_kind(v)}",
+                                                file))
+                else:
+                    out[p.name] = v
+            continue
+        shape = _nested_shape(v)
+        if shape is None:
+            errors.append(D.param_error(p.name_span, p.name, "the nested lists are ragged (rows of different lengths)"
+                                        if isinstance(v, list) else f"expected an array, found {_kind(v)}", file))
+            continue
+        if len(shape) != len(p.type.dims):
+            errors.append(D.param_error(p.name_span, p.name,
+                                        f"expected an array of rank {len(p.type.dims)}, found rank {len(shape)}", file))
+            continue
+        out[p.name] = shape
+    return out, errors
+
+
+def _kind(v: Any) -> str:
+    if isinstance(v, bool):
+        return "a bool"
+    if isinstance(v, int):
+        return "an integer"
+    if isinstance(v, float):
+        return "a number"
+    if isinstance(v, str):
+        return "a string"
+    if isinstance(v, list):
+        return "an array"
+    if isinstance(v, dict):
+        return "an object"
+    return "null"
+
+
+def bind_values(ir: IRProgram, values: dict[str, Any], file: str | None = None) -> dict[str, np.ndarray]:
+    """Check parameter values against the compiled program's declarations; numpy arrays out.
+
+    Raises CompileError naming the parameter for anything missing, unknown, wrongly
+    typed or shaped, or not finite.
+    """
+    errors: list[D.Diagnostic] = []
+    out: dict[str, np.ndarray] = {}
+    known = {p.name: p for p in ir.params}
+    for key in values:
+        if key not in known:
+            sp = ir.params[0].span if ir.params else D.Span(1, 1, 1, 1, 0, 0, True)
+            errors.append(D.unknown_param(sp, key, file, known))
+    for p in ir.params:
+        if p.name not in values:
+            errors.append(D.param_error(p.span, p.name, "missing from the parameters", file))
+            continue
+        problem, arr = _convert(p, values[p.name])
+        if problem:
+            errors.append(D.param_error(p.span, p.name, problem, file))
+        else:
+            assert arr is not None
+            out[p.name] = arr
+    if errors:
+        raise D.CompileError(errors, None)
+    return out
+
+
+def _convert(p: ParamInfo, v: Any) -> tuple[str | None, np.ndarray | None]:
+    if isinstance(v, np.ndarray):
+        arr = v
+        if arr.shape != p.shape:
+            return f"expected shape {list(p.shape)}, found {list(arr.shape)}", None
+    else:
+        if p.shape:
+            shape = _nested_shape(v)
+            if shape is None:
+                return ("the nested lists are ragged" if isinstance(v, list) else f"expected an array, found {_kind(v)}"), None
+            if shape != p.shape:
+                return f"expected shape {list(p.shape)} (the compiled shape), found {list(shape)}", None
+        elif isinstance(v, list):
+            return f"expected a single {p.base}, found an array", None
+        try:
+            arr = np.asarray(v, dtype=object)
+        except ValueError:
+            return "could not be read as an array", None
+    flat = arr.reshape(-1)
+    if p.base == "bool":
+        if not all(isinstance(x, (bool, np.bool_)) for x in flat):
+            return "expected true or false values", None
+        return None, np.asarray(arr, dtype=bool)
+    for x in flat:
+        if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
+            return f"expected {'integers' if p.base == 'int' else 'numbers'}, found {_kind(x)}", None
+        if p.base == "int" and not (isinstance(x, (int, np.integer)) or float(x).is_integer()):
+            return f"expected integers, found {x}", None
+        if not math.isfinite(float(x)):
+            return f"values must be finite, found {x}", None
+    res = np.asarray(arr, dtype=np.float64)
+    if p.value is not None and int(res) != p.value:
+        return f"the program was compiled for {p.name} = {p.value}, found {int(res)}", None
+    return None, res

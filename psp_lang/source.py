@@ -1,0 +1,75 @@
+"""Source text and spans: a file's text in, 1-based line/column positions out."""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True, slots=True)
+class Span:
+    """A half-open region of one source file.
+
+    Lines and columns are 1-based; columns count code points. ``end_col`` is
+    exclusive. ``start``/``end`` are 0-based offsets into the text. Nodes the
+    compiler invents carry ``synthetic=True`` and the span of the construct
+    that caused them.
+    """
+
+    line: int
+    col: int
+    end_line: int
+    end_col: int
+    start: int
+    end: int
+    synthetic: bool = False
+
+    def as_synthetic(self) -> Span:
+        return Span(self.line, self.col, self.end_line, self.end_col, self.start, self.end, True)
+
+    def to(self, other: Span) -> Span:
+        """The span from the start of self to the end of other."""
+        return Span(self.line, self.col, other.end_line, other.end_col, self.start, other.end)
+
+    def to_json(self) -> list[int]:
+        return [self.line, self.col, self.end_line, self.end_col]
+
+
+NO_SPAN = Span(1, 1, 1, 1, 0, 0, True)
+
+
+@dataclass(frozen=True)
+class SourceFile:
+    """A program's text with its display name (a path, or '<string>')."""
+
+    name: str
+    text: str
+    _line_starts: list[int] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        starts = [0]
+        for i, ch in enumerate(self.text):
+            if ch == "\n":
+                starts.append(i + 1)
+        object.__setattr__(self, "_line_starts", starts)
+
+    def line_text(self, line: int) -> str:
+        if line < 1 or line > len(self._line_starts):
+            return ""
+        start = self._line_starts[line - 1]
+        end = self.text.find("\n", start)
+        return self.text[start:] if end < 0 else self.text[start:end]
+
+    def span(self, start: int, end: int) -> Span:
+        """The span of text[start:end]."""
+        line, col = self.position(start)
+        end_line, end_col = self.position(end)
+        return Span(line, col, end_line, end_col, start, end)
+
+    def position(self, offset: int) -> tuple[int, int]:
+        i = bisect.bisect_right(self._line_starts, offset) - 1
+        return i + 1, offset - self._line_starts[i] + 1
+
+    @property
+    def line_count(self) -> int:
+        return len(self._line_starts)
