@@ -568,7 +568,15 @@ class _Elaborator:
             raise _Fatal()
         errors_before = len(self.diags)
         outer_ctx = self.ctx
-        for v in rng:
+        for k, v in enumerate(rng):
+            if k == 1:
+                per_iteration = self.ops - ops_at_start
+                if self.ops + per_iteration * (len(rng) - 1) > self.max_unroll:
+                    self.error(D.unroll_limit(s.head_span, self.max_unroll,
+                                              f" ({len(rng):,} iterations of about {per_iteration:,} operations)"))
+                    raise _Fatal()
+            elif k == 0:
+                ops_at_start = self.ops
             self.loop_stack.append((s.var, v))
             key = tuple(self.loop_stack)
             ctx = self.ctx_index.get(key)
