@@ -16,6 +16,7 @@ import numpy as np
 
 from . import astnodes as A
 from . import diagnostics as D
+from ._gc import paused
 from .ir import BUILTINS, CONST, DET, DRAWS, RANDOM, IRProgram, Node, ParamInfo
 from .source import Span
 
@@ -122,7 +123,8 @@ def elaborate(program: A.Program, source_name: str, *, entry: str | None = None,
               assume_unknown: bool = False) -> tuple[IRProgram | None, list[D.Diagnostic]]:
     """Elaborate ``program`` for the given input shapes (array dims, and values of int parameters)."""
     el = _Elaborator(program, source_name, shapes or {}, max_unroll, assume_unknown)
-    ir = el.run(entry)
+    with paused():
+        ir = el.run(entry)
     return (ir if not el.diags else None), el.diags
 
 
@@ -148,7 +150,7 @@ class _Elaborator:
         self._seen: set[tuple[str, int, int]] = set()
         self.functions: dict[str, A.Function] = {}
         self.scopes: list[dict[str, Binding]] = []
-        self.limit_span: Span | None = None
+        self.num_cache: dict[int, int] = {}
 
     # --- diagnostics --------------------------------------------------------------------
 
@@ -607,37 +609,41 @@ class _Elaborator:
     # --- expressions --------------------------------------------------------------------
 
     def expr(self, e: A.Expr) -> Value:
-        if isinstance(e, A.Num):
-            return Scalar("int" if e.is_int else "double", self.const(e.value, "int" if e.is_int else "double"))
-        if isinstance(e, A.BoolLit):
-            return Scalar("bool", self.const(e.value, "bool"))
-        if isinstance(e, A.Name):
-            b = self.lookup(e.id)
-            if b is None:
-                if e.id in self.functions or e.id in BUILTINS or e.id in DIST_ARITY:
-                    raise self.fail(D.function_as_value(e.span, e.id))
-                raise self.fail(D.undefined_name(e.span, e.id, self.visible_names()))
-            if isinstance(b.value, _Poison):
-                raise _Abort()
-            return b.value
-        if isinstance(e, A.Binary):
-            return self.binary(e)
-        if isinstance(e, A.Unary):
-            v = self.scalar(self.expr(e.operand), e.operand.span, f"the operand of '{e.op}'")
-            if e.op == "!":
-                self.need(v, ("bool",), "!", "a bool", e.span)
-                return Scalar("bool", self.node("not", "bool", (v.ref,), e.span))
-            self.need(v, ("int", "double"), e.op, "a number", e.span)
-            if e.op == "+":
-                return v
-            return Scalar(v.ty, self.node("neg", v.ty, (v.ref,), e.span))
-        if isinstance(e, A.Index):
-            return self.index(e)
-        if isinstance(e, A.Call):
-            return self.call(e)
-        if isinstance(e, A.Member):
-            return self.member(e)
-        raise AssertionError(f"unknown expression {e!r}")
+        return self._dispatch[type(e)](self, e)  # type: ignore[no-any-return]
+
+    def expr_num(self, e: A.Num) -> Value:
+        ref = self.num_cache.get(id(e))
+        if ref is None:
+            ref = self.const(e.value, "int" if e.is_int else "double")
+            self.num_cache[id(e)] = ref
+        return Scalar("int" if e.is_int else "double", ref)
+
+    def expr_bool(self, e: A.BoolLit) -> Value:
+        return Scalar("bool", self.const(e.value, "bool"))
+
+    def expr_name(self, e: A.Name) -> Value:
+        name = e.id
+        for scope in reversed(self.scopes):
+            b = scope.get(name)
+            if b is not None:
+                if b.value is POISON:
+                    raise _Abort()
+                return b.value
+        if name in self.functions or name in BUILTINS or name in DIST_ARITY:
+            raise self.fail(D.function_as_value(e.span, name))
+        raise self.fail(D.undefined_name(e.span, name, self.visible_names()))
+
+    def expr_unary(self, e: A.Unary) -> Value:
+        v = self.scalar(self.expr(e.operand), e.operand.span, f"the operand of '{e.op}'")
+        if e.op == "!":
+            self.need(v, ("bool",), "!", "a bool", e.span)
+            return Scalar("bool", self.node("not", "bool", (v.ref,), e.span))
+        self.need(v, ("int", "double"), e.op, "a number", e.span)
+        if e.op == "+":
+            return v
+        return Scalar(v.ty, self.node("neg", v.ty, (v.ref,), e.span))
+
+    _dispatch: dict[type, Callable[..., Value]] = {}
 
     def need(self, v: Scalar, types: tuple[str, ...], op: str, words: str, span: Span) -> None:
         if v.ty not in types:
@@ -679,7 +685,12 @@ class _Elaborator:
         return Scalar(ty, self.node(opname, ty, (left.ref, right.ref), e.span))
 
     def const_int(self, e: A.Expr, what: str) -> int:
-        v = self.scalar(self.expr(e), e.span, what)
+        v = self.expr(e)
+        if isinstance(v, Scalar):
+            n = self.nodes[v.ref]
+            if n.op == "const" and v.ty == "int":
+                return n.attr  # type: ignore[return-value]
+        v = self.scalar(v, e.span, what)
         return self.const_int_of(v, e.span, what)
 
     def const_int_of(self, v: Scalar, span: Span, what: str) -> int:
@@ -915,6 +926,13 @@ class _Elaborator:
             self.nodes.append(Node(r, "elem", "double", (ref,), RANDOM, j, e.span, self.ctx, ref, f"{target}[{j}]"))
             elems.append(r)
         return Arr("double", (k,), elems)
+
+
+_Elaborator._dispatch = {
+    A.Num: _Elaborator.expr_num, A.BoolLit: _Elaborator.expr_bool, A.Name: _Elaborator.expr_name,
+    A.Binary: _Elaborator.binary, A.Unary: _Elaborator.expr_unary, A.Index: _Elaborator.index,
+    A.Call: _Elaborator.call, A.Member: _Elaborator.member,
+}
 
 
 def _compact(nodes: list[Node], output: int) -> tuple[list[Node], int]:

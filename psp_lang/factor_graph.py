@@ -16,6 +16,7 @@ from importlib import resources
 from typing import Any
 
 from . import diagnostics as D
+from ._gc import paused
 from .ir import CONST, DET, DRAWS, LEVEL_NAMES, RANDOM, IRProgram, Node, ParamInfo
 from .source import Span
 
@@ -39,10 +40,13 @@ def to_json_obj(ir: IRProgram) -> dict[str, Any]:
     nodes = ir.nodes
     out_nodes = []
     edges = []
+    spans: dict[Span, list[int]] = {}  # unrolled nodes share their statement's span
     for n in nodes:
+        sp = spans.get(n.span)
+        if sp is None:
+            sp = spans[n.span] = _span_json(n.span)
         d: dict[str, Any] = {"id": n.id, "op": n.op, "type": n.type, "level": LEVEL_NAMES[n.level],
-                             "random": n.level == RANDOM, "inputs": list(n.args), "span": _span_json(n.span),
-                             "ctx": n.ctx}
+                             "random": n.level == RANDOM, "inputs": list(n.args), "span": sp, "ctx": n.ctx}
         if n.label:
             d["label"] = n.label
         if n.op == "const":
@@ -87,12 +91,15 @@ def _cpt(n: Node) -> dict[str, Any]:
 
 def to_json(ir: IRProgram) -> str:
     """Deterministic JSON: sorted keys, one node per line; identical bytes for the same source."""
-    obj = to_json_obj(ir)
+    with paused():
+        obj = to_json_obj(ir)
     head = {k: v for k, v in obj.items() if k not in ("nodes", "edges", "contexts")}
     parts = ["{"]
     for k in sorted(obj):
         if k == "nodes":
-            body = ",\n".join("  " + json.dumps(n, sort_keys=True) for n in obj["nodes"])
+            # one encoder call for all nodes; a node object never contains '},{"', so the
+            # split between nodes is exact
+            body = json.dumps(obj["nodes"], sort_keys=True, separators=(",", ":"))[1:-1].replace('},{"', '},\n{"')
             parts.append(f'"nodes": [\n{body}\n],')
         elif k in ("edges", "contexts"):
             parts.append(f'"{k}": {json.dumps(obj[k], separators=(",", ":"))},')
