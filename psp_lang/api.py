@@ -1,0 +1,267 @@
+"""The Python API for planners: load a program once, query it many times.
+
+    prog = psp_lang.load("avoid_obstacle.psp")
+    r = prog.query({"x": x, "Mu": mu, "Sigma": S}, threshold=0.95)
+    r.lower_bound, r.upper_bound, r.verdict, r.explain()
+
+A plan (unrolled IR, vectorised evaluator, bound templates, sampler) is built
+once per input shape and cached; later queries with that shape only evaluate.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import diagnostics as D
+from . import driver
+from .bounds import BoundPlan, BoundResult, build_bound_plan, compute_bounds
+from .elaborate import DEFAULT_MAX_UNROLL, covariance_problem
+from .factor_graph import from_json_obj
+from .ir import RANDOM, IRProgram
+from .params import bind_values
+from .plan import Plan, build_plan
+from .sampling import Sampler, SamplingResult
+from .source import SourceFile
+
+
+@dataclass
+class Risk:
+    line: int
+    col: int
+    label: str
+    context: str
+    fail_upper: float
+
+    def __str__(self) -> str:
+        name = f" `{self.label}`" if self.label else ""
+        ctx = f", {self.context}" if self.context else ""
+        return f"line {self.line}{name}{ctx}: Pr(fail) <= {self.fail_upper:.3g}"
+
+
+@dataclass
+class QueryResult:
+    lower_bound: float
+    upper_bound: float
+    threshold: float
+    verdict: str
+    method: str
+    notes: list[str]
+    sampling: SamplingResult | None
+    timings: dict[str, float]
+    risks: list[Risk] = field(default_factory=list)
+    fail_upper: float = 0.0
+    disagreement: bool = False
+
+    def explain(self, top: int = 5) -> str:
+        lines = [f"Pr(safe) in [{self.lower_bound:.6g}, {self.upper_bound:.6g}] ({self.method})"]
+        for r in self.risks[:top]:
+            lines.append("  " + str(r))
+        lines.extend("  note: " + n for n in self.notes)
+        return "\n".join(lines)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "lower_bound": self.lower_bound, "upper_bound": self.upper_bound, "fail_upper": self.fail_upper,
+            "threshold": self.threshold, "verdict": self.verdict, "method": self.method, "notes": self.notes,
+            "sampling": self.sampling.to_json() if self.sampling else None,
+            "disagreement": self.disagreement,
+            "timings": {k: round(v, 6) for k, v in self.timings.items()},
+            "risks": [{"line": r.line, "col": r.col, "label": r.label, "context": r.context,
+                       "fail_upper": r.fail_upper} for r in self.risks],
+        }
+
+
+class _Compiled:
+    """Everything built once per input shape."""
+
+    def __init__(self, ir: IRProgram) -> None:
+        self.ir = ir
+        self.plan: Plan = build_plan(ir)
+        self.bounds: BoundPlan = build_bound_plan(self.plan)
+        self._sampler: Sampler | None = None
+        self.checks = _draw_checks(ir)
+
+    @property
+    def sampler(self) -> Sampler:
+        if self._sampler is None:
+            self._sampler = Sampler(self.ir)
+        return self._sampler
+
+
+class Program:
+    """A loaded program: source (compiled per shape on demand) or a compiled factor graph (one shape)."""
+
+    def __init__(self, source: SourceFile | None, ir: IRProgram | None = None, *, entry: str | None = None,
+                 max_unroll: int = DEFAULT_MAX_UNROLL) -> None:
+        self.source = source
+        self.entry = entry
+        self.max_unroll = max_unroll
+        self._cache: dict[Any, _Compiled] = {}
+        self._fixed = _Compiled(ir) if ir is not None else None
+        self._ast = driver.parse_source(source) if source is not None else None
+        self._fn = driver.entry_function(self._ast, entry) if self._ast is not None else None
+
+    @property
+    def name(self) -> str:
+        return self.source.name if self.source else (self._fixed.ir.source_name if self._fixed else "<program>")
+
+    def _shape_key(self, params: dict[str, Any]) -> tuple[Any, ...]:
+        assert self._fn is not None
+        key = []
+        for p in self._fn.params:
+            v = params.get(p.name)
+            if p.type.dims is None:
+                key.append((p.name, v if p.type.base == "int" else None))
+            else:
+                key.append((p.name, np.shape(v)))
+        return tuple(key)
+
+    def compiled(self, params: dict[str, Any], params_name: str | None = None) -> _Compiled:
+        if self._fixed is not None:
+            return self._fixed
+        assert self.source is not None
+        try:
+            key = self._shape_key(params)
+            hash(key)
+        except (TypeError, ValueError):
+            key = None
+        got = self._cache.get(key) if key is not None else None
+        if got is None:
+            c = driver.compile_source(self.source, entry=self.entry, params=params, params_name=params_name,
+                                      max_unroll=self.max_unroll)
+            got = _Compiled(c.ir)
+            if key is not None:
+                self._cache[key] = got
+        return got
+
+    def query(self, params: dict[str, Any], *, threshold: float = 0.95, samples: int = 0, seed: int | None = None,
+              confidence: float = 0.99, explain: bool = True, params_name: str | None = None,
+              progress: bool = False) -> QueryResult:
+        t0 = time.perf_counter()
+        comp = self.compiled(params, params_name)
+        t1 = time.perf_counter()
+        values = bind_values(comp.ir, params, params_name)
+        vals = comp.plan.det.run(values)
+        _check_draw_args(comp, vals, self.source)
+        t2 = time.perf_counter()
+        b = compute_bounds(comp.bounds, vals)
+        t3 = time.perf_counter()
+        sampling = comp.sampler.run(vals, samples, seed, confidence, progress) if samples > 0 else None
+        t4 = time.perf_counter()
+        return _result(comp, b, threshold, sampling, {"compile": t1 - t0, "evaluate": t2 - t1, "bound": t3 - t2,
+                                                      "sampling": t4 - t3, "total": t4 - t0}, explain)
+
+    def query_batch(self, params_list: list[dict[str, Any]], *, threshold: float = 0.95) -> list[QueryResult]:
+        """Score many candidates (e.g. RRT* edges); the plan is shared by those of one shape."""
+        return [self.query(p, threshold=threshold, explain=False) for p in params_list]
+
+
+def _result(comp: _Compiled, b: BoundResult, threshold: float, sampling: SamplingResult | None,
+            timings: dict[str, float], explain: bool) -> QueryResult:
+    if b.lower >= threshold:
+        verdict = "safe"
+    elif b.upper < threshold:
+        verdict = "unsafe"
+    else:
+        verdict = "undecided"
+    risks: list[Risk] = []
+    if explain and len(comp.plan.conjuncts) > 0 and not comp.plan.negated:
+        order = np.argsort(-np.nan_to_num(b.conjunct_fail, nan=-1.0))[:10]
+        for i in order:
+            q = float(b.conjunct_fail[i])
+            if not np.isfinite(q) or q <= 0:
+                continue
+            n = comp.ir.nodes[comp.plan.conjuncts[i][1]]
+            risks.append(Risk(n.span.line, n.span.col, n.label, comp.ir.context_text(n.ctx), q))
+    disagree = False
+    notes = list(b.notes)
+    if sampling is not None and sampling.samples > 0:
+        disagree = sampling.ci_high < b.lower - 1e-9 or sampling.ci_low > b.upper + 1e-9
+        if disagree:
+            notes.append("BUG: the certified interval and the sampling confidence interval do not overlap; "
+                         "please report this program and its parameters")
+    return QueryResult(b.lower, b.upper, threshold, verdict, b.method, notes, sampling, timings, risks,
+                       b.fail_upper, disagree)
+
+
+def _draw_checks(ir: IRProgram) -> list[tuple[str, np.ndarray, list[np.ndarray]]]:
+    groups: dict[str, list[int]] = {}
+    for n in ir.nodes:
+        if n.op in ("gaussian", "bernoulli", "beta", "gamma", "exponential", "poisson", "mvn"):
+            if all(ir.nodes[a].level != RANDOM for a in n.args):
+                groups.setdefault(n.op, []).append(n.id)
+    out = []
+    for op, ids in groups.items():
+        if op == "mvn":
+            out.append((op, np.array(ids), []))
+        else:
+            arity = len(ir.nodes[ids[0]].args)
+            out.append((op, np.array(ids), [np.array([ir.nodes[i].args[j] for i in ids]) for j in range(arity)]))
+    return out
+
+
+_RULES = {
+    "gaussian": [(1, lambda x: x >= 0, "the variance must be >= 0")],
+    "bernoulli": [(0, lambda x: (x >= 0) & (x <= 1), "p must be between 0 and 1")],
+    "beta": [(0, lambda x: x > 0, "a must be > 0"), (1, lambda x: x > 0, "b must be > 0")],
+    "gamma": [(0, lambda x: x > 0, "the shape must be > 0"), (1, lambda x: x > 0, "the rate must be > 0")],
+    "exponential": [(0, lambda x: x > 0, "the rate must be > 0")],
+    "poisson": [(0, lambda x: x >= 0, "the rate must be >= 0")],
+}
+
+
+def _check_draw_args(comp: _Compiled, vals: np.ndarray, source: SourceFile | None) -> None:
+    """Invalid distribution parameters computed from the inputs: an error naming the parameter."""
+    ir = comp.ir
+    errors = []
+    for op, ids, cols in comp.checks:
+        if op == "mvn":
+            for i in ids:
+                n = ir.nodes[int(i)]
+                k = int(n.attr)  # type: ignore[call-overload]
+                S = vals[list(n.args[k:])].reshape(k, k)
+                problem = covariance_problem(S)
+                if problem:
+                    errors.append(_arg_error(ir, n.args[k], n, problem))
+            continue
+        for j, ok, msg in _RULES[op]:
+            v = vals[cols[j]]
+            bad = ~(ok(v) & np.isfinite(v))
+            if np.any(bad):
+                i = int(np.argmax(bad))
+                node = ir.nodes[int(ids[i])]
+                errors.append(_arg_error(ir, int(cols[j][i]), node, f"{msg}, found {v[i]:g}"))
+    if errors:
+        raise D.CompileError(errors[:5], source)
+
+
+def _arg_error(ir: IRProgram, arg: int, draw: Any, msg: str) -> D.Diagnostic:
+    w = ir.nodes[arg].witness
+    param = ir.nodes[w].attr[0] if w >= 0 and ir.nodes[w].op == "param" else None  # type: ignore[index]
+    ctx = ir.context_text(draw.ctx)
+    where = (f" (from parameter '{param}'" if param else " (") + (f", {ctx})" if ctx else ")")
+    if where == " ()":
+        where = ""
+    name = draw.op.capitalize() if draw.op != "mvn" else "Gaussian"
+    return D.invalid_dist_value(draw.span, f"{name}: {msg}", where)
+
+
+def load(path_or_source: str | Path, *, entry: str | None = None, max_unroll: int = DEFAULT_MAX_UNROLL) -> Program:
+    """Load a .psp file, a compiled graph (.json from `pspc compile`), or program text."""
+    text = str(path_or_source)
+    p = Path(text) if "\n" not in text and len(text) < 4096 else None
+    if p is not None and p.suffix == ".json" and p.exists():
+        try:
+            obj = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as e:
+            raise D.CompileError([D.input_error(str(p), f"cannot read the graph: {e}")], None) from None
+        return Program(None, from_json_obj(obj, str(p)))
+    if p is not None and p.exists():
+        return Program(driver.read_source(p), entry=entry, max_unroll=max_unroll)
+    return Program(SourceFile("<string>", text), entry=entry, max_unroll=max_unroll)

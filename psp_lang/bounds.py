@@ -1,0 +1,615 @@
+"""Certified bounds: a plan and parameter values in, an interval [lower, upper] on Pr(True) out.
+
+Every number here is a bound, never an estimate. The engine works on formula
+templates (the unrolled instances of one sub-formula, evaluated together as
+arrays). For a formula it computes two lower bounds, p_lo <= Pr(true) and
+q_lo <= Pr(false), so that probabilities near 1 and near 0 keep their digits:
+- independent parts (disjoint draws) multiply;
+- parts on one scalar variable are exact: the truth set is a union of intervals,
+  measured with the variable's CDF (point masses included);
+- parts on two correlated Gaussian directions are exact: grid cells measured with
+  the bivariate normal CDF;
+- anything else gets the Frechet bounds of its parts, and atoms that are not
+  affine in the draws get [0, 1] with the reason recorded;
+- the top-level conjunction over dependent conjuncts uses Hunter's second-order
+  bound along the chain of consecutive conjuncts.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import special
+
+from .bvn import bvn_lower
+from .plan import Atom, Formula, Plan, formula_atoms
+
+SLACK = 1e-13  # subtracted from every computed lower bound: covers quadrature and rounding error
+EXACT_1D_MAX_ATOMS = 400
+EXACT_2D_MAX_CELLS = 4096
+
+
+# --- templates -----------------------------------------------------------------------------
+
+@dataclass
+class Template:
+    """Instances of one formula structure; leaves numbered in traversal order."""
+
+    shape: Formula  # ("atom", position) / ("det", position) leaves
+    atom_ids: np.ndarray  # (n_instances, n_atom_positions) indices into plan.atoms
+    det_ids: np.ndarray  # (n_instances, n_det_positions) det node ids
+    groups_draws: list[frozenset[int]]  # canonical draws of each atom position
+    dirs: list[Any]  # per atom position: canonical direction id
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+def _dir_key(a: Atom) -> Any:
+    if a.kind in ("gauss", "other") and len(a.lin) == 1:
+        return ("var", a.lin[0][0])
+    if a.kind == "gauss":
+        return ("lin", a.lin)
+    return ("atom", a.node)
+
+
+def nnf(f: Formula, neg: bool = False) -> Formula:
+    """Negations pushed to the leaves and nested and/or of one kind flattened, so that independent
+    parts of a clause (Figure 3's x and y distances) can be grouped and multiplied."""
+    tag = f[0]
+    if tag == "not":
+        return nnf(f[1], not neg)
+    if tag in ("atom", "det"):
+        return ("not", f) if neg else f
+    op = tag if not neg else ("or" if tag == "and" else "and")
+    out: list[Formula] = []
+    for c in f[1]:
+        g = nnf(c, neg)
+        if g[0] == op:
+            out.extend(g[1])
+        else:
+            out.append(g)
+    return (op, out) if len(out) != 1 else out[0]
+
+
+def _signature(plan: Plan, f: Formula) -> tuple[Any, Formula, list[int], list[int], list[frozenset[int]], list[Any]]:
+    atoms_pos: list[int] = []
+    dets: list[int] = []
+    draw_names: dict[int, int] = {}
+    dir_names: dict[Any, int] = {}
+    sig: list[Any] = []
+    cdraws: list[frozenset[int]] = []
+    cdirs: list[Any] = []
+
+    def walk(g: Formula) -> Formula:
+        tag = g[0]
+        if tag == "atom":
+            a = plan.atoms[g[1]]
+            pos = len(atoms_pos)
+            atoms_pos.append(g[1])
+            ds = frozenset(draw_names.setdefault(d, len(draw_names)) for d in a.draws)
+            key = _dir_key(a)
+            dn = dir_names.setdefault(key, len(dir_names))
+            fam = tuple(plan.bases[v].family for v, _ in a.lin)
+            blocks = tuple(draw_names.setdefault(plan.bases[v].draw, len(draw_names)) for v, _ in a.lin)
+            sig.append(("a", a.kind, a.op, dn, tuple(sorted(ds)), fam, blocks, key[0]))
+            cdraws.append(ds)
+            cdirs.append(dn)
+            return ("atom", pos)
+        if tag == "det":
+            sig.append(("d",))
+            dets.append(g[1])
+            return ("det", len(dets) - 1)
+        if tag == "not":
+            sig.append(("not",))
+            return ("not", walk(g[1]))
+        sig.append((tag, len(g[1])))
+        return (tag, [walk(c) for c in g[1]])
+
+    shape = walk(f)
+    return tuple(sig), shape, atoms_pos, dets, cdraws, cdirs
+
+
+def make_templates(plan: Plan, formulas: list[Formula]) -> tuple[list[Template], list[tuple[int, int]]]:
+    """Group formulas by structure. Returns the templates and, per formula, (template, row)."""
+    by_sig: dict[Any, list[int]] = defaultdict(list)
+    info = []
+    for i, f in enumerate(formulas):
+        sig, shape, ap, dp, cd, cdir = _signature(plan, nnf(f))
+        info.append((shape, ap, dp, cd, cdir))
+        by_sig[sig].append(i)
+    templates: list[Template] = []
+    where = [(0, 0)] * len(formulas)
+    for sig, members in by_sig.items():
+        shape, _, _, cd, cdir = info[members[0]]
+        atom_ids = np.array([info[m][1] for m in members], dtype=np.int64).reshape(len(members), -1)
+        det_ids = np.array([info[m][2] for m in members], dtype=np.int64).reshape(len(members), -1)
+        t = Template(shape, atom_ids, det_ids, cd, cdir)
+        _prepare(plan, t)
+        for row, m in enumerate(members):
+            where[m] = (len(templates), row)
+        templates.append(t)
+    return templates, where
+
+
+def _cov_node(plan: Plan, v1: int, v2: int) -> int:
+    b1, b2 = plan.bases[v1], plan.bases[v2]
+    if b1.block != b2.block:
+        return plan.det.zero
+    if b1.id == b2.id and len(b1.args) == 1:
+        return b1.args[0]  # a scalar Gaussian's variance
+    k, j1 = b1.args
+    _, j2 = b2.args
+    mvn = plan.ir.nodes[b1.draw]
+    return mvn.args[k + j1 * k + j2]
+
+
+def _prepare(plan: Plan, t: Template) -> None:
+    """Index arrays into the deterministic values, so a query only gathers and computes."""
+    n, npos = t.atom_ids.shape
+    atoms = plan.atoms
+    d: dict[str, Any] = {}
+    d["thr"] = np.array([[atoms[a].threshold for a in row] for row in t.atom_ids], dtype=np.int64).reshape(n, npos)
+    coef = np.full((n, npos), -1, dtype=np.int64)
+    for i, row in enumerate(t.atom_ids):
+        for p, a in enumerate(row):
+            at = atoms[a]
+            coef[i, p] = at.lin[0][1] if len(at.lin) == 1 else plan.sym.const(1.0)
+    d["coef"] = coef
+    # per canonical direction: mean, covariance index arrays (gauss) or family parameters (other)
+    dirs: dict[int, dict[str, Any]] = {}
+    for p in range(npos):
+        dn = t.dirs[p]
+        if dn in dirs:
+            continue
+        first = atoms[t.atom_ids[0, p]]
+        info: dict[str, Any] = {"kind": first.kind, "pos": p}
+        if first.kind == "gauss":
+            if len(first.lin) == 1:
+                terms = [[(atoms[row[p]].lin[0][0], plan.sym.const(1.0))] for row in t.atom_ids]
+            else:
+                terms = [list(atoms[row[p]].lin) for row in t.atom_ids]
+            info["vars"] = np.array([[v for v, _ in tr] for tr in terms], dtype=np.int64)
+            info["coefs"] = np.array([[c for _, c in tr] for tr in terms], dtype=np.int64)
+            info["means"] = np.array([[plan.bases[v].mean for v, _ in tr] for tr in terms], dtype=np.int64)
+        elif first.kind == "other":
+            info["family"] = plan.bases[first.lin[0][0]].family
+            info["params"] = np.array([list(plan.bases[atoms[row[p]].lin[0][0]].args) for row in t.atom_ids],
+                                      dtype=np.int64)
+        elif first.kind == "bern":
+            info["p"] = np.array([atoms[row[p]].threshold for row in t.atom_ids], dtype=np.int64)
+        dirs[dn] = info
+    d["dirs"] = dirs
+    t.data = d
+
+
+def _cov_index(plan: Plan, t: Template, d1: int, d2: int) -> np.ndarray:
+    key = ("cov", d1, d2)
+    got = t.data.get(key)
+    if got is None:
+        v1, v2 = t.data["dirs"][d1]["vars"], t.data["dirs"][d2]["vars"]
+        got = np.array([[[_cov_node(plan, a, b) for b in r2] for a in r1] for r1, r2 in zip(v1, v2)],
+                       dtype=np.int64).reshape(len(v1), v1.shape[1], v2.shape[1])
+        t.data[key] = got
+    return got  # type: ignore[no-any-return]
+
+
+# --- evaluation ----------------------------------------------------------------------------
+
+class _Eval:
+    def __init__(self, plan: Plan, t: Template, vals: np.ndarray, notes: set[str]) -> None:
+        self.plan, self.t, self.vals, self.notes = plan, t, vals, notes
+        self.n = t.atom_ids.shape[0]
+        self.thr = vals[t.data["thr"]]
+        self.coef = vals[t.data["coef"]]
+        self._moments: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def moments(self, dn: int) -> tuple[np.ndarray, np.ndarray]:
+        got = self._moments.get(dn)
+        if got is None:
+            info = self.t.data["dirs"][dn]
+            c = self.vals[info["coefs"]]
+            mean = np.sum(c * self.vals[info["means"]], axis=1)
+            cov = self.vals[_cov_index(self.plan, self.t, dn, dn)]
+            var = np.einsum("ni,nj,nij->n", c, c, cov)
+            got = (mean, np.sqrt(np.maximum(var, 0.0)))
+            self._moments[dn] = got
+        return got
+
+    def corr(self, d1: int, d2: int) -> np.ndarray:
+        i1, i2 = self.t.data["dirs"][d1], self.t.data["dirs"][d2]
+        c1, c2 = self.vals[i1["coefs"]], self.vals[i2["coefs"]]
+        cov = np.einsum("ni,nj,nij->n", c1, c2, self.vals[_cov_index(self.plan, self.t, d1, d2)])
+        _, s1 = self.moments(d1)
+        _, s2 = self.moments(d2)
+        with np.errstate(all="ignore"):
+            r = cov / (s1 * s2)
+        return np.clip(np.nan_to_num(r), -1.0, 1.0)
+
+    # formula -> (p_lo, q_lo)
+    def ev(self, f: Formula) -> tuple[np.ndarray, np.ndarray]:
+        tag = f[0]
+        if tag == "det":
+            v = self.vals[self.t.det_ids[:, f[1]]] != 0
+            return v.astype(float), (~v).astype(float)
+        if tag == "not":
+            p, q = self.ev(f[1])
+            return q, p
+        if tag == "atom":
+            return self.joint(f)
+        comps = self.components(f[1])
+        parts = [self.ev(c[0]) if len(c) == 1 else self.joint((tag, c)) for c in comps]
+        return _independent(tag, parts)
+
+    def components(self, children: list[Formula]) -> list[list[Formula]]:
+        draws = [frozenset().union(*(self.t.groups_draws[p] for p in _positions(c))) for c in children]
+        parent = list(range(len(children)))
+
+        def find(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        owner: dict[int, int] = {}
+        for i, ds in enumerate(draws):
+            for d in ds:
+                if d in owner:
+                    parent[find(i)] = find(owner[d])
+                else:
+                    owner[d] = i
+        groups: dict[int, list[Formula]] = defaultdict(list)
+        for i, c in enumerate(children):
+            groups[find(i)].append(c)
+        return list(groups.values())
+
+    def joint(self, f: Formula) -> tuple[np.ndarray, np.ndarray]:
+        """A formula whose atoms all depend on each other's draws."""
+        pos = _positions(f)
+        kinds = {self.plan.atoms[self.t.atom_ids[0, p]].kind for p in pos}
+        dirs = sorted({self.t.dirs[p] for p in pos})
+        if kinds <= {"gauss", "other"} and len(dirs) == 1 and len(pos) <= EXACT_1D_MAX_ATOMS:
+            return self.exact_1d(f, pos, dirs[0])
+        if kinds == {"gauss"} and len(dirs) == 2:
+            k1 = sum(1 for p in pos if self.t.dirs[p] == dirs[0])
+            if (k1 + 1) * (len(pos) - k1 + 1) <= EXACT_2D_MAX_CELLS:
+                return self.exact_2d(f, pos, dirs[0], dirs[1])
+        if kinds == {"bern"} and len(pos) == 1:
+            p = np.clip(self.vals[self.t.data["dirs"][dirs[0]]["p"]], 0, 1)
+            return p, 1 - p
+        if f[0] == "atom":
+            a = self.plan.atoms[self.t.atom_ids[0, f[1]]]
+            self.notes.add(f"line {self.plan.ir.nodes[a.node].span.line}: no certified bound for this comparison "
+                           f"({a.reason or 'not affine in the draws'}); it contributes [0, 1]")
+            z = np.zeros(self.n)
+            return z, z
+        if f[0] == "not":
+            p, q = self.joint(f[1])
+            return q, p
+        parts = [self.ev(c) for c in f[1]]
+        self.notes.add("dependent sub-formulas over several directions were combined with Frechet bounds")
+        return _frechet(f[0], parts)
+
+    def _atom_truth(self, f: Formula, truth: dict[int, np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
+        tag = f[0]
+        if tag == "atom":
+            return truth[f[1]]
+        if tag == "det":
+            v = self.vals[self.t.det_ids[:, f[1]]] != 0
+            return np.broadcast_to(v.reshape((-1,) + (1,) * (len(shape) - 1)), shape)
+        if tag == "not":
+            return ~self._atom_truth(f[1], truth, shape)
+        vals = [self._atom_truth(c, truth, shape) for c in f[1]]
+        return np.logical_and.reduce(vals) if tag == "and" else np.logical_or.reduce(vals)
+
+    def _compare(self, p: int, z: np.ndarray) -> np.ndarray:
+        a = self.plan.atoms[self.t.atom_ids[0, p]]
+        c = self.coef[:, p].reshape((-1,) + (1,) * (z.ndim - 1))
+        t = self.thr[:, p].reshape((-1,) + (1,) * (z.ndim - 1))
+        lhs = c * z
+        return {"lt": np.less, "le": np.less_equal, "gt": np.greater, "ge": np.greater_equal,
+                "eq": np.equal, "ne": np.not_equal}[a.op](lhs, t)
+
+    def _breaks(self, pos: list[int]) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            b = self.thr[:, pos] / self.coef[:, pos]
+        b = np.where(np.isfinite(b), b, 0.0)
+        return np.sort(b, axis=1)
+
+    def exact_1d(self, f: Formula, pos: list[int], dn: int) -> tuple[np.ndarray, np.ndarray]:
+        info = self.t.data["dirs"][dn]
+        b = self._breaks(pos)  # (n, k) sorted break points in the variable's units
+        n, k = b.shape
+        span = np.abs(b).max(axis=1, keepdims=True) + 1.0
+        mids = np.concatenate([b[:, :1] - span, (b[:, :-1] + b[:, 1:]) / 2, b[:, -1:] + span], axis=1)
+        reps = np.concatenate([mids, b], axis=1)  # k+1 open intervals, then k points
+        truth = {p: self._compare(p, reps) for p in pos}
+        val = self._atom_truth(f, truth, reps.shape)
+        lt, le, gt, ge = self._cdfs(info, b)
+        # open intervals: (-inf, b0), (b0, b1), ..., (b_{k-1}, inf); points b_j
+        lo_le = np.concatenate([np.zeros((n, 1)), le], axis=1)
+        hi_lt = np.concatenate([lt, np.ones((n, 1))], axis=1)
+        lo_gt = np.concatenate([np.ones((n, 1)), gt], axis=1)
+        hi_ge = np.concatenate([ge, np.zeros((n, 1))], axis=1)
+        upper_tail = lo_le > 0.5
+        interval = np.where(upper_tail, lo_gt - hi_ge, hi_lt - lo_le)
+        point = np.minimum(le - lt, ge - gt) if k else np.zeros((n, 0))
+        mass = np.maximum(np.concatenate([interval, np.maximum(point, 0.0)], axis=1), 0.0)
+        p_lo = np.sum(mass * val, axis=1)
+        q_lo = np.sum(mass * ~val, axis=1)
+        return np.maximum(p_lo - SLACK, 0.0), np.maximum(q_lo - SLACK, 0.0)
+
+    def _cdfs(self, info: dict[str, Any], x: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Pr(U < x), Pr(U <= x), Pr(U > x), Pr(U >= x) for the direction's variable."""
+        if info["kind"] == "gauss":
+            m, s = self.moments(info["pos_dir"] if "pos_dir" in info else self.t.dirs[info["pos"]])
+            m, s = m[:, None], s[:, None]
+            with np.errstate(all="ignore"):
+                h = (x - m) / s
+            cdf = np.where(s > 0, special.ndtr(h), (m <= x).astype(float))
+            cdf_lt = np.where(s > 0, cdf, (m < x).astype(float))
+            sf = np.where(s > 0, special.ndtr(-h), (m > x).astype(float))
+            sf_ge = np.where(s > 0, sf, (m >= x).astype(float))
+            return cdf_lt, cdf, sf, sf_ge
+        fam = info["family"]
+        prm = self.vals[info["params"]]
+        if fam == "poisson":
+            lam = prm[:, 0:1]
+            fl = np.floor(x)
+            le = np.where(x >= 0, special.pdtr(np.maximum(fl, 0), lam), 0.0)
+            gt = np.where(x >= 0, special.pdtrc(np.maximum(fl, 0), lam), 1.0)
+            cm1 = np.ceil(x) - 1
+            lt = np.where(cm1 >= 0, special.pdtr(np.maximum(cm1, 0), lam), 0.0)
+            ge = np.where(cm1 >= 0, special.pdtrc(np.maximum(cm1, 0), lam), 1.0)
+            return lt, le, gt, ge
+        if fam == "beta":
+            a, bb = prm[:, 0:1], prm[:, 1:2]
+            xc = np.clip(x, 0.0, 1.0)
+            cdf = special.betainc(a, bb, xc)
+            sf = special.betainc(bb, a, 1 - xc)
+        elif fam == "gamma":
+            k, r = prm[:, 0:1], prm[:, 1:2]
+            xc = np.maximum(x, 0.0) * r
+            cdf = special.gammainc(k, xc)
+            sf = special.gammaincc(k, xc)
+        else:  # exponential
+            r = prm[:, 0:1]
+            xc = np.maximum(x, 0.0) * r
+            cdf = -np.expm1(-xc)
+            sf = np.exp(-xc)
+        return cdf, cdf, sf, sf
+
+    def exact_2d(self, f: Formula, pos: list[int], d1: int, d2: int) -> tuple[np.ndarray, np.ndarray]:
+        m1, s1 = self.moments(d1)
+        m2, s2 = self.moments(d2)
+        r = self.corr(d1, d2)
+        ok = (s1 > 0) & (s2 > 0) & (np.abs(r) < 1 - 1e-12)
+        p1 = [p for p in pos if self.t.dirs[p] == d1]
+        p2 = [p for p in pos if self.t.dirs[p] == d2]
+        with np.errstate(all="ignore"):
+            b1 = (self._breaks(p1) - m1[:, None]) / s1[:, None]
+            b2 = (self._breaks(p2) - m2[:, None]) / s2[:, None]
+        b1 = np.nan_to_num(b1, posinf=0.0, neginf=0.0)
+        b2 = np.nan_to_num(b2, posinf=0.0, neginf=0.0)
+        n = self.n
+
+        def reps(b: np.ndarray) -> np.ndarray:
+            span = np.abs(b).max(axis=1, keepdims=True) + 1.0
+            return np.concatenate([b[:, :1] - span, (b[:, :-1] + b[:, 1:]) / 2, b[:, -1:] + span], axis=1)
+
+        r1, r2 = reps(b1), reps(b2)  # (n, k1+1), (n, k2+1)
+        z1 = m1[:, None, None] + s1[:, None, None] * r1[:, :, None]
+        z2 = m2[:, None, None] + s2[:, None, None] * r2[:, None, :]
+        shape = (n, r1.shape[1], r2.shape[1])
+        truth = {p: np.broadcast_to(self._compare(p, z1), shape) for p in p1}
+        truth.update({p: np.broadcast_to(self._compare(p, z2), shape) for p in p2})
+        val = self._atom_truth(f, truth, shape)
+        inf = np.full((n, 1), np.inf)
+        g1 = np.concatenate([-inf, b1, inf], axis=1)
+        g2 = np.concatenate([-inf, b2, inf], axis=1)
+        H = np.broadcast_to(g1[:, :, None], (n, g1.shape[1], g2.shape[1]))
+        K = np.broadcast_to(g2[:, None, :], (n, g1.shape[1], g2.shape[1]))
+        R = np.broadcast_to(r[:, None, None], H.shape)
+        F = bvn_lower(H, K, R)
+        mass = F[:, 1:, 1:] - F[:, :-1, 1:] - F[:, 1:, :-1] + F[:, :-1, :-1]
+        mass = np.maximum(mass, 0.0)
+        p_lo = np.sum(mass * val, axis=(1, 2))
+        q_lo = np.sum(mass * ~val, axis=(1, 2))
+        if not np.all(ok):
+            self.notes.add("a degenerate (zero-variance or perfectly correlated) pair was bounded by [0, 1]")
+        p_lo = np.where(ok, np.maximum(p_lo - SLACK, 0.0), 0.0)
+        q_lo = np.where(ok, np.maximum(q_lo - SLACK, 0.0), 0.0)
+        return p_lo, q_lo
+
+
+def _positions(f: Formula) -> list[int]:
+    return formula_atoms(f)
+
+
+def _independent(tag: str, parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """AND / OR of independent parts, each given as (p_lo, q_lo)."""
+    if len(parts) == 1:
+        return parts[0]
+    P = np.stack([p for p, _ in parts])
+    Q = np.stack([q for _, q in parts])
+    if tag == "or":
+        P, Q = Q, P
+    # AND: p = prod p_i ; q = 1 - prod(1 - q_i), kept accurate near 0
+    p_lo = np.prod(P, axis=0)
+    with np.errstate(divide="ignore"):
+        q_lo = -np.expm1(np.sum(np.log1p(-np.minimum(Q, 1.0)), axis=0))
+    q_lo = np.clip(q_lo, 0.0, 1.0)
+    return (p_lo, q_lo) if tag == "and" else (q_lo, p_lo)
+
+
+def _frechet(tag: str, parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    P = np.stack([p for p, _ in parts])
+    Q = np.stack([q for _, q in parts])
+    if tag == "or":
+        P, Q = Q, P
+    # AND: Pr >= 1 - sum Pr(not part);  Pr(not AND) >= max Pr(not part)
+    p_lo = np.maximum(0.0, 1.0 - np.sum(1.0 - P, axis=0))
+    q_lo = np.max(Q, axis=0)
+    return (p_lo, q_lo) if tag == "and" else (q_lo, p_lo)
+
+
+# --- the whole program ---------------------------------------------------------------------
+
+@dataclass
+class BoundPlan:
+    """The top-level structure: independent components of conjuncts, each exact, single or chained."""
+
+    plan: Plan
+    single: list[Template]  # conjunct templates for components that are evaluated whole
+    single_where: list[tuple[int, int]]
+    comp_kind: list[str]  # per component: "whole" | "chain"
+    comp_members: list[list[int]]  # conjunct indices
+    conj_templates: list[Template]
+    conj_where: list[tuple[int, int]]
+    pair_templates: list[Template]
+    pair_where: list[tuple[int, int]]
+    pair_comp: np.ndarray  # component of each pair
+    pairs: list[tuple[int, int]]
+    comp_formulas: list[Formula]
+
+
+def build_bound_plan(plan: Plan) -> BoundPlan:
+    conj = [f for f, _ in plan.conjuncts]
+    draws = []
+    for f in conj:
+        ds: set[int] = set()
+        for a in formula_atoms(f):
+            ds |= plan.atoms[a].draws
+        draws.append(ds)
+    parent = list(range(len(conj)))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    owner: dict[int, int] = {}
+    for i, ds in enumerate(draws):
+        for d in ds:
+            if d in owner:
+                parent[find(i)] = find(owner[d])
+            else:
+                owner[d] = i
+    comps: dict[int, list[int]] = defaultdict(list)
+    for i in range(len(conj)):
+        comps[find(i)].append(i)
+    members = list(comps.values())
+    kinds = []
+    comp_formulas: list[Formula] = []
+    pairs: list[tuple[int, int]] = []
+    pair_comp = []
+    for ci, mem in enumerate(members):
+        f: Formula = conj[mem[0]] if len(mem) == 1 else ("and", [conj[i] for i in mem])
+        comp_formulas.append(f)
+        atoms = [plan.atoms[a] for a in formula_atoms(f)]
+        dirs = {_dir_key(a) for a in atoms}
+        one_dim = len(dirs) == 1 and all(a.kind in ("gauss", "other") for a in atoms) \
+            and len(atoms) <= EXACT_1D_MAX_ATOMS
+        if len(mem) == 1 or one_dim:
+            kinds.append("whole")
+        else:
+            kinds.append("chain")
+            for a, b in zip(mem, mem[1:]):
+                pairs.append((a, b))
+                pair_comp.append(ci)
+    whole = [comp_formulas[i] for i, k in enumerate(kinds) if k == "whole"]
+    single, single_where = make_templates(plan, whole)
+    chained = sorted({i for ci, k in enumerate(kinds) if k == "chain" for i in members[ci]})
+    conj_templates, cw = make_templates(plan, [conj[i] for i in chained])
+    conj_where = [(-1, -1)] * len(conj)
+    for i, w in zip(chained, cw):
+        conj_where[i] = w
+    pair_templates, pair_where = make_templates(plan, [("or", [conj[a], conj[b]]) for a, b in pairs])
+    return BoundPlan(plan, single, single_where, kinds, members, conj_templates, conj_where, pair_templates,
+                     pair_where, np.array(pair_comp, dtype=np.int64), pairs, comp_formulas)
+
+
+@dataclass
+class BoundResult:
+    lower: float
+    upper: float
+    fail_upper: float  # 1 - lower, computed directly (keeps digits when lower is near 1)
+    method: str
+    notes: list[str]
+    conjunct_fail: np.ndarray  # per conjunct: an upper bound on Pr(that conjunct fails)
+
+
+def _eval_templates(plan: Plan, templates: list[Template], vals: np.ndarray,
+                    notes: set[str]) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [_Eval(plan, t, vals, notes).ev(t.shape) for t in templates]
+
+
+def compute_bounds(bp: BoundPlan, vals: np.ndarray) -> BoundResult:
+    plan = bp.plan
+    notes: set[str] = set()
+    n_comp = len(bp.comp_members)
+    comp_p = np.zeros(n_comp)
+    comp_q = np.zeros(n_comp)
+    conj_fail = np.zeros(len(plan.conjuncts))
+    res = _eval_templates(plan, bp.single, vals, notes)
+    whole_ids = [i for i, k in enumerate(bp.comp_kind) if k == "whole"]
+    for ci, (ti, row) in zip(whole_ids, bp.single_where):
+        comp_p[ci] = res[ti][0][row]
+        comp_q[ci] = res[ti][1][row]
+        for m in bp.comp_members[ci]:
+            conj_fail[m] = 1.0 - comp_p[ci] if len(bp.comp_members[ci]) == 1 else np.nan
+    methods = set()
+    if whole_ids:
+        methods.add("exact" if not notes else "partial")
+    if any(k == "chain" for k in bp.comp_kind):
+        cres = _eval_templates(plan, bp.conj_templates, vals, notes)
+        pres = _eval_templates(plan, bp.pair_templates, vals, notes)
+        n_conj = len(plan.conjuncts)
+        cp = np.zeros(n_conj)
+        cq = np.zeros(n_conj)
+        for i, (ti, row) in enumerate(bp.conj_where):
+            if ti >= 0:
+                cp[i] = cres[ti][0][row]
+                cq[i] = cres[ti][1][row]
+        pp = np.array([pres[ti][0][row] for ti, row in bp.pair_where])
+        pq = np.array([pres[ti][1][row] for ti, row in bp.pair_where])
+        a = np.array([x for x, _ in bp.pairs], dtype=np.int64)
+        b = np.array([y for _, y in bp.pairs], dtype=np.int64)
+        for ci, k in enumerate(bp.comp_kind):
+            if k != "chain":
+                continue
+            mem = np.array(bp.comp_members[ci])
+            sel = bp.pair_comp == ci
+            q_hi = 1.0 - cp[mem]
+            conj_fail[mem] = q_hi
+            # Hunter: Pr(union of failures) <= sum q_i - sum over the chain of Pr(both fail)
+            u_fail = float(np.sum(q_hi) - np.sum(pq[sel]))
+            u_fail = min(1.0, max(u_fail, float(np.max(q_hi)) if len(q_hi) else 0.0))
+            # lower bounds on the union: any single failure, any pair's union
+            l_fail = float(np.max(cq[mem]))
+            if np.any(sel):
+                l_fail = max(l_fail, float(np.max(cq[a[sel]] + cq[b[sel]] - (1.0 - pp[sel]))))
+            comp_p[ci] = max(0.0, 1.0 - u_fail - SLACK)
+            comp_q[ci] = max(0.0, l_fail - SLACK)
+        methods.add("hunter-chain")
+    # independent components multiply
+    lower = float(np.prod(comp_p))
+    with np.errstate(divide="ignore"):
+        fail_lo = float(-np.expm1(np.sum(np.log1p(-np.minimum(comp_q, 1.0))))) if n_comp else 0.0
+    upper = 1.0 - fail_lo
+    with np.errstate(divide="ignore"):
+        fail_upper = float(-np.expm1(np.sum(np.log1p(-np.minimum(1.0 - comp_p, 1.0))))) if n_comp else 0.0
+    if plan.negated:  # the program is an OR: the conjuncts were its negated disjuncts
+        lower, upper = 1.0 - upper, 1.0 - lower
+        fail_upper = 1.0 - lower
+    lower = min(max(lower, 0.0), 1.0)
+    upper = min(max(upper, lower), 1.0)
+    if "hunter-chain" in methods:
+        method = "hunter-chain" + (" x exact" if "exact" in methods else "")
+    else:
+        method = "exact" if not notes else "frechet"
+    if notes and "partial" not in method:
+        method += " (widened)"
+    return BoundResult(lower, upper, fail_upper, method, sorted(notes), conj_fail)

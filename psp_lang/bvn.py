@@ -1,0 +1,115 @@
+"""Vectorised bivariate normal probabilities (Genz's BVNU, after Drezner and Wesolowsky).
+
+``bvn_lower(h, k, r)`` = Pr(X < h, Y < k) for standard normals with correlation r,
+elementwise over arrays; absolute error about 1e-15. r = +-1 are handled exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import ndtr
+
+_W6 = np.array([0.1713244923791705, 0.3607615730481384, 0.4679139345726904])
+_X6 = np.array([0.9324695142031522, 0.6612093864662647, 0.2386191860831970])
+_W12 = np.array([0.04717533638651177, 0.1069393259953183, 0.1600783285433464,
+                 0.2031674267230659, 0.2334925365383547, 0.2491470458134029])
+_X12 = np.array([0.9815606342467191, 0.9041172563704750, 0.7699026741943050,
+                 0.5873179542866171, 0.3678314989981802, 0.1252334085114692])
+_W20 = np.array([0.01761400713915212, 0.04060142980038694, 0.06267204833410906,
+                 0.08327674157670475, 0.1019301198172404, 0.1181945319615184,
+                 0.1316886384491766, 0.1420961093183821, 0.1491729864726037, 0.1527533871307259])
+_X20 = np.array([0.9931285991850949, 0.9639719272779138, 0.9122344282513259,
+                 0.8391169718222188, 0.7463319064601508, 0.6360536807265150,
+                 0.5108670019508271, 0.3737060887154196, 0.2277858511416451, 0.07652652113349733])
+
+
+def _rule(w: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.concatenate([w, w]), np.concatenate([1 - x, 1 + x])
+
+
+_RULES = [_rule(_W6, _X6), _rule(_W12, _X12), _rule(_W20, _X20)]
+
+
+def _upper_mid(h: np.ndarray, k: np.ndarray, r: np.ndarray, w: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Pr(X > h, Y > k) for |r| < 0.925."""
+    hk = h * k
+    hs = (h * h + k * k) / 2
+    asr = np.arcsin(r) / 2
+    sn = np.sin(asr[:, None] * x[None, :])
+    with np.errstate(over="ignore", invalid="ignore"):
+        terms = np.exp((sn * hk[:, None] - hs[:, None]) / (1 - sn * sn))
+    bvn = terms @ w
+    return bvn * asr / (2 * np.pi) + ndtr(-h) * ndtr(-k)
+
+
+def _upper_high(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Pr(X > h, Y > k) for |r| >= 0.925 (including |r| = 1)."""
+    w, x = _RULES[2]
+    tp = 2 * np.pi
+    neg = r < 0
+    k = np.where(neg, -k, k)
+    hk = h * k
+    bvn = np.zeros_like(h)
+    inner = np.abs(r) < 1
+    if np.any(inner):
+        hi, ki, hki, ri = h[inner], k[inner], hk[inner], r[inner]
+        as_ = (1 - ri) * (1 + ri)
+        a = np.sqrt(as_)
+        bs = (hi - ki) ** 2
+        c = (4 - hki) / 8
+        d = (12 - hki) / 80
+        asr = -(bs / as_ + hki) / 2
+        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+            b1 = np.where(asr > -100, a * np.exp(asr) * (1 - c * (bs - as_) * (1 - d * bs) / 3 + c * d * as_ * as_), 0.0)
+            b = np.sqrt(bs)
+            sp = np.sqrt(tp) * ndtr(-b / a)
+            b1 = b1 - np.where(hki > -100, np.exp(-hki / 2) * sp * b * (1 - c * bs * (1 - d * bs) / 3), 0.0)
+            a2 = a / 2
+            xs = (a2[:, None] * x[None, :]) ** 2
+            asr2 = -(bs[:, None] / xs + hki[:, None]) / 2
+            sp2 = 1 + c[:, None] * xs * (1 + 5 * d[:, None] * xs)
+            rs = np.sqrt(1 - xs)
+            ep = np.exp(-(hki[:, None] / 2) * xs / (1 + rs) ** 2) / rs
+            vals = np.where(asr2 > -100, np.exp(asr2) * (sp2 - ep), 0.0)
+        b1 = (a2 * (vals @ w) - b1) / tp
+        bvn[inner] = b1
+    pos = ~neg
+    out = np.empty_like(h)
+    out[pos] = bvn[pos] + ndtr(-np.maximum(h[pos], k[pos]))
+    hn, kn, bn = h[neg], k[neg], bvn[neg]
+    lower = np.where(hn < 0, ndtr(kn) - ndtr(hn), ndtr(-hn) - ndtr(-kn))
+    out[neg] = np.where(hn >= kn, -bn, lower - bn)
+    return out
+
+
+def bvn_upper(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Pr(X > h, Y > k), elementwise."""
+    h, k, r = np.broadcast_arrays(np.asarray(h, float), np.asarray(k, float), np.asarray(r, float))
+    shape = h.shape
+    h, k, r = h.ravel().copy(), k.ravel().copy(), np.clip(r.ravel(), -1.0, 1.0)
+    out = np.zeros_like(h)
+    # infinite limits
+    pinf = (h == np.inf) | (k == np.inf)
+    hninf = h == -np.inf
+    kninf = k == -np.inf
+    out[hninf & kninf] = 1.0
+    m = hninf & ~kninf & ~pinf
+    out[m] = ndtr(-k[m])
+    m = kninf & ~hninf & ~pinf
+    out[m] = ndtr(-h[m])
+    fin = ~(pinf | hninf | kninf)
+    ar = np.abs(r)
+    for lo, hi, rule in ((0.0, 0.3, 0), (0.3, 0.75, 1), (0.75, 0.925, 2)):
+        m = fin & (ar >= lo) & (ar < hi)
+        if np.any(m):
+            w, x = _RULES[rule]
+            out[m] = _upper_mid(h[m], k[m], r[m], w, x)
+    m = fin & (ar >= 0.925)
+    if np.any(m):
+        out[m] = _upper_high(h[m], k[m], r[m])
+    return np.clip(out, 0.0, 1.0).reshape(shape)
+
+
+def bvn_lower(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Pr(X < h, Y < k) = Pr(-X > -h, -Y > -k), elementwise."""
+    return bvn_upper(-np.asarray(h, float), -np.asarray(k, float), r)
