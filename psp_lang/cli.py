@@ -171,5 +171,48 @@ def check_cmd(files: tuple[str, ...], entry: str | None, params_file: str | None
         sys.exit(EXIT_USER)
 
 
+@main.command("query")
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.argument("params_file", metavar="PARAMS.json", type=click.Path(dir_okay=False))
+@click.option("--entry", metavar="NAME", help="The entry function (default: the last one in the file).")
+@click.option("--threshold", type=click.FloatRange(0, 1), default=0.95, show_default=True,
+              help="Deemed safe when the certified lower bound reaches this.")
+@click.option("--samples", type=click.IntRange(min=0), default=10_000, show_default=True,
+              help="Monte Carlo samples for the sampling check (0 skips it).")
+@click.option("--no-sampling", is_flag=True, help="Skip the sampling check (same as --samples 0).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sampling check.")
+@click.option("--confidence", type=click.FloatRange(0.5, 0.999999), default=0.99, show_default=True,
+              help="Confidence of the sampling interval (Clopper-Pearson).")
+@click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text", show_default=True)
+@click.option("--explain", is_flag=True, help="List the steps that carry most of the failure probability.")
+@click.option("--max-unroll", type=click.IntRange(min=1), default=DEFAULT_MAX_UNROLL, show_default=True)
+@_guard
+def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, samples: int, no_sampling: bool,
+              seed: int, confidence: float, fmt: str, explain: bool, max_unroll: int) -> None:
+    """Bound Pr(FILE returns True) for the parameters in PARAMS.json. FILE is a .psp or a compiled graph."""
+    from .api import load
+
+    prog = load(file, entry=entry, max_unroll=max_unroll)
+    params = driver.load_params(params_file)
+    n = 0 if no_sampling else samples
+    r = prog.query(params, threshold=threshold, samples=n, seed=seed, confidence=confidence,
+                   params_name=params_file, progress=sys.stderr.isatty())
+    if fmt == "json":
+        sys.stdout.write(json.dumps(r.to_json(), indent=2, sort_keys=True) + "\n")
+    else:
+        out = [f"{prog.name}: Pr(safe) in [{r.lower_bound:.6g}, {r.upper_bound:.6g}]  ({r.method})",
+               f"verdict: {r.verdict} at threshold {threshold:g}"]
+        if r.sampling:
+            s = r.sampling
+            out.append(f"sampling: {s.estimate:.6g} ({s.successes:,}/{s.samples:,}), "
+                       f"{100 * s.confidence:g}% CI [{s.ci_low:.6g}, {s.ci_high:.6g}]")
+        if explain:
+            out.extend("  " + str(k) for k in r.risks[:5])
+        out.extend("note: " + n for n in r.notes)
+        sys.stdout.write("\n".join(out) + "\n")
+    if r.disagreement:
+        sys.stderr.write("pspc: BUG: the certified bound and the sampling interval disagree; please report it\n")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()
