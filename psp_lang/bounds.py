@@ -335,6 +335,9 @@ class _Eval:
         upper_tail = lo_le > 0.5
         interval = np.where(upper_tail, lo_gt - hi_ge, hi_lt - lo_le)
         point = np.minimum(le - lt, ge - gt) if k else np.zeros((n, 0))
+        if k > 1:  # a repeated break point is one point: count its mass once
+            repeat = np.concatenate([np.zeros((n, 1), dtype=bool), b[:, 1:] == b[:, :-1]], axis=1)
+            point = np.where(repeat, 0.0, point)
         mass = np.maximum(np.concatenate([interval, np.maximum(point, 0.0)], axis=1), 0.0)
         p_lo = np.sum(mass * val, axis=1)
         q_lo = np.sum(mass * ~val, axis=1)

@@ -206,3 +206,10 @@ def test_query_batch_scores_candidates() -> None:
     singles = [api.load(EXAMPLES / "avoid_obstacle_any.psp").query(c) for c in cands]
     assert [(r.lower_bound, r.verdict) for r in rs] == [(r.lower_bound, r.verdict) for r in singles]
     assert len({r.lower_bound for r in rs}) == 3 and rs[0].verdict == "unsafe"
+
+
+def test_repeated_threshold_on_a_discrete_draw_counts_once() -> None:
+    """Found by the property test: the same Poisson atom twice must not double its point mass."""
+    src = """bool S(double[] c) { k ~ Poisson(2.0); bool r = True;
+      for (int j = 0; j < 2; j++) r = r && (!(k > 0.0) || c[0] > 1.5 + j); return r; }"""
+    assert_exact(q(src, {"c": [-1.0]}), math.exp(-2.0))
