@@ -121,7 +121,7 @@ def make_templates(plan: Plan, formulas: list[Formula]) -> tuple[list[Template],
         by_sig[sig].append(i)
     templates: list[Template] = []
     where = [(0, 0)] * len(formulas)
-    for sig, members in by_sig.items():
+    for members in by_sig.values():
         shape, _, _, cd, cdir = info[members[0]]
         atom_ids = np.array([info[m][1] for m in members], dtype=np.int64).reshape(len(members), -1)
         det_ids = np.array([info[m][2] for m in members], dtype=np.int64).reshape(len(members), -1)

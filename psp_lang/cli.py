@@ -118,8 +118,7 @@ def main() -> None:
 def compile_cmd(file: str, entry: str | None, params_file: str | None, shape: tuple[str, ...], max_unroll: int,
                 emit: str, fmt: str, output: str | None) -> None:
     """Unroll FILE into its graphical model (JSON on stdout, or -o FILE)."""
-    from . import astnodes
-    from . import factor_graph
+    from . import astnodes, factor_graph
     from .ir import dump as dump_ir
 
     source = driver.read_source(file)

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-from .source import Span, SourceFile
+from .source import SourceFile, Span
 
 
 @dataclass(frozen=True)

@@ -570,6 +570,7 @@ class _Elaborator:
             raise _Fatal()
         errors_before = len(self.diags)
         outer_ctx = self.ctx
+        ops_at_start = self.ops
         for k, v in enumerate(rng):
             if k == 1:
                 per_iteration = self.ops - ops_at_start
@@ -577,8 +578,6 @@ class _Elaborator:
                     self.error(D.unroll_limit(s.head_span, self.max_unroll,
                                               f" ({len(rng):,} iterations of about {per_iteration:,} operations)"))
                     raise _Fatal()
-            elif k == 0:
-                ops_at_start = self.ops
             self.loop_stack.append((s.var, v))
             key = tuple(self.loop_stack)
             ctx = self.ctx_index.get(key)

@@ -13,7 +13,9 @@ from .ir import IRProgram, ParamInfo
 
 
 def _nested_shape(value: Any) -> tuple[int, ...] | None:
-    """The shape of a rectangular nested list, or None when it is ragged."""
+    """The shape of a rectangular nested list (or a numpy array), or None when it is ragged."""
+    if isinstance(value, np.ndarray):
+        return tuple(value.shape) if value.dtype != object else None
     shape: list[int] = []
     v = value
     while isinstance(v, list):
@@ -46,6 +48,8 @@ def shapes_from_values(fn: A.Function, values: dict[str, Any], file: str | None)
         v = values[p.name]
         if p.type.dims is None:
             if p.type.base == "int":
+                if isinstance(v, np.integer):
+                    v = int(v)
                 if isinstance(v, bool) or not isinstance(v, int):
                     errors.append(D.param_error(p.name_span, p.name, f"expected a JSON integer, found {_kind(v)}",
                                                 file))

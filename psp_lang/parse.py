@@ -17,7 +17,7 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedTok
 
 from . import astnodes as A
 from . import diagnostics as D
-from .source import Span, SourceFile
+from .source import SourceFile, Span
 
 MAX_SYNTAX_ERRORS = 25
 
@@ -314,7 +314,7 @@ class _AstBuilder(Transformer):  # type: ignore[type-arg]
         if step_var != var:
             self.errors.append(D.loop_condition(step_var_span, var))
         head_span = _span(meta)
-        if not getattr(body, "span", None) is None:
+        if getattr(body, "span", None) is not None:
             head_span = Span(head_span.line, head_span.col, cond.span.end_line, cond.span.end_col,
                              head_span.start, cond.span.end)
         return A.For(var, declared, var_span, start, cond, op, step, body, _span(meta), head_span)

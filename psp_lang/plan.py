@@ -69,7 +69,7 @@ class DetEval:
         self.base = base
         self.params = {k: (np.array(v[0]), np.array(v[1])) for k, v in param_nodes.items()}
         self.steps = []
-        for (d, op), ids in sorted(groups.items()):
+        for (_d, op), ids in sorted(groups.items()):
             arity = len(args[ids[0]])
             cols = [np.array([args[i][j] for i in ids]) for j in range(arity)]
             self.steps.append((NP_OPS[op], np.array(ids), cols))

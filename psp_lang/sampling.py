@@ -64,7 +64,7 @@ class Sampler:
             kinds = tuple(nodes[a].level == RANDOM for a in n.args)
             groups[(d, n.op, kinds if n.op != "mvn" else ())].append(n.id)
         self.steps = []
-        for (d, op, kinds), ids in sorted(groups.items(), key=lambda kv: kv[0][0]):
+        for (_d, op, kinds), ids in sorted(groups.items(), key=lambda kv: kv[0][0]):
             if op == "mvn":
                 for i in ids:
                     self.steps.append((op, np.array([i]), [], ()))
