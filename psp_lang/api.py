@@ -20,11 +20,11 @@ import numpy as np
 
 from . import diagnostics as D
 from . import driver
-from .bounds import BoundPlan, BoundResult, build_bound_plan, compute_bounds
+from .bounds import BoundPlan, BoundResult, build_bound_plan, compute_bounds, compute_bounds_batch
 from .elaborate import DEFAULT_MAX_UNROLL, covariance_problem
 from .factor_graph import from_json_obj
 from .ir import RANDOM, IRProgram
-from .params import bind_values
+from .params import bind_batch, bind_values
 from .plan import Plan, build_plan
 from .sampling import Sampler, SamplingResult
 from .source import SourceFile
@@ -157,9 +157,64 @@ class Program:
         return _result(comp, b, threshold, sampling, {"compile": t1 - t0, "evaluate": t2 - t1, "bound": t3 - t2,
                                                       "sampling": t4 - t3, "total": t4 - t0}, explain)
 
-    def query_batch(self, params_list: list[dict[str, Any]], *, threshold: float = 0.95) -> list[QueryResult]:
-        """Score many candidates (e.g. RRT* edges); the plan is shared by those of one shape."""
-        return [self.query(p, threshold=threshold, explain=False) for p in params_list]
+    def query_batch(self, params_list: list[dict[str, Any]], *, threshold: float = 0.95) -> BatchResult:
+        """Score many candidates (e.g. RRT* edges) in one vectorised call per input shape.
+
+        Returns arrays: ``lower_bound``, ``upper_bound``, ``verdict``; ``result[k]`` is candidate k's
+        QueryResult. Pass numpy arrays for the fastest path.
+        """
+        t0 = time.perf_counter()
+        n = len(params_list)
+        lower = np.zeros(n)
+        upper = np.zeros(n)
+        methods: list[str] = [""] * n
+        notes: list[list[str]] = [[] for _ in range(n)]
+        groups: dict[int, tuple[_Compiled, list[int]]] = {}
+        for k, params in enumerate(params_list):
+            comp = self.compiled(params)
+            groups.setdefault(id(comp), (comp, []))[1].append(k)
+        for comp, idx in groups.values():
+            values = bind_batch(comp.ir, [params_list[k] for k in idx])
+            vals = comp.plan.det.run_batch(values)
+            _check_draw_args_batch(comp, vals, self.source, idx)
+            b = compute_bounds_batch(comp.bounds, vals)
+            lower[idx], upper[idx] = b.lower, b.upper
+            for k in idx:
+                methods[k] = b.method
+                notes[k] = b.notes
+        return BatchResult(lower, upper, threshold, methods, notes, time.perf_counter() - t0)
+
+
+@dataclass
+class BatchResult:
+    """The scores of many candidates: arrays, plus per-candidate QueryResults by index."""
+
+    lower_bound: np.ndarray
+    upper_bound: np.ndarray
+    threshold: float
+    methods: list[str]
+    notes: list[list[str]]
+    seconds: float
+
+    @property
+    def verdict(self) -> np.ndarray:
+        return np.where(self.lower_bound >= self.threshold, "safe",
+                        np.where(self.upper_bound < self.threshold, "unsafe", "undecided"))
+
+    @property
+    def safe(self) -> np.ndarray:
+        return self.lower_bound >= self.threshold
+
+    def __len__(self) -> int:
+        return len(self.lower_bound)
+
+    def __getitem__(self, k: int) -> QueryResult:
+        lo, hi = float(self.lower_bound[k]), float(self.upper_bound[k])
+        return QueryResult(lo, hi, self.threshold, str(self.verdict[k]), self.methods[k], self.notes[k], None,
+                           {"total": self.seconds / max(1, len(self))}, [], 1.0 - lo)
+
+    def __iter__(self):  # type: ignore[no-untyped-def]
+        return (self[k] for k in range(len(self)))
 
 
 def _result(comp: _Compiled, b: BoundResult, threshold: float, sampling: SamplingResult | None,
@@ -239,6 +294,36 @@ def _check_draw_args(comp: _Compiled, vals: np.ndarray, source: SourceFile | Non
                 errors.append(_arg_error(ir, int(cols[j][i]), node, f"{msg}, found {v[i]:g}"))
     if errors:
         raise D.CompileError(errors[:5], source)
+
+
+def _check_draw_args_batch(comp: _Compiled, vals: np.ndarray, source: SourceFile | None, idx: list[int]) -> None:
+    """The batch form of _check_draw_args: vector checks, and the exact error for the first bad candidate."""
+    ir = comp.ir
+    bad_rows = np.zeros(len(vals), dtype=bool)
+    for op, ids, cols in comp.checks:
+        if op == "mvn":
+            for i in ids:
+                n = ir.nodes[int(i)]
+                k = int(n.attr)  # type: ignore[call-overload]
+                S = vals[:, list(n.args[k:])].reshape(-1, k, k)
+                sym_ok = np.all(S == np.transpose(S, (0, 2, 1)), axis=(1, 2)) & np.all(np.isfinite(S), axis=(1, 2))
+                try:
+                    np.linalg.cholesky(np.where(sym_ok[:, None, None], S, np.eye(k)))
+                    bad_rows |= ~sym_ok
+                except np.linalg.LinAlgError:
+                    bad_rows[:] = True  # some matrix is only semidefinite, or not at all: check one by one
+            continue
+        for j, ok, _ in _RULES[op]:
+            v = vals[:, cols[j]]
+            bad_rows |= np.any(~(ok(v) & np.isfinite(v)), axis=1)
+    for row in np.flatnonzero(bad_rows):
+        try:
+            _check_draw_args(comp, vals[row], source)
+        except D.CompileError as e:
+            e.diagnostics = [D.Diagnostic(d.code, d.severity, d.span, d.message,
+                                          d.notes + (f"in candidate {idx[row]} of the batch",), d.help, d.file)
+                             for d in e.diagnostics]
+            raise
 
 
 def _arg_error(ir: IRProgram, arg: int, draw: Any, msg: str) -> D.Diagnostic:

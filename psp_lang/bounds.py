@@ -198,20 +198,32 @@ def _cov_index(plan: Plan, t: Template, d1: int, d2: int) -> np.ndarray:
 # --- evaluation ----------------------------------------------------------------------------
 
 class _Eval:
+    """Evaluates one template for a batch of value tables (candidates x instances, flattened)."""
+
     def __init__(self, plan: Plan, t: Template, vals: np.ndarray, notes: set[str]) -> None:
-        self.plan, self.t, self.vals, self.notes = plan, t, vals, notes
-        self.n = t.atom_ids.shape[0]
-        self.thr = vals[t.data["thr"]]
-        self.coef = vals[t.data["coef"]]
+        self.plan, self.t, self.notes = plan, t, notes
+        self.B, size = vals.shape
+        self.flat = vals.reshape(-1)
+        self.off = np.arange(self.B) * size
+        self.n = self.B * t.atom_ids.shape[0]
+        self.thr = self.g(t.data["thr"])
+        self.coef = self.g(t.data["coef"])
         self._moments: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def g(self, idx: np.ndarray) -> np.ndarray:
+        """Gather det values for index arrays whose first axis is the instance."""
+        if self.B == 1:
+            return self.flat[idx]
+        tiled = idx[None] + self.off.reshape((-1,) + (1,) * idx.ndim)
+        return self.flat[tiled].reshape((-1,) + idx.shape[1:])
 
     def moments(self, dn: int) -> tuple[np.ndarray, np.ndarray]:
         got = self._moments.get(dn)
         if got is None:
             info = self.t.data["dirs"][dn]
-            c = self.vals[info["coefs"]]
-            mean = np.sum(c * self.vals[info["means"]], axis=1)
-            cov = self.vals[_cov_index(self.plan, self.t, dn, dn)]
+            c = self.g(info["coefs"])
+            mean = np.sum(c * self.g(info["means"]), axis=1)
+            cov = self.g(_cov_index(self.plan, self.t, dn, dn))
             var = np.einsum("ni,nj,nij->n", c, c, cov)
             got = (mean, np.sqrt(np.maximum(var, 0.0)))
             self._moments[dn] = got
@@ -219,8 +231,8 @@ class _Eval:
 
     def corr(self, d1: int, d2: int) -> np.ndarray:
         i1, i2 = self.t.data["dirs"][d1], self.t.data["dirs"][d2]
-        c1, c2 = self.vals[i1["coefs"]], self.vals[i2["coefs"]]
-        cov = np.einsum("ni,nj,nij->n", c1, c2, self.vals[_cov_index(self.plan, self.t, d1, d2)])
+        c1, c2 = self.g(i1["coefs"]), self.g(i2["coefs"])
+        cov = np.einsum("ni,nj,nij->n", c1, c2, self.g(_cov_index(self.plan, self.t, d1, d2)))
         _, s1 = self.moments(d1)
         _, s2 = self.moments(d2)
         with np.errstate(all="ignore"):
@@ -231,9 +243,12 @@ class _Eval:
     def ev(self, f: Formula) -> tuple[np.ndarray, np.ndarray]:
         tag = f[0]
         if tag == "det":
-            v = self.vals[self.t.det_ids[:, f[1]]] != 0
+            v = self.g(self.t.det_ids[:, f[1]]) != 0
             return v.astype(float), (~v).astype(float)
         if tag == "not":
+            quick = self.fast(f)
+            if quick is not None:
+                return quick
             p, q = self.ev(f[1])
             return q, p
         if tag == "atom":
@@ -264,8 +279,77 @@ class _Eval:
             groups[find(i)].append(c)
         return list(groups.values())
 
+    def _literal(self, f: Formula) -> tuple[int, bool] | None:
+        """(atom position, negated) when f is a Gaussian atom or its negation with a strict/weak order op."""
+        neg = False
+        if f[0] == "not":
+            f, neg = f[1], True
+        if f[0] != "atom":
+            return None
+        a = self.plan.atoms[self.t.atom_ids[0, f[1]]]
+        if a.kind != "gauss" or a.op not in ("lt", "le", "gt", "ge"):
+            return None
+        return f[1], neg
+
+    def _standard(self, p: int, neg: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The literal as  U < g  with U standard normal: (g, sign of U relative to Z, ok mask)."""
+        a = self.plan.atoms[self.t.atom_ids[0, p]]
+        m, s = self.moments(self.t.dirs[p])
+        c, t = self.coef[:, p], self.thr[:, p]
+        below = a.op in ("lt", "le")
+        if neg:
+            below = not below
+        # literal: c*Z below/above t.  L = c*Z ~ N(c m, |c| s)
+        sd = np.abs(c) * s
+        with np.errstate(all="ignore"):
+            z = (t - c * m) / sd  # L below t  <=>  (L - cm)/sd < z
+        eps = np.sign(c) * (1.0 if below else -1.0)  # U = eps * (Z - m)/s
+        g = z if below else -z
+        return g, eps, (sd > 0) & np.isfinite(g)
+
+    def fast(self, f: Formula) -> tuple[np.ndarray, np.ndarray] | None:
+        """One Gaussian literal (Phi), or the and/or of two on different directions (one BVN call)."""
+        lit = self._literal(f)
+        if lit is not None:
+            g, _, ok = self._standard(*lit)
+            if not np.all(ok):
+                return None
+            return np.maximum(special.ndtr(g) - SLACK, 0.0), np.maximum(special.ndtr(-g) - SLACK, 0.0)
+        if f[0] not in ("and", "or") or len(f[1]) != 2:
+            return None
+        l1, l2 = self._literal(f[1][0]), self._literal(f[1][1])
+        if l1 is None or l2 is None or self.t.dirs[l1[0]] == self.t.dirs[l2[0]]:
+            return None
+        if f[0] == "or":  # P(A or B) = 1 - P(not A and not B)
+            l1, l2 = (l1[0], not l1[1]), (l2[0], not l2[1])
+        g1, e1, ok1 = self._standard(*l1)
+        g2, e2, ok2 = self._standard(*l2)
+        r = self.corr(self.t.dirs[l1[0]], self.t.dirs[l2[0]]) * e1 * e2
+        if not np.all(ok1 & ok2):
+            return None  # a point mass: the general path handles it
+        near_one = np.abs(r) >= 1 - 1e-12  # nearly parallel directions: BVN is ill-conditioned there
+        rr = np.where(near_one, 0.0, r)
+        # one BVN call: where P(A and B) may exceed 1/2, compute its complement
+        # P(not A or not B) = P(not A) + P(not B) - P(not A and not B) directly, so neither side loses digits
+        small = np.minimum(g1, g2) <= 0.0
+        sgn = np.where(small, 1.0, -1.0)
+        f2 = bvn_lower(sgn * g1, sgn * g2, rr)
+        pa, pb = special.ndtr(g1), special.ndtr(g2)
+        na, nb = special.ndtr(-g1), special.ndtr(-g2)
+        both = np.where(small, f2, 1.0 - (na + nb - f2))
+        neither = np.where(small, 1.0 - f2, na + nb - f2)
+        if np.any(near_one):  # Frechet bounds from the exact marginals there
+            both = np.where(near_one, np.maximum(0.0, pa + pb - 1.0), both)
+            neither = np.where(near_one, np.maximum(na, nb), neither)
+            self.notes.add("nearly parallel constraints were combined with Frechet bounds")
+        p, q = np.maximum(both - SLACK, 0.0), np.maximum(neither - SLACK, 0.0)
+        return (p, q) if f[0] == "and" else (q, p)
+
     def joint(self, f: Formula) -> tuple[np.ndarray, np.ndarray]:
         """A formula whose atoms all depend on each other's draws."""
+        quick = self.fast(f)
+        if quick is not None:
+            return quick
         pos = _positions(f)
         kinds = {self.plan.atoms[self.t.atom_ids[0, p]].kind for p in pos}
         dirs = sorted({self.t.dirs[p] for p in pos})
@@ -276,7 +360,7 @@ class _Eval:
             if (k1 + 1) * (len(pos) - k1 + 1) <= EXACT_2D_MAX_CELLS:
                 return self.exact_2d(f, pos, dirs[0], dirs[1])
         if kinds == {"bern"} and len(pos) == 1:
-            p = np.clip(self.vals[self.t.data["dirs"][dirs[0]]["p"]], 0, 1)
+            p = np.clip(self.g(self.t.data["dirs"][dirs[0]]["p"]), 0, 1)
             return p, 1 - p
         if f[0] == "atom":
             a = self.plan.atoms[self.t.atom_ids[0, f[1]]]
@@ -296,7 +380,7 @@ class _Eval:
         if tag == "atom":
             return truth[f[1]]
         if tag == "det":
-            v = self.vals[self.t.det_ids[:, f[1]]] != 0
+            v = self.g(self.t.det_ids[:, f[1]]) != 0
             return np.broadcast_to(v.reshape((-1,) + (1,) * (len(shape) - 1)), shape)
         if tag == "not":
             return ~self._atom_truth(f[1], truth, shape)
@@ -356,7 +440,7 @@ class _Eval:
             sf_ge = np.where(s > 0, sf, (m >= x).astype(float))
             return cdf_lt, cdf, sf, sf_ge
         fam = info["family"]
-        prm = self.vals[info["params"]]
+        prm = self.g(info["params"])
         if fam == "poisson":
             lam = prm[:, 0:1]
             fl = np.floor(x)
@@ -460,6 +544,33 @@ def _frechet(tag: str, parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.n
 # --- the whole program ---------------------------------------------------------------------
 
 @dataclass
+class Gather:
+    """Where each formula's result sits: per template, the rows to take and the slots to put them in."""
+
+    parts: list[tuple[int, np.ndarray, np.ndarray]]
+    size: int
+
+    @staticmethod
+    def of(where: list[tuple[int, int]], slots: list[int] | None = None, size: int | None = None) -> Gather:
+        by_t: dict[int, tuple[list[int], list[int]]] = defaultdict(lambda: ([], []))
+        for k, (ti, row) in enumerate(where):
+            by_t[ti][0].append(row)
+            by_t[ti][1].append(slots[k] if slots is not None else k)
+        parts = [(ti, np.array(rows, dtype=np.int64), np.array(dest, dtype=np.int64))
+                 for ti, (rows, dest) in sorted(by_t.items())]
+        return Gather(parts, size if size is not None else len(where))
+
+    def apply(self, results: list[tuple[np.ndarray, np.ndarray]], B: int) -> tuple[np.ndarray, np.ndarray]:
+        """(B, size) arrays of p_lo and q_lo."""
+        p = np.zeros((B, self.size))
+        q = np.zeros((B, self.size))
+        for ti, rows, dest in self.parts:
+            p[:, dest] = results[ti][0].reshape(B, -1)[:, rows]
+            q[:, dest] = results[ti][1].reshape(B, -1)[:, rows]
+        return p, q
+
+
+@dataclass
 class BoundPlan:
     """The top-level structure: independent components of conjuncts, each exact, single or chained."""
 
@@ -475,6 +586,10 @@ class BoundPlan:
     pair_comp: np.ndarray  # component of each pair
     pairs: list[tuple[int, int]]
     comp_formulas: list[Formula]
+    whole_gather: Gather = field(default=None)  # type: ignore[assignment]
+    conj_gather: Gather = field(default=None)  # type: ignore[assignment]
+    pair_gather: Gather = field(default=None)  # type: ignore[assignment]
+    chains: list[tuple[int, np.ndarray, np.ndarray]] = field(default_factory=list)  # (component, members, pairs)
 
 
 def build_bound_plan(plan: Plan) -> BoundPlan:
@@ -530,8 +645,16 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     for i, w in zip(chained, cw):
         conj_where[i] = w
     pair_templates, pair_where = make_templates(plan, [("or", [conj[a], conj[b]]) for a, b in pairs])
-    return BoundPlan(plan, single, single_where, kinds, members, conj_templates, conj_where, pair_templates,
-                     pair_where, np.array(pair_comp, dtype=np.int64), pairs, comp_formulas)
+    bp = BoundPlan(plan, single, single_where, kinds, members, conj_templates, conj_where, pair_templates,
+                   pair_where, np.array(pair_comp, dtype=np.int64), pairs, comp_formulas)
+    whole_ids = [i for i, k in enumerate(kinds) if k == "whole"]
+    bp.whole_gather = Gather.of(single_where, whole_ids, len(members))
+    bp.conj_gather = Gather.of(cw, chained, len(conj))
+    bp.pair_gather = Gather.of(pair_where)
+    pc = np.array(pair_comp, dtype=np.int64)
+    bp.chains = [(ci, np.array(members[ci], dtype=np.int64), np.flatnonzero(pc == ci))
+                 for ci, k in enumerate(kinds) if k == "chain"]
+    return bp
 
 
 @dataclass
@@ -544,75 +667,79 @@ class BoundResult:
     conjunct_fail: np.ndarray  # per conjunct: an upper bound on Pr(that conjunct fails)
 
 
+@dataclass
+class BatchBounds:
+    lower: np.ndarray
+    upper: np.ndarray
+    fail_upper: np.ndarray
+    method: str
+    notes: list[str]
+    conjunct_fail: np.ndarray  # (B, conjuncts)
+
+
 def _eval_templates(plan: Plan, templates: list[Template], vals: np.ndarray,
                     notes: set[str]) -> list[tuple[np.ndarray, np.ndarray]]:
     return [_Eval(plan, t, vals, notes).ev(t.shape) for t in templates]
 
 
+def _one_minus_prod_1m(q: np.ndarray) -> np.ndarray:
+    """1 - prod(1 - q) along the last axis, accurate when the q are tiny."""
+    with np.errstate(divide="ignore"):
+        return -np.expm1(np.sum(np.log1p(-np.minimum(q, 1.0)), axis=-1))
+
+
 def compute_bounds(bp: BoundPlan, vals: np.ndarray) -> BoundResult:
+    b = compute_bounds_batch(bp, vals[None, :])
+    return BoundResult(float(b.lower[0]), float(b.upper[0]), float(b.fail_upper[0]), b.method, b.notes,
+                       b.conjunct_fail[0])
+
+
+def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
+    """Bounds for B value tables at once: vals has shape (B, det table size)."""
     plan = bp.plan
+    B = vals.shape[0]
     notes: set[str] = set()
-    n_comp = len(bp.comp_members)
-    comp_p = np.zeros(n_comp)
-    comp_q = np.zeros(n_comp)
-    conj_fail = np.zeros(len(plan.conjuncts))
-    res = _eval_templates(plan, bp.single, vals, notes)
-    whole_ids = [i for i, k in enumerate(bp.comp_kind) if k == "whole"]
-    for ci, (ti, row) in zip(whole_ids, bp.single_where):
-        comp_p[ci] = res[ti][0][row]
-        comp_q[ci] = res[ti][1][row]
-        for m in bp.comp_members[ci]:
-            conj_fail[m] = 1.0 - comp_p[ci] if len(bp.comp_members[ci]) == 1 else np.nan
+    comp_p, comp_q = bp.whole_gather.apply(_eval_templates(plan, bp.single, vals, notes), B)
+    conj_fail = np.full((B, len(plan.conjuncts)), np.nan)
+    singles = [(ci, m[0]) for ci, m in enumerate(bp.comp_members) if len(m) == 1 and bp.comp_kind[ci] == "whole"]
+    if singles:
+        cis, ms = np.array(singles).T
+        conj_fail[:, ms] = 1.0 - comp_p[:, cis]
     methods = set()
-    if whole_ids:
+    if bp.single:
         methods.add("exact" if not notes else "partial")
-    if any(k == "chain" for k in bp.comp_kind):
-        cres = _eval_templates(plan, bp.conj_templates, vals, notes)
-        pres = _eval_templates(plan, bp.pair_templates, vals, notes)
-        n_conj = len(plan.conjuncts)
-        cp = np.zeros(n_conj)
-        cq = np.zeros(n_conj)
-        for i, (ti, row) in enumerate(bp.conj_where):
-            if ti >= 0:
-                cp[i] = cres[ti][0][row]
-                cq[i] = cres[ti][1][row]
-        pp = np.array([pres[ti][0][row] for ti, row in bp.pair_where])
-        pq = np.array([pres[ti][1][row] for ti, row in bp.pair_where])
+    if bp.chains:
+        cp, cq = bp.conj_gather.apply(_eval_templates(plan, bp.conj_templates, vals, notes), B)
+        pp, pq = bp.pair_gather.apply(_eval_templates(plan, bp.pair_templates, vals, notes), B)
         a = np.array([x for x, _ in bp.pairs], dtype=np.int64)
         b = np.array([y for _, y in bp.pairs], dtype=np.int64)
-        for ci, k in enumerate(bp.comp_kind):
-            if k != "chain":
-                continue
-            mem = np.array(bp.comp_members[ci])
-            sel = bp.pair_comp == ci
-            q_hi = 1.0 - cp[mem]
-            conj_fail[mem] = q_hi
+        for ci, mem, sel in bp.chains:
+            q_hi = 1.0 - cp[:, mem]
+            conj_fail[:, mem] = q_hi
             # Hunter: Pr(union of failures) <= sum q_i - sum over the chain of Pr(both fail)
-            u_fail = float(np.sum(q_hi) - np.sum(pq[sel]))
-            u_fail = min(1.0, max(u_fail, float(np.max(q_hi)) if len(q_hi) else 0.0))
+            u_fail = np.sum(q_hi, axis=1) - np.sum(pq[:, sel], axis=1)
+            u_fail = np.minimum(1.0, np.maximum(u_fail, np.max(q_hi, axis=1)))
             # lower bounds on the union: any single failure, any pair's union
-            l_fail = float(np.max(cq[mem]))
-            if np.any(sel):
-                l_fail = max(l_fail, float(np.max(cq[a[sel]] + cq[b[sel]] - (1.0 - pp[sel]))))
-            comp_p[ci] = max(0.0, 1.0 - u_fail - SLACK)
-            comp_q[ci] = max(0.0, l_fail - SLACK)
+            l_fail = np.max(cq[:, mem], axis=1)
+            if len(sel):
+                l_fail = np.maximum(l_fail, np.max(cq[:, a[sel]] + cq[:, b[sel]] - (1.0 - pp[:, sel]), axis=1))
+            comp_p[:, ci] = np.maximum(0.0, 1.0 - u_fail - SLACK)
+            comp_q[:, ci] = np.maximum(0.0, l_fail - SLACK)
         methods.add("hunter-chain")
     # independent components multiply
-    lower = float(np.prod(comp_p))
-    with np.errstate(divide="ignore"):
-        fail_lo = float(-np.expm1(np.sum(np.log1p(-np.minimum(comp_q, 1.0))))) if n_comp else 0.0
+    lower = np.prod(comp_p, axis=1)
+    fail_lo = _one_minus_prod_1m(comp_q)
     upper = 1.0 - fail_lo
-    with np.errstate(divide="ignore"):
-        fail_upper = float(-np.expm1(np.sum(np.log1p(-np.minimum(1.0 - comp_p, 1.0))))) if n_comp else 0.0
+    fail_upper = _one_minus_prod_1m(1.0 - comp_p)
     if plan.negated:  # the program is an OR: the conjuncts were its negated disjuncts
         lower, upper = 1.0 - upper, 1.0 - lower
         fail_upper = 1.0 - lower
-    lower = min(max(lower, 0.0), 1.0)
-    upper = min(max(upper, lower), 1.0)
+    lower = np.clip(lower, 0.0, 1.0)
+    upper = np.clip(np.maximum(upper, lower), 0.0, 1.0)
     if "hunter-chain" in methods:
         method = "hunter-chain" + (" x exact" if "exact" in methods else "")
     else:
         method = "exact" if not notes else "frechet"
     if notes and "partial" not in method:
         method += " (widened)"
-    return BoundResult(lower, upper, fail_upper, method, sorted(notes), conj_fail)
+    return BatchBounds(lower, upper, fail_upper, method, sorted(notes), conj_fail)

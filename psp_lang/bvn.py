@@ -37,7 +37,8 @@ def _upper_mid(h: np.ndarray, k: np.ndarray, r: np.ndarray, w: np.ndarray, x: np
     asr = np.arcsin(r) / 2
     sn = np.sin(asr[:, None] * x[None, :])
     with np.errstate(over="ignore", invalid="ignore"):
-        terms = np.exp((sn * hk[:, None] - hs[:, None]) / (1 - sn * sn))
+        # clamped: exp of very negative arguments yields subnormals, which are slow and below 1e-300
+        terms = np.exp(np.maximum((sn * hk[:, None] - hs[:, None]) / (1 - sn * sn), -700.0))
     bvn = terms @ w
     return bvn * asr / (2 * np.pi) + ndtr(-h) * ndtr(-k)
 
@@ -60,17 +61,19 @@ def _upper_high(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
         d = (12 - hki) / 80
         asr = -(bs / as_ + hki) / 2
         with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-            b1 = np.where(asr > -100, a * np.exp(asr) * (1 - c * (bs - as_) * (1 - d * bs) / 3 + c * d * as_ * as_), 0.0)
+            b1 = np.where(asr > -100, a * np.exp(np.maximum(asr, -100.0))
+                          * (1 - c * (bs - as_) * (1 - d * bs) / 3 + c * d * as_ * as_), 0.0)
             b = np.sqrt(bs)
             sp = np.sqrt(tp) * ndtr(-b / a)
-            b1 = b1 - np.where(hki > -100, np.exp(-hki / 2) * sp * b * (1 - c * bs * (1 - d * bs) / 3), 0.0)
+            b1 = b1 - np.where(hki > -100, np.exp(np.minimum(-hki / 2, 700.0)) * sp * b
+                               * (1 - c * bs * (1 - d * bs) / 3), 0.0)
             a2 = a / 2
             xs = (a2[:, None] * x[None, :]) ** 2
             asr2 = -(bs[:, None] / xs + hki[:, None]) / 2
             sp2 = 1 + c[:, None] * xs * (1 + 5 * d[:, None] * xs)
             rs = np.sqrt(1 - xs)
-            ep = np.exp(-(hki[:, None] / 2) * xs / (1 + rs) ** 2) / rs
-            vals = np.where(asr2 > -100, np.exp(asr2) * (sp2 - ep), 0.0)
+            ep = np.exp(np.maximum(-(hki[:, None] / 2) * xs / (1 + rs) ** 2, -700.0)) / rs
+            vals = np.where(asr2 > -100, np.exp(np.maximum(asr2, -100.0)) * (sp2 - ep), 0.0)
         b1 = (a2 * (vals @ w) - b1) / tp
         bvn[inner] = b1
     pos = ~neg

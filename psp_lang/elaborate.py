@@ -959,6 +959,12 @@ def covariance_problem(m: np.ndarray) -> str | None:
     """Why a matrix is not a valid covariance (symmetric positive semidefinite), or None."""
     if not np.all(np.isfinite(m)):
         return "the covariance has a non-finite entry"
+    if np.array_equal(m, m.T):
+        try:
+            np.linalg.cholesky(m)
+            return None  # positive definite: the common case, checked cheaply
+        except np.linalg.LinAlgError:
+            pass
     scale = max(1.0, float(np.max(np.abs(m))))
     if not np.allclose(m, m.T, rtol=0, atol=1e-9 * scale):
         i, j = np.unravel_index(int(np.argmax(np.abs(m - m.T))), m.shape)

@@ -118,6 +118,32 @@ def bind_values(ir: IRProgram, values: dict[str, Any], file: str | None = None) 
 
 
 def _convert(p: ParamInfo, v: Any) -> tuple[str | None, np.ndarray | None]:
+    fast = _convert_array(p, v) if isinstance(v, np.ndarray) else None
+    if fast is not None:
+        return None, fast
+    return _convert_checked(p, v)
+
+
+def _convert_array(p: ParamInfo, v: np.ndarray) -> np.ndarray | None:
+    """The planner's fast path: a numpy array of the right shape and kind, checked with a few vector ops."""
+    if v.shape != p.shape:
+        return None
+    if p.base == "bool":
+        return v if v.dtype == np.bool_ else None
+    if v.dtype.kind not in "fiu":
+        return None
+    arr = np.asarray(v, dtype=np.float64)
+    if not np.isfinite(arr).all():
+        return None
+    if p.base == "int" and not np.array_equal(arr, np.round(arr)):
+        return None
+    if p.value is not None and int(arr) != p.value:
+        return None
+    return arr
+
+
+def _convert_checked(p: ParamInfo, v: Any) -> tuple[str | None, np.ndarray | None]:
+    """Element-by-element checks (JSON input, or anything the fast path refused), with a precise message."""
     if isinstance(v, np.ndarray):
         arr = v
         if arr.shape != p.shape:
@@ -151,3 +177,51 @@ def _convert(p: ParamInfo, v: Any) -> tuple[str | None, np.ndarray | None]:
     if p.value is not None and int(res) != p.value:
         return f"the program was compiled for {p.name} = {p.value}, found {int(res)}", None
     return None, res
+
+
+def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """Stack many candidates' parameters (leading batch axis), checked with vector operations.
+
+    When anything is off, each candidate is checked on its own so that the error names the
+    parameter and the candidate.
+    """
+    names = {p.name for p in ir.params}
+    out: dict[str, np.ndarray] = {}
+    ok = all(isinstance(c, dict) and len(c) == len(names) and all(n in c for n in names) for c in candidates)
+    if ok:
+        for p in ir.params:
+            try:
+                arr = np.asarray([c[p.name] for c in candidates])
+            except (ValueError, TypeError):
+                ok = False
+                break
+            probe = _convert_array(p, arr[0]) if arr.ndim == len(p.shape) + 1 and len(arr) else None
+            if probe is None or arr.shape[1:] != p.shape:
+                ok = False
+                break
+            if p.base == "bool":
+                good = arr.dtype == np.bool_
+                out[p.name] = arr
+            else:
+                good = arr.dtype.kind in "fiu"
+                arr = arr.astype(np.float64)
+                good = good and bool(np.isfinite(arr).all())
+                if p.base == "int":
+                    good = good and bool(np.array_equal(arr, np.round(arr)))
+                    if p.value is not None:
+                        good = good and bool(np.all(arr == p.value))
+                out[p.name] = arr
+            if not good:
+                ok = False
+                break
+    if ok:
+        return out
+    for k, c in enumerate(candidates):
+        try:
+            bind_values(ir, c)
+        except D.CompileError as e:
+            e.diagnostics = [D.Diagnostic(d.code, d.severity, d.span, d.message,
+                                          d.notes + (f"in candidate {k} of the batch",), d.help, d.file)
+                             for d in e.diagnostics]
+            raise
+    raise D.CompileError([D.input_error("<batch>", "the candidates could not be stacked into arrays")], None)

@@ -75,12 +75,17 @@ class DetEval:
             self.steps.append((NP_OPS[op], np.array(ids), cols))
 
     def run(self, values: dict[str, np.ndarray]) -> np.ndarray:
-        vals = self.base.copy()
+        return self.run_batch({k: np.asarray(v, dtype=np.float64)[None] for k, v in values.items()})[0]
+
+    def run_batch(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        """Values for B candidates at once: each parameter has a leading batch axis; (B, size) out."""
+        B = next(iter(values.values())).shape[0] if values else 1
+        vals = np.tile(self.base, (B, 1))
         for name, (ids, flat) in self.params.items():
-            vals[ids] = np.asarray(values[name], dtype=np.float64).reshape(-1)[flat]
+            vals[:, ids] = np.asarray(values[name], dtype=np.float64).reshape(B, -1)[:, flat]
         with np.errstate(all="ignore"):
             for f, ids, cols in self.steps:
-                vals[ids] = f(*[vals[c] for c in cols])
+                vals[:, ids] = f(*[vals[:, c] for c in cols])
         return vals
 
 

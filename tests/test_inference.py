@@ -204,8 +204,22 @@ def test_query_batch_scores_candidates() -> None:
     cands = [dict(base, x=(np.array(base["x"]) + [0.0, dy]).tolist()) for dy in (-1.0, 0.0, 1.0)]
     rs = prog.query_batch(cands)
     singles = [api.load(EXAMPLES / "avoid_obstacle_any.psp").query(c) for c in cands]
-    assert [(r.lower_bound, r.verdict) for r in rs] == [(r.lower_bound, r.verdict) for r in singles]
-    assert len({r.lower_bound for r in rs}) == 3 and rs[0].verdict == "unsafe"
+    np.testing.assert_allclose(rs.lower_bound, [r.lower_bound for r in singles], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rs.upper_bound, [r.upper_bound for r in singles], rtol=0, atol=1e-12)
+    assert list(rs.verdict) == [r.verdict for r in singles] and rs[0].verdict == "unsafe"
+    assert len({r.lower_bound for r in rs}) == 3
+
+
+def test_query_batch_mixed_shapes_and_bad_candidate() -> None:
+    prog = api.load(EXAMPLES / "avoid_car_crash.psp")
+    a = json.loads((EXAMPLES / "avoid_car_crash.params.json").read_text())
+    b = json.loads((EXAMPLES / "avoid_car_crash.T300.json").read_text())
+    rs = prog.query_batch([a, b, dict(a, mu_x=3.0)])
+    assert rs.lower_bound[0] == pytest.approx(prog.query(a).lower_bound, abs=1e-12)
+    assert rs.lower_bound[1] == pytest.approx(prog.query(b).lower_bound, abs=1e-12)
+    with pytest.raises(CompileError) as e:
+        prog.query_batch([a, dict(a, sigma_sq=-1.0)])
+    assert "candidate 1" in e.value.render() and "variance" in e.value.render()
 
 
 def test_repeated_threshold_on_a_discrete_draw_counts_once() -> None:
