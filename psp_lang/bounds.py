@@ -590,6 +590,7 @@ class BoundPlan:
     conj_gather: Gather = field(default=None)  # type: ignore[assignment]
     pair_gather: Gather = field(default=None)  # type: ignore[assignment]
     chains: list[tuple[int, np.ndarray, np.ndarray]] = field(default_factory=list)  # (component, members, pairs)
+    planar: dict[int, dict[str, Any]] = field(default_factory=dict)  # chain components in a 2-D Gaussian space
 
 
 def build_bound_plan(plan: Plan) -> BoundPlan:
@@ -654,7 +655,80 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     pc = np.array(pair_comp, dtype=np.int64)
     bp.chains = [(ci, np.array(members[ci], dtype=np.int64), np.flatnonzero(pc == ci))
                  for ci, k in enumerate(kinds) if k == "chain"]
+    for ci, mem, _ in bp.chains:
+        info = _planar_info(plan, [conj[i] for i in mem])
+        if info is not None:
+            bp.planar[ci] = info
     return bp
+
+
+def _planar_info(plan: Plan, formulas: list[Formula]) -> dict[str, Any] | None:
+    """Index arrays when every conjunct is one Gaussian literal over the same two Gaussian variables."""
+    atoms, negs = [], []
+    for f in formulas:
+        g = nnf(f)
+        neg = g[0] == "not"
+        if neg:
+            g = g[1]
+        if g[0] != "atom":
+            return None
+        a = plan.atoms[g[1]]
+        if a.kind != "gauss" or a.op not in ("lt", "le", "gt", "ge"):
+            return None
+        atoms.append(a)
+        negs.append(neg)
+    vars_ = sorted({v for a in atoms for v, _ in a.lin})
+    if len(vars_) != 2:
+        return None
+    zero = plan.det.zero
+    coef = np.array([[dict(a.lin).get(v, zero) for v in vars_] for a in atoms], dtype=np.int64)
+    below = np.array([(a.op in ("lt", "le")) != neg for a, neg in zip(atoms, negs)])
+    return {
+        "coef": coef, "thr": np.array([a.threshold for a in atoms], dtype=np.int64),
+        "eps": np.where(below, 1.0, -1.0),
+        "mean": np.array([plan.bases[v].mean for v in vars_], dtype=np.int64),
+        "cov": np.array([[_cov_node(plan, v1, v2) for v2 in vars_] for v1 in vars_], dtype=np.int64),
+    }
+
+
+def _planar_lower(info: dict[str, Any], vals: np.ndarray) -> np.ndarray:
+    """Hunter's bound along the conjuncts sorted by angle in the whitened plane (a valid spanning tree,
+    and nearly the best one for half-planes); -inf where the plane is degenerate."""
+    B = vals.shape[0]
+    c = vals[:, info["coef"]]  # (B, n, 2)
+    t = vals[:, info["thr"]]  # (B, n)
+    mu = vals[:, info["mean"]]  # (B, 2)
+    S = vals[:, info["cov"]]  # (B, 2, 2)
+    out = np.full(B, -np.inf)
+    det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+    good = (S[:, 0, 0] > 0) & (det > 1e-300)
+    if not np.any(good):
+        return out
+    S = np.where(good[:, None, None], S, np.eye(2))
+    L = np.linalg.cholesky(S)  # Z = mu + L xi
+    w = np.einsum("bji,bnj->bni", L, c)  # L^T c
+    sd = np.sqrt(np.sum(w * w, axis=2))
+    good &= np.all(sd > 0, axis=1)
+    sd = np.where(sd > 0, sd, 1.0)
+    eps = info["eps"][None, :]
+    v = eps[..., None] * w / sd[..., None]
+    g = eps * (t - np.einsum("bnj,bj->bn", c, mu)) / sd  # success: v . xi < g
+    q = special.ndtr(-g)
+    order = np.argsort(np.arctan2(v[..., 1], v[..., 0]), axis=1)
+    vs = np.take_along_axis(v, order[..., None], axis=1)
+    gs = np.take_along_axis(g, order, axis=1)
+    va, vb = vs, np.roll(vs, -1, axis=1)
+    ga, gb = gs, np.roll(gs, -1, axis=1)
+    r = np.sum(va * vb, axis=2)
+    qa, qb = special.ndtr(-ga), special.ndtr(-gb)
+    near = np.abs(r) >= 1 - 1e-12
+    both_fail = bvn_lower(-ga, -gb, np.where(near, 0.0, r))
+    both_fail = np.where(near, np.maximum(0.0, qa + qb - 1.0), both_fail)
+    both_fail = np.maximum(both_fail - SLACK, 0.0)
+    # the cycle of angular neighbours minus its weakest edge is a spanning path
+    tree = np.sum(both_fail, axis=1) - np.min(both_fail, axis=1) if q.shape[1] > 1 else 0.0
+    u_fail = np.minimum(1.0, np.maximum(np.sum(q, axis=1) - tree, np.max(q, axis=1)))
+    return np.where(good, 1.0 - u_fail - SLACK, -np.inf)
 
 
 @dataclass
@@ -723,7 +797,10 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
             l_fail = np.max(cq[:, mem], axis=1)
             if len(sel):
                 l_fail = np.maximum(l_fail, np.max(cq[:, a[sel]] + cq[:, b[sel]] - (1.0 - pp[:, sel]), axis=1))
-            comp_p[:, ci] = np.maximum(0.0, 1.0 - u_fail - SLACK)
+            lower_c = 1.0 - u_fail - SLACK
+            if ci in bp.planar:  # any spanning tree is valid: keep the better of the two
+                lower_c = np.maximum(lower_c, _planar_lower(bp.planar[ci], vals))
+            comp_p[:, ci] = np.maximum(0.0, lower_c)
             comp_q[:, ci] = np.maximum(0.0, l_fail - SLACK)
         methods.add("hunter-chain")
     # independent components multiply

@@ -227,3 +227,19 @@ def test_repeated_threshold_on_a_discrete_draw_counts_once() -> None:
     src = """bool S(double[] c) { k ~ Poisson(2.0); bool r = True;
       for (int j = 0; j < 2; j++) r = r && (!(k > 0.0) || c[0] > 1.5 + j); return r; }"""
     assert_exact(q(src, {"c": [-1.0]}), math.exp(-2.0))
+
+
+def test_noisy_trajectories_are_tight_in_the_plane() -> None:
+    """Conjuncts in a 2-D Gaussian space: the angular chain keeps Hunter's bound tight when the
+    trajectory order is not the angular order (the chain in source order alone is near Boole here)."""
+    prog = api.load(EXAMPLES / "avoid_obstacle_any.psp")
+    rng = np.random.default_rng(4)
+    T = 50
+    base = np.stack([1.0 + 0.05 * np.arange(T), 0.8 * np.sin(np.arange(T) / 10 * 3) - 0.2], axis=1)
+    cands = [{"x": base + rng.normal(0, 0.3, size=(T, 2)), "Mu": np.array([1.0, 0.6]),
+              "Sigma": np.array([[0.04, 0.01], [0.01, 0.09]])} for _ in range(40)]
+    r = prog.query_batch(cands)
+    assert np.max(r.upper_bound - r.lower_bound) < 2e-3
+    s = prog.query(cands[0], samples=200_000, seed=9).sampling
+    se = math.sqrt(s.estimate * (1 - s.estimate) / s.samples)
+    assert r.lower_bound[0] <= s.estimate + 4 * se and r.upper_bound[0] >= s.estimate - 4 * se
