@@ -63,3 +63,29 @@ def test_bounds_contain_monte_carlo(src: str, c: list[float]) -> None:
     assert 0.0 <= r.lower_bound <= r.upper_bound <= 1.0
     assert r.lower_bound <= s.estimate + 4 * se + 1e-9, (src, c, r.lower_bound, s.estimate, r.method)
     assert r.upper_bound >= s.estimate - 4 * se - 1e-9, (src, c, r.upper_bound, s.estimate, r.method)
+
+
+PLANAR = """bool P(double[,] x, double[] b, double[2] Mu, double[2,2] Sigma) {
+  w = Gaussian(Mu, Sigma);
+  bool ok = True;
+  for (int i = 0; i < x.GetLength(0); i++)
+    ok = ok && (w[0] * x[i, 0] + w[1] * x[i, 1] + b[i] > 0);
+  return ok;
+}"""
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(2, 40), st.integers(0, 2**31 - 1))
+def test_planar_conjunctions_against_monte_carlo(T: int, seed: int) -> None:
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(2, 2))
+    params = {"x": rng.normal(size=(T, 2)) + [2.0, 0.5], "b": rng.normal(0, 0.5, size=T),
+              "Mu": rng.normal(size=2) + [1.0, 0.0], "Sigma": A @ A.T * 0.2 + np.eye(2) * 0.01}
+    r = api.load(PLANAR).query(params, samples=50_000, seed=seed % 1000)
+    s = r.sampling
+    assert s is not None
+    se = math.sqrt(max(s.estimate * (1 - s.estimate), 1.0 / s.samples) / s.samples)
+    assert r.lower_bound <= s.estimate + 4 * se + 1e-9
+    assert r.upper_bound >= s.estimate - 4 * se - 1e-9
