@@ -213,5 +213,33 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
         sys.stderr.write("pspc: BUG: the certified bound and the sampling interval disagree; please report it\n")
 
 
+@main.command("fmt")
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--check", is_flag=True, help="Change nothing; exit 1 if a file would be reformatted.")
+@_guard
+def fmt_cmd(files: tuple[str, ...], check: bool) -> None:
+    """Rewrite FILES in the canonical layout (comments and meaning preserved)."""
+    changed = []
+    for file in files:
+        source = driver.read_source(file)
+        text = driver.format_text(source)
+        if text != source.text:
+            changed.append(file)
+            if not check:
+                _write_output(text, file)
+    for file in changed:
+        sys.stderr.write(f"{'would reformat' if check else 'reformatted'} {file}\n")
+    if check and changed:
+        sys.exit(EXIT_CHANGED)
+
+
+@main.command("lsp")
+def lsp_cmd() -> None:
+    """Run the language server over stdio (for editors)."""
+    from .lsp import serve
+
+    serve()
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

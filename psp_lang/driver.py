@@ -151,3 +151,11 @@ def load_params(path: str | Path) -> dict[str, Any]:
 
 def _reject_constant(name: str) -> None:
     raise ValueError(f"{name} is not a number a parameter can take (NaN and infinities are rejected)")
+
+
+def format_text(source: SourceFile) -> str:
+    """The canonical layout; a file with syntax errors is a CompileError (nothing is rewritten)."""
+    from .format import format_source
+
+    parse_source(source)
+    return format_source(source)

@@ -134,3 +134,8 @@ def dump(prog: IRProgram) -> str:
         out.append(f"%{n.id} = {rhs} : {info} {tail}\n")
     out.append(f"return %{prog.output}\n")
     return "".join(out)
+
+
+def structure(prog: IRProgram) -> list[tuple[object, ...]]:
+    """The IR without source positions: equal for two programs that mean the same thing."""
+    return [(n.op, n.type, n.args, n.level, n.attr, prog.contexts[n.ctx]) for n in prog.nodes] + [("out", prog.output)]

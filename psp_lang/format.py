@@ -1,0 +1,171 @@
+"""Formatting: .psp source in, the canonical layout out (`pspc fmt`, the editor's Format Document).
+
+Works on the token stream, comments included, so nothing but whitespace ever
+changes: four-space indentation, K&R braces, one statement per line, spaces
+around binary operators and after commas, at most one blank line in a row.
+The program must parse; the driver refuses to format a file with syntax errors.
+"""
+
+from __future__ import annotations
+
+from lark import Token
+
+from .parse import _lark
+from .source import SourceFile
+
+INDENT = "    "
+BINARY = {"ASSIGN_OP", "STEP_OP", "COMPOUND_OP", "EQ_OP", "REL_OP", "MUL_OP", "__ANON_0", "__ANON_1"}
+OPENERS_BEFORE_UNARY = {"LPAR", "LSQB", "COMMA", "ASSIGN_OP", "STEP_OP", "COMPOUND_OP", "EQ_OP", "REL_OP",
+                        "ADD_OP", "MUL_OP", "__ANON_0", "__ANON_1", "BANG", "RETURN", "SEMICOLON", "LBRACE"}
+
+
+def format_source(source: SourceFile) -> str:
+    """The canonical text of a program that parses (comments and meaning preserved)."""
+    tokens = list(_lark().lex(source.text, dont_ignore=True))
+    out: list[str] = []
+    line: list[str] = []
+    depth = 0
+    paren = 0
+    pending_single: list[int] = []  # paren-less for bodies: the depth at which each one ends
+    prev: Token | None = None
+    newlines_before = 0
+    for_header_paren: list[int] = []
+    after_for_header = False
+
+    def flush() -> None:
+        nonlocal line
+        text = "".join(line).rstrip()
+        if text:
+            out.append(INDENT * (depth + len(pending_single)) + text)
+        line = []
+
+    def blank() -> None:
+        if out and out[-1] != "":
+            out.append("")
+
+    i = 0
+    while i < len(tokens):
+        tok = tokens[i]
+        i += 1
+        if tok.type == "WS":
+            newlines_before = str(tok).count("\n")
+            continue
+        kind = tok.type
+        text = str(tok)
+        if kind in ("LINE_COMMENT", "BLOCK_COMMENT"):
+            if not line and newlines_before == 0 and prev is not None and out and \
+                    prev.type in ("SEMICOLON", "LBRACE", "RBRACE") and "\n" not in text:
+                k = len(out) - 1
+                while k > 0 and out[k] == "":
+                    k -= 1
+                out[k] += ("  " if kind == "LINE_COMMENT" else " ") + text  # a trailing comment stays put
+                prev = tok
+                continue
+            if line and newlines_before == 0:
+                line.append("  " + text if kind == "LINE_COMMENT" else " " + text)
+                if kind == "LINE_COMMENT":
+                    flush()
+            else:
+                flush()
+                if newlines_before >= 2:
+                    blank()
+                if kind == "BLOCK_COMMENT" and "\n" in text:
+                    out.append(INDENT * (depth + len(pending_single)) + text)
+                else:
+                    line.append(text)
+                    if kind == "LINE_COMMENT":
+                        flush()
+            newlines_before = 0
+            prev = tok
+            continue
+        if after_for_header:
+            after_for_header = False
+            if kind != "LBRACE":
+                flush()
+                pending_single.append(depth)
+        if not line and newlines_before >= 2 and out and prev is not None and prev.type in ("SEMICOLON", "RBRACE",
+                                                                                            "LINE_COMMENT",
+                                                                                            "BLOCK_COMMENT"):
+            blank()
+        newlines_before = 0
+        if kind == "LBRACE":
+            line.append(" {" if line else "{")
+            flush()
+            depth += 1
+        elif kind == "RBRACE":
+            flush()
+            depth = max(0, depth - 1)
+            line.append("}")
+            flush()
+            _close_singles(pending_single, depth)
+            if depth == 0:
+                blank()
+        elif kind == "SEMICOLON":
+            line.append(";")
+            if paren == 0:
+                flush()
+                _close_singles(pending_single, depth)
+            else:
+                line.append(" ")
+        elif kind == "COMMA":
+            line.append(", ")
+        elif kind == "LPAR":
+            if prev is not None and prev.type == "FOR":
+                line.append(" (")
+                for_header_paren.append(paren)
+            elif prev is not None and prev.type == "NAME":
+                line.append("(")  # a call
+            else:
+                if line and not line[-1].endswith((" ", "(", "[", "!")) and not _is_unary_tail(line):
+                    line.append(" ")
+                line.append("(")
+            paren += 1
+        elif kind == "RPAR":
+            _strip(line)
+            line.append(")")
+            paren -= 1
+            if for_header_paren and for_header_paren[-1] == paren:
+                for_header_paren.pop()
+                after_for_header = True
+        elif kind in ("LSQB", "RSQB", "DOT"):
+            _strip(line) if kind != "LSQB" or (prev is not None and prev.type != "BASETYPE") else None
+            if kind == "LSQB" and prev is not None and prev.type == "BASETYPE":
+                _strip(line)
+            line.append(text)
+        elif kind == "INCDEC":
+            _strip(line)
+            line.append(text)
+        elif kind == "ADD_OP" and (prev is None or prev.type in OPENERS_BEFORE_UNARY):
+            if line and not line[-1].endswith((" ", "(", "[", "!")):
+                line.append(" ")
+            line.append(text)  # unary: no space after
+        elif kind == "BANG":
+            if line and not line[-1].endswith((" ", "(", "[", "!")):
+                line.append(" ")
+            line.append("!")
+        elif kind in BINARY or kind == "ADD_OP":
+            _strip(line)
+            line.append(f" {text} ")
+        else:
+            if line and not line[-1].endswith((" ", "(", "[", ".", "!")) and not _is_unary_tail(line):
+                line.append(" ")
+            line.append(text)
+        prev = tok
+    flush()
+    while out and out[-1] == "":
+        out.pop()
+    return "\n".join(out) + "\n"
+
+
+def _is_unary_tail(line: list[str]) -> bool:
+    return bool(line) and line[-1] in ("-", "+") and (len(line) == 1 or line[-2].endswith((" ", "(", "[")))
+
+
+def _strip(line: list[str]) -> None:
+    if line:
+        line[-1] = line[-1].rstrip(" ")
+
+
+def _close_singles(pending: list[int], depth: int) -> None:
+    while pending and pending[-1] == depth:
+        pending.pop()
