@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from scipy import special
 
-from .bvn import bvn_lower
+from .bvn import bvn_bracket, bvn_lower
 from .plan import Atom, Formula, Plan, formula_atoms
 
 SLACK = 1e-13  # subtracted from every computed lower bound: covers quadrature and rounding error
@@ -327,21 +327,15 @@ class _Eval:
         r = self.corr(self.t.dirs[l1[0]], self.t.dirs[l2[0]]) * e1 * e2
         if not np.all(ok1 & ok2):
             return None  # a point mass: the general path handles it
-        near_one = np.abs(r) >= 1 - 1e-12  # nearly parallel directions: BVN is ill-conditioned there
-        rr = np.where(near_one, 0.0, r)
         # one BVN call: where P(A and B) may exceed 1/2, compute its complement
-        # P(not A or not B) = P(not A) + P(not B) - P(not A and not B) directly, so neither side loses digits
+        # P(not A or not B) = P(not A) + P(not B) - P(not A and not B) directly, so neither side loses digits.
+        # Near |r| = 1 the value is bracketed (see bvn_bracket) and each side takes its sound end.
         small = np.minimum(g1, g2) <= 0.0
         sgn = np.where(small, 1.0, -1.0)
-        f2 = bvn_lower(sgn * g1, sgn * g2, rr)
-        pa, pb = special.ndtr(g1), special.ndtr(g2)
+        f_lo, f_hi = bvn_bracket(sgn * g1, sgn * g2, r)
         na, nb = special.ndtr(-g1), special.ndtr(-g2)
-        both = np.where(small, f2, 1.0 - (na + nb - f2))
-        neither = np.where(small, 1.0 - f2, na + nb - f2)
-        if np.any(near_one):  # Frechet bounds from the exact marginals there
-            both = np.where(near_one, np.maximum(0.0, pa + pb - 1.0), both)
-            neither = np.where(near_one, np.maximum(na, nb), neither)
-            self.notes.add("nearly parallel constraints were combined with Frechet bounds")
+        both = np.where(small, f_lo, 1.0 - (na + nb - f_lo))
+        neither = np.where(small, 1.0 - f_hi, na + nb - f_hi)
         p, q = np.maximum(both - SLACK, 0.0), np.maximum(neither - SLACK, 0.0)
         return (p, q) if f[0] == "and" else (q, p)
 
@@ -721,10 +715,9 @@ def _planar_lower(info: dict[str, Any], vals: np.ndarray) -> np.ndarray:
     ga, gb = gs, np.roll(gs, -1, axis=1)
     r = np.sum(va * vb, axis=2)
     qa, qb = special.ndtr(-ga), special.ndtr(-gb)
-    near = np.abs(r) >= 1 - 1e-12
-    both_fail = bvn_lower(-ga, -gb, np.where(near, 0.0, r))
-    both_fail = np.where(near, np.maximum(0.0, qa + qb - 1.0), both_fail)
+    both_fail, _ = bvn_bracket(-ga, -gb, r)  # a lower bound, sound as |r| -> 1
     both_fail = np.maximum(both_fail - SLACK, 0.0)
+    _ = (qa, qb)
     # the cycle of angular neighbours minus its weakest edge is a spanning path
     tree = np.sum(both_fail, axis=1) - np.min(both_fail, axis=1) if q.shape[1] > 1 else 0.0
     u_fail = np.minimum(1.0, np.maximum(np.sum(q, axis=1) - tree, np.max(q, axis=1)))

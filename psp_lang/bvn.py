@@ -116,3 +116,24 @@ def bvn_upper(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
 def bvn_lower(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Pr(X < h, Y < k) = Pr(-X > -h, -Y > -k), elementwise."""
     return bvn_upper(-np.asarray(h, float), -np.asarray(k, float), r)
+
+
+NEAR_ONE = 1e-9
+
+
+def bvn_bracket(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds on Pr(X < h, Y < k) that stay sound as |r| -> 1.
+
+    Pr is increasing in r, and r = +-1 are exact: near r = 1 the bounds are the values at
+    1 - NEAR_ONE and at 1; near r = -1, at -1 and at -1 + NEAR_ONE; elsewhere both are the value at r.
+    """
+    r = np.clip(np.asarray(r, float), -1.0, 1.0)
+    near_pos = r > 1 - NEAR_ONE
+    near_neg = r < -1 + NEAR_ONE
+    lo_r = np.where(near_pos, 1 - NEAR_ONE, np.where(near_neg, -1.0, r))
+    hi_r = np.where(near_pos, 1.0, np.where(near_neg, -1 + NEAR_ONE, r))
+    lo = bvn_lower(h, k, lo_r)
+    if not (np.any(near_pos) or np.any(near_neg)):
+        return lo, lo
+    hi = bvn_lower(h, k, hi_r)
+    return lo, np.maximum(lo, hi)
