@@ -1,0 +1,139 @@
+"""An editor's index: an AST in, declarations and references with spans out (hover, go to, find, complete)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from . import astnodes as A
+from .source import Span
+
+
+@dataclass
+class Symbol:
+    name: str
+    kind: str  # "function" | "parameter" | "local" | "loop variable"
+    type: str
+    span: Span  # the name at its declaration
+    function: str  # the enclosing function ("" for functions)
+    whole: Span  # the whole declaration
+
+
+@dataclass
+class Ref:
+    name: str
+    span: Span
+    function: str
+    is_call: bool
+    symbol: Symbol | None = None
+
+
+@dataclass
+class Index:
+    symbols: list[Symbol] = field(default_factory=list)
+    refs: list[Ref] = field(default_factory=list)
+    calls: list[A.Call] = field(default_factory=list)
+    functions: dict[str, A.Function] = field(default_factory=dict)
+
+    def at(self, offset: int) -> tuple[Symbol | None, Ref | None]:
+        """The symbol declared at, or referenced at, a 0-based text offset."""
+        for s in self.symbols:
+            if s.span.start <= offset <= s.span.end:
+                return s, None
+        for r in self.refs:
+            if r.span.start <= offset <= r.span.end:
+                return r.symbol, r
+        return None, None
+
+    def in_function(self, offset: int) -> str | None:
+        for name, fn in self.functions.items():
+            if fn.span.start <= offset <= fn.span.end:
+                return name
+        return None
+
+    def references(self, sym: Symbol) -> list[Span]:
+        return [sym.span] + [r.span for r in self.refs if r.symbol is sym]
+
+
+def build_index(program: A.Program) -> Index:
+    ix = Index()
+    for fn in program.functions:
+        ix.functions.setdefault(fn.name, fn)
+        ix.symbols.append(Symbol(fn.name, "function", f"{fn.ret} {fn.name}("
+                                 + ", ".join(f"{p.type} {p.name}" for p in fn.params) + ")", fn.name_span, "", fn.span))
+    fsyms = {s.name: s for s in ix.symbols}
+    for fn in program.functions:
+        scope: dict[str, Symbol] = {}
+        for p in fn.params:
+            s = Symbol(p.name, "parameter", str(p.type), p.name_span, fn.name, p.span)
+            ix.symbols.append(s)
+            scope.setdefault(p.name, s)
+        _walk_stmt(fn.body, fn.name, scope, ix)
+    for r in ix.refs:
+        if r.is_call and r.symbol is None:
+            r.symbol = fsyms.get(r.name)
+    return ix
+
+
+def _declare(ix: Index, scope: dict[str, Symbol], name: str, kind: str, ty: str, span: Span, whole: Span,
+             fn: str) -> None:
+    s = Symbol(name, kind, ty, span, fn, whole)
+    ix.symbols.append(s)
+    scope.setdefault(name, s)
+
+
+def _walk_stmt(s: A.Stmt, fn: str, scope: dict[str, Symbol], ix: Index) -> None:
+    if isinstance(s, A.VarDecl):
+        if s.init is not None:
+            _walk_expr(s.init, fn, scope, ix)
+        _declare(ix, scope, s.name, "local", str(s.type), s.name_span, s.span, fn)
+    elif isinstance(s, A.Assign):
+        _walk_expr(s.value, fn, scope, ix)
+        for e in s.indices:
+            _walk_expr(e, fn, scope, ix)
+        if s.target in scope:
+            ix.refs.append(Ref(s.target, s.target_span, fn, False, scope[s.target]))
+        else:
+            ty = _dist_type(s.value) or "inferred from its first assignment"
+            _declare(ix, scope, s.target, "local", ty, s.target_span, s.span, fn)
+    elif isinstance(s, A.For):
+        for e in (s.start, s.cond, s.step):
+            _walk_expr(e, fn, scope | ({} if s.var in scope else {}), ix)
+        if s.declared or s.var not in scope:
+            _declare(ix, scope, s.var, "loop variable", "int", s.var_span, s.head_span, fn)
+        _walk_expr(s.cond, fn, scope, ix)
+        _walk_stmt(s.body, fn, scope, ix)
+    elif isinstance(s, A.Block):
+        for t in s.stmts:
+            _walk_stmt(t, fn, scope, ix)
+    elif isinstance(s, A.Return):
+        _walk_expr(s.value, fn, scope, ix)
+
+
+def _dist_type(e: A.Expr) -> str | None:
+    if isinstance(e, A.Call):
+        return {"Gaussian": "double", "Bernoulli": "bool", "Beta": "double", "Gamma": "double",
+                "Exponential": "double", "Poisson": "int"}.get(e.func)
+    return None
+
+
+def _walk_expr(e: A.Expr, fn: str, scope: dict[str, Symbol], ix: Index) -> None:
+    stack: list[A.Expr] = [e]
+    while stack:
+        x = stack.pop()
+        if isinstance(x, A.Name):
+            if not any(r.span == x.span for r in ix.refs[-4:]):
+                ix.refs.append(Ref(x.id, x.span, fn, False, scope.get(x.id)))
+        elif isinstance(x, A.Call):
+            ix.calls.append(x)
+            ix.refs.append(Ref(x.func, x.func_span, fn, True))
+            stack.extend(x.args)
+        elif isinstance(x, A.Binary):
+            stack.extend((x.left, x.right))
+        elif isinstance(x, A.Unary):
+            stack.append(x.operand)
+        elif isinstance(x, A.Index):
+            stack.append(x.base)
+            stack.extend(x.indices)
+        elif isinstance(x, A.Member):
+            stack.append(x.base)
+            stack.extend(x.args or ())
