@@ -56,10 +56,10 @@ def main() -> None:
             p = params(name, T, rng)
             r = prog.query(p)  # compile once for this shape
             reps = 200 if T <= 1000 else 20
-            tb = median_time(lambda: prog.query(p, explain=False), reps)
+            tb = median_time(lambda prog=prog, p=p: prog.query(p, explain=False), reps)
             comp = prog.compiled(p)
             vals = comp.plan.det.run({k: np.asarray(v, float) for k, v in p.items()})
-            tm = [median_time(lambda n=n: comp.sampler.run(vals, n, 1), 3 if n < 10**5 else 1)
+            tm = [median_time(lambda n=n, comp=comp, vals=vals: comp.sampler.run(vals, n, 1), 3 if n < 10**5 else 1)
                   for n in (10**3, 10**4, 10**5)]
             est = comp.sampler.run(vals, 10**5, 2).estimate
             print(f"{name:7} {T:>6} {tb * 1e3:>9.3f} {tm[0] * 1e3:>10.2f} {tm[1] * 1e3:>10.2f} {tm[2] * 1e3:>10.1f}"

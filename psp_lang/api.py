@@ -119,7 +119,7 @@ class Program:
             if p.type.dims is None:
                 key.append((p.name, v if p.type.base == "int" else None))
             else:
-                key.append((p.name, np.shape(v)))
+                key.append((p.name, np.shape(v) if v is not None else None))
         return tuple(key)
 
     def compiled(self, params: dict[str, Any], params_name: str | None = None) -> _Compiled:
@@ -246,12 +246,12 @@ def _result(comp: _Compiled, b: BoundResult, threshold: float, sampling: Samplin
 
 
 def _draw_checks(ir: IRProgram) -> list[tuple[str, np.ndarray, list[np.ndarray]]]:
+    out: list[tuple[str, np.ndarray, list[np.ndarray]]] = []
     groups: dict[str, list[int]] = {}
     for n in ir.nodes:
         if n.op in ("gaussian", "bernoulli", "beta", "gamma", "exponential", "poisson", "mvn"):
             if all(ir.nodes[a].level != RANDOM for a in n.args):
                 groups.setdefault(n.op, []).append(n.id)
-    out = []
     for op, ids in groups.items():
         if op == "mvn":
             out.append((op, np.array(ids), []))

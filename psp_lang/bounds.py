@@ -185,7 +185,7 @@ def _prepare(plan: Plan, t: Template) -> None:
 
 
 def _cov_index(plan: Plan, t: Template, d1: int, d2: int) -> np.ndarray:
-    key = ("cov", d1, d2)
+    key = f"cov {d1} {d2}"
     got = t.data.get(key)
     if got is None:
         v1, v2 = t.data["dirs"][d1]["vars"], t.data["dirs"][d2]["vars"]
@@ -619,9 +619,9 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     pairs: list[tuple[int, int]] = []
     pair_comp = []
     for ci, mem in enumerate(members):
-        f: Formula = conj[mem[0]] if len(mem) == 1 else ("and", [conj[i] for i in mem])
-        comp_formulas.append(f)
-        atoms = [plan.atoms[a] for a in formula_atoms(f)]
+        cf: Formula = conj[mem[0]] if len(mem) == 1 else ("and", [conj[i] for i in mem])
+        comp_formulas.append(cf)
+        atoms = [plan.atoms[a] for a in formula_atoms(cf)]
         dirs = {_dir_key(a) for a in atoms}
         one_dim = len(dirs) == 1 and all(a.kind in ("gauss", "other") for a in atoms) \
             and len(atoms) <= EXACT_1D_MAX_ATOMS
@@ -649,8 +649,8 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     pc = np.array(pair_comp, dtype=np.int64)
     bp.chains = [(ci, np.array(members[ci], dtype=np.int64), np.flatnonzero(pc == ci))
                  for ci, k in enumerate(kinds) if k == "chain"]
-    for ci, mem, _ in bp.chains:
-        info = _planar_info(plan, [conj[i] for i in mem])
+    for ci, chain_members, _ in bp.chains:
+        info = _planar_info(plan, [conj[i] for i in chain_members])
         if info is not None:
             bp.planar[ci] = info
     return bp

@@ -21,6 +21,7 @@ import click
 from . import diagnostics as D
 from . import driver
 from .elaborate import DEFAULT_MAX_UNROLL
+from .source import SourceFile
 
 EXIT_OK, EXIT_CHANGED, EXIT_USER, EXIT_INTERNAL = 0, 1, 2, 3
 F = TypeVar("F", bound=Callable[..., Any])
@@ -146,7 +147,7 @@ def check_cmd(files: tuple[str, ...], entry: str | None, params_file: str | None
               max_unroll: int, fmt: str) -> None:
     """Report every error in FILES; print nothing else. Unknown array lengths are assumed."""
     params = driver.load_params(params_file) if params_file else None
-    all_diags = []
+    all_diags: list[tuple[D.Diagnostic, SourceFile | None, str]] = []
     failed = False
     for file in files:
         try:

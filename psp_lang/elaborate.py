@@ -138,7 +138,7 @@ class _Elaborator:
         self.assume_unknown = assume_unknown
         self.nodes: list[Node] = []
         self.consts: dict[tuple[str, object], int] = {}
-        self.cse: dict[tuple[object, ...], int] = {}
+        self.cse: dict[tuple[object, ...], int] = {}  # (op, args, attr) -> node
         self.param_nodes: dict[tuple[str, int | None], int] = {}
         self.param_infos: dict[str, ParamInfo] = {}
         self.contexts: list[tuple[tuple[str, int], ...]] = [()]
@@ -355,12 +355,13 @@ class _Elaborator:
         if simplified is not None:
             return simplified
         key = (op, args, attr)
-        ref = self.cse.get(key)
-        if ref is None:
+        got = self.cse.get(key)
+        if got is None:
             ref = len(nodes)
             nodes.append(Node(ref, op, ty, args, level, attr, span, self.ctx, witness))
             self.cse[key] = ref
-        return ref
+            return ref
+        return got
 
     def simplify(self, op: str, args: tuple[int, ...]) -> int | None:
         """Identities that never change a value: True && x, False || x, !!x, x + 0, x * 1."""
@@ -483,6 +484,7 @@ class _Elaborator:
         return self.expr(e)
 
     def stmt_assign(self, s: A.Assign) -> None:
+        value: Value
         b = self.lookup(s.target)
         if b is not None and b.loop_var:
             raise self.fail(D.assign_loop_var(s.target_span, s.target))
@@ -511,7 +513,8 @@ class _Elaborator:
                 value = self.convert(value, A.TypeRef(target.ty, None, s.span), s.value.span,
                                      f"assignment to '{s.target}'")
             elif isinstance(target, Arr):
-                value = self.convert(value, A.TypeRef(target.base, tuple(target.shape), s.span), s.value.span,
+                value = self.convert(value, A.TypeRef(target.base, tuple(target.shape), s.span),  # type: ignore[arg-type]
+                                     s.value.span,
                                      f"assignment to '{s.target}'")
                 assert isinstance(value, Arr)
                 value = Arr(value.base, value.shape, list(value.elems), value.param, value.assumed)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import json
+from collections.abc import Callable
 from importlib import resources
 from typing import Any
 
@@ -22,7 +23,7 @@ from .source import Span
 
 FORMAT = "pspc-factor-graph"
 VERSION = 1
-_LOGIC = {"and": lambda a, b: a and b, "or": lambda a, b: a or b, "not": lambda a: not a,
+_LOGIC: dict[str, Callable[..., bool]] = {"and": lambda a, b: a and b, "or": lambda a, b: a or b, "not": lambda a: not a,
           "eq": lambda a, b: a == b, "ne": lambda a, b: a != b}
 _LEVELS = {v: k for k, v in LEVEL_NAMES.items()}
 
@@ -52,9 +53,9 @@ def to_json_obj(ir: IRProgram) -> dict[str, Any]:
         if n.op == "const":
             d["value"] = n.attr
         elif n.op == "param":
-            name, idx = n.attr  # type: ignore[misc]
-            d["param"] = name
-            d["index"] = idx
+            assert isinstance(n.attr, tuple)
+            d["param"] = n.attr[0]
+            d["index"] = n.attr[1]
         elif n.op == "elem":
             d["component"] = n.attr
         elif n.op == "mvn":

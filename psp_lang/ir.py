@@ -119,7 +119,8 @@ def dump(prog: IRProgram) -> str:
         if n.op == "const":
             rhs = f"const {format_const(n.attr)}"
         elif n.op == "param":
-            name, idx = n.attr  # type: ignore[misc]
+            assert isinstance(n.attr, tuple)
+            name, idx = n.attr
             rhs = f"param {name}[{idx}]" if idx is not None else f"param {name}"
         else:
             extra = f" #{n.attr}" if n.op == "elem" else ""

@@ -19,7 +19,7 @@ from pygls.lsp.server import LanguageServer
 
 from . import __version__, driver
 from . import diagnostics as D
-from .ir import RANDOM, draw_dependencies, DRAWS
+from .ir import DRAWS, RANDOM, draw_dependencies
 from .parse import parse
 from .source import SourceFile, Span
 from .symbols import Index, build_index

@@ -65,7 +65,7 @@ def shapes_from_values(fn: A.Function, values: dict[str, Any], file: str | None)
             errors.append(D.param_error(p.name_span, p.name,
                                         f"expected an array of rank {len(p.type.dims)}, found rank {len(shape)}", file))
             continue
-        fixed = [d.value if isinstance(d, A.Num) and d.is_int else None for d in p.type.dims]
+        fixed: list[int | None] = [int(d.value) if isinstance(d, A.Num) and d.is_int else None for d in p.type.dims]
         if any(f is not None and f != g for f, g in zip(fixed, shape)):
             errors.append(D.shape_mismatch(p.type.span, p.name, fixed, shape))
             continue

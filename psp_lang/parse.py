@@ -72,7 +72,8 @@ def parse(source: SourceFile) -> tuple[A.Program | None, list[D.Diagnostic]]:
     try:
         tokens = list(_lark().lex(text))
     except UnexpectedCharacters as e:  # not expected: BAD_CHAR catches stray characters
-        return None, [D.unexpected_character(source.span(e.pos_in_stream, e.pos_in_stream + 1), text[e.pos_in_stream])]
+        pos = e.pos_in_stream or 0
+        return None, [D.unexpected_character(source.span(pos, pos + 1), text[pos:pos + 1])]
     if not tokens:
         return None, [D.empty_file(source.span(0, 0))]
     tree, errors = _drive(source, tokens)

@@ -59,7 +59,10 @@ class DetEval:
             if op == "const":
                 base[i] = float(attrs[i])  # type: ignore[arg-type]
             elif op == "param":
-                name, idx = attrs[i]  # type: ignore[misc]
+                pair = attrs[i]
+                assert isinstance(pair, tuple)
+                name: str = pair[0]
+                idx: int | None = pair[1]
                 param_nodes[name][0].append(i)
                 param_nodes[name][1].append(0 if idx is None else idx)
             else:

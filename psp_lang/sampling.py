@@ -63,7 +63,7 @@ class Sampler:
             depth[n.id] = d
             kinds = tuple(nodes[a].level == RANDOM for a in n.args)
             groups[(d, n.op, kinds if n.op != "mvn" else ())].append(n.id)
-        self.steps = []
+        self.steps: list[tuple[str, np.ndarray, list[np.ndarray], tuple[bool, ...]]] = []
         for (_d, op, kinds), ids in sorted(groups.items(), key=lambda kv: kv[0][0]):
             if op == "mvn":
                 for i in ids:
