@@ -618,6 +618,7 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     comp_formulas: list[Formula] = []
     pairs: list[tuple[int, int]] = []
     pair_comp = []
+    planar_infos: dict[int, dict[str, Any]] = {}
     for ci, mem in enumerate(members):
         cf: Formula = conj[mem[0]] if len(mem) == 1 else ("and", [conj[i] for i in mem])
         comp_formulas.append(cf)
@@ -625,8 +626,15 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
         dirs = {_dir_key(a) for a in atoms}
         one_dim = len(dirs) == 1 and all(a.kind in ("gauss", "other") for a in atoms) \
             and len(atoms) <= EXACT_1D_MAX_ATOMS
+        planar = _planar_info(plan, [conj[i] for i in mem]) if len(mem) > 1 and not one_dim else None
         if len(mem) == 1 or one_dim:
             kinds.append("whole")
+        elif planar is not None:
+            kinds.append("planar")
+            planar_infos[ci] = planar
+            for a, b in zip(mem, mem[1:]):  # the source-order chain: a fallback for singular planes
+                pairs.append((a, b))
+                pair_comp.append(ci)
         else:
             kinds.append("chain")
             for a, b in zip(mem, mem[1:]):
@@ -634,7 +642,7 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
                 pair_comp.append(ci)
     whole = [comp_formulas[i] for i, k in enumerate(kinds) if k == "whole"]
     single, single_where = make_templates(plan, whole)
-    chained = sorted({i for ci, k in enumerate(kinds) if k == "chain" for i in members[ci]})
+    chained = sorted({i for ci, k in enumerate(kinds) if k in ("chain", "planar") for i in members[ci]})
     conj_templates, cw = make_templates(plan, [conj[i] for i in chained])
     conj_where = [(-1, -1)] * len(conj)
     for i, w in zip(chained, cw):
@@ -643,16 +651,13 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     bp = BoundPlan(plan, single, single_where, kinds, members, conj_templates, conj_where, pair_templates,
                    pair_where, np.array(pair_comp, dtype=np.int64), pairs, comp_formulas)
     whole_ids = [i for i, k in enumerate(kinds) if k == "whole"]
+    bp.planar = planar_infos
     bp.whole_gather = Gather.of(single_where, whole_ids, len(members))
     bp.conj_gather = Gather.of(cw, chained, len(conj))
     bp.pair_gather = Gather.of(pair_where)
     pc = np.array(pair_comp, dtype=np.int64)
     bp.chains = [(ci, np.array(members[ci], dtype=np.int64), np.flatnonzero(pc == ci))
-                 for ci, k in enumerate(kinds) if k == "chain"]
-    for ci, chain_members, _ in bp.chains:
-        info = _planar_info(plan, [conj[i] for i in chain_members])
-        if info is not None:
-            bp.planar[ci] = info
+                 for ci, k in enumerate(kinds) if k in ("chain", "planar")]
     return bp
 
 
@@ -685,19 +690,21 @@ def _planar_info(plan: Plan, formulas: list[Formula]) -> dict[str, Any] | None:
     }
 
 
-def _planar_lower(info: dict[str, Any], vals: np.ndarray) -> np.ndarray:
-    """Hunter's bound along the conjuncts sorted by angle in the whitened plane (a valid spanning tree,
-    and nearly the best one for half-planes); -inf where the plane is degenerate."""
+def _planar_bounds(info: dict[str, Any], vals: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Bounds for a conjunction of Gaussian literals in one 2-D Gaussian space.
+
+    Hunter's bound along the conjuncts sorted by angle in the whitened plane (the cycle of angular
+    neighbours minus its weakest edge: a spanning tree, and nearly the best one for half-planes),
+    and for the upper bound the best single or neighbouring-pair failure. Returns p_lo, q_lo, the
+    per-conjunct failure probabilities, and a mask of the value tables where the plane is degenerate.
+    """
     B = vals.shape[0]
     c = vals[:, info["coef"]]  # (B, n, 2)
     t = vals[:, info["thr"]]  # (B, n)
     mu = vals[:, info["mean"]]  # (B, 2)
     S = vals[:, info["cov"]]  # (B, 2, 2)
-    out = np.full(B, -np.inf)
     det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
     good = (S[:, 0, 0] > 0) & (det > 1e-300)
-    if not np.any(good):
-        return out
     S = np.where(good[:, None, None], S, np.eye(2))
     L = np.linalg.cholesky(S)  # Z = mu + L xi
     w = np.einsum("bji,bnj->bni", L, c)  # L^T c
@@ -711,17 +718,20 @@ def _planar_lower(info: dict[str, Any], vals: np.ndarray) -> np.ndarray:
     order = np.argsort(np.arctan2(v[..., 1], v[..., 0]), axis=1)
     vs = np.take_along_axis(v, order[..., None], axis=1)
     gs = np.take_along_axis(g, order, axis=1)
-    va, vb = vs, np.roll(vs, -1, axis=1)
-    ga, gb = gs, np.roll(gs, -1, axis=1)
-    r = np.sum(va * vb, axis=2)
-    qa, qb = special.ndtr(-ga), special.ndtr(-gb)
-    both_fail, _ = bvn_bracket(-ga, -gb, r)  # a lower bound, sound as |r| -> 1
-    both_fail = np.maximum(both_fail - SLACK, 0.0)
-    _ = (qa, qb)
-    # the cycle of angular neighbours minus its weakest edge is a spanning path
-    tree = np.sum(both_fail, axis=1) - np.min(both_fail, axis=1) if q.shape[1] > 1 else 0.0
+    qs = np.take_along_axis(q, order, axis=1)
+    gb, qb = np.roll(gs, -1, axis=1), np.roll(qs, -1, axis=1)
+    r = np.sum(vs * np.roll(vs, -1, axis=1), axis=2)
+    lo, hi = bvn_bracket(-gs, -gb, r)  # Pr(both fail), bracketed soundly as |r| -> 1
+    lo = np.maximum(lo - SLACK, 0.0)
+    n = q.shape[1]
+    tree = np.sum(lo, axis=1) - np.min(lo, axis=1) if n > 1 else np.zeros(B)
     u_fail = np.minimum(1.0, np.maximum(np.sum(q, axis=1) - tree, np.max(q, axis=1)))
-    return np.where(good, 1.0 - u_fail - SLACK, -np.inf)
+    l_fail = np.max(q, axis=1)
+    if n > 1:
+        l_fail = np.maximum(l_fail, np.max(qs + qb - hi, axis=1))
+    p_lo = np.maximum(0.0, 1.0 - u_fail - SLACK)
+    q_lo = np.maximum(0.0, l_fail - SLACK)
+    return p_lo, q_lo, q, ~good
 
 
 @dataclass
@@ -775,27 +785,37 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
     methods = set()
     if bp.single:
         methods.add("exact" if not notes else "partial")
-    if bp.chains:
+    planar: dict[int, tuple[np.ndarray, ...]] = {}
+    for ci, info in bp.planar.items():
+        planar[ci] = _planar_bounds(info, vals)
+        methods.add("hunter-angular")
+    need_chain = any(k == "chain" for k in bp.comp_kind) or any(np.any(r[3]) for r in planar.values())
+    if need_chain:
         cp, cq = bp.conj_gather.apply(_eval_templates(plan, bp.conj_templates, vals, notes), B)
         pp, pq = bp.pair_gather.apply(_eval_templates(plan, bp.pair_templates, vals, notes), B)
         a = np.array([x for x, _ in bp.pairs], dtype=np.int64)
         b = np.array([y for _, y in bp.pairs], dtype=np.int64)
-        for ci, mem, sel in bp.chains:
-            q_hi = 1.0 - cp[:, mem]
-            conj_fail[:, mem] = q_hi
-            # Hunter: Pr(union of failures) <= sum q_i - sum over the chain of Pr(both fail)
-            u_fail = np.sum(q_hi, axis=1) - np.sum(pq[:, sel], axis=1)
-            u_fail = np.minimum(1.0, np.maximum(u_fail, np.max(q_hi, axis=1)))
-            # lower bounds on the union: any single failure, any pair's union
-            l_fail = np.max(cq[:, mem], axis=1)
-            if len(sel):
-                l_fail = np.maximum(l_fail, np.max(cq[:, a[sel]] + cq[:, b[sel]] - (1.0 - pp[:, sel]), axis=1))
-            lower_c = 1.0 - u_fail - SLACK
-            if ci in bp.planar:  # any spanning tree is valid: keep the better of the two
-                lower_c = np.maximum(lower_c, _planar_lower(bp.planar[ci], vals))
-            comp_p[:, ci] = np.maximum(0.0, lower_c)
-            comp_q[:, ci] = np.maximum(0.0, l_fail - SLACK)
-        methods.add("hunter-chain")
+    for ci, mem, sel in bp.chains:
+        if ci in planar and not np.any(planar[ci][3]):
+            continue
+        q_hi = 1.0 - cp[:, mem]
+        # Hunter: Pr(union of failures) <= sum q_i - sum over the chain of Pr(both fail)
+        u_fail = np.sum(q_hi, axis=1) - np.sum(pq[:, sel], axis=1)
+        u_fail = np.minimum(1.0, np.maximum(u_fail, np.max(q_hi, axis=1)))
+        # lower bounds on the union: any single failure, any pair's union
+        l_fail = np.max(cq[:, mem], axis=1)
+        if len(sel):
+            l_fail = np.maximum(l_fail, np.max(cq[:, a[sel]] + cq[:, b[sel]] - (1.0 - pp[:, sel]), axis=1))
+        comp_p[:, ci] = np.maximum(0.0, 1.0 - u_fail - SLACK)
+        comp_q[:, ci] = np.maximum(0.0, l_fail - SLACK)
+        conj_fail[:, mem] = q_hi
+        if ci not in planar:
+            methods.add("hunter-chain")
+    for ci, (pl, ql, qs, degenerate) in planar.items():
+        mem = np.array(bp.comp_members[ci], dtype=np.int64)
+        comp_p[:, ci] = np.where(degenerate, comp_p[:, ci], pl)
+        comp_q[:, ci] = np.where(degenerate, comp_q[:, ci], ql)
+        conj_fail[:, mem] = np.where(degenerate[:, None], conj_fail[:, mem], qs)
     # independent components multiply
     lower = np.prod(comp_p, axis=1)
     fail_lo = _one_minus_prod_1m(comp_q)
@@ -806,8 +826,9 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
         fail_upper = 1.0 - lower
     lower = np.clip(lower, 0.0, 1.0)
     upper = np.clip(np.maximum(upper, lower), 0.0, 1.0)
-    if "hunter-chain" in methods:
-        method = "hunter-chain" + (" x exact" if "exact" in methods else "")
+    hunter = sorted(m for m in methods if m.startswith("hunter"))
+    if hunter:
+        method = " + ".join(hunter) + (" x exact" if "exact" in methods else "")
     else:
         method = "exact" if not notes else "frechet"
     if notes and "partial" not in method:

@@ -133,7 +133,10 @@ def bvn_bracket(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> tuple[np.ndarray
     lo_r = np.where(near_pos, 1 - NEAR_ONE, np.where(near_neg, -1.0, r))
     hi_r = np.where(near_pos, 1.0, np.where(near_neg, -1 + NEAR_ONE, r))
     lo = bvn_lower(h, k, lo_r)
-    if not (np.any(near_pos) or np.any(near_neg)):
+    near = near_pos | near_neg
+    if not np.any(near):
         return lo, lo
-    hi = bvn_lower(h, k, hi_r)
-    return lo, np.maximum(lo, hi)
+    h, k, hi_r = np.broadcast_arrays(h, k, hi_r)
+    hi = lo.copy()
+    hi[near] = np.maximum(lo[near], bvn_lower(h[near], k[near], hi_r[near]))  # only the few near |r| = 1
+    return lo, hi

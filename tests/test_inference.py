@@ -243,3 +243,15 @@ def test_noisy_trajectories_are_tight_in_the_plane() -> None:
     s = prog.query(cands[0], samples=200_000, seed=9).sampling
     se = math.sqrt(s.estimate * (1 - s.estimate) / s.samples)
     assert r.lower_bound[0] <= s.estimate + 4 * se and r.upper_bound[0] >= s.estimate - 4 * se
+
+
+def test_singular_covariance_still_gets_a_useful_bound() -> None:
+    """A valid but singular Sigma (perfectly correlated weights): the plane is degenerate, so the
+    source-order chain serves instead of the angular one; the answer must stay sound and useful."""
+    x = np.stack([np.linspace(1, 2, 20), np.linspace(-0.2, 0.3, 20)], axis=1)
+    p = {"x": x, "Mu": np.array([1.0, 0.5]), "Sigma": np.array([[0.25, 0.25], [0.25, 0.25]])}
+    r = api.load(EXAMPLES / "avoid_obstacle_any.psp").query(p, samples=100_000, seed=2)
+    s = r.sampling
+    se = math.sqrt(max(s.estimate * (1 - s.estimate), 1e-6) / s.samples)
+    assert r.lower_bound <= s.estimate + 4 * se and r.upper_bound >= s.estimate - 4 * se
+    assert r.lower_bound > 0.5
