@@ -115,7 +115,31 @@ def bvn_upper(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 def bvn_lower(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Pr(X < h, Y < k) = Pr(-X > -h, -Y > -k), elementwise."""
-    return bvn_upper(-np.asarray(h, float), -np.asarray(k, float), r)
+    h = np.asarray(h, float)
+    k = np.asarray(k, float)
+    r = np.asarray(r, float)
+    if h.ndim == 1 and h.shape == k.shape == r.shape and np.isfinite(h).all() and np.isfinite(k).all():
+        return _upper_finite(-h, -k, np.clip(r, -1.0, 1.0))
+    return bvn_upper(-h, -k, r)
+
+
+def _upper_finite(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """bvn_upper for finite 1-d inputs: the query path's common case, with less bookkeeping."""
+    ar = np.abs(r)
+    high = ar >= 0.925
+    if high.all():
+        out = _upper_high(h, k, r)
+    elif not high.any() and (ar < 0.3).all():
+        out = _upper_mid(h, k, r, *_RULES[0])
+    else:
+        out = np.empty_like(h)
+        for lo, hi, rule in ((0.0, 0.3, 0), (0.3, 0.75, 1), (0.75, 0.925, 2)):
+            m = (ar >= lo) & (ar < hi)
+            if m.any():
+                out[m] = _upper_mid(h[m], k[m], r[m], *_RULES[rule])
+        if high.any():
+            out[high] = _upper_high(h[high], k[high], r[high])
+    return np.clip(out, 0.0, 1.0)
 
 
 NEAR_ONE = 1e-9
@@ -138,5 +162,8 @@ def bvn_bracket(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> tuple[np.ndarray
         return lo, lo
     h, k, hi_r = np.broadcast_arrays(h, k, hi_r)
     hi = lo.copy()
-    hi[near] = np.maximum(lo[near], bvn_lower(h[near], k[near], hi_r[near]))  # only the few near |r| = 1
+    # at r = 1 the probability is Phi(min(h, k)) exactly: no quadrature for the (common) near-parallel case
+    hi[near_pos] = np.maximum(lo[near_pos], ndtr(np.minimum(h[near_pos], k[near_pos])))
+    if np.any(near_neg):  # rare: nearly opposite directions
+        hi[near_neg] = np.maximum(lo[near_neg], bvn_lower(h[near_neg], k[near_neg], hi_r[near_neg]))
     return lo, hi
