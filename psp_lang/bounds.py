@@ -30,6 +30,7 @@ from .plan import Atom, Formula, Plan, formula_atoms
 SLACK = 1e-13  # subtracted from every computed lower bound: covers quadrature and rounding error
 EXACT_1D_MAX_ATOMS = 400
 EXACT_2D_MAX_CELLS = 4096
+PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
 
 
 # --- templates -----------------------------------------------------------------------------
@@ -44,6 +45,17 @@ class Template:
     groups_draws: list[frozenset[int]]  # canonical draws of each atom position
     dirs: list[Any]  # per atom position: canonical direction id
     data: dict[str, Any] = field(default_factory=dict)
+    parent: Template | None = None
+    rows: np.ndarray | None = None
+
+    def subset(self, rows: np.ndarray) -> Template:
+        """The same template restricted to some instances (index arrays sliced, caches shared)."""
+        def cut(v: Any) -> Any:
+            return v[rows] if isinstance(v, np.ndarray) else v
+        data = {k: ({dn: {kk: cut(vv) for kk, vv in info.items()} for dn, info in v.items()} if k == "dirs"
+                    else cut(v)) for k, v in self.data.items()}
+        return Template(self.shape, self.atom_ids[rows], self.det_ids[rows], self.groups_draws, self.dirs, data,
+                        self, rows)
 
 
 def _dir_key(a: Atom) -> Any:
@@ -186,6 +198,8 @@ def _prepare(plan: Plan, t: Template) -> None:
 
 def _cov_index(plan: Plan, t: Template, d1: int, d2: int) -> np.ndarray:
     key = f"cov {d1} {d2}"
+    if t.parent is not None and t.rows is not None:  # computed once on the whole template, then sliced
+        return _cov_index(plan, t.parent, d1, d2)[t.rows]
     got = t.data.get(key)
     if got is None:
         v1, v2 = t.data["dirs"][d1]["vars"], t.data["dirs"][d2]["vars"]
@@ -554,6 +568,27 @@ class Gather:
                  for ti, (rows, dest) in sorted(by_t.items())]
         return Gather(parts, size if size is not None else len(where))
 
+    def apply_needed(self, plan: Plan, templates: list[Template], vals: np.ndarray, notes: set[str],
+                     need: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Like apply, but only the slots with need[slot] are evaluated; the others get (0, 0),
+        which is always a valid pair of lower bounds."""
+        B = vals.shape[0]
+        p = np.zeros((B, self.size))
+        q = np.zeros((B, self.size))
+        for ti, rows, dest in self.parts:
+            sel = need[dest]
+            if not sel.any():
+                continue
+            if sel.all():
+                t, rows_t, dest_t = templates[ti], rows, dest
+            else:
+                t = templates[ti].subset(rows[sel])
+                rows_t, dest_t = np.arange(int(sel.sum())), dest[sel]
+            pr, qr = _Eval(plan, t, vals, notes).ev(t.shape)
+            p[:, dest_t] = pr.reshape(B, -1)[:, rows_t]
+            q[:, dest_t] = qr.reshape(B, -1)[:, rows_t]
+        return p, q
+
     def apply(self, results: list[tuple[np.ndarray, np.ndarray]], B: int) -> tuple[np.ndarray, np.ndarray]:
         """(B, size) arrays of p_lo and q_lo."""
         p = np.zeros((B, self.size))
@@ -792,9 +827,11 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
     need_chain = any(k == "chain" for k in bp.comp_kind) or any(np.any(r[3]) for r in planar.values())
     if need_chain:
         cp, cq = bp.conj_gather.apply(_eval_templates(plan, bp.conj_templates, vals, notes), B)
-        pp, pq = bp.pair_gather.apply(_eval_templates(plan, bp.pair_templates, vals, notes), B)
         a = np.array([x for x, _ in bp.pairs], dtype=np.int64)
         b = np.array([y for _, y in bp.pairs], dtype=np.int64)
+        # a pair can only tighten the bound by Pr(both fail) <= min(q_a, q_b): skip the negligible ones
+        need = np.any(np.minimum(1.0 - cp[:, a], 1.0 - cp[:, b]) > PAIR_NEGLIGIBLE, axis=0)
+        pp, pq = bp.pair_gather.apply_needed(plan, bp.pair_templates, vals, notes, need)
     for ci, mem, sel in bp.chains:
         if ci in planar and not np.any(planar[ci][3]):
             continue
