@@ -620,6 +620,11 @@ class BoundPlan:
     pair_gather: Gather = field(default=None)  # type: ignore[assignment]
     chains: list[tuple[int, np.ndarray, np.ndarray]] = field(default_factory=list)  # (component, members, pairs)
     planar: dict[int, dict[str, Any]] = field(default_factory=dict)  # chain components in a 2-D Gaussian space
+    pair_a: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # first conjunct of each pair
+    pair_b: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # second conjunct
+    has_chain: bool = False  # some component is chained through templates (not planar)
+    single_comp: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # one-conjunct components
+    single_conj: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # ... and their conjunct
 
 
 def build_bound_plan(plan: Plan) -> BoundPlan:
@@ -687,6 +692,12 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
                    pair_where, np.array(pair_comp, dtype=np.int64), pairs, comp_formulas)
     whole_ids = [i for i, k in enumerate(kinds) if k == "whole"]
     bp.planar = planar_infos
+    bp.has_chain = "chain" in kinds
+    bp.pair_a = np.array([x for x, _ in pairs], dtype=np.int64)
+    bp.pair_b = np.array([y for _, y in pairs], dtype=np.int64)
+    singles = [(ci, m[0]) for ci, m in enumerate(members) if len(m) == 1 and kinds[ci] == "whole"]
+    if singles:
+        bp.single_comp, bp.single_conj = (np.array(v, dtype=np.int64) for v in zip(*singles))
     bp.whole_gather = Gather.of(single_where, whole_ids, len(members))
     bp.conj_gather = Gather.of(cw, chained, len(conj))
     bp.pair_gather = Gather.of(pair_where)
@@ -813,10 +824,8 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
     notes: set[str] = set()
     comp_p, comp_q = bp.whole_gather.apply(_eval_templates(plan, bp.single, vals, notes), B)
     conj_fail = np.full((B, len(plan.conjuncts)), np.nan)
-    singles = [(ci, m[0]) for ci, m in enumerate(bp.comp_members) if len(m) == 1 and bp.comp_kind[ci] == "whole"]
-    if singles:
-        cis, ms = np.array(singles).T
-        conj_fail[:, ms] = 1.0 - comp_p[:, cis]
+    if len(bp.single_comp):
+        conj_fail[:, bp.single_conj] = 1.0 - comp_p[:, bp.single_comp]
     methods = set()
     if bp.single:
         methods.add("exact" if not notes else "partial")
@@ -824,11 +833,10 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
     for ci, info in bp.planar.items():
         planar[ci] = _planar_bounds(info, vals)
         methods.add("hunter-angular")
-    need_chain = any(k == "chain" for k in bp.comp_kind) or any(np.any(r[3]) for r in planar.values())
+    need_chain = bp.has_chain or any(bool(np.any(r[3])) for r in planar.values())
     if need_chain:
         cp, cq = bp.conj_gather.apply(_eval_templates(plan, bp.conj_templates, vals, notes), B)
-        a = np.array([x for x, _ in bp.pairs], dtype=np.int64)
-        b = np.array([y for _, y in bp.pairs], dtype=np.int64)
+        a, b = bp.pair_a, bp.pair_b
         # a pair can only tighten the bound by Pr(both fail) <= min(q_a, q_b): skip the negligible ones
         need = np.any(np.minimum(1.0 - cp[:, a], 1.0 - cp[:, b]) > PAIR_NEGLIGIBLE, axis=0)
         pp, pq = bp.pair_gather.apply_needed(plan, bp.pair_templates, vals, notes, need)
