@@ -229,7 +229,7 @@ class _Eval:
         if self.B == 1:
             return self.flat[idx]
         tiled = idx[None] + self.off.reshape((-1,) + (1,) * idx.ndim)
-        return self.flat[tiled].reshape((-1,) + idx.shape[1:])
+        return self.flat[tiled].reshape((self.B * idx.shape[0],) + idx.shape[1:])
 
     def moments(self, dn: int) -> tuple[np.ndarray, np.ndarray]:
         got = self._moments.get(dn)

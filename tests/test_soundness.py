@@ -89,3 +89,14 @@ def test_planar_conjunctions_against_monte_carlo(T: int, seed: int) -> None:
     se = math.sqrt(max(s.estimate * (1 - s.estimate), 1.0 / s.samples) / s.samples)
     assert r.lower_bound <= s.estimate + 4 * se + 1e-9
     assert r.upper_bound >= s.estimate - 4 * se - 1e-9
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(programs(), st.lists(st.lists(st.sampled_from([-1.0, -0.3, 0.0, 0.4, 1.0, 2.0]), min_size=3, max_size=3),
+                            min_size=1, max_size=4))
+def test_batch_equals_single_queries(src: str, cs: list[list[float]]) -> None:
+    prog = api.load(src)
+    batch = prog.query_batch([{"c": c} for c in cs])
+    for k, c in enumerate(cs):
+        r = prog.query({"c": c})
+        assert abs(batch.lower_bound[k] - r.lower_bound) < 1e-12 and abs(batch.upper_bound[k] - r.upper_bound) < 1e-12
