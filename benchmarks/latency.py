@@ -8,7 +8,6 @@ Prints the median time of Program.query(params, samples=0) and of sampling with
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
 import time
 from pathlib import Path
@@ -64,7 +63,6 @@ def main() -> None:
             est = comp.sampler.run(vals, 10**5, 2).estimate
             print(f"{name:7} {T:>6} {tb * 1e3:>9.3f} {tm[0] * 1e3:>10.2f} {tm[1] * 1e3:>10.2f} {tm[2] * 1e3:>10.1f}"
                   f"  {r.lower_bound:.5f} / {est:.5f}")
-    _ = math
 
 
 if __name__ == "__main__":

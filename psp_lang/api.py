@@ -69,7 +69,9 @@ class QueryResult:
         return {
             "lower_bound": self.lower_bound, "upper_bound": self.upper_bound, "fail_upper": self.fail_upper,
             "threshold": self.threshold, "verdict": self.verdict, "method": self.method, "notes": self.notes,
-            "sampling": self.sampling.to_json() if self.sampling else None,
+            "sampling": self.sampling.to_json() if self.sampling else
+            {"estimate": None, "ci_low": None, "ci_high": None, "samples": 0, "confidence": None, "seed": None,
+             "seconds": 0.0},
             "disagreement": self.disagreement,
             "timings": {k: round(v, 6) for k, v in self.timings.items()},
             "risks": [{"line": r.line, "col": r.col, "label": r.label, "context": r.context,

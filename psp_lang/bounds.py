@@ -273,25 +273,7 @@ class _Eval:
 
     def components(self, children: list[Formula]) -> list[list[Formula]]:
         draws = [frozenset().union(*(self.t.groups_draws[p] for p in _positions(c))) for c in children]
-        parent = list(range(len(children)))
-
-        def find(i: int) -> int:
-            while parent[i] != i:
-                parent[i] = parent[parent[i]]
-                i = parent[i]
-            return i
-
-        owner: dict[int, int] = {}
-        for i, ds in enumerate(draws):
-            for d in ds:
-                if d in owner:
-                    parent[find(i)] = find(owner[d])
-                else:
-                    owner[d] = i
-        groups: dict[int, list[Formula]] = defaultdict(list)
-        for i, c in enumerate(children):
-            groups[find(i)].append(c)
-        return list(groups.values())
+        return [[children[i] for i in group] for group in independent_groups(draws)]
 
     def _literal(self, f: Formula) -> tuple[int, bool] | None:
         """(atom position, negated) when f is a Gaussian atom or its negation with a strict/weak order op."""
@@ -627,15 +609,9 @@ class BoundPlan:
     single_conj: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # ... and their conjunct
 
 
-def build_bound_plan(plan: Plan) -> BoundPlan:
-    conj = [f for f, _ in plan.conjuncts]
-    draws = []
-    for f in conj:
-        ds: set[int] = set()
-        for a in formula_atoms(f):
-            ds |= plan.atoms[a].draws
-        draws.append(ds)
-    parent = list(range(len(conj)))
+def independent_groups(draws: list[Any]) -> list[list[int]]:
+    """Indices grouped so that no two groups share a draw (union-find), in order of first member."""
+    parent = list(range(len(draws)))
 
     def find(i: int) -> int:
         while parent[i] != i:
@@ -650,10 +626,16 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
                 parent[find(i)] = find(owner[d])
             else:
                 owner[d] = i
-    comps: dict[int, list[int]] = defaultdict(list)
-    for i in range(len(conj)):
-        comps[find(i)].append(i)
-    members = list(comps.values())
+    groups: dict[int, list[int]] = defaultdict(list)
+    for i in range(len(draws)):
+        groups[find(i)].append(i)
+    return list(groups.values())
+
+
+def build_bound_plan(plan: Plan) -> BoundPlan:
+    conj = [f for f, _ in plan.conjuncts]
+    draws = [frozenset().union(*(plan.atoms[a].draws for a in formula_atoms(f))) for f in conj]
+    members = independent_groups(draws)
     kinds = []
     comp_formulas: list[Formula] = []
     pairs: list[tuple[int, int]] = []

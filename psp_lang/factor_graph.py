@@ -18,7 +18,7 @@ from typing import Any
 
 from . import diagnostics as D
 from ._gc import paused
-from .ir import CONST, DET, DRAWS, LEVEL_NAMES, RANDOM, IRProgram, Node, ParamInfo
+from .ir import CONST, DRAWS, LEVEL_NAMES, RANDOM, IRProgram, Node, ParamInfo
 from .source import Span
 
 FORMAT = "pspc-factor-graph"
@@ -182,5 +182,3 @@ def to_dot(ir: IRProgram) -> str:
     lines.append("}")
     return "\n".join(lines) + "\n"
 
-
-_ = DET

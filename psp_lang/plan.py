@@ -20,10 +20,6 @@ import numpy as np
 
 from .ir import CONST, DRAWS, RANDOM, IRProgram, Node
 
-with np.errstate(all="ignore"):
-    pass
-
-
 def _trunc_div(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.trunc(a / b)
 
@@ -306,7 +302,6 @@ def build_plan(ir: IRProgram) -> Plan:
     nodes = ir.nodes
     atoms: list[Atom] = []
     atom_of: dict[object, int] = {}
-    neg_cache: dict[int, int] = {}
 
     def supports(lin: tuple[tuple[int, int], ...]) -> frozenset[int]:
         return frozenset(bases[v].draw for v, _ in lin)  # draw node ids: one id space for all atoms
@@ -385,16 +380,8 @@ def build_plan(ir: IRProgram) -> Plan:
         if n.level != RANDOM:
             f: Formula = ("det", ref)
         elif n.op in ("and", "or"):
-            parts: list[Formula] = []
-            stack = [ref]
-            while stack:  # flatten chains of the same operator (the paper's isSafe = isSafe && ...)
-                r = stack.pop()
-                m = nodes[r]
-                if m.op == n.op and m.level == RANDOM:
-                    stack.extend(reversed(m.args))
-                else:
-                    parts.append(formula(r))
-            f = (n.op, parts)
+            # flatten chains of the same operator (the paper's isSafe = isSafe && ...)
+            f = (n.op, [formula(r) for r in _operands(nodes, ref, n.op)])
         elif n.op == "not":
             f = ("not", formula(n.args[0]))
         elif n.op in ("eq", "ne") and nodes[n.args[0]].type == "bool":
@@ -408,38 +395,33 @@ def build_plan(ir: IRProgram) -> Plan:
         memo[ref] = f
         return f
 
-    _ = neg_cache
     top = formula(ir.output)
     det = DetEval(sym.ops, sym.args, sym.levels, sym.attrs, {p.name: p.shape for p in ir.params})
     plan = Plan(ir, sym, det, bases, atoms, top)
     # the conjuncts of the top-level AND, with the IR node each came from (for --explain)
     out = nodes[ir.output]
     if top[0] == "and":
-        refs: list[int] = []
-        stack = [ir.output]
-        while stack:
-            r = stack.pop()
-            m = nodes[r]
-            if m.op == "and" and m.level == RANDOM:
-                stack.extend(reversed(m.args))
-            else:
-                refs.append(r)
-        plan.conjuncts = [(memo[r], r) for r in refs]
+        plan.conjuncts = [(memo[r], r) for r in _operands(nodes, ir.output, "and")]
     elif top[0] == "or":
         plan.negated = True
-        refs = []
-        stack = [ir.output]
-        while stack:
-            r = stack.pop()
-            m = nodes[r]
-            if m.op == "or" and m.level == RANDOM:
-                stack.extend(reversed(m.args))
-            else:
-                refs.append(r)
-        plan.conjuncts = [(("not", memo[r]), r) for r in refs]
+        plan.conjuncts = [(("not", memo[r]), r) for r in _operands(nodes, ir.output, "or")]
     else:
         plan.conjuncts = [(top, out.id)]
     return plan
+
+
+def _operands(nodes: list[Node], ref: int, op: str) -> list[int]:
+    """The operands of a chain of random and/or nodes of one kind, left to right."""
+    out: list[int] = []
+    stack = [ref]
+    while stack:
+        r = stack.pop()
+        m = nodes[r]
+        if m.op == op and m.level == RANDOM:
+            stack.extend(reversed(m.args))
+        else:
+            out.append(r)
+    return out
 
 
 def _draws_of(ir: IRProgram, ref: int) -> frozenset[int]:
@@ -471,5 +453,3 @@ def formula_atoms(f: Formula, out: list[int] | None = None) -> list[int]:
             formula_atoms(g, out)
     return out
 
-
-_ = Node

@@ -105,7 +105,6 @@ class Sampler:
 
     def _chunk(self, vals: np.ndarray, m: int, rng: np.random.Generator) -> np.ndarray:
         M = np.empty((self.n_rows, m))
-        nodes = self.ir.nodes
         with np.errstate(all="ignore"):
             for op, ids, cols, kinds in self.steps:
                 rows = self.row[ids]
@@ -119,7 +118,6 @@ class Sampler:
                     M[rows] = NP_OPS[op](*args)
                 else:
                     M[rows] = self._draw(op, args, (len(ids), m), rng)
-        _ = nodes
         return M[self.row[self.output]] != 0
 
     def _draw(self, op: str, args: list[np.ndarray], shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:

@@ -64,10 +64,8 @@ def test_two_correlated_directions_rectangle() -> None:
     src = """bool S(double a) { x = Gaussian(0.0, 1.0); y = Gaussian(0.0, 1.0);
       double u = x + y; double v = x - 0.5 * y; return (u < a) && (v > -a); }"""
     r = q(src, {"a": 1.0})
-    cov = np.array([[2.0, 0.5], [0.5, 1.25]])
     truth = stats.multivariate_normal([0, 0], [[2.0, -0.5], [-0.5, 1.25]]).cdf([1.0, 1.0])
     assert_exact(r, truth, 1e-6)
-    _ = cov
 
 
 def test_point_mass_variance_zero() -> None:
@@ -195,7 +193,8 @@ def test_cli_query_json_contract() -> None:
     r2 = subprocess.run([sys.executable, "-m", "psp_lang", "query", str(EXAMPLES / "avoid_obstacle.psp"),
                          str(EXAMPLES / "avoid_obstacle.params.json"), "--no-sampling", "--format", "json"],
                         capture_output=True, text=True, check=True)
-    assert json.loads(r2.stdout)["sampling"] is None
+    skipped = json.loads(r2.stdout)["sampling"]
+    assert skipped["samples"] == 0 and skipped["estimate"] is None
 
 
 def test_query_batch_scores_candidates() -> None:
