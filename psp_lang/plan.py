@@ -20,6 +20,7 @@ import numpy as np
 
 from .ir import CONST, DRAWS, RANDOM, IRProgram, Node
 
+
 def _trunc_div(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.trunc(a / b)
 
