@@ -604,6 +604,7 @@ class BoundPlan:
     planar: dict[int, dict[str, Any]] = field(default_factory=dict)  # chain components in a 2-D Gaussian space
     pair_a: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # first conjunct of each pair
     pair_b: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # second conjunct
+    grids: dict[int, list[int]] = field(default_factory=dict)  # components integrated on a grid: their variables
     has_chain: bool = False  # some component is chained through templates (not planar)
     single_comp: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # one-conjunct components
     single_conj: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # ... and their conjunct
@@ -641,10 +642,20 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     pairs: list[tuple[int, int]] = []
     pair_comp = []
     planar_infos: dict[int, dict[str, Any]] = {}
+    from .grid import grid_vars
+
+    grids: dict[int, list[int]] = {}
     for ci, mem in enumerate(members):
         cf: Formula = conj[mem[0]] if len(mem) == 1 else ("and", [conj[i] for i in mem])
         comp_formulas.append(cf)
-        atoms = [plan.atoms[a] for a in formula_atoms(cf)]
+        atom_ids = formula_atoms(cf)
+        atoms = [plan.atoms[a] for a in atom_ids]
+        if any(a.kind == "opaque" for a in atoms):
+            gv = grid_vars(plan, cf, atom_ids)
+            if gv is not None:  # not affine, but over at most two Gaussian dimensions: integrate on a grid
+                kinds.append("grid")
+                grids[ci] = gv
+                continue
         dirs = {_dir_key(a) for a in atoms}
         one_dim = len(dirs) == 1 and all(a.kind in ("gauss", "other") for a in atoms) \
             and len(atoms) <= EXACT_1D_MAX_ATOMS
@@ -674,6 +685,7 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
                    pair_where, np.array(pair_comp, dtype=np.int64), pairs, comp_formulas)
     whole_ids = [i for i, k in enumerate(kinds) if k == "whole"]
     bp.planar = planar_infos
+    bp.grids = grids
     bp.has_chain = "chain" in kinds
     bp.pair_a = np.array([x for x, _ in pairs], dtype=np.int64)
     bp.pair_b = np.array([y for _, y in pairs], dtype=np.int64)
@@ -838,6 +850,13 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
         conj_fail[:, mem] = q_hi
         if ci not in planar:
             methods.add("hunter-chain")
+    if bp.grids:
+        from .grid import grid_bounds
+
+        for ci, gv in bp.grids.items():
+            for row in range(B):
+                comp_p[row, ci], comp_q[row, ci] = grid_bounds(plan, bp.comp_formulas[ci], gv, vals[row])
+        methods.add("grid")
     for ci, (pl, ql, qs, degenerate) in planar.items():
         mem = np.array(bp.comp_members[ci], dtype=np.int64)
         comp_p[:, ci] = np.where(degenerate, comp_p[:, ci], pl)
@@ -854,8 +873,8 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
     lower = np.clip(lower, 0.0, 1.0)
     upper = np.clip(np.maximum(upper, lower), 0.0, 1.0)
     hunter = sorted(m for m in methods if m.startswith("hunter"))
-    if hunter:
-        method = " + ".join(hunter) + (" x exact" if "exact" in methods else "")
+    if hunter or "grid" in methods:
+        method = " + ".join(hunter + (["grid"] if "grid" in methods else [])) + (" x exact" if "exact" in methods else "")
     else:
         method = "exact" if not notes else "frechet"
     if notes and "partial" not in method:

@@ -295,6 +295,7 @@ class Plan:
     formula: Formula
     conjuncts: list[tuple[Formula, int]] = field(default_factory=list)  # (formula, IR node) of the top AND
     negated: bool = False
+    forms: dict[int, Affine] = field(default_factory=dict)  # affine forms of random numeric nodes
 
 
 def build_plan(ir: IRProgram) -> Plan:
@@ -399,6 +400,7 @@ def build_plan(ir: IRProgram) -> Plan:
     top = formula(ir.output)
     det = DetEval(sym.ops, sym.args, sym.levels, sym.attrs, {p.name: p.shape for p in ir.params})
     plan = Plan(ir, sym, det, bases, atoms, top)
+    plan.forms = forms
     # the conjuncts of the top-level AND, with the IR node each came from (for --explain)
     out = nodes[ir.output]
     if top[0] == "and":

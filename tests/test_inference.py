@@ -254,3 +254,31 @@ def test_singular_covariance_still_gets_a_useful_bound() -> None:
     se = math.sqrt(max(s.estimate * (1 - s.estimate), 1e-6) / s.samples)
     assert r.lower_bound <= s.estimate + 4 * se and r.upper_bound >= s.estimate - 4 * se
     assert r.lower_bound > 0.5
+
+
+DISTANCE = """bool Clear(double[] ox, double[] oy, double r, double sx, double sy) {
+  dx = Gaussian(0.0, sx);
+  dy = Gaussian(0.0, sy);
+  bool ok = True;
+  for (int i = 0; i < len(ox); i++) {
+    double d = sqrt((ox[i] - dx) * (ox[i] - dx) + (oy[i] - dy) * (oy[i] - dy));
+    ok = ok && d > r;
+  }
+  return ok;
+}"""
+
+
+def test_nonlinear_distance_gets_a_tight_certified_bound() -> None:
+    """A Euclidean distance is not affine in the draws: certified grid integration, not [0, 1]."""
+    p = {"ox": [1.0, 1.2, 1.5, 2.0], "oy": [0.5, 0.3, 0.0, -0.2], "r": 0.6, "sx": 0.2, "sy": 0.1}
+    r = api.load(DISTANCE).query(p, samples=400_000, seed=3)
+    s = r.sampling
+    se = math.sqrt(s.estimate * (1 - s.estimate) / s.samples)
+    assert r.method.startswith("grid") and r.upper_bound - r.lower_bound < 5e-3
+    assert r.lower_bound <= s.estimate + 4 * se and r.upper_bound >= s.estimate - 4 * se
+
+
+def test_square_on_one_draw_closed_form() -> None:
+    r = q("bool S(double c) { g = Gaussian(0.0, 1.0); return g * g < c; }", {"c": 1.0})
+    assert r.lower_bound <= PHI(1) - PHI(-1) + 1e-9 <= r.upper_bound + 2e-9
+    assert r.upper_bound - r.lower_bound < 1e-3

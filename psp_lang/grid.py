@@ -1,0 +1,256 @@
+"""Certified grid integration: a formula over at most two Gaussian dimensions in, (p_lo, q_lo) out.
+
+The fallback for comparisons that are not affine in the draws (a Euclidean
+distance, a product of draws, abs, sqrt, exp...). The Gaussian variables are
+whitened, xi ~ N(0, I); the plane (or line) is cut into cells of equal
+probability between -8 and 8 standard deviations; on each cell every value of
+the formula is bounded by interval arithmetic through the IR, so each atom is
+certainly true, certainly false or unknown there. Cells where the formula is
+certainly true add their (exact) mass to p_lo, cells where it is certainly false
+to q_lo; unknown cells and the far tails add to neither. Sound by construction;
+as tight as the grid is fine.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy import special
+
+from .bounds import SLACK, nnf
+from .plan import Formula, Plan
+from .sampling import _sqrt_psd
+
+CELLS_1D = 1024
+CELLS_2D = 48  # per axis, before refinement
+SPLIT = 4  # each unknown cell is cut into SPLIT**d cells, REFINE times
+REFINE = 3
+MAX_CELLS = 400_000
+TAIL = 8.0
+
+
+def grid_vars(plan: Plan, formula: Formula, atom_ids: list[int]) -> list[int] | None:
+    """The Gaussian base variables a formula depends on, if it can be gridded (at most 2 of them)."""
+    draws: set[int] = set()
+    for a in atom_ids:
+        draws |= plan.atoms[a].draws
+    by_draw: dict[int, list[int]] = {}
+    for b in plan.bases:
+        by_draw.setdefault(b.draw, []).append(b.id)
+    vars_: list[int] = []
+    for d in sorted(draws):
+        vs = by_draw.get(d)
+        if not vs or any(plan.bases[v].family != "gaussian" for v in vs):
+            return None
+        vars_.extend(vs)
+    if not 1 <= len(vars_) <= 2:
+        return None
+    # every random numeric node under the atoms must reach the variables through supported operations
+    return sorted(set(vars_))
+
+
+_UNKNOWN = "unknown"
+_MONOTONE_UP = {"exp": np.exp, "floor": np.floor, "ceil": np.ceil}
+
+
+def grid_bounds(plan: Plan, formula: Formula, vars_: list[int], vals: np.ndarray) -> tuple[float, float]:
+    """(p_lo, q_lo) for one value table (vals is 1-d)."""
+    bases = plan.bases
+    d = len(vars_)
+    mu = np.array([vals[bases[v].mean] for v in vars_])
+    from .bounds import _cov_node
+
+    S = np.array([[vals[_cov_node(plan, a, b)] for b in vars_] for a in vars_])
+    if not np.all(np.isfinite(S)) or not np.all(np.isfinite(mu)):
+        return 0.0, 0.0
+    L = _sqrt_psd(S)  # u = mu + L xi
+    edges = special.ndtri(np.linspace(special.ndtr(-TAIL), special.ndtr(TAIL), (CELLS_1D if d == 1 else CELLS_2D) + 1))
+    if d == 1:
+        lo_box, hi_box = edges[None, :-1], edges[None, 1:]
+        mass = np.diff(special.ndtr(edges))
+    else:
+        A0, A1 = np.meshgrid(edges[:-1], edges[:-1], indexing="ij")
+        B0, B1 = np.meshgrid(edges[1:], edges[1:], indexing="ij")
+        lo_box, hi_box = np.stack([A0.ravel(), A1.ravel()]), np.stack([B0.ravel(), B1.ravel()])
+        mass = np.prod(special.ndtr(hi_box) - special.ndtr(lo_box), axis=0)
+    index = {v: i for i, v in enumerate(vars_)}
+    forms: dict[int, Any] = plan.forms
+    nodes = plan.ir.nodes
+    f_nnf = nnf(formula)
+    p_lo = q_lo = 0.0
+    for level in range(REFINE + 1):
+        t, fl = _evaluate(plan, f_nnf, vals, vars_, index, mu, L, lo_box, hi_box, forms, nodes)
+        p_lo += float(np.sum(mass[t]))
+        q_lo += float(np.sum(mass[fl]))
+        unknown = ~(t | fl)
+        if level == REFINE or not unknown.any() or unknown.sum() * SPLIT ** d > MAX_CELLS:
+            break
+        lo_box, hi_box, mass = _split(lo_box[:, unknown], hi_box[:, unknown], d)
+    return max(p_lo - SLACK, 0.0), max(q_lo - SLACK, 0.0)
+
+
+def _split(lo: np.ndarray, hi: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each box cut into SPLIT**d boxes of equal probability (the whitened axes are independent)."""
+    j = np.arange(SPLIT + 1) / SPLIT
+    axes_lo, axes_hi, axes_mass = [], [], []
+    for k in range(d):
+        pa, pb = special.ndtr(lo[k]), special.ndtr(hi[k])
+        e = special.ndtri(pa[:, None] + (pb - pa)[:, None] * j[None, :])  # (n, SPLIT + 1)
+        e[:, 0], e[:, -1] = lo[k], hi[k]
+        axes_lo.append(e[:, :-1])
+        axes_hi.append(e[:, 1:])
+        axes_mass.append(np.diff(special.ndtr(e), axis=1))
+    n = lo.shape[1]
+    if d == 1:
+        return axes_lo[0].reshape(1, -1), axes_hi[0].reshape(1, -1), axes_mass[0].reshape(-1)
+    shape = (n, SPLIT, SPLIT)
+    lo0 = np.broadcast_to(axes_lo[0][:, :, None], shape).reshape(-1)
+    hi0 = np.broadcast_to(axes_hi[0][:, :, None], shape).reshape(-1)
+    lo1 = np.broadcast_to(axes_lo[1][:, None, :], shape).reshape(-1)
+    hi1 = np.broadcast_to(axes_hi[1][:, None, :], shape).reshape(-1)
+    mass = (axes_mass[0][:, :, None] * axes_mass[1][:, None, :]).reshape(-1)
+    return np.stack([lo0, lo1]), np.stack([hi0, hi1]), mass
+
+
+def _evaluate(plan: Plan, formula: Formula, vals: np.ndarray, vars_: list[int], index: dict[int, int],
+              mu: np.ndarray, L: np.ndarray, lo_box: np.ndarray, hi_box: np.ndarray, forms: dict[int, Any],
+              nodes: list[Any]) -> tuple[np.ndarray, np.ndarray]:
+    """(certainly true, certainly false) of the formula on each box."""
+    bases = plan.bases
+    d = len(vars_)
+    shape = lo_box.shape[1:]
+    memo: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def affine(ref: int) -> tuple[np.ndarray, np.ndarray]:
+        f = forms[ref]
+        center = np.full(shape, vals[f.offset])
+        lo, hi = center.copy(), center.copy()
+        w = np.zeros(d)
+        for v, c in f.terms:
+            cv = vals[c]
+            center_shift = cv * vals[bases[v].mean]
+            lo += center_shift
+            hi += center_shift
+            w += cv * L[index[v]]  # d(value)/d(xi) = c * L[row of v]
+        for k in range(d):
+            a, b = w[k] * lo_box[k], w[k] * hi_box[k]
+            lo += np.minimum(a, b)
+            hi += np.maximum(a, b)
+        return lo, hi
+
+    def interval(ref: int) -> tuple[np.ndarray, np.ndarray]:
+        got = memo.get(ref)
+        if got is not None:
+            return got
+        n = nodes[ref] if ref < len(nodes) else None
+        if plan.sym.levels[ref] != 2:  # deterministic: a point
+            v = np.full(shape, vals[ref])
+            out = (v, v)
+        elif ref in forms:
+            out = affine(ref)
+        else:
+            assert n is not None
+            out = _op_interval(n.op, [interval(a) for a in n.args], n.args, shape)
+        memo[ref] = out
+        return out
+
+    def truth(f: Formula) -> tuple[np.ndarray, np.ndarray]:
+        """(certainly true, certainly false) per cell."""
+        tag = f[0]
+        if tag == "det":
+            v = bool(vals[f[1]] != 0)
+            return np.full(shape, v), np.full(shape, not v)
+        if tag == "not":
+            t, fl = truth(f[1])
+            return fl, t
+        if tag == "atom":
+            a = plan.atoms[f[1]]
+            n = nodes[a.node]
+            if a.kind == "bern" or n.op not in ("lt", "le", "gt", "ge", "eq", "ne"):
+                z = np.zeros(shape, dtype=bool)
+                return z, z
+            xlo, xhi = interval(n.args[0])
+            ylo, yhi = interval(n.args[1])
+            lo, hi = xlo - yhi, xhi - ylo  # x - y
+            with np.errstate(invalid="ignore"):
+                bad = np.isnan(lo) | np.isnan(hi)
+                rules = {"lt": (hi < 0, lo >= 0), "le": (hi <= 0, lo > 0), "gt": (lo > 0, hi <= 0),
+                         "ge": (lo >= 0, hi < 0), "eq": ((lo == 0) & (hi == 0), (lo > 0) | (hi < 0)),
+                         "ne": ((lo > 0) | (hi < 0), (lo == 0) & (hi == 0))}
+            t, fl = rules[n.op]
+            return t & ~bad, fl & ~bad
+        parts = [truth(c) for c in f[1]]
+        ts = np.array([p[0] for p in parts])
+        fs = np.array([p[1] for p in parts])
+        if tag == "and":
+            return ts.all(axis=0), fs.any(axis=0)
+        return ts.any(axis=0), fs.all(axis=0)
+
+    return truth(formula)
+
+
+def _op_interval(op: str, args: list[tuple[np.ndarray, np.ndarray]], refs: tuple[int, ...],
+                 shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Interval arithmetic, outward where exactness is not available; [-inf, inf] when unsupported."""
+    inf = np.full(shape, np.inf)
+    unknown = (-inf, inf)
+    with np.errstate(all="ignore"):
+        if op == "add":
+            (a, b), (c, d) = args
+            return a + c, b + d
+        if op == "sub":
+            (a, b), (c, d) = args
+            return a - d, b - c
+        if op == "neg":
+            (a, b), = args
+            return -b, -a
+        if op == "mul":
+            (a, b), (c, d) = args
+            if refs[0] == refs[1]:  # x * x: a square, not a product of independent intervals
+                return _square(a, b)
+            ps = np.stack([a * c, a * d, b * c, b * d])
+            lo, hi = np.min(ps, axis=0), np.max(ps, axis=0)
+            nan = np.isnan(lo) | np.isnan(hi)
+            return np.where(nan, -np.inf, lo), np.where(nan, np.inf, hi)
+        if op == "div":
+            (a, b), (c, d) = args
+            zero = (c <= 0) & (d >= 0)
+            ps = np.stack([a / c, a / d, b / c, b / d])
+            lo, hi = np.min(ps, axis=0), np.max(ps, axis=0)
+            bad = zero | np.isnan(lo) | np.isnan(hi)
+            return np.where(bad, -np.inf, lo), np.where(bad, np.inf, hi)
+        if op == "abs":
+            (a, b), = args
+            lo = np.where(a >= 0, a, np.where(b <= 0, -b, 0.0))
+            return lo, np.maximum(np.abs(a), np.abs(b))
+        if op == "sqrt":
+            (a, b), = args
+            ok = a >= 0  # a negative part would make the program's value NaN: leave it unknown
+            return np.where(ok, np.sqrt(np.maximum(a, 0)), -np.inf), np.where(ok, np.sqrt(np.maximum(b, 0)), np.inf)
+        if op == "log":
+            (a, b), = args
+            ok = a > 0
+            return np.where(ok, np.log(np.maximum(a, 1e-300)), -np.inf), np.where(ok, np.log(np.maximum(b, 1e-300)),
+                                                                                    np.inf)
+        if op in _MONOTONE_UP:
+            (a, b), = args
+            f = _MONOTONE_UP[op]
+            return f(a), f(b)
+        if op in ("min", "max"):
+            (a, b), (c, d) = args
+            f = np.minimum if op == "min" else np.maximum
+            return f(a, c), f(b, d)
+        if op in ("sin", "cos"):
+            return np.full(shape, -1.0), np.full(shape, 1.0)
+        if op == "pow":
+            (a, b), (c, d) = args
+            if np.all(c == 2.0) and np.all(d == 2.0):
+                return _square(a, b)
+            return unknown
+    return unknown
+
+
+def _square(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lo = np.where((a <= 0) & (b >= 0), 0.0, np.minimum(a * a, b * b))
+    return lo, np.maximum(a * a, b * b)
