@@ -184,8 +184,8 @@ def _evaluate(plan: Plan, formula: Formula, vals: np.ndarray, vars_: list[int], 
         ts = np.array([p[0] for p in parts])
         fs = np.array([p[1] for p in parts])
         if tag == "and":
-            return ts.all(axis=0), fs.any(axis=0)
-        return ts.any(axis=0), fs.all(axis=0)
+            return np.asarray(ts.all(axis=0)), np.asarray(fs.any(axis=0))
+        return np.asarray(ts.any(axis=0)), np.asarray(fs.all(axis=0))
 
     return truth(formula)
 
@@ -239,8 +239,9 @@ def _op_interval(op: str, args: list[tuple[np.ndarray, np.ndarray]], refs: tuple
             return f(a), f(b)
         if op in ("min", "max"):
             (a, b), (c, d) = args
-            f = np.minimum if op == "min" else np.maximum
-            return f(a, c), f(b, d)
+            if op == "min":
+                return np.minimum(a, c), np.minimum(b, d)
+            return np.maximum(a, c), np.maximum(b, d)
         if op in ("sin", "cos"):
             return np.full(shape, -1.0), np.full(shape, 1.0)
         if op == "pow":
