@@ -131,7 +131,9 @@ def did_change(ls: LanguageServer, params: T.DidChangeTextDocumentParams) -> Non
 @server.feature(T.TEXT_DOCUMENT_DID_SAVE)
 def did_save(ls: LanguageServer, params: T.DidSaveTextDocumentParams) -> None:
     _refresh(ls, params.text_document.uri, None)
-    ls.workspace_code_lens_refresh(None)
+    caps = ls.client_capabilities.workspace
+    if caps is not None and caps.code_lens is not None and caps.code_lens.refresh_support:
+        ls.workspace_code_lens_refresh(None)  # the bound may have moved: ask the editor to re-query lenses
 
 
 @server.feature(T.TEXT_DOCUMENT_DID_CLOSE)

@@ -126,3 +126,23 @@ async def test_code_lens_with_the_bound(client: LanguageClient, tmp_path: Path) 
     assert len(lenses) == 1 and "Pr(safe) in [0.99999" in lenses[0].command.title and "safe" in lenses[0].command.title
     info = [d for d in client.diagnostics[uri] if d.severity == T.DiagnosticSeverity.Information]
     assert len(info) == 1 and "riskiest step" in info[0].message
+
+
+@pytest.mark.asyncio
+async def test_save_recomputes_the_bound(client: LanguageClient, tmp_path: Path) -> None:
+    src = tmp_path / "avoid_obstacle.psp"
+    shutil.copy(EXAMPLES / "avoid_obstacle.psp", src)
+    shutil.copy(EXAMPLES / "avoid_obstacle.params.json", tmp_path / "avoid_obstacle.params.json")
+    uri = await _open(client, src)
+    first = await client.text_document_code_lens_async(T.CodeLensParams(text_document=T.TextDocumentIdentifier(uri=uri)))
+    # make the classifier stricter: the bound must move after the edit is saved
+    text = src.read_text().replace("> 0);", "> 1.5);")
+    src.write_text(text)
+    client.text_document_did_change(T.DidChangeTextDocumentParams(
+        text_document=T.VersionedTextDocumentIdentifier(uri=uri, version=2),
+        content_changes=[T.TextDocumentContentChangeWholeDocument(text=text)]))
+    await client.wait_for_notification(T.TEXT_DOCUMENT_PUBLISH_DIAGNOSTICS)
+    client.text_document_did_save(T.DidSaveTextDocumentParams(text_document=T.TextDocumentIdentifier(uri=uri)))
+    await client.wait_for_notification(T.TEXT_DOCUMENT_PUBLISH_DIAGNOSTICS)
+    second = await client.text_document_code_lens_async(T.CodeLensParams(text_document=T.TextDocumentIdentifier(uri=uri)))
+    assert first[0].command.title != second[0].command.title
