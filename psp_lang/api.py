@@ -44,6 +44,12 @@ class Risk:
         return f"line {self.line}{name}{ctx}: Pr(fail) <= {self.fail_upper:.3g}"
 
 
+def prob_text(p: float) -> str:
+    if 0.999999 < p < 1.0:
+        return f"1 - {1.0 - p:.3g}"
+    return f"{p:.6g}"
+
+
 @dataclass
 class QueryResult:
     lower_bound: float
@@ -58,8 +64,12 @@ class QueryResult:
     fail_upper: float = 0.0
     disagreement: bool = False
 
+    def interval_text(self) -> str:
+        """The interval for people: near 1, as 1 - (failure probability), so no digits are hidden."""
+        return f"[{prob_text(self.lower_bound)}, {prob_text(self.upper_bound)}]"
+
     def explain(self, top: int = 5) -> str:
-        lines = [f"Pr(safe) in [{self.lower_bound:.6g}, {self.upper_bound:.6g}] ({self.method})"]
+        lines = [f"Pr(safe) in {self.interval_text()} ({self.method})"]
         for r in self.risks[:top]:
             lines.append("  " + str(r))
         lines.extend("  note: " + n for n in self.notes)

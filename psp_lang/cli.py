@@ -200,7 +200,7 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
     if fmt == "json":
         sys.stdout.write(json.dumps(r.to_json(), indent=2, sort_keys=True) + "\n")
     else:
-        out = [f"{prog.name}: Pr(safe) in [{r.lower_bound:.6g}, {r.upper_bound:.6g}]  ({r.method})",
+        out = [f"{prog.name}: Pr(safe) in {r.interval_text()}  ({r.method})",
                f"verdict: {r.verdict} at threshold {threshold:g}"]
         if r.sampling:
             s = r.sampling

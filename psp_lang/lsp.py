@@ -303,7 +303,7 @@ def code_lens(ls: LanguageServer, params: T.CodeLensParams) -> list[T.CodeLens]:
     if isinstance(r, Exception):
         title = f"pspc: cannot query with {pf.name if pf else 'the parameters'}: " + str(r).splitlines()[0]
     else:
-        title = (f"Pr(safe) in [{r.lower_bound:.6g}, {r.upper_bound:.6g}]: {r.verdict} at {r.threshold:g}"
+        title = (f"Pr(safe) in {r.interval_text()}: {r.verdict} at {r.threshold:g}"
                  f" ({pf.name if pf else ''})")
     return [T.CodeLens(range=_range(doc, fn.name_span), command=T.Command(title=title, command=""))]
 
