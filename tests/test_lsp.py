@@ -123,7 +123,7 @@ async def test_code_lens_with_the_bound(client: LanguageClient, tmp_path: Path) 
     shutil.copy(EXAMPLES / "avoid_obstacle.params.json", tmp_path / "avoid_obstacle.params.json")
     uri = await _open(client, tmp_path / "avoid_obstacle.psp")
     lenses = await client.text_document_code_lens_async(T.CodeLensParams(text_document=T.TextDocumentIdentifier(uri=uri)))
-    assert len(lenses) == 1 and "Pr(safe) in [1 - " in lenses[0].command.title and ": safe at" in lenses[0].command.title
+    assert len(lenses) == 1 and "Pr(safe) in [0.99999" in lenses[0].command.title and ": safe at" in lenses[0].command.title
     info = [d for d in client.diagnostics[uri] if d.severity == T.DiagnosticSeverity.Information]
     assert len(info) == 1 and "riskiest step" in info[0].message
 
