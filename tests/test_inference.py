@@ -282,3 +282,14 @@ def test_square_on_one_draw_closed_form() -> None:
     r = q("bool S(double c) { g = Gaussian(0.0, 1.0); return g * g < c; }", {"c": 1.0})
     assert r.lower_bound <= PHI(1) - PHI(-1) + 1e-9 <= r.upper_bound + 2e-9
     assert r.upper_bound - r.lower_bound < 1e-3
+
+
+def test_package_level_api() -> None:
+    import psp_lang
+
+    prog = psp_lang.load("bool S(double t) { g = Gaussian(0.0, 1.0); return g < t; }")
+    assert isinstance(prog, psp_lang.Program)
+    r = prog.query({"t": 0.0}, threshold=0.4)
+    assert isinstance(r, psp_lang.QueryResult) and r.verdict == "safe"
+    with pytest.raises(psp_lang.CompileError):
+        psp_lang.load("bool S( { }")
