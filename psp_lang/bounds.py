@@ -272,7 +272,7 @@ class _Eval:
         return _independent(tag, parts)
 
     def components(self, children: list[Formula]) -> list[list[Formula]]:
-        draws = [frozenset().union(*(self.t.groups_draws[p] for p in _positions(c))) for c in children]
+        draws = [frozenset().union(*(self.t.groups_draws[p] for p in formula_atoms(c))) for c in children]
         return [[children[i] for i in group] for group in independent_groups(draws)]
 
     def _literal(self, f: Formula) -> tuple[int, bool] | None:
@@ -340,7 +340,7 @@ class _Eval:
         quick = self.fast(f)
         if quick is not None:
             return quick
-        pos = _positions(f)
+        pos = formula_atoms(f)
         kinds = {self.plan.atoms[self.t.atom_ids[0, p]].kind for p in pos}
         dirs = sorted({self.t.dirs[p] for p in pos})
         if kinds <= {"gauss", "other"} and len(dirs) == 1 and len(pos) <= EXACT_1D_MAX_ATOMS:
@@ -500,10 +500,6 @@ class _Eval:
         return p_lo, q_lo
 
 
-def _positions(f: Formula) -> list[int]:
-    return formula_atoms(f)
-
-
 def _independent(tag: str, parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
     """AND / OR of independent parts, each given as (p_lo, q_lo)."""
     if len(parts) == 1:
@@ -583,31 +579,30 @@ class Gather:
 
 @dataclass
 class BoundPlan:
-    """The top-level structure: independent components of conjuncts, each exact, single or chained."""
+    """What a query reads: independent components of conjuncts and how each is bounded.
+
+    A component is evaluated whole (templates, exact where possible), on a grid (non-affine atoms over at most
+    two Gaussian dimensions), by the angular Hunter bound (planar), or by Hunter's bound along the chain of
+    consecutive conjuncts (also the fallback for a planar component whose plane is singular).
+    """
 
     plan: Plan
-    single: list[Template]  # conjunct templates for components that are evaluated whole
-    single_where: list[tuple[int, int]]
-    comp_kind: list[str]  # per component: "whole" | "chain"
-    comp_members: list[list[int]]  # conjunct indices
-    conj_templates: list[Template]
-    conj_where: list[tuple[int, int]]
-    pair_templates: list[Template]
-    pair_where: list[tuple[int, int]]
-    pair_comp: np.ndarray  # component of each pair
-    pairs: list[tuple[int, int]]
+    comp_members: list[list[int]]  # conjunct indices of each component
     comp_formulas: list[Formula]
-    whole_gather: Gather = field(default=None)  # type: ignore[assignment]
-    conj_gather: Gather = field(default=None)  # type: ignore[assignment]
-    pair_gather: Gather = field(default=None)  # type: ignore[assignment]
-    chains: list[tuple[int, np.ndarray, np.ndarray]] = field(default_factory=list)  # (component, members, pairs)
-    planar: dict[int, dict[str, Any]] = field(default_factory=dict)  # chain components in a 2-D Gaussian space
-    pair_a: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # first conjunct of each pair
-    pair_b: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # second conjunct
-    grids: dict[int, list[int]] = field(default_factory=dict)  # components integrated on a grid: their variables
-    has_chain: bool = False  # some component is chained through templates (not planar)
-    single_comp: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # one-conjunct components
-    single_conj: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # ... and their conjunct
+    single: list[Template]  # templates of the components evaluated whole
+    whole_gather: Gather
+    single_comp: np.ndarray  # one-conjunct whole components ...
+    single_conj: np.ndarray  # ... and their conjunct (for --explain)
+    conj_templates: list[Template]  # conjuncts of chained and planar components
+    conj_gather: Gather
+    pair_templates: list[Template]  # consecutive pairs of those conjuncts
+    pair_gather: Gather
+    pair_a: np.ndarray  # first conjunct of each pair
+    pair_b: np.ndarray  # second conjunct of each pair
+    chains: list[tuple[int, np.ndarray, np.ndarray]]  # (component, its conjuncts, its pairs)
+    has_chain: bool  # some component is chained and not planar
+    planar: dict[int, dict[str, Any]]  # planar components: their index arrays
+    grids: dict[int, list[int]]  # grid components: their Gaussian variables
 
 
 def independent_groups(draws: list[Any]) -> list[list[int]]:
@@ -677,28 +672,19 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     single, single_where = make_templates(plan, whole)
     chained = sorted({i for ci, k in enumerate(kinds) if k in ("chain", "planar") for i in members[ci]})
     conj_templates, cw = make_templates(plan, [conj[i] for i in chained])
-    conj_where = [(-1, -1)] * len(conj)
-    for i, w in zip(chained, cw):
-        conj_where[i] = w
     pair_templates, pair_where = make_templates(plan, [("or", [conj[a], conj[b]]) for a, b in pairs])
-    bp = BoundPlan(plan, single, single_where, kinds, members, conj_templates, conj_where, pair_templates,
-                   pair_where, np.array(pair_comp, dtype=np.int64), pairs, comp_formulas)
     whole_ids = [i for i, k in enumerate(kinds) if k == "whole"]
-    bp.planar = planar_infos
-    bp.grids = grids
-    bp.has_chain = "chain" in kinds
-    bp.pair_a = np.array([x for x, _ in pairs], dtype=np.int64)
-    bp.pair_b = np.array([y for _, y in pairs], dtype=np.int64)
     singles = [(ci, m[0]) for ci, m in enumerate(members) if len(m) == 1 and kinds[ci] == "whole"]
-    if singles:
-        bp.single_comp, bp.single_conj = (np.array(v, dtype=np.int64) for v in zip(*singles))
-    bp.whole_gather = Gather.of(single_where, whole_ids, len(members))
-    bp.conj_gather = Gather.of(cw, chained, len(conj))
-    bp.pair_gather = Gather.of(pair_where)
+    single_comp, single_conj = (np.array(v, dtype=np.int64) for v in zip(*singles)) if singles else \
+        (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
     pc = np.array(pair_comp, dtype=np.int64)
-    bp.chains = [(ci, np.array(members[ci], dtype=np.int64), np.flatnonzero(pc == ci))
-                 for ci, k in enumerate(kinds) if k in ("chain", "planar")]
-    return bp
+    chains = [(ci, np.array(members[ci], dtype=np.int64), np.flatnonzero(pc == ci))
+              for ci, k in enumerate(kinds) if k in ("chain", "planar")]
+    return BoundPlan(
+        plan, members, comp_formulas, single, Gather.of(single_where, whole_ids, len(members)), single_comp,
+        single_conj, conj_templates, Gather.of(cw, chained, len(conj)), pair_templates, Gather.of(pair_where),
+        np.array([x for x, _ in pairs], dtype=np.int64), np.array([y for _, y in pairs], dtype=np.int64),
+        chains, "chain" in kinds, planar_infos, grids)
 
 
 def _planar_info(plan: Plan, formulas: list[Formula]) -> dict[str, Any] | None:

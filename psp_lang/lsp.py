@@ -52,6 +52,7 @@ class _Doc:
         self.index: Index | None = build_index(program) if program is not None else None
         self.diagnostics = driver.check_source(self.source) if text.strip() else []
         self.info = _randomness(self.source) if not self.diagnostics else {}
+        self.query: tuple[object, Path | None] | None = None  # filled by _query on first use
 
 
 def _path(uri: str) -> str | None:
@@ -270,16 +271,22 @@ def _params_file(doc: _Doc) -> Path | None:
 
 
 def _query(doc: _Doc):  # type: ignore[no-untyped-def]
+    """The query for the parameter file beside the program: computed once per document version
+    (the riskiest-step diagnostic and the code lens both read it)."""
+    if doc.query is not None:
+        return doc.query
     pf = _params_file(doc)
     if pf is None or doc.diagnostics:
-        return None, pf
+        doc.query = (None, pf)
+        return doc.query
     from .api import Program
 
     try:
         params = json.loads(pf.read_text(encoding="utf-8"))
-        return Program(doc.source).query(params), pf
+        doc.query = (Program(doc.source).query(params), pf)
     except (D.CompileError, ValueError, OSError) as e:
-        return e, pf
+        doc.query = (e, pf)
+    return doc.query
 
 
 def _risk_diagnostics(doc: _Doc) -> list[T.Diagnostic]:

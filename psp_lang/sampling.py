@@ -56,6 +56,11 @@ class Sampler:
         for i, n in enumerate(rand):
             self.row[n.id] = i
         self.n_rows = len(rand)
+        # the component nodes that read each multivariate draw: (component index, node)
+        self.components: dict[int, list[tuple[int, int]]] = defaultdict(list)
+        for n in rand:
+            if n.op == "elem":
+                self.components[n.args[0]].append((int(n.attr), n.id))  # type: ignore[call-overload]
         depth: dict[int, int] = {}
         groups: dict[tuple[int, str, tuple[bool, ...]], list[int]] = defaultdict(list)
         for n in rand:
@@ -139,11 +144,6 @@ class Sampler:
     def _mvn(self, M: np.ndarray, vals: np.ndarray, ref: int, m: int, rng: np.random.Generator) -> None:
         node = self.ir.nodes[ref]
         k = int(node.attr)  # type: ignore[call-overload]
-        elems = [n.id for n in self.ir.nodes if n.op == "elem" and n.args[0] == ref] \
-            if not hasattr(self, "_elems") or ref not in self._elems else self._elems[ref]
-        if not hasattr(self, "_elems"):
-            self._elems: dict[int, list[int]] = {}
-        self._elems[ref] = elems
         arg_vals = [M[self.row[a]] if self.ir.nodes[a].level == RANDOM else np.full(m, vals[a]) for a in node.args]
         mu = np.stack(arg_vals[:k])  # (k, m)
         S = np.stack(arg_vals[k:]).reshape(k, k, m)
@@ -154,8 +154,7 @@ class Sampler:
         else:
             Ls = np.stack([_sqrt_psd(S[:, :, i]) for i in range(m)])
             w = mu + np.einsum("mij,jm->im", Ls, z)
-        by_comp = {int(self.ir.nodes[e].attr): e for e in elems}  # type: ignore[call-overload]
-        for j, e in by_comp.items():
+        for j, e in self.components[ref]:
             M[self.row[e]] = w[j]
 
 
