@@ -10,9 +10,10 @@ import time
 import tracemalloc
 from pathlib import Path
 
-from psp_lang import driver, factor_graph
-from psp_lang.elaborate import elaborate
-from psp_lang.parse import parse
+from psp_lang import driver
+from psp_lang.frontend.elaborate import elaborate
+from psp_lang.frontend.parse import parse
+from psp_lang.ir import factor_graph
 
 SOURCE = (Path(__file__).resolve().parent.parent / "examples" / "avoid_obstacle_any.psp").read_text()
 

@@ -20,13 +20,13 @@ import numpy as np
 
 from . import diagnostics as D
 from . import driver
-from .bounds import BoundPlan, BoundResult, build_bound_plan, compute_bounds, compute_bounds_batch
-from .elaborate import DEFAULT_MAX_UNROLL, covariance_problem
-from .factor_graph import from_json_obj
-from .ir import RANDOM, IRProgram
-from .params import bind_batch, bind_values
-from .plan import Plan, build_plan
-from .sampling import Sampler, SamplingResult
+from .frontend.elaborate import DEFAULT_MAX_UNROLL, covariance_problem
+from .inference.bounds import BoundPlan, BoundResult, build_bound_plan, compute_bounds, compute_bounds_batch
+from .inference.params import bind_batch, bind_values
+from .inference.plan import Plan, build_plan
+from .inference.sampling import Sampler, SamplingResult
+from .ir.factor_graph import from_json_obj
+from .ir.program import RANDOM, IRProgram
 from .source import SourceFile
 
 

@@ -20,7 +20,7 @@ import click
 
 from . import diagnostics as D
 from . import driver
-from .elaborate import DEFAULT_MAX_UNROLL
+from .frontend.elaborate import DEFAULT_MAX_UNROLL
 from .source import SourceFile
 
 EXIT_OK, EXIT_CHANGED, EXIT_USER, EXIT_INTERNAL = 0, 1, 2, 3
@@ -119,8 +119,9 @@ def main() -> None:
 def compile_cmd(file: str, entry: str | None, params_file: str | None, shape: tuple[str, ...], max_unroll: int,
                 emit: str, fmt: str, output: str | None) -> None:
     """Unroll FILE into its graphical model (JSON on stdout, or -o FILE)."""
-    from . import astnodes, factor_graph
-    from .ir import dump as dump_ir
+    from .frontend import ast as astnodes
+    from .ir import factor_graph
+    from .ir.program import dump as dump_ir
 
     source = driver.read_source(file)
     params = driver.load_params(params_file) if params_file else None
@@ -237,7 +238,7 @@ def fmt_cmd(files: tuple[str, ...], check: bool) -> None:
 @main.command("lsp")
 def lsp_cmd() -> None:
     """Run the language server over stdio (for editors)."""
-    from .lsp import serve
+    from .editor.lsp import serve
 
     serve()
 

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from . import astnodes as A
 from . import diagnostics as D
-from .elaborate import DEFAULT_MAX_UNROLL, elaborate
-from .ir import IRProgram
-from .parse import parse
+from .frontend import ast as A
+from .frontend.elaborate import DEFAULT_MAX_UNROLL, elaborate
+from .frontend.parse import parse
+from .ir.program import IRProgram
 from .source import SourceFile
 
 
@@ -75,7 +75,7 @@ def compile_source(source: SourceFile, *, entry: str | None = None, shapes: dict
                    params: dict[str, Any] | None = None, params_name: str | None = None,
                    max_unroll: int = DEFAULT_MAX_UNROLL, assume_unknown: bool = False) -> Compiled:
     """Parse and elaborate. Shapes come from ``shapes`` (name -> dims, or an int's value) and/or ``params``."""
-    from .params import shapes_from_values
+    from .frontend.shapes import shapes_from_values
 
     program, syntax_errors = parse(source)
     if program is None:
@@ -155,7 +155,7 @@ def _reject_constant(name: str) -> None:
 
 def format_text(source: SourceFile) -> str:
     """The canonical layout; a file with syntax errors is a CompileError (nothing is rewritten)."""
-    from .format import format_source
+    from .editor.format import format_source
 
     parse_source(source)
     return format_source(source)

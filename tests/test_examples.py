@@ -8,8 +8,9 @@ from pathlib import Path
 import jsonschema
 import pytest
 
-from psp_lang import driver, factor_graph
-from psp_lang.ir import RANDOM, dump
+from psp_lang import driver
+from psp_lang.ir import factor_graph
+from psp_lang.ir.program import RANDOM, dump
 
 from .conftest import EXAMPLES, GOLDEN, check_golden
 

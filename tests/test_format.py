@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from psp_lang import driver
-from psp_lang.ir import structure
+from psp_lang.ir.program import structure
 
 from .conftest import EXAMPLES, GOLDEN, check_golden
 

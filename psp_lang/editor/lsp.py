@@ -17,11 +17,11 @@ from urllib.parse import unquote, urlparse
 from lsprotocol import types as T
 from pygls.lsp.server import LanguageServer
 
-from . import __version__, driver
-from . import diagnostics as D
-from .ir import DRAWS, RANDOM, draw_dependencies
-from .parse import parse
-from .source import SourceFile, Span
+from .. import __version__, driver
+from .. import diagnostics as D
+from ..frontend.parse import parse
+from ..ir.program import DRAWS, RANDOM, draw_dependencies
+from ..source import SourceFile, Span
 from .symbols import Index, build_index
 
 KEYWORDS = ["bool", "int", "double", "for", "return", "True", "False"]
@@ -279,7 +279,7 @@ def _query(doc: _Doc):  # type: ignore[no-untyped-def]
     if pf is None or doc.diagnostics:
         doc.query = (None, pf)
         return doc.query
-    from .api import Program
+    from ..api import Program
 
     try:
         params = json.loads(pf.read_text(encoding="utf-8"))

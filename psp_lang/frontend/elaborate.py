@@ -14,11 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import astnodes as A
-from . import diagnostics as D
-from ._gc import paused
-from .ir import BUILTINS, CONST, DET, DRAWS, RANDOM, IRProgram, Node, ParamInfo
-from .source import Span
+from .. import diagnostics as D
+from .._gc import paused
+from ..ir.program import BUILTINS, CONST, DET, DRAWS, RANDOM, IRProgram, Node, ParamInfo
+from ..source import Span
+from . import ast as A
 
 DEFAULT_MAX_UNROLL = 1_000_000
 ASSUMED_LENGTH = 4  # `pspc check` without shapes: unknown lengths are assumed to be this

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .ir import CONST, DRAWS, RANDOM, IRProgram, Node
+from ..ir.program import CONST, DRAWS, RANDOM, IRProgram, Node
 
 
 def _trunc_div(a: np.ndarray, b: np.ndarray) -> np.ndarray:

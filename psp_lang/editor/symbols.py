@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from . import astnodes as A
-from .source import Span
+from ..frontend import ast as A
+from ..source import Span
 
 
 @dataclass

@@ -16,10 +16,10 @@ from collections.abc import Callable
 from importlib import resources
 from typing import Any
 
-from . import diagnostics as D
-from ._gc import paused
-from .ir import CONST, DRAWS, LEVEL_NAMES, RANDOM, IRProgram, Node, ParamInfo
-from .source import Span
+from .. import diagnostics as D
+from .._gc import paused
+from ..source import Span
+from .program import CONST, DRAWS, LEVEL_NAMES, RANDOM, IRProgram, Node, ParamInfo
 
 FORMAT = "pspc-factor-graph"
 VERSION = 1
@@ -29,7 +29,7 @@ _LEVELS = {v: k for k, v in LEVEL_NAMES.items()}
 
 
 def schema() -> dict[str, Any]:
-    text = resources.files("psp_lang").joinpath("factor_graph.schema.json").read_text(encoding="utf-8")
+    text = resources.files("psp_lang.ir").joinpath("factor_graph.schema.json").read_text(encoding="utf-8")
     return json.loads(text)  # type: ignore[no-any-return]
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from .ir import RANDOM, IRProgram
+from ..ir.program import RANDOM, IRProgram
 from .plan import NP_OPS
 
 CHUNK_ELEMENTS = 4_000_000  # random nodes x samples held at once

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .source import Span
+from ..source import Span
 
 CONST, DET, RANDOM = 0, 1, 2
 LEVEL_NAMES = {CONST: "const", DET: "det", RANDOM: "random"}

@@ -1,4 +1,4 @@
-"""Parameter values: a JSON object in, shapes for the elaborator and checked numpy arrays out."""
+"""Parameter values in, checked numpy arrays bound to the compiled program's parameters out."""
 
 from __future__ import annotations
 
@@ -7,86 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from . import astnodes as A
-from . import diagnostics as D
-from .ir import IRProgram, ParamInfo
-
-
-def _nested_shape(value: Any) -> tuple[int, ...] | None:
-    """The shape of a rectangular nested list (or a numpy array), or None when it is ragged."""
-    if isinstance(value, np.ndarray):
-        return tuple(value.shape) if value.dtype != object else None
-    shape: list[int] = []
-    v = value
-    while isinstance(v, list):
-        shape.append(len(v))
-        if not v:
-            break
-        v = v[0]
-    # verify rectangular
-    def ok(x: Any, depth: int) -> bool:
-        if depth == len(shape):
-            return not isinstance(x, list)
-        if not isinstance(x, list) or len(x) != shape[depth]:
-            return False
-        return all(ok(y, depth + 1) for y in x)
-    return tuple(shape) if ok(value, 0) else None
-
-
-def shapes_from_values(fn: A.Function, values: dict[str, Any], file: str | None) -> tuple[dict[str, Any], list[D.Diagnostic]]:
-    """Array shapes and int values of the entry parameters, from a parameter object."""
-    out: dict[str, Any] = {}
-    errors: list[D.Diagnostic] = []
-    names = {p.name for p in fn.params}
-    for key in values:
-        if key not in names:
-            errors.append(D.unknown_param(fn.name_span, key, file, names))
-    for p in fn.params:
-        if p.name not in values:
-            errors.append(D.param_error(p.name_span, p.name, "missing from the parameters", file))
-            continue
-        v = values[p.name]
-        if p.type.dims is None:
-            if p.type.base == "int":
-                if isinstance(v, np.integer):
-                    v = int(v)
-                if isinstance(v, bool) or not isinstance(v, int):
-                    errors.append(D.param_error(p.name_span, p.name, f"expected a JSON integer, found {_kind(v)}",
-                                                file))
-                else:
-                    out[p.name] = v
-            continue
-        shape = _nested_shape(v)
-        if shape is None:
-            errors.append(D.param_error(p.name_span, p.name, "the nested lists are ragged (rows of different lengths)"
-                                        if isinstance(v, list) else f"expected an array, found {_kind(v)}", file))
-            continue
-        if len(shape) != len(p.type.dims):
-            errors.append(D.param_error(p.name_span, p.name,
-                                        f"expected an array of rank {len(p.type.dims)}, found rank {len(shape)}", file))
-            continue
-        fixed: list[int | None] = [int(d.value) if isinstance(d, A.Num) and d.is_int else None for d in p.type.dims]
-        if any(f is not None and f != g for f, g in zip(fixed, shape)):
-            errors.append(D.shape_mismatch(p.type.span, p.name, fixed, shape))
-            continue
-        out[p.name] = shape
-    return out, errors
-
-
-def _kind(v: Any) -> str:
-    if isinstance(v, bool):
-        return "a bool"
-    if isinstance(v, int):
-        return "an integer"
-    if isinstance(v, float):
-        return "a number"
-    if isinstance(v, str):
-        return "a string"
-    if isinstance(v, list):
-        return "an array"
-    if isinstance(v, dict):
-        return "an object"
-    return "null"
+from .. import diagnostics as D
+from ..ir.program import IRProgram, ParamInfo
+from ..values import kind as _kind
+from ..values import nested_shape as _nested_shape
 
 
 def bind_values(ir: IRProgram, values: dict[str, Any], file: str | None = None) -> dict[str, np.ndarray]:

@@ -15,9 +15,9 @@ from typing import Any
 from lark import Lark, Token, Transformer, Tree, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedToken
 
-from . import astnodes as A
-from . import diagnostics as D
-from .source import SourceFile, Span
+from .. import diagnostics as D
+from ..source import SourceFile, Span
+from . import ast as A
 
 MAX_SYNTAX_ERRORS = 25
 
@@ -46,10 +46,10 @@ class _KeepTerminals:
 
 def grammar_text() -> str:
     """The grammar shipped in the wheel, or the repository's grammar/ in a source checkout."""
-    shipped = resources.files("psp_lang").joinpath("psp.lark")
+    shipped = resources.files("psp_lang.frontend").joinpath("psp.lark")
     if shipped.is_file():
         return shipped.read_text(encoding="utf-8")
-    return (Path(__file__).resolve().parent.parent / "grammar" / "psp.lark").read_text(encoding="utf-8")
+    return (Path(__file__).resolve().parents[2] / "grammar" / "psp.lark").read_text(encoding="utf-8")
 
 
 @functools.cache

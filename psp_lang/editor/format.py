@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from lark import Token
 
-from .parse import _lark
-from .source import SourceFile
+from ..frontend.parse import _lark
+from ..source import SourceFile
 
 INDENT = "    "
 BINARY = {"ASSIGN_OP", "STEP_OP", "COMPOUND_OP", "EQ_OP", "REL_OP", "MUL_OP", "__ANON_0", "__ANON_1"}
