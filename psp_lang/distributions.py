@@ -1,0 +1,229 @@
+"""The distribution families, one entry each: what every stage needs to know about a family.
+
+A ``Family`` holds its source name and IR op, its result type, its parameters and their validity rules,
+the signature and hover text the editor shows, a vectorised sampler, and what the bound engine needs: the
+four one-sided probabilities Pr(U < x), Pr(U <= x), Pr(U > x), Pr(U >= x) of a scalar draw (exact, point
+masses included) and its support. The elaborator, the parameter checks, the sampler, the bound engine and
+the editor all read ``FAMILIES``; a new family is one ``register(Family(...))`` call.
+
+Gaussian is special in one way only: the bound engine treats Gaussian draws (and the vector form
+``Gaussian(Mu, Sigma)``, IR op ``mvn``) as the affine-stable family it reasons about jointly; every other
+family is measured on its own through ``cdfs``.
+
+Part of the core layer: imports nothing of the package.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import special
+
+Arrays = Sequence[np.ndarray]
+CdfQuad = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+#: the largest Poisson rate numpy's sampler accepts (it raises ValueError above ~1.8e19)
+POISSON_MAX_RATE = 1e18
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A validity rule on one parameter: ``ok`` is vectorised (arrays in, bool array out)."""
+
+    index: int
+    ok: Callable[[np.ndarray], np.ndarray]
+    message: str  # what must hold, e.g. "the variance must be >= 0"
+
+
+@dataclass(frozen=True)
+class Family:
+    """One distribution family (see the module docstring)."""
+
+    name: str  # as written in programs: "Gaussian"
+    result: str  # "double" | "bool" | "int"
+    params: tuple[str, ...]  # parameter names, in order: ("mean", "variance")
+    doc: str  # hover text
+    rules: tuple[Rule, ...]
+    sample: Callable[[np.random.Generator, Arrays, tuple[int, ...]], np.ndarray]
+    cdfs: Callable[[Arrays, np.ndarray], CdfQuad] | None = None  # None: not measurable on its own
+    support: tuple[float, float] = (-np.inf, np.inf)
+    discrete: bool = False
+    alt_signature: str | None = None  # another accepted form, shown in messages and hovers
+
+    @property
+    def op(self) -> str:
+        """The IR op that draws from this family."""
+        return self.name.lower()
+
+    @property
+    def arity(self) -> int:
+        return len(self.params)
+
+    @property
+    def signature(self) -> str:
+        s = f"{self.name}({', '.join(self.params)})"
+        return f"{s} or {self.alt_signature}" if self.alt_signature else s
+
+    def invalid(self, args: Arrays) -> tuple[np.ndarray, str | None]:
+        """A bool mask of the entries whose parameters break a rule (NaN included), and the first rule broken."""
+        bad = np.zeros(np.broadcast(*args).shape if args else (), dtype=bool)
+        first: str | None = None
+        with np.errstate(invalid="ignore"):
+            for r in self.rules:
+                v = np.asarray(args[r.index], dtype=np.float64)
+                b = ~(np.isfinite(v) & r.ok(v))
+                if first is None and np.any(b):
+                    first = r.message
+                bad = bad | b
+        return bad, first
+
+
+FAMILIES: dict[str, Family] = {}  # by source name
+BY_OP: dict[str, Family] = {}  # by IR op
+#: every IR op that draws (one per family, and ``mvn`` for the vector Gaussian); updated by register()
+DRAW_OPS: set[str] = {"mvn"}
+
+
+def register(family: Family) -> Family:
+    """Make a family known to every stage."""
+    FAMILIES[family.name] = family
+    BY_OP[family.op] = family
+    DRAW_OPS.add(family.op)
+    return family
+
+
+def unregister(name: str) -> None:
+    """Forget a family (for tests that register one of their own)."""
+    fam = FAMILIES.pop(name)
+    BY_OP.pop(fam.op, None)
+    DRAW_OPS.discard(fam.op)
+
+
+def family_of_op(op: str) -> Family | None:
+    """The family an IR draw op samples from (``mvn`` is Gaussian's vector form)."""
+    return BY_OP["gaussian"] if op == "mvn" else BY_OP.get(op)
+
+
+def covariance_problem(m: np.ndarray) -> str | None:
+    """Why a matrix is not a valid covariance (symmetric positive semidefinite), or None."""
+    if not np.all(np.isfinite(m)):
+        return "the covariance has a non-finite entry"
+    if np.array_equal(m, m.T):
+        try:
+            np.linalg.cholesky(m)
+            return None  # positive definite: the common case, checked cheaply
+        except np.linalg.LinAlgError:
+            pass
+    scale = max(1.0, float(np.max(np.abs(m)))) if m.size else 1.0
+    if not np.allclose(m, m.T, rtol=0, atol=1e-9 * scale):
+        i, j = np.unravel_index(int(np.argmax(np.abs(m - m.T))), m.shape)
+        return f"the covariance is not symmetric: entry [{i}, {j}] is {m[i, j]} but [{j}, {i}] is {m[j, i]}"
+    w = np.linalg.eigvalsh((m + m.T) / 2)
+    if w[0] < -1e-9 * scale:
+        return f"the covariance is not positive semidefinite (smallest eigenvalue {w[0]:.3g})"
+    return None
+
+
+# --- the families --------------------------------------------------------------------------
+
+def _positive(x: np.ndarray) -> np.ndarray:
+    return x > 0
+
+
+def _continuous(cdf: np.ndarray, sf: np.ndarray) -> CdfQuad:
+    return cdf, cdf, sf, sf
+
+
+def _gaussian_cdfs(args: Arrays, x: np.ndarray) -> CdfQuad:
+    m, var = args
+    with np.errstate(all="ignore"):
+        s = np.sqrt(var)
+        h = (x - m) / s
+    point = ~(s > 0)
+    cdf = np.where(point, (m <= x).astype(float), special.ndtr(h))
+    sf = np.where(point, (m > x).astype(float), special.ndtr(-h))
+    lt = np.where(point, (m < x).astype(float), cdf)
+    ge = np.where(point, (m >= x).astype(float), sf)
+    return lt, cdf, sf, ge
+
+
+def _beta_cdfs(args: Arrays, x: np.ndarray) -> CdfQuad:
+    a, b = args
+    xc = np.clip(x, 0.0, 1.0)
+    return _continuous(special.betainc(a, b, xc), special.betainc(b, a, 1 - xc))
+
+
+def _gamma_cdfs(args: Arrays, x: np.ndarray) -> CdfQuad:
+    k, rate = args
+    xc = np.maximum(x, 0.0) * rate
+    return _continuous(special.gammainc(k, xc), special.gammaincc(k, xc))
+
+
+def _exponential_cdfs(args: Arrays, x: np.ndarray) -> CdfQuad:
+    (rate,) = args
+    xc = np.maximum(x, 0.0) * rate
+    return _continuous(-np.expm1(-xc), np.exp(-xc))
+
+
+def _poisson_cdfs(args: Arrays, x: np.ndarray) -> CdfQuad:
+    (lam,) = args
+    fl = np.floor(x)
+    le = np.where(x >= 0, special.pdtr(np.maximum(fl, 0), lam), 0.0)
+    gt = np.where(x >= 0, special.pdtrc(np.maximum(fl, 0), lam), 1.0)
+    cm1 = np.ceil(x) - 1
+    lt = np.where(cm1 >= 0, special.pdtr(np.maximum(cm1, 0), lam), 0.0)
+    ge = np.where(cm1 >= 0, special.pdtrc(np.maximum(cm1, 0), lam), 1.0)
+    return lt, le, gt, ge
+
+
+register(Family(
+    "Gaussian", "double", ("mean", "variance"),
+    "A normal draw. The second argument is the VARIANCE (not the standard deviation); variance 0 is a point "
+    "mass. With a vector mean Mu (double[k]) and a covariance Sigma (double[k, k], symmetric positive "
+    "semidefinite) it draws a double[k].",
+    (Rule(1, lambda v: v >= 0, "the variance must be >= 0"),),
+    lambda rng, a, shape: a[0] + np.sqrt(a[1]) * rng.standard_normal(shape),
+    _gaussian_cdfs, alt_signature="Gaussian(Mu, Sigma)"))
+register(Family(
+    "Bernoulli", "bool", ("p",), "A bool that is True with probability p, 0 <= p <= 1.",
+    (Rule(0, lambda v: (v >= 0) & (v <= 1), "p must be between 0 and 1"),),
+    lambda rng, a, shape: rng.random(shape) < a[0],
+    None, (0.0, 1.0), discrete=True))
+register(Family(
+    "Beta", "double", ("a", "b"), "A double in [0, 1] with shape parameters a, b > 0.",
+    (Rule(0, _positive, "a must be > 0"), Rule(1, _positive, "b must be > 0")),
+    lambda rng, a, shape: rng.beta(a[0], a[1], shape),
+    _beta_cdfs, (0.0, 1.0)))
+register(Family(
+    "Gamma", "double", ("shape", "rate"), "A positive double with shape > 0 and rate > 0 (mean shape / rate).",
+    (Rule(0, _positive, "the shape must be > 0"), Rule(1, _positive, "the rate must be > 0")),
+    lambda rng, a, shape: rng.gamma(a[0], 1.0 / a[1], shape),
+    _gamma_cdfs, (0.0, np.inf)))
+register(Family(
+    "Exponential", "double", ("rate",), "A positive double with rate > 0 (mean 1 / rate).",
+    (Rule(0, _positive, "the rate must be > 0"),),
+    lambda rng, a, shape: rng.exponential(1.0 / a[0], shape),
+    _exponential_cdfs, (0.0, np.inf)))
+register(Family(
+    "Poisson", "int", ("rate",), "A count (int) with rate >= 0.",
+    (Rule(0, lambda v: v >= 0, "the rate must be >= 0"),
+     Rule(0, lambda v: v <= POISSON_MAX_RATE, f"the rate must be at most {POISSON_MAX_RATE:g}")),
+    lambda rng, a, shape: rng.poisson(a[0], shape).astype(float),
+    _poisson_cdfs, (0.0, np.inf), discrete=True))
+
+#: families a user may reach for that PSPs do not have, with the reason (for "unknown function" errors)
+NOT_SUPPORTED = {
+    "Uniform": "Uniform has a support that depends on its parameters",
+    "StudentT": "StudentT is a scale mixture, not an exponential family",
+    "Cauchy": "Cauchy has no exponential-family form (and no mean)",
+    "Laplace": "Laplace with an unknown location is not an exponential family",
+    "Logistic": "Logistic is not an exponential family",
+    "Weibull": "Weibull with unknown shape is not an exponential family",
+    "Pareto": "Pareto has a support that depends on its parameters",
+    "Triangular": "Triangular has a support that depends on its parameters",
+    "Categorical": "Categorical is not supported yet",
+    "Discrete": "Discrete is not supported yet",
+    "Mixture": "a mixture is not an exponential family",
+}
