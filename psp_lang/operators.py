@@ -1,0 +1,176 @@
+"""The operators of the IR, one entry each: arity, kind, and their meaning for every evaluator.
+
+``vec`` is the vectorised numpy meaning the deterministic evaluator and the sampler use (C semantics:
+``idiv`` truncates, ``mod`` takes the sign of the dividend); ``interval`` maps argument intervals to an
+interval that contains every value the operator can take on them (outward where exactness is not
+available, ``[-inf, inf]`` when nothing better is known; the grid integrator relies on it for
+soundness). Constant folding in the elaborator uses the same table (``fold``).
+
+Part of the core layer: imports nothing of the package.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+Interval = tuple[np.ndarray, np.ndarray]
+IntervalFn = Callable[[list[Interval], tuple[int, ...], tuple[int, ...]], Interval]
+
+
+@dataclass(frozen=True)
+class Operator:
+    """One IR operator."""
+
+    name: str
+    arity: int
+    kind: str  # "arith" | "compare" | "logic" | "builtin"
+    vec: Callable[..., Any]
+    interval: IntervalFn | None = None  # None: no interval meaning (comparisons, logic)
+
+
+def _trunc_div(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.trunc(a / b)
+
+
+def _unknown(shape: tuple[int, ...]) -> Interval:
+    inf = np.full(shape, np.inf)
+    return -inf, inf
+
+
+def _add(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    (a, b), (c, d) = args
+    return a + c, b + d
+
+
+def _sub(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    (a, b), (c, d) = args
+    return a - d, b - c
+
+
+def _neg(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    ((a, b),) = args
+    return -b, -a
+
+
+def square(a: np.ndarray, b: np.ndarray) -> Interval:
+    """The range of x * x for x in [a, b]."""
+    lo = np.where((a <= 0) & (b >= 0), 0.0, np.minimum(a * a, b * b))
+    return lo, np.maximum(a * a, b * b)
+
+
+def _mul(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    (a, b), (c, d) = args
+    if refs[0] == refs[1]:  # x * x: a square, not a product of independent intervals
+        return square(a, b)
+    ps = np.stack([a * c, a * d, b * c, b * d])
+    lo, hi = np.min(ps, axis=0), np.max(ps, axis=0)
+    nan = np.isnan(lo) | np.isnan(hi)
+    return np.where(nan, -np.inf, lo), np.where(nan, np.inf, hi)
+
+
+def _div(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    (a, b), (c, d) = args
+    zero = (c <= 0) & (d >= 0)
+    ps = np.stack([a / c, a / d, b / c, b / d])
+    lo, hi = np.min(ps, axis=0), np.max(ps, axis=0)
+    bad = zero | np.isnan(lo) | np.isnan(hi)
+    return np.where(bad, -np.inf, lo), np.where(bad, np.inf, hi)
+
+
+def _abs(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    ((a, b),) = args
+    lo = np.where(a >= 0, a, np.where(b <= 0, -b, 0.0))
+    return lo, np.maximum(np.abs(a), np.abs(b))
+
+
+def _sqrt(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    ((a, b),) = args
+    ok = a >= 0  # a negative part would make the program's value NaN: leave it unknown
+    return np.where(ok, np.sqrt(np.maximum(a, 0)), -np.inf), np.where(ok, np.sqrt(np.maximum(b, 0)), np.inf)
+
+
+def _log(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    ((a, b),) = args
+    ok = a > 0
+    lo = np.where(ok, np.log(np.where(ok, a, 1.0)), -np.inf)
+    hi = np.where(ok, np.log(np.where(ok, b, 1.0)), np.inf)
+    return lo, hi
+
+
+def _monotone(f: Callable[[np.ndarray], np.ndarray]) -> IntervalFn:
+    def interval(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+        ((a, b),) = args
+        return f(a), f(b)
+    return interval
+
+
+def _min(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    (a, b), (c, d) = args
+    return np.minimum(a, c), np.minimum(b, d)
+
+
+def _max(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    (a, b), (c, d) = args
+    return np.maximum(a, c), np.maximum(b, d)
+
+
+def _unit(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    return np.full(shape, -1.0), np.full(shape, 1.0)
+
+
+def _pow(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    (a, b), (c, d) = args
+    if np.all(c == 2.0) and np.all(d == 2.0):
+        return square(a, b)
+    return _unknown(shape)
+
+
+OPERATORS: dict[str, Operator] = {o.name: o for o in (
+    Operator("add", 2, "arith", np.add, _add),
+    Operator("sub", 2, "arith", np.subtract, _sub),
+    Operator("mul", 2, "arith", np.multiply, _mul),
+    Operator("div", 2, "arith", np.divide, _div),
+    Operator("idiv", 2, "arith", _trunc_div),
+    Operator("mod", 2, "arith", np.fmod),
+    Operator("neg", 1, "arith", np.negative, _neg),
+    Operator("lt", 2, "compare", np.less),
+    Operator("le", 2, "compare", np.less_equal),
+    Operator("gt", 2, "compare", np.greater),
+    Operator("ge", 2, "compare", np.greater_equal),
+    Operator("eq", 2, "compare", np.equal),
+    Operator("ne", 2, "compare", np.not_equal),
+    Operator("and", 2, "logic", np.logical_and),
+    Operator("or", 2, "logic", np.logical_or),
+    Operator("not", 1, "logic", np.logical_not),
+    Operator("abs", 1, "builtin", np.abs, _abs),
+    Operator("sqrt", 1, "builtin", np.sqrt, _sqrt),
+    Operator("exp", 1, "builtin", np.exp, _monotone(np.exp)),
+    Operator("log", 1, "builtin", np.log, _log),
+    Operator("sin", 1, "builtin", np.sin, _unit),
+    Operator("cos", 1, "builtin", np.cos, _unit),
+    Operator("tan", 1, "builtin", np.tan),
+    Operator("atan2", 2, "builtin", np.arctan2),
+    Operator("pow", 2, "builtin", np.power, _pow),
+    Operator("min", 2, "builtin", np.minimum, _min),
+    Operator("max", 2, "builtin", np.maximum, _max),
+    Operator("floor", 1, "builtin", np.floor, _monotone(np.floor)),
+    Operator("ceil", 1, "builtin", np.ceil, _monotone(np.ceil)),
+)}
+
+#: the vectorised meaning of every operator, for the evaluators
+VEC: dict[str, Callable[..., Any]] = {name: o.vec for name, o in OPERATORS.items()}
+#: the built-in functions a program may call, with their arity
+BUILTINS: dict[str, int] = {name: o.arity for name, o in OPERATORS.items() if o.kind == "builtin"}
+
+
+def interval(op: str, args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    """The interval meaning of an operator on argument intervals; [-inf, inf] where none is known."""
+    fn = OPERATORS[op].interval if op in OPERATORS else None
+    if fn is None:
+        return _unknown(shape)
+    with np.errstate(all="ignore"):
+        return fn(args, refs, shape)
