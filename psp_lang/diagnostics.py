@@ -129,6 +129,46 @@ def unterminated_comment(span: Span) -> Diagnostic:
     return _err("P003", span, "unterminated block comment", help="close the comment with `*/`")
 
 
+# --- hardening: parse ---
+
+def source_too_large(file: str, limit: int) -> Diagnostic:
+    return Diagnostic("P004", "error", Span(1, 1, 1, 1, 0, 0, True),
+                      f"the file is larger than the limit of {limit:,} bytes for a program", (),
+                      "a PSP is a short program: keep data in a parameter file (--params) instead", file)
+
+
+def source_too_long(span: Span, limit: int) -> Diagnostic:
+    return _err("P004", span, f"the program text is longer than the limit of {limit:,} characters",
+                help="a PSP is a short program: keep data in a parameter file (--params) instead")
+
+
+def too_many_tokens(span: Span, limit: int) -> Diagnostic:
+    return _err("P005", span, f"the program has more than {limit:,} tokens (the limit); this is the first one over it",
+                help="split the computation into functions, or use loops instead of repeated statements")
+
+
+def nesting_too_deep(span: Span, limit: int) -> Diagnostic:
+    return _err("P006", span, f"nesting is deeper than the limit of {limit} levels "
+                "(parentheses, brackets, braces and prefix operators count)",
+                help="give inner parts names: compute them in separate statements or functions")
+
+
+def expression_too_deep(span: Span, limit: int) -> Diagnostic:
+    return _err("P007", span, f"this construct is nested more than {limit} levels deep (the limit)",
+                help="split the expression into several statements with intermediate variables, "
+                "and use braces and functions to keep loops shallow")
+
+
+def int_literal_too_large(span: Span, text: str, limit: int) -> Diagnostic:
+    return _err("P008", span, f"the integer {text} does not fit in a 64-bit int (largest is {limit})",
+                help="use a smaller value, or write it as a double, e.g. `1e20`")
+
+
+def float_literal_overflow(span: Span, text: str) -> Diagnostic:
+    return _err("P009", span, f"the number {text} is too large for a double (it would be infinite)",
+                help="doubles reach about 1.8e308; use a smaller value")
+
+
 # --- syntax ------------------------------------------------------------------------------
 
 def reserved_keyword(span: Span, word: str) -> Diagnostic:

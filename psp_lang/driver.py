@@ -17,7 +17,7 @@ from .frontend import ast as A
 from .frontend.elaborate import DEFAULT_MAX_UNROLL, elaborate
 from .frontend.parse import parse
 from .ir.program import IRProgram
-from .source import SourceFile
+from .source import MAX_SOURCE_BYTES, SourceFile
 
 
 @dataclass
@@ -31,13 +31,16 @@ def read_source(path: str | Path) -> SourceFile:
     """Read a .psp file; a missing file or one that is not UTF-8 is a CompileError."""
     p = Path(path)
     try:
-        data = p.read_bytes()
+        with p.open("rb") as f:
+            data = f.read(MAX_SOURCE_BYTES + 1)  # never more: /dev/zero or a huge file stops here
     except OSError as e:
         raise CompileError([D.input_error(str(path), f"cannot read the file: {e.strerror or e}")], None) from None
     return source_from_bytes(str(path), data)
 
 
 def source_from_bytes(name: str, data: bytes) -> SourceFile:
+    if len(data) > MAX_SOURCE_BYTES:
+        raise CompileError([D.source_too_large(name, MAX_SOURCE_BYTES)], None)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:

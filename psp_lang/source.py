@@ -3,7 +3,15 @@
 from __future__ import annotations
 
 import bisect
+import re
 from dataclasses import dataclass, field
+
+# The largest program text read: bigger files are refused before any work is done on them.
+MAX_SOURCE_BYTES = 8 * 1024 * 1024
+
+# A line ends at "\n", "\r\n" or a lone "\r" (old Mac files).
+_LINE_BREAK = re.compile(r"\r\n?|\n")
+_LONE_CR = re.compile(r"\r(?!\n)")
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,17 +56,21 @@ class SourceFile:
 
     def __post_init__(self) -> None:
         starts = [0]
-        for i, ch in enumerate(self.text):
-            if ch == "\n":
-                starts.append(i + 1)
+        starts.extend(m.end() for m in _LINE_BREAK.finditer(self.text))
         object.__setattr__(self, "_line_starts", starts)
 
     def line_text(self, line: int) -> str:
+        """The text of a line, without its line break."""
         if line < 1 or line > len(self._line_starts):
             return ""
         start = self._line_starts[line - 1]
-        end = self.text.find("\n", start)
-        return self.text[start:] if end < 0 else self.text[start:end]
+        m = _LINE_BREAK.search(self.text, start)
+        return self.text[start:] if m is None else self.text[start:m.start()]
+
+    def lexer_text(self) -> str:
+        """The text with each lone "\r" made a "\n": same length and offsets, so a lexer that only
+        counts "\n" finds the same lines as this file's line index."""
+        return _LONE_CR.sub("\n", self.text) if "\r" in self.text else self.text
 
     def span(self, start: int, end: int) -> Span:
         """The span of text[start:end]."""

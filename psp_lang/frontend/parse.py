@@ -3,23 +3,39 @@
 Lark's LALR parser is driven token by token so that several syntax errors in one
 file can be reported: on an error the parser either inserts a missing ';' or
 skips to the end of the statement and resumes from the last checkpoint.
+
+Parsing is linear in the input: a checkpoint is a copy of the parser's state stack only
+(its depth is the nesting depth, not the length of the file), and once a statement has
+been skipped no tree is built any more, since the file has errors anyway. The tree is
+turned into the AST without recursion, and long chains of an associative operator
+(``x + x + ... + x``) are built as balanced trees so later stages never recurse deeply.
+Inputs over the limits below are refused with a located error before the work is done.
 """
 
 from __future__ import annotations
 
 import functools
+import math
+from copy import copy
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from lark import Lark, Token, Transformer, Tree, v_args
+from lark import Lark, Token, Tree, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedToken
+from lark.tree import Meta
+from lark.visitors import Transformer_NonRecursive
 
 from .. import diagnostics as D
-from ..source import SourceFile, Span
+from ..source import MAX_SOURCE_BYTES, SourceFile, Span
 from . import ast as A
 
 MAX_SYNTAX_ERRORS = 25
+MAX_TOKENS = 1_000_000  # tokens in one file
+MAX_NESTING = 200  # open parentheses, brackets and braces plus prefix operators ('-', '!') at one point
+MAX_TREE_DEPTH = 250  # depth of the syntax tree (nested loops without braces, long non-associative chains)
+BALANCE_MIN_TERMS = 64  # chains of + - * && || with at least this many terms are built as balanced trees
+INT_MAX = 2**63 - 1  # ints are 64-bit machine integers, as in C
 
 TOKEN_WORDS = {
     "NAME": "a name", "INT": "an integer", "FLOAT": "a number", "BASETYPE": "a type",
@@ -66,19 +82,33 @@ def _tok_span(tok: Token) -> Span:
 def parse(source: SourceFile) -> tuple[A.Program | None, list[D.Diagnostic]]:
     """Parse a whole file. Returns the AST (None when there were syntax errors) and the errors."""
     text = source.text
-    pre = _prescan(source)
+    if len(text) > MAX_SOURCE_BYTES:
+        return None, [D.source_too_long(source.span(MAX_SOURCE_BYTES, MAX_SOURCE_BYTES + 1), MAX_SOURCE_BYTES)]
+    lex_text = source.lexer_text()  # a lone '\r' ends a line here too
+    pre = _prescan(source, lex_text)
     if pre:
         return None, pre
+    tokens: list[Token] = []
     try:
-        tokens = list(_lark().lex(text))
+        for tok in _lark().lex(lex_text):
+            tokens.append(tok)
+            if len(tokens) > MAX_TOKENS:
+                return None, [D.too_many_tokens(_tok_span(tok), MAX_TOKENS)]
     except UnexpectedCharacters as e:  # not expected: BAD_CHAR catches stray characters
         pos = e.pos_in_stream or 0
         return None, [D.unexpected_character(source.span(pos, pos + 1), text[pos:pos + 1])]
     if not tokens:
         return None, [D.empty_file(source.span(0, 0))]
+    deep = _check_nesting(tokens)
+    if deep:
+        return None, deep
     tree, errors = _drive(source, tokens)
     if tree is None:
         return None, errors
+    _balance_chains(tree)
+    deep = _check_depth(tree)
+    if deep:
+        return None, errors + deep
     builder = _AstBuilder()
     program = builder.transform(tree)
     if builder.errors:
@@ -86,9 +116,8 @@ def parse(source: SourceFile) -> tuple[A.Program | None, list[D.Diagnostic]]:
     return program, errors  # errors here were all repaired (a ';' inserted): the tree is whole
 
 
-def _prescan(source: SourceFile) -> list[D.Diagnostic]:
+def _prescan(source: SourceFile, text: str) -> list[D.Diagnostic]:
     """Comments are checked by hand: an unterminated '/*' is an error at its start."""
-    text = source.text
     i, n = 0, len(text)
     while i < n:
         j = text.find("/", i)
@@ -131,9 +160,18 @@ def _expected_words(accepts: set[str]) -> list[str]:
 def _drive(source: SourceFile, tokens: list[Token]) -> tuple[Tree | None, list[D.Diagnostic]]:
     parser = _lark()
     ip = parser.parse_interactive("")
+    quiet = copy(ip.parser_state.parse_conf)
+    quiet.callbacks = {}
+
+    def light(p: Any) -> Any:
+        """A copy that builds no tree: it costs the depth of the stack, not the size of the tree."""
+        c = p.copy(deepcopy_values=False)
+        c.parser_state.parse_conf = quiet
+        return c
+
     errors: list[D.Diagnostic] = []
     repaired_only = True
-    checkpoint = ip.copy()
+    checkpoint = light(ip)
     i = 0
     prev: Token | None = None
     last_error = -1
@@ -144,7 +182,7 @@ def _drive(source: SourceFile, tokens: list[Token]) -> tuple[Tree | None, list[D
         except UnexpectedToken:
             if len(errors) >= MAX_SYNTAX_ERRORS:
                 break
-            diag, ip_fixed = _diagnose(source, ip, tok, prev, tokens, i)
+            diag, ip_fixed = _diagnose(source, ip, tok, prev, tokens, i, light)
             if i != last_error:
                 errors.append(diag)
             if ip_fixed is not None:  # a ';' was inserted and the token accepted
@@ -152,8 +190,8 @@ def _drive(source: SourceFile, tokens: list[Token]) -> tuple[Tree | None, list[D
                 prev = tok
                 i += 1
                 continue
-            repaired_only = False
-            ip = checkpoint.copy()
+            repaired_only = False  # from here on no tree is built: the file has errors
+            ip = light(checkpoint)
             resume = _skip_statement(tokens, i)
             if resume == i and i == last_error:
                 resume = i + 1  # the checkpoint rejects this token too: drop it
@@ -162,7 +200,7 @@ def _drive(source: SourceFile, tokens: list[Token]) -> tuple[Tree | None, list[D
             prev = tokens[i - 1] if i > 0 else None
             continue
         if tok.type in ("SEMICOLON", "LBRACE", "RBRACE"):
-            checkpoint = ip.copy()
+            checkpoint = light(ip)
         prev = tok
         i += 1
     if len(errors) >= MAX_SYNTAX_ERRORS or i < len(tokens):
@@ -193,8 +231,9 @@ def _eof_error(source: SourceFile, tokens: list[Token], ip: Any) -> D.Diagnostic
 
 
 def _diagnose(source: SourceFile, ip: Any, tok: Token, prev: Token | None,
-              tokens: list[Token], i: int) -> tuple[D.Diagnostic, Any]:
-    """The diagnostic for an unexpected token, and a repaired parser if inserting ';' fixes it."""
+              tokens: list[Token], i: int, light: Any) -> tuple[D.Diagnostic, Any]:
+    """The diagnostic for an unexpected token, and the parser repaired (';' inserted, the token
+    fed) if inserting ';' fixes it; the insertion is tried on a light copy first."""
     span = _tok_span(tok)
     if tok.type == "RESERVED":
         return D.reserved_keyword(span, str(tok)), None
@@ -204,17 +243,23 @@ def _diagnose(source: SourceFile, ip: Any, tok: Token, prev: Token | None,
         return D.unexpected_character(span, str(tok)), None
     accepts = set(ip.accepts())
     if "SEMICOLON" in accepts and prev is not None:
-        trial = ip.copy()
+        trial = light(ip)
         semi = Token("SEMICOLON", ";", prev.end_pos, prev.end_line, prev.end_column)
         try:
             trial.feed_token(semi)
             trial.feed_token(tok)
+            fixed = True
         except UnexpectedToken:
-            trial = None
+            fixed = False
         ps = _tok_span(prev)
         at = Span(ps.end_line, ps.end_col, ps.end_line, ps.end_col + 1, ps.end, ps.end + 1)
-        if trial is not None or tok.line != prev.line:
-            return D.missing_semicolon(at, str(prev)), trial
+        if fixed or tok.line != prev.line:
+            diag = D.missing_semicolon(at, str(prev))
+            if not fixed:
+                return diag, None
+            ip.feed_token(semi)  # the same steps as on the trial copy, so they succeed
+            ip.feed_token(tok)
+            return diag, ip
     if tok.type == "RBRACE" and not _brace_open_before(tokens, i):
         return D.unmatched_close(span), None
     if tok.type in ("STEP_OP", "COMPOUND_OP", "INCDEC") and "ASSIGN_OP" in accepts:
@@ -252,6 +297,125 @@ def _skip_statement(tokens: list[Token], i: int) -> int:
     return n
 
 
+_OPENERS = frozenset(("LPAR", "LSQB", "LBRACE"))
+_CLOSERS = frozenset(("RPAR", "RSQB", "RBRACE"))
+_OPERAND_END = frozenset(("NAME", "INT", "FLOAT", "TRUE", "FALSE", "RPAR", "RSQB"))
+_POSTFIX_GOES_ON = frozenset(("NAME", "INT", "FLOAT", "TRUE", "FALSE", "DOT"))
+
+
+def _check_nesting(tokens: list[Token]) -> list[D.Diagnostic]:
+    """Nesting deeper than MAX_NESTING, found on the tokens before any parsing: each open
+    bracket is a level until it closes, each prefix '-', '+' or '!' until its operand ends."""
+    stack: list[bool] = []  # True: a prefix operator; False: a bracket
+    prev = ""
+    for tok in tokens:
+        t = tok.type
+        if t in ("ADD_OP", "BANG") and prev not in _OPERAND_END:
+            stack.append(True)
+        elif t in _OPENERS:
+            stack.append(False)
+        elif t not in _POSTFIX_GOES_ON:
+            while stack and stack[-1]:
+                stack.pop()
+            if t in _CLOSERS and stack:
+                stack.pop()
+        if len(stack) > MAX_NESTING:
+            return [D.nesting_too_deep(_tok_span(tok), MAX_NESTING)]
+        prev = t
+    return []
+
+
+def _chain_kind(t: Any) -> str | None:
+    """The associative operator class of a binary node of the Lark tree, if it has one."""
+    if not isinstance(t, Tree):
+        return None
+    if t.data in ("or_", "and_"):
+        return str(t.data)
+    if t.data == "arith":
+        op = str(t.children[1])
+        return "add" if op in ("+", "-") else "mul" if op == "*" else None
+    return None
+
+
+def _balance_chains(tree: Tree) -> None:
+    """Rebuild, in place, each left-deep chain of one associative operator class with at least
+    BALANCE_MIN_TERMS terms as a balanced tree: ``a - b + c - d`` becomes ``(a - b) + (c - d)``.
+    The value is the same (for doubles up to rounding order); the depth is log2 of the length.
+    Shorter chains, the usual case, are left exactly as written."""
+    stack: list[Any] = [tree]
+    while stack:
+        node = stack.pop()
+        if not isinstance(node, Tree):
+            continue
+        kind = _chain_kind(node)
+        if kind is None:
+            stack.extend(node.children)
+            continue
+        spine = [node]
+        while _chain_kind(spine[-1].children[0]) == kind:
+            spine.append(spine[-1].children[0])
+        # terms[i] = (operator token before term i, or None for the first; operand)
+        terms: list[tuple[Token | None, Any]] = [(None, spine[-1].children[0])]
+        for n in reversed(spine):
+            terms.append((n.children[1], n.children[2]) if kind in ("add", "mul") else (None, n.children[1]))
+        stack.extend(operand for _, operand in terms)
+        if len(terms) >= BALANCE_MIN_TERMS:
+            top = _balanced(kind, terms, 0, len(terms))
+            node.data, node.children, node._meta = top.data, top.children, top.meta
+
+
+def _balanced(kind: str, terms: list[tuple[Token | None, Any]], lo: int, hi: int) -> Any:
+    """terms[lo:hi] as a balanced tree; for '+'/'-' the signs are taken relative to terms[lo]
+    (depth log2(hi - lo), so the recursion is shallow)."""
+    if hi - lo == 1:
+        return terms[lo][1]
+    mid = (lo + hi) // 2
+    left, right = _balanced(kind, terms, lo, mid), _balanced(kind, terms, mid, hi)
+    first_meta, last_meta = _container(terms[lo][1]), _container(terms[hi - 1][1])
+    meta = Meta()
+    meta.empty = False
+    meta.line, meta.column, meta.start_pos = first_meta[:3]
+    meta.end_line, meta.end_column, meta.end_pos = last_meta[3:]
+    if kind in ("or_", "and_"):
+        return Tree(kind, [left, right], meta)
+    op = terms[mid][0]
+    assert op is not None
+    if kind == "add":
+        negative = (str(op) == "-") != (str(terms[lo][0] or "+") == "-")
+        op = Token.new_borrow_pos("ADD_OP", "-" if negative else "+", op)
+    return Tree("arith", [left, op, right], meta)
+
+
+def _container(t: Any) -> tuple[int, int, int, int, int, int]:
+    """Where an operand starts and ends, its parentheses included."""
+    if isinstance(t, Token):
+        return (t.line, t.column, t.start_pos, t.end_line, t.end_column, t.end_pos)  # type: ignore[return-value]
+    m = t.meta
+    return (getattr(m, "container_line", m.line), getattr(m, "container_column", m.column),
+            getattr(m, "container_start_pos", m.start_pos), getattr(m, "container_end_line", m.end_line),
+            getattr(m, "container_end_column", m.end_column), getattr(m, "container_end_pos", m.end_pos))
+
+
+def _check_depth(tree: Tree) -> list[D.Diagnostic]:
+    """A syntax tree deeper than MAX_TREE_DEPTH (after balancing) is refused at its deepest
+    construct over the limit, so later stages, which recurse on the tree, stay far from
+    Python's recursion limit."""
+    height: dict[int, int] = {}
+    stack: list[tuple[Tree, bool]] = [(tree, False)]
+    while stack:
+        node, done = stack.pop()
+        kids = [c for c in node.children if isinstance(c, Tree)]
+        if not done:
+            stack.append((node, True))
+            stack.extend((c, False) for c in kids)
+            continue
+        h = 1 + max((height.pop(id(c)) for c in kids), default=0)
+        if h > MAX_TREE_DEPTH:
+            return [D.expression_too_deep(_span(node.meta), MAX_TREE_DEPTH)]
+        height[id(node)] = h
+    return []
+
+
 def _span(meta: Any) -> Span:
     if getattr(meta, "empty", True):
         return Span(1, 1, 1, 1, 0, 0, True)
@@ -263,8 +427,8 @@ def _present(items: Any) -> tuple[Any, ...]:
 
 
 @v_args(meta=True)
-class _AstBuilder(Transformer):  # type: ignore[type-arg]
-    """Lark tree -> AST. Records (never raises) the few errors only visible here."""
+class _AstBuilder(Transformer_NonRecursive):  # type: ignore[type-arg]
+    """Lark tree -> AST, without recursion. Records (never raises) the few errors only visible here."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -382,10 +546,21 @@ class _AstBuilder(Transformer):  # type: ignore[type-arg]
         return A.Member(base, str(name), _present(args), _span(meta), _tok_span(name))
 
     def float_lit(self, meta: Any, items: list[Any]) -> A.Num:
-        return A.Num(float(items[0]), False, _span(meta))
+        value = float(items[0])
+        if math.isinf(value):
+            self.errors.append(D.float_literal_overflow(_span(meta), str(items[0])))
+            value = 0.0
+        return A.Num(value, False, _span(meta))
 
     def int_lit(self, meta: Any, items: list[Any]) -> A.Num:
-        return A.Num(int(items[0]), True, _span(meta))
+        text = str(items[0])
+        digits = text.lstrip("0")
+        # the length test first: int() refuses strings of thousands of digits
+        if len(digits) > len(str(INT_MAX)) or int(text) > INT_MAX:
+            self.errors.append(D.int_literal_too_large(_span(meta), text if len(text) <= 40 else text[:20] + "...",
+                                                       INT_MAX))
+            return A.Num(0, True, _span(meta))
+        return A.Num(int(text), True, _span(meta))
 
     def true_lit(self, meta: Any, items: list[Any]) -> A.BoolLit:
         return A.BoolLit(True, _span(meta))
