@@ -16,13 +16,16 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from copy import copy
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from lark import Lark, Token, Tree, v_args
+from lark import Lark, Token, Tree
 from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedToken
+from lark.parsers.lalr_interactive_parser import InteractiveParser
+from lark.parsers.lalr_parser_state import ParserState
 from lark.tree import Meta
 from lark.visitors import Transformer_NonRecursive
 
@@ -70,7 +73,10 @@ def grammar_text() -> str:
 
 @functools.cache
 def _lark() -> Lark:
-    return Lark(grammar_text(), parser="lalr", lexer="basic", propagate_positions=True,
+    text = grammar_text()
+    if sys.version_info < (3, 11):  # no possessive quantifier (the comment terminal's '*+') in re before 3.11
+        text = text.replace(")*+\\/", ")*\\/")
+    return Lark(text, parser="lalr", lexer="basic", propagate_positions=True,
                 maybe_placeholders=True, postlex=_KeepTerminals(), cache=False)
 
 
@@ -165,9 +171,9 @@ def _drive(source: SourceFile, tokens: list[Token]) -> tuple[Tree | None, list[D
 
     def light(p: Any) -> Any:
         """A copy that builds no tree: it costs the depth of the stack, not the size of the tree."""
-        c = p.copy(deepcopy_values=False)
-        c.parser_state.parse_conf = quiet
-        return c
+        st = p.parser_state
+        state = ParserState(quiet, st.lexer, list(st.state_stack), [None] * len(st.value_stack))
+        return InteractiveParser(p.parser, state, p.lexer_thread)
 
     errors: list[D.Diagnostic] = []
     repaired_only = True
@@ -400,19 +406,16 @@ def _check_depth(tree: Tree) -> list[D.Diagnostic]:
     """A syntax tree deeper than MAX_TREE_DEPTH (after balancing) is refused at its deepest
     construct over the limit, so later stages, which recurse on the tree, stay far from
     Python's recursion limit."""
-    height: dict[int, int] = {}
-    stack: list[tuple[Tree, bool]] = [(tree, False)]
+    stack: list[tuple[Tree, int]] = [(tree, 1)]
+    pop, push = stack.pop, stack.append
     while stack:
-        node, done = stack.pop()
-        kids = [c for c in node.children if isinstance(c, Tree)]
-        if not done:
-            stack.append((node, True))
-            stack.extend((c, False) for c in kids)
-            continue
-        h = 1 + max((height.pop(id(c)) for c in kids), default=0)
-        if h > MAX_TREE_DEPTH:
+        node, depth = pop()
+        if depth > MAX_TREE_DEPTH:
             return [D.expression_too_deep(_span(node.meta), MAX_TREE_DEPTH)]
-        height[id(node)] = h
+        depth += 1
+        for c in node.children:
+            if type(c) is Tree:
+                push((c, depth))
     return []
 
 
@@ -426,13 +429,17 @@ def _present(items: Any) -> tuple[Any, ...]:
     return tuple(x for x in items if x is not None)
 
 
-@v_args(meta=True)
 class _AstBuilder(Transformer_NonRecursive):  # type: ignore[type-arg]
-    """Lark tree -> AST, without recursion. Records (never raises) the few errors only visible here."""
+    """Lark tree -> AST, without recursion. Records (never raises) the few errors only visible here.
+    Each rule's method takes the node's meta and its children, already turned into AST."""
 
     def __init__(self) -> None:
         super().__init__()
         self.errors: list[D.Diagnostic] = []
+
+    def _call_userfunc(self, tree: Any, new_children: Any = None) -> Any:
+        # called directly (not through lark's v_args wrappers, which are rebuilt on every call)
+        return getattr(self, tree.data)(tree.meta, tree.children if new_children is None else new_children)
 
     def start(self, meta: Any, items: list[Any]) -> A.Program:
         return A.Program(tuple(items), _span(meta))
