@@ -40,7 +40,7 @@ def _diags(text: str) -> list:
 
 
 def _body(n: int, bad: set[int] = frozenset()) -> str:  # type: ignore[assignment]
-    lines = [f"  y = y + * x;" if i in bad else f"  y = y + {i} * x;" for i in range(n)]
+    lines = ["  y = y + * x;" if i in bad else f"  y = y + {i} * x;" for i in range(n)]
     return HEAD + "\n".join(lines) + "\n" + TAIL
 
 

@@ -34,7 +34,7 @@ from ..source import MAX_SOURCE_BYTES, SourceFile, Span
 from . import ast as A
 
 MAX_SYNTAX_ERRORS = 25
-MAX_TOKENS = 1_000_000  # tokens in one file
+MAX_TOKENS = 500_000  # tokens in one file (about 60,000 statements)
 MAX_NESTING = 200  # open parentheses, brackets and braces plus prefix operators ('-', '!') at one point
 MAX_TREE_DEPTH = 250  # depth of the syntax tree (nested loops without braces, long non-associative chains)
 BALANCE_MIN_TERMS = 64  # chains of + - * && || with at least this many terms are built as balanced trees
