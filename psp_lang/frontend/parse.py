@@ -433,6 +433,8 @@ class _AstBuilder(Transformer_NonRecursive):  # type: ignore[type-arg]
     """Lark tree -> AST, without recursion. Records (never raises) the few errors only visible here.
     Each rule's method takes the node's meta and its children, already turned into AST."""
 
+    __visit_tokens__ = False  # tokens stay tokens
+
     def __init__(self) -> None:
         super().__init__()
         self.errors: list[D.Diagnostic] = []
