@@ -318,6 +318,77 @@ def division_by_zero(span: Span) -> Diagnostic:
     return _err("D410", span, "integer division by zero")
 
 
+# --- hardening: elab ---
+
+INT64_TEXT = "-9223372036854775808 to 9223372036854775807"
+
+
+def _int_text(n: int, comma: bool = False) -> str:
+    """An int for a message; a huge one (from --shape or a parameter file) is summarised."""
+    if abs(n) >= 10**30:
+        return f"{'-' if n < 0 else ''}more than 10^30"
+    return f"{n:,}" if comma else str(n)
+
+
+def int_overflow(span: Span, text: str, loop: str) -> Diagnostic:
+    where = f" ({loop})" if loop else ""
+    return _err("D431", span, f"integer overflow: {text} does not fit in a 64-bit int{where}",
+                notes=[f"ints are 64-bit, from {INT64_TEXT}; as in C, overflowing one is an error"],
+                help="use double for values this large")
+
+
+def int_literal_too_large(span: Span) -> Diagnostic:
+    return _err("D432", span, "this integer does not fit in a 64-bit int",
+                notes=[f"ints are 64-bit, from {INT64_TEXT}"],
+                help="write it as a double, e.g. `1e19`, if a real number is meant")
+
+
+def double_literal_too_large(span: Span) -> Diagnostic:
+    return _err("D433", span, "this number overflows a double (the largest is about 1.8e308)")
+
+
+def double_overflow(span: Span, text: str, loop: str) -> Diagnostic:
+    where = f" ({loop})" if loop else ""
+    return _err("D434", span, f"{text} overflows a double (the largest is about 1.8e308){where}",
+                notes=["constant arithmetic is done at compile time, and an infinite value is never silently used"])
+
+
+def double_domain(span: Span, problem: str, text: str, loop: str) -> Diagnostic:
+    where = f" ({loop})" if loop else ""
+    return _err("D435", span, f"{problem}: {text}{where}",
+                notes=["constant arithmetic is done at compile time; its result would be "
+                       "infinite or not a number (NaN)"])
+
+
+def nesting_too_deep(span: Span) -> Diagnostic:
+    return _err("D436", span, "this statement nests too deeply to elaborate",
+                help="split it into several statements with intermediate variables, "
+                     "or flatten the nested calls")
+
+
+def builtin_redefined(span: Span, name: str, kind: str) -> Diagnostic:
+    return _err("S231", span, f"'{name}' is a built-in {kind}; a function cannot be named '{name}'",
+                help=f"rename the function, e.g. `my_{name}`")
+
+
+def param_too_large(span: Span, name: str, size: int, total: int, limit: int) -> Diagnostic:
+    together = "" if total == size else f", which brings the parameters to {_int_text(total, True)} elements"
+    return _err("I631", span, f"parameter '{name}' has {_int_text(size, True)} elements{together}, more than "
+                f"the limit of {limit:,}",
+                notes=["the limit on unrolled operations also bounds the elements of the parameters"],
+                help="use smaller inputs, or raise the limit with --max-unroll")
+
+
+def int_param_range(span: Span, name: str, value: int, file: str | None = None) -> Diagnostic:
+    loc = f" (in {file})" if file else ""
+    return _err("I632", span, f"parameter '{name}'{loc}: the value {_int_text(value)} does not fit in a 64-bit int",
+                notes=[f"ints are 64-bit, from {INT64_TEXT}"])
+
+
+def dist_arg_too_large(span: Span, name: str, what: str, value: object, limit: str, why: str) -> Diagnostic:
+    return _err("R531", span, f"{name}: {what} {value} is too large (at most {limit}: {why})")
+
+
 def bad_array_size(span: Span, n: int) -> Diagnostic:
     return _err("D411", span, f"array size must be positive, found {n}")
 

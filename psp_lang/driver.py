@@ -8,6 +8,7 @@ inputs is raised as ``CompileError`` with its diagnostics.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -116,17 +117,26 @@ def check_source(source: SourceFile, *, entry: str | None = None, shapes: dict[s
 
 
 def parse_shape_option(text: str) -> tuple[str, tuple[int, ...]]:
-    """``x=300,2`` -> ("x", (300, 2)); ``N=5`` -> ("N", (5,))."""
+    """``x=300,2`` -> ("x", (300, 2)); ``N=5`` -> ("N", (5,)); ``N=-5`` -> ("N", (-5,)) (an int's value).
+
+    Every number must be written in digits and fit in a 64-bit int; sizes are checked
+    against the declaration (and the unroll limit) when the program is elaborated."""
     name, sep, dims = text.partition("=")
     if not sep or not name.strip():
         raise ValueError(f"--shape expects NAME=N[,M], e.g. x=300,2; got {text!r}")
-    try:
-        values = tuple(int(d) for d in dims.split(","))
-    except ValueError:
-        raise ValueError(f"--shape expects whole numbers after '=', e.g. x=300,2; got {text!r}") from None
-    if any(v < 0 for v in values):
+    values: list[int] = []
+    for d in (part.strip() for part in dims.split(",")):
+        if not re.fullmatch(r"-?[0-9]+", d):
+            hint = ""
+            if re.fullmatch(r"[-+]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][-+]?[0-9]+)?", d):
+                hint = f" ({d!r} is not a whole number written in digits)"
+            raise ValueError(f"--shape expects whole numbers after '=', e.g. x=300,2; got {text!r}{hint}")
+        if len(d.lstrip("-")) > 19 or not -(2**63) <= int(d) < 2**63:
+            raise ValueError(f"--shape value {d[:30]}{'...' if len(d) > 30 else ''} does not fit in a 64-bit int")
+        values.append(int(d))
+    if len(values) > 1 and any(v < 0 for v in values):
         raise ValueError(f"--shape sizes cannot be negative; got {text!r}")
-    return name.strip(), values
+    return name.strip(), tuple(values)
 
 
 def load_params(path: str | Path) -> dict[str, Any]:

@@ -21,6 +21,8 @@ from ..source import Span
 from . import ast as A
 
 DEFAULT_MAX_UNROLL = 1_000_000
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1  # ints are 64-bit machine integers
+MAX_POISSON_RATE = 1e18  # numpy's sampler fails above ~9.2e18; a count must fit in an int64
 ASSUMED_LENGTH = 4  # `pspc check` without shapes: unknown lengths are assumed to be this
 
 
@@ -88,20 +90,34 @@ def _c_mod(a: int, b: int) -> int:
     return a - _c_idiv(a, b) * b
 
 
-def _safe(f: Callable[..., float]) -> Callable[..., float]:
-    def g(*xs: float) -> float:
-        try:
-            return float(f(*xs))
-        except (ValueError, OverflowError, ZeroDivisionError):
-            with np.errstate(all="ignore"):
-                return float(getattr(np, f.__name__ if hasattr(np, f.__name__) else "divide")(*xs))
-    g.__name__ = f.__name__
-    return g
+class _FoldError(Exception):
+    """Constant folding met a value with no finite real result (the message says why)."""
 
 
 def _fdiv(a: float, b: float) -> float:
-    with np.errstate(all="ignore"):
-        return float(np.float64(a) / np.float64(b))
+    if b == 0:
+        raise _FoldError("division by zero")
+    return float(a / b)
+
+
+def _log(a: float) -> float:
+    if a <= 0:
+        raise _FoldError("log of zero" if a == 0 else "log of a negative number")
+    return math.log(a)
+
+
+def _sqrt(a: float) -> float:
+    if a < 0:
+        raise _FoldError("sqrt of a negative number")
+    return math.sqrt(a)
+
+
+def _pow(a: float, b: float) -> float:
+    if a < 0 and not float(b).is_integer():
+        raise _FoldError("pow of a negative number to a non-integer power")
+    if a == 0 and b < 0:
+        raise _FoldError("pow of zero to a negative power")
+    return math.pow(a, b)
 
 
 FOLD: dict[str, Callable[..., object]] = {
@@ -110,12 +126,30 @@ FOLD: dict[str, Callable[..., object]] = {
     "lt": lambda a, b: a < b, "le": lambda a, b: a <= b, "gt": lambda a, b: a > b,
     "ge": lambda a, b: a >= b, "eq": lambda a, b: a == b, "ne": lambda a, b: a != b,
     "and": lambda a, b: a and b, "or": lambda a, b: a or b, "not": lambda a: not a,
-    "abs": abs, "sqrt": _safe(math.sqrt), "exp": _safe(math.exp), "log": _safe(math.log),
-    "sin": _safe(math.sin), "cos": _safe(math.cos), "tan": _safe(math.tan), "atan2": _safe(math.atan2),
-    "pow": _safe(math.pow), "min": min, "max": max,
+    "abs": abs, "sqrt": _sqrt, "exp": math.exp, "log": _log,
+    "sin": math.sin, "cos": math.cos, "tan": math.tan, "atan2": math.atan2,
+    "pow": _pow, "min": min, "max": max,
     "floor": lambda a: float(math.floor(a)) if math.isfinite(a) else a,
     "ceil": lambda a: float(math.ceil(a)) if math.isfinite(a) else a,
 }
+_SYMBOL = {"add": "+", "sub": "-", "mul": "*", "div": "/", "idiv": "/", "mod": "%"}
+
+
+def _fold_text(op: str, vals: list[object]) -> str:
+    """The folded operation as the user would write it, e.g. `log(-1.0)` or `4294967296 * 4294967296`."""
+    texts = [repr(v) if isinstance(v, float) else str(v) for v in vals]
+    if op in _SYMBOL:
+        return f"{texts[0]} {_SYMBOL[op]} {texts[1]}"
+    if op == "neg":
+        return f"-({texts[0]})"
+    return f"{op}({', '.join(texts)})"
+
+
+def _range_len(start: int, stop: int, step: int) -> int:
+    """len(range(start, stop, step)), also beyond sys.maxsize."""
+    if step > 0:
+        return max(0, -((start - stop) // step))
+    return max(0, -((stop - start) // -step))
 
 
 def elaborate(program: A.Program, source_name: str, *, entry: str | None = None,
@@ -124,7 +158,11 @@ def elaborate(program: A.Program, source_name: str, *, entry: str | None = None,
     """Elaborate ``program`` for the given input shapes (array dims, and values of int parameters)."""
     el = _Elaborator(program, source_name, shapes or {}, max_unroll, assume_unknown)
     with paused():
-        ir = el.run(entry)
+        try:
+            ir = el.run(entry)
+        except RecursionError:  # flat chains are walked iteratively; this is deep nesting
+            el.error(D.nesting_too_deep(el.cur_span))
+            ir = None
     return (ir if not el.diags else None), el.diags
 
 
@@ -151,6 +189,8 @@ class _Elaborator:
         self.functions: dict[str, A.Function] = {}
         self.scopes: list[dict[str, Binding]] = []
         self.num_cache: dict[int, int] = {}
+        self.param_elems = 0  # elements of all array parameters, checked against max_unroll
+        self.cur_span = program.span  # the statement being elaborated
 
     # --- diagnostics --------------------------------------------------------------------
 
@@ -206,6 +246,9 @@ class _Elaborator:
                 self.error(D.duplicate_function(fn.name_span, fn.name, self.functions[fn.name].name_span))
                 continue
             self.functions[fn.name] = fn
+            if fn.name in BUILTINS or fn.name in SIZE_BUILTINS or fn.name in DIST_ARITY:
+                kind = "distribution" if fn.name in DIST_ARITY else "function"
+                self.error(D.builtin_redefined(fn.name_span, fn.name, kind))
             seen: set[str] = set()
             for p in fn.params:
                 if p.name in seen:
@@ -260,6 +303,9 @@ class _Elaborator:
                 if not isinstance(given, int) or isinstance(given, bool):
                     self.error(D.param_error(p.name_span, p.name, f"expected an int value, found {given!r}"))
                     return
+                if not INT64_MIN <= given <= INT64_MAX:
+                    self.error(D.int_param_range(p.name_span, p.name, given))
+                    return
                 info = ParamInfo(p.name, "int", (), p.span, given)
                 ref = self.const(given, "int")
             else:
@@ -272,6 +318,10 @@ class _Elaborator:
         if given is None:
             if all(d is not None for d in dims):
                 shape = tuple(int(d) for d in dims if d is not None)
+                for d in shape:
+                    if d < 0:
+                        self.error(D.bad_array_size(ty.span, d))
+                        return
             elif self.assume_unknown:
                 shape = tuple(ASSUMED_LENGTH if d is None else d for d in dims)
                 assumed = True
@@ -281,6 +331,11 @@ class _Elaborator:
         else:
             if isinstance(given, int):
                 given = (given,)
+            if isinstance(given, tuple) and any(isinstance(g, bool) or not isinstance(g, int) or g < 0
+                                                for g in given):
+                self.error(D.param_error(p.name_span, p.name, "array sizes must be whole numbers >= 0, found "
+                                         + ", ".join(map(repr, given))))
+                return
             if (not isinstance(given, tuple) or len(given) != len(dims)
                     or any(d is not None and d != g for d, g in zip(dims, given))):
                 self.error(D.shape_mismatch(p.type.span, p.name, dims,
@@ -288,6 +343,10 @@ class _Elaborator:
                 return
             shape = given
         size = math.prod(shape)
+        self.param_elems += size
+        if self.param_elems > self.max_unroll:  # checked before the element list is allocated
+            self.error(D.param_too_large(p.name_span, p.name, size, self.param_elems, self.max_unroll))
+            return
         self.param_infos[p.name] = ParamInfo(p.name, ty.base, shape, p.span)
         self.scopes[0][p.name] = Binding(Arr(ty.base, shape, [-1] * size, p.name, assumed), p.name_span)
 
@@ -305,8 +364,9 @@ class _Elaborator:
 
     # --- nodes --------------------------------------------------------------------------
 
-    def tick(self, span: Span) -> None:
-        self.ops += 1
+    def tick(self, span: Span, n: int = 1) -> None:
+        """Count ``n`` operations (before doing or allocating them); stop at the limit."""
+        self.ops += n
         if self.ops > self.max_unroll:
             where = f" at line {span.line}" + (f" ({self.loop_text()})" if self.loop_stack else "")
             self.error(D.unroll_limit(span, self.max_unroll, where))
@@ -347,10 +407,7 @@ class _Elaborator:
             if n.level > level:
                 level, witness = n.level, n.witness
         if level == CONST:
-            vals = [nodes[a].attr for a in args]
-            if op in ("idiv", "mod") and vals[1] == 0:
-                raise self.fail(D.division_by_zero(span))
-            return self.const(FOLD[op](*vals), ty)
+            return self.const(self.fold(op, ty, [nodes[a].attr for a in args], span), ty)
         simplified = self.simplify(op, args)
         if simplified is not None:
             return simplified
@@ -362,6 +419,27 @@ class _Elaborator:
             self.cse[key] = ref
             return ref
         return got
+
+    def fold(self, op: str, ty: str, vals: list[object], span: Span) -> object:
+        """The value of an operation on constants; an int result must fit in 64 bits and a double
+        result must be finite (C's undefined behaviour and IEEE's inf/NaN are compile-time errors)."""
+        if op in ("idiv", "mod") and vals[1] == 0:
+            raise self.fail(D.division_by_zero(span))
+        try:
+            v = FOLD[op](*vals)
+        except _FoldError as err:
+            raise self.fail(D.double_domain(span, str(err), _fold_text(op, vals), self.loop_text())) from None
+        except OverflowError:
+            raise self.fail(D.double_overflow(span, _fold_text(op, vals), self.loop_text())) from None
+        except ValueError:
+            raise self.fail(D.double_domain(span, "not a real number", _fold_text(op, vals),
+                                            self.loop_text())) from None
+        if ty == "int":
+            if not INT64_MIN <= v <= INT64_MAX:  # type: ignore[operator]
+                raise self.fail(D.int_overflow(span, _fold_text(op, vals), self.loop_text()))
+        elif ty == "double" and not math.isfinite(v):  # type: ignore[arg-type]
+            raise self.fail(D.double_overflow(span, _fold_text(op, vals), self.loop_text()))
+        return v
 
     def simplify(self, op: str, args: tuple[int, ...]) -> int | None:
         """Identities that never change a value: True && x, False || x, !!x, x + 0, x * 1."""
@@ -424,6 +502,8 @@ class _Elaborator:
     # --- statements ---------------------------------------------------------------------
 
     def stmt(self, s: A.Stmt) -> None:
+        self.cur_span = s.span
+        ops_before = self.ops
         try:
             if isinstance(s, A.VarDecl):
                 self.stmt_decl(s)
@@ -442,6 +522,8 @@ class _Elaborator:
                 self.error(D.return_not_last(s.span))
         except _Abort:
             pass
+        if self.ops == ops_before:
+            self.tick(s.span)  # every statement costs at least one operation, so loops of them are bounded
 
     def stmt_decl(self, s: A.VarDecl) -> None:
         ty = s.type
@@ -471,9 +553,10 @@ class _Elaborator:
             if d <= 0:
                 raise self.fail(D.bad_array_size(ty.span, d))
         size = math.prod(shape)
-        if size > self.max_unroll:
+        if self.ops + size > self.max_unroll:  # checked before the elements are allocated
             self.error(D.unroll_limit(ty.span, self.max_unroll, f" (an array of {size:,} elements)"))
             raise _Fatal()
+        self.ops += size
         return Arr(ty.base, shape, [zero] * size)
 
     def rhs(self, e: A.Expr, tilde: bool, target: str) -> Value:
@@ -517,6 +600,7 @@ class _Elaborator:
                                      s.value.span,
                                      f"assignment to '{s.target}'")
                 assert isinstance(value, Arr)
+                self.tick(s.span, len(value.elems))
                 value = Arr(value.base, value.shape, list(value.elems), value.param, value.assumed)
                 self.materialize(value)
             self.label(value, s.target)
@@ -554,32 +638,34 @@ class _Elaborator:
             step = -step
         if step == 0:
             raise self.fail(D.zero_step(s.step.span if not s.step.span.synthetic else s.head_span))
-        if op == "<":
-            rng = range(start, bound, step) if step > 0 else None
-        elif op == "<=":
-            rng = range(start, bound + 1, step) if step > 0 else None
-        elif op == ">":
-            rng = range(start, bound, step) if step < 0 else None
-        else:
-            rng = range(start, bound - 1, step) if step < 0 else None
-        if rng is None:
+        stop = {"<": bound, "<=": bound + 1, ">": bound, ">=": bound - 1}[op]
+        if (step > 0) != (op in ("<", "<=")):
             holds = {"<": start < bound, "<=": start <= bound, ">": start > bound, ">=": start >= bound}[op]
             if holds:
                 raise self.fail(D.step_direction(s.head_span, s.var))
             return
-        if len(rng) > self.max_unroll or self.ops + len(rng) > self.max_unroll:
+        count = _range_len(start, stop, step)  # counted before anything is unrolled
+        if count > self.max_unroll or self.ops + count > self.max_unroll:
             self.error(D.unroll_limit(s.head_span, self.max_unroll,
-                                      f" (this loop alone runs {len(rng):,} times)"))
+                                      f" (this loop alone runs {count:,} times)"))
             raise _Fatal()
+        if count == 0:
+            return
+        last = start + (count - 1) * step
+        if not INT64_MIN <= last + step <= INT64_MAX:  # the final `i += step` overflows, as in C
+            raise self.fail(D.int_overflow(s.step.span if not s.step.span.synthetic else s.head_span,
+                                           f"the last step of '{s.var}', "
+                                           f"{_fold_text('add' if step > 0 else 'sub', [last, abs(step)])},", ""))
+        rng = range(start, stop, step)
         errors_before = len(self.diags)
         outer_ctx = self.ctx
         ops_at_start = self.ops
         for k, v in enumerate(rng):
             if k == 1:
                 per_iteration = self.ops - ops_at_start
-                if self.ops + per_iteration * (len(rng) - 1) > self.max_unroll:
+                if self.ops + per_iteration * (count - 1) > self.max_unroll:
                     self.error(D.unroll_limit(s.head_span, self.max_unroll,
-                                              f" ({len(rng):,} iterations of about {per_iteration:,} operations)"))
+                                              f" ({count:,} iterations of about {per_iteration:,} operations)"))
                     raise _Fatal()
             self.loop_stack.append((s.var, v))
             key = tuple(self.loop_stack)
@@ -616,6 +702,10 @@ class _Elaborator:
     def expr_num(self, e: A.Num) -> Value:
         ref = self.num_cache.get(id(e))
         if ref is None:
+            if e.is_int and e.value > INT64_MAX:
+                raise self.fail(D.int_literal_too_large(e.span))
+            if not e.is_int and not math.isfinite(e.value):
+                raise self.fail(D.double_literal_too_large(e.span))
             ref = self.const(e.value, "int" if e.is_int else "double")
             self.num_cache[id(e)] = ref
         return Scalar("int" if e.is_int else "double", ref)
@@ -636,7 +726,16 @@ class _Elaborator:
         raise self.fail(D.undefined_name(e.span, name, self.visible_names()))
 
     def expr_unary(self, e: A.Unary) -> Value:
-        v = self.scalar(self.expr(e.operand), e.operand.span, f"the operand of '{e.op}'")
+        chain = [e]  # `- - - x` or `!!!b`: walked with a loop, not a recursion per operator
+        while isinstance(chain[-1].operand, A.Unary):
+            chain.append(chain[-1].operand)  # type: ignore[arg-type]
+        inner = chain[-1].operand
+        v = self.scalar(self.expr(inner), inner.span, f"the operand of '{chain[-1].op}'")
+        for u in reversed(chain):
+            v = self.unary(u, v)
+        return v
+
+    def unary(self, e: A.Unary, v: Scalar) -> Scalar:
         if e.op == "!":
             self.need(v, ("bool",), "!", "a bool", e.span)
             return Scalar("bool", self.node("not", "bool", (v.ref,), e.span))
@@ -659,8 +758,19 @@ class _Elaborator:
         raise _Abort()
 
     def binary(self, e: A.Binary) -> Scalar:
-        left = self.scalar(self.expr(e.left), e.left.span, f"the left operand of '{e.op}'")
-        right = self.scalar(self.expr(e.right), e.right.span, f"the right operand of '{e.op}'")
+        """A left-deep chain `a + b - c < d ...` with a loop over its operators (no recursion per term),
+        in the same order as the recursion: left operand, right operand, operator."""
+        spine = [e]
+        while isinstance(spine[-1].left, A.Binary):
+            spine.append(spine[-1].left)  # type: ignore[arg-type]
+        first = spine[-1].left
+        left = self.scalar(self.expr(first), first.span, f"the left operand of '{spine[-1].op}'")
+        for b in reversed(spine):
+            right = self.scalar(self.expr(b.right), b.right.span, f"the right operand of '{b.op}'")
+            left = self.combine(b, left, right)
+        return left
+
+    def combine(self, e: A.Binary, left: Scalar, right: Scalar) -> Scalar:
         op = e.op
         if op in ("&&", "||"):
             for v, sub in ((left, e.left), (right, e.right)):
@@ -754,6 +864,7 @@ class _Elaborator:
         if not rest:
             return Scalar(base.base, self.element(base, flat, e.span))
         size = math.prod(rest)
+        self.tick(e.span, size)
         sub = Arr(base.base, rest, [self.element(base, flat + k, e.span) for k in range(size)])
         return sub
 
@@ -826,10 +937,13 @@ class _Elaborator:
             scope[p.name] = Binding(v, p.name_span)
         saved = self.scopes
         self.scopes = [scope]
+        ops_before = self.ops
         try:
             result = self.run_body(fn)
         finally:
             self.scopes = saved
+        if self.ops == ops_before:
+            self.tick(e.span)  # every call costs at least one operation (nested calls can multiply)
         if isinstance(result, _Poison):
             raise _Abort()
         return result
@@ -891,14 +1005,20 @@ class _Elaborator:
             "Gaussian": [(1, lambda x: x >= 0, "the variance must be >= 0")],
             "Bernoulli": [(0, lambda x: 0 <= x <= 1, "p must be between 0 and 1")],
             "Beta": [(0, lambda x: x > 0, "a must be > 0"), (1, lambda x: x > 0, "b must be > 0")],
-            "Gamma": [(0, lambda x: x > 0, "the shape must be > 0"), (1, lambda x: x > 0, "the rate must be > 0")],
-            "Exponential": [(0, lambda x: x > 0, "the rate must be > 0")],
+            "Gamma": [(0, lambda x: x > 0, "the shape must be > 0"), (1, lambda x: x > 0, "the rate must be > 0"),
+                      (1, _finite_inverse, "the rate is so small that 1/rate overflows a double")],
+            "Exponential": [(0, lambda x: x > 0, "the rate must be > 0"),
+                            (0, _finite_inverse, "the rate is so small that 1/rate overflows a double")],
             "Poisson": [(0, lambda x: x >= 0, "the rate must be >= 0")],
         }
         for i, ok, msg in rules[name]:
             n = self.nodes[args[i].ref]
             if n.op == "const" and not (math.isfinite(float(n.attr)) and ok(n.attr)):  # type: ignore[arg-type]
                 raise self.fail(D.dist_arg(e.args[i].span, name, f"{msg}, found {n.attr}"))
+        n = self.nodes[args[0].ref]
+        if name == "Poisson" and n.op == "const" and n.attr > MAX_POISSON_RATE:  # type: ignore[operator]
+            raise self.fail(D.dist_arg_too_large(e.args[0].span, name, "the rate", n.attr, f"{MAX_POISSON_RATE:g}",
+                                                 "a count must fit in a 64-bit int"))
 
     def mvn(self, e: A.Call, vals: list[Value], target: str) -> Value:
         mu, sigma = vals
@@ -911,6 +1031,7 @@ class _Elaborator:
             raise self.fail(D.dist_signature(e.args[1].span, "Gaussian",
                                              f"the covariance must be double[{k}, {k}] to match the mean, "
                                              f"found {self.type_text(sigma)}"))
+        self.tick(e.span, k * k + k)
         self.materialize(mu)
         self.materialize(sigma)
         cells = [self.nodes[r] for r in sigma.elems]
@@ -956,6 +1077,10 @@ def _compact(nodes: list[Node], output: int) -> tuple[list[Node], int]:
         n.args = tuple(new_id[a] for a in n.args)
         n.witness = new_id[n.witness] if n.witness >= 0 else -1
     return out, new_id[output]
+
+
+def _finite_inverse(x: float) -> bool:
+    return math.isfinite(1.0 / x)
 
 
 def covariance_problem(m: np.ndarray) -> str | None:

@@ -32,6 +32,8 @@ def shapes_from_values(fn: A.Function, values: dict[str, Any], file: str | None)
                 if isinstance(v, bool) or not isinstance(v, int):
                     errors.append(D.param_error(p.name_span, p.name, f"expected a JSON integer, found {_kind(v)}",
                                                 file))
+                elif not -(2**63) <= v < 2**63:
+                    errors.append(D.int_param_range(p.name_span, p.name, v, file))
                 else:
                     out[p.name] = v
             continue
