@@ -9,6 +9,7 @@ that fails is skipped and its target poisoned so that it causes no cascade.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -23,6 +24,7 @@ from . import ast as A
 DEFAULT_MAX_UNROLL = 1_000_000
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1  # ints are 64-bit machine integers
 MAX_POISSON_RATE = 1e18  # numpy's sampler fails above ~9.2e18; a count must fit in an int64
+RECURSION_LIMIT = 5000  # while elaborating: room for ~900 levels of nested expressions, calls or blocks
 ASSUMED_LENGTH = 4  # `pspc check` without shapes: unknown lengths are assumed to be this
 
 
@@ -157,12 +159,18 @@ def elaborate(program: A.Program, source_name: str, *, entry: str | None = None,
               assume_unknown: bool = False) -> tuple[IRProgram | None, list[D.Diagnostic]]:
     """Elaborate ``program`` for the given input shapes (array dims, and values of int parameters)."""
     el = _Elaborator(program, source_name, shapes or {}, max_unroll, assume_unknown)
-    with paused():
-        try:
+    old_limit = sys.getrecursionlimit()
+    if old_limit < RECURSION_LIMIT:
+        sys.setrecursionlimit(RECURSION_LIMIT)  # nesting costs ~5 frames a level; flat chains cost none
+    try:
+        with paused():
             ir = el.run(entry)
-        except RecursionError:  # flat chains are walked iteratively; this is deep nesting
-            el.error(D.nesting_too_deep(el.cur_span))
-            ir = None
+    except RecursionError:  # nesting far deeper than the parser's limit
+        el.error(D.nesting_too_deep(el.cur_span))
+        ir = None
+    finally:
+        if sys.getrecursionlimit() == RECURSION_LIMIT > old_limit:
+            sys.setrecursionlimit(old_limit)
     return (ir if not el.diags else None), el.diags
 
 
@@ -356,6 +364,7 @@ class _Elaborator:
             self.stmt(s)
         ret = stmts[-1]
         assert isinstance(ret, A.Return)
+        self.cur_span = ret.span
         try:
             value = self.expr(ret.value)
         except _Abort:
@@ -760,6 +769,10 @@ class _Elaborator:
     def binary(self, e: A.Binary) -> Scalar:
         """A left-deep chain `a + b - c < d ...` with a loop over its operators (no recursion per term),
         in the same order as the recursion: left operand, right operand, operator."""
+        if not isinstance(e.left, A.Binary):  # the common case, without the list
+            left = self.scalar(self.expr(e.left), e.left.span, f"the left operand of '{e.op}'")
+            right = self.scalar(self.expr(e.right), e.right.span, f"the right operand of '{e.op}'")
+            return self.combine(e, left, right)
         spine = [e]
         while isinstance(spine[-1].left, A.Binary):
             spine.append(spine[-1].left)  # type: ignore[arg-type]
@@ -909,7 +922,9 @@ class _Elaborator:
         if len(e.args) != arity:
             raise self.fail(D.wrong_arg_count(e.span, e.func, f"{arity} argument{'s' if arity > 1 else ''}",
                                               len(e.args)))
-        vals = [self.scalar(self.expr(a), a.span, f"an argument of {e.func}") for a in e.args]
+        vals: list[Scalar] = []
+        for a in e.args:  # a loop, not a comprehension: one stack frame fewer per nested call
+            vals.append(self.scalar(self.expr(a), a.span, f"an argument of {e.func}"))
         for v, a in zip(vals, e.args):
             if v.ty == "bool":
                 raise self.fail(D.type_mismatch(a.span, f"argument of {e.func}", "a number", "bool"))
@@ -935,15 +950,13 @@ class _Elaborator:
             else:
                 v = self.convert(v, p.type, a.span, f"argument '{p.name}' of '{fn.name}'")
             scope[p.name] = Binding(v, p.name_span)
+        self.tick(e.span)  # a call is an operation: nested calls multiply even when they compute nothing
         saved = self.scopes
         self.scopes = [scope]
-        ops_before = self.ops
         try:
             result = self.run_body(fn)
         finally:
             self.scopes = saved
-        if self.ops == ops_before:
-            self.tick(e.span)  # every call costs at least one operation (nested calls can multiply)
         if isinstance(result, _Poison):
             raise _Abort()
         return result
