@@ -101,6 +101,14 @@ def test_int_literal_too_large() -> None:
     _at(src, d, "9223372036854775808")
 
 
+def test_a_5000_digit_literal_is_the_same_located_error() -> None:
+    for lit in ("9" * 5000, "1" + "0" * 30):
+        d = _one(_entry(f"  int k = {lit};"))
+        assert d.code == "D432" and (d.span.line, d.span.col) == (2, 11)
+    d = _one(_entry(f"  double k = {'9' * 5000}.0;"))
+    assert d.code == "D433"
+
+
 def test_loop_variable_overflowing_on_its_last_step() -> None:
     src = _entry("  for (int i = 9223372036854775800; i < 9223372036854775807; i += 5) { x = x + 1; }")
     d = _one(src)
@@ -257,8 +265,9 @@ def test_int_parameter_values_negative_and_huge() -> None:
     assert d.code == "I632" and "(in p.json)" in d.message
     d = _one(prog, params={"x": 1.0, "n": 10**40})
     assert "more than 10^30" in d.message
-    d = _one("bool S(double[] x) { return x[0] > 0; }", shapes={"x": (-5,)})
-    assert d.code == "I603" and "array sizes must be whole numbers >= 0" in d.message
+    for bad in [(-5,), 1e30, (2, -(10**40)), (True,)]:
+        d = _one("bool S(double[] x) { return x[0] > 0; }", shapes={"x": bad})
+        assert d.code == "I603" and "array sizes must be whole numbers >= 0" in d.message
 
 
 def test_huge_int_parameter_as_a_size_or_bound() -> None:
@@ -405,12 +414,12 @@ _DOUBLES = st.one_of(st.floats(0, 10, allow_nan=False), st.sampled_from(["0.0", 
 
 
 def _int_expr(depth: int) -> st.SearchStrategy[str]:
-    leaf = st.one_of(_INTS.map(str), st.just("n"), st.just("len(xs)"))
+    leaf = st.one_of(_INTS.map(lambda v: f"({v})" if v < 0 else str(v)), st.just("n"), st.just("len(xs)"))
     if depth == 0:
         return leaf
     sub = _int_expr(depth - 1)
     return st.one_of(leaf, st.tuples(sub, st.sampled_from(["+", "-", "*", "/", "%"]), sub).map(
-        lambda t: f"({t[0]} {t[1]} {t[2]})"), sub.map(lambda s: f"-{s}"),
+        lambda t: f"({t[0]} {t[1]} {t[2]})"), sub.map(lambda s: f"-({s})"),
         st.tuples(st.sampled_from(["abs", "min", "max"]), sub, sub).map(
             lambda t: f"{t[0]}({t[1]})" if t[0] == "abs" else f"{t[0]}({t[1]}, {t[2]})"))
 

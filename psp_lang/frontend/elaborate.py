@@ -337,12 +337,14 @@ class _Elaborator:
                 self.error(D.unknown_shape(p.name_span, p.name))
                 return
         else:
-            if isinstance(given, int):
+            if isinstance(given, int) and not isinstance(given, bool):
                 given = (given,)
-            if isinstance(given, tuple) and any(isinstance(g, bool) or not isinstance(g, int) or g < 0
-                                                for g in given):
+            if not isinstance(given, tuple) or any(isinstance(g, bool) or not isinstance(g, int) or g < 0
+                                                   for g in given):
+                items = given if isinstance(given, tuple) else (given,)
                 self.error(D.param_error(p.name_span, p.name, "array sizes must be whole numbers >= 0, found "
-                                         + ", ".join(map(repr, given))))
+                                         + ", ".join("a huge number" if isinstance(g, int) and abs(g) >= 10**30
+                                                     else repr(g) for g in items)))
                 return
             if (not isinstance(given, tuple) or len(given) != len(dims)
                     or any(d is not None and d != g for d, g in zip(dims, given))):

@@ -385,7 +385,8 @@ class _AstBuilder(Transformer):  # type: ignore[type-arg]
         return A.Num(float(items[0]), False, _span(meta))
 
     def int_lit(self, meta: Any, items: list[Any]) -> A.Num:
-        return A.Num(int(items[0]), True, _span(meta))
+        text = str(items[0])  # a huge literal stands for 10**100 (Python refuses int() on > 4300 digits);
+        return A.Num(int(text) if len(text) <= 100 else 10**100, True, _span(meta))  # elaborate rejects both
 
     def true_lit(self, meta: Any, items: list[Any]) -> A.BoolLit:
         return A.BoolLit(True, _span(meta))
