@@ -95,7 +95,10 @@ def compile_source(source: SourceFile, *, entry: str | None = None, shapes: dict
                 cands = [p.name for p in fn.params] if fn else []
                 raise CompileError([D.unknown_param(fn.name_span if fn else source.span(0, 0), name, "--shape",
                                                     cands)], source)
-            if decl.type.dims is None and decl.type.base == "int" and isinstance(dims, tuple) and len(dims) == 1:
+            if decl.type.dims is None and decl.type.base != "int":
+                raise CompileError([D.param_error(decl.name_span, name, f"it is a {decl.type.base}, so --shape cannot "
+                                                  "set it: --shape gives array sizes and int values")], source)
+            if decl.type.dims is None and isinstance(dims, tuple) and len(dims) == 1:
                 dims = dims[0]
             all_shapes[name] = dims
     ir, errors = elaborate(program, source.name, entry=entry, shapes=all_shapes, max_unroll=max_unroll,

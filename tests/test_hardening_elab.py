@@ -270,6 +270,11 @@ def test_int_parameter_values_negative_and_huge() -> None:
         assert d.code == "I603" and "array sizes must be whole numbers >= 0" in d.message
 
 
+def test_shape_of_a_double_scalar_is_an_error() -> None:
+    d = _one("bool S(double x) { return x > 0; }", shapes={"x": (3,)})
+    assert d.code == "I603" and "--shape cannot set it" in d.message
+
+
 def test_huge_int_parameter_as_a_size_or_bound() -> None:
     d = _one("bool S(double x, int n) { double[n] a; return x > a[0]; }", shapes={"n": INT64_MAX})
     assert d.code == "D406"
