@@ -349,6 +349,26 @@ def unknown_shape(span: Span, name: str) -> Diagnostic:
                 help=f"pass --params FILE, or --shape {name}=N (e.g. --shape {name}=300,2 for a rank-2 array)")
 
 
+# --- hardening: sampler ---
+
+def sampling_argument(name: str, value: object, expected: str) -> Diagnostic:
+    return Diagnostic("I650", "error", Span(1, 1, 1, 1, 0, 0, True),
+                      f"the sampling check's {name} must be {expected}, found {value!r}", (), None, "pspc")
+
+
+def too_many_samples(samples: int, limit: int) -> Diagnostic:
+    return Diagnostic("I651", "error", Span(1, 1, 1, 1, 0, 0, True),
+                      f"{samples:,} samples is above the sampler's limit of {limit:,}", (),
+                      f"use --samples {limit} or fewer (the sampling interval narrows only as 1/sqrt(samples))", "pspc")
+
+
+def invalid_draws_note(count: int, samples: int, dist: str, what: str, line: int, context: str) -> str:
+    """A sampling note: some runs drew from a distribution with invalid parameters (their result is undefined)."""
+    where = f"line {line}" + (f" ({context})" if context else "")
+    return (f"{count:,} of {samples:,} samples drew from {dist} with {what} at {where}; such a run has no "
+            f"defined result, so the sampling interval counts it as either outcome")
+
+
 def shape_mismatch(span: Span, name: str, declared: Sequence[int | None], given: Sequence[int]) -> Diagnostic:
     dec = "[" + ", ".join("?" if d is None else str(d) for d in declared) + "]"
     giv = "[" + ", ".join(str(d) for d in given) + "]"

@@ -4,6 +4,24 @@ Forward sampling over the whole program, vectorised: every random node is a
 row of a (nodes x samples) array, nodes are evaluated in groups of the same
 depth and operation, and samples are processed in chunks that bound memory.
 Draws are exact, including hierarchical ones (random distribution arguments).
+
+Invalid draws. A distribution argument may be random (or computed), so one run
+can ask for, say, a Gaussian with a negative variance, a Bernoulli with p > 1,
+a Beta, Gamma or Exponential parameter <= 0, a covariance that is not symmetric
+positive semidefinite, or a NaN or infinite parameter (``log`` of a negative
+number feeding a mean). The language defines no such distribution, so a run
+that draws from one has no defined result; so does a run that asks for a draw
+this sampler cannot make exactly (a Poisson rate above numpy's limit, about
+9.2e18). Nothing is clamped: such a run is counted in ``invalid`` (attributed
+to the first draw that went wrong) and is neither a success nor a failure. The
+intervals then cover every way of assigning those runs a result: ``ci_low`` is
+the Clopper-Pearson lower limit for the valid runs that returned True,
+``ci_high`` the upper limit for those plus the invalid ones (each one-sided at
+(1 - confidence) / 2, so the pair holds with the stated confidence).
+``estimate`` is the fraction of all runs that returned True. ``notes`` say how
+many runs went wrong where. ``alarm_low`` / ``alarm_high`` are the same
+interval at confidence ``alarm_confidence`` (1 - 1e-9): a certified interval
+disjoint from it is a bug with near certainty, not a 1-in-100 fluke.
 """
 
 from __future__ import annotations
@@ -11,15 +29,36 @@ from __future__ import annotations
 import sys
 import time
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import stats
 
+from .. import diagnostics as D
 from ..ir.program import RANDOM, IRProgram
 from .plan import NP_OPS
 
-CHUNK_ELEMENTS = 4_000_000  # random nodes x samples held at once
+CHUNK_ELEMENTS = 4_000_000  # the working set aimed at per chunk, in doubles (32 MB)
+MAX_CHUNK_ELEMENTS = 24_000_000  # never more than this at once (192 MB), even for a huge program
+MIN_CHUNK = 256  # samples per chunk when the budget allows it (fewer chunks, less per-step overhead)
+MAX_SAMPLES = 100_000_000
+ALARM_CONFIDENCE = 1 - 1e-9
+# numpy's Generator.poisson refuses larger rates (int64 max - 10 sqrt(int64 max))
+POISSON_MAX = float(np.iinfo(np.int64).max) - 10 * float(np.sqrt(np.iinfo(np.int64).max))
+
+# what went wrong, per draw and per argument slot (slot 2: a valid distribution the sampler cannot draw)
+_WHAT: dict[str, tuple[str, ...]] = {
+    "gaussian": ("a NaN or infinite mean", "a negative, NaN or infinite variance"),
+    "bernoulli": ("p outside [0, 1] or NaN",),
+    "beta": ("a <= 0, NaN or infinite", "b <= 0, NaN or infinite"),
+    "gamma": ("a shape <= 0, NaN or infinite", "a rate <= 0, NaN or infinite"),
+    "exponential": ("a rate <= 0, NaN or infinite",),
+    "poisson": ("a negative, NaN or infinite rate",),
+    "mvn": ("a NaN or infinite mean", "a covariance that is not symmetric positive semidefinite or not finite"),
+}
+_UNDRAWABLE = {"poisson": f"a rate above {POISSON_MAX:.3g} (the largest the sampler can draw)",
+               "beta": "parameters whose draw is not representable in floating point"}
+_SLOTS = 3
 
 
 @dataclass
@@ -32,10 +71,17 @@ class SamplingResult:
     confidence: float
     seed: int | None
     seconds: float
+    invalid: int = 0  # runs that drew from an invalid (or undrawable) distribution: no result
+    notes: list[str] = field(default_factory=list)
+    alarm_low: float = 0.0  # the interval at alarm_confidence, for the cross-check with the certified bound
+    alarm_high: float = 1.0
+    alarm_confidence: float = ALARM_CONFIDENCE
 
     def to_json(self) -> dict[str, object]:
         return {"estimate": self.estimate, "ci_low": self.ci_low, "ci_high": self.ci_high, "samples": self.samples,
-                "confidence": self.confidence, "seed": self.seed, "seconds": round(self.seconds, 6)}
+                "confidence": self.confidence, "seed": self.seed, "seconds": round(self.seconds, 6),
+                "invalid": self.invalid, "notes": list(self.notes), "alarm_low": self.alarm_low,
+                "alarm_high": self.alarm_high, "alarm_confidence": self.alarm_confidence}
 
 
 def clopper_pearson(k: int, n: int, confidence: float) -> tuple[float, float]:
@@ -43,6 +89,25 @@ def clopper_pearson(k: int, n: int, confidence: float) -> tuple[float, float]:
     lo = 0.0 if k == 0 else float(stats.beta.ppf(alpha / 2, k, n - k + 1))
     hi = 1.0 if k == n else float(stats.beta.ppf(1 - alpha / 2, k + 1, n - k))
     return lo, hi
+
+
+def interval(k: int, invalid: int, n: int, confidence: float) -> tuple[float, float]:
+    """Pr(True) with `invalid` of the n runs undefined: [low limit of k, high limit of k + invalid]."""
+    if n == 0:
+        return 0.0, 1.0
+    return clopper_pearson(k, n, confidence)[0], clopper_pearson(k + invalid, n, confidence)[1]
+
+
+def check_run_arguments(samples: object, confidence: object) -> None:
+    """The sampler trusts no caller: a bad count or confidence is a user error naming the limit."""
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 0:
+        raise D.CompileError([D.sampling_argument("number of samples", samples, "a whole number >= 0")], None)
+    if samples > MAX_SAMPLES:
+        raise D.CompileError([D.too_many_samples(int(samples), MAX_SAMPLES)], None)
+    if isinstance(confidence, bool) or not isinstance(confidence, (int, float, np.floating)) \
+            or not 0 < float(confidence) < 1:
+        raise D.CompileError([D.sampling_argument("confidence", confidence, "a number strictly between 0 and 1")],
+                             None)
 
 
 class Sampler:
@@ -69,33 +134,53 @@ class Sampler:
             kinds = tuple(nodes[a].level == RANDOM for a in n.args)
             groups[(d, n.op, kinds if n.op != "mvn" else ())].append(n.id)
         self.steps: list[tuple[str, np.ndarray, list[np.ndarray], tuple[bool, ...]]] = []
+        widest = 0  # the most doubles one step holds besides M, per sample
         for (_d, op, kinds), ids in sorted(groups.items(), key=lambda kv: kv[0][0]):
             if op == "mvn":
                 for i in ids:
                     self.steps.append((op, np.array([i]), [], ()))
+                    k = int(nodes[i].attr)  # type: ignore[call-overload]
+                    widest = max(widest, 4 * k * k + 4 * k)
                 continue
             cols = []
             for j, is_rand in enumerate(kinds):
                 src = np.array([nodes[i].args[j] for i in ids])
                 cols.append(self.row[src] if is_rand else src)
             self.steps.append((op, np.array(ids), cols, kinds))
+            widest = max(widest, (len(kinds) + 3) * len(ids))
+        self.width = self.n_rows + widest
         self.output = ir.output
+
+    def chunk_size(self, samples: int) -> int:
+        """Samples per chunk: CHUNK_ELEMENTS random values (at least MIN_CHUNK samples), and never a working
+        set (values plus one step's temporaries) above MAX_CHUNK_ELEMENTS doubles."""
+        chunk = max(MIN_CHUNK, CHUNK_ELEMENTS // max(1, self.n_rows))
+        return max(1, min(samples, chunk, MAX_CHUNK_ELEMENTS // max(1, self.width)))
 
     def run(self, vals: np.ndarray, samples: int, seed: int | None, confidence: float = 0.99,
             progress: bool = False) -> SamplingResult:
+        check_run_arguments(samples, confidence)
+        samples = int(samples)
         t0 = time.perf_counter()
         rng = np.random.default_rng(seed)
         out = self.ir.nodes[self.output]
-        if out.level != RANDOM:
+        counts = np.zeros((_SLOTS, max(1, self.n_rows)), dtype=np.int64)  # invalid runs, by first bad draw
+        if self.n_rows == 0:
             k = samples if vals[self.output] != 0 else 0
+            bad = 0
         else:
-            chunk = max(256, min(samples, CHUNK_ELEMENTS // max(1, self.n_rows)))
+            chunk = self.chunk_size(samples)
             k = 0
+            bad = 0
             done = 0
             last = t0
             while done < samples:
                 m = min(chunk, samples - done)
-                k += int(np.count_nonzero(self._chunk(vals, m, rng)))
+                result, inv = self._chunk(vals, m, rng, counts)
+                if out.level != RANDOM:
+                    result = np.full(m, vals[self.output] != 0)
+                k += int(np.count_nonzero(result & ~inv))
+                bad += int(np.count_nonzero(inv))
                 done += m
                 now = time.perf_counter()
                 if progress and now - t0 > 1.0 and now - last > 0.2:
@@ -104,17 +189,42 @@ class Sampler:
                     last = now
             if progress and time.perf_counter() - t0 > 1.0:
                 sys.stderr.write("\r" + " " * 60 + "\r")
-        lo, hi = clopper_pearson(k, samples, confidence) if samples else (0.0, 1.0)
+        confidence = float(confidence)
+        lo, hi = interval(k, bad, samples, confidence)
+        alarm = max(ALARM_CONFIDENCE, confidence)
+        alo, ahi = interval(k, bad, samples, alarm)
         est = k / samples if samples else float("nan")
-        return SamplingResult(est, lo, hi, samples, k, confidence, seed, time.perf_counter() - t0)
+        return SamplingResult(est, lo, hi, samples, k, confidence, seed, time.perf_counter() - t0, bad,
+                              self._notes(counts, samples), alo, ahi, alarm)
 
-    def _chunk(self, vals: np.ndarray, m: int, rng: np.random.Generator) -> np.ndarray:
+    def _notes(self, counts: np.ndarray, samples: int) -> list[str]:
+        """One note per (line, distribution, what went wrong), most frequent first."""
+        rand_ids = np.flatnonzero(self.row >= 0)
+        agg: dict[tuple[int, str, int], list[int]] = {}
+        for slot, r in zip(*np.nonzero(counts)):
+            node = self.ir.nodes[int(rand_ids[r])]
+            key = (node.span.line, node.op, int(slot))
+            agg.setdefault(key, [0, node.id, 0])
+            agg[key][0] += int(counts[slot, r])
+            agg[key][2] += 1
+        notes = []
+        for (line, op, slot), (c, nid, n_nodes) in sorted(agg.items(), key=lambda kv: (-kv[1][0], kv[0])):
+            what = _UNDRAWABLE[op] if slot == 2 else _WHAT[op][slot]
+            dist = "a Gaussian" if op == "mvn" else ("an " if op == "exponential" else "a ") + op.capitalize()
+            ctx = self.ir.context_text(self.ir.nodes[nid].ctx) if n_nodes == 1 else ""
+            notes.append(D.invalid_draws_note(c, samples, dist, what, line, ctx))
+        return notes
+
+    def _chunk(self, vals: np.ndarray, m: int, rng: np.random.Generator,
+               counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The output of m runs, and which runs drew from an invalid distribution (counted into `counts`)."""
         M = np.empty((self.n_rows, m))
+        inv = np.zeros(m, dtype=bool)
         with np.errstate(all="ignore"):
             for op, ids, cols, kinds in self.steps:
                 rows = self.row[ids]
                 if op == "mvn":
-                    self._mvn(M, vals, int(ids[0]), m, rng)
+                    self._mvn(M, vals, int(ids[0]), m, rng, inv, counts)
                     continue
                 if op == "elem":
                     continue  # filled by its mvn
@@ -122,40 +232,127 @@ class Sampler:
                 if op in NP_OPS:
                     M[rows] = NP_OPS[op](*args)
                 else:
-                    M[rows] = self._draw(op, args, (len(ids), m), rng)
-        return M[self.row[self.output]] != 0
+                    M[rows] = self._draw(op, args, (len(ids), m), rng, rows, inv, counts)
+        return M[self.row[self.output]] != 0 if self.row[self.output] >= 0 else np.zeros(m, dtype=bool), inv
 
-    def _draw(self, op: str, args: list[np.ndarray], shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
+    def _draw(self, op: str, args: list[np.ndarray], shape: tuple[int, int], rng: np.random.Generator,
+              rows: np.ndarray, inv: np.ndarray, counts: np.ndarray) -> np.ndarray:
+        """Draws for one group; runs whose parameters are invalid get NaN and are recorded as invalid."""
+        bads = _invalid_args(op, args)
+        bad = None
+        if any(b is not None for b in bads):
+            full = [np.broadcast_to(b, shape) if b is not None else np.zeros(shape, dtype=bool) for b in bads]
+            bad = np.logical_or.reduce(full)
+            args = [np.where(bad, 1.0, x) for x in args]  # a harmless value; the draw is discarded
+            _record(full, rows, inv, counts)
         a = [np.broadcast_to(x, shape) for x in args]
         if op == "gaussian":
-            return a[0] + np.sqrt(np.maximum(a[1], 0.0)) * rng.standard_normal(shape)
-        if op == "bernoulli":
-            return rng.random(shape) < a[0]
-        if op == "beta":
-            return rng.beta(a[0], a[1])
-        if op == "gamma":
-            return rng.gamma(a[0], 1.0 / a[1])
-        if op == "exponential":
-            return rng.exponential(1.0 / a[0])
-        if op == "poisson":
-            return rng.poisson(np.maximum(a[0], 0.0)).astype(float)
-        raise ValueError(op)
+            v = a[0] + np.sqrt(a[1]) * rng.standard_normal(shape)
+        elif op == "bernoulli":
+            v = (rng.random(shape) < a[0]).astype(float)
+        elif op == "beta":
+            v = rng.beta(a[0], a[1])
+            nan = np.isnan(v)
+            if bad is not None:
+                nan &= ~bad
+            if nan.any():  # valid but extreme parameters numpy cannot draw from
+                _record([np.zeros(shape, dtype=bool), np.zeros(shape, dtype=bool), nan], rows, inv, counts)
+                bad = nan if bad is None else bad | nan
+        elif op == "gamma":
+            v = rng.standard_gamma(a[0]) / a[1]  # rate, not 1/rate: no 0 * inf for a tiny rate
+        elif op == "exponential":
+            v = rng.standard_exponential(shape) / a[0]
+        elif op == "poisson":
+            v = rng.poisson(a[0]).astype(float)
+        else:
+            raise ValueError(op)
+        if bad is not None:
+            v[bad] = np.nan
+        return v
 
-    def _mvn(self, M: np.ndarray, vals: np.ndarray, ref: int, m: int, rng: np.random.Generator) -> None:
+    def _mvn(self, M: np.ndarray, vals: np.ndarray, ref: int, m: int, rng: np.random.Generator,
+             inv: np.ndarray, counts: np.ndarray) -> None:
         node = self.ir.nodes[ref]
         k = int(node.attr)  # type: ignore[call-overload]
-        arg_vals = [M[self.row[a]] if self.ir.nodes[a].level == RANDOM else np.full(m, vals[a]) for a in node.args]
-        mu = np.stack(arg_vals[:k])  # (k, m)
-        S = np.stack(arg_vals[k:]).reshape(k, k, m)
+        nodes = self.ir.nodes
+
+        def stack(ids: tuple[int, ...]) -> np.ndarray:
+            if all(nodes[a].level != RANDOM for a in ids):
+                return vals[list(ids)][:, None]  # (len, 1)
+            return np.stack([M[self.row[a]] if nodes[a].level == RANDOM else np.full(m, vals[a]) for a in ids])
+
+        mu = stack(node.args[:k])  # (k, m) or (k, 1)
+        S = stack(node.args[k:])  # (k*k, m) or (k*k, 1)
+        L, bad_cov = _sqrt_cov(S.T.reshape(-1, k, k))  # (mS, k, k), (mS,)
+        bad_mu = ~np.all(np.isfinite(mu), axis=0)  # (m,) or (1,)
+        bad = None
+        if bad_mu.any() or bad_cov.any():
+            full = [np.broadcast_to(bad_mu, (1, m)), np.broadcast_to(bad_cov, (1, m)), np.zeros((1, m), dtype=bool)]
+            _record(full, self.row[[ref]], inv, counts)
+            bad = full[0][0] | full[1][0]
+            mu = np.where(bad_mu, 0.0, mu)
         z = rng.standard_normal((k, m))
-        if all(self.ir.nodes[a].level != RANDOM for a in node.args[k:]):
-            L = _sqrt_psd(S[:, :, 0])
-            w = mu + L @ z
-        else:
-            Ls = np.stack([_sqrt_psd(S[:, :, i]) for i in range(m)])
-            w = mu + np.einsum("mij,jm->im", Ls, z)
+        w = mu + (L[0] @ z if L.shape[0] == 1 else np.einsum("mij,jm->im", L, z))
+        if bad is not None:
+            w[:, bad] = np.nan
         for j, e in self.components[ref]:
             M[self.row[e]] = w[j]
+
+
+def _invalid_args(op: str, args: list[np.ndarray]) -> list[np.ndarray | None]:
+    """Per argument slot, where the parameter is invalid (None: valid everywhere); slot 2: undrawable."""
+    out: list[np.ndarray | None] = []
+    if op == "gaussian":
+        checks = [~np.isfinite(args[0]), ~(np.isfinite(args[1]) & (args[1] >= 0))]
+    elif op == "bernoulli":
+        checks = [~((args[0] >= 0) & (args[0] <= 1))]
+    elif op in ("beta", "gamma", "exponential"):
+        checks = [~(np.isfinite(x) & (x > 0)) for x in args]
+    elif op == "poisson":
+        lam = args[0]
+        checks = [~(np.isfinite(lam) & (lam >= 0))]
+        checks += [None] * (_SLOTS - 2) + [np.isfinite(lam) & (lam > POISSON_MAX)]  # type: ignore[list-item]
+    else:
+        raise ValueError(op)
+    for c in checks:
+        out.append(c if c is not None and c.any() else None)
+    while len(out) < _SLOTS:
+        out.append(None)
+    return out
+
+
+def _record(bads: list[np.ndarray], rows: np.ndarray, inv: np.ndarray, counts: np.ndarray) -> None:
+    """Mark runs newly invalid in this step, each counted once at its first bad (slot, draw)."""
+    flat = np.concatenate([np.broadcast_to(b, (len(rows), inv.shape[0])) for b in bads])  # (slots * g, m)
+    new = flat.any(axis=0) & ~inv
+    if not new.any():
+        return
+    first = flat[:, new].argmax(axis=0)
+    g = len(rows)
+    n = np.bincount(first, minlength=len(bads) * g).reshape(len(bads), g)
+    for s in range(len(bads)):
+        np.add.at(counts[s], rows, n[s])
+    inv |= new
+
+
+def _sqrt_cov(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Square roots L (L L^T = S) of a stack of covariances, and which are invalid (their L is the identity).
+
+    Valid: finite, symmetric to 1e-9 of the largest entry, smallest eigenvalue >= -1e-9 of it (the rule of
+    ``covariance_problem``, which rejects a deterministic covariance before sampling).
+    """
+    n, k, _ = S.shape
+    finite = np.all(np.isfinite(S), axis=(1, 2))
+    S = np.where(finite[:, None, None], S, np.eye(k))
+    scale = np.maximum(1.0, np.max(np.abs(S), axis=(1, 2)))
+    sym = np.max(np.abs(S - np.transpose(S, (0, 2, 1))), axis=(1, 2)) <= 1e-9 * scale
+    S = (S + np.transpose(S, (0, 2, 1))) / 2
+    w, V = np.linalg.eigh(S)
+    bad = ~finite | ~sym | (w[:, 0] < -1e-9 * scale)
+    L = V * np.sqrt(np.maximum(w, 0.0))[:, None, :]
+    if bad.any():
+        L[bad] = np.eye(k)
+    return L, bad
 
 
 def _sqrt_psd(S: np.ndarray) -> np.ndarray:
