@@ -247,7 +247,7 @@ def _result(comp: _Compiled, b: BoundResult, threshold: float, sampling: Samplin
             n = comp.ir.nodes[comp.plan.conjuncts[i][1]]
             risks.append(Risk(n.span.line, n.span.col, n.label, comp.ir.context_text(n.ctx), q))
     disagree = False
-    notes = list(b.notes)
+    notes = list(b.notes) + (sampling.notes if sampling is not None else [])
     if sampling is not None and sampling.samples > 0:
         disagree = sampling.ci_high < b.lower - 1e-9 or sampling.ci_low > b.upper + 1e-9
         if disagree:

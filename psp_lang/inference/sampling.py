@@ -39,8 +39,8 @@ from ..ir.program import RANDOM, IRProgram
 from .plan import NP_OPS
 
 CHUNK_ELEMENTS = 4_000_000  # the working set aimed at per chunk, in doubles (32 MB)
-MAX_CHUNK_ELEMENTS = 24_000_000  # never more than this at once (192 MB), even for a huge program
-MIN_CHUNK = 256  # samples per chunk when the budget allows it (fewer chunks, less per-step overhead)
+MAX_CHUNK_ELEMENTS = 32_000_000  # never more than this at once (256 MB), even for a huge program
+MIN_CHUNK = 1024  # samples per chunk when MAX_CHUNK_ELEMENTS allows (fewer chunks: less per-step overhead)
 MAX_SAMPLES = 100_000_000
 ALARM_CONFIDENCE = 1 - 1e-9
 # numpy's Generator.poisson refuses larger rates (int64 max - 10 sqrt(int64 max))
@@ -48,16 +48,17 @@ POISSON_MAX = float(np.iinfo(np.int64).max) - 10 * float(np.sqrt(np.iinfo(np.int
 
 # what went wrong, per draw and per argument slot (slot 2: a valid distribution the sampler cannot draw)
 _WHAT: dict[str, tuple[str, ...]] = {
-    "gaussian": ("a NaN or infinite mean", "a negative, NaN or infinite variance"),
-    "bernoulli": ("p outside [0, 1] or NaN",),
-    "beta": ("a <= 0, NaN or infinite", "b <= 0, NaN or infinite"),
-    "gamma": ("a shape <= 0, NaN or infinite", "a rate <= 0, NaN or infinite"),
-    "exponential": ("a rate <= 0, NaN or infinite",),
-    "poisson": ("a negative, NaN or infinite rate",),
-    "mvn": ("a NaN or infinite mean", "a covariance that is not symmetric positive semidefinite or not finite"),
+    "gaussian": ("a mean that is NaN or infinite", "a variance that is negative, NaN or infinite"),
+    "bernoulli": ("a p outside [0, 1] (or NaN)",),
+    "beta": ("a first parameter (a) that is <= 0, NaN or infinite",
+             "a second parameter (b) that is <= 0, NaN or infinite"),
+    "gamma": ("a shape that is <= 0, NaN or infinite", "a rate that is <= 0, NaN or infinite"),
+    "exponential": ("a rate that is <= 0, NaN or infinite",),
+    "poisson": ("a rate that is negative, NaN or infinite",),
+    "mvn": ("a mean that is NaN or infinite", "a covariance that is not finite, symmetric and positive semidefinite"),
 }
-_UNDRAWABLE = {"poisson": f"a rate above {POISSON_MAX:.3g} (the largest the sampler can draw)",
-               "beta": "parameters whose draw is not representable in floating point"}
+_UNDRAWABLE = {"poisson": f"a rate above {POISSON_MAX:.3g}, the largest the sampler can draw",
+               "beta": "parameters so large (a + b > 1e300) or extreme that numpy cannot draw it"}
 _SLOTS = 3
 
 
@@ -147,7 +148,7 @@ class Sampler:
                 src = np.array([nodes[i].args[j] for i in ids])
                 cols.append(self.row[src] if is_rand else src)
             self.steps.append((op, np.array(ids), cols, kinds))
-            widest = max(widest, (len(kinds) + 3) * len(ids))
+            widest = max(widest, (sum(kinds) + 3) * len(ids))  # copies of random arguments, draws, masks
         self.width = self.n_rows + widest
         self.output = ir.output
 
@@ -300,25 +301,24 @@ class Sampler:
 
 
 def _invalid_args(op: str, args: list[np.ndarray]) -> list[np.ndarray | None]:
-    """Per argument slot, where the parameter is invalid (None: valid everywhere); slot 2: undrawable."""
-    out: list[np.ndarray | None] = []
+    """Per slot (argument 0, argument 1, undrawable), where the parameters are bad; None: nowhere."""
+    checks: list[np.ndarray | None] = [None] * _SLOTS
     if op == "gaussian":
-        checks = [~np.isfinite(args[0]), ~(np.isfinite(args[1]) & (args[1] >= 0))]
+        checks[0] = ~np.isfinite(args[0])
+        checks[1] = ~(np.isfinite(args[1]) & (args[1] >= 0))
     elif op == "bernoulli":
-        checks = [~((args[0] >= 0) & (args[0] <= 1))]
+        checks[0] = ~((args[0] >= 0) & (args[0] <= 1))
     elif op in ("beta", "gamma", "exponential"):
-        checks = [~(np.isfinite(x) & (x > 0)) for x in args]
+        for j, x in enumerate(args):
+            checks[j] = ~(np.isfinite(x) & (x > 0))
+        if op == "beta":  # numpy draws X / (X + Y) from two Gammas: X + Y overflows, and the draw is 0
+            checks[2] = np.isfinite(args[0]) & np.isfinite(args[1]) & (args[0] + args[1] > 1e300)
     elif op == "poisson":
-        lam = args[0]
-        checks = [~(np.isfinite(lam) & (lam >= 0))]
-        checks += [None] * (_SLOTS - 2) + [np.isfinite(lam) & (lam > POISSON_MAX)]  # type: ignore[list-item]
+        checks[0] = ~(np.isfinite(args[0]) & (args[0] >= 0))
+        checks[2] = np.isfinite(args[0]) & (args[0] > POISSON_MAX)  # numpy raises above it
     else:
         raise ValueError(op)
-    for c in checks:
-        out.append(c if c is not None and c.any() else None)
-    while len(out) < _SLOTS:
-        out.append(None)
-    return out
+    return [c if c is not None and c.any() else None for c in checks]
 
 
 def _record(bads: list[np.ndarray], rows: np.ndarray, inv: np.ndarray, counts: np.ndarray) -> None:
