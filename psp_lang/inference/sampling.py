@@ -2,7 +2,9 @@
 
 Forward sampling over the whole program, vectorised: every random node is a
 row of a (nodes x samples) array, nodes are evaluated in groups of the same
-depth and operation, and samples are processed in chunks that bound memory.
+depth and operation, and samples are processed in chunks that bound memory
+(a chunk's working set, values plus one step's temporaries, is at most
+MAX_CHUNK_ELEMENTS doubles, 256 MB; at most MAX_SAMPLES samples, checked first).
 Draws are exact, including hierarchical ones (random distribution arguments).
 
 Invalid draws. A distribution argument may be random (or computed), so one run
