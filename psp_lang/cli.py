@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import os
+import stat
 import sys
 import tempfile
-from collections.abc import Callable
-from pathlib import Path
+from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 import click
@@ -27,6 +28,9 @@ EXIT_OK, EXIT_CHANGED, EXIT_USER, EXIT_INTERNAL = 0, 1, 2, 3
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+MAX_SAMPLES = 100_000_000  # the limit of --samples: about a minute of sampling for a small program
+
+
 def _guard(f: F) -> F:
     """Run a command; user errors become diagnostics (exit 2), anything else an internal error (exit 3)."""
     @functools.wraps(f)
@@ -34,27 +38,97 @@ def _guard(f: F) -> F:
         try:
             return f(*args, **kwargs)
         except D.CompileError as e:
-            sys.stderr.write(e.render())
-            n = len(e.diagnostics)
-            if n > 1:
-                sys.stderr.write(f"{n} errors\n")
+            _report(e)
             sys.exit(EXIT_USER)
         except click.exceptions.Exit:
             raise
         except click.ClickException:
             raise
-        except KeyboardInterrupt:
-            sys.stderr.write("interrupted\n")
-            sys.exit(130)
+        except (KeyboardInterrupt, BrokenPipeError):
+            raise  # handled once, for every command, in _Main.invoke
+        except MemoryError:
+            sys.stderr.write(D.render(D.out_of_memory("pspc"), None))
+            sys.exit(EXIT_USER)
         except RecursionError:
-            sys.stderr.write(D.render(D.internal("the program nests too deeply to process"), None))
-            sys.exit(EXIT_INTERNAL)
+            sys.stderr.write(D.render(D.nests_too_deeply("pspc"), None))
+            sys.exit(EXIT_USER)
         except Exception as e:  # noqa: BLE001 - the one place internal errors are caught
             sys.stderr.write(D.render(D.internal(f"{type(e).__name__}: {e}"), None))
             if os.environ.get("PSPC_DEBUG"):
                 raise
             sys.exit(EXIT_INTERNAL)
     return wrapper  # type: ignore[return-value]
+
+
+def _report(e: D.CompileError) -> None:
+    sys.stderr.write(e.render())
+    n = len(e.diagnostics)
+    if n > 1:
+        sys.stderr.write(f"{n} errors\n")
+
+
+class _Main(click.Group):
+    """The `pspc` group: Ctrl-C is one line and exit 130; a reader that went away ends the output quietly."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt:
+            sys.stderr.write(D.interrupted() + "\n")
+            sys.exit(130)
+        except BrokenPipeError:
+            _silence_stdout()
+            sys.exit(EXIT_OK)
+
+
+def _silence_stdout() -> None:
+    """After EPIPE: point stdout at /dev/null so the flush at exit cannot fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+
+
+def _emit(text: str) -> None:
+    """Write to stdout. If the reader has gone (`pspc ... | head`), the rest is dropped silently and the
+    command ends with its usual exit status."""
+    try:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _silence_stdout()
+
+
+class _FiniteRange(click.FloatRange):
+    """A FloatRange that also rejects NaN (which compares false with both ends, so it slips through)."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        rv = super().convert(value, param, ctx)
+        if not math.isfinite(rv):
+            self.fail(D.option_not_finite(rv), param, ctx)
+        return rv
+
+
+def _json_text(obj: Any, **kw: Any) -> str:
+    """Strict JSON (never NaN/Infinity): a non-finite number becomes null, named in "notes" when there is one."""
+    bad: list[str] = []
+
+    def clean(v: Any, path: str) -> Any:
+        if isinstance(v, float) and not math.isfinite(v):
+            bad.append(path)
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x, f"{path}.{k}" if path else str(k)) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [clean(x, f"{path}[{i}]") for i, x in enumerate(v)]
+        return v
+
+    obj = clean(obj, "")
+    if bad and isinstance(obj, dict) and isinstance(obj.get("notes"), list):
+        obj["notes"].append(D.json_not_finite(bad))
+    return json.dumps(obj, allow_nan=False, **kw) + "\n"
 
 
 def _shapes(values: tuple[str, ...]) -> dict[str, Any]:
@@ -68,20 +142,96 @@ def _shapes(values: tuple[str, ...]) -> dict[str, Any]:
     return out
 
 
-def _write_output(text: str, output: str | None) -> None:
-    """stdout, or the file written whole (via a temporary file), never half-written."""
+def _check_output(output: str | None, inputs: Sequence[str | None]) -> None:
+    """Before any work: an output that is one of the inputs, a directory, or in a missing directory is an error."""
     if output is None or output == "-":
-        sys.stdout.write(text)
         return
-    target = Path(output)
-    fd, tmp = tempfile.mkstemp(dir=target.parent if str(target.parent) else ".", prefix=".pspc-", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
+        ost = os.stat(output)
+    except OSError:
+        parent = os.path.dirname(os.path.realpath(output))
+        if not os.path.isdir(parent):
+            raise D.CompileError([D.output_error(output, f"the directory '{parent}' does not exist",
+                                                 "create it first, or write somewhere else")], None) from None
+        return
+    if stat.S_ISDIR(ost.st_mode):
+        raise D.CompileError([D.output_error(output, "it is a directory", "give a file name")], None)
+    if not stat.S_ISREG(ost.st_mode):
+        return
+    for inp in inputs:
+        if inp is None:
+            continue
+        try:
+            ist = os.stat(inp)
+        except OSError:
+            continue
+        if (ist.st_dev, ist.st_ino) == (ost.st_dev, ost.st_ino):
+            raise D.CompileError([D.output_is_input(output, inp)], None)
+
+
+def _write_output(text: str, output: str | None) -> None:
+    """stdout, or a file. An OS error (missing directory, permission, full disk) is a CompileError."""
+    if output is None or output == "-":
+        _emit(text)
+        return
+    try:
+        _write_file(text.encode("utf-8"), output)
+    except OSError as e:
+        raise D.CompileError([D.output_error(output, (e.strerror or str(e)).lower())], None) from None
+
+
+def _write_file(data: bytes, path: str) -> None:
+    """A regular file is replaced whole (temporary file in its directory, then os.replace), keeping its
+    permission bits; a new file gets the umask's mode. A symlink updates the file it points to. A FIFO, a
+    device, /dev/stdout and a file with several hard links are written through in place."""
+    try:
+        st: os.stat_result | None = os.stat(path)
+    except FileNotFoundError:
+        st = None  # a new file (or a dangling symlink: its target is created)
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise IsADirectoryError(21, "it is a directory")
+    absolute = os.path.abspath(path)
+    if st is not None and (not stat.S_ISREG(st.st_mode) or st.st_nlink > 1
+                           or absolute.startswith(("/dev/", "/proc/"))):
+        _write_in_place(data, path)
+        return
+    target = os.path.realpath(path)
+    if st is not None:
+        mode = stat.S_IMODE(st.st_mode)
+    else:
+        umask = os.umask(0)
+        os.umask(umask)
+        mode = 0o666 & ~umask
+    try:
+        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(target), prefix=".pspc-", suffix=".tmp")
+    except PermissionError:
+        if st is not None and os.access(path, os.W_OK):
+            _write_in_place(data, path)  # a writable file in a directory we cannot create files in
+            return
+        raise
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, mode)
+        if st is not None and (st.st_uid, st.st_gid) != (os.getuid(), os.getgid()):
+            try:
+                os.chown(tmp, st.st_uid, st.st_gid)
+            except OSError:
+                pass
         os.replace(tmp, target)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
         raise
+
+
+def _write_in_place(data: bytes, path: str) -> None:
+    with open(path, "wb") as f:
+        f.write(data)
 
 
 _common = [
@@ -101,7 +251,7 @@ def common(f: F) -> F:
     return f
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=_Main, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="psp-lang", prog_name="pspc")
 def main() -> None:
     """pspc: compile Probabilistic Safety Programs and bound Pr(program returns True)."""
@@ -123,6 +273,7 @@ def compile_cmd(file: str, entry: str | None, params_file: str | None, shape: tu
     from .ir import factor_graph
     from .ir.program import dump as dump_ir
 
+    _check_output(output, [file, params_file])
     source = driver.read_source(file)
     params = driver.load_params(params_file) if params_file else None
     if emit == "ast":
@@ -135,8 +286,22 @@ def compile_cmd(file: str, entry: str | None, params_file: str | None, shape: tu
     elif fmt == "dot":
         text = factor_graph.to_dot(compiled.ir)
     else:
+        _check_finite_graph(compiled)
         text = factor_graph.to_json(compiled.ir)
     _write_output(text, output)
+
+
+def _check_finite_graph(compiled: driver.Compiled) -> None:
+    """JSON has no infinity or NaN: a constant that overflowed (1e309) is a located error, not invalid JSON
+    (nor a null that would change the program when the graph is loaded)."""
+    nodes = compiled.ir.nodes
+    bad = {n.id: n.attr for n in nodes if n.op == "const" and isinstance(n.attr, float) and not math.isfinite(n.attr)}
+    if bad:
+        # constants are shared and carry no span: point at the operations that use them
+        users = [(n.span, bad[a]) for n in nodes for a in n.args if a in bad]
+        diags = [D.graph_not_finite(span, v) for span, v in users[:5]]
+        raise D.CompileError(diags or [D.graph_not_finite(nodes[next(iter(bad))].span, next(iter(bad.values())))],
+                             compiled.source)
 
 
 @main.command("check")
@@ -162,7 +327,7 @@ def check_cmd(files: tuple[str, ...], entry: str | None, params_file: str | None
         failed = failed or bool(diags)
         all_diags.extend((d, source, file) for d in diags)
     if fmt == "json":
-        sys.stdout.write(json.dumps([d.to_json(name) for d, _, name in all_diags], indent=1) + "\n")
+        _emit(_json_text([d.to_json(name) for d, _, name in all_diags], indent=1))
     else:
         for d, src, _ in all_diags:
             sys.stderr.write(D.render(d, src))
@@ -176,30 +341,37 @@ def check_cmd(files: tuple[str, ...], entry: str | None, params_file: str | None
 @click.argument("file", type=click.Path(dir_okay=False))
 @click.argument("params_file", metavar="PARAMS.json", type=click.Path(dir_okay=False))
 @click.option("--entry", metavar="NAME", help="The entry function (default: the last one in the file).")
-@click.option("--threshold", type=click.FloatRange(0, 1), default=0.95, show_default=True,
+@click.option("--threshold", type=_FiniteRange(0, 1), default=0.95, show_default=True,
               help="Deemed safe when the certified lower bound reaches this.")
-@click.option("--samples", type=click.IntRange(min=0), default=10_000, show_default=True,
-              help="Monte Carlo samples for the sampling check (0 skips it).")
+@click.option("--samples", type=click.IntRange(0, MAX_SAMPLES), default=10_000, show_default=True,
+              help=f"Monte Carlo samples for the sampling check (0 skips it; at most {MAX_SAMPLES:,}).")
 @click.option("--no-sampling", is_flag=True, help="Skip the sampling check (same as --samples 0).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sampling check.")
-@click.option("--confidence", type=click.FloatRange(0.5, 0.999999), default=0.99, show_default=True,
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the sampling check.")
+@click.option("--confidence", type=_FiniteRange(0.5, 0.999999), default=0.99, show_default=True,
               help="Confidence of the sampling interval (Clopper-Pearson).")
 @click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text", show_default=True)
 @click.option("--explain", is_flag=True, help="List the steps that carry most of the failure probability.")
 @click.option("--max-unroll", type=click.IntRange(min=1), default=DEFAULT_MAX_UNROLL, show_default=True)
+@click.option("-o", "--output", metavar="FILE", help="Write the result to FILE instead of stdout.")
 @_guard
 def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, samples: int, no_sampling: bool,
-              seed: int, confidence: float, fmt: str, explain: bool, max_unroll: int) -> None:
+              seed: int, confidence: float, fmt: str, explain: bool, max_unroll: int, output: str | None) -> None:
     """Bound Pr(FILE returns True) for the parameters in PARAMS.json. FILE is a .psp or a compiled graph."""
-    from .api import load
+    from .api import Program, load
 
-    prog = load(file, entry=entry, max_unroll=max_unroll)
+    _check_output(output, [file, params_file])
+    if file.endswith(".json"):
+        if not os.path.exists(file):
+            driver.read_source(file)  # the usual "cannot read the file" error, not the name parsed as a program
+        prog = load(file, entry=entry, max_unroll=max_unroll)
+    else:
+        prog = Program(driver.read_source(file), entry=entry, max_unroll=max_unroll)
     params = driver.load_params(params_file)
     n = 0 if no_sampling else samples
     r = prog.query(params, threshold=threshold, samples=n, seed=seed, confidence=confidence,
                    params_name=params_file, progress=sys.stderr.isatty())
     if fmt == "json":
-        sys.stdout.write(json.dumps(r.to_json(), indent=2, sort_keys=True) + "\n")
+        _write_output(_json_text(r.to_json(), indent=2, sort_keys=True), output)
     else:
         out = [f"{prog.name}: Pr(safe) in {r.interval_text()}  ({r.method})",
                f"verdict: {r.verdict} at threshold {threshold:g}"]
@@ -210,7 +382,7 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
         if explain:
             out.extend("  " + str(k) for k in r.risks[:5])
         out.extend("note: " + n for n in r.notes)
-        sys.stdout.write("\n".join(out) + "\n")
+        _write_output("\n".join(out) + "\n", output)
     if r.disagreement:
         sys.stderr.write("pspc: BUG: the certified bound and the sampling interval disagree; please report it\n")
 
@@ -222,15 +394,22 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
 def fmt_cmd(files: tuple[str, ...], check: bool) -> None:
     """Rewrite FILES in the canonical layout (comments and meaning preserved)."""
     changed = []
+    failed = False
     for file in files:
-        source = driver.read_source(file)
-        text = driver.format_text(source)
-        if text != source.text:
-            changed.append(file)
-            if not check:
-                _write_output(text, file)
+        try:
+            source = driver.read_source(file)
+            text = driver.format_text(source)
+            if text != source.text:
+                if not check:
+                    _write_output(text, file)
+                changed.append(file)
+        except D.CompileError as e:  # report it, and go on with the other files
+            _report(e)
+            failed = True
     for file in changed:
         sys.stderr.write(f"{'would reformat' if check else 'reformatted'} {file}\n")
+    if failed:
+        sys.exit(EXIT_USER)
     if check and changed:
         sys.exit(EXIT_CHANGED)
 

@@ -364,6 +364,48 @@ def input_error(file: str, message: str) -> Diagnostic:
     return Diagnostic("I604", "error", Span(1, 1, 1, 1, 0, 0, True), message, (), None, file)
 
 
+# --- hardening: cli ---
+
+def output_error(file: str, reason: str, help: str | None = None) -> Diagnostic:
+    return Diagnostic("C701", "error", Span(1, 1, 1, 1, 0, 0, True), f"cannot write the output: {reason}", (),
+                      help, file)
+
+
+def output_is_input(file: str, input_file: str) -> Diagnostic:
+    return Diagnostic("C702", "error", Span(1, 1, 1, 1, 0, 0, True),
+                      f"the output would overwrite the input '{input_file}'", (),
+                      "write the output to another file with -o", file)
+
+
+def graph_not_finite(span: Span, value: float) -> Diagnostic:
+    return _err("C703", span, f"this constant is {value!r}, which a compiled graph (JSON) cannot hold",
+                notes=["JSON has no infinities or NaN"],
+                help="use a finite number, e.g. 1e300 instead of a literal that overflows a double")
+
+
+def out_of_memory(file: str) -> Diagnostic:
+    return Diagnostic("C704", "error", Span(1, 1, 1, 1, 0, 0, True), "ran out of memory", (),
+                      "the input is too large for this machine; shorten it, or lower --max-unroll or --samples", file)
+
+
+def nests_too_deeply(file: str) -> Diagnostic:
+    return Diagnostic("C705", "error", Span(1, 1, 1, 1, 0, 0, True), "the program nests too deeply to process", (),
+                      "split deeply nested expressions into several statements", file)
+
+
+def option_not_finite(value: float) -> str:
+    return f"{value!r} is not a number; give a finite value"
+
+
+def json_not_finite(fields: Sequence[str]) -> str:
+    shown = ", ".join(fields[:5]) + (f" and {len(fields) - 5} more" if len(fields) > 5 else "")
+    return f"not a finite number, shown as null (JSON has no NaN or infinity): {shown}"
+
+
+def interrupted() -> str:
+    return "pspc: interrupted"
+
+
 def unknown_param(span: Span, name: str, file: str | None, candidates: Iterable[str]) -> Diagnostic:
     loc = f" in {file}" if file else ""
     return Diagnostic("I605", "error", span, f"unknown parameter '{name}'{loc}: the entry function has no such parameter",
