@@ -397,6 +397,7 @@ def fmt_cmd(files: tuple[str, ...], check: bool) -> None:
     failed = False
     for file in files:
         try:
+            _check_regular(file)
             source = driver.read_source(file)
             text = driver.format_text(source)
             if text != source.text:
@@ -412,6 +413,16 @@ def fmt_cmd(files: tuple[str, ...], check: bool) -> None:
         sys.exit(EXIT_USER)
     if check and changed:
         sys.exit(EXIT_CHANGED)
+
+
+def _check_regular(file: str) -> None:
+    """fmt rewrites files in place: a FIFO or a device (/dev/zero) is an error, not read or written."""
+    try:
+        st = os.stat(file)
+    except OSError:
+        return  # read_source reports it
+    if not stat.S_ISREG(st.st_mode):
+        raise D.CompileError([D.fmt_not_regular(file)], None)
 
 
 @main.command("lsp")

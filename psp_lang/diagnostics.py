@@ -393,6 +393,12 @@ def nests_too_deeply(file: str) -> Diagnostic:
                       "split deeply nested expressions into several statements", file)
 
 
+def fmt_not_regular(file: str) -> Diagnostic:
+    return Diagnostic("C706", "error", Span(1, 1, 1, 1, 0, 0, True),
+                      "not a regular file, so it cannot be reformatted in place", (),
+                      "run `pspc fmt` on the .psp file itself", file)
+
+
 def option_not_finite(value: float) -> str:
     return f"{value!r} is not a number; give a finite value"
 
