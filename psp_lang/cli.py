@@ -94,9 +94,16 @@ def _silence_stdout() -> None:
 def _emit(text: str) -> None:
     """Write to stdout. If the reader has gone (`pspc ... | head`), the rest is dropped silently and the
     command ends with its usual exit status."""
+    out = sys.stdout
+    if out is None:  # started with stdout closed (`pspc ... >&-`)
+        return
     try:
-        sys.stdout.write(text)
-        sys.stdout.flush()
+        try:
+            out.write(text)
+        except UnicodeEncodeError:  # a terminal that cannot show a name: the bytes are UTF-8, like -o FILE
+            out.flush()
+            out.buffer.write(text.encode("utf-8"))
+        out.flush()
     except BrokenPipeError:
         _silence_stdout()
 
@@ -146,6 +153,8 @@ def _check_output(output: str | None, inputs: Sequence[str | None]) -> None:
     """Before any work: an output that is one of the inputs, a directory, or in a missing directory is an error."""
     if output is None or output == "-":
         return
+    if output == "" or output.endswith(os.sep):
+        raise D.CompileError([D.output_error(output or "''", "not a file name", "give a file name")], None)
     try:
         ost = os.stat(output)
     except OSError:

@@ -140,9 +140,9 @@ def _small_files() -> None:
 
 def test_output_errors_are_clear_and_leave_nothing(prog: tuple[Path, Path], tmp_path: Path) -> None:
     p, q = prog
-    for out, words in [(tmp_path / "missing" / "g.json", "does not exist"), (tmp_path, "is a directory"),
-                       (Path("/dev/full"), "no space left")]:
-        r = run("compile", str(p), "--params", str(q), "-o", str(out))
+    for out, words in [(str(tmp_path / "missing" / "g.json"), "does not exist"), (str(tmp_path), "is a directory"),
+                       ("/dev/full", "no space left"), (str(tmp_path / "new") + "/", "not a file name")]:
+        r = run("compile", str(p), "--params", str(q), "-o", out)
         assert r.returncode == 2 and f"{out}: error: cannot write the output" in r.stderr, r.stderr
         assert words in r.stderr
         clean(r)
