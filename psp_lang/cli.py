@@ -376,6 +376,11 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
     else:
         prog = Program(driver.read_source(file), entry=entry, max_unroll=max_unroll)
     params = driver.load_params(params_file)
+    if entry is not None and prog.source is not None \
+            and driver.entry_function(driver.parse_source(prog.source), entry) is None:
+        # the located "no function named ..." error (Program.query would fail an assertion)
+        driver.compile_source(prog.source, entry=entry, params=params, params_name=params_file,
+                              max_unroll=max_unroll)
     n = 0 if no_sampling else samples
     r = prog.query(params, threshold=threshold, samples=n, seed=seed, confidence=confidence,
                    params_name=params_file, progress=sys.stderr.isatty())

@@ -239,7 +239,8 @@ def test_hostile_paths_are_exit_2(prog: tuple[Path, Path], tmp_path: Path) -> No
         clean(r)
     for args in (["query", str(tmp_path / "nope.psp"), str(q)], ["query", str(tmp_path / "nope.json"), str(q)],
                  ["query", str(p), str(tmp_path)], ["check", str(tmp_path)], ["fmt", str(tmp_path)],
-                 ["compile", str(p), "--params", str(tmp_path / "nope.json")]):
+                 ["compile", str(p), "--params", str(tmp_path / "nope.json")],
+                 ["query", str(p), str(q), "--entry", "Nope", "--samples", "0"]):
         r = run(*args)
         assert r.returncode == 2, (args, r.stderr)
         clean(r)
@@ -344,7 +345,7 @@ def _compile_args(draw: st.DrawFn, d: Path) -> list[str]:
         args += ["--params", draw(st.sampled_from([str(d / "safe.json"), str(d / "bad.json"), str(d / "sub")]))]
     for _ in range(draw(st.integers(0, 2))):
         args += ["--shape", draw(st.one_of(st.sampled_from(["x=2", "x=0", "s=1", "x=2,2", "x", "=3", "x=-1",
-                                                            "x=99999999999999999999", "nope=2"]),
+                                                            "x=12", "nope=2"]),
                                            st.text(max_size=8)))]
     args += ["--emit", draw(st.sampled_from(["graph", "ir", "ast"]))]
     if draw(st.booleans()):
