@@ -355,12 +355,26 @@ def _compile_args(draw: st.DrawFn, d: Path) -> list[str]:
     return args
 
 
+@st.composite
+def _check_args(draw: st.DrawFn, d: Path) -> list[str]:
+    files = draw(st.lists(st.sampled_from([str(d / "safe.psp"), str(d / "nope.psp"), "/dev/null",
+                                           str(d / "safe.json")]), min_size=1, max_size=3))
+    args = ["check", *files, "--format", draw(st.sampled_from(["text", "json"]))]
+    if draw(st.booleans()):
+        args += ["--params", draw(st.sampled_from([str(d / "safe.json"), str(d / "bad.json"), str(d / "nope")]))]
+    if draw(st.booleans()):
+        args += ["--shape", draw(st.one_of(st.sampled_from(["x=2", "x", "s=1", "q=1"]), st.text(max_size=6)))]
+    if draw(st.booleans()):
+        args += ["--entry", draw(st.sampled_from(["Safe", "Nope"]))]
+    return args
+
+
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                    HealthCheck.function_scoped_fixture],
           derandomize=True)
 @given(data=st.data())
 def test_fuzz_cli_arguments(fuzz_dir: Path, data: st.DataObject) -> None:
-    args = data.draw(st.one_of(_query_args(fuzz_dir), _compile_args(fuzz_dir)))
+    args = data.draw(st.one_of(_query_args(fuzz_dir), _compile_args(fuzz_dir), _check_args(fuzz_dir)))
     r = CliRunner().invoke(cli.main, args)
     assert r.exit_code in (0, 2), (args, r.exit_code, r.stderr, r.exception)
     assert r.exception is None or isinstance(r.exception, SystemExit), (args, r.exception)
