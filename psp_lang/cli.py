@@ -366,9 +366,9 @@ def check_cmd(files: tuple[str, ...], entry: str | None, params_file: str | None
 def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, samples: int, no_sampling: bool,
               seed: int, confidence: float, fmt: str, explain: bool, max_unroll: int, output: str | None) -> None:
     """Bound Pr(FILE returns True) for the parameters in PARAMS.json. FILE is a .psp or a compiled graph."""
+    _check_output(output, [file, params_file])
     from .api import Program, load
 
-    _check_output(output, [file, params_file])
     if file.endswith(".json"):
         if not os.path.exists(file):
             driver.read_source(file)  # the usual "cannot read the file" error, not the name parsed as a program
