@@ -10,8 +10,9 @@ once per input shape and cached; later queries with that shape only evaluate.
 
 from __future__ import annotations
 
-import json
+import math
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,12 +23,69 @@ from . import diagnostics as D
 from . import driver
 from .frontend.elaborate import DEFAULT_MAX_UNROLL, covariance_problem
 from .inference.bounds import BoundPlan, BoundResult, build_bound_plan, compute_bounds, compute_bounds_batch
-from .inference.params import bind_batch, bind_values
+from .inference.params import bind_batch, bind_values, locate_values
 from .inference.plan import Plan, build_plan
 from .inference.sampling import Sampler, SamplingResult
-from .ir.factor_graph import from_json_obj
+from .ir.factor_graph import read_graph
 from .ir.program import RANDOM, IRProgram
-from .source import SourceFile
+from .source import NO_SPAN, SourceFile
+
+MAX_SAMPLES = 10**8  # Monte Carlo samples per query (about a minute of sampling for a mid-sized program)
+MAX_CACHED_SHAPES = 16  # plans kept per Program (least recently used dropped first)
+BATCH_BYTES = 256 * 2**20  # value tables held at once by query_batch; larger batches are scored in chunks
+_BATCH_OVERHEAD = 4  # the bound computation's temporaries, in multiples of the value table
+ALARM_CONFIDENCE = 1 - 1e-9  # the sampling cross-check flags a bug only outside this Clopper-Pearson interval
+
+
+class QueryArgumentError(D.CompileError, ValueError):
+    """A query argument out of range (a ValueError, and a CompileError so the CLI exits 2)."""
+
+
+class QueryTypeError(D.CompileError, TypeError):
+    """A query argument of the wrong type (a TypeError, and a CompileError so the CLI exits 2)."""
+
+
+def _arg_problem(name: str, expected: str, got: object, *, type_error: bool = False) -> D.CompileError:
+    msg = D.bad_query_argument(name, expected, got)
+    cls = QueryTypeError if type_error else QueryArgumentError
+    return cls([D.input_error("pspc query", msg)], None)
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def _is_real(v: object) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def check_query_args(threshold: object, samples: object = 0, seed: object = None, confidence: object = 0.99) -> None:
+    """The query arguments a user passes: a located, clear error for each one out of range."""
+    if not _is_real(threshold):
+        raise _arg_problem("threshold", "a number between 0 and 1", threshold, type_error=True)
+    if not (math.isfinite(float(threshold)) and 0.0 <= float(threshold) <= 1.0):  # type: ignore[arg-type]
+        raise _arg_problem("threshold", "a number between 0 and 1", threshold)
+    if not _is_int(samples):
+        raise _arg_problem("samples", f"a whole number from 0 to {MAX_SAMPLES:,}", samples, type_error=True)
+    if not 0 <= int(samples) <= MAX_SAMPLES:  # type: ignore[call-overload]
+        raise _arg_problem("samples", f"a whole number from 0 to {MAX_SAMPLES:,}", samples)
+    if seed is not None and not _is_int(seed):
+        raise _arg_problem("seed", "a whole number or None", seed, type_error=True)
+    if seed is not None and int(seed) < 0:  # type: ignore[call-overload]
+        raise _arg_problem("seed", "a non-negative whole number or None", seed)
+    if not _is_real(confidence):
+        raise _arg_problem("confidence", "a number strictly between 0 and 1", confidence, type_error=True)
+    if not (math.isfinite(float(confidence)) and 0.0 < float(confidence) < 1.0):  # type: ignore[arg-type]
+        raise _arg_problem("confidence", "a number strictly between 0 and 1", confidence)
+
+
+def _check_params_arg(params: object, what: str = "params") -> None:
+    if not isinstance(params, dict):
+        raise _arg_problem(what, "a dict mapping parameter names to values", params if params is None else
+                           type(params).__name__, type_error=True)
+    bad = next((k for k in params if not isinstance(k, str)), None)
+    if bad is not None:
+        raise _arg_problem(f"the keys of {what}", "parameter names (strings)", bad, type_error=True)
 
 
 @dataclass
@@ -114,17 +172,24 @@ class Program:
         self.source = source
         self.entry = entry
         self.max_unroll = max_unroll
-        self._cache: dict[Any, _Compiled] = {}
+        self._cache: OrderedDict[Any, _Compiled] = OrderedDict()
         self._fixed = _Compiled(ir) if ir is not None else None
         self._ast = driver.parse_source(source) if source is not None else None
         self._fn = driver.entry_function(self._ast, entry) if self._ast is not None else None
+        if self._ast is not None and entry is not None and self._fn is None:
+            fns = self._ast.functions
+            span = fns[-1].name_span if fns else NO_SPAN
+            raise D.CompileError([D.entry_not_found(span, entry, [f.name for f in fns])], source)
+        if ir is not None and entry is not None and entry != ir.entry:
+            raise D.CompileError([D.graph_entry_mismatch(ir.source_name, ir.entry, entry)], None)
 
     @property
     def name(self) -> str:
         return self.source.name if self.source else (self._fixed.ir.source_name if self._fixed else "<program>")
 
-    def _shape_key(self, params: dict[str, Any]) -> tuple[Any, ...]:
-        assert self._fn is not None
+    def _shape_key(self, params: dict[str, Any]) -> tuple[Any, ...] | None:
+        if self._fn is None:
+            return None  # no function: compiling reports why
         key = []
         for p in self._fn.params:
             v = params.get(p.name)
@@ -144,21 +209,35 @@ class Program:
         except (TypeError, ValueError):
             key = None
         got = self._cache.get(key) if key is not None else None
-        if got is None:
+        if got is not None:
+            self._cache.move_to_end(key)
+            return got
+        try:
             c = driver.compile_source(self.source, entry=self.entry, params=params, params_name=params_name,
                                       max_unroll=self.max_unroll)
-            got = _Compiled(c.ir)
-            if key is not None:
-                self._cache[key] = got
+        except D.CompileError as e:
+            raise locate_values(e, params) from None
+        got = _Compiled(c.ir)
+        if key is not None:
+            self._cache[key] = got
+            while len(self._cache) > MAX_CACHED_SHAPES:
+                self._cache.popitem(last=False)
         return got
 
     def query(self, params: dict[str, Any], *, threshold: float = 0.95, samples: int = 0, seed: int | None = None,
               confidence: float = 0.99, explain: bool = True, params_name: str | None = None,
               progress: bool = False) -> QueryResult:
         t0 = time.perf_counter()
+        _check_params_arg(params)
+        check_query_args(threshold, samples, seed, confidence)
+        if params_name is None:
+            params_name = getattr(params, "file", None)
         comp = self.compiled(params, params_name)
         t1 = time.perf_counter()
-        values = bind_values(comp.ir, params, params_name)
+        try:
+            values = bind_values(comp.ir, params, params_name)
+        except D.CompileError as e:
+            raise locate_values(e, params) from None
         vals = comp.plan.det.run(values)
         _check_draw_args(comp, vals, self.source)
         t2 = time.perf_counter()
@@ -176,6 +255,12 @@ class Program:
         QueryResult. Pass numpy arrays for the fastest path.
         """
         t0 = time.perf_counter()
+        check_query_args(threshold)
+        if not isinstance(params_list, (list, tuple)):
+            raise _arg_problem("params_list", "a list of parameter dicts", type(params_list).__name__,
+                               type_error=True)
+        for k, params in enumerate(params_list):
+            _check_params_arg(params, f"candidate {k}")
         n = len(params_list)
         lower = np.zeros(n)
         upper = np.zeros(n)
@@ -185,16 +270,46 @@ class Program:
         for k, params in enumerate(params_list):
             comp = self.compiled(params)
             groups.setdefault(id(comp), (comp, []))[1].append(k)
-        for comp, idx in groups.values():
-            values = bind_batch(comp.ir, [params_list[k] for k in idx])
-            vals = comp.plan.det.run_batch(values)
-            _check_draw_args_batch(comp, vals, self.source, idx)
-            b = compute_bounds_batch(comp.bounds, vals)
-            lower[idx], upper[idx] = b.lower, b.upper
-            for k in idx:
-                methods[k] = b.method
-                notes[k] = b.notes
+        for comp, all_idx in groups.values():
+            step = batch_chunk(comp)
+            for start in range(0, len(all_idx), step):
+                idx = all_idx[start:start + step]
+                try:
+                    values = bind_batch(comp.ir, [params_list[k] for k in idx])
+                except D.CompileError as e:
+                    _renumber(e, idx)
+                    raise
+                vals = comp.plan.det.run_batch(values)
+                _check_draw_args_batch(comp, vals, self.source, idx)
+                b = compute_bounds_batch(comp.bounds, vals)
+                lower[idx], upper[idx] = b.lower, b.upper
+                for k in idx:
+                    methods[k] = b.method
+                    notes[k] = b.notes
         return BatchResult(lower, upper, threshold, methods, notes, time.perf_counter() - t0)
+
+
+def batch_chunk(comp: _Compiled) -> int:
+    """How many candidates query_batch scores at once: their value tables (and the bound
+    computation's temporaries) stay under BATCH_BYTES."""
+    per_candidate = 8 * comp.plan.det.size * _BATCH_OVERHEAD
+    return max(1, BATCH_BYTES // per_candidate)
+
+
+def _renumber(e: D.CompileError, idx: list[int]) -> None:
+    """bind_batch numbers candidates within its chunk; name them by their index in the whole batch."""
+    out = []
+    for d in e.diagnostics:
+        notes = tuple(_batch_note(n, idx) for n in d.notes)
+        out.append(D.Diagnostic(d.code, d.severity, d.span, d.message, notes, d.help, d.file))
+    e.diagnostics = out
+
+
+def _batch_note(note: str, idx: list[int]) -> str:
+    head, tail = "in candidate ", " of the batch"
+    if note.startswith(head) and note.endswith(tail) and note[len(head):-len(tail)].isdigit():
+        return f"{head}{idx[int(note[len(head):-len(tail)])]}{tail}"
+    return note
 
 
 @dataclass
@@ -249,12 +364,23 @@ def _result(comp: _Compiled, b: BoundResult, threshold: float, sampling: Samplin
     disagree = False
     notes = list(b.notes)
     if sampling is not None and sampling.samples > 0:
-        disagree = sampling.ci_high < b.lower - 1e-9 or sampling.ci_low > b.upper + 1e-9
+        lo, hi = alarm_interval(sampling.successes, sampling.samples)
+        disagree = hi < b.lower - 1e-9 or lo > b.upper + 1e-9
         if disagree:
-            notes.append("BUG: the certified interval and the sampling confidence interval do not overlap; "
-                         "please report this program and its parameters")
+            notes.append(D.sampling_disagreement(ALARM_CONFIDENCE))
     return QueryResult(b.lower, b.upper, threshold, verdict, b.method, notes, sampling, timings, risks,
                        b.fail_upper, disagree)
+
+
+def alarm_interval(k: int, n: int, confidence: float = ALARM_CONFIDENCE) -> tuple[float, float]:
+    """The Clopper-Pearson interval the cross-check uses: a correct bound falls outside it with
+    probability at most 1 - confidence (1e-9), so an alarm is a real disagreement, not bad luck."""
+    from scipy import stats
+
+    alpha = 1.0 - confidence
+    lo = 0.0 if k <= 0 else float(stats.beta.ppf(alpha / 2, k, n - k + 1))
+    hi = 1.0 if k >= n else float(stats.beta.ppf(1 - alpha / 2, k + 1, n - k))
+    return lo, hi
 
 
 def _draw_checks(ir: IRProgram) -> list[tuple[str, np.ndarray, list[np.ndarray]]]:
@@ -273,6 +399,8 @@ def _draw_checks(ir: IRProgram) -> list[tuple[str, np.ndarray, list[np.ndarray]]
     return out
 
 
+_ARG_NAMES = {"gaussian": ("the mean", "the variance"), "bernoulli": ("p",), "beta": ("a", "b"),
+              "gamma": ("the shape", "the rate"), "exponential": ("the rate",), "poisson": ("the rate",)}
 _RULES = {
     "gaussian": [(1, lambda x: x >= 0, "the variance must be >= 0")],
     "bernoulli": [(0, lambda x: (x >= 0) & (x <= 1), "p must be between 0 and 1")],
@@ -292,10 +420,27 @@ def _check_draw_args(comp: _Compiled, vals: np.ndarray, source: SourceFile | Non
             for i in ids:
                 n = ir.nodes[int(i)]
                 k = int(n.attr)  # type: ignore[call-overload]
+                mean = vals[list(n.args[:k])]
+                if not np.isfinite(mean).all():
+                    j = int(np.argmin(np.isfinite(mean)))
+                    errors.append(_arg_error(ir, n.args[j], n, D.nonfinite_dist_arg(f"component {j} of the mean",
+                                                                                     float(mean[j]))))
+                    continue
                 S = vals[list(n.args[k:])].reshape(k, k)
                 problem = covariance_problem(S)
                 if problem:
                     errors.append(_arg_error(ir, n.args[k], n, problem))
+            continue
+        nonfinite = False
+        for j, what in enumerate(_ARG_NAMES[op]):
+            v = vals[cols[j]]
+            bad = ~np.isfinite(v)
+            if np.any(bad):
+                i = int(np.argmax(bad))
+                node = ir.nodes[int(ids[i])]
+                errors.append(_arg_error(ir, int(cols[j][i]), node, D.nonfinite_dist_arg(what, float(v[i]))))
+                nonfinite = True
+        if nonfinite:
             continue
         for j, ok, msg in _RULES[op]:
             v = vals[cols[j]]
@@ -317,6 +462,7 @@ def _check_draw_args_batch(comp: _Compiled, vals: np.ndarray, source: SourceFile
             for i in ids:
                 n = ir.nodes[int(i)]
                 k = int(n.attr)  # type: ignore[call-overload]
+                bad_rows |= ~np.all(np.isfinite(vals[:, list(n.args[:k])]), axis=1)
                 S = vals[:, list(n.args[k:])].reshape(-1, k, k)
                 sym_ok = np.all(S == np.transpose(S, (0, 2, 1)), axis=(1, 2)) & np.all(np.isfinite(S), axis=(1, 2))
                 try:
@@ -325,6 +471,8 @@ def _check_draw_args_batch(comp: _Compiled, vals: np.ndarray, source: SourceFile
                 except np.linalg.LinAlgError:
                     bad_rows[:] = True  # some matrix is only semidefinite, or not at all: check one by one
             continue
+        for c in cols:
+            bad_rows |= np.any(~np.isfinite(vals[:, c]), axis=1)
         for j, ok, _ in _RULES[op]:
             v = vals[:, cols[j]]
             bad_rows |= np.any(~(ok(v) & np.isfinite(v)), axis=1)
@@ -354,11 +502,7 @@ def load(path_or_source: str | Path, *, entry: str | None = None, max_unroll: in
     text = str(path_or_source)
     p = Path(text) if "\n" not in text and len(text) < 4096 else None
     if p is not None and p.suffix == ".json" and p.exists():
-        try:
-            obj = json.loads(p.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as e:
-            raise D.CompileError([D.input_error(str(p), f"cannot read the graph: {e}")], None) from None
-        return Program(None, from_json_obj(obj, str(p)))
+        return Program(None, read_graph(str(p), max_unroll), entry=entry)
     if p is not None and p.exists():
         return Program(driver.read_source(p), entry=entry, max_unroll=max_unroll)
     return Program(SourceFile("<string>", text), entry=entry, max_unroll=max_unroll)

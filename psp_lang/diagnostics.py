@@ -374,6 +374,61 @@ def invalid_dist_value(span: Span, message: str, where: str) -> Diagnostic:
     return _err("I606", span, f"{message}{where}")
 
 
+# --- hardening: api ---
+
+def params_too_large(file: str, limit: int) -> Diagnostic:
+    return input_error(file, f"the parameter file is larger than the limit of {limit // 2**20} MiB; "
+                             "a parameter file holds one JSON object of numbers and arrays")
+
+
+def params_duplicate_key(key: str) -> str:
+    return f"the key '{key}' appears twice; each parameter must be given once"
+
+
+def params_too_deep(what: str, limit: int) -> str:
+    return f"{what} nests more than {limit} levels deep; parameters are scalars or arrays of rank at most {limit}"
+
+
+def params_number_range(literal: str) -> str:
+    return (f"the number {literal} is out of range (integers must be below 2**63 in magnitude and "
+            "numbers finite doubles)")
+
+
+def param_value_at(file: str, line: int, col: int) -> str:
+    return f"(value at {file}:{line}:{col})"
+
+
+def bad_query_argument(name: str, expected: str, got: object) -> str:
+    return f"{name} must be {expected}, got {got!r}"
+
+
+def nonfinite_dist_arg(what: str, value: float) -> str:
+    return (f"{what} is {value:g}, computed from the parameter values (e.g. log or sqrt of a negative number, "
+            "or a division by zero)")
+
+
+def sampling_disagreement(confidence: float) -> str:
+    return (f"BUG: the certified interval lies outside the sampling interval at confidence 1 - {1 - confidence:.0e}; "
+            "a correct bound is outside it with probability at most that, so this is almost certainly a bug "
+            "in pspc's bounds: please report this program and its parameters")
+
+
+def graph_error(file: str, node: int | None, message: str) -> Diagnostic:
+    where = f"node {node}: " if node is not None else ""
+    return input_error(file, f"not a valid pspc factor graph: {where}{message}")
+
+
+def graph_entry_mismatch(file: str, entry: str, asked: str) -> Diagnostic:
+    return input_error(file, f"the graph was compiled for the entry '{entry}', not '{asked}'; "
+                             f"drop --entry, or recompile with --entry {asked}")
+
+
+def graph_too_large(file: str, count: int, limit: int) -> Diagnostic:
+    return Diagnostic("I604", "error", Span(1, 1, 1, 1, 0, 0, True),
+                      f"the graph has {count:,} nodes, more than the limit of {limit:,}", (),
+                      "recompile the program with smaller inputs, or raise the limit with --max-unroll", file)
+
+
 # --- internal ----------------------------------------------------------------------------
 
 def internal(message: str) -> Diagnostic:

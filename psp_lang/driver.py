@@ -8,6 +8,7 @@ inputs is raised as ``CompileError`` with its diagnostics.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,7 @@ from .frontend.elaborate import DEFAULT_MAX_UNROLL, elaborate
 from .frontend.parse import parse
 from .ir.program import IRProgram
 from .source import SourceFile
+from .values import ParamValues
 
 
 @dataclass
@@ -129,24 +131,129 @@ def parse_shape_option(text: str) -> tuple[str, tuple[int, ...]]:
     return name.strip(), values
 
 
-def load_params(path: str | Path) -> dict[str, Any]:
-    """Read a parameter file: one JSON object. Bad JSON is a CompileError pointing at the file."""
+MAX_PARAMS_BYTES = 64 * 2**20  # a parameter file larger than this is refused (read at most this + 1 bytes)
+MAX_PARAMS_DEPTH = 32  # nesting of lists in a parameter value (a rank-32 array is far beyond any real input)
+_INT_LIMIT = 2**63  # JSON integers are 64-bit in every other reader; anything larger is a mistake
+_WS = re.compile(r"[ \t\n\r]*")
+
+
+def load_params(path: str | Path) -> ParamValues:
+    """Read a parameter file: one JSON object. Bad JSON is a CompileError pointing at the file.
+
+    The object is read member by member so that each parameter's value keeps its position
+    (``ParamValues.positions``): later errors about a value point at ``file:line:col``.
+    Limits: MAX_PARAMS_BYTES, MAX_PARAMS_DEPTH, integers below 2**63 in magnitude, finite numbers,
+    no duplicate keys.
+    """
+    name = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            data = f.read(MAX_PARAMS_BYTES + 1)
     except OSError as e:
-        raise CompileError([D.input_error(str(path), f"cannot read the file: {e.strerror or e}")], None) from None
-    except UnicodeDecodeError:
-        raise CompileError([D.input_error(str(path), "the file is not valid UTF-8")], None) from None
+        raise CompileError([D.input_error(name, f"cannot read the file: {e.strerror or e}")], None) from None
+    if len(data) > MAX_PARAMS_BYTES:
+        raise CompileError([D.params_too_large(name, MAX_PARAMS_BYTES)], None)
     try:
-        value = json.loads(text, parse_constant=_reject_constant)
-    except json.JSONDecodeError as e:
-        raise CompileError([D.input_error(f"{path}:{e.lineno}:{e.colno}", f"invalid JSON: {e.msg}")], None) from None
-    except ValueError as e:
-        raise CompileError([D.input_error(str(path), str(e))], None) from None
-    if not isinstance(value, dict):
-        raise CompileError([D.input_error(str(path), "expected a JSON object mapping parameter names to values")],
-                           None)
-    return value
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise CompileError([D.input_error(name, "the file is not valid UTF-8")], None) from None
+    if text.startswith("\ufeff"):
+        text = " " + text[1:]  # keep offsets (and so columns) of the rest
+    src = SourceFile(name, text)
+
+    def fail(offset: int, message: str) -> CompileError:
+        line, col = src.position(offset)
+        return CompileError([D.input_error(f"{name}:{line}:{col}", message)], None)
+
+    def dup_hook(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k, v in pairs:
+            if k in out:
+                raise ValueError(D.params_duplicate_key(k))
+            out[k] = v
+        return out
+
+    decoder = json.JSONDecoder(parse_constant=_reject_constant, parse_int=_parse_int, parse_float=_parse_float,
+                               object_pairs_hook=dup_hook)
+
+    def decode(i: int, what: str) -> tuple[Any, int]:
+        try:
+            return decoder.raw_decode(text, i)
+        except json.JSONDecodeError as e:
+            raise fail(e.pos, f"invalid JSON: {e.msg}") from None
+        except RecursionError:
+            raise fail(i, D.params_too_deep(what, MAX_PARAMS_DEPTH)) from None
+        except ValueError as e:
+            raise fail(i, f"{what}: {e}") from None
+
+    values = ParamValues(name)
+    i = _WS.match(text, 0).end()  # type: ignore[union-attr]
+    if not text.startswith("{", i):
+        if i == len(text):
+            raise fail(i, "invalid JSON: the file is empty; expected a JSON object mapping parameter names to values")
+        decode(i, "the file")  # a JSON error, if any, is the better message
+        raise CompileError([D.input_error(name, "expected a JSON object mapping parameter names to values")], None)
+    i = _WS.match(text, i + 1).end()  # type: ignore[union-attr]
+    if text.startswith("}", i):
+        i += 1
+    else:
+        while True:
+            if not text.startswith('"', i):
+                raise fail(i, "invalid JSON: Expecting property name enclosed in double quotes")
+            key_at = i
+            key, i = decode(i, "a key")
+            i = _WS.match(text, i).end()  # type: ignore[union-attr]
+            if not text.startswith(":", i):
+                raise fail(i, "invalid JSON: Expecting ':' delimiter")
+            i = _WS.match(text, i + 1).end()  # type: ignore[union-attr]
+            if key in values:
+                raise fail(key_at, D.params_duplicate_key(key))
+            at = i
+            value, i = decode(i, f"the value of '{key}'")
+            if _depth(value, MAX_PARAMS_DEPTH) > MAX_PARAMS_DEPTH:
+                raise fail(at, D.params_too_deep(f"the value of '{key}'", MAX_PARAMS_DEPTH))
+            values[key] = value
+            values.positions[key] = src.position(at)
+            i = _WS.match(text, i).end()  # type: ignore[union-attr]
+            if text.startswith(",", i):
+                i = _WS.match(text, i + 1).end()  # type: ignore[union-attr]
+                continue
+            if text.startswith("}", i):
+                i += 1
+                break
+            raise fail(i, "invalid JSON: Expecting ',' delimiter" if i < len(text) else
+                       "invalid JSON: the object is not closed; expected '}'")
+    i = _WS.match(text, i).end()  # type: ignore[union-attr]
+    if i != len(text):
+        raise fail(i, "invalid JSON: Extra data after the object")
+    return values
+
+
+def _parse_int(s: str) -> int:
+    if len(s.lstrip("-")) > 19 or abs(v := int(s)) >= _INT_LIMIT:
+        raise ValueError(D.params_number_range(s if len(s) <= 40 else s[:20] + "..." + s[-8:]))
+    return v
+
+
+def _parse_float(s: str) -> float:
+    v = float(s)
+    if v in (float("inf"), float("-inf")):
+        raise ValueError(D.params_number_range(s if len(s) <= 40 else s[:20] + "..." + s[-8:]))
+    return v
+
+
+def _depth(v: Any, limit: int) -> int:
+    """The nesting depth of lists/objects in v, exploring at most limit + 1 levels."""
+    d = 0
+    level = [v]
+    while d <= limit:
+        nxt = [x for y in level if isinstance(y, list) for x in y]
+        nxt += [x for y in level if isinstance(y, dict) for x in y.values()]
+        if not nxt and not any(isinstance(y, (list, dict)) for y in level):
+            return d
+        d += 1
+        level = nxt
+    return d
 
 
 def _reject_constant(name: str) -> None:

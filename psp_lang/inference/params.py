@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 import numpy as np
@@ -72,6 +73,9 @@ def _convert_checked(p: ParamInfo, v: Any) -> tuple[str | None, np.ndarray | Non
         arr = v
         if arr.shape != p.shape:
             return f"expected shape {list(p.shape)}, found {list(arr.shape)}", None
+        if arr.dtype.kind not in ("bO" if p.base == "bool" else "fiuO"):
+            want = "true or false values" if p.base == "bool" else ("integers" if p.base == "int" else "numbers")
+            return f"expected {want}, found {_kind(arr)}", None
     else:
         if p.shape:
             shape = _nested_shape(v)
@@ -149,3 +153,33 @@ def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]]) -> dict[str, np.
                              for d in e.diagnostics]
             raise
     raise D.CompileError([D.input_error("<batch>", "the candidates could not be stacked into arrays")], None)
+
+
+_NAMED = re.compile(r"^(?:unknown )?parameter '(.*?)'(?=[ :]|$)")
+
+
+def locate_values(e: D.CompileError, values: Any) -> D.CompileError:
+    """Point errors about parameter values at the value's position in its file (``file:line:col``).
+
+    Only values read by driver.load_params know their positions; other errors are left alone.
+    """
+    positions = getattr(values, "positions", None)
+    file = getattr(values, "file", None)
+    if not positions or file is None:
+        return e
+    out = []
+    for d in e.diagnostics:
+        m = _NAMED.match(d.message) if d.code in ("I602", "I603", "I605") else None
+        pos = positions.get(m.group(1)) if m else None
+        if m is None or pos is None:
+            out.append(d)
+            continue
+        rest = d.message[m.end():]
+        for mention in (f" (in {file})", f" in {file}"):
+            if rest.startswith(mention):
+                rest = rest[len(mention):]
+                break
+        msg = d.message[:m.end()] + " " + D.param_value_at(file, *pos) + rest
+        out.append(D.Diagnostic(d.code, d.severity, d.span, msg, d.notes, d.help, d.file))
+    e.diagnostics = out
+    return e

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 from collections.abc import Callable
 from importlib import resources
 from typing import Any
@@ -19,7 +20,22 @@ from typing import Any
 from .. import diagnostics as D
 from .._gc import paused
 from ..source import Span
-from .program import CONST, DRAWS, LEVEL_NAMES, RANDOM, IRProgram, Node, ParamInfo
+from .program import (
+    ARITH,
+    BUILTINS,
+    COMPARE,
+    CONST,
+    DET,
+    DRAWS,
+    LEVEL_NAMES,
+    LOGIC,
+    MAX_GRAPH_NODES,
+    OPS,
+    RANDOM,
+    IRProgram,
+    Node,
+    ParamInfo,
+)
 
 FORMAT = "pspc-factor-graph"
 VERSION = 1
@@ -111,8 +127,82 @@ def to_json(ir: IRProgram) -> str:
     return "\n".join(parts) + "\n"
 
 
-def from_json_obj(obj: dict[str, Any], name: str = "<graph>") -> IRProgram:
-    """Rebuild the IR from a graph produced by to_json (a robot can carry it without the compiler)."""
+_BYTES_PER_NODE = 400  # a generous bound on one node's JSON (they take about 150 bytes)
+_TOP_KEYS = {"format", "version", "source", "entry", "params", "contexts", "nodes", "edges", "output"}
+_NODE_KEYS = {"id", "op", "type", "level", "random", "inputs", "span", "ctx"}
+_NODE_OPTIONAL = {"label", "value", "param", "index", "component", "dim", "cpt"}
+_NUMERIC = ("int", "double")
+_ARITY = {**{op: 2 for op in ARITH + COMPARE + ("and", "or")}, "neg": 1, "not": 1, **BUILTINS,
+          "gaussian": 2, "bernoulli": 1, "beta": 2, "gamma": 2, "exponential": 1, "poisson": 1,
+          "const": 0, "param": 0, "elem": 1}
+_DRAW_TYPE = {"gaussian": "double", "bernoulli": "bool", "beta": "double", "gamma": "double",
+              "exponential": "double", "poisson": "int"}
+_INT_LIMIT = 2**63
+
+
+def read_graph(path: str, max_nodes: int = MAX_GRAPH_NODES) -> IRProgram:
+    """Read and fully check a compiled graph file (see from_json_obj); sizes are checked before parsing."""
+    limit = max(1, max_nodes) * _BYTES_PER_NODE + 2**20
+    try:
+        with open(path, "rb") as f:
+            data = f.read(limit + 1)
+    except OSError as e:
+        raise D.CompileError([D.input_error(path, f"cannot read the graph: {e.strerror or e}")], None) from None
+    count = data.count(b'"op"')
+    if count > max_nodes:
+        raise D.CompileError([D.graph_too_large(path, count, max_nodes)], None)
+    if len(data) > limit:
+        raise D.CompileError([D.graph_error(path, None, f"the file is larger than {limit // 2**20} MiB")], None)
+
+    def hook(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        out = dict(pairs)
+        if len(out) != len(pairs):
+            raise ValueError("an object has a key twice")
+        return out
+
+    try:
+        obj = json.loads(data.decode("utf-8"), object_pairs_hook=hook)
+    except UnicodeDecodeError:
+        raise D.CompileError([D.input_error(path, "cannot read the graph: the file is not valid UTF-8")],
+                             None) from None
+    except json.JSONDecodeError as e:
+        raise D.CompileError([D.input_error(f"{path}:{e.lineno}:{e.colno}", f"cannot read the graph: {e.msg}")],
+                             None) from None
+    except (ValueError, RecursionError) as e:
+        msg = "it nests too deeply" if isinstance(e, RecursionError) else str(e)
+        raise D.CompileError([D.input_error(path, f"cannot read the graph: {msg}")], None) from None
+    return from_json_obj(obj, path, max_nodes)
+
+
+class _Bad(Exception):
+    def __init__(self, node: int | None, message: str) -> None:
+        super().__init__(message)
+        self.node = node
+        self.message = message
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _int_in(v: object, lo: int, hi: int) -> bool:
+    return _is_int(v) and lo <= v < hi  # type: ignore[operator]
+
+
+def _span_of(v: object, node: int | None, what: str) -> Span:
+    if not (isinstance(v, list) and len(v) == 4 and all(_int_in(x, 0, _INT_LIMIT) for x in v)):
+        raise _Bad(node, f"{what}: the span must be 4 non-negative integers [line, col, end_line, end_col]")
+    return Span(v[0], v[1], v[2], v[3], 0, 0)  # type: ignore[index]
+
+
+def from_json_obj(obj: Any, name: str = "<graph>", max_nodes: int = MAX_GRAPH_NODES) -> IRProgram:
+    """Rebuild the IR from a graph produced by to_json (a robot can carry it without the compiler).
+
+    Everything is checked before use, against the schema and the IR's typing rules: ops and their
+    arities, inputs (earlier nodes only), types per op, finite constants, parameters, contexts and a
+    bool output. Levels are recomputed from the ops and inputs; a node whose stored level disagrees
+    is rejected. Any violation is a CompileError naming the node.
+    """
     def bad(msg: str) -> D.CompileError:
         return D.CompileError([D.input_error(name, f"not a pspc factor graph: {msg}")], None)
 
@@ -121,44 +211,220 @@ def from_json_obj(obj: dict[str, Any], name: str = "<graph>") -> IRProgram:
     if obj.get("version") != VERSION:
         raise bad(f"version {obj.get('version')!r} is not supported (this pspc reads version {VERSION})")
     try:
-        params = [ParamInfo(p["name"], p["type"], tuple(p["shape"]), _span(p["span"]), p.get("value"))
-                  for p in obj["params"]]
-        contexts = [tuple((str(k), int(v)) for k, v in c) for c in obj["contexts"]]
-        nodes: list[Node] = []
-        for i, d in enumerate(obj["nodes"]):
-            if d["id"] != i:
-                raise bad(f"node {i} has id {d['id']}")
-            op = d["op"]
-            args = tuple(int(a) for a in d["inputs"])
-            if any(a >= i or a < 0 for a in args):
-                raise bad(f"node {i} reads a node that does not come before it")
-            if op == "const":
-                attr: object = d["value"]
-                if d["type"] == "double":
-                    attr = float(attr)  # type: ignore[arg-type]
-            elif op == "param":
-                attr = (d["param"], d["index"])
-            elif op == "elem":
-                attr = int(d["component"])
-            elif op == "mvn":
-                attr = int(d["dim"])
-            else:
-                attr = None
-            level = _LEVELS[d["level"]]
-            witness = -1 if level == CONST else (i if op in DRAWS or op == "param" else
-                                                 next((nodes[a].witness for a in args if nodes[a].level == level), i))
-            nodes.append(Node(i, op, d["type"], args, level, attr, _span(d["span"]), int(d["ctx"]), witness,
-                              d.get("label", "")))
-        out = int(obj["output"])
-        if not 0 <= out < len(nodes):
-            raise bad("the output is not a node")
-    except (KeyError, TypeError, ValueError) as e:
-        raise bad(f"{type(e).__name__}: {e}") from None
-    return IRProgram(str(obj.get("source", name)), str(obj["entry"]), params, nodes, out, contexts)
+        ir = _check_graph(obj, max_nodes)
+    except _Bad as e:
+        raise D.CompileError([D.graph_error(name, e.node, e.message)], None) from None
+    if isinstance(ir, int):
+        raise D.CompileError([D.graph_too_large(name, ir, max_nodes)], None)
+    if not ir.source_name:
+        ir.source_name = name
+    return ir
 
 
-def _span(v: list[int]) -> Span:
-    return Span(int(v[0]), int(v[1]), int(v[2]), int(v[3]), 0, 0)
+def _check_graph(obj: dict[str, Any], max_nodes: int) -> IRProgram | int:
+    missing = sorted(_TOP_KEYS - obj.keys())
+    if missing:
+        raise _Bad(None, f"missing {', '.join(repr(k) for k in missing)}")
+    extra = sorted(obj.keys() - _TOP_KEYS)
+    if extra:
+        raise _Bad(None, f"unknown key {extra[0]!r}")
+    raw_nodes = obj["nodes"]
+    if not isinstance(raw_nodes, list):
+        raise _Bad(None, "\"nodes\" must be a list")
+    if len(raw_nodes) > max_nodes:
+        return len(raw_nodes)
+    for key in ("source", "entry"):
+        if not isinstance(obj[key], str):
+            raise _Bad(None, f"{key!r} must be a string")
+    if not obj["entry"]:
+        raise _Bad(None, "'entry' is empty")
+    params = _check_params(obj["params"])
+    contexts = _check_contexts(obj["contexts"])
+    edges = obj["edges"]
+    if not isinstance(edges, list) or not all(isinstance(e, list) and len(e) == 2 and all(_is_int(x) for x in e)
+                                              for e in edges):
+        raise _Bad(None, "'edges' must be a list of [from, to] pairs of node ids")
+    by_name = {p.name: p for p in params}
+    nodes: list[Node] = []
+    for i, d in enumerate(raw_nodes):
+        nodes.append(_check_node(i, d, nodes, by_name, len(contexts)))
+    out = obj["output"]
+    if not _int_in(out, 0, len(nodes)):
+        raise _Bad(None, f"the output {out!r} is not a node (there are {len(nodes)})")
+    if nodes[out].type != "bool":
+        raise _Bad(out, f"the output must be a bool, found {nodes[out].type}")
+    return IRProgram(obj["source"], obj["entry"], params, nodes, out, contexts)
+
+
+def _check_params(raw: object) -> list[ParamInfo]:
+    if not isinstance(raw, list):
+        raise _Bad(None, "'params' must be a list")
+    params: list[ParamInfo] = []
+    seen: set[str] = set()
+    for j, p in enumerate(raw):
+        where = f"parameter {j}"
+        if not isinstance(p, dict) or set(p) != {"name", "type", "shape", "value", "span"}:
+            raise _Bad(None, f"{where} must have exactly the keys name, type, shape, value, span")
+        nm, base, shape, value = p["name"], p["type"], p["shape"], p["value"]
+        if not isinstance(nm, str) or not nm or nm in seen:
+            raise _Bad(None, f"{where}: the name must be a distinct non-empty string, found {nm!r}")
+        seen.add(nm)
+        if base not in ("bool", "int", "double"):
+            raise _Bad(None, f"{where} ('{nm}'): the type must be bool, int or double, found {base!r}")
+        if not isinstance(shape, list) or not all(_int_in(x, 0, _INT_LIMIT) for x in shape):
+            raise _Bad(None, f"{where} ('{nm}'): the shape must be a list of non-negative integers")
+        size = 1
+        for x in shape:
+            size *= x
+        if size > _INT_LIMIT:
+            raise _Bad(None, f"{where} ('{nm}'): the shape {shape} is too large")
+        if value is not None and not (base == "int" and not shape and _int_in(value, -_INT_LIMIT, _INT_LIMIT)):
+            raise _Bad(None, f"{where} ('{nm}'): only an int scalar has a value (a 64-bit integer), found {value!r}")
+        params.append(ParamInfo(nm, base, tuple(shape), _span_of(p["span"], None, where), value))
+    return params
+
+
+def _check_contexts(raw: object) -> list[tuple[tuple[str, int], ...]]:
+    if not isinstance(raw, list) or not raw:
+        raise _Bad(None, "'contexts' must be a non-empty list")
+    out = []
+    for c in raw:
+        if not isinstance(c, list) or not all(isinstance(kv, list) and len(kv) == 2 and isinstance(kv[0], str)
+                                              and _int_in(kv[1], -_INT_LIMIT, _INT_LIMIT) for kv in c):
+            raise _Bad(None, "each context must be a list of [loop variable, value] pairs")
+        out.append(tuple((k, v) for k, v in c))
+    return out
+
+
+def _check_node(i: int, d: object, nodes: list[Node], params: dict[str, ParamInfo], n_ctx: int) -> Node:
+    if not isinstance(d, dict):
+        raise _Bad(i, "a node must be a JSON object")
+    missing = sorted(_NODE_KEYS - d.keys())
+    if missing:
+        raise _Bad(i, f"missing {', '.join(repr(k) for k in missing)}")
+    extra = sorted(d.keys() - _NODE_KEYS - _NODE_OPTIONAL)
+    if extra:
+        raise _Bad(i, f"unknown key {extra[0]!r}")
+    if d["id"] != i or not _is_int(d["id"]):
+        raise _Bad(i, f"the id is {d['id']!r}; nodes must be numbered 0, 1, 2, ... in order")
+    op, ty, args = d["op"], d["type"], d["inputs"]
+    if op not in OPS:
+        raise _Bad(i, f"unknown op {op!r}")
+    if not isinstance(args, list) or not all(_is_int(a) for a in args):
+        raise _Bad(i, "'inputs' must be a list of node ids")
+    for a in args:
+        if not 0 <= a < i:
+            raise _Bad(i, f"input {a} is not an earlier node (a node may only read nodes before it)")
+    if op == "mvn":
+        k = d.get("dim")
+        if not _int_in(k, 1, 2**16):
+            raise _Bad(i, f"an mvn draw needs a dimension 'dim' >= 1, found {k!r}")
+        arity = k + k * k  # type: ignore[operator]
+    else:
+        arity = _ARITY[op]
+    if len(args) != arity:
+        raise _Bad(i, f"'{op}' takes {arity} input{'s' if arity != 1 else ''}, found {len(args)}")
+    ins = [nodes[a] for a in args]
+    for a, n in zip(args, ins):
+        if n.op == "mvn" and op != "elem":
+            raise _Bad(i, f"input {a} is an mvn draw, which only 'elem' nodes may read")
+    in_types = [n.type for n in ins]
+    attr: object = None
+    if op == "const":
+        attr = d.get("value")
+        if ty == "bool":
+            ok = isinstance(attr, bool)
+        elif ty == "int":
+            ok = _int_in(attr, -_INT_LIMIT, _INT_LIMIT)
+        elif ty == "double":
+            ok = isinstance(attr, (int, float)) and not isinstance(attr, bool) and math.isfinite(attr)
+            attr = float(attr) if ok else attr  # type: ignore[arg-type]
+        else:
+            raise _Bad(i, f"a constant's type must be bool, int or double, found {ty!r}")
+        if not ok:
+            raise _Bad(i, f"the {ty} constant has the value {attr!r}" + (
+                " (constants must be finite)" if isinstance(attr, float) else ""))
+        expect = ty
+        level = CONST
+    elif op == "param":
+        pname, index = d.get("param"), d.get("index")
+        p = params.get(pname) if isinstance(pname, str) else None
+        if p is None:
+            raise _Bad(i, f"reads the parameter {pname!r}, which the graph does not declare")
+        if not ((index is None and not p.shape) or (p.shape and _int_in(index, 0, p.size))):
+            raise _Bad(i, f"index {index!r} is not an element of the parameter '{pname}' of shape {list(p.shape)}")
+        attr = (pname, index)
+        expect = p.base
+        level = DET
+    elif op == "elem":
+        c = d.get("component")
+        if ins[0].op != "mvn":
+            raise _Bad(i, "an 'elem' node must read an mvn draw")
+        if not _int_in(c, 0, int(ins[0].attr)):  # type: ignore[call-overload]
+            raise _Bad(i, f"component {c!r} is not a component of the {ins[0].attr}-dimensional draw")
+        attr = c
+        expect = "double"
+        level = RANDOM
+    else:
+        expect = _result_type(i, op, in_types)
+        if op == "mvn":
+            attr = d["dim"]
+        level = RANDOM if op in DRAWS else max((n.level for n in ins), default=CONST)
+    if ty != expect:
+        raise _Bad(i, f"'{op}' of {', '.join(in_types) or 'no inputs'} has type {expect}, but the node says {ty!r}")
+    stored = _LEVELS.get(d["level"]) if isinstance(d["level"], str) else None
+    if stored != level:
+        raise _Bad(i, f"the level is {d['level']!r}, but its op and inputs make it {LEVEL_NAMES[level]!r}")
+    if d["random"] is not (level == RANDOM):
+        raise _Bad(i, f"'random' must be {'true' if level == RANDOM else 'false'} for a {LEVEL_NAMES[level]} node")
+    if not _int_in(d["ctx"], 0, n_ctx):
+        raise _Bad(i, f"ctx {d['ctx']!r} is not a context (there are {n_ctx})")
+    label = d.get("label", "")
+    if not isinstance(label, str):
+        raise _Bad(i, "the label must be a string")
+    if "cpt" in d and not isinstance(d["cpt"], dict):
+        raise _Bad(i, "'cpt' must be an object")
+    span = _span_of(d["span"], i, "the node")
+    witness = -1 if level == CONST else (i if op in DRAWS or op == "param" else
+                                         next(n.witness for n in ins if n.level == level))
+    return Node(i, op, ty, tuple(args), level, attr, span, d["ctx"], witness, label)
+
+
+def _result_type(i: int, op: str, ins: list[str]) -> str:
+    """The type of an op's result from its input types, as the elaborator types it."""
+    def need(types: tuple[str, ...], words: str) -> None:
+        for t in ins:
+            if t not in types:
+                raise _Bad(i, f"'{op}' needs {words}, found an input of type {t}")
+
+    if op in LOGIC:
+        need(("bool",), "bool inputs")
+        return "bool"
+    if op in ("eq", "ne"):
+        if not (all(t == "bool" for t in ins) or all(t in _NUMERIC for t in ins)):
+            raise _Bad(i, f"'{op}' needs two bools or two numbers, found {' and '.join(ins)}")
+        return "bool"
+    need(_NUMERIC, "numeric (int or double) inputs")
+    if op in COMPARE:
+        return "bool"
+    if op in _DRAW_TYPE:
+        return _DRAW_TYPE[op]
+    if op == "mvn":
+        return f"double[{_mvn_dim(len(ins))}]"
+    all_int = all(t == "int" for t in ins)
+    if op in ("idiv", "mod"):
+        need(("int",), "int inputs")
+        return "int"
+    if op in ("add", "sub", "mul", "neg", "abs", "min", "max"):
+        return "int" if all_int else "double"
+    return "double"
+
+
+def _mvn_dim(n_args: int) -> int:
+    k = 1
+    while k + k * k < n_args:
+        k += 1
+    return k
 
 
 def to_dot(ir: IRProgram) -> str:

@@ -24,6 +24,7 @@ BUILTINS = {  # name -> arity
 }
 DRAWS = ("gaussian", "bernoulli", "beta", "gamma", "exponential", "poisson", "mvn")
 OPS = ("const", "param", "elem") + ARITH + COMPARE + LOGIC + tuple(BUILTINS) + DRAWS
+MAX_GRAPH_NODES = 1_000_000  # the most nodes a graph file may hold: frontend.elaborate.DEFAULT_MAX_UNROLL
 
 
 @dataclass(slots=True)
