@@ -81,8 +81,7 @@ def check_query_args(threshold: object, samples: object = 0, seed: object = None
 
 def _check_params_arg(params: object, what: str = "params") -> None:
     if not isinstance(params, dict):
-        raise _arg_problem(what, "a dict mapping parameter names to values", params if params is None else
-                           type(params).__name__, type_error=True)
+        raise _arg_problem(what, "a dict mapping parameter names to values", params, type_error=True)
     bad = next((k for k in params if not isinstance(k, str)), None)
     if bad is not None:
         raise _arg_problem(f"the keys of {what}", "parameter names (strings)", bad, type_error=True)
@@ -237,9 +236,13 @@ class Program:
         try:
             values = bind_values(comp.ir, params, params_name)
         except D.CompileError as e:
-            raise locate_values(e, params) from None
+            e.source = e.source or self.source
+            raise _in_program(locate_values(e, params), comp.ir, self.source) from None
         vals = comp.plan.det.run(values)
-        _check_draw_args(comp, vals, self.source)
+        try:
+            _check_draw_args(comp, vals, self.source)
+        except D.CompileError as e:
+            raise _in_program(e, comp.ir, self.source) from None
         t2 = time.perf_counter()
         b = compute_bounds(comp.bounds, vals)
         t3 = time.perf_counter()
@@ -277,16 +280,30 @@ class Program:
                 try:
                     values = bind_batch(comp.ir, [params_list[k] for k in idx])
                 except D.CompileError as e:
+                    e.source = e.source or self.source
                     _renumber(e, idx)
                     raise
                 vals = comp.plan.det.run_batch(values)
-                _check_draw_args_batch(comp, vals, self.source, idx)
+                try:
+                    _check_draw_args_batch(comp, vals, self.source, idx)
+                except D.CompileError as e:
+                    raise _in_program(e, comp.ir, self.source) from None
                 b = compute_bounds_batch(comp.bounds, vals)
                 lower[idx], upper[idx] = b.lower, b.upper
                 for k in idx:
                     methods[k] = b.method
                     notes[k] = b.notes
         return BatchResult(lower, upper, threshold, methods, notes, time.perf_counter() - t0)
+
+
+def _in_program(e: D.CompileError, ir: IRProgram, source: SourceFile | None) -> D.CompileError:
+    """Without the source text (a compiled graph), name the program's file and line in each message."""
+    if source is None:
+        e.diagnostics = [d if d.file is not None else
+                         D.Diagnostic(d.code, d.severity, d.span, d.message, d.notes, d.help,
+                                      f"{ir.source_name}:{d.span.line}:{d.span.col}")
+                         for d in e.diagnostics]
+    return e
 
 
 def batch_chunk(comp: _Compiled) -> int:
@@ -502,7 +519,10 @@ def load(path_or_source: str | Path, *, entry: str | None = None, max_unroll: in
     text = str(path_or_source)
     p = Path(text) if "\n" not in text and len(text) < 4096 else None
     if p is not None and p.suffix == ".json" and p.exists():
-        return Program(None, read_graph(str(p), max_unroll), entry=entry)
+        ir = read_graph(str(p), max_unroll)
+        if entry is not None and entry != ir.entry:
+            raise D.CompileError([D.graph_entry_mismatch(str(p), ir.entry, entry)], None)
+        return Program(None, ir, entry=entry)
     if p is not None and p.exists():
         return Program(driver.read_source(p), entry=entry, max_unroll=max_unroll)
     return Program(SourceFile("<string>", text), entry=entry, max_unroll=max_unroll)

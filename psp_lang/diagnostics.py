@@ -399,12 +399,15 @@ def param_value_at(file: str, line: int, col: int) -> str:
 
 
 def bad_query_argument(name: str, expected: str, got: object) -> str:
-    return f"{name} must be {expected}, got {got!r}"
+    text = repr(got)
+    if len(text) > 60:
+        text = text[:40] + " ... " + text[-10:]
+    return f"{name} must be {expected}, got {text} ({type(got).__name__})"
 
 
 def nonfinite_dist_arg(what: str, value: float) -> str:
-    return (f"{what} is {value:g}, computed from the parameter values (e.g. log or sqrt of a negative number, "
-            "or a division by zero)")
+    why = "e.g. log or sqrt of a negative number, or 0/0" if value != value else "an overflow or a division by zero"
+    return f"{what} is {value:g}, computed from the parameter values ({why})"
 
 
 def sampling_disagreement(confidence: float) -> str:

@@ -370,6 +370,8 @@ def _check_node(i: int, d: object, nodes: list[Node], params: dict[str, ParamInf
         if op == "mvn":
             attr = d["dim"]
         level = RANDOM if op in DRAWS else max((n.level for n in ins), default=CONST)
+        if level == CONST:
+            raise _Bad(i, f"'{op}' reads only constants; pspc folds such a node into a const")
     if ty != expect:
         raise _Bad(i, f"'{op}' of {', '.join(in_types) or 'no inputs'} has type {expect}, but the node says {ty!r}")
     stored = _LEVELS.get(d["level"]) if isinstance(d["level"], str) else None
