@@ -33,7 +33,10 @@ from .source import NO_SPAN, SourceFile
 MAX_SAMPLES = 10**8  # Monte Carlo samples per query (about a minute of sampling for a mid-sized program)
 MAX_CACHED_SHAPES = 16  # plans kept per Program (least recently used dropped first)
 BATCH_BYTES = 256 * 2**20  # value tables held at once by query_batch; larger batches are scored in chunks
-_BATCH_OVERHEAD = 4  # the bound computation's temporaries, in multiples of the value table
+# per candidate, in doubles: copies of the value table, and the bound computation's temporaries per
+# conjunct (measured: about 200-900 doubles per conjunct on examples/, e.g. reach_goal, lane_keeping)
+_BATCH_TABLE_COPIES = 4
+_BATCH_PER_CONJUNCT = 1000
 ALARM_CONFIDENCE = 1 - 1e-9  # the sampling cross-check flags a bug only outside this Clopper-Pearson interval
 
 
@@ -309,7 +312,7 @@ def _in_program(e: D.CompileError, ir: IRProgram, source: SourceFile | None) -> 
 def batch_chunk(comp: _Compiled) -> int:
     """How many candidates query_batch scores at once: their value tables (and the bound
     computation's temporaries) stay under BATCH_BYTES."""
-    per_candidate = 8 * comp.plan.det.size * _BATCH_OVERHEAD
+    per_candidate = 8 * (_BATCH_TABLE_COPIES * comp.plan.det.size + _BATCH_PER_CONJUNCT * max(1, len(comp.plan.conjuncts)))
     return max(1, BATCH_BYTES // per_candidate)
 
 
