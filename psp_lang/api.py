@@ -403,19 +403,25 @@ def alarm_interval(k: int, n: int, confidence: float = ALARM_CONFIDENCE) -> tupl
     return lo, hi
 
 
-def _draw_checks(ir: IRProgram) -> list[tuple[str, np.ndarray, list[np.ndarray]]]:
-    out: list[tuple[str, np.ndarray, list[np.ndarray]]] = []
+def _draw_checks(ir: IRProgram) -> list[tuple[str, np.ndarray, list[np.ndarray], list[np.ndarray]]]:
+    """Per draw op: the draws with a deterministic argument, each argument's node (the table's
+    constant-0 slot where it is random) and a mask of the deterministic ones."""
+    out: list[tuple[str, np.ndarray, list[np.ndarray], list[np.ndarray]]] = []
     groups: dict[str, list[int]] = {}
+    zero = len(ir.nodes)
     for n in ir.nodes:
         if n.op in ("gaussian", "bernoulli", "beta", "gamma", "exponential", "poisson", "mvn"):
-            if all(ir.nodes[a].level != RANDOM for a in n.args):
+            det = [ir.nodes[a].level != RANDOM for a in n.args]
+            if all(det) or (n.op != "mvn" and any(det)):
                 groups.setdefault(n.op, []).append(n.id)
     for op, ids in groups.items():
         if op == "mvn":
-            out.append((op, np.array(ids), []))
+            out.append((op, np.array(ids), [], []))
         else:
             arity = len(ir.nodes[ids[0]].args)
-            out.append((op, np.array(ids), [np.array([ir.nodes[i].args[j] for i in ids]) for j in range(arity)]))
+            dets = [np.array([ir.nodes[ir.nodes[i].args[j]].level != RANDOM for i in ids]) for j in range(arity)]
+            cols = [np.where(d, [ir.nodes[i].args[j] for i in ids], zero) for j, d in enumerate(dets)]
+            out.append((op, np.array(ids), cols, dets))
     return out
 
 
@@ -435,7 +441,7 @@ def _check_draw_args(comp: _Compiled, vals: np.ndarray, source: SourceFile | Non
     """Invalid distribution parameters computed from the inputs: an error naming the parameter."""
     ir = comp.ir
     errors = []
-    for op, ids, cols in comp.checks:
+    for op, ids, cols, dets in comp.checks:
         if op == "mvn":
             for i in ids:
                 n = ir.nodes[int(i)]
@@ -464,7 +470,7 @@ def _check_draw_args(comp: _Compiled, vals: np.ndarray, source: SourceFile | Non
             continue
         for j, ok, msg in _RULES[op]:
             v = vals[cols[j]]
-            bad = ~(ok(v) & np.isfinite(v))
+            bad = ~(ok(v) & np.isfinite(v)) & dets[j]
             if np.any(bad):
                 i = int(np.argmax(bad))
                 node = ir.nodes[int(ids[i])]
@@ -477,7 +483,7 @@ def _check_draw_args_batch(comp: _Compiled, vals: np.ndarray, source: SourceFile
     """The batch form of _check_draw_args: vector checks, and the exact error for the first bad candidate."""
     ir = comp.ir
     bad_rows = np.zeros(len(vals), dtype=bool)
-    for op, ids, cols in comp.checks:
+    for op, ids, cols, dets in comp.checks:
         if op == "mvn":
             for i in ids:
                 n = ir.nodes[int(i)]
@@ -495,7 +501,7 @@ def _check_draw_args_batch(comp: _Compiled, vals: np.ndarray, source: SourceFile
             bad_rows |= np.any(~np.isfinite(vals[:, c]), axis=1)
         for j, ok, _ in _RULES[op]:
             v = vals[:, cols[j]]
-            bad_rows |= np.any(~(ok(v) & np.isfinite(v)), axis=1)
+            bad_rows |= np.any(~(ok(v) & np.isfinite(v)) & dets[j], axis=1)
     for row in np.flatnonzero(bad_rows):
         try:
             _check_draw_args(comp, vals[row], source)

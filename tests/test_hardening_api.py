@@ -409,3 +409,19 @@ def test_fuzz_graph_files(graph: dict[str, Any], edits: list[tuple[int, str, int
         assert e.diagnostics and all(d.code != "X900" for d in e.diagnostics)
         return
     assert 0.0 <= r.lower_bound <= r.upper_bound <= 1.0
+
+
+def test_deterministic_arguments_of_partly_random_draws_are_checked() -> None:
+    prog = api.load("bool F(double s) {\n  double x = Gaussian(0.0, 1.0);\n  double y = Gaussian(x, log(s));\n"
+                    "  double z = Gamma(s, x * x + 1.0);\n  return y < 3.0 && z < 2.0;\n}\n")
+    r = prog.query({"s": 2.0})
+    assert 0.0 <= r.lower_bound <= r.upper_bound <= 1.0
+    with pytest.raises(D.CompileError) as e:
+        prog.query({"s": -1.0})
+    msgs = [d.message for d in e.value.diagnostics]
+    assert msgs == ["Gaussian: the variance is nan, computed from the parameter values (e.g. log or sqrt of a "
+                    "negative number, or 0/0) (from parameter 's')",
+                    "Gamma: the shape must be > 0, found -1 (from parameter 's')"]
+    assert [d.span.line for d in e.value.diagnostics] == [3, 4]
+    with pytest.raises(D.CompileError, match="the variance must be >= 0, found -0.693147"):
+        prog.query_batch([{"s": 2.0}, {"s": 0.5}])
