@@ -135,6 +135,7 @@ MAX_PARAMS_BYTES = 64 * 2**20  # a parameter file larger than this is refused (r
 MAX_PARAMS_DEPTH = 32  # nesting of lists in a parameter value (a rank-32 array is far beyond any real input)
 _INT_LIMIT = 2**63  # JSON integers are 64-bit in every other reader; anything larger is a mistake
 _WS = re.compile(r"[ \t\n\r]*")
+_BIG_NUMBER = re.compile(r"[0-9]{19}|[eE]\+?0*[1-9][0-9]{2}")  # a literal that may reach 2**63 or overflow
 
 
 def load_params(path: str | Path) -> ParamValues:
@@ -159,10 +160,11 @@ def load_params(path: str | Path) -> ParamValues:
         raise CompileError([D.input_error(name, "the file is not valid UTF-8")], None) from None
     if text.startswith("\ufeff"):
         text = " " + text[1:]  # keep offsets (and so columns) of the rest
-    src = SourceFile(name, text)
+    def position(offset: int) -> tuple[int, int]:
+        return text.count("\n", 0, offset) + 1, offset - text.rfind("\n", 0, offset)
 
     def fail(offset: int, message: str) -> CompileError:
-        line, col = src.position(offset)
+        line, col = position(offset)
         return CompileError([D.input_error(f"{name}:{line}:{col}", message)], None)
 
     def dup_hook(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
@@ -173,8 +175,10 @@ def load_params(path: str | Path) -> ParamValues:
             out[k] = v
         return out
 
-    decoder = json.JSONDecoder(parse_constant=_reject_constant, parse_int=_parse_int, parse_float=_parse_float,
-                               object_pairs_hook=dup_hook)
+    # the range checks are Python calls per number: used only when the text has a number that needs them
+    big = _BIG_NUMBER.search(text) is not None
+    decoder = json.JSONDecoder(parse_constant=_reject_constant, parse_int=_parse_int if big else None,
+                               parse_float=_parse_float if big else None, object_pairs_hook=dup_hook)
 
     def decode(i: int, what: str) -> tuple[Any, int]:
         try:
@@ -187,6 +191,7 @@ def load_params(path: str | Path) -> ParamValues:
             raise fail(i, f"{what}: {e}") from None
 
     values = ParamValues(name)
+    line, line_at = 1, 0  # the line of offset line_at, advanced member by member (linear in the file)
     i = _WS.match(text, 0).end()  # type: ignore[union-attr]
     if not text.startswith("{", i):
         if i == len(text):
@@ -213,7 +218,9 @@ def load_params(path: str | Path) -> ParamValues:
             if _depth(value, MAX_PARAMS_DEPTH) > MAX_PARAMS_DEPTH:
                 raise fail(at, D.params_too_deep(f"the value of '{key}'", MAX_PARAMS_DEPTH))
             values[key] = value
-            values.positions[key] = src.position(at)
+            line += text.count("\n", line_at, at)
+            line_at = at
+            values.positions[key] = (line, at - text.rfind("\n", 0, at))
             i = _WS.match(text, i).end()  # type: ignore[union-attr]
             if text.startswith(",", i):
                 i = _WS.match(text, i + 1).end()  # type: ignore[union-attr]
@@ -243,13 +250,21 @@ def _parse_float(s: str) -> float:
 
 
 def _depth(v: Any, limit: int) -> int:
-    """The nesting depth of lists/objects in v, exploring at most limit + 1 levels."""
+    """The nesting depth of lists/objects in v, exploring at most limit + 1 levels (each element once)."""
     d = 0
     level = [v]
     while d <= limit:
-        nxt = [x for y in level if isinstance(y, list) for x in y]
-        nxt += [x for y in level if isinstance(y, dict) for x in y.values()]
-        if not nxt and not any(isinstance(y, (list, dict)) for y in level):
+        nxt: list[Any] = []
+        found = False
+        for y in level:
+            t = type(y)
+            if t is list:
+                nxt += y
+                found = True
+            elif t is dict:
+                nxt += y.values()
+                found = True
+        if not found:
             return d
         d += 1
         level = nxt
