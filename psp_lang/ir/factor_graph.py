@@ -131,6 +131,7 @@ _BYTES_PER_NODE = 400  # a generous bound on one node's JSON (they take about 15
 _TOP_KEYS = {"format", "version", "source", "entry", "params", "contexts", "nodes", "edges", "output"}
 _NODE_KEYS = {"id", "op", "type", "level", "random", "inputs", "span", "ctx"}
 _NODE_OPTIONAL = {"label", "value", "param", "index", "component", "dim", "cpt"}
+_NODE_ALL = _NODE_KEYS | _NODE_OPTIONAL
 _NUMERIC = ("int", "double")
 _ARITY = {**{op: 2 for op in ARITH + COMPARE + ("and", "or")}, "neg": 1, "not": 1, **BUILTINS,
           "gaussian": 2, "bernoulli": 1, "beta": 2, "gamma": 2, "exponential": 1, "poisson": 1,
@@ -171,7 +172,7 @@ def read_graph(path: str, max_nodes: int = MAX_GRAPH_NODES) -> IRProgram:
     except (ValueError, RecursionError) as e:
         msg = "it nests too deeply" if isinstance(e, RecursionError) else str(e)
         raise D.CompileError([D.input_error(path, f"cannot read the graph: {msg}")], None) from None
-    return from_json_obj(obj, path, max_nodes)
+    return from_json_obj(obj, path, max_nodes, consume=True)
 
 
 class _Bad(Exception):
@@ -182,26 +183,38 @@ class _Bad(Exception):
 
 
 def _is_int(v: object) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
+    return type(v) is int
 
 
 def _int_in(v: object, lo: int, hi: int) -> bool:
     return _is_int(v) and lo <= v < hi  # type: ignore[operator]
 
 
+_SPANS: dict[tuple[int, ...], Span] = {}  # spans repeat across unrolled nodes: build each once
+
+
 def _span_of(v: object, node: int | None, what: str) -> Span:
-    if not (isinstance(v, list) and len(v) == 4 and all(_int_in(x, 0, _INT_LIMIT) for x in v)):
+    if not (type(v) is list and len(v) == 4 and type(v[0]) is int and type(v[1]) is int and type(v[2]) is int
+            and type(v[3]) is int and 0 <= min(v) and max(v) < _INT_LIMIT):
         raise _Bad(node, f"{what}: the span must be 4 non-negative integers [line, col, end_line, end_col]")
-    return Span(v[0], v[1], v[2], v[3], 0, 0)  # type: ignore[index]
+    key = (v[0], v[1], v[2], v[3])
+    sp = _SPANS.get(key)
+    if sp is None:
+        if len(_SPANS) > 4096:
+            _SPANS.clear()
+        sp = _SPANS[key] = Span(v[0], v[1], v[2], v[3], 0, 0)
+    return sp
 
 
-def from_json_obj(obj: Any, name: str = "<graph>", max_nodes: int = MAX_GRAPH_NODES) -> IRProgram:
+def from_json_obj(obj: Any, name: str = "<graph>", max_nodes: int = MAX_GRAPH_NODES, *,
+                  consume: bool = False) -> IRProgram:
     """Rebuild the IR from a graph produced by to_json (a robot can carry it without the compiler).
 
     Everything is checked before use, against the schema and the IR's typing rules: ops and their
     arities, inputs (earlier nodes only), types per op, finite constants, parameters, contexts and a
     bool output. Levels are recomputed from the ops and inputs; a node whose stored level disagrees
-    is rejected. Any violation is a CompileError naming the node.
+    is rejected. Any violation is a CompileError naming the node. With consume, each node's JSON is
+    dropped from obj once read (halves the peak memory of a large graph).
     """
     def bad(msg: str) -> D.CompileError:
         return D.CompileError([D.input_error(name, f"not a pspc factor graph: {msg}")], None)
@@ -211,7 +224,7 @@ def from_json_obj(obj: Any, name: str = "<graph>", max_nodes: int = MAX_GRAPH_NO
     if obj.get("version") != VERSION:
         raise bad(f"version {obj.get('version')!r} is not supported (this pspc reads version {VERSION})")
     try:
-        ir = _check_graph(obj, max_nodes)
+        ir = _check_graph(obj, max_nodes, consume)
     except _Bad as e:
         raise D.CompileError([D.graph_error(name, e.node, e.message)], None) from None
     if isinstance(ir, int):
@@ -221,7 +234,7 @@ def from_json_obj(obj: Any, name: str = "<graph>", max_nodes: int = MAX_GRAPH_NO
     return ir
 
 
-def _check_graph(obj: dict[str, Any], max_nodes: int) -> IRProgram | int:
+def _check_graph(obj: dict[str, Any], max_nodes: int, consume: bool) -> IRProgram | int:
     missing = sorted(_TOP_KEYS - obj.keys())
     if missing:
         raise _Bad(None, f"missing {', '.join(repr(k) for k in missing)}")
@@ -248,6 +261,8 @@ def _check_graph(obj: dict[str, Any], max_nodes: int) -> IRProgram | int:
     nodes: list[Node] = []
     for i, d in enumerate(raw_nodes):
         nodes.append(_check_node(i, d, nodes, by_name, len(contexts)))
+        if consume:
+            raw_nodes[i] = None
     out = obj["output"]
     if not _int_in(out, 0, len(nodes)):
         raise _Bad(None, f"the output {out!r} is not a node (there are {len(nodes)})")
@@ -297,24 +312,24 @@ def _check_contexts(raw: object) -> list[tuple[tuple[str, int], ...]]:
 
 
 def _check_node(i: int, d: object, nodes: list[Node], params: dict[str, ParamInfo], n_ctx: int) -> Node:
-    if not isinstance(d, dict):
+    if type(d) is not dict:
         raise _Bad(i, "a node must be a JSON object")
-    missing = sorted(_NODE_KEYS - d.keys())
-    if missing:
-        raise _Bad(i, f"missing {', '.join(repr(k) for k in missing)}")
-    extra = sorted(d.keys() - _NODE_KEYS - _NODE_OPTIONAL)
-    if extra:
-        raise _Bad(i, f"unknown key {extra[0]!r}")
-    if d["id"] != i or not _is_int(d["id"]):
+    keys = d.keys()
+    if not (_NODE_KEYS <= keys and keys <= _NODE_ALL):
+        missing = sorted(_NODE_KEYS - keys)
+        if missing:
+            raise _Bad(i, f"missing {', '.join(repr(k) for k in missing)}")
+        raise _Bad(i, f"unknown key {sorted(keys - _NODE_ALL)[0]!r}")
+    if d["id"] != i or type(d["id"]) is not int:
         raise _Bad(i, f"the id is {d['id']!r}; nodes must be numbered 0, 1, 2, ... in order")
     op, ty, args = d["op"], d["type"], d["inputs"]
     if op not in OPS:
         raise _Bad(i, f"unknown op {op!r}")
-    if not isinstance(args, list) or not all(_is_int(a) for a in args):
+    if type(args) is not list or not all(type(a) is int for a in args):
         raise _Bad(i, "'inputs' must be a list of node ids")
-    for a in args:
-        if not 0 <= a < i:
-            raise _Bad(i, f"input {a} is not an earlier node (a node may only read nodes before it)")
+    if args and not (0 <= min(args) and max(args) < i):
+        a = next(a for a in args if not 0 <= a < i)
+        raise _Bad(i, f"input {a} is not an earlier node (a node may only read nodes before it)")
     if op == "mvn":
         k = d.get("dim")
         if not _int_in(k, 1, 2**16):
