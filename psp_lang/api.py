@@ -527,11 +527,11 @@ def load(path_or_source: str | Path, *, entry: str | None = None, max_unroll: in
     """Load a .psp file, a compiled graph (.json from `pspc compile`), or program text."""
     text = str(path_or_source)
     p = Path(text) if "\n" not in text and len(text) < 4096 else None
-    if p is not None and p.suffix == ".json" and p.exists():
+    if p is not None and p.suffix == ".json":  # a missing file is a read error, not program text
         ir = read_graph(str(p), max_unroll)
         if entry is not None and entry != ir.entry:
             raise D.CompileError([D.graph_entry_mismatch(str(p), ir.entry, entry)], None)
         return Program(None, ir, entry=entry)
-    if p is not None and p.exists():
+    if p is not None and (p.exists() or p.suffix == ".psp"):
         return Program(driver.read_source(p), entry=entry, max_unroll=max_unroll)
     return Program(SourceFile("<string>", text), entry=entry, max_unroll=max_unroll)

@@ -425,3 +425,21 @@ def test_deterministic_arguments_of_partly_random_draws_are_checked() -> None:
     assert [d.span.line for d in e.value.diagnostics] == [3, 4]
     with pytest.raises(D.CompileError, match="the variance must be >= 0, found -0.693147"):
         prog.query_batch([{"s": 2.0}, {"s": 0.5}])
+
+
+def test_graph_errors_exit_2_from_the_cli(graph: dict[str, Any], tmp_path: Path) -> None:
+    params = str(EXAMPLES / "reach_goal.params.json")
+    rnd = _first(graph, lambda n: n["op"] == "add" and n["level"] == "random")
+    h = copy.deepcopy(graph)
+    h["nodes"][rnd].update(level="det", random=False)
+    path = _write(tmp_path, "g.json", json.dumps(h))
+    r = CliRunner().invoke(main, ["query", path, params])
+    assert r.exit_code == 2
+    assert r.stderr == (f"{path}: error: not a valid pspc factor graph: node {rnd}: the level is 'det', "
+                        "but its op and inputs make it 'random'\n")
+    dup = _write(tmp_path, "d.json", '{"format": "pspc-factor-graph", "format": "x"}')
+    r = CliRunner().invoke(main, ["query", dup, params])
+    assert r.exit_code == 2 and "an object has a key twice" in r.stderr
+    for missing in ("nothere.json", "nothere.psp"):
+        r = CliRunner().invoke(main, ["query", str(tmp_path / missing), params])
+        assert r.exit_code == 2 and "No such file or directory" in r.stderr
