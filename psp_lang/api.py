@@ -82,6 +82,10 @@ def check_query_args(threshold: object, samples: object = 0, seed: object = None
         raise _arg_problem("confidence", "a number strictly between 0 and 1", confidence)
 
 
+def _int_text(v: int) -> str:
+    return str(v) if v.bit_length() <= 256 else f"with {v.bit_length()} bits"
+
+
 def _check_params_arg(params: object, what: str = "params") -> None:
     if not isinstance(params, dict):
         raise _arg_problem(what, "a dict mapping parameter names to values", params, type_error=True)
@@ -210,6 +214,14 @@ class Program:
             hash(key)
         except (TypeError, ValueError):
             key = None
+        if self._fn is not None:
+            big = [p for p in self._fn.params if p.type.dims is None and p.type.base == "int"
+                   and isinstance(params.get(p.name), (int, np.integer))
+                   and not -(2**63) <= int(params[p.name]) < 2**63]  # type: ignore[call-overload]
+            if big:
+                raise locate_values(D.CompileError(
+                    [D.param_error(p.name_span, p.name, D.params_number_range(_int_text(int(params[p.name]))),
+                                   params_name) for p in big], self.source), params)
         got = self._cache.get(key) if key is not None else None
         if got is not None:
             self._cache.move_to_end(key)

@@ -8,16 +8,19 @@ import numpy as np
 
 
 def nested_shape(value: Any) -> tuple[int, ...] | None:
-    """The shape of a rectangular nested list (or a numpy array), or None when it is ragged.
+    """The shape of a rectangular nested list or tuple (or a numpy array), or None when it is ragged
+    or not an array at all (a string, an object, null: only numbers and bools are scalars).
 
     Checked level by level (no recursion, so any nesting depth is safe), each element once.
     """
     if isinstance(value, np.ndarray):
         return tuple(value.shape)
+    if not isinstance(value, (list, tuple, bool, int, float, np.generic)):
+        return None
     shape: list[int] = []
     level = [value]
     while True:
-        lists = [isinstance(x, list) for x in level]
+        lists = [isinstance(x, (list, tuple)) for x in level]
         if not any(lists):
             return tuple(shape)
         if not all(lists):

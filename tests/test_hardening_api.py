@@ -443,3 +443,24 @@ def test_graph_errors_exit_2_from_the_cli(graph: dict[str, Any], tmp_path: Path)
     for missing in ("nothere.json", "nothere.psp"):
         r = CliRunner().invoke(main, ["query", str(tmp_path / missing), params])
         assert r.exit_code == 2 and "No such file or directory" in r.stderr
+
+
+def test_python_values_from_the_api() -> None:
+    prog = api.load("bool F(int n, double[] x, double s) {\n  double w = Gaussian(0.0, 1.0);\n"
+                    "  return w < x[0] + s + n;\n}\n")
+    cases = [({"n": 2**63}, "parameter 'n': the number 9223372036854775808 is out of range"),
+             ({"n": 10**400}, "parameter 'n': the number with 1329 bits is out of range"),
+             ({"s": 10**400}, "parameter 's': integers must be below 2**63 in magnitude, found one of 1329 bits"),
+             ({"x": [10**5000]}, "parameter 'x': integers must be below 2**63 in magnitude"),
+             ({"x": "abc"}, "parameter 'x': expected an array, found a string"),
+             ({"x": {"a": 1}}, "parameter 'x': expected an array, found an object"),
+             ({"x": None}, "parameter 'x': expected an array, found null"),
+             ({"s": {1}}, "parameter 's': expected numbers, found a set")]
+    base = {"n": 1, "x": [1.0], "s": 0.0}
+    for change, msg in cases:
+        for run in (lambda c: prog.query(c), lambda c: prog.query_batch([c, c])):
+            with pytest.raises(D.CompileError) as e:
+                run({**base, **change})
+            assert e.value.diagnostics[0].message.startswith(msg), e.value.diagnostics[0].message
+    assert prog.query({**base, "x": (1.0,)}).lower_bound == pytest.approx(prog.query(base).lower_bound)
+    assert prog.query_batch([{**base, "x": (1.0,)}]).lower_bound[0] == pytest.approx(prog.query(base).lower_bound)

@@ -13,6 +13,8 @@ from ..ir.program import IRProgram, ParamInfo
 from ..values import kind as _kind
 from ..values import nested_shape as _nested_shape
 
+_INT_LIMIT = 2**63
+
 
 def bind_values(ir: IRProgram, values: dict[str, Any], file: str | None = None) -> dict[str, np.ndarray]:
     """Check parameter values against the compiled program's declarations; numpy arrays out.
@@ -80,10 +82,11 @@ def _convert_checked(p: ParamInfo, v: Any) -> tuple[str | None, np.ndarray | Non
         if p.shape:
             shape = _nested_shape(v)
             if shape is None:
-                return ("the nested lists are ragged" if isinstance(v, list) else f"expected an array, found {_kind(v)}"), None
+                return ("the nested lists are ragged" if isinstance(v, (list, tuple)) else
+                        f"expected an array, found {_kind(v)}"), None
             if shape != p.shape:
                 return f"expected shape {list(p.shape)} (the compiled shape), found {list(shape)}", None
-        elif isinstance(v, list):
+        elif isinstance(v, (list, tuple)):
             return f"expected a single {p.base}, found an array", None
         try:
             arr = np.asarray(v, dtype=object)
@@ -97,6 +100,8 @@ def _convert_checked(p: ParamInfo, v: Any) -> tuple[str | None, np.ndarray | Non
     for x in flat:
         if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
             return f"expected {'integers' if p.base == 'int' else 'numbers'}, found {_kind(x)}", None
+        if isinstance(x, int) and not -_INT_LIMIT <= x < _INT_LIMIT:
+            return f"integers must be below 2**63 in magnitude, found one of {x.bit_length()} bits", None
         if p.base == "int" and not (isinstance(x, (int, np.integer)) or float(x).is_integer()):
             return f"expected integers, found {x}", None
         if not math.isfinite(float(x)):
@@ -123,7 +128,8 @@ def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]]) -> dict[str, np.
             except (ValueError, TypeError):
                 ok = False
                 break
-            probe = _convert_array(p, arr[0]) if arr.ndim == len(p.shape) + 1 and len(arr) else None
+            ok_dtype = arr.dtype.kind in ("b" if p.base == "bool" else "fiu")
+            probe = _convert_array(p, arr[0]) if ok_dtype and arr.ndim == len(p.shape) + 1 and len(arr) else None
             if probe is None or arr.shape[1:] != p.shape:
                 ok = False
                 break
