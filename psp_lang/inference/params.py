@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 import numpy as np
@@ -11,6 +12,8 @@ from .. import diagnostics as D
 from ..ir.program import IRProgram, ParamInfo
 from ..values import kind as _kind
 from ..values import nested_shape as _nested_shape
+
+_INT_LIMIT = 2**63
 
 
 def bind_values(ir: IRProgram, values: dict[str, Any], file: str | None = None) -> dict[str, np.ndarray]:
@@ -72,14 +75,18 @@ def _convert_checked(p: ParamInfo, v: Any) -> tuple[str | None, np.ndarray | Non
         arr = v
         if arr.shape != p.shape:
             return f"expected shape {list(p.shape)}, found {list(arr.shape)}", None
+        if arr.dtype.kind not in ("bO" if p.base == "bool" else "fiuO"):
+            want = "true or false values" if p.base == "bool" else ("integers" if p.base == "int" else "numbers")
+            return f"expected {want}, found {_kind(arr)}", None
     else:
         if p.shape:
             shape = _nested_shape(v)
             if shape is None:
-                return ("the nested lists are ragged" if isinstance(v, list) else f"expected an array, found {_kind(v)}"), None
+                return ("the nested lists are ragged" if isinstance(v, (list, tuple)) else
+                        f"expected an array, found {_kind(v)}"), None
             if shape != p.shape:
                 return f"expected shape {list(p.shape)} (the compiled shape), found {list(shape)}", None
-        elif isinstance(v, list):
+        elif isinstance(v, (list, tuple)):
             return f"expected a single {p.base}, found an array", None
         try:
             arr = np.asarray(v, dtype=object)
@@ -93,6 +100,8 @@ def _convert_checked(p: ParamInfo, v: Any) -> tuple[str | None, np.ndarray | Non
     for x in flat:
         if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
             return f"expected {'integers' if p.base == 'int' else 'numbers'}, found {_kind(x)}", None
+        if isinstance(x, int) and not -_INT_LIMIT <= x < _INT_LIMIT:
+            return f"integers must be below 2**63 in magnitude, found one of {x.bit_length()} bits", None
         if p.base == "int" and not (isinstance(x, (int, np.integer)) or float(x).is_integer()):
             return f"expected integers, found {x}", None
         if not math.isfinite(float(x)):
@@ -119,7 +128,8 @@ def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]]) -> dict[str, np.
             except (ValueError, TypeError):
                 ok = False
                 break
-            probe = _convert_array(p, arr[0]) if arr.ndim == len(p.shape) + 1 and len(arr) else None
+            ok_dtype = arr.dtype.kind in ("b" if p.base == "bool" else "fiu")
+            probe = _convert_array(p, arr[0]) if ok_dtype and arr.ndim == len(p.shape) + 1 and len(arr) else None
             if probe is None or arr.shape[1:] != p.shape:
                 ok = False
                 break
@@ -149,3 +159,33 @@ def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]]) -> dict[str, np.
                              for d in e.diagnostics]
             raise
     raise D.CompileError([D.input_error("<batch>", "the candidates could not be stacked into arrays")], None)
+
+
+_NAMED = re.compile(r"^(?:unknown )?parameter '(.*?)'(?=[ :]|$)")
+
+
+def locate_values(e: D.CompileError, values: Any) -> D.CompileError:
+    """Point errors about parameter values at the value's position in its file (``file:line:col``).
+
+    Only values read by driver.load_params know their positions; other errors are left alone.
+    """
+    positions = getattr(values, "positions", None)
+    file = getattr(values, "file", None)
+    if not positions or file is None:
+        return e
+    out = []
+    for d in e.diagnostics:
+        m = _NAMED.match(d.message) if d.code in ("I602", "I603", "I605") else None
+        pos = positions.get(m.group(1)) if m else None
+        if m is None or pos is None:
+            out.append(d)
+            continue
+        rest = d.message[m.end():]
+        for mention in (f" (in {file})", f" in {file}"):
+            if rest.startswith(mention):
+                rest = rest[len(mention):]
+                break
+        msg = d.message[:m.end()] + " " + D.param_value_at(file, *pos) + rest
+        out.append(D.Diagnostic(d.code, d.severity, d.span, msg, d.notes, d.help, d.file))
+    e.diagnostics = out
+    return e
