@@ -236,11 +236,21 @@ def fmt_cmd(files: tuple[str, ...], check: bool) -> None:
 
 
 @main.command("lsp")
-def lsp_cmd() -> None:
-    """Run the language server over stdio (for editors)."""
+@click.option("--stdio", is_flag=True, help="Talk over stdin/stdout (the default; editors' clients pass it).")
+@click.option("--clientProcessId", "client_process_id", type=int, default=None, metavar="PID",
+              help="The editor's process id (accepted and ignored).")
+@click.option("--node-ipc", "node_ipc", is_flag=True, hidden=True)
+@click.option("--socket", "socket_port", default=None, hidden=True)
+@click.option("--pipe", "pipe_name", default=None, hidden=True)
+def lsp_cmd(stdio: bool, client_process_id: int | None, node_ipc: bool, socket_port: str | None,
+            pipe_name: str | None) -> None:
+    """Run the language server over stdio (for editors). Exits 0 after shutdown+exit, else 1."""
+    for flag, given in (("--node-ipc", node_ipc), ("--socket", socket_port), ("--pipe", pipe_name)):
+        if given:
+            raise click.UsageError(D.lsp_transport_unsupported(flag))
     from .editor.lsp import serve
 
-    serve()
+    sys.exit(serve())
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -379,3 +379,29 @@ def invalid_dist_value(span: Span, message: str, where: str) -> Diagnostic:
 def internal(message: str) -> Diagnostic:
     return Diagnostic("X900", "error", Span(1, 1, 1, 1, 0, 0, True), f"internal compiler error: {message}",
                       ("this is a bug in pspc, not in your program; please report it with the input",), None, "pspc")
+
+
+# --- hardening: lsp ---
+
+def lsp_transport_unsupported(flag: str) -> str:
+    return (f"pspc lsp speaks the language server protocol over stdio only; {flag} is not supported. "
+            "Configure the editor's client with the stdio transport (the default; --stdio is accepted)")
+
+
+def lsp_stream_error(what: str) -> str:
+    return (f"pspc lsp: {what}; the message stream cannot be resynchronised, so the server is closing the "
+            "connection (the editor restarts it)")
+
+
+def lsp_message_too_large(length: str, limit: int) -> str:
+    return lsp_stream_error(f"a message declares Content-Length {length[:24]} bytes, over the limit of "
+                            f"{limit // 2**20} MiB")
+
+
+def lsp_lens_skipped(nodes: int, limit: int) -> str:
+    return (f"pspc: Pr(safe) not computed live: the program unrolls to {nodes} nodes (over {limit}); "
+            "run `pspc query` on it")
+
+
+def lsp_lens_timeout(budget: float) -> str:
+    return f"pspc: Pr(safe) not computed live: over the {budget:g} s budget; run `pspc query` on it"

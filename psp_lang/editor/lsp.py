@@ -8,17 +8,31 @@ first-line comment `// params: FILE`). Nothing is printed to stdout but the prot
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import json
+import logging
+import os
 import re
+import select
+import subprocess
 import sys
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
+from typing import Any, BinaryIO
 from urllib.parse import unquote, urlparse
 
+import cattrs
 from lsprotocol import types as T
+from pygls.io_ import StdoutWriter
 from pygls.lsp.server import LanguageServer
+from pygls.protocol import LanguageServerProtocol
 
 from .. import __version__, driver
 from .. import diagnostics as D
+from ..frontend.elaborate import DEFAULT_MAX_UNROLL, elaborate
 from ..frontend.parse import parse
 from ..ir.program import DRAWS, RANDOM, draw_dependencies
 from ..source import SourceFile, Span
@@ -42,17 +56,46 @@ BUILTIN_DOCS = {
 }
 
 
-class _Doc:
-    """What the server knows about one open document, recomputed on each change."""
+LIVE_QUERY_BUDGET = 2.0  # seconds a live (code lens) query may take before it is abandoned
+LIVE_QUERY_MAX_NODES = 50_000  # programs unrolling to more nodes get no live query at all
+MAX_MESSAGE_BYTES = 64 * 2**20  # a Content-Length over this is refused before anything is allocated
+MAX_HEADER_LINE = 8192
+MAX_HEADERS = 32
+WORKER_MEMORY = 4 * 2**30  # address-space limit of the query worker process
 
-    def __init__(self, uri: str, text: str) -> None:
+
+class _Doc:
+    """What the server knows about one open document, recomputed on each change:
+    one parse and one elaboration (unknown lengths assumed); the query runs elsewhere (_QueryRunner)."""
+
+    def __init__(self, uri: str, text: str, version: int | None = None) -> None:
         self.uri = uri
+        self.version = version
         self.source = SourceFile(_path(uri) or uri, text)
-        program, _ = parse(self.source)
-        self.index: Index | None = build_index(program) if program is not None else None
-        self.diagnostics = driver.check_source(self.source) if text.strip() else []
-        self.info = _randomness(self.source) if not self.diagnostics else {}
-        self.query: tuple[object, Path | None] | None = None  # filled by _query on first use
+        self.index: Index | None = None
+        self.diagnostics: list[D.Diagnostic] = []
+        self.info: dict[str, tuple[bool, list[str]]] = {}
+        self.nodes = 0
+        self.query: dict[str, Any] | None = None  # {"title", "risk"} once the live query answered
+        self.pending: asyncio.Future[Any] | None = None
+        self.published: list[T.Diagnostic] = []
+        try:
+            program, syntax = parse(self.source)
+            if program is not None:
+                self.index = build_index(program)
+            if not text.strip():
+                return
+            if program is None:
+                self.diagnostics = syntax
+                return
+            ir, errors = elaborate(program, self.source.name, max_unroll=DEFAULT_MAX_UNROLL, assume_unknown=True)
+            self.diagnostics = syntax + errors or ([] if ir is not None else [D.internal("no program")])
+            if ir is not None and not self.diagnostics:
+                self.nodes = len(ir.nodes)
+                if self.nodes <= 200_000:  # hover's random/deterministic facts: skipped on huge unrolls
+                    self.info = _randomness(ir)
+        except RecursionError:
+            self.diagnostics = [D.internal("the program nests too deeply to process")]
 
 
 def _path(uri: str) -> str | None:
@@ -60,12 +103,8 @@ def _path(uri: str) -> str | None:
     return unquote(u.path) if u.scheme == "file" else None
 
 
-def _randomness(source: SourceFile) -> dict[str, tuple[bool, list[str]]]:
+def _randomness(ir: Any) -> dict[str, tuple[bool, list[str]]]:
     """For each variable name: whether it is random and which draws it depends on (assumed shapes)."""
-    try:
-        ir = driver.compile_source(source, assume_unknown=True, max_unroll=200_000).ir
-    except (D.CompileError, RecursionError):
-        return {}
     masks = draw_dependencies(ir)
     names: dict[int, str] = {n.id: (n.label.split("[")[0] or n.op) for n in ir.nodes if n.op in DRAWS}
     out: dict[str, tuple[bool, list[str]]] = {}
@@ -83,7 +122,16 @@ def _randomness(source: SourceFile) -> dict[str, tuple[bool, list[str]]]:
     return out
 
 
-server = LanguageServer("pspc", __version__)
+class _Protocol(LanguageServerProtocol):
+    """pygls' protocol, but error replies never carry a Python traceback (it goes to stderr instead)."""
+
+    def _send_response(self, msg_id: Any, result: Any | None = None, error: T.ResponseError | None = None) -> None:
+        if error is not None and error.data is not None:
+            error = T.ResponseError(code=error.code, message=error.message.strip().splitlines()[-1][:500])
+        super()._send_response(msg_id, result, error)
+
+
+server = LanguageServer("pspc", __version__, protocol_cls=_Protocol)
 _docs: dict[str, _Doc] = {}
 
 
@@ -104,8 +152,10 @@ def _offset(doc: _Doc, pos: T.Position) -> int:
 
 
 def _refresh(ls: LanguageServer, uri: str, version: int | None) -> _Doc:
-    text = ls.workspace.get_text_document(uri).source
-    doc = _Doc(uri, text)
+    """Recompute an open document: diagnostics are published at once; the live query (if a parameter
+    file sits beside the program) runs in the query worker and republishes when it answers."""
+    text = ls.workspace.get_text_document(uri).source  # an opened document: pygls holds its text
+    doc = _Doc(uri, text, version)
     _docs[uri] = doc
     diags = []
     for d in doc.diagnostics:
@@ -114,8 +164,9 @@ def _refresh(ls: LanguageServer, uri: str, version: int | None) -> _Doc:
         diags.append(T.Diagnostic(range=_range(doc, d.span), message=d.message + (f"\n{d.help}" if d.help else ""),
                                   severity=T.DiagnosticSeverity.Error if d.severity == "error"
                                   else T.DiagnosticSeverity.Warning, code=d.code, source="pspc"))
-    diags.extend(_risk_diagnostics(doc))
+    doc.published = diags
     ls.text_document_publish_diagnostics(T.PublishDiagnosticsParams(uri=uri, diagnostics=diags, version=version))
+    _start_query(ls, doc)
     return doc
 
 
@@ -126,15 +177,16 @@ def did_open(ls: LanguageServer, params: T.DidOpenTextDocumentParams) -> None:
 
 @server.feature(T.TEXT_DOCUMENT_DID_CHANGE)
 def did_change(ls: LanguageServer, params: T.DidChangeTextDocumentParams) -> None:
-    _refresh(ls, params.text_document.uri, params.text_document.version)
+    if params.text_document.uri in _docs:
+        _refresh(ls, params.text_document.uri, params.text_document.version)
 
 
 @server.feature(T.TEXT_DOCUMENT_DID_SAVE)
 def did_save(ls: LanguageServer, params: T.DidSaveTextDocumentParams) -> None:
-    _refresh(ls, params.text_document.uri, None)
-    caps = ls.client_capabilities.workspace
-    if caps is not None and caps.code_lens is not None and caps.code_lens.refresh_support:
-        ls.workspace_code_lens_refresh(None)  # the bound may have moved: ask the editor to re-query lenses
+    old = _docs.get(params.text_document.uri)
+    if old is None:
+        return  # never opened: nothing is read from disk
+    _refresh(ls, params.text_document.uri, old.version)
 
 
 @server.feature(T.TEXT_DOCUMENT_DID_CLOSE)
@@ -142,14 +194,15 @@ def did_close(ls: LanguageServer, params: T.DidCloseTextDocumentParams) -> None:
     _docs.pop(params.text_document.uri, None)
 
 
-def _doc(ls: LanguageServer, uri: str) -> _Doc:
-    return _docs.get(uri) or _refresh(ls, uri, None)
+def _doc(ls: LanguageServer, uri: str) -> _Doc | None:
+    """Only opened documents are served: any other URI gets a null answer (nothing is read from disk)."""
+    return _docs.get(uri)
 
 
 @server.feature(T.TEXT_DOCUMENT_HOVER)
 def hover(ls: LanguageServer, params: T.HoverParams) -> T.Hover | None:
     doc = _doc(ls, params.text_document.uri)
-    if doc.index is None:
+    if doc is None or doc.index is None:
         return None
     off = _offset(doc, params.position)
     sym, ref = doc.index.at(off)
@@ -177,9 +230,9 @@ def hover(ls: LanguageServer, params: T.HoverParams) -> T.Hover | None:
 
 
 @server.feature(T.TEXT_DOCUMENT_DOCUMENT_SYMBOL)
-def document_symbol(ls: LanguageServer, params: T.DocumentSymbolParams) -> list[T.DocumentSymbol]:
+def document_symbol(ls: LanguageServer, params: T.DocumentSymbolParams) -> list[T.DocumentSymbol] | None:
     doc = _doc(ls, params.text_document.uri)
-    if doc.index is None:
+    if doc is None or doc.index is None:
         return []
     kinds = {"parameter": T.SymbolKind.Variable, "local": T.SymbolKind.Variable,
              "loop variable": T.SymbolKind.Variable}
@@ -198,16 +251,16 @@ def document_symbol(ls: LanguageServer, params: T.DocumentSymbolParams) -> list[
 @server.feature(T.TEXT_DOCUMENT_DEFINITION)
 def definition(ls: LanguageServer, params: T.DefinitionParams) -> T.Location | None:
     doc = _doc(ls, params.text_document.uri)
-    if doc.index is None:
+    if doc is None or doc.index is None:
         return None
     sym, _ = doc.index.at(_offset(doc, params.position))
     return T.Location(uri=doc.uri, range=_range(doc, sym.span)) if sym else None
 
 
 @server.feature(T.TEXT_DOCUMENT_REFERENCES)
-def references(ls: LanguageServer, params: T.ReferenceParams) -> list[T.Location]:
+def references(ls: LanguageServer, params: T.ReferenceParams) -> list[T.Location] | None:
     doc = _doc(ls, params.text_document.uri)
-    if doc.index is None:
+    if doc is None or doc.index is None:
         return []
     sym, _ = doc.index.at(_offset(doc, params.position))
     if sym is None:
@@ -219,8 +272,10 @@ def references(ls: LanguageServer, params: T.ReferenceParams) -> list[T.Location
 
 
 @server.feature(T.TEXT_DOCUMENT_COMPLETION, T.CompletionOptions(trigger_characters=["."]))
-def completion(ls: LanguageServer, params: T.CompletionParams) -> T.CompletionList:
+def completion(ls: LanguageServer, params: T.CompletionParams) -> T.CompletionList | None:
     doc = _doc(ls, params.text_document.uri)
+    if doc is None:
+        return None
     items = [T.CompletionItem(label=k, kind=T.CompletionItemKind.Keyword) for k in KEYWORDS]
     for name, (sig, text) in DIST_DOCS.items():
         args = sig[sig.index("(") + 1:-1].split(", ")
@@ -246,6 +301,8 @@ def completion(ls: LanguageServer, params: T.CompletionParams) -> T.CompletionLi
 @server.feature(T.TEXT_DOCUMENT_FORMATTING)
 def formatting(ls: LanguageServer, params: T.DocumentFormattingParams) -> list[T.TextEdit] | None:
     doc = _doc(ls, params.text_document.uri)
+    if doc is None:
+        return None
     try:
         text = driver.format_text(doc.source)
     except D.CompileError:
@@ -263,63 +320,302 @@ def _params_file(doc: _Doc) -> Path | None:
         return None
     p = Path(path)
     m = re.match(r"\s*//\s*params:\s*(\S+)", doc.source.line_text(1))
-    if m:
-        cand = (p.parent / m.group(1)).resolve()
-        return cand if cand.exists() else None
-    cand = p.with_name(p.stem + ".params.json")
-    return cand if cand.exists() else None
+    try:
+        cand = (p.parent / m.group(1)).resolve() if m else p.with_name(p.stem + ".params.json")
+        return cand if cand.is_file() else None
+    except (OSError, ValueError):
+        return None
 
 
-def _query(doc: _Doc):  # type: ignore[no-untyped-def]
-    """The query for the parameter file beside the program: computed once per document version
-    (the riskiest-step diagnostic and the code lens both read it)."""
-    if doc.query is not None:
-        return doc.query
-    pf = _params_file(doc)
-    if pf is None or doc.diagnostics:
-        doc.query = (None, pf)
-        return doc.query
+class _QueryRunner:
+    """The live query, run in a separate worker process (started once, killed and restarted when a
+    query overruns its budget), driven from one thread so the message loop never waits on it."""
+
+    def __init__(self) -> None:
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pspc-query")
+        self._proc: subprocess.Popen[bytes] | None = None
+        self.budget = LIVE_QUERY_BUDGET
+
+    def submit(self, request: dict[str, Any], current: Callable[[], bool]) -> Future[dict[str, Any] | None]:
+        return self._pool.submit(self._run, request, current)
+
+    def warm(self) -> None:
+        self._pool.submit(self._ensure)
+
+    def _ensure(self) -> subprocess.Popen[bytes] | None:
+        if self._proc is not None and self._proc.poll() is None:
+            return self._proc
+        root = str(Path(__file__).resolve().parents[2])
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
+        try:
+            proc = subprocess.Popen([sys.executable, "-c", "from psp_lang.editor.lsp import query_worker; "
+                                     "query_worker()"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+        except OSError:
+            return None
+        assert proc.stdout is not None
+        ready, _, _ = select.select([proc.stdout], [], [], 60)  # imports numpy/scipy once: not in the budget
+        if not ready or proc.stdout.readline() != b"ready\n":
+            proc.kill()
+            proc.wait()
+            return None
+        self._proc = proc
+        return proc
+
+    def _run(self, request: dict[str, Any], current: Callable[[], bool]) -> dict[str, Any] | None:
+        if not current():
+            return None  # a newer version of the document superseded this one before it started
+        proc = self._ensure()
+        if proc is None or proc.stdin is None or proc.stdout is None:
+            return {"title": "pspc: cannot start the query worker", "risk": None}
+        try:
+            proc.stdin.write(json.dumps(request).encode() + b"\n")
+            proc.stdin.flush()
+            ready, _, _ = select.select([proc.stdout], [], [], self.budget)
+            line = proc.stdout.readline() if ready else b""
+        except OSError:
+            ready, line = [], b""
+        if line:
+            return json.loads(line)  # type: ignore[no-any-return]
+        self.stop()  # over budget (or the worker died): kill it, the next query starts a fresh one
+        if ready:
+            return {"title": "pspc: the query worker stopped (out of memory?); run `pspc query` on it", "risk": None}
+        return {"title": D.lsp_lens_timeout(self.budget), "risk": None}
+
+    def stop(self) -> None:
+        if self._proc is not None:
+            self._proc.kill()
+            self._proc.wait()
+            self._proc = None
+
+
+_runner = _QueryRunner()
+
+
+def query_worker() -> None:
+    """The query worker process: one JSON request a line on stdin, one JSON answer a line on stdout."""
+    try:
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_AS, (WORKER_MEMORY, WORKER_MEMORY))
+    except (ImportError, ValueError, OSError):
+        pass
     from ..api import Program
 
-    try:
-        params = json.loads(pf.read_text(encoding="utf-8"))
-        doc.query = (Program(doc.source).query(params), pf)
-    except (D.CompileError, ValueError, OSError) as e:
-        doc.query = (e, pf)
-    return doc.query
+    out = sys.stdout.buffer
+    sys.stdout = sys.stderr
+    out.write(b"ready\n")
+    out.flush()
+    for line in sys.stdin.buffer:
+        req = json.loads(line)
+        pf = Path(req["params"])
+        risk = None
+        try:
+            r = Program(SourceFile(req["name"], req["text"])).query(driver.load_params(pf))
+            title = f"Pr(safe) in {r.interval_text()}: {r.verdict} at {r.threshold:g} ({pf.name})"
+            if r.risks:
+                k = r.risks[0]
+                risk = [k.line, k.col, f"riskiest step: {k}"]
+        except (D.CompileError, ValueError, OSError, MemoryError, RecursionError) as e:
+            title = f"pspc: cannot query with {pf.name}: " + (str(e).strip().splitlines() or [type(e).__name__])[0]
+        except Exception as e:  # noqa: BLE001 - a bug in the engine must not take the worker down
+            title = f"pspc: internal error in the query: {type(e).__name__}: {e}".splitlines()[0]
+        out.write(json.dumps({"title": title, "risk": risk}).encode() + b"\n")
+        out.flush()
 
 
-def _risk_diagnostics(doc: _Doc) -> list[T.Diagnostic]:
-    r, _ = _query(doc)
-    if r is None or isinstance(r, Exception) or not r.risks:
-        return []
-    k = r.risks[0]
-    line = doc.source.line_text(k.line)
-    span = Span(k.line, k.col, k.line, len(line) + 1, 0, 0)
-    return [T.Diagnostic(range=_range(doc, span), severity=T.DiagnosticSeverity.Information, source="pspc",
-                         message=f"riskiest step: {k}")]
+def _start_query(ls: LanguageServer, doc: _Doc) -> None:
+    pf = _params_file(doc)
+    if pf is None or doc.diagnostics:
+        return
+    if doc.nodes > LIVE_QUERY_MAX_NODES:
+        doc.query = {"title": D.lsp_lens_skipped(doc.nodes, LIVE_QUERY_MAX_NODES), "risk": None}
+        return
+    fut = _runner.submit({"name": doc.source.name, "text": doc.source.text, "params": str(pf)},
+                         lambda: _docs.get(doc.uri) is doc)
+    doc.pending = asyncio.wrap_future(fut)
+    doc.pending.add_done_callback(lambda f: _query_done(ls, doc, f))
+
+
+def _query_done(ls: LanguageServer, doc: _Doc, fut: asyncio.Future[Any]) -> None:
+    """On the message loop: keep the answer only if the document has not changed since."""
+    if fut.cancelled() or fut.exception() is not None or _docs.get(doc.uri) is not doc or fut.result() is None:
+        return
+    doc.query = fut.result()
+    risk = doc.query.get("risk") if doc.query else None
+    if risk:
+        line_no, col, message = risk
+        line = doc.source.line_text(line_no)
+        span = Span(line_no, col, line_no, len(line) + 1, 0, 0)
+        diags = doc.published + [T.Diagnostic(range=_range(doc, span), severity=T.DiagnosticSeverity.Information,
+                                              source="pspc", message=message)]
+        ls.text_document_publish_diagnostics(T.PublishDiagnosticsParams(uri=doc.uri, diagnostics=diags,
+                                                                        version=doc.version))
+    caps = ls.client_capabilities.workspace
+    if caps is not None and caps.code_lens is not None and caps.code_lens.refresh_support:
+        ls.workspace_code_lens_refresh(None)  # the bound may have moved: ask the editor to re-query lenses
 
 
 @server.feature(T.TEXT_DOCUMENT_CODE_LENS)
-def code_lens(ls: LanguageServer, params: T.CodeLensParams) -> list[T.CodeLens]:
+async def code_lens(ls: LanguageServer, params: T.CodeLensParams) -> list[T.CodeLens] | None:
     doc = _doc(ls, params.text_document.uri)
-    r, pf = _query(doc)
-    if r is None or doc.index is None or not doc.index.functions:
+    if doc is None:
+        return None
+    if doc.pending is not None and not doc.pending.done():
+        with contextlib.suppress(asyncio.TimeoutError, asyncio.CancelledError):
+            await asyncio.wait_for(asyncio.shield(doc.pending), timeout=90)  # the worker bounds it itself
+    if doc.query is None or doc.index is None or not doc.index.functions or _docs.get(doc.uri) is not doc:
         return []
     fn = list(doc.index.functions.values())[-1]
-    if isinstance(r, Exception):
-        title = f"pspc: cannot query with {pf.name if pf else 'the parameters'}: " + str(r).splitlines()[0]
-    else:
-        title = (f"Pr(safe) in {r.interval_text()}: {r.verdict} at {r.threshold:g}"
-                 f" ({pf.name if pf else ''})")
-    return [T.CodeLens(range=_range(doc, fn.name_span), command=T.Command(title=title, command=""))]
+    return [T.CodeLens(range=_range(doc, fn.name_span), command=T.Command(title=doc.query["title"], command=""))]
 
 
-def serve() -> None:
+@server.feature(T.INITIALIZED)
+def initialized(ls: LanguageServer, params: T.InitializedParams) -> None:
+    _runner.warm()  # start the query worker (numpy, scipy imports) before the first lens is asked for
+
+
+class _StreamError(Exception):
+    """A framing error: the message stream cannot be resynchronised."""
+
+
+def read_message(stream: BinaryIO) -> bytes | None:
+    """One message body (None at the end of the stream). Header lines and the declared length are
+    checked before anything is allocated for the body."""
+    length: int | None = None
+    headers = 0
+    while True:
+        line = stream.readline(MAX_HEADER_LINE + 1)
+        if not line:
+            return None
+        if len(line) > MAX_HEADER_LINE:
+            raise _StreamError(D.lsp_stream_error(f"a header line is longer than {MAX_HEADER_LINE} bytes"))
+        if not line.strip():
+            if length is not None:
+                break
+            if headers:
+                raise _StreamError(D.lsp_stream_error("a message has no Content-Length header"))
+            continue  # a stray blank line between messages
+        headers += 1
+        if headers > MAX_HEADERS:
+            raise _StreamError(D.lsp_stream_error(f"a message has more than {MAX_HEADERS} header lines"))
+        name, sep, value = line.partition(b":")
+        if not sep:
+            raise _StreamError(D.lsp_stream_error(f"a malformed header line {line[:60]!r}"))
+        if name.strip().lower() == b"content-length":
+            v = value.strip()
+            if not v.isdigit():
+                raise _StreamError(D.lsp_stream_error(f"Content-Length is not a whole number: {v[:40]!r}"))
+            if len(v) > 12 or int(v) > MAX_MESSAGE_BYTES:
+                raise _StreamError(D.lsp_message_too_large(v.decode(), MAX_MESSAGE_BYTES))
+            length = int(v)
+    body = stream.read(length)
+    return body if len(body) == length else None
+
+
+def _reply_error(protocol: LanguageServerProtocol, msg_id: Any, code: int, message: str) -> None:
+    protocol._send_data(T.ResponseErrorMessage(id=msg_id, error=T.ResponseError(code=code, message=message)))
+
+
+def _valid_id(v: Any) -> bool:
+    return isinstance(v, str) or (isinstance(v, int) and not isinstance(v, bool))
+
+
+def dispatch(protocol: LanguageServerProtocol, body: bytes) -> None:
+    """Handle one message body: every request gets a result or a JSON-RPC error, whatever it holds."""
+    try:
+        data = json.loads(body)
+    except (ValueError, RecursionError):
+        _reply_error(protocol, None, -32700, "Parse error: the message body is not valid JSON")
+        return
+    if not isinstance(data, dict):
+        _reply_error(protocol, None, -32600, "Invalid Request: a message must be a JSON object")
+        return
+    msg_id = data.get("id")
+    has_id = "id" in data and msg_id is not None
+    method = data.get("method")
+    if data.get("jsonrpc") != "2.0" or (has_id and not _valid_id(msg_id)) or ("method" in data and
+                                                                          not isinstance(method, str)):
+        _reply_error(protocol, msg_id if _valid_id(msg_id) else None, -32600,
+                     'Invalid Request: expected "jsonrpc": "2.0", a string "method" and an integer or string "id"')
+        return
+    is_request = has_id and method is not None
+    if method is None:
+        if not has_id:
+            _reply_error(protocol, None, -32600, 'Invalid Request: a message needs a "method" or an "id"')
+            return  # else a response to one of our requests
+    elif protocol._shutdown and method != T.EXIT:
+        if is_request:
+            _reply_error(protocol, msg_id, -32600, "Invalid Request: the server is shutting down")
+        return
+    elif protocol._workspace is None and method not in (T.INITIALIZE, T.EXIT):
+        if is_request:
+            _reply_error(protocol, msg_id, -32002, "Server not initialized: send 'initialize' first")
+        return
+    try:
+        message = protocol.structure_message(data)
+    except Exception as e:  # noqa: BLE001 - pygls raises JsonRpcInvalidParams or JsonRpcInternalError
+        if is_request:
+            cause = e.__cause__
+            why = ("; ".join(cattrs.transform_error(cause)) if isinstance(cause, cattrs.BaseValidationError)
+                   else "the parameters do not have the shape the method expects")
+            _reply_error(protocol, msg_id, -32602, f"Invalid params for {method}: {why}"[:1000])
+        return
+    try:
+        protocol.handle_message(message)
+    except Exception:  # noqa: BLE001 - logged; the client still gets an answer
+        logging.getLogger(__name__).exception("cannot handle %s", method)
+        if is_request:
+            _reply_error(protocol, msg_id, -32603, f"Internal error while handling {method}")
+
+
+async def _serve(stream: BinaryIO) -> int:
+    loop = asyncio.get_running_loop()
+    queue: asyncio.Queue[bytes | _StreamError | None] = asyncio.Queue()
+    slots = threading.Semaphore(4)  # at most a few unread messages in memory
+
+    def reader() -> None:
+        while True:
+            slots.acquire()
+            try:
+                item: bytes | _StreamError | None = read_message(stream)
+            except _StreamError as e:
+                item = e
+            except (OSError, ValueError):
+                item = None
+            loop.call_soon_threadsafe(queue.put_nowait, item)
+            if not isinstance(item, bytes):
+                return
+
+    threading.Thread(target=reader, name="pspc-lsp-reader", daemon=True).start()
+    while True:
+        item = await queue.get()
+        slots.release()
+        if item is None:  # the client closed the stream: exit was never sent
+            return 0 if server.protocol._shutdown else 1
+        if isinstance(item, _StreamError):
+            sys.stderr.write(str(item) + "\n")
+            with contextlib.suppress(Exception):
+                server.protocol.notify(T.WINDOW_SHOW_MESSAGE, T.ShowMessageParams(type=T.MessageType.Error,
+                                                                                  message=str(item)))
+            return 1
+        dispatch(server.protocol, item)
+        await asyncio.sleep(0)  # let finished handlers and worker callbacks run between messages
+
+
+def serve() -> int:
+    """Serve over stdio until `exit` (status 0 after `shutdown`, else 1, as the LSP specifies)."""
     # stdout carries the protocol: anything else printed there would corrupt it
     real_stdout = sys.stdout
     sys.stdout = sys.stderr
+    server.protocol.set_writer(StdoutWriter(real_stdout.buffer))
+    code = 1
     try:
-        server.start_io(sys.stdin.buffer, real_stdout.buffer)
+        code = asyncio.run(_serve(sys.stdin.buffer))
+    except SystemExit as e:  # pygls' `exit` handler: 0 after shutdown, else 1
+        code = e.code if isinstance(e.code, int) else 1
+    except BrokenPipeError:
+        code = 1
     finally:
         sys.stdout = real_stdout
+        _runner.stop()
+    return code
