@@ -25,6 +25,7 @@ from typing import Any, BinaryIO
 from urllib.parse import unquote, urlparse
 
 import cattrs
+from cattrs.v import format_exception
 from lsprotocol import types as T
 from pygls.io_ import StdoutWriter
 from pygls.lsp.server import LanguageServer
@@ -232,7 +233,9 @@ def hover(ls: LanguageServer, params: T.HoverParams) -> T.Hover | None:
 @server.feature(T.TEXT_DOCUMENT_DOCUMENT_SYMBOL)
 def document_symbol(ls: LanguageServer, params: T.DocumentSymbolParams) -> list[T.DocumentSymbol] | None:
     doc = _doc(ls, params.text_document.uri)
-    if doc is None or doc.index is None:
+    if doc is None:
+        return None
+    if doc.index is None:
         return []
     kinds = {"parameter": T.SymbolKind.Variable, "local": T.SymbolKind.Variable,
              "loop variable": T.SymbolKind.Variable}
@@ -260,7 +263,9 @@ def definition(ls: LanguageServer, params: T.DefinitionParams) -> T.Location | N
 @server.feature(T.TEXT_DOCUMENT_REFERENCES)
 def references(ls: LanguageServer, params: T.ReferenceParams) -> list[T.Location] | None:
     doc = _doc(ls, params.text_document.uri)
-    if doc is None or doc.index is None:
+    if doc is None:
+        return None
+    if doc.index is None:
         return []
     sym, _ = doc.index.at(_offset(doc, params.position))
     if sym is None:
@@ -334,17 +339,17 @@ class _QueryRunner:
     def __init__(self) -> None:
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pspc-query")
         self._proc: subprocess.Popen[bytes] | None = None
-        self.budget = LIVE_QUERY_BUDGET
+        self.budget = float(os.environ.get("PSPC_LSP_QUERY_BUDGET", LIVE_QUERY_BUDGET))  # tests shorten it
+        self._closed = False
 
     def submit(self, request: dict[str, Any], current: Callable[[], bool]) -> Future[dict[str, Any] | None]:
         return self._pool.submit(self._run, request, current)
 
-    def warm(self) -> None:
-        self._pool.submit(self._ensure)
-
     def _ensure(self) -> subprocess.Popen[bytes] | None:
         if self._proc is not None and self._proc.poll() is None:
             return self._proc
+        if self._closed:
+            return None
         root = str(Path(__file__).resolve().parents[2])
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
         try:
@@ -353,18 +358,19 @@ class _QueryRunner:
         except OSError:
             return None
         assert proc.stdout is not None
+        self._proc = proc  # set now: stop() kills a worker that is still starting
         ready, _, _ = select.select([proc.stdout], [], [], 60)  # imports numpy/scipy once: not in the budget
         if not ready or proc.stdout.readline() != b"ready\n":
-            proc.kill()
-            proc.wait()
+            self.stop()
             return None
-        self._proc = proc
         return proc
 
     def _run(self, request: dict[str, Any], current: Callable[[], bool]) -> dict[str, Any] | None:
-        if not current():
+        if self._closed or not current():
             return None  # a newer version of the document superseded this one before it started
         proc = self._ensure()
+        if not current():
+            return None  # superseded while the worker was starting
         if proc is None or proc.stdin is None or proc.stdout is None:
             return {"title": "pspc: cannot start the query worker", "risk": None}
         try:
@@ -381,11 +387,17 @@ class _QueryRunner:
             return {"title": "pspc: the query worker stopped (out of memory?); run `pspc query` on it", "risk": None}
         return {"title": D.lsp_lens_timeout(self.budget), "risk": None}
 
+    def close(self) -> None:
+        """At exit: drop queued queries and kill the worker (the process must not wait on them)."""
+        self._closed = True
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        self.stop()
+
     def stop(self) -> None:
-        if self._proc is not None:
-            self._proc.kill()
-            self._proc.wait()
-            self._proc = None
+        proc, self._proc = self._proc, None
+        if proc is not None:
+            proc.kill()
+            proc.wait()
 
 
 _runner = _QueryRunner()
@@ -461,7 +473,7 @@ async def code_lens(ls: LanguageServer, params: T.CodeLensParams) -> list[T.Code
     if doc is None:
         return None
     if doc.pending is not None and not doc.pending.done():
-        with contextlib.suppress(asyncio.TimeoutError, asyncio.CancelledError):
+        with contextlib.suppress(asyncio.TimeoutError):
             await asyncio.wait_for(asyncio.shield(doc.pending), timeout=90)  # the worker bounds it itself
     if doc.query is None or doc.index is None or not doc.index.functions or _docs.get(doc.uri) is not doc:
         return []
@@ -469,16 +481,58 @@ async def code_lens(ls: LanguageServer, params: T.CodeLensParams) -> list[T.Code
     return [T.CodeLens(range=_range(doc, fn.name_span), command=T.Command(title=doc.query["title"], command=""))]
 
 
-@server.feature(T.INITIALIZED)
-def initialized(ls: LanguageServer, params: T.InitializedParams) -> None:
-    _runner.warm()  # start the query worker (numpy, scipy imports) before the first lens is asked for
+class _Writer(StdoutWriter):
+    """stdout for the protocol; after `exit` closed it, late replies are dropped instead of raising."""
+
+    def __init__(self, stdout: BinaryIO) -> None:
+        super().__init__(stdout)
+        self.closed = False
+
+    def close(self) -> None:
+        self.closed = True
+        super().close()
+
+    def write(self, data: bytes) -> None:
+        if not self.closed:
+            super().write(data)
+
+
+class _FdReader:
+    """Unbuffered reads of a file descriptor with a small buffer of its own: the reader thread may be
+    blocked in it when the server exits, and (unlike sys.stdin.buffer) it holds no lock Python needs then."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self.buf = bytearray()
+
+    def _fill(self, want: int = 65536) -> bool:
+        chunk = os.read(self.fd, max(65536, min(want, 2**20)))
+        self.buf += chunk
+        return bool(chunk)
+
+    def readline(self, limit: int) -> bytes:
+        while True:
+            i = self.buf.find(b"\n", 0, limit)
+            n = i + 1 if i >= 0 else (limit if len(self.buf) >= limit else 0)
+            if n or not self._fill():
+                n = n or len(self.buf)
+                out = bytes(self.buf[:n])
+                del self.buf[:n]
+                return out
+
+    def read(self, n: int) -> bytes:
+        while len(self.buf) < n and self._fill(n - len(self.buf)):
+            pass
+        out = bytes(self.buf[:n])
+        del self.buf[:n]
+        return out
 
 
 class _StreamError(Exception):
     """A framing error: the message stream cannot be resynchronised."""
 
 
-def read_message(stream: BinaryIO) -> bytes | None:
+def read_message(stream: Any) -> bytes | None:
     """One message body (None at the end of the stream). Header lines and the declared length are
     checked before anything is allocated for the body."""
     length: int | None = None
@@ -513,11 +567,19 @@ def read_message(stream: BinaryIO) -> bytes | None:
 
 
 def _reply_error(protocol: LanguageServerProtocol, msg_id: Any, code: int, message: str) -> None:
-    protocol._send_data(T.ResponseErrorMessage(id=msg_id, error=T.ResponseError(code=code, message=message)))
+    # a plain dict: JSON-RPC wants "id": null when the id could not be read (lsprotocol would drop it)
+    protocol._send_data({"jsonrpc": "2.0", "id": msg_id, "error": {"code": code, "message": message}})
 
 
 def _valid_id(v: Any) -> bool:
     return isinstance(v, str) or (isinstance(v, int) and not isinstance(v, bool))
+
+
+def _why(exc: BaseException, type_: Any) -> str:
+    """lsprotocol's range checks say what is wrong ("Position.line should be in range ..."): keep them."""
+    if isinstance(exc, ValueError) and "should be" in str(exc):
+        return str(exc)
+    return format_exception(exc, type_)
 
 
 def dispatch(protocol: LanguageServerProtocol, body: bytes) -> None:
@@ -556,7 +618,8 @@ def dispatch(protocol: LanguageServerProtocol, body: bytes) -> None:
     except Exception as e:  # noqa: BLE001 - pygls raises JsonRpcInvalidParams or JsonRpcInternalError
         if is_request:
             cause = e.__cause__
-            why = ("; ".join(cattrs.transform_error(cause)) if isinstance(cause, cattrs.BaseValidationError)
+            why = ("; ".join(cattrs.transform_error(cause, format_exception=_why))
+                   if isinstance(cause, cattrs.BaseValidationError)
                    else "the parameters do not have the shape the method expects")
             _reply_error(protocol, msg_id, -32602, f"Invalid params for {method}: {why}"[:1000])
         return
@@ -568,7 +631,7 @@ def dispatch(protocol: LanguageServerProtocol, body: bytes) -> None:
             _reply_error(protocol, msg_id, -32603, f"Internal error while handling {method}")
 
 
-async def _serve(stream: BinaryIO) -> int:
+async def _serve(stream: Any) -> int:
     loop = asyncio.get_running_loop()
     queue: asyncio.Queue[bytes | _StreamError | None] = asyncio.Queue()
     slots = threading.Semaphore(4)  # at most a few unread messages in memory
@@ -598,6 +661,11 @@ async def _serve(stream: BinaryIO) -> int:
                 server.protocol.notify(T.WINDOW_SHOW_MESSAGE, T.ShowMessageParams(type=T.MessageType.Error,
                                                                                   message=str(item)))
             return 1
+        if server.protocol._shutdown:  # before `exit`: let requests cancelled by shutdown send their replies
+            tasks = [f for f in server.protocol._request_futures.values() if isinstance(f, asyncio.Future)]
+            if tasks:
+                await asyncio.wait(tasks, timeout=1)
+            await asyncio.sleep(0)
         dispatch(server.protocol, item)
         await asyncio.sleep(0)  # let finished handlers and worker callbacks run between messages
 
@@ -607,15 +675,15 @@ def serve() -> int:
     # stdout carries the protocol: anything else printed there would corrupt it
     real_stdout = sys.stdout
     sys.stdout = sys.stderr
-    server.protocol.set_writer(StdoutWriter(real_stdout.buffer))
+    server.protocol.set_writer(_Writer(real_stdout.buffer))
     code = 1
     try:
-        code = asyncio.run(_serve(sys.stdin.buffer))
+        code = asyncio.run(_serve(_FdReader(sys.stdin.fileno())))
     except SystemExit as e:  # pygls' `exit` handler: 0 after shutdown, else 1
         code = e.code if isinstance(e.code, int) else 1
     except BrokenPipeError:
         code = 1
     finally:
         sys.stdout = real_stdout
-        _runner.stop()
+        _runner.close()
     return code
