@@ -199,9 +199,33 @@ def test_messages_at_the_limit_are_read() -> None:
     assert lsp.read_message(io.BytesIO(b"")) is None
 
 
-def test_malformed_messages_get_json_rpc_errors() -> None:
-    uri = "file:///tmp/pspc_hardening_never_written.psp"
-    text = "bool F(double x) { return x > 0; }\n"
+URI = "file:///tmp/pspc_hardening_never_written.psp"
+TEXT = "bool F(double x) { return x > 0; }\n"
+Session = tuple[int, list[dict[str, Any]], str, float]
+
+
+def _never_opened() -> list[Any]:
+    td = {"textDocument": {"uri": "file:///dev/zero"}}  # reading it would never end
+    at = {**td, "position": {"line": 0, "character": 0}}
+    return [
+        req(101, "textDocument/hover", at), req(102, "textDocument/definition", at),
+        req(103, "textDocument/references", {**at, "context": {"includeDeclaration": True}}),
+        req(104, "textDocument/completion", at), req(105, "textDocument/documentSymbol", td),
+        req(106, "textDocument/codeLens", td),
+        req(107, "textDocument/formatting", {**td, "options": {"tabSize": 4, "insertSpaces": True}}),
+        note("textDocument/didSave", td),
+        note("textDocument/didChange", {"textDocument": {"uri": "file:///dev/zero", "version": 2},
+                                        "contentChanges": [{"range": {"start": {"line": 0, "character": 0},
+                                                                      "end": {"line": 0, "character": 0}},
+                                                            "text": "x"}]}),
+        req(108, "textDocument/hover", at),
+    ]
+
+
+@pytest.fixture(scope="module")
+def session() -> Session:
+    """One server for the malformed-message and never-opened-document tests (each start costs seconds)."""
+    uri, text = URI, TEXT
     pos = {"textDocument": {"uri": uri}, "position": {"line": 0, "character": text.index("x >")}}
     sent = [
         req(1, "textDocument/hover", pos),  # before initialize
@@ -220,11 +244,18 @@ def test_malformed_messages_get_json_rpc_errors() -> None:
                                            "position": {"line": 2**31 - 1, "character": 2**31 - 1}}),
         req(10, "textDocument/hover", {"textDocument": {"uri": uri}, "position": {"line": 0, "character": 1e400}}),
         req(11, "textDocument/hover", pos),
+        *_never_opened(),
         req(12, "shutdown"),
         req(13, "textDocument/hover", pos),
         note("exit"),
     ]
+    t = time.perf_counter()
     rc, msgs, err = run_server(sent)
+    return rc, msgs, err, time.perf_counter() - t
+
+
+def test_malformed_messages_get_json_rpc_errors(session: Session) -> None:
+    rc, msgs, err, _ = session
     assert rc == 0, err
     r = responses(msgs)
     assert r[12]["result"] is None and r[13]["error"]["code"] == -32600  # requests after shutdown
@@ -244,6 +275,14 @@ def test_malformed_messages_get_json_rpc_errors() -> None:
             _no_traceback(m)
 
 
+def test_never_opened_uris_get_null_without_reading_the_file(session: Session) -> None:
+    rc, msgs, err, seconds = session
+    assert rc == 0, err
+    r = responses(msgs)
+    assert all(r[i].get("result") is None and "error" not in r[i] for i in range(101, 109)), r
+    assert seconds < 20
+
+
 # --- 3. exit status ---------------------------------------------------------------------------------
 
 def test_exit_without_shutdown_is_status_1() -> None:
@@ -253,30 +292,6 @@ def test_exit_without_shutdown_is_status_1() -> None:
 
 
 # --- 4. never-opened documents are not read from disk -------------------------------------------------
-
-def test_never_opened_uris_get_null_without_reading_the_file() -> None:
-    td = {"textDocument": {"uri": "file:///dev/zero"}}
-    at = {**td, "position": {"line": 0, "character": 0}}
-    sent = INIT + [
-        req(1, "textDocument/hover", at), req(2, "textDocument/definition", at),
-        req(3, "textDocument/references", {**at, "context": {"includeDeclaration": True}}),
-        req(4, "textDocument/completion", at), req(5, "textDocument/documentSymbol", td),
-        req(6, "textDocument/codeLens", td),
-        req(7, "textDocument/formatting", {**td, "options": {"tabSize": 4, "insertSpaces": True}}),
-        note("textDocument/didSave", td),
-        note("textDocument/didChange", {"textDocument": {"uri": "file:///dev/zero", "version": 2},
-                                        "contentChanges": [{"range": {"start": {"line": 0, "character": 0},
-                                                                      "end": {"line": 0, "character": 0}},
-                                                            "text": "x"}]}),
-        req(8, "textDocument/hover", at),
-    ] + BYE
-    t = time.perf_counter()
-    rc, msgs, err = run_server(sent, timeout=30)
-    assert rc == 0, err
-    r = responses(msgs)
-    assert all(r[i].get("result") is None and "error" not in r[i] for i in range(1, 9)), r
-    assert time.perf_counter() - t < 20
-
 
 # --- 5. the live query: off the message loop, budgeted, stale answers dropped ----------------------------
 
@@ -290,25 +305,23 @@ def _open(tmp_path: Path, text: str, env: dict[str, str] | None = None) -> tuple
     return c, uri
 
 
-def test_query_over_budget_is_abandoned_and_does_not_block_hover(tmp_path: Path) -> None:
-    text = (EXAMPLES / "avoid_obstacle.psp").read_text()
-    c, uri = _open(tmp_path, text, {"PSPC_LSP_QUERY_BUDGET": "0"})
+def test_query_over_budget_is_abandoned() -> None:
+    runner = lsp._QueryRunner()
+    runner.budget = 0.3
+    # a worker that starts and then never answers (a query that would take forever)
+    runner.argv = [sys.executable, "-c", "import sys, time; print('ready', flush=True); time.sleep(60)"]
     try:
-        td = {"textDocument": {"uri": uri}}
-        c.send(req(1, "textDocument/codeLens", td))
-        line = next(i for i, ln in enumerate(text.split("\n")) if "Gaussian" in ln)
-        col = text.split("\n")[line].index("Gaussian") + 1
-        c.send(req(2, "textDocument/hover", {**td, "position": {"line": line, "character": col}}))
-        assert "VARIANCE" in c.wait(2)["result"]["contents"]["value"]
-        (lens,) = c.wait(1)["result"]
-        assert "not computed live: over the 0 s budget" in lens["command"]["title"]
-        order = [m.get("id") for m in c.msgs if "id" in m]
-        assert order.index(2) < order.index(1)  # the hover was answered while the lens waited on the query
+        t = time.perf_counter()
+        got = runner.submit({"name": "x", "text": "", "params": "p"}, lambda: True).result(timeout=30)
+        assert got is not None and "not computed live: over the 0.3 s budget" in got["title"]
+        assert runner._proc is None  # the worker was killed; the next query starts a fresh one
+        assert time.perf_counter() - t < 10
+        assert runner.submit({}, lambda: False).result(timeout=30) is None  # stale before it started
     finally:
-        assert c.close() == 0
+        runner.close()
 
 
-def test_stale_query_results_are_dropped(tmp_path: Path) -> None:
+def test_stale_query_results_are_dropped_and_hover_does_not_wait(tmp_path: Path) -> None:
     from psp_lang.api import Program
     from psp_lang.driver import load_params
     from psp_lang.source import SourceFile
@@ -318,12 +331,19 @@ def test_stale_query_results_are_dropped(tmp_path: Path) -> None:
     assert v1 != v2
     c, uri = _open(tmp_path, v1)
     try:
+        td = {"textDocument": {"uri": uri}}
         c.send(note("textDocument/didChange", {"textDocument": {"uri": uri, "version": 2},
                                                "contentChanges": [{"text": v2}]}),
-               req(1, "textDocument/codeLens", {"textDocument": {"uri": uri}}))
+               req(1, "textDocument/codeLens", td))
+        line = next(i for i, ln in enumerate(v2.split("\n")) if "Gaussian" in ln)
+        col = v2.split("\n")[line].index("Gaussian") + 1
+        c.send(req(2, "textDocument/hover", {**td, "position": {"line": line, "character": col}}))
+        assert "VARIANCE" in c.wait(2)["result"]["contents"]["value"]
         (lens,) = c.wait(1)["result"]
     finally:
         assert c.close() == 0
+    order = [m.get("id") for m in c.msgs if "id" in m]
+    assert order.index(2) < order.index(1)  # the hover was answered while the lens waited on the query
     expected = Program(SourceFile(str(tmp_path / "avoid_obstacle.psp"), v2)).query(
         load_params(tmp_path / "avoid_obstacle.params.json"))
     assert f"Pr(safe) in {expected.interval_text()}" in lens["command"]["title"]

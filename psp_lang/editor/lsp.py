@@ -62,7 +62,6 @@ LIVE_QUERY_MAX_NODES = 50_000  # programs unrolling to more nodes get no live qu
 MAX_MESSAGE_BYTES = 64 * 2**20  # a Content-Length over this is refused before anything is allocated
 MAX_HEADER_LINE = 8192
 MAX_HEADERS = 32
-WORKER_MEMORY = 4 * 2**30  # address-space limit of the query worker process
 
 
 class _Doc:
@@ -341,6 +340,7 @@ class _QueryRunner:
         self._proc: subprocess.Popen[bytes] | None = None
         self.budget = float(os.environ.get("PSPC_LSP_QUERY_BUDGET", LIVE_QUERY_BUDGET))  # tests shorten it
         self._closed = False
+        self.argv = [sys.executable, "-c", "from psp_lang.editor.symbols import query_worker; query_worker()"]
 
     def submit(self, request: dict[str, Any], current: Callable[[], bool]) -> Future[dict[str, Any] | None]:
         return self._pool.submit(self._run, request, current)
@@ -353,8 +353,7 @@ class _QueryRunner:
         root = str(Path(__file__).resolve().parents[2])
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
         try:
-            proc = subprocess.Popen([sys.executable, "-c", "from psp_lang.editor.lsp import query_worker; "
-                                     "query_worker()"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+            proc = subprocess.Popen(self.argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
         except OSError:
             return None
         assert proc.stdout is not None
@@ -401,38 +400,6 @@ class _QueryRunner:
 
 
 _runner = _QueryRunner()
-
-
-def query_worker() -> None:
-    """The query worker process: one JSON request a line on stdin, one JSON answer a line on stdout."""
-    try:
-        import resource
-
-        resource.setrlimit(resource.RLIMIT_AS, (WORKER_MEMORY, WORKER_MEMORY))
-    except (ImportError, ValueError, OSError):
-        pass
-    from ..api import Program
-
-    out = sys.stdout.buffer
-    sys.stdout = sys.stderr
-    out.write(b"ready\n")
-    out.flush()
-    for line in sys.stdin.buffer:
-        req = json.loads(line)
-        pf = Path(req["params"])
-        risk = None
-        try:
-            r = Program(SourceFile(req["name"], req["text"])).query(driver.load_params(pf))
-            title = f"Pr(safe) in {r.interval_text()}: {r.verdict} at {r.threshold:g} ({pf.name})"
-            if r.risks:
-                k = r.risks[0]
-                risk = [k.line, k.col, f"riskiest step: {k}"]
-        except (D.CompileError, ValueError, OSError, MemoryError, RecursionError) as e:
-            title = f"pspc: cannot query with {pf.name}: " + (str(e).strip().splitlines() or [type(e).__name__])[0]
-        except Exception as e:  # noqa: BLE001 - a bug in the engine must not take the worker down
-            title = f"pspc: internal error in the query: {type(e).__name__}: {e}".splitlines()[0]
-        out.write(json.dumps({"title": title, "risk": risk}).encode() + b"\n")
-        out.flush()
 
 
 def _start_query(ls: LanguageServer, doc: _Doc) -> None:

@@ -137,3 +137,48 @@ def _walk_expr(e: A.Expr, fn: str, scope: dict[str, Symbol], ix: Index) -> None:
         elif isinstance(x, A.Member):
             stack.append(x.base)
             stack.extend(x.args or ())
+
+
+WORKER_MEMORY = 4 * 2**30  # address-space limit of the live-query worker process
+
+
+def query_worker() -> None:
+    """The language server's query worker process (see lsp._QueryRunner): one JSON request a line on
+    stdin, one JSON answer a line on stdout. It lives here so that the process imports neither pygls
+    nor lsprotocol (a second or more of start-up)."""
+    import json
+    import sys
+    from pathlib import Path
+
+    from .. import diagnostics as D
+    from .. import driver
+    from ..source import SourceFile
+
+    try:
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_AS, (WORKER_MEMORY, WORKER_MEMORY))
+    except (ImportError, ValueError, OSError):
+        pass
+    from ..api import Program  # numpy, scipy: imported once per worker
+
+    out = sys.stdout.buffer
+    sys.stdout = sys.stderr
+    out.write(b"ready\n")
+    out.flush()
+    for line in sys.stdin.buffer:
+        req = json.loads(line)
+        pf = Path(req["params"])
+        risk = None
+        try:
+            r = Program(SourceFile(req["name"], req["text"])).query(driver.load_params(pf))
+            title = f"Pr(safe) in {r.interval_text()}: {r.verdict} at {r.threshold:g} ({pf.name})"
+            if r.risks:
+                k = r.risks[0]
+                risk = [k.line, k.col, f"riskiest step: {k}"]
+        except (D.CompileError, ValueError, OSError, MemoryError, RecursionError) as e:
+            title = f"pspc: cannot query with {pf.name}: " + (str(e).strip().splitlines() or [type(e).__name__])[0]
+        except Exception as e:  # noqa: BLE001 - a bug in the engine must not take the worker down
+            title = f"pspc: internal error in the query: {type(e).__name__}: {e}".splitlines()[0]
+        out.write(json.dumps({"title": title, "risk": risk}).encode() + b"\n")
+        out.flush()
