@@ -404,4 +404,5 @@ def lsp_lens_skipped(nodes: int, limit: int) -> str:
 
 
 def lsp_lens_timeout(budget: float) -> str:
-    return f"pspc: Pr(safe) not computed live: over the {budget:g} s budget; run `pspc query` on it"
+    return (f"pspc: Pr(safe) not computed live: over the {budget:g} s budget; run `pspc query` on it "
+            "(saving the file retries)")

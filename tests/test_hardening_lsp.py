@@ -363,6 +363,34 @@ def test_large_programs_get_no_live_query(tmp_path: Path, monkeypatch: pytest.Mo
     assert f"unrolls to {doc.nodes} nodes (over 10)" in doc.query["title"]
 
 
+def test_an_over_budget_query_is_not_rerun_on_every_keystroke(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from concurrent.futures import Future
+    from types import SimpleNamespace
+
+    shutil.copy(EXAMPLES / "avoid_obstacle.params.json", tmp_path / "avoid_obstacle.params.json")
+    uri = (tmp_path / "avoid_obstacle.psp").as_uri()
+    text = (EXAMPLES / "avoid_obstacle.psp").read_text()
+    ls = SimpleNamespace(client_capabilities=SimpleNamespace(workspace=None))
+    monkeypatch.setattr(lsp, "_docs", {})
+    monkeypatch.setattr(lsp, "_over_budget", {})
+    doc = lsp._docs[uri] = lsp._Doc(uri, text, 1)
+    fut: Future[Any] = Future()
+    fut.set_result({"title": "pspc: ... over the 2 s budget", "risk": None, "timeout": True})
+    lsp._query_done(ls, doc, fut)  # type: ignore[arg-type]
+    assert doc.query is not None and uri in lsp._over_budget
+
+    def submit(*a: Any) -> None:
+        raise LookupError("submitted")
+
+    monkeypatch.setattr(lsp._runner, "submit", submit)
+    doc2 = lsp._docs[uri] = lsp._Doc(uri, text + "\n", 2)
+    lsp._start_query(ls, doc2)  # type: ignore[arg-type]  # a keystroke: the last answer stands
+    assert doc2.query is not None and "over the 2 s budget" in doc2.query["title"] and doc2.pending is None
+    with pytest.raises(LookupError):
+        lsp._start_query(ls, doc2, retry=True)  # type: ignore[arg-type]  # a save: run it again
+    assert uri not in lsp._over_budget
+
+
 def test_one_parse_and_one_elaboration_per_change(monkeypatch: pytest.MonkeyPatch) -> None:
     calls = {"parse": 0, "elaborate": 0}
     real_parse, real_elab = lsp.parse, lsp.elaborate

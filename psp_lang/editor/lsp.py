@@ -151,7 +151,7 @@ def _offset(doc: _Doc, pos: T.Position) -> int:
     return sum(len(x) + 1 for x in lines[:line]) + min(p.character, len(lines[line]))
 
 
-def _refresh(ls: LanguageServer, uri: str, version: int | None) -> _Doc:
+def _refresh(ls: LanguageServer, uri: str, version: int | None, retry: bool = False) -> _Doc:
     """Recompute an open document: diagnostics are published at once; the live query (if a parameter
     file sits beside the program) runs in the query worker and republishes when it answers."""
     text = ls.workspace.get_text_document(uri).source  # an opened document: pygls holds its text
@@ -166,7 +166,7 @@ def _refresh(ls: LanguageServer, uri: str, version: int | None) -> _Doc:
                                   else T.DiagnosticSeverity.Warning, code=d.code, source="pspc"))
     doc.published = diags
     ls.text_document_publish_diagnostics(T.PublishDiagnosticsParams(uri=uri, diagnostics=diags, version=version))
-    _start_query(ls, doc)
+    _start_query(ls, doc, retry)
     return doc
 
 
@@ -186,7 +186,7 @@ def did_save(ls: LanguageServer, params: T.DidSaveTextDocumentParams) -> None:
     old = _docs.get(params.text_document.uri)
     if old is None:
         return  # never opened: nothing is read from disk
-    _refresh(ls, params.text_document.uri, old.version)
+    _refresh(ls, params.text_document.uri, old.version, retry=True)
 
 
 @server.feature(T.TEXT_DOCUMENT_DID_CLOSE)
@@ -384,7 +384,7 @@ class _QueryRunner:
         self.stop()  # over budget (or the worker died): kill it, the next query starts a fresh one
         if ready:
             return {"title": "pspc: the query worker stopped (out of memory?); run `pspc query` on it", "risk": None}
-        return {"title": D.lsp_lens_timeout(self.budget), "risk": None}
+        return {"title": D.lsp_lens_timeout(self.budget), "risk": None, "timeout": True}
 
     def close(self) -> None:
         """At exit: drop queued queries and kill the worker (the process must not wait on them)."""
@@ -402,9 +402,17 @@ class _QueryRunner:
 _runner = _QueryRunner()
 
 
-def _start_query(ls: LanguageServer, doc: _Doc) -> None:
+_over_budget: dict[str, dict[str, Any]] = {}  # uri -> its last query's answer, when that ran over budget
+
+
+def _start_query(ls: LanguageServer, doc: _Doc, retry: bool = False) -> None:
     pf = _params_file(doc)
     if pf is None or doc.diagnostics:
+        return
+    if retry:
+        _over_budget.pop(doc.uri, None)
+    elif doc.uri in _over_budget:  # not again on every keystroke: saving the file retries
+        doc.query = _over_budget[doc.uri]
         return
     if doc.nodes > LIVE_QUERY_MAX_NODES:
         doc.query = {"title": D.lsp_lens_skipped(doc.nodes, LIVE_QUERY_MAX_NODES), "risk": None}
@@ -420,6 +428,8 @@ def _query_done(ls: LanguageServer, doc: _Doc, fut: asyncio.Future[Any]) -> None
     if fut.cancelled() or fut.exception() is not None or _docs.get(doc.uri) is not doc or fut.result() is None:
         return
     doc.query = fut.result()
+    if doc.query and doc.query.get("timeout"):
+        _over_budget[doc.uri] = doc.query
     risk = doc.query.get("risk") if doc.query else None
     if risk:
         line_no, col, message = risk
