@@ -493,3 +493,4 @@ def test_fuzz_random_messages_through_a_real_server() -> None:
     nulls = [m for m in msgs if "id" in m and m["id"] is None]
     assert len(nulls) >= expect_null  # each unparsable body, and each non-object body, got an error
     assert 100_000 in r and 999_999 in r  # still alive at the end
+    assert "Traceback" not in err  # no handler failed (and nothing was logged as a crash)

@@ -647,8 +647,15 @@ async def _serve(stream: Any) -> int:
         await asyncio.sleep(0)  # let finished handlers and worker callbacks run between messages
 
 
+def _quiet_deserialize(record: logging.LogRecord) -> bool:
+    """pygls logs a traceback for every message it cannot structure; the client gets -32602 from
+    dispatch, and stderr (the editor's output panel) gets no traceback."""
+    return not str(record.msg).startswith("Unable to deserialize message")
+
+
 def serve() -> int:
     """Serve over stdio until `exit` (status 0 after `shutdown`, else 1, as the LSP specifies)."""
+    logging.getLogger("pygls.protocol.json_rpc").addFilter(_quiet_deserialize)
     # stdout carries the protocol: anything else printed there would corrupt it
     real_stdout = sys.stdout
     sys.stdout = sys.stderr
