@@ -398,6 +398,12 @@ def lsp_message_too_large(length: str, limit: int) -> str:
                             f"{limit // 2**20} MiB")
 
 
+def lsp_document_too_large(n: int, limit: int) -> Diagnostic:
+    return Diagnostic("L701", "warning", Span(1, 1, 1, 1, 0, 0, True),
+                      f"this document is too large to check while editing ({n} characters, over {limit})",
+                      (), "run `pspc check` on the file from a terminal")
+
+
 def lsp_lens_skipped(nodes: int, limit: int) -> str:
     return (f"pspc: Pr(safe) not computed live: the program unrolls to {nodes} nodes (over {limit}); "
             "run `pspc query` on it")

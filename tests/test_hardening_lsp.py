@@ -283,6 +283,28 @@ def test_never_opened_uris_get_null_without_reading_the_file(session: Session) -
     assert seconds < 20
 
 
+def test_internal_error_replies_carry_no_traceback() -> None:
+    from types import SimpleNamespace
+
+    from pygls.exceptions import JsonRpcInternalError
+
+    out: list[bytes] = []
+    proto = lsp.server.protocol
+    old = proto.writer
+    proto.set_writer(SimpleNamespace(write=out.append, close=lambda: None))
+    try:
+        try:
+            raise ValueError("boom")
+        except ValueError:
+            err = JsonRpcInternalError.of(sys.exc_info()).to_response_error()
+        assert err.data  # pygls would send the traceback
+        proto._send_response(5, error=err)
+    finally:
+        proto.writer = old
+    body = json.loads(out[0].partition(b"\r\n\r\n")[2] or out[0])
+    assert body["id"] == 5 and body["error"] == {"code": -32603, "message": "ValueError: boom"}
+
+
 # --- 3. exit status ---------------------------------------------------------------------------------
 
 def test_exit_without_shutdown_is_status_1() -> None:
@@ -389,6 +411,16 @@ def test_an_over_budget_query_is_not_rerun_on_every_keystroke(tmp_path: Path, mo
     with pytest.raises(LookupError):
         lsp._start_query(ls, doc2, retry=True)  # type: ignore[arg-type]  # a save: run it again
     assert uri not in lsp._over_budget
+
+
+def test_huge_documents_are_not_parsed_on_each_change(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(lsp, "LIVE_ANALYSIS_MAX_CHARS", 100)
+    monkeypatch.setattr(lsp, "parse", None)  # must not be called
+    text = "bool F(double x) { return x > 0; }\n" * 10
+    doc = lsp._Doc("file:///tmp/x.psp", text, 1)
+    (d,) = doc.diagnostics
+    assert d.severity == "warning" and f"too large to check while editing ({len(text)} characters, over 100)" in d.message
+    assert doc.index is None and "pspc check" in (d.help or "")
 
 
 def test_one_parse_and_one_elaboration_per_change(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -60,6 +60,7 @@ BUILTIN_DOCS = {
 LIVE_QUERY_BUDGET = 2.0  # seconds a live (code lens) query may take before it is abandoned
 LIVE_QUERY_MAX_NODES = 50_000  # programs unrolling to more nodes get no live query at all
 MAX_MESSAGE_BYTES = 64 * 2**20  # a Content-Length over this is refused before anything is allocated
+LIVE_ANALYSIS_MAX_CHARS = 2**20  # larger documents are not parsed on each change
 MAX_HEADER_LINE = 8192
 MAX_HEADERS = 32
 
@@ -79,6 +80,9 @@ class _Doc:
         self.query: dict[str, Any] | None = None  # {"title", "risk"} once the live query answered
         self.pending: asyncio.Future[Any] | None = None
         self.published: list[T.Diagnostic] = []
+        if len(text) > LIVE_ANALYSIS_MAX_CHARS:
+            self.diagnostics = [D.lsp_document_too_large(len(text), LIVE_ANALYSIS_MAX_CHARS)]
+            return
         try:
             program, syntax = parse(self.source)
             if program is not None:
