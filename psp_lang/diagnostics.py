@@ -390,7 +390,7 @@ def lsp_transport_unsupported(flag: str) -> str:
 
 def lsp_stream_error(what: str) -> str:
     return (f"pspc lsp: {what}; the message stream cannot be resynchronised, so the server is closing the "
-            "connection (the editor restarts it)")
+            "connection (the editor can restart it)")
 
 
 def lsp_message_too_large(length: str, limit: int) -> str:
@@ -407,6 +407,10 @@ def lsp_document_too_large(n: int, limit: int) -> Diagnostic:
 def lsp_lens_skipped(nodes: int, limit: int) -> str:
     return (f"pspc: Pr(safe) not computed live: the program unrolls to {nodes} nodes (over {limit}); "
             "run `pspc query` on it")
+
+
+def lsp_worker_failed(what: str) -> str:
+    return f"pspc: Pr(safe) not computed live: the query worker {what}; run `pspc query` on it"
 
 
 def lsp_lens_timeout(budget: float) -> str:

@@ -375,7 +375,7 @@ class _QueryRunner:
         if not current():
             return None  # superseded while the worker was starting
         if proc is None or proc.stdin is None or proc.stdout is None:
-            return {"title": "pspc: cannot start the query worker", "risk": None}
+            return {"title": D.lsp_worker_failed("cannot be started"), "risk": None}
         try:
             proc.stdin.write(json.dumps(request).encode() + b"\n")
             proc.stdin.flush()
@@ -384,10 +384,11 @@ class _QueryRunner:
         except OSError:
             ready, line = [], b""
         if line:
-            return json.loads(line)  # type: ignore[no-any-return]
+            with contextlib.suppress(ValueError):
+                return json.loads(line)  # type: ignore[no-any-return]
         self.stop()  # over budget (or the worker died): kill it, the next query starts a fresh one
         if ready:
-            return {"title": "pspc: the query worker stopped (out of memory?); run `pspc query` on it", "risk": None}
+            return {"title": D.lsp_worker_failed("stopped (out of memory?)"), "risk": None}
         return {"title": D.lsp_lens_timeout(self.budget), "risk": None, "timeout": True}
 
     def close(self) -> None:
