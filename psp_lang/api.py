@@ -37,7 +37,6 @@ BATCH_BYTES = 256 * 2**20  # value tables held at once by query_batch; larger ba
 # conjunct (measured: about 200-900 doubles per conjunct on examples/, e.g. reach_goal, lane_keeping)
 _BATCH_TABLE_COPIES = 4
 _BATCH_PER_CONJUNCT = 1000
-ALARM_CONFIDENCE = 1 - 1e-9  # the sampling cross-check flags a bug only outside this Clopper-Pearson interval
 
 
 class QueryArgumentError(D.CompileError, ValueError):
@@ -396,23 +395,13 @@ def _result(comp: _Compiled, b: BoundResult, threshold: float, sampling: Samplin
     disagree = False
     notes = list(b.notes) + (sampling.notes if sampling is not None else [])
     if sampling is not None and sampling.samples > 0:
-        lo, hi = alarm_interval(sampling.successes, sampling.samples)
-        disagree = hi < b.lower - 1e-9 or lo > b.upper + 1e-9
+        # the sampler's alarm interval (1 - 1e-9, invalid runs counted as either outcome): a correct bound
+        # falls outside it by chance with probability at most 1e-9, so an alarm is a real disagreement
+        disagree = sampling.alarm_high < b.lower - 1e-9 or sampling.alarm_low > b.upper + 1e-9
         if disagree:
-            notes.append(D.sampling_disagreement(ALARM_CONFIDENCE))
+            notes.append(D.sampling_disagreement(sampling.alarm_confidence))
     return QueryResult(b.lower, b.upper, threshold, verdict, b.method, notes, sampling, timings, risks,
                        b.fail_upper, disagree)
-
-
-def alarm_interval(k: int, n: int, confidence: float = ALARM_CONFIDENCE) -> tuple[float, float]:
-    """The Clopper-Pearson interval the cross-check uses: a correct bound falls outside it with
-    probability at most 1 - confidence (1e-9), so an alarm is a real disagreement, not bad luck."""
-    from scipy import stats
-
-    alpha = 1.0 - confidence
-    lo = 0.0 if k <= 0 else float(stats.beta.ppf(alpha / 2, k, n - k + 1))
-    hi = 1.0 if k >= n else float(stats.beta.ppf(1 - alpha / 2, k + 1, n - k))
-    return lo, hi
 
 
 def _draw_checks(ir: IRProgram) -> list[tuple[str, np.ndarray, list[np.ndarray], list[np.ndarray]]]:

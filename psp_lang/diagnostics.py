@@ -377,7 +377,7 @@ def int_overflow(span: Span, text: str, loop: str) -> Diagnostic:
                 help="use double for values this large")
 
 
-def int_literal_too_large(span: Span) -> Diagnostic:
+def int_constant_too_large(span: Span) -> Diagnostic:
     return _err("D432", span, "this integer does not fit in a 64-bit int",
                 notes=[f"ints are 64-bit, from {INT64_TEXT}"],
                 help="write it as a double, e.g. `1e19`, if a real number is meant")
@@ -400,7 +400,7 @@ def double_domain(span: Span, problem: str, text: str, loop: str) -> Diagnostic:
                        "infinite or not a number (NaN)"])
 
 
-def nesting_too_deep(span: Span) -> Diagnostic:
+def statement_too_deep(span: Span) -> Diagnostic:
     return _err("D436", span, "this statement nests too deeply to elaborate",
                 help="split it into several statements with intermediate variables, "
                      "or flatten the nested calls")

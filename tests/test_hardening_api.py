@@ -20,7 +20,7 @@ from psp_lang import diagnostics as D
 from psp_lang.cli import main
 from psp_lang.frontend.elaborate import DEFAULT_MAX_UNROLL
 from psp_lang.inference.bounds import BoundResult
-from psp_lang.inference.sampling import SamplingResult
+from psp_lang.inference.sampling import ALARM_CONFIDENCE, SamplingResult, clopper_pearson
 from psp_lang.ir import factor_graph as fg
 from psp_lang.ir.program import MAX_GRAPH_NODES, OPS
 from psp_lang.values import kind
@@ -211,20 +211,19 @@ def test_nonfinite_draw_arguments_are_located(tmp_path: Path, monkeypatch: pytes
 
 def _check(lower: float, upper: float, k: int, n: int) -> api.QueryResult:
     b = BoundResult(lower, upper, 1 - lower, "exact", [], np.zeros(0))
-    s = SamplingResult(k / n, 0.0, 1.0, n, k, 0.99, 0, 0.0)
+    lo, hi = clopper_pearson(k, n, ALARM_CONFIDENCE)
+    s = SamplingResult(k / n, 0.0, 1.0, n, k, 0.99, 0, 0.0, alarm_low=lo, alarm_high=hi)
     return api._result(None, b, 0.5, s, {}, False)  # type: ignore[arg-type]
 
 
 def test_sampling_alarm_uses_a_one_in_a_billion_interval() -> None:
-    lo, hi = api.alarm_interval(4870, 10_000)
+    lo, hi = clopper_pearson(4870, 10_000, ALARM_CONFIDENCE)
     assert lo < 0.47 and 0.5 < hi  # the 99% interval [0.4741, 0.4999] excludes 0.5
     r = _check(0.5, 0.5, 4870, 10_000)  # a correct exact bound, sampled 3 sd low: no alarm
     assert not r.disagreement and not any("BUG" in n for n in r.notes)
     r = _check(0.5, 0.5, 4000, 10_000)  # 20 sd away: a real disagreement
     assert r.disagreement
     assert any("confidence 1 - 1e-09" in n and "almost certainly a bug" in n for n in r.notes)
-    assert api.alarm_interval(0, 10) == (0.0, api.alarm_interval(0, 10)[1])
-    assert api.alarm_interval(10, 10)[1] == 1.0
 
 
 # --- 5. graph files -----------------------------------------------------------------------

@@ -221,7 +221,7 @@ def test_json_output_is_strict(prog: tuple[Path, Path], tmp_path: Path) -> None:
     inf.write_text("bool S(double y) {\n    double big = 1e309;\n    double z ~ Gaussian(y, 1.0);\n"
                    "    return z < big;\n}\n")
     r = run("compile", str(inf))
-    assert r.returncode == 2 and r.stdout == "" and f"{inf}:4:12: error: this constant is inf" in r.stderr
+    assert r.returncode == 2 and r.stdout == "" and f"{inf}:2:18: error: the number 1e309 is too large" in r.stderr
     clean(r)
 
 

@@ -97,16 +97,16 @@ def test_int64_extremes_fit() -> None:
 def test_int_literal_too_large() -> None:
     src = _entry("  int k = 9223372036854775808;")
     d = _one(src)
-    assert d.message == "this integer does not fit in a 64-bit int"
+    assert "does not fit in a 64-bit int" in d.message  # the parser's check (P008) comes first
     _at(src, d, "9223372036854775808")
 
 
 def test_a_5000_digit_literal_is_the_same_located_error() -> None:
     for lit in ("9" * 5000, "1" + "0" * 30):
         d = _one(_entry(f"  int k = {lit};"))
-        assert d.code == "D432" and (d.span.line, d.span.col) == (2, 11)
+        assert d.code == "P008" and (d.span.line, d.span.col) == (2, 11)
     d = _one(_entry(f"  double k = {'9' * 5000}.0;"))
-    assert d.code == "D433"
+    assert d.code == "P009"
 
 
 def test_loop_variable_overflowing_on_its_last_step() -> None:
@@ -132,7 +132,7 @@ def test_loop_variable_overflowing_on_its_last_step() -> None:
     ("1e308 + 1e308", "1e+308 + 1e+308 overflows a double (the largest is about 1.8e308)"),
     ("-1e308 - 1e308", "-1e+308 - 1e+308 overflows a double (the largest is about 1.8e308)"),
     ("1e300 / 1e-300", "1e+300 / 1e-300 overflows a double (the largest is about 1.8e308)"),
-    ("1e400", "this number overflows a double (the largest is about 1.8e308)"),
+    ("1e400", "the number 1e400 is too large for a double (it would be infinite)"),
 ])
 def test_constant_double_errors_name_the_operation_and_value(expr: str, message: str) -> None:
     src = _entry(f"  double y = {expr};\n  x = x + y;")
@@ -162,7 +162,7 @@ def test_finite_results_and_runtime_values_still_compile() -> None:
     ("int i = 0; i <= 9223372036854775807; i++", "D406", "runs 9,223,372,036,854,775,808 times"),
     ("int i = 9223372036854775807; i > -9223372036854775807 - 1; i--", "D406", "times"),
     ("int i = -9223372036854775807; i < 9223372036854775807; i += 2", "D406", "times"),
-    ("int i = 0; i < 10000000000000000000; i++", "D432", "does not fit in a 64-bit int"),
+    ("int i = 0; i < 10000000000000000000; i++", "P008", "does not fit in a 64-bit int"),
 ])
 def test_huge_or_double_loop_bounds_are_located_errors(head: str, code: str, fragment: str) -> None:
     d = _one(_entry(f"  for ({head}) {{ x = x + 1; }}"))

@@ -223,7 +223,7 @@ def test_cli_too_many_samples_is_exit_2(tmp_path: Path) -> None:
     (tmp_path / "p.json").write_text(json.dumps({"m": 0.0}))
     run = subprocess.run([sys.executable, "-m", "psp_lang", "query", str(tmp_path / "p.psp"), str(tmp_path / "p.json"),
                           "--samples", str(10 ** 9)], capture_output=True, text=True, timeout=60)
-    assert run.returncode == 2 and "above the sampler's limit of 100,000,000" in run.stderr
+    assert run.returncode == 2 and "0<=x<=100000000" in run.stderr  # the CLI's range check comes first
 
 
 # --- class 4: NaN / infinite deterministic values feeding draws ---------------------------------------------

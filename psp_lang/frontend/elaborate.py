@@ -166,7 +166,7 @@ def elaborate(program: A.Program, source_name: str, *, entry: str | None = None,
         with paused():
             ir = el.run(entry)
     except RecursionError:  # nesting far deeper than the parser's limit
-        el.error(D.nesting_too_deep(el.cur_span))
+        el.error(D.statement_too_deep(el.cur_span))
         ir = None
     finally:
         if sys.getrecursionlimit() == RECURSION_LIMIT > old_limit:
@@ -714,7 +714,7 @@ class _Elaborator:
         ref = self.num_cache.get(id(e))
         if ref is None:
             if e.is_int and e.value > INT64_MAX:
-                raise self.fail(D.int_literal_too_large(e.span))
+                raise self.fail(D.int_constant_too_large(e.span))
             if not e.is_int and not math.isfinite(e.value):
                 raise self.fail(D.double_literal_too_large(e.span))
             ref = self.const(e.value, "int" if e.is_int else "double")
