@@ -21,22 +21,17 @@ import numpy as np
 
 from . import diagnostics as D
 from . import driver
-from .frontend.elaborate import DEFAULT_MAX_UNROLL, covariance_problem
-from .inference.bounds import BoundPlan, BoundResult, build_bound_plan, compute_bounds, compute_bounds_batch
-from .inference.params import bind_batch, bind_values, locate_values
-from .inference.plan import Plan, build_plan
-from .inference.sampling import Sampler, SamplingResult
+from .driver import DEFAULT_MAX_UNROLL
+from .inference.bounds import BoundResult
+from .inference.params import locate_values
+from .inference.query import QueryPlan
+from .inference.sampling import SamplingResult
 from .ir.factor_graph import read_graph
-from .ir.program import RANDOM, IRProgram
+from .ir.program import IRProgram
 from .source import NO_SPAN, SourceFile
 
 MAX_SAMPLES = 10**8  # Monte Carlo samples per query (about a minute of sampling for a mid-sized program)
 MAX_CACHED_SHAPES = 16  # plans kept per Program (least recently used dropped first)
-BATCH_BYTES = 256 * 2**20  # value tables held at once by query_batch; larger batches are scored in chunks
-# per candidate, in doubles: copies of the value table, and the bound computation's temporaries per
-# conjunct (measured: about 200-900 doubles per conjunct on examples/, e.g. reach_goal, lane_keeping)
-_BATCH_TABLE_COPIES = 4
-_BATCH_PER_CONJUNCT = 1000
 
 
 class QueryArgumentError(D.CompileError, ValueError):
@@ -152,23 +147,6 @@ class QueryResult:
         }
 
 
-class _Compiled:
-    """Everything built once per input shape."""
-
-    def __init__(self, ir: IRProgram) -> None:
-        self.ir = ir
-        self.plan: Plan = build_plan(ir)
-        self.bounds: BoundPlan = build_bound_plan(self.plan)
-        self._sampler: Sampler | None = None
-        self.checks = _draw_checks(ir)
-
-    @property
-    def sampler(self) -> Sampler:
-        if self._sampler is None:
-            self._sampler = Sampler(self.ir)
-        return self._sampler
-
-
 class Program:
     """A loaded program: source (compiled per shape on demand) or a compiled factor graph (one shape)."""
 
@@ -177,19 +155,23 @@ class Program:
         self.source = source
         self.entry = entry
         self.max_unroll = max_unroll
-        self._cache: OrderedDict[Any, _Compiled] = OrderedDict()
-        self._fixed = _Compiled(ir) if ir is not None else None
-        self._ast = driver.parse_source(source) if source is not None else None
-        self._fn = driver.entry_function(self._ast, entry) if self._ast is not None else None
-        if self._ast is not None and entry is not None and self._fn is None:
-            fns = self._ast.functions
-            span = fns[-1].name_span if fns else NO_SPAN
-            raise D.CompileError([D.entry_not_found(span, entry, [f.name for f in fns])], source)
+        self._cache: OrderedDict[Any, QueryPlan] = OrderedDict()
+        self._fixed = QueryPlan(ir) if ir is not None else None
+        self._fn = None
+        if source is not None:
+            ast = driver.compile(source, stop_after="ast").raise_errors().ast
+            assert ast is not None
+            self._fn = driver.entry_function(ast, entry)
+            if entry is not None and self._fn is None:
+                fns = ast.functions
+                span = fns[-1].name_span if fns else NO_SPAN
+                raise D.CompileError([D.entry_not_found(span, entry, [f.name for f in fns])], source)
         if ir is not None and entry is not None and entry != ir.entry:
             raise D.CompileError([D.graph_entry_mismatch(ir.source_name, ir.entry, entry)], None)
 
     @property
     def name(self) -> str:
+        """The program's file name (or ``<string>``)."""
         return self.source.name if self.source else (self._fixed.ir.source_name if self._fixed else "<program>")
 
     def _shape_key(self, params: dict[str, Any]) -> tuple[Any, ...] | None:
@@ -204,7 +186,8 @@ class Program:
                 key.append((p.name, np.shape(v) if v is not None else None))
         return tuple(key)
 
-    def compiled(self, params: dict[str, Any], params_name: str | None = None) -> _Compiled:
+    def compiled(self, params: dict[str, Any], params_name: str | None = None) -> QueryPlan:
+        """The query plan for the shape of ``params`` (compiled on first use, then cached)."""
         if self._fixed is not None:
             return self._fixed
         assert self.source is not None
@@ -226,11 +209,10 @@ class Program:
             self._cache.move_to_end(key)
             return got
         try:
-            c = driver.compile_source(self.source, entry=self.entry, params=params, params_name=params_name,
-                                      max_unroll=self.max_unroll)
+            got = driver.compile(self.source, entry=self.entry, params=params, params_name=params_name,
+                                 max_unroll=self.max_unroll).query_plan
         except D.CompileError as e:
             raise locate_values(e, params) from None
-        got = _Compiled(c.ir)
         if key is not None:
             self._cache[key] = got
             while len(self._cache) > MAX_CACHED_SHAPES:
@@ -240,30 +222,26 @@ class Program:
     def query(self, params: dict[str, Any], *, threshold: float = 0.95, samples: int = 0, seed: int | None = None,
               confidence: float = 0.99, explain: bool = True, params_name: str | None = None,
               progress: bool = False) -> QueryResult:
+        """Bound Pr(the program returns True) for one parameter set; ``samples > 0`` adds a Monte Carlo check."""
         t0 = time.perf_counter()
         _check_params_arg(params)
         check_query_args(threshold, samples, seed, confidence)
         if params_name is None:
             params_name = getattr(params, "file", None)
-        comp = self.compiled(params, params_name)
+        qp = self.compiled(params, params_name)
         t1 = time.perf_counter()
         try:
-            values = bind_values(comp.ir, params, params_name)
+            vals = qp.evaluate(params, params_name, self.source)
         except D.CompileError as e:
             e.source = e.source or self.source
-            raise _in_program(locate_values(e, params), comp.ir, self.source) from None
-        vals = comp.plan.det.run(values)
-        try:
-            _check_draw_args(comp, vals, self.source)
-        except D.CompileError as e:
-            raise _in_program(e, comp.ir, self.source) from None
+            raise _in_program(locate_values(e, params), qp.ir, self.source) from None
         t2 = time.perf_counter()
-        b = compute_bounds(comp.bounds, vals)
+        b = qp.bound(vals)
         t3 = time.perf_counter()
-        sampling = comp.sampler.run(vals, samples, seed, confidence, progress) if samples > 0 else None
+        sampling = qp.sample(vals, samples, seed, confidence, progress) if samples > 0 else None
         t4 = time.perf_counter()
-        return _result(comp, b, threshold, sampling, {"compile": t1 - t0, "evaluate": t2 - t1, "bound": t3 - t2,
-                                                      "sampling": t4 - t3, "total": t4 - t0}, explain)
+        return _result(qp, b, threshold, sampling, {"compile": t1 - t0, "evaluate": t2 - t1, "bound": t3 - t2,
+                                                    "sampling": t4 - t3, "total": t4 - t0}, explain)
 
     def query_batch(self, params_list: list[dict[str, Any]], *, threshold: float = 0.95) -> BatchResult:
         """Score many candidates (e.g. RRT* edges) in one vectorised call per input shape.
@@ -283,26 +261,21 @@ class Program:
         upper = np.zeros(n)
         methods: list[str] = [""] * n
         notes: list[list[str]] = [[] for _ in range(n)]
-        groups: dict[int, tuple[_Compiled, list[int]]] = {}
+        groups: dict[int, tuple[QueryPlan, list[int]]] = {}
         for k, params in enumerate(params_list):
-            comp = self.compiled(params)
-            groups.setdefault(id(comp), (comp, []))[1].append(k)
-        for comp, all_idx in groups.values():
-            step = batch_chunk(comp)
+            qp = self.compiled(params)
+            groups.setdefault(id(qp), (qp, []))[1].append(k)
+        for qp, all_idx in groups.values():
+            step = qp.batch_chunk
             for start in range(0, len(all_idx), step):
                 idx = all_idx[start:start + step]
                 try:
-                    values = bind_batch(comp.ir, [params_list[k] for k in idx])
+                    vals = qp.evaluate_batch([params_list[k] for k in idx], self.source)
                 except D.CompileError as e:
                     e.source = e.source or self.source
                     _renumber(e, idx)
-                    raise
-                vals = comp.plan.det.run_batch(values)
-                try:
-                    _check_draw_args_batch(comp, vals, self.source, idx)
-                except D.CompileError as e:
-                    raise _in_program(e, comp.ir, self.source) from None
-                b = compute_bounds_batch(comp.bounds, vals)
+                    raise _in_program(e, qp.ir, self.source) from None
+                b = qp.bound_batch(vals)
                 lower[idx], upper[idx] = b.lower, b.upper
                 for k in idx:
                     methods[k] = b.method
@@ -318,13 +291,6 @@ def _in_program(e: D.CompileError, ir: IRProgram, source: SourceFile | None) -> 
                                       f"{ir.source_name}:{d.span.line}:{d.span.col}")
                          for d in e.diagnostics]
     return e
-
-
-def batch_chunk(comp: _Compiled) -> int:
-    """How many candidates query_batch scores at once: their value tables (and the bound
-    computation's temporaries) stay under BATCH_BYTES."""
-    per_candidate = 8 * (_BATCH_TABLE_COPIES * comp.plan.det.size + _BATCH_PER_CONJUNCT * max(1, len(comp.plan.conjuncts)))
-    return max(1, BATCH_BYTES // per_candidate)
 
 
 def _renumber(e: D.CompileError, idx: list[int]) -> None:
@@ -375,7 +341,7 @@ class BatchResult:
         return (self[k] for k in range(len(self)))
 
 
-def _result(comp: _Compiled, b: BoundResult, threshold: float, sampling: SamplingResult | None,
+def _result(comp: QueryPlan, b: BoundResult, threshold: float, sampling: SamplingResult | None,
             timings: dict[str, float], explain: bool) -> QueryResult:
     if b.lower >= threshold:
         verdict = "safe"
@@ -402,126 +368,6 @@ def _result(comp: _Compiled, b: BoundResult, threshold: float, sampling: Samplin
             notes.append(D.sampling_disagreement(sampling.alarm_confidence))
     return QueryResult(b.lower, b.upper, threshold, verdict, b.method, notes, sampling, timings, risks,
                        b.fail_upper, disagree)
-
-
-def _draw_checks(ir: IRProgram) -> list[tuple[str, np.ndarray, list[np.ndarray], list[np.ndarray]]]:
-    """Per draw op: the draws with a deterministic argument, each argument's node (the table's
-    constant-0 slot where it is random) and a mask of the deterministic ones."""
-    out: list[tuple[str, np.ndarray, list[np.ndarray], list[np.ndarray]]] = []
-    groups: dict[str, list[int]] = {}
-    zero = len(ir.nodes)
-    for n in ir.nodes:
-        if n.op in ("gaussian", "bernoulli", "beta", "gamma", "exponential", "poisson", "mvn"):
-            det = [ir.nodes[a].level != RANDOM for a in n.args]
-            if all(det) or (n.op != "mvn" and any(det)):
-                groups.setdefault(n.op, []).append(n.id)
-    for op, ids in groups.items():
-        if op == "mvn":
-            out.append((op, np.array(ids), [], []))
-        else:
-            arity = len(ir.nodes[ids[0]].args)
-            dets = [np.array([ir.nodes[ir.nodes[i].args[j]].level != RANDOM for i in ids]) for j in range(arity)]
-            cols = [np.where(d, [ir.nodes[i].args[j] for i in ids], zero) for j, d in enumerate(dets)]
-            out.append((op, np.array(ids), cols, dets))
-    return out
-
-
-_ARG_NAMES = {"gaussian": ("the mean", "the variance"), "bernoulli": ("p",), "beta": ("a", "b"),
-              "gamma": ("the shape", "the rate"), "exponential": ("the rate",), "poisson": ("the rate",)}
-_RULES = {
-    "gaussian": [(1, lambda x: x >= 0, "the variance must be >= 0")],
-    "bernoulli": [(0, lambda x: (x >= 0) & (x <= 1), "p must be between 0 and 1")],
-    "beta": [(0, lambda x: x > 0, "a must be > 0"), (1, lambda x: x > 0, "b must be > 0")],
-    "gamma": [(0, lambda x: x > 0, "the shape must be > 0"), (1, lambda x: x > 0, "the rate must be > 0")],
-    "exponential": [(0, lambda x: x > 0, "the rate must be > 0")],
-    "poisson": [(0, lambda x: x >= 0, "the rate must be >= 0")],
-}
-
-
-def _check_draw_args(comp: _Compiled, vals: np.ndarray, source: SourceFile | None) -> None:
-    """Invalid distribution parameters computed from the inputs: an error naming the parameter."""
-    ir = comp.ir
-    errors = []
-    for op, ids, cols, dets in comp.checks:
-        if op == "mvn":
-            for i in ids:
-                n = ir.nodes[int(i)]
-                k = int(n.attr)  # type: ignore[call-overload]
-                mean = vals[list(n.args[:k])]
-                if not np.isfinite(mean).all():
-                    j = int(np.argmin(np.isfinite(mean)))
-                    errors.append(_arg_error(ir, n.args[j], n, D.nonfinite_dist_arg(f"component {j} of the mean",
-                                                                                     float(mean[j]))))
-                    continue
-                S = vals[list(n.args[k:])].reshape(k, k)
-                problem = covariance_problem(S)
-                if problem:
-                    errors.append(_arg_error(ir, n.args[k], n, problem))
-            continue
-        nonfinite = False
-        for j, what in enumerate(_ARG_NAMES[op]):
-            v = vals[cols[j]]
-            bad = ~np.isfinite(v)
-            if np.any(bad):
-                i = int(np.argmax(bad))
-                node = ir.nodes[int(ids[i])]
-                errors.append(_arg_error(ir, int(cols[j][i]), node, D.nonfinite_dist_arg(what, float(v[i]))))
-                nonfinite = True
-        if nonfinite:
-            continue
-        for j, ok, msg in _RULES[op]:
-            v = vals[cols[j]]
-            bad = ~(ok(v) & np.isfinite(v)) & dets[j]
-            if np.any(bad):
-                i = int(np.argmax(bad))
-                node = ir.nodes[int(ids[i])]
-                errors.append(_arg_error(ir, int(cols[j][i]), node, f"{msg}, found {v[i]:g}"))
-    if errors:
-        raise D.CompileError(errors[:5], source)
-
-
-def _check_draw_args_batch(comp: _Compiled, vals: np.ndarray, source: SourceFile | None, idx: list[int]) -> None:
-    """The batch form of _check_draw_args: vector checks, and the exact error for the first bad candidate."""
-    ir = comp.ir
-    bad_rows = np.zeros(len(vals), dtype=bool)
-    for op, ids, cols, dets in comp.checks:
-        if op == "mvn":
-            for i in ids:
-                n = ir.nodes[int(i)]
-                k = int(n.attr)  # type: ignore[call-overload]
-                bad_rows |= ~np.all(np.isfinite(vals[:, list(n.args[:k])]), axis=1)
-                S = vals[:, list(n.args[k:])].reshape(-1, k, k)
-                sym_ok = np.all(S == np.transpose(S, (0, 2, 1)), axis=(1, 2)) & np.all(np.isfinite(S), axis=(1, 2))
-                try:
-                    np.linalg.cholesky(np.where(sym_ok[:, None, None], S, np.eye(k)))
-                    bad_rows |= ~sym_ok
-                except np.linalg.LinAlgError:
-                    bad_rows[:] = True  # some matrix is only semidefinite, or not at all: check one by one
-            continue
-        for c in cols:
-            bad_rows |= np.any(~np.isfinite(vals[:, c]), axis=1)
-        for j, ok, _ in _RULES[op]:
-            v = vals[:, cols[j]]
-            bad_rows |= np.any(~(ok(v) & np.isfinite(v)) & dets[j], axis=1)
-    for row in np.flatnonzero(bad_rows):
-        try:
-            _check_draw_args(comp, vals[row], source)
-        except D.CompileError as e:
-            e.diagnostics = [D.Diagnostic(d.code, d.severity, d.span, d.message,
-                                          d.notes + (f"in candidate {idx[row]} of the batch",), d.help, d.file)
-                             for d in e.diagnostics]
-            raise
-
-
-def _arg_error(ir: IRProgram, arg: int, draw: Any, msg: str) -> D.Diagnostic:
-    w = ir.nodes[arg].witness
-    param = ir.nodes[w].attr[0] if w >= 0 and ir.nodes[w].op == "param" else None  # type: ignore[index]
-    ctx = ir.context_text(draw.ctx)
-    where = (f" (from parameter '{param}'" if param else " (") + (f", {ctx})" if ctx else ")")
-    if where == " ()":
-        where = ""
-    name = draw.op.capitalize() if draw.op != "mvn" else "Gaussian"
-    return D.invalid_dist_value(draw.span, f"{name}: {msg}", where)
 
 
 def load(path_or_source: str | Path, *, entry: str | None = None, max_unroll: int = DEFAULT_MAX_UNROLL) -> Program:

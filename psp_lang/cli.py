@@ -21,7 +21,7 @@ import click
 
 from . import diagnostics as D
 from . import driver
-from .frontend.elaborate import DEFAULT_MAX_UNROLL
+from .driver import DEFAULT_MAX_UNROLL
 from .source import SourceFile
 
 EXIT_OK, EXIT_CHANGED, EXIT_USER, EXIT_INTERNAL = 0, 1, 2, 3
@@ -285,11 +285,13 @@ def compile_cmd(file: str, entry: str | None, params_file: str | None, shape: tu
     _check_output(output, [file, params_file])
     source = driver.read_source(file)
     params = driver.load_params(params_file) if params_file else None
+    compiled = driver.compile(source, entry=entry, shapes=_shapes(shape), params=params, params_name=params_file,
+                              max_unroll=max_unroll, stop_after="ast" if emit == "ast" else "ir").raise_errors()
     if emit == "ast":
-        _write_output(astnodes.dump(driver.parse_source(source)), output)
+        assert compiled.ast is not None
+        _write_output(astnodes.dump(compiled.ast), output)
         return
-    compiled = driver.compile_source(source, entry=entry, shapes=_shapes(shape), params=params,
-                                     params_name=params_file, max_unroll=max_unroll)
+    assert compiled.ir is not None
     if emit == "ir":
         text = dump_ir(compiled.ir)
     elif fmt == "dot":
@@ -300,9 +302,10 @@ def compile_cmd(file: str, entry: str | None, params_file: str | None, shape: tu
     _write_output(text, output)
 
 
-def _check_finite_graph(compiled: driver.Compiled) -> None:
+def _check_finite_graph(compiled: driver.Compilation) -> None:
     """JSON has no infinity or NaN: a constant that overflowed (1e309) is a located error, not invalid JSON
     (nor a null that would change the program when the graph is loaded)."""
+    assert compiled.ir is not None
     nodes = compiled.ir.nodes
     bad = {n.id: n.attr for n in nodes if n.op == "const" and isinstance(n.attr, float) and not math.isfinite(n.attr)}
     if bad:
@@ -376,11 +379,6 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
     else:
         prog = Program(driver.read_source(file), entry=entry, max_unroll=max_unroll)
     params = driver.load_params(params_file)
-    if entry is not None and prog.source is not None \
-            and driver.entry_function(driver.parse_source(prog.source), entry) is None:
-        # the located "no function named ..." error (Program.query would fail an assertion)
-        driver.compile_source(prog.source, entry=entry, params=params, params_name=params_file,
-                              max_unroll=max_unroll)
     n = 0 if no_sampling else samples
     r = prog.query(params, threshold=threshold, samples=n, seed=seed, confidence=confidence,
                    params_name=params_file, progress=sys.stderr.isatty())
@@ -407,13 +405,15 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
 @_guard
 def fmt_cmd(files: tuple[str, ...], check: bool) -> None:
     """Rewrite FILES in the canonical layout (comments and meaning preserved)."""
+    from .editor.format import format_text
+
     changed = []
     failed = False
     for file in files:
         try:
             _check_regular(file)
             source = driver.read_source(file)
-            text = driver.format_text(source)
+            text = format_text(source)
             if text != source.text:
                 if not check:
                     _write_output(text, file)

@@ -553,6 +553,22 @@ def invalid_dist_value(span: Span, message: str, where: str) -> Diagnostic:
     return _err("I606", span, f"{message}{where}")
 
 
+def shape_of_scalar(span: Span, name: str, base: str) -> Diagnostic:
+    return param_error(span, name, f"it is a {base}, so --shape cannot set it: --shape gives array sizes "
+                       "and int values")
+
+
+def draw_origin(param: str | None, context: str) -> str:
+    """Where an invalid draw argument came from: ` (from parameter 'm', i = 3)`, or nothing."""
+    parts = ([f"from parameter '{param}'"] if param else []) + ([context] if context else [])
+    return f" ({', '.join(parts)})" if parts else ""
+
+
+def in_candidate(k: int) -> str:
+    """The note that names a batch candidate (query_batch)."""
+    return f"in candidate {k} of the batch"
+
+
 # --- hardening: api ---
 
 def params_too_large(file: str, limit: int) -> Diagnostic:

@@ -9,24 +9,21 @@ from __future__ import annotations
 
 import json
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from . import diagnostics as D
 from .frontend import ast as A
 from .frontend.elaborate import DEFAULT_MAX_UNROLL, elaborate
 from .frontend.parse import parse
+from .frontend.shapes import shapes_from_values
 from .ir.program import IRProgram
 from .source import MAX_SOURCE_BYTES, SourceFile
 from .values import ParamValues
 
-
-@dataclass
-class Compiled:
-    source: SourceFile
-    ast: A.Program
-    ir: IRProgram
+if TYPE_CHECKING:
+    from .inference.query import QueryPlan
 
 
 def read_source(path: str | Path) -> SourceFile:
@@ -58,15 +55,6 @@ def source_from_bytes(name: str, data: bytes) -> SourceFile:
 CompileError = D.CompileError
 
 
-def parse_source(source: SourceFile, *, keep_repaired: bool = False) -> A.Program:
-    """The AST. With keep_repaired, a tree whose only syntax errors were repaired is returned too,
-    and its errors are left for the caller (see compile_source)."""
-    program, errors = parse(source)
-    if program is None or (errors and not keep_repaired):
-        raise CompileError(errors, source)
-    return program
-
-
 def entry_function(program: A.Program, entry: str | None) -> A.Function | None:
     if entry is None:
         return program.functions[-1] if program.functions else None
@@ -76,51 +64,97 @@ def entry_function(program: A.Program, entry: str | None) -> A.Function | None:
     return None
 
 
-def compile_source(source: SourceFile, *, entry: str | None = None, shapes: dict[str, Any] | None = None,
-                   params: dict[str, Any] | None = None, params_name: str | None = None,
-                   max_unroll: int = DEFAULT_MAX_UNROLL, assume_unknown: bool = False) -> Compiled:
-    """Parse and elaborate. Shapes come from ``shapes`` (name -> dims, or an int's value) and/or ``params``."""
-    from .frontend.shapes import shapes_from_values
+@dataclass
+class Compilation:
+    """One program compiled for one input shape: what each stage produced, and every diagnostic.
 
+    ``ast`` is None when the text could not be parsed, ``ir`` when it could not be elaborated (or was not
+    asked for); ``diagnostics`` holds every error found. The query plan is built on first use.
+    """
+
+    source: SourceFile
+    ast: A.Program | None
+    ir: IRProgram | None
+    diagnostics: list[D.Diagnostic]
+    _query_plan: QueryPlan | None = field(default=None, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        """No errors."""
+        return not self.diagnostics
+
+    def raise_errors(self) -> Compilation:
+        """Raise the diagnostics as a CompileError, if there are any; else return self."""
+        if self.diagnostics:
+            raise CompileError(self.diagnostics, self.source)
+        return self
+
+    @property
+    def query_plan(self) -> QueryPlan:
+        """The query plan (inference), built on first use; a compilation with errors has none."""
+        if self._query_plan is None:
+            from .inference.query import QueryPlan  # here: compiling alone (the CLI, the editor) needs no scipy
+
+            self.raise_errors()
+            assert self.ir is not None
+            self._query_plan = QueryPlan(self.ir)
+        return self._query_plan
+
+
+def compile(source: SourceFile, *, entry: str | None = None, shapes: dict[str, Any] | None = None,
+            params: dict[str, Any] | None = None, params_name: str | None = None,
+            max_unroll: int = DEFAULT_MAX_UNROLL, assume_unknown: bool = False,
+            stop_after: str = "ir") -> Compilation:
+    """Parse and (unless ``stop_after="ast"``) elaborate, collecting every diagnostic; never raises for
+    errors in the program or its shapes. Shapes come from ``shapes`` (name -> dims, or an int's value)
+    and/or ``params``; with ``assume_unknown``, unknown array lengths are assumed (``pspc check``)."""
     program, syntax_errors = parse(source)
-    if program is None:
-        raise CompileError(syntax_errors, source)
+    if program is None or stop_after == "ast":
+        return Compilation(source, program, None, syntax_errors)
+    all_shapes, shape_errors = _shapes(source, program, entry, shapes, params, params_name)
+    if shape_errors:
+        return Compilation(source, program, None, syntax_errors + shape_errors)
+    ir, errors = elaborate(program, source.name, entry=entry, shapes=all_shapes, max_unroll=max_unroll,
+                           assume_unknown=assume_unknown)
+    diagnostics = syntax_errors + errors
+    if ir is None and not diagnostics:
+        diagnostics = [D.internal("elaboration produced no program")]
+    return Compilation(source, program, ir if not diagnostics else None, diagnostics)
+
+
+def _shapes(source: SourceFile, program: A.Program, entry: str | None, shapes: dict[str, Any] | None,
+            params: dict[str, Any] | None, params_name: str | None) -> tuple[dict[str, Any], list[D.Diagnostic]]:
+    """The entry's array shapes and int values, from a parameter object and/or ``--shape`` options."""
     all_shapes: dict[str, Any] = {}
     fn = entry_function(program, entry)
     if params is not None and fn is not None:
         found, errors = shapes_from_values(fn, params, params_name)
         if errors:
-            raise CompileError(syntax_errors + errors, source)
+            return {}, errors
         all_shapes.update(found)
-    if shapes:
-        for name, dims in shapes.items():
-            decl = next((p for p in fn.params if p.name == name), None) if fn else None
-            if decl is None:
-                cands = [p.name for p in fn.params] if fn else []
-                raise CompileError([D.unknown_param(fn.name_span if fn else source.span(0, 0), name, "--shape",
-                                                    cands)], source)
-            if decl.type.dims is None and decl.type.base != "int":
-                raise CompileError([D.param_error(decl.name_span, name, f"it is a {decl.type.base}, so --shape cannot "
-                                                  "set it: --shape gives array sizes and int values")], source)
-            if decl.type.dims is None and isinstance(dims, tuple) and len(dims) == 1:
-                dims = dims[0]
-            all_shapes[name] = dims
-    ir, errors = elaborate(program, source.name, entry=entry, shapes=all_shapes, max_unroll=max_unroll,
-                           assume_unknown=assume_unknown)
-    if syntax_errors or errors or ir is None:
-        raise CompileError(syntax_errors + errors or [D.internal("elaboration produced no program")], source)
-    return Compiled(source, program, ir)
+    for name, dims in (shapes or {}).items():
+        decl = next((p for p in fn.params if p.name == name), None) if fn else None
+        if decl is None:
+            cands = [p.name for p in fn.params] if fn else []
+            return {}, [D.unknown_param(fn.name_span if fn else source.span(0, 0), name, "--shape", cands)]
+        if decl.type.dims is None and decl.type.base != "int":
+            return {}, [D.shape_of_scalar(decl.name_span, name, decl.type.base)]
+        if decl.type.dims is None and isinstance(dims, tuple) and len(dims) == 1:
+            dims = dims[0]
+        all_shapes[name] = dims
+    return all_shapes, []
+
+
+def compile_source(source: SourceFile, **options: Any) -> Compilation:
+    """``compile``, raising the diagnostics as a CompileError when there are any."""
+    return compile(source, **options).raise_errors()
 
 
 def check_source(source: SourceFile, *, entry: str | None = None, shapes: dict[str, Any] | None = None,
                  params: dict[str, Any] | None = None, max_unroll: int = DEFAULT_MAX_UNROLL) -> list[D.Diagnostic]:
     """Every error the front end finds. Unknown array lengths are assumed, so no shapes are needed."""
-    try:
-        compile_source(source, entry=entry, shapes=shapes, params=params, max_unroll=max_unroll,
-                       assume_unknown=True)
-    except CompileError as e:
-        return e.diagnostics
-    return []
+    return compile(source, entry=entry, shapes=shapes, params=params, max_unroll=max_unroll,
+                   assume_unknown=True).diagnostics
 
 
 def parse_shape_option(text: str) -> tuple[str, tuple[int, ...]]:
@@ -288,11 +322,3 @@ def _depth(v: Any, limit: int) -> int:
 
 def _reject_constant(name: str) -> None:
     raise ValueError(f"{name} is not a number a parameter can take (NaN and infinities are rejected)")
-
-
-def format_text(source: SourceFile) -> str:
-    """The canonical layout; a file with syntax errors is a CompileError (nothing is rewritten)."""
-    from .editor.format import format_source
-
-    parse_source(source)
-    return format_source(source)

@@ -18,7 +18,7 @@ def nested_shape(value: Any) -> tuple[int, ...] | None:
     if not isinstance(value, (list, tuple, bool, int, float, np.generic)):
         return None
     shape: list[int] = []
-    level = [value]
+    level: list[Any] = [value]
     while True:
         lists = [isinstance(x, (list, tuple)) for x in level]
         if not any(lists):

@@ -17,7 +17,7 @@ from .conftest import EXAMPLES, GOLDEN, check_golden
 PROGRAMS = sorted(p.stem for p in EXAMPLES.glob("*.psp"))
 
 
-def _compile(name: str) -> driver.Compiled:
+def _compile(name: str) -> driver.Compilation:
     # named by file name alone, so golden output does not depend on where the checkout lives
     source = driver.source_from_bytes(f"{name}.psp", (EXAMPLES / f"{name}.psp").read_bytes())
     params = driver.load_params(EXAMPLES / f"{name}.params.json")

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from psp_lang import driver
+from psp_lang.editor.format import format_text
 from psp_lang.ir.program import structure
 
 from .conftest import EXAMPLES, GOLDEN, check_golden
@@ -19,7 +20,7 @@ SOURCES = sorted(EXAMPLES.glob("*.psp")) + sorted(FMT.glob("*.psp")) + sorted(
 
 
 def _fmt(text: str, name: str = "f.psp") -> str:
-    return driver.format_text(driver.source_from_bytes(name, text.encode()))
+    return format_text(driver.source_from_bytes(name, text.encode()))
 
 
 @pytest.mark.parametrize("path", SOURCES, ids=lambda p: p.name)

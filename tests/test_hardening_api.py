@@ -20,6 +20,7 @@ from psp_lang import diagnostics as D
 from psp_lang.cli import main
 from psp_lang.frontend.elaborate import DEFAULT_MAX_UNROLL
 from psp_lang.inference.bounds import BoundResult
+from psp_lang.inference.query import BATCH_BYTES, QueryPlan
 from psp_lang.inference.sampling import ALARM_CONFIDENCE, SamplingResult, clopper_pearson
 from psp_lang.ir import factor_graph as fg
 from psp_lang.ir.program import MAX_GRAPH_NODES, OPS
@@ -309,7 +310,7 @@ def test_query_batch_in_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
     prog = api.load(NAN_PSP)
     cands = [{"m": 2.0 + 0.1 * k, "s": 0.5 + 0.05 * k} for k in range(10)]
     whole = prog.query_batch(cands)
-    monkeypatch.setattr(api, "batch_chunk", lambda comp: 3)
+    monkeypatch.setattr(QueryPlan, "batch_chunk", property(lambda self: 3))
     chunked = prog.query_batch(cands)
     assert np.array_equal(whole.lower_bound, chunked.lower_bound)
     assert np.array_equal(whole.upper_bound, chunked.upper_bound)
@@ -324,9 +325,9 @@ def test_query_batch_in_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_batch_chunk_bounds_memory() -> None:
     prog = api.load(EXAMPLES / "lane_keeping.psp")
     comp = prog.compiled(driver.load_params(EXAMPLES / "lane_keeping.params.json"))
-    step = api.batch_chunk(comp)
+    step = comp.batch_chunk
     assert 100 <= step <= 10_000
-    assert step * 8 * comp.plan.det.size * 4 <= api.BATCH_BYTES
+    assert step * 8 * comp.plan.det.size * 4 <= BATCH_BYTES
 
 
 def test_plan_cache_is_bounded() -> None:

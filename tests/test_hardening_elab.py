@@ -28,7 +28,7 @@ from .conftest import ROOT
 INT64_MAX = 2**63 - 1
 
 
-def _compile(text: str, **kw: Any) -> driver.Compiled:
+def _compile(text: str, **kw: Any) -> driver.Compilation:
     return driver.compile_source(SourceFile("t.psp", text), **kw)
 
 

@@ -415,7 +415,7 @@ def test_an_over_budget_query_is_not_rerun_on_every_keystroke(tmp_path: Path, mo
 
 def test_huge_documents_are_not_parsed_on_each_change(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(lsp, "LIVE_ANALYSIS_MAX_CHARS", 100)
-    monkeypatch.setattr(lsp, "parse", None)  # must not be called
+    monkeypatch.setattr(lsp.driver, "parse", None)  # must not be called
     text = "bool F(double x) { return x > 0; }\n" * 10
     doc = lsp._Doc("file:///tmp/x.psp", text, 1)
     (d,) = doc.diagnostics
@@ -425,7 +425,7 @@ def test_huge_documents_are_not_parsed_on_each_change(monkeypatch: pytest.Monkey
 
 def test_one_parse_and_one_elaboration_per_change(monkeypatch: pytest.MonkeyPatch) -> None:
     calls = {"parse": 0, "elaborate": 0}
-    real_parse, real_elab = lsp.parse, lsp.elaborate
+    real_parse, real_elab = lsp.driver.parse, lsp.driver.elaborate
 
     def parse(*a: Any, **k: Any) -> Any:
         calls["parse"] += 1
@@ -435,10 +435,8 @@ def test_one_parse_and_one_elaboration_per_change(monkeypatch: pytest.MonkeyPatc
         calls["elaborate"] += 1
         return real_elab(*a, **k)
 
-    monkeypatch.setattr(lsp, "parse", parse)
-    monkeypatch.setattr(lsp, "elaborate", elaborate)
-    monkeypatch.setattr(lsp.driver, "compile_source", None)  # the document must not compile a second time
-    monkeypatch.setattr(lsp.driver, "check_source", None)
+    monkeypatch.setattr(lsp.driver, "parse", parse)  # every stage runs through the driver
+    monkeypatch.setattr(lsp.driver, "elaborate", elaborate)
     doc = lsp._Doc("file:///tmp/x.psp", (EXAMPLES / "avoid_car_crash.psp").read_text(), 1)
     assert calls == {"parse": 1, "elaborate": 1} and doc.index is not None and doc.info
 

@@ -155,9 +155,10 @@ def test_cli_poisson_1e20_is_not_an_internal_error(tmp_path: Path) -> None:
     (tmp_path / "p.json").write_text(json.dumps({"l": 1e20}))
     run = subprocess.run([sys.executable, "-m", "psp_lang", "query", str(tmp_path / "p.psp"), str(tmp_path / "p.json"),
                           "--samples", "1000"], capture_output=True, text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
-    assert "1,000 of 1,000 samples drew from a Poisson with a rate above 9.22e+18" in run.stdout
-    assert "line 2" in run.stdout and "Traceback" not in run.stderr
+    # a rate computed from the parameters is checked against the family's rules before any work
+    assert run.returncode == 2, run.stderr
+    assert ":2:7: error: Poisson: the rate must be at most 1e+18, found 1e+20 (from parameter 'l')" in run.stderr
+    assert "Traceback" not in run.stderr
 
 
 # --- class 3: bounded memory and sample count ----------------------------------------------------------------

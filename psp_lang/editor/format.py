@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from lark import Token
 
+from .. import driver
 from ..frontend.parse import _lark
 from ..source import SourceFile
 
@@ -17,6 +18,12 @@ INDENT = "    "
 BINARY = {"ASSIGN_OP", "STEP_OP", "COMPOUND_OP", "EQ_OP", "REL_OP", "MUL_OP", "__ANON_0", "__ANON_1"}
 OPENERS_BEFORE_UNARY = {"LPAR", "LSQB", "COMMA", "ASSIGN_OP", "STEP_OP", "COMPOUND_OP", "EQ_OP", "REL_OP",
                         "ADD_OP", "MUL_OP", "__ANON_0", "__ANON_1", "BANG", "RETURN", "SEMICOLON", "LBRACE"}
+
+
+def format_text(source: SourceFile) -> str:
+    """The canonical layout; a file with syntax errors is a CompileError (nothing is rewritten)."""
+    driver.compile(source, stop_after="ast").raise_errors()
+    return format_source(source)
 
 
 def format_source(source: SourceFile) -> str:

@@ -33,10 +33,9 @@ from pygls.protocol import LanguageServerProtocol
 
 from .. import __version__, driver
 from .. import diagnostics as D
-from ..frontend.elaborate import DEFAULT_MAX_UNROLL, elaborate
-from ..frontend.parse import parse
 from ..ir.program import DRAWS, RANDOM, draw_dependencies
 from ..source import SourceFile, Span
+from .format import format_text
 from .symbols import Index, build_index
 
 KEYWORDS = ["bool", "int", "double", "for", "return", "True", "False"]
@@ -84,16 +83,13 @@ class _Doc:
             self.diagnostics = [D.lsp_document_too_large(len(text), LIVE_ANALYSIS_MAX_CHARS)]
             return
         try:
-            program, syntax = parse(self.source)
-            if program is not None:
-                self.index = build_index(program)
+            comp = driver.compile(self.source, assume_unknown=True, stop_after="ir" if text.strip() else "ast")
+            if comp.ast is not None:
+                self.index = build_index(comp.ast)
             if not text.strip():
                 return
-            if program is None:
-                self.diagnostics = syntax
-                return
-            ir, errors = elaborate(program, self.source.name, max_unroll=DEFAULT_MAX_UNROLL, assume_unknown=True)
-            self.diagnostics = syntax + errors or ([] if ir is not None else [D.internal("no program")])
+            self.diagnostics = comp.diagnostics
+            ir = comp.ir
             if ir is not None and not self.diagnostics:
                 self.nodes = len(ir.nodes)
                 if self.nodes <= 200_000:  # hover's random/deterministic facts: skipped on huge unrolls
@@ -312,7 +308,7 @@ def formatting(ls: LanguageServer, params: T.DocumentFormattingParams) -> list[T
     if doc is None:
         return None
     try:
-        text = driver.format_text(doc.source)
+        text = format_text(doc.source)
     except D.CompileError:
         return None  # syntax errors: nothing to format (the diagnostics say why)
     if text == doc.source.text:
@@ -644,7 +640,7 @@ async def _serve(stream: Any) -> int:
                                                                                   message=str(item)))
             return 1
         if server.protocol._shutdown:  # before `exit`: let requests cancelled by shutdown send their replies
-            tasks = [f for f in server.protocol._request_futures.values() if isinstance(f, asyncio.Future)]
+            tasks: list[Any] = [f for f in server.protocol._request_futures.values() if isinstance(f, asyncio.Future)]
             if tasks:
                 await asyncio.wait(tasks, timeout=1)
             await asyncio.sleep(0)

@@ -361,7 +361,7 @@ def _balance_chains(tree: Tree) -> None:
         while _chain_kind(spine[-1].children[0]) == kind:
             spine.append(spine[-1].children[0])
         # terms[i] = (operator token before term i, or None for the first; operand)
-        terms: list[tuple[Token | None, Any]] = [(None, spine[-1].children[0])]
+        terms: list[tuple[Any, Any]] = [(None, spine[-1].children[0])]
         for n in reversed(spine):
             terms.append((n.children[1], n.children[2]) if kind in ("add", "mul") else (None, n.children[1]))
         stack.extend(operand for _, operand in terms)

@@ -155,7 +155,7 @@ def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]]) -> dict[str, np.
             bind_values(ir, c)
         except D.CompileError as e:
             e.diagnostics = [D.Diagnostic(d.code, d.severity, d.span, d.message,
-                                          d.notes + (f"in candidate {k} of the batch",), d.help, d.file)
+                                          d.notes + (D.in_candidate(k),), d.help, d.file)
                              for d in e.diagnostics]
             raise
     raise D.CompileError([D.input_error("<batch>", "the candidates could not be stacked into arrays")], None)

@@ -1,0 +1,150 @@
+"""Distribution arguments computed from the parameters: the value table in, a located error out when a
+draw's deterministic argument breaks its family's rules (``distributions``) or is not finite.
+
+Random arguments (hierarchical draws) are not checked here: the sampler counts runs that draw invalid
+parameters, and the bound engine does not measure such draws exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import diagnostics as D
+from ..distributions import DRAW_OPS, covariance_problem, family_of_op
+from ..ir.program import RANDOM, IRProgram, Node
+from ..source import SourceFile
+
+MAX_ERRORS = 5  # reported at once
+
+
+@dataclass(frozen=True)
+class DrawGroup:
+    """The draws of one op whose arguments are (at least partly) deterministic."""
+
+    op: str
+    ids: np.ndarray  # draw node ids
+    cols: list[np.ndarray]  # per argument: its node in the value table (the constant-0 slot where random)
+    det: list[np.ndarray]  # per argument: whether it is deterministic
+
+
+def draw_groups(ir: IRProgram) -> list[DrawGroup]:
+    """The draws whose arguments the value table holds, grouped by op (built once per plan)."""
+    groups: dict[str, list[int]] = {}
+    zero = len(ir.nodes)
+    for n in ir.nodes:
+        if n.op in DRAW_OPS:
+            det = [ir.nodes[a].level != RANDOM for a in n.args]
+            if all(det) or (n.op != "mvn" and any(det)):
+                groups.setdefault(n.op, []).append(n.id)
+    out = []
+    for op, ids in groups.items():
+        if op == "mvn":
+            out.append(DrawGroup(op, np.array(ids), [], []))
+            continue
+        arity = len(ir.nodes[ids[0]].args)
+        dets = [np.array([ir.nodes[ir.nodes[i].args[j]].level != RANDOM for i in ids]) for j in range(arity)]
+        cols = [np.where(d, [ir.nodes[i].args[j] for i in ids], zero) for j, d in enumerate(dets)]
+        out.append(DrawGroup(op, np.array(ids), cols, dets))
+    return out
+
+
+def _arg_words(name: str) -> str:
+    return name if len(name) == 1 else f"the {name}"
+
+
+def check(ir: IRProgram, groups: list[DrawGroup], vals: np.ndarray, source: SourceFile | None) -> None:
+    """Raise a CompileError naming each draw (and the parameter it came from) whose arguments are invalid."""
+    errors: list[D.Diagnostic] = []
+    for g in groups:
+        if g.op == "mvn":
+            errors.extend(_check_mvn(ir, g, vals))
+            continue
+        fam = family_of_op(g.op)
+        assert fam is not None, g.op
+        nonfinite = False
+        for j, pname in enumerate(fam.params):
+            v = vals[g.cols[j]]
+            bad = ~np.isfinite(v)
+            if np.any(bad):
+                i = int(np.argmax(bad))
+                errors.append(_arg_error(ir, int(g.cols[j][i]), ir.nodes[int(g.ids[i])],
+                                         D.nonfinite_dist_arg(_arg_words(pname), float(v[i]))))
+                nonfinite = True
+        if nonfinite:
+            continue
+        for r in fam.rules:
+            v = vals[g.cols[r.index]]
+            with np.errstate(invalid="ignore"):
+                bad = ~r.ok(v) & g.det[r.index]
+            if np.any(bad):
+                i = int(np.argmax(bad))
+                errors.append(_arg_error(ir, int(g.cols[r.index][i]), ir.nodes[int(g.ids[i])],
+                                         f"{r.message}, found {v[i]:g}"))
+    if errors:
+        raise D.CompileError(errors[:MAX_ERRORS], source)
+
+
+def _check_mvn(ir: IRProgram, g: DrawGroup, vals: np.ndarray) -> list[D.Diagnostic]:
+    errors = []
+    for i in g.ids:
+        n = ir.nodes[int(i)]
+        k = n.attr
+        assert isinstance(k, int)
+        mean = vals[list(n.args[:k])]
+        if not np.isfinite(mean).all():
+            j = int(np.argmin(np.isfinite(mean)))
+            errors.append(_arg_error(ir, n.args[j], n, D.nonfinite_dist_arg(f"component {j} of the mean",
+                                                                             float(mean[j]))))
+            continue
+        problem = covariance_problem(vals[list(n.args[k:])].reshape(k, k))
+        if problem:
+            errors.append(_arg_error(ir, n.args[k], n, problem))
+    return errors
+
+
+def check_batch(ir: IRProgram, groups: list[DrawGroup], vals: np.ndarray, source: SourceFile | None,
+                idx: list[int]) -> None:
+    """The batch form of ``check``: vector checks over the rows, then the exact error for the first bad one
+    (``idx`` numbers the rows in the caller's batch)."""
+    bad_rows = np.zeros(len(vals), dtype=bool)
+    for g in groups:
+        if g.op == "mvn":
+            for i in g.ids:
+                n = ir.nodes[int(i)]
+                k = n.attr
+                assert isinstance(k, int)
+                bad_rows |= ~np.all(np.isfinite(vals[:, list(n.args[:k])]), axis=1)
+                S = vals[:, list(n.args[k:])].reshape(-1, k, k)
+                sym_ok = np.all(S == np.transpose(S, (0, 2, 1)), axis=(1, 2)) & np.all(np.isfinite(S), axis=(1, 2))
+                try:
+                    np.linalg.cholesky(np.where(sym_ok[:, None, None], S, np.eye(k)))
+                    bad_rows |= ~sym_ok
+                except np.linalg.LinAlgError:
+                    bad_rows[:] = True  # some matrix is only semidefinite, or not at all: check one by one
+            continue
+        fam = family_of_op(g.op)
+        assert fam is not None, g.op
+        for c in g.cols:
+            bad_rows |= np.any(~np.isfinite(vals[:, c]), axis=1)
+        with np.errstate(invalid="ignore"):
+            for r in fam.rules:
+                bad_rows |= np.any(~r.ok(vals[:, g.cols[r.index]]) & g.det[r.index], axis=1)
+    for row in np.flatnonzero(bad_rows):
+        try:
+            check(ir, groups, vals[row], source)
+        except D.CompileError as e:
+            e.diagnostics = [D.Diagnostic(d.code, d.severity, d.span, d.message,
+                                          d.notes + (D.in_candidate(idx[row]),), d.help, d.file)
+                             for d in e.diagnostics]
+            raise
+
+
+def _arg_error(ir: IRProgram, arg: int, draw: Node, msg: str) -> D.Diagnostic:
+    w = ir.nodes[arg].witness
+    attr = ir.nodes[w].attr if w >= 0 and ir.nodes[w].op == "param" else None
+    param = attr[0] if isinstance(attr, tuple) else None
+    fam = family_of_op(draw.op)
+    return D.invalid_dist_value(draw.span, f"{fam.name if fam else draw.op}: {msg}",
+                                D.draw_origin(param, ir.context_text(draw.ctx)))

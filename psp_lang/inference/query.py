@@ -1,0 +1,77 @@
+"""A query: an IR and parameter values in, a certified interval (and a sampling estimate) out.
+
+``QueryPlan`` is everything built once per input shape: the query plan (``plan``), the bound plan
+(``bounds``), the draw-argument checks (``draw_args``) and, on first use, the sampler. Its methods are the
+query's steps, in order: ``evaluate`` (bind the values, run the deterministic nodes, check the draws'
+arguments), ``bound``, ``sample``; ``*_batch`` forms score many candidates of one shape at once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..ir.program import IRProgram
+from ..source import SourceFile
+from . import draw_args
+from .bounds import BatchBounds, BoundPlan, BoundResult, build_bound_plan, compute_bounds, compute_bounds_batch
+from .params import bind_batch, bind_values
+from .plan import Plan, build_plan
+from .sampling import Sampler, SamplingResult
+
+BATCH_BYTES = 256 * 2**20  # query_batch keeps each chunk's value tables and temporaries under this
+_BATCH_TABLE_COPIES = 4  # the value table, its tiled templates and their temporaries (measured on examples/)
+_BATCH_PER_CONJUNCT = 1000  # doubles per conjunct the bound evaluation holds per candidate (measured)
+
+
+class QueryPlan:
+    """Everything built once per input shape; see the module docstring."""
+
+    def __init__(self, ir: IRProgram) -> None:
+        self.ir = ir
+        self.plan: Plan = build_plan(ir)
+        self.bounds: BoundPlan = build_bound_plan(self.plan)
+        self.draws = draw_args.draw_groups(ir)
+        self._sampler: Sampler | None = None
+
+    @property
+    def sampler(self) -> Sampler:
+        """The Monte Carlo sampler, built on first use."""
+        if self._sampler is None:
+            self._sampler = Sampler(self.ir)
+        return self._sampler
+
+    @property
+    def batch_chunk(self) -> int:
+        """How many candidates are scored at once, so a chunk stays under BATCH_BYTES."""
+        per = 8 * (_BATCH_TABLE_COPIES * self.plan.det.size
+                   + _BATCH_PER_CONJUNCT * max(1, len(self.plan.conjuncts)))
+        return max(1, BATCH_BYTES // per)
+
+    def evaluate(self, params: dict[str, Any], params_name: str | None, source: SourceFile | None) -> np.ndarray:
+        """The value table for one candidate: parameters checked and bound, deterministic nodes evaluated,
+        the draws' arguments checked (a CompileError for anything invalid)."""
+        vals = self.plan.det.run(bind_values(self.ir, params, params_name))
+        draw_args.check(self.ir, self.draws, vals, source)
+        return vals
+
+    def evaluate_batch(self, candidates: Sequence[dict[str, Any]], source: SourceFile | None) -> np.ndarray:
+        """The value tables of many candidates, one row each (messages name a candidate by its position)."""
+        vals = self.plan.det.run_batch(bind_batch(self.ir, list(candidates)))
+        draw_args.check_batch(self.ir, self.draws, vals, source, list(range(len(candidates))))
+        return vals
+
+    def bound(self, vals: np.ndarray) -> BoundResult:
+        """The certified interval for one value table."""
+        return compute_bounds(self.bounds, vals)
+
+    def bound_batch(self, vals: np.ndarray) -> BatchBounds:
+        """The certified intervals for many value tables (one per row)."""
+        return compute_bounds_batch(self.bounds, vals)
+
+    def sample(self, vals: np.ndarray, samples: int, seed: int | None, confidence: float,
+               progress: bool = False) -> SamplingResult:
+        """The Monte Carlo estimate for one value table."""
+        return self.sampler.run(vals, samples, seed, confidence, progress)
