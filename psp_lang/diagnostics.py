@@ -11,6 +11,7 @@ import difflib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
+from .distributions import FAMILIES, NOT_SUPPORTED
 from .source import SourceFile, Span
 
 
@@ -84,20 +85,6 @@ def did_you_mean(name: str, candidates: Iterable[str]) -> str | None:
     return f"did you mean '{matches[0]}'?" if matches else None
 
 
-DISTRIBUTIONS = ("Gaussian", "Bernoulli", "Beta", "Gamma", "Exponential", "Poisson")
-NON_EXPONENTIAL = {
-    "Uniform": "Uniform has a support that depends on its parameters",
-    "StudentT": "StudentT is a scale mixture, not an exponential family",
-    "Cauchy": "Cauchy has no exponential-family form (and no mean)",
-    "Laplace": "Laplace with an unknown location is not an exponential family",
-    "Logistic": "Logistic is not an exponential family",
-    "Weibull": "Weibull with unknown shape is not an exponential family",
-    "Pareto": "Pareto has a support that depends on its parameters",
-    "Triangular": "Triangular has a support that depends on its parameters",
-    "Categorical": "Categorical is not supported yet",
-    "Discrete": "Discrete is not supported yet",
-    "Mixture": "a mixture is not an exponential family",
-}
 RESERVED_ADVICE = {
     "if": "PSPs have no branches, so every run is the same straight line and unrolls into a graphical model; "
     "compute both cases and combine them with logic, e.g. `ok = (c && a) || (!c && b);`",
@@ -219,10 +206,10 @@ def undefined_name(span: Span, name: str, candidates: Iterable[str]) -> Diagnost
 
 
 def undefined_function(span: Span, name: str, candidates: Iterable[str]) -> Diagnostic:
-    if name in NON_EXPONENTIAL:
+    if name in NOT_SUPPORTED:
         return _err("S202", span, f"'{name}' is not an exponential-family distribution",
-                    notes=[NON_EXPONENTIAL[name]],
-                    help="PSPs allow only exponential families: " + ", ".join(DISTRIBUTIONS))
+                    notes=[NOT_SUPPORTED[name]],
+                    help="PSPs allow only exponential families: " + ", ".join(FAMILIES))
     return _err("S203", span, f"undefined function '{name}'", help=did_you_mean(name, candidates))
 
 

@@ -51,6 +51,12 @@ class Family:
     support: tuple[float, float] = (-np.inf, np.inf)
     discrete: bool = False
     alt_signature: str | None = None  # another accepted form, shown in messages and hovers
+    #: per parameter, how the sampler's notes name an invalid value ("a variance that is negative, ...")
+    invalid_text: tuple[str, ...] = ()
+    #: where valid parameters are beyond what ``sample`` draws correctly (besides a NaN draw, always caught)
+    undrawable: Callable[[Arrays], np.ndarray] | None = None
+    #: how the sampler's notes name such parameters
+    undrawable_text: str = "parameters so extreme that the sampler cannot draw from it"
 
     @property
     def op(self) -> str:
@@ -65,6 +71,24 @@ class Family:
     def signature(self) -> str:
         s = f"{self.name}({', '.join(self.params)})"
         return f"{s} or {self.alt_signature}" if self.alt_signature else s
+
+    def invalid_arg_text(self, j: int) -> str:
+        """How the sampler's notes name an invalid value of parameter j."""
+        if j < len(self.invalid_text):
+            return self.invalid_text[j]
+        return f"a {self.params[j]} that breaks its rules or is not finite"
+
+    def invalid_args(self, args: Arrays) -> list[np.ndarray]:
+        """Per parameter, where its value is not finite or breaks one of the family's rules."""
+        out = []
+        with np.errstate(invalid="ignore"):
+            for j, a in enumerate(args):
+                bad = ~np.isfinite(a)
+                for r in self.rules:
+                    if r.index == j:
+                        bad = bad | ~r.ok(a)
+                out.append(bad)
+        return out
 
     def invalid(self, args: Arrays) -> tuple[np.ndarray, str | None]:
         """A bool mask of the entries whose parameters break a rule (NaN included), and the first rule broken."""
@@ -185,33 +209,41 @@ register(Family(
     "semidefinite) it draws a double[k].",
     (Rule(1, lambda v: v >= 0, "the variance must be >= 0"),),
     lambda rng, a, shape: a[0] + np.sqrt(a[1]) * rng.standard_normal(shape),
-    _gaussian_cdfs, alt_signature="Gaussian(Mu, Sigma)"))
+    _gaussian_cdfs, alt_signature="Gaussian(Mu, Sigma)",
+    invalid_text=("a mean that is NaN or infinite", "a variance that is negative, NaN or infinite")))
 register(Family(
     "Bernoulli", "bool", ("p",), "A bool that is True with probability p, 0 <= p <= 1.",
     (Rule(0, lambda v: (v >= 0) & (v <= 1), "p must be between 0 and 1"),),
-    lambda rng, a, shape: rng.random(shape) < a[0],
-    None, (0.0, 1.0), discrete=True))
+    lambda rng, a, shape: (rng.random(shape) < a[0]).astype(float),
+    None, (0.0, 1.0), discrete=True, invalid_text=("a p outside [0, 1] (or NaN)",)))
 register(Family(
     "Beta", "double", ("a", "b"), "A double in [0, 1] with shape parameters a, b > 0.",
     (Rule(0, _positive, "a must be > 0"), Rule(1, _positive, "b must be > 0")),
     lambda rng, a, shape: rng.beta(a[0], a[1], shape),
-    _beta_cdfs, (0.0, 1.0)))
+    _beta_cdfs, (0.0, 1.0),
+    invalid_text=("a first parameter (a) that is <= 0, NaN or infinite",
+                  "a second parameter (b) that is <= 0, NaN or infinite"),
+    # numpy draws X / (X + Y) from two Gammas: for a + b > 1e300, X + Y overflows and the draw is 0
+    undrawable=lambda a: np.isfinite(a[0]) & np.isfinite(a[1]) & (a[0] + a[1] > 1e300),
+    undrawable_text="parameters so large (a + b > 1e300) or extreme that numpy cannot draw it"))
 register(Family(
     "Gamma", "double", ("shape", "rate"), "A positive double with shape > 0 and rate > 0 (mean shape / rate).",
     (Rule(0, _positive, "the shape must be > 0"), Rule(1, _positive, "the rate must be > 0")),
-    lambda rng, a, shape: rng.gamma(a[0], 1.0 / a[1], shape),
-    _gamma_cdfs, (0.0, np.inf)))
+    lambda rng, a, shape: rng.standard_gamma(a[0], shape) / a[1],  # by the rate: no 0 * inf for a tiny rate
+    _gamma_cdfs, (0.0, np.inf),
+    invalid_text=("a shape that is <= 0, NaN or infinite", "a rate that is <= 0, NaN or infinite")))
 register(Family(
     "Exponential", "double", ("rate",), "A positive double with rate > 0 (mean 1 / rate).",
     (Rule(0, _positive, "the rate must be > 0"),),
-    lambda rng, a, shape: rng.exponential(1.0 / a[0], shape),
-    _exponential_cdfs, (0.0, np.inf)))
+    lambda rng, a, shape: rng.standard_exponential(shape) / a[0],
+    _exponential_cdfs, (0.0, np.inf), invalid_text=("a rate that is <= 0, NaN or infinite",)))
 register(Family(
     "Poisson", "int", ("rate",), "A count (int) with rate >= 0.",
     (Rule(0, lambda v: v >= 0, "the rate must be >= 0"),
      Rule(0, lambda v: v <= POISSON_MAX_RATE, f"the rate must be at most {POISSON_MAX_RATE:g}")),
     lambda rng, a, shape: rng.poisson(a[0], shape).astype(float),
-    _poisson_cdfs, (0.0, np.inf), discrete=True))
+    _poisson_cdfs, (0.0, np.inf), discrete=True,
+    invalid_text=(f"a rate that is negative, above {POISSON_MAX_RATE:g}, NaN or infinite",)))
 
 #: families a user may reach for that PSPs do not have, with the reason (for "unknown function" errors)
 NOT_SUPPORTED = {

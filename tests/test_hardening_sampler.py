@@ -18,6 +18,7 @@ from scipy import stats
 
 from psp_lang import api, driver
 from psp_lang.diagnostics import CompileError
+from psp_lang.distributions import POISSON_MAX_RATE
 from psp_lang.inference import sampling
 from psp_lang.inference.params import bind_values
 from psp_lang.inference.plan import build_plan
@@ -25,7 +26,6 @@ from psp_lang.inference.sampling import (
     ALARM_CONFIDENCE,
     MAX_CHUNK_ELEMENTS,
     MAX_SAMPLES,
-    POISSON_MAX,
     Sampler,
     clopper_pearson,
 )
@@ -143,11 +143,12 @@ def test_numpy_sampler_errors_are_invalid_draws(src: str, params: dict[str, obje
 
 
 def test_poisson_limit_is_numpy_limit() -> None:
-    r, _ = sample("bool F(double l) { x = Poisson(l); return x > 5; }", {"l": POISSON_MAX}, n=100)
+    # the language's limit (distributions.POISSON_MAX_RATE, below numpy's ~9.2e18): a larger rate is invalid
+    r, _ = sample("bool F(double l) { x = Poisson(l); return x > 5; }", {"l": POISSON_MAX_RATE}, n=100)
     assert r.invalid == 0 and r.successes == 100
     r, _ = sample("bool F(double l) { x = Poisson(l); return x > 5; }",
-                  {"l": float(np.nextafter(POISSON_MAX, math.inf))}, n=100)
-    assert r.invalid == 100 and "a rate above 9.22e+18" in r.notes[0]
+                  {"l": float(np.nextafter(POISSON_MAX_RATE, math.inf))}, n=100)
+    assert r.invalid == 100 and "a rate that is negative, above 1e+18, NaN or infinite" in r.notes[0]
 
 
 def test_cli_poisson_1e20_is_not_an_internal_error(tmp_path: Path) -> None:

@@ -33,28 +33,10 @@ from pygls.protocol import LanguageServerProtocol
 
 from .. import __version__, driver
 from .. import diagnostics as D
-from ..ir.program import DRAWS, RANDOM, draw_dependencies
 from ..source import SourceFile, Span
 from .format import format_text
+from .hover import BUILTIN_DOCS, KEYWORDS, dist_docs, hover_at, randomness
 from .symbols import Index, build_index
-
-KEYWORDS = ["bool", "int", "double", "for", "return", "True", "False"]
-DIST_DOCS = {
-    "Gaussian": ("Gaussian(mean, variance)", "A normal draw. The second argument is the VARIANCE (not the standard "
-                 "deviation); variance 0 is a point mass. With a vector mean Mu (double[k]) and a covariance "
-                 "Sigma (double[k, k], symmetric positive semidefinite) it draws a double[k]."),
-    "Bernoulli": ("Bernoulli(p)", "A bool that is True with probability p, 0 <= p <= 1."),
-    "Beta": ("Beta(a, b)", "A double in [0, 1] with shape parameters a, b > 0."),
-    "Gamma": ("Gamma(shape, rate)", "A positive double with shape > 0 and rate > 0 (mean shape / rate)."),
-    "Exponential": ("Exponential(rate)", "A positive double with rate > 0 (mean 1 / rate)."),
-    "Poisson": ("Poisson(rate)", "A count (int) with rate >= 0."),
-}
-BUILTIN_DOCS = {
-    "abs": "abs(x)", "sqrt": "sqrt(x)", "exp": "exp(x)", "log": "log(x)", "sin": "sin(x)", "cos": "cos(x)",
-    "tan": "tan(x)", "atan2": "atan2(y, x)", "pow": "pow(x, y)", "min": "min(a, b)", "max": "max(a, b)",
-    "floor": "floor(x)", "ceil": "ceil(x)", "len": "len(a): the length of a's first dimension",
-}
-
 
 LIVE_QUERY_BUDGET = 2.0  # seconds a live (code lens) query may take before it is abandoned
 LIVE_QUERY_MAX_NODES = 50_000  # programs unrolling to more nodes get no live query at all
@@ -93,7 +75,7 @@ class _Doc:
             if ir is not None and not self.diagnostics:
                 self.nodes = len(ir.nodes)
                 if self.nodes <= 200_000:  # hover's random/deterministic facts: skipped on huge unrolls
-                    self.info = _randomness(ir)
+                    self.info = randomness(ir)
         except RecursionError:
             self.diagnostics = [D.internal("the program nests too deeply to process")]
 
@@ -101,25 +83,6 @@ class _Doc:
 def _path(uri: str) -> str | None:
     u = urlparse(uri)
     return unquote(u.path) if u.scheme == "file" else None
-
-
-def _randomness(ir: Any) -> dict[str, tuple[bool, list[str]]]:
-    """For each variable name: whether it is random and which draws it depends on (assumed shapes)."""
-    masks = draw_dependencies(ir)
-    names: dict[int, str] = {n.id: (n.label.split("[")[0] or n.op) for n in ir.nodes if n.op in DRAWS}
-    out: dict[str, tuple[bool, list[str]]] = {}
-    for n in ir.nodes:
-        if not n.label:
-            continue
-        base = n.label.split("[")[0]
-        rnd, deps = out.get(base, (False, []))
-        if n.level == RANDOM:
-            m = masks[n.id]
-            ds = sorted({names[i] for i in names if m >> i & 1})
-            deps = sorted(set(deps) | set(ds))
-            rnd = True
-        out[base] = (rnd, deps)
-    return out
 
 
 class _Protocol(LanguageServerProtocol):
@@ -204,29 +167,11 @@ def hover(ls: LanguageServer, params: T.HoverParams) -> T.Hover | None:
     doc = _doc(ls, params.text_document.uri)
     if doc is None or doc.index is None:
         return None
-    off = _offset(doc, params.position)
-    sym, ref = doc.index.at(off)
-    if ref is not None and ref.is_call:
-        if ref.name in DIST_DOCS:
-            sig, text = DIST_DOCS[ref.name]
-            return T.Hover(contents=T.MarkupContent(kind=T.MarkupKind.Markdown, value=f"```psp\n{sig}\n```\n{text}"),
-                           range=_range(doc, ref.span))
-        if ref.name in BUILTIN_DOCS:
-            return T.Hover(contents=T.MarkupContent(kind=T.MarkupKind.Markdown,
-                                                    value=f"```psp\n{BUILTIN_DOCS[ref.name]}\n```\nbuilt-in"),
-                           range=_range(doc, ref.span))
-    if sym is None:
+    got = hover_at(doc.index, doc.info, _offset(doc, params.position))
+    if got is None:
         return None
-    lines = [f"```psp\n{sym.type if sym.kind == 'function' else sym.type + ' ' + sym.name}\n```", f"*{sym.kind}*"]
-    if sym.kind != "function":
-        rnd, deps = doc.info.get(sym.name, (False, []))
-        if rnd:
-            lines.append("random: depends on the draw" + ("s " if len(deps) > 1 else " ")
-                         + ", ".join(f"`{d}`" for d in deps))
-        elif sym.name in doc.info or sym.kind == "parameter":
-            lines.append("deterministic")
-    return T.Hover(contents=T.MarkupContent(kind=T.MarkupKind.Markdown, value="\n\n".join(lines)),
-                   range=_range(doc, (ref.span if ref else sym.span)))
+    text, span = got
+    return T.Hover(contents=T.MarkupContent(kind=T.MarkupKind.Markdown, value=text), range=_range(doc, span))
 
 
 @server.feature(T.TEXT_DOCUMENT_DOCUMENT_SYMBOL)
@@ -281,7 +226,7 @@ def completion(ls: LanguageServer, params: T.CompletionParams) -> T.CompletionLi
     if doc is None:
         return None
     items = [T.CompletionItem(label=k, kind=T.CompletionItemKind.Keyword) for k in KEYWORDS]
-    for name, (sig, text) in DIST_DOCS.items():
+    for name, (sig, text) in dist_docs().items():
         args = sig[sig.index("(") + 1:-1].split(", ")
         snippet = name + "(" + ", ".join(f"${{{i + 1}:{a}}}" for i, a in enumerate(args)) + ")"
         items.append(T.CompletionItem(label=name, kind=T.CompletionItemKind.Function, detail=sig, documentation=text,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..distributions import FAMILIES
 from ..frontend import ast as A
 from ..source import Span
 
@@ -110,9 +111,8 @@ def _walk_stmt(s: A.Stmt, fn: str, scope: dict[str, Symbol], ix: Index) -> None:
 
 
 def _dist_type(e: A.Expr) -> str | None:
-    if isinstance(e, A.Call):
-        return {"Gaussian": "double", "Bernoulli": "bool", "Beta": "double", "Gamma": "double",
-                "Exponential": "double", "Poisson": "int"}.get(e.func)
+    if isinstance(e, A.Call) and e.func in FAMILIES:
+        return FAMILIES[e.func].result
     return None
 
 

@@ -37,31 +37,18 @@ import numpy as np
 from scipy import stats
 
 from .. import diagnostics as D
+from ..distributions import BY_OP, Family, family_of_op
 from ..ir.program import RANDOM, IRProgram
-from .plan import NP_OPS
+from ..operators import VEC as NP_OPS
 
 CHUNK_ELEMENTS = 4_000_000  # the working set aimed at per chunk, in doubles (32 MB)
 MAX_CHUNK_ELEMENTS = 32_000_000  # never more than this at once (256 MB), even for a huge program
 MIN_CHUNK = 1024  # samples per chunk when MAX_CHUNK_ELEMENTS allows (fewer chunks: less per-step overhead)
 MAX_SAMPLES = 100_000_000
 ALARM_CONFIDENCE = 1 - 1e-9
-# numpy's Generator.poisson refuses larger rates (int64 max - 10 sqrt(int64 max))
-POISSON_MAX = float(np.iinfo(np.int64).max) - 10 * float(np.sqrt(np.iinfo(np.int64).max))
 
-# what went wrong, per draw and per argument slot (slot 2: a valid distribution the sampler cannot draw)
-_WHAT: dict[str, tuple[str, ...]] = {
-    "gaussian": ("a mean that is NaN or infinite", "a variance that is negative, NaN or infinite"),
-    "bernoulli": ("a p outside [0, 1] (or NaN)",),
-    "beta": ("a first parameter (a) that is <= 0, NaN or infinite",
-             "a second parameter (b) that is <= 0, NaN or infinite"),
-    "gamma": ("a shape that is <= 0, NaN or infinite", "a rate that is <= 0, NaN or infinite"),
-    "exponential": ("a rate that is <= 0, NaN or infinite",),
-    "poisson": ("a rate that is negative, NaN or infinite",),
-    "mvn": ("a mean that is NaN or infinite", "a covariance that is not finite, symmetric and positive semidefinite"),
-}
-_UNDRAWABLE = {"poisson": f"a rate above {POISSON_MAX:.3g}, the largest the sampler can draw",
-               "beta": "parameters so large (a + b > 1e300) or extreme that numpy cannot draw it"}
-_SLOTS = 3
+# what went wrong with a vector Gaussian, per argument slot (other families: distributions.Family)
+_MVN_WHAT = ("a mean that is NaN or infinite", "a covariance that is not finite, symmetric and positive semidefinite")
 
 
 @dataclass
@@ -118,6 +105,8 @@ class Sampler:
 
     def __init__(self, ir: IRProgram) -> None:
         self.ir = ir
+        # invalid runs are counted per slot: each argument of a draw, then "undrawable" (the last slot)
+        self.slots = 1 + max(f.arity for f in BY_OP.values())
         nodes = ir.nodes
         self.row = np.full(len(nodes), -1, dtype=np.int64)
         rand = [n for n in nodes if n.level == RANDOM]
@@ -167,7 +156,7 @@ class Sampler:
         t0 = time.perf_counter()
         rng = np.random.default_rng(seed)
         out = self.ir.nodes[self.output]
-        counts = np.zeros((_SLOTS, max(1, self.n_rows)), dtype=np.int64)  # invalid runs, by first bad draw
+        counts = np.zeros((self.slots, max(1, self.n_rows)), dtype=np.int64)  # invalid runs, by first bad draw
         if self.n_rows == 0:
             k = samples if vals[self.output] != 0 else 0
             bad = 0
@@ -212,8 +201,13 @@ class Sampler:
             agg[key][2] += 1
         notes = []
         for (line, op, slot), (c, nid, n_nodes) in sorted(agg.items(), key=lambda kv: (-kv[1][0], kv[0])):
-            what = _UNDRAWABLE[op] if slot == 2 else _WHAT[op][slot]
-            dist = "a Gaussian" if op == "mvn" else ("an " if op == "exponential" else "a ") + op.capitalize()
+            fam = family_of_op(op)
+            assert fam is not None
+            if op == "mvn":
+                what = _MVN_WHAT[slot]
+            else:
+                what = fam.undrawable_text if slot == self.slots - 1 else fam.invalid_arg_text(int(slot))
+            dist = ("an " if fam.name[0] in "AEIOU" else "a ") + fam.name
             ctx = self.ir.context_text(self.ir.nodes[nid].ctx) if n_nodes == 1 else ""
             notes.append(D.invalid_draws_note(c, samples, dist, what, line, ctx))
         return notes
@@ -241,7 +235,8 @@ class Sampler:
     def _draw(self, op: str, args: list[np.ndarray], shape: tuple[int, int], rng: np.random.Generator,
               rows: np.ndarray, inv: np.ndarray, counts: np.ndarray) -> np.ndarray:
         """Draws for one group; runs whose parameters are invalid get NaN and are recorded as invalid."""
-        bads = _invalid_args(op, args)
+        fam = BY_OP[op]
+        bads = _invalid_args(fam, args, self.slots)
         bad = None
         if any(b is not None for b in bads):
             full = [np.broadcast_to(b, shape) if b is not None else np.zeros(shape, dtype=bool) for b in bads]
@@ -249,26 +244,13 @@ class Sampler:
             args = [np.where(bad, 1.0, x) for x in args]  # a harmless value; the draw is discarded
             _record(full, rows, inv, counts)
         a = [np.broadcast_to(x, shape) for x in args]
-        if op == "gaussian":
-            v = a[0] + np.sqrt(a[1]) * rng.standard_normal(shape)
-        elif op == "bernoulli":
-            v = (rng.random(shape) < a[0]).astype(float)
-        elif op == "beta":
-            v = rng.beta(a[0], a[1])
-            nan = np.isnan(v)
-            if bad is not None:
-                nan &= ~bad
-            if nan.any():  # valid but extreme parameters numpy cannot draw from
-                _record([np.zeros(shape, dtype=bool), np.zeros(shape, dtype=bool), nan], rows, inv, counts)
-                bad = nan if bad is None else bad | nan
-        elif op == "gamma":
-            v = rng.standard_gamma(a[0]) / a[1]  # rate, not 1/rate: no 0 * inf for a tiny rate
-        elif op == "exponential":
-            v = rng.standard_exponential(shape) / a[0]
-        elif op == "poisson":
-            v = rng.poisson(a[0]).astype(float)
-        else:
-            raise ValueError(op)
+        v = np.asarray(fam.sample(rng, a, shape), dtype=np.float64)
+        nan = np.isnan(v)
+        if bad is not None:
+            nan &= ~bad
+        if nan.any():  # valid but extreme parameters the family's sampler cannot draw from
+            _record([np.zeros(shape, dtype=bool)] * (self.slots - 1) + [nan], rows, inv, counts)
+            bad = nan if bad is None else bad | nan
         if bad is not None:
             v[bad] = np.nan
         return v
@@ -290,7 +272,8 @@ class Sampler:
         bad_mu = ~np.all(np.isfinite(mu), axis=0)  # (m,) or (1,)
         bad = None
         if bad_mu.any() or bad_cov.any():
-            full = [np.broadcast_to(bad_mu, (1, m)), np.broadcast_to(bad_cov, (1, m)), np.zeros((1, m), dtype=bool)]
+            full = [np.broadcast_to(bad_mu, (1, m)), np.broadcast_to(bad_cov, (1, m))]
+            full += [np.zeros((1, m), dtype=bool)] * (self.slots - 2)
             _record(full, self.row[[ref]], inv, counts)
             bad = full[0][0] | full[1][0]
             mu = np.where(bad_mu, 0.0, mu)
@@ -302,24 +285,14 @@ class Sampler:
             M[self.row[e]] = w[j]
 
 
-def _invalid_args(op: str, args: list[np.ndarray]) -> list[np.ndarray | None]:
-    """Per slot (argument 0, argument 1, undrawable), where the parameters are bad; None: nowhere."""
-    checks: list[np.ndarray | None] = [None] * _SLOTS
-    if op == "gaussian":
-        checks[0] = ~np.isfinite(args[0])
-        checks[1] = ~(np.isfinite(args[1]) & (args[1] >= 0))
-    elif op == "bernoulli":
-        checks[0] = ~((args[0] >= 0) & (args[0] <= 1))
-    elif op in ("beta", "gamma", "exponential"):
-        for j, x in enumerate(args):
-            checks[j] = ~(np.isfinite(x) & (x > 0))
-        if op == "beta":  # numpy draws X / (X + Y) from two Gammas: X + Y overflows, and the draw is 0
-            checks[2] = np.isfinite(args[0]) & np.isfinite(args[1]) & (args[0] + args[1] > 1e300)
-    elif op == "poisson":
-        checks[0] = ~(np.isfinite(args[0]) & (args[0] >= 0))
-        checks[2] = np.isfinite(args[0]) & (args[0] > POISSON_MAX)  # numpy raises above it
-    else:
-        raise ValueError(op)
+def _invalid_args(fam: Family, args: list[np.ndarray], slots: int) -> list[np.ndarray | None]:
+    """Per slot (each argument, then "undrawable"), where the parameters are bad; None: nowhere."""
+    checks: list[np.ndarray | None] = [None] * slots
+    for j, bad in enumerate(fam.invalid_args(args)):
+        checks[j] = bad
+    if fam.undrawable is not None:
+        with np.errstate(all="ignore"):
+            checks[-1] = fam.undrawable(args)
     return [c if c is not None and c.any() else None for c in checks]
 
 
