@@ -31,6 +31,8 @@ SLACK = 1e-13  # subtracted from every computed lower bound: covers quadrature a
 EXACT_1D_MAX_ATOMS = 400
 EXACT_2D_MAX_CELLS = 4096
 PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
+MAX_COV_ENTRIES = 4_000_000  # covariance entries one template may gather; beyond, Frechet on the marginals
+CORR_TOL = 1e-9  # a correlation further than this outside [-1, 1] means the covariance is not valid
 
 
 # --- templates -----------------------------------------------------------------------------
@@ -185,6 +187,7 @@ def _prepare(plan: Plan, t: Template) -> None:
             info["vars"] = np.array([[v for v, _ in tr] for tr in terms], dtype=np.int64)
             info["coefs"] = np.array([[c for _, c in tr] for tr in terms], dtype=np.int64)
             info["means"] = np.array([[plan.bases[v].mean for v, _ in tr] for tr in terms], dtype=np.int64)
+            info["varn"] = _var_nodes(plan, info["vars"])
         elif first.kind == "other":
             info["family"] = plan.bases[first.lin[0][0]].family
             info["params"] = np.array([list(plan.bases[atoms[row[p]].lin[0][0]].args) for row in t.atom_ids],
@@ -196,17 +199,101 @@ def _prepare(plan: Plan, t: Template) -> None:
     t.data = d
 
 
-def _cov_index(plan: Plan, t: Template, d1: int, d2: int) -> np.ndarray:
-    key = f"cov {d1} {d2}"
+def _cov_tables(plan: Plan) -> dict[str, np.ndarray]:
+    """Per base variable: its block, and where its covariance entries sit (cov node of (a, b) in one
+    block = flat[start[a] + loc[a] * dim[a] + loc[b]]). Built once per plan."""
+    got = getattr(plan, "_cov_tables", None)
+    if got is not None:
+        return got  # type: ignore[no-any-return]
+    nb = len(plan.bases)
+    blk = np.arange(nb, dtype=np.int64)
+    start = np.zeros(nb, dtype=np.int64)
+    loc = np.zeros(nb, dtype=np.int64)
+    dim = np.ones(nb, dtype=np.int64)
+    flat: list[int] = []
+    seen: dict[int, int] = {}
+    for b in plan.bases:
+        blk[b.id] = b.block
+        if b.family != "gaussian":
+            start[b.id] = len(flat)
+            flat.append(plan.det.zero)
+        elif len(b.args) == 1:  # a scalar Gaussian: its variance
+            start[b.id] = len(flat)
+            flat.append(b.args[0])
+        else:
+            k, j = b.args
+            if b.draw not in seen:
+                seen[b.draw] = len(flat)
+                flat.extend(plan.ir.nodes[b.draw].args[k:k + k * k])
+            start[b.id], loc[b.id], dim[b.id] = seen[b.draw], j, k
+    got = {"blk": blk, "start": start, "loc": loc, "dim": dim, "flat": np.array(flat + [plan.det.zero], dtype=np.int64)}
+    plan._cov_tables = got  # type: ignore[attr-defined]
+    return got
+
+
+def _var_nodes(plan: Plan, v: np.ndarray) -> np.ndarray:
+    """The variance node of each base variable in an index array."""
+    tb = _cov_tables(plan)
+    return tb["flat"][tb["start"][v] + tb["loc"][v] * (tb["dim"][v] + 1)]  # type: ignore[no-any-return]
+
+
+def _block_pairs(plan: Plan, v1: np.ndarray, v2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The covariance entries that can be nonzero between the terms of two directions, row by row:
+    index arrays (n, P) of the term in v1, the term in v2 and the covariance node, padded with the
+    zero node. Only pairs in one block (one MVN, or one scalar variable with itself) are listed, so a
+    sum of T independent draws costs T entries, not T^2. The work is counted before it is done."""
+    tb = _cov_tables(plan)
+    n, k1 = v1.shape
+    k2 = v2.shape[1]
+    nb = len(plan.bases) + 1
+    key1 = np.repeat(np.arange(n, dtype=np.int64), k1) * nb + tb["blk"][v1].ravel()
+    key2 = np.repeat(np.arange(n, dtype=np.int64), k2) * nb + tb["blk"][v2].ravel()
+    o2 = np.argsort(key2, kind="stable")
+    s2 = key2[o2]
+    lo = np.searchsorted(s2, key1, "left")
+    cnt = np.searchsorted(s2, key1, "right") - lo
+    total = int(cnt.sum())
+    if total > MAX_COV_ENTRIES:
+        raise _TooLarge(total)
+    e1 = np.repeat(np.arange(n * k1, dtype=np.int64), cnt)
+    first = np.cumsum(cnt) - cnt
+    e2 = o2[np.repeat(lo, cnt) + (np.arange(total, dtype=np.int64) - np.repeat(first, cnt))]
+    row = e1 // max(k1, 1)
+    per_row = np.bincount(row, minlength=n)
+    P = int(per_row.max()) if n and total else 0
+    col = np.arange(total, dtype=np.int64) - (np.cumsum(per_row) - per_row)[row]
+    ii = np.zeros((n, P), dtype=np.int64)
+    jj = np.zeros((n, P), dtype=np.int64)
+    cc = np.full((n, P), plan.det.zero, dtype=np.int64)
+    va, vb = v1.ravel()[e1], v2.ravel()[e2]
+    ii[row, col] = e1 % max(k1, 1)
+    jj[row, col] = e2 % max(k2, 1)
+    cc[row, col] = tb["flat"][tb["start"][va] + tb["loc"][va] * tb["dim"][va] + tb["loc"][vb]]
+    return ii, jj, cc
+
+
+class _TooLarge(Exception):
+    """More covariance entries than MAX_COV_ENTRIES would be needed."""
+
+
+def _pairs_index(plan: Plan, t: Template, d1: int, d2: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    key = f"pairs {d1} {d2}"
     if t.parent is not None and t.rows is not None:  # computed once on the whole template, then sliced
-        return _cov_index(plan, t.parent, d1, d2)[t.rows]
+        i, j, c = _pairs_index(plan, t.parent, d1, d2)
+        return i[t.rows], j[t.rows], c[t.rows]
     got = t.data.get(key)
     if got is None:
-        v1, v2 = t.data["dirs"][d1]["vars"], t.data["dirs"][d2]["vars"]
-        got = np.array([[[_cov_node(plan, a, b) for b in r2] for a in r1] for r1, r2 in zip(v1, v2)],
-                       dtype=np.int64).reshape(len(v1), v1.shape[1], v2.shape[1])
+        got = _block_pairs(plan, t.data["dirs"][d1]["vars"], t.data["dirs"][d2]["vars"])
         t.data[key] = got
     return got  # type: ignore[no-any-return]
+
+
+def _scaled_ratio(t: np.ndarray, c: np.ndarray | float, E: np.ndarray) -> np.ndarray:
+    """(t / c) * 2**-E without intermediate overflow or underflow (powers of two are exact)."""
+    mt, et = np.frexp(t)
+    mc, ec = np.frexp(c)
+    with np.errstate(all="ignore"):
+        return np.ldexp(mt / mc, np.clip(et - ec - E, -2200, 2200))  # type: ignore[no-any-return]
 
 
 # --- evaluation ----------------------------------------------------------------------------
@@ -222,7 +309,25 @@ class _Eval:
         self.n = self.B * t.atom_ids.shape[0]
         self.thr = self.g(t.data["thr"])
         self.coef = self.g(t.data["coef"])
-        self._moments: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._moments: dict[int, dict[str, np.ndarray]] = {}
+        self.bad = np.zeros(self.n, dtype=bool)  # rows whose inputs cannot be trusted: they get [0, 1]
+        with np.errstate(invalid="ignore"):
+            self.flag(np.isnan(self.thr) | ~np.isfinite(self.coef), "a comparison's coefficient or threshold is NaN "
+                      "or infinite")
+
+    def flag(self, bad: np.ndarray, what: str, pos: int | None = None) -> None:
+        """Rows (or (rows, positions)) where an input of the bound is out of range: noted, then widened."""
+        if bad.ndim == 2:
+            cols = np.flatnonzero(bad.any(axis=0))
+            bad = bad.any(axis=1)
+            pos = int(cols[0]) if len(cols) else pos
+        if not bad.any():
+            return
+        self.bad |= bad
+        row = int(np.flatnonzero(bad)[0]) % self.t.atom_ids.shape[0]
+        atom = self.plan.atoms[self.t.atom_ids[row, pos if pos is not None else 0]]
+        line = self.plan.ir.nodes[atom.node].span.line
+        self.notes.add(f"line {line}: {what} at these parameter values; the bound there is widened to [0, 1]")
 
     def g(self, idx: np.ndarray) -> np.ndarray:
         """Gather det values for index arrays whose first axis is the instance."""
@@ -231,27 +336,113 @@ class _Eval:
         tiled = idx[None] + self.off.reshape((-1,) + (1,) * idx.ndim)
         return self.flat[tiled].reshape((self.B * idx.shape[0],) + idx.shape[1:])
 
-    def moments(self, dn: int) -> tuple[np.ndarray, np.ndarray]:
+    def moments(self, dn: int) -> dict[str, np.ndarray]:
+        """A Gaussian direction sum_i c_i Z_i, computed scale-free: with s_i the sd of Z_i and 2**E the
+        power of two of max |c_i s_i|, the direction is  pt + 2**E (mean + sd U)  with U standard normal,
+        u_i = c_i s_i 2**-E in [-1, 1], mean = sum u_i m_i / s_i and sd^2 = sum u_i u_j corr_ij
+        (pt: the terms with s_i = 0). No product of two raw magnitudes is ever formed."""
         got = self._moments.get(dn)
-        if got is None:
-            info = self.t.data["dirs"][dn]
-            c = self.g(info["coefs"])
-            mean = np.sum(c * self.g(info["means"]), axis=1)
-            cov = self.g(_cov_index(self.plan, self.t, dn, dn))
-            var = np.einsum("ni,nj,nij->n", c, c, cov)
-            got = (mean, np.sqrt(np.maximum(var, 0.0)))
-            self._moments[dn] = got
-        return got
-
-    def corr(self, d1: int, d2: int) -> np.ndarray:
-        i1, i2 = self.t.data["dirs"][d1], self.t.data["dirs"][d2]
-        c1, c2 = self.g(i1["coefs"]), self.g(i2["coefs"])
-        cov = np.einsum("ni,nj,nij->n", c1, c2, self.g(_cov_index(self.plan, self.t, d1, d2)))
-        _, s1 = self.moments(d1)
-        _, s2 = self.moments(d2)
+        if got is not None:
+            return got
+        info = self.t.data["dirs"][dn]
+        pos = info["pos"]
+        c = self.g(info["coefs"])
+        m = self.g(info["means"])
+        var = self.g(info["varn"])
+        with np.errstate(invalid="ignore"):
+            self.flag(~np.isfinite(m).all(axis=1), "a Gaussian mean is NaN or infinite", pos)
+            self.flag(~(var >= 0).all(axis=1) | ~np.isfinite(var).all(axis=1),
+                      "a Gaussian variance is negative, NaN or infinite", pos)
+        self.flag(~np.isfinite(c).all(axis=1), "a coefficient is NaN or infinite", pos)
+        sd = np.sqrt(np.where(np.isfinite(var) & (var > 0), var, 0.0))
+        mc, ec = np.frexp(np.where(np.isfinite(c), c, 0.0))
+        ms, es = np.frexp(sd)
+        um, ue = mc * ms, ec + es
+        nz = um != 0
+        E = np.where(nz.any(axis=1), np.max(np.where(nz, ue, -(1 << 30)), axis=1), 0)
+        u = np.ldexp(um, np.maximum(ue - E[:, None], -2200))
+        live = sd > 0
         with np.errstate(all="ignore"):
-            r = cov / (s1 * s2)
+            z = np.where(live, m / np.where(live, sd, 1.0), 0.0)
+            mean = np.sum(np.where(u != 0, u * z, 0.0), axis=1)
+            pt = np.sum(np.where(live, 0.0, c * m), axis=1)
+        out = {"E": E, "pt": np.nan_to_num(pt), "mean": np.nan_to_num(mean), "u": u, "s": sd}
+        try:
+            r = self._corr_terms(dn, dn, out, out)
+        except _TooLarge as e:
+            self.flag(np.ones(self.n, dtype=bool), f"the variance needs {e.args[0]:,} covariance entries "
+                      f"(limit {MAX_COV_ENTRIES:,})", pos)
+            r = np.zeros(self.n)
+        self.flag(~(r >= -CORR_TOL * np.maximum(1.0, np.sum(u * u, axis=1))),
+                  "a covariance is not positive semidefinite", pos)
+        out["sd"] = np.sqrt(np.maximum(r, 0.0))
+        out["sd"][self.bad] = 1.0  # widened rows: any finite value, the result is replaced
+        self._moments[dn] = out
+        return out
+
+    def _corr_terms(self, d1: int, d2: int, m1: dict[str, np.ndarray], m2: dict[str, np.ndarray]) -> np.ndarray:
+        """sum over covariance entries of u1_i u2_j corr_ij (a covariance in the scaled units)."""
+        ii, jj, cc = _pairs_index(self.plan, self.t, d1, d2)
+        if ii.shape[1] == 0:
+            return np.zeros(self.n)
+        cc = self.g(cc)
+        if self.B > 1:
+            ii, jj = np.tile(ii, (self.B, 1)), np.tile(jj, (self.B, 1))
+        rows = np.arange(self.n)[:, None]
+        si, sj = m1["s"][rows, ii], m2["s"][rows, jj]
+        ok = (si > 0) & (sj > 0)
+        with np.errstate(all="ignore"):
+            rho = np.where(ok, cc / np.where(ok, si, 1.0) / np.where(ok, sj, 1.0), 0.0)
+        self.flag(~(np.abs(rho) <= 1.0 + CORR_TOL) & ok, "a correlation is outside [-1, 1] (the covariance is "
+                  "not valid)", self.t.data["dirs"][d1]["pos"])
+        rho = np.clip(np.nan_to_num(rho), -1.0, 1.0)
+        return np.sum(m1["u"][rows, ii] * m2["u"][rows, jj] * rho, axis=1)  # type: ignore[no-any-return]
+
+    def corr(self, d1: int, d2: int) -> np.ndarray | None:
+        """The correlation of two directions; None when it would cost too many covariance entries."""
+        m1, m2 = self.moments(d1), self.moments(d2)
+        try:
+            cov = self._corr_terms(d1, d2, m1, m2)
+        except _TooLarge:
+            self.notes.add(f"a correlation needed more than {MAX_COV_ENTRIES:,} covariance entries: "
+                           "those parts were combined with Frechet bounds")
+            return None
+        with np.errstate(all="ignore"):
+            r = cov / m1["sd"] / m2["sd"]
         return np.clip(np.nan_to_num(r), -1.0, 1.0)
+
+    def standard(self, dn: int, x: np.ndarray, c: np.ndarray | float = 1.0) -> np.ndarray:
+        """(x / c - mean) / sd of direction dn for thresholds x of  c * Z  (broadcast on the first axis)."""
+        mo = self.moments(dn)
+        ex = (slice(None),) + (None,) * (np.ndim(x) - 1)
+        E, pt, mean, sd = mo["E"][ex], mo["pt"][ex], mo["mean"][ex], mo["sd"][ex]
+        with np.errstate(all="ignore"):
+            return (_scaled_ratio(x, c, E) - _scaled_ratio(pt, 1.0, E) - mean) / sd  # type: ignore[no-any-return]
+
+    def point(self, dn: int) -> np.ndarray:
+        """The value of direction dn where its sd is 0 (a point mass)."""
+        mo = self.moments(dn)
+        with np.errstate(all="ignore"):
+            return mo["pt"] + np.ldexp(mo["mean"], np.clip(mo["E"], -2200, 2200))  # type: ignore[no-any-return]
+
+    def unstandard(self, dn: int, r: np.ndarray) -> np.ndarray:
+        """Direction values at standardised positions r (n, ...)."""
+        mo = self.moments(dn)
+        ex = (slice(None),) + (None,) * (r.ndim - 1)
+        with np.errstate(all="ignore"):
+            return mo["pt"][ex] + np.ldexp(mo["mean"][ex] + mo["sd"][ex] * r, np.clip(mo["E"], -2200, 2200)[ex])  # type: ignore[no-any-return]
+
+    def run(self) -> tuple[np.ndarray, np.ndarray]:
+        """The template's (p_lo, q_lo); rows with untrusted inputs (or, as a last guard, NaN) get (0, 0)."""
+        p, q = self.ev(self.t.shape)
+        with np.errstate(invalid="ignore"):
+            nan = np.isnan(p) | np.isnan(q)
+        if nan.any() and not self.bad[nan].all():
+            self.notes.add("a bound evaluated to NaN; that part is widened to [0, 1]")
+        drop = self.bad | nan
+        p = np.where(drop, 0.0, np.clip(np.nan_to_num(p), 0.0, 1.0))
+        q = np.where(drop, 0.0, np.clip(np.nan_to_num(q), 0.0, 1.0))
+        return p, q
 
     # formula -> (p_lo, q_lo)
     def ev(self, f: Formula) -> tuple[np.ndarray, np.ndarray]:
@@ -290,18 +481,17 @@ class _Eval:
     def _standard(self, p: int, neg: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The literal as  U < g  with U standard normal: (g, sign of U relative to Z, ok mask)."""
         a = self.plan.atoms[self.t.atom_ids[0, p]]
-        m, s = self.moments(self.t.dirs[p])
+        dn = self.t.dirs[p]
         c, t = self.coef[:, p], self.thr[:, p]
         below = a.op in ("lt", "le")
         if neg:
             below = not below
-        # literal: c*Z below/above t.  L = c*Z ~ N(c m, |c| s)
-        sd = np.abs(c) * s
-        with np.errstate(all="ignore"):
-            z = (t - c * m) / sd  # L below t  <=>  (L - cm)/sd < z
+        # literal: c*Z below/above t, i.e. U below/above (t/c - m)/s for c > 0 (flipped for c < 0)
+        z = self.standard(dn, t, c)
+        sd = self.moments(dn)["sd"]
         eps = np.sign(c) * (1.0 if below else -1.0)  # U = eps * (Z - m)/s
-        g = z if below else -z
-        return g, eps, (sd > 0) & np.isfinite(g)
+        g = z * eps
+        return g, eps, (sd > 0) & (c != 0) & np.isfinite(g)
 
     def fast(self, f: Formula) -> tuple[np.ndarray, np.ndarray] | None:
         """One Gaussian literal (Phi), or the and/or of two on different directions (one BVN call)."""
@@ -320,9 +510,12 @@ class _Eval:
             l1, l2 = (l1[0], not l1[1]), (l2[0], not l2[1])
         g1, e1, ok1 = self._standard(*l1)
         g2, e2, ok2 = self._standard(*l2)
-        r = self.corr(self.t.dirs[l1[0]], self.t.dirs[l2[0]]) * e1 * e2
         if not np.all(ok1 & ok2):
             return None  # a point mass: the general path handles it
+        rc = self.corr(self.t.dirs[l1[0]], self.t.dirs[l2[0]])
+        if rc is None:
+            return None
+        r = rc * e1 * e2
         # one BVN call: where P(A and B) may exceed 1/2, compute its complement
         # P(not A or not B) = P(not A) + P(not B) - P(not A and not B) directly, so neither side loses digits.
         # Near |r| = 1 the value is bracketed (see bvn_bracket) and each side takes its sound end.
@@ -350,7 +543,10 @@ class _Eval:
             if (k1 + 1) * (len(pos) - k1 + 1) <= EXACT_2D_MAX_CELLS:
                 return self.exact_2d(f, pos, dirs[0], dirs[1])
         if kinds == {"bern"} and len(pos) == 1:
-            p = np.clip(self.g(self.t.data["dirs"][dirs[0]]["p"]), 0, 1)
+            p = self.g(self.t.data["dirs"][dirs[0]]["p"])
+            with np.errstate(invalid="ignore"):
+                self.flag(~((p >= 0) & (p <= 1)), "a Bernoulli probability is outside [0, 1] or NaN", pos[0])
+            p = np.clip(np.nan_to_num(p), 0, 1)
             return p, 1 - p
         if f[0] == "atom":
             a = self.plan.atoms[self.t.atom_ids[0, f[1]]]
@@ -420,10 +616,10 @@ class _Eval:
     def _cdfs(self, info: dict[str, Any], x: np.ndarray) -> tuple[np.ndarray, ...]:
         """Pr(U < x), Pr(U <= x), Pr(U > x), Pr(U >= x) for the direction's variable."""
         if info["kind"] == "gauss":
-            m, s = self.moments(info["pos_dir"] if "pos_dir" in info else self.t.dirs[info["pos"]])
-            m, s = m[:, None], s[:, None]
-            with np.errstate(all="ignore"):
-                h = (x - m) / s
+            dn = info["pos_dir"] if "pos_dir" in info else self.t.dirs[info["pos"]]
+            s = self.moments(dn)["sd"][:, None]
+            m = self.point(dn)[:, None]
+            h = self.standard(dn, x)
             cdf = np.where(s > 0, special.ndtr(h), (m <= x).astype(float))
             cdf_lt = np.where(s > 0, cdf, (m < x).astype(float))
             sf = np.where(s > 0, special.ndtr(-h), (m > x).astype(float))
@@ -431,6 +627,10 @@ class _Eval:
             return cdf_lt, cdf, sf, sf_ge
         fam = info["family"]
         prm = self.g(info["params"])
+        with np.errstate(invalid="ignore"):
+            valid = (prm >= 0) if fam == "poisson" else (prm > 0)
+            self.flag(~(valid & np.isfinite(prm)).all(axis=1), f"a {fam} parameter is out of range, NaN or infinite",
+                      info["pos"])
         if fam == "poisson":
             lam = prm[:, 0:1]
             fl = np.floor(x)
@@ -458,15 +658,20 @@ class _Eval:
         return cdf, cdf, sf, sf
 
     def exact_2d(self, f: Formula, pos: list[int], d1: int, d2: int) -> tuple[np.ndarray, np.ndarray]:
-        m1, s1 = self.moments(d1)
-        m2, s2 = self.moments(d2)
+        s1 = self.moments(d1)["sd"]
+        s2 = self.moments(d2)["sd"]
         r = self.corr(d1, d2)
+        if r is None:
+            parts = [self.ev(c) for c in f[1]] if f[0] in ("and", "or") else None
+            if parts is None:
+                z = np.zeros(self.n)
+                return z, z
+            return _frechet(f[0], parts)
         ok = (s1 > 0) & (s2 > 0) & (np.abs(r) < 1 - 1e-12)
         p1 = [p for p in pos if self.t.dirs[p] == d1]
         p2 = [p for p in pos if self.t.dirs[p] == d2]
-        with np.errstate(all="ignore"):
-            b1 = (self._breaks(p1) - m1[:, None]) / s1[:, None]
-            b2 = (self._breaks(p2) - m2[:, None]) / s2[:, None]
+        b1 = self.standard(d1, self._breaks(p1))
+        b2 = self.standard(d2, self._breaks(p2))
         b1 = np.nan_to_num(b1, posinf=0.0, neginf=0.0)
         b2 = np.nan_to_num(b2, posinf=0.0, neginf=0.0)
         n = self.n
@@ -476,8 +681,8 @@ class _Eval:
             return np.concatenate([b[:, :1] - span, (b[:, :-1] + b[:, 1:]) / 2, b[:, -1:] + span], axis=1)
 
         r1, r2 = reps(b1), reps(b2)  # (n, k1+1), (n, k2+1)
-        z1 = m1[:, None, None] + s1[:, None, None] * r1[:, :, None]
-        z2 = m2[:, None, None] + s2[:, None, None] * r2[:, None, :]
+        z1 = self.unstandard(d1, r1[:, :, None])
+        z2 = self.unstandard(d2, r2[:, None, :])
         shape = (n, r1.shape[1], r2.shape[1])
         truth = {p: np.broadcast_to(self._compare(p, z1), shape) for p in p1}
         truth.update({p: np.broadcast_to(self._compare(p, z2), shape) for p in p2})
@@ -562,7 +767,7 @@ class Gather:
             else:
                 t = templates[ti].subset(rows[sel])
                 rows_t, dest_t = np.arange(int(sel.sum())), dest[sel]
-            pr, qr = _Eval(plan, t, vals, notes).ev(t.shape)
+            pr, qr = _Eval(plan, t, vals, notes).run()
             p[:, dest_t] = pr.reshape(B, -1)[:, rows_t]
             q[:, dest_t] = qr.reshape(B, -1)[:, rows_t]
         return p, q
@@ -782,7 +987,7 @@ class BatchBounds:
 
 def _eval_templates(plan: Plan, templates: list[Template], vals: np.ndarray,
                     notes: set[str]) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [_Eval(plan, t, vals, notes).ev(t.shape) for t in templates]
+    return [_Eval(plan, t, vals, notes).run() for t in templates]
 
 
 def _one_minus_prod_1m(q: np.ndarray) -> np.ndarray:
