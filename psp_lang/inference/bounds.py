@@ -934,17 +934,32 @@ def _planar_bounds(info: dict[str, Any], vals: np.ndarray) -> tuple[np.ndarray, 
     t = vals[:, info["thr"]]  # (B, n)
     mu = vals[:, info["mean"]]  # (B, 2)
     S = vals[:, info["cov"]]  # (B, 2, 2)
-    det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
-    good = (S[:, 0, 0] > 0) & (det > 1e-300)
-    S = np.where(good[:, None, None], S, np.eye(2))
-    L = np.linalg.cholesky(S)  # Z = mu + L xi
-    w = np.einsum("bji,bnj->bni", L, c)  # L^T c
-    sd = np.sqrt(np.sum(w * w, axis=2))
-    good &= np.all(sd > 0, axis=1)
-    sd = np.where(sd > 0, sd, 1.0)
-    eps = info["eps"][None, :]
-    v = eps[..., None] * w / sd[..., None]
-    g = eps * (t - np.einsum("bnj,bj->bn", c, mu)) / sd  # success: v . xi < g
+    # scale-free: sd s_k of each variable, their correlation rho, and per conjunct u = c s 2**-E with
+    # 2**E the power of two of max |c_k s_k|; the whitened normal is w = L^T u with L L^T = [[1, rho], [rho, 1]]
+    with np.errstate(all="ignore"):
+        good = np.all(np.isfinite(S.reshape(B, -1)), axis=1) & np.all(np.isfinite(mu), axis=1) \
+            & np.all(np.isfinite(c.reshape(B, -1)), axis=1) & ~np.any(np.isnan(t), axis=1)
+        good &= (S[:, 0, 0] > 0) & (S[:, 1, 1] > 0)
+        s = np.sqrt(np.where(good[:, None], np.stack([S[:, 0, 0], S[:, 1, 1]], axis=1), 1.0))
+        rho = S[:, 0, 1] / s[:, 0] / s[:, 1]
+        good &= np.abs(rho) < 1.0 - 1e-10
+        rho = np.where(good, rho, 0.0)
+        mc, ec = np.frexp(np.where(good[:, None, None], c, 0.0))
+        ms, es = np.frexp(s)
+        um, ue = mc * ms[:, None, :], ec + es[:, None, :]
+        nz = um != 0
+        E = np.where(nz.any(axis=2), np.max(np.where(nz, ue, -(1 << 30)), axis=2), 0)  # (B, n)
+        u = np.ldexp(um, np.maximum(ue - E[..., None], -2200))
+        zm = np.where(good[:, None], mu / s, 0.0)  # standardised means
+        w = np.stack([u[..., 0] + rho[:, None] * u[..., 1], np.sqrt(1 - rho * rho)[:, None] * u[..., 1]], axis=2)
+        sd = np.sqrt(np.sum(w * w, axis=2))
+        good &= np.all(sd > 0, axis=1)
+        sd = np.where(sd > 0, sd, 1.0)
+        eps = info["eps"][None, :]
+        v = eps[..., None] * w / sd[..., None]
+        g = eps * (_scaled_ratio(t, 1.0, E) - np.sum(u * zm[:, None, :], axis=2)) / sd  # success: v . xi < g
+        good &= ~np.any(np.isnan(g), axis=1)
+        g = np.where(good[:, None], g, 0.0)
     q = special.ndtr(-g)
     order = np.argsort(np.arctan2(v[..., 1], v[..., 0]), axis=1)
     vs = np.take_along_axis(v, order[..., None], axis=1)
@@ -1046,7 +1061,7 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
 
         for ci, gv in bp.grids.items():
             for row in range(B):
-                comp_p[row, ci], comp_q[row, ci] = grid_bounds(plan, bp.comp_formulas[ci], gv, vals[row])
+                comp_p[row, ci], comp_q[row, ci] = grid_bounds(plan, bp.comp_formulas[ci], gv, vals[row], notes)
         methods.add("grid")
     for ci, (pl, ql, qs, degenerate) in planar.items():
         mem = np.array(bp.comp_members[ci], dtype=np.int64)
@@ -1061,8 +1076,16 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
     if plan.negated:  # the program is an OR: the conjuncts were its negated disjuncts
         lower, upper = 1.0 - upper, 1.0 - lower
         fail_upper = 1.0 - lower
+    # last line of defence (every input was range-checked above): never NaN, never outside [0, 1]
+    with np.errstate(invalid="ignore"):
+        nan_lo, nan_hi = np.isnan(lower), np.isnan(upper) | np.isnan(fail_upper)
+    if nan_lo.any() or nan_hi.any():
+        notes.add("the bound arithmetic produced NaN; the interval is widened (lower 0 / upper 1 there)")
+        lower, upper = np.where(nan_lo, 0.0, lower), np.where(nan_hi, 1.0, upper)
+        fail_upper = np.where(nan_lo | np.isnan(fail_upper), 1.0 - lower, fail_upper)
     lower = np.clip(lower, 0.0, 1.0)
     upper = np.clip(np.maximum(upper, lower), 0.0, 1.0)
+    fail_upper = np.clip(fail_upper, 0.0, 1.0)
     hunter = sorted(m for m in methods if m.startswith("hunter"))
     if hunter or "grid" in methods:
         method = " + ".join(hunter + (["grid"] if "grid" in methods else [])) + (" x exact" if "exact" in methods else "")

@@ -23,6 +23,11 @@ _X20 = np.array([0.9931285991850949, 0.9639719272779138, 0.9122344282513259,
                  0.5108670019508271, 0.3737060887154196, 0.2277858511416451, 0.07652652113349733])
 
 
+# Limits beyond +-H_MAX are clipped to it: that moves the probability by at most Phi(-40) < 1e-340,
+# far below the bounds' SLACK, and keeps h*k and h*h finite for limits up to the largest double.
+H_MAX = 40.0
+
+
 def _rule(w: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([w, w]), np.concatenate([1 - x, 1 + x])
 
@@ -101,6 +106,8 @@ def bvn_upper(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
     m = kninf & ~hninf & ~pinf
     out[m] = ndtr(-h[m])
     fin = ~(pinf | hninf | kninf)
+    # NaN limits stay NaN (the callers widen them); huge finite ones are clipped (see H_MAX)
+    h, k = np.clip(h, -H_MAX, H_MAX), np.clip(k, -H_MAX, H_MAX)
     ar = np.abs(r)
     for lo, hi, rule in ((0.0, 0.3, 0), (0.3, 0.75, 1), (0.75, 0.925, 2)):
         m = fin & (ar >= lo) & (ar < hi)
@@ -125,6 +132,7 @@ def bvn_lower(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 def _upper_finite(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
     """bvn_upper for finite 1-d inputs: the query path's common case, with less bookkeeping."""
+    h, k = np.clip(h, -H_MAX, H_MAX), np.clip(k, -H_MAX, H_MAX)
     ar = np.abs(r)
     high = ar >= 0.925
     if high.all():

@@ -54,17 +54,27 @@ _UNKNOWN = "unknown"
 _MONOTONE_UP = {"exp": np.exp, "floor": np.floor, "ceil": np.ceil}
 
 
-def grid_bounds(plan: Plan, formula: Formula, vars_: list[int], vals: np.ndarray) -> tuple[float, float]:
-    """(p_lo, q_lo) for one value table (vals is 1-d)."""
+def grid_bounds(plan: Plan, formula: Formula, vars_: list[int], vals: np.ndarray,
+                notes: set[str] | None = None) -> tuple[float, float]:
+    """(p_lo, q_lo) for one value table (vals is 1-d); (0, 0), noted, when the Gaussian's moments are
+    not a valid mean and covariance."""
     bases = plan.bases
     d = len(vars_)
     mu = np.array([vals[bases[v].mean] for v in vars_])
     from .bounds import _cov_node
 
     S = np.array([[vals[_cov_node(plan, a, b)] for b in vars_] for a in vars_])
-    if not np.all(np.isfinite(S)) or not np.all(np.isfinite(mu)):
+    why = _invalid_moments(mu, S)
+    if why:
+        if notes is not None:
+            line = plan.ir.nodes[bases[vars_[0]].draw].span.line
+            notes.add(f"line {line}: {why} at these parameter values; the bound there is widened to [0, 1]")
         return 0.0, 0.0
-    L = _sqrt_psd(S)  # u = mu + L xi
+    # whiten scale-free: L = diag(s) chol(correlation), so tiny or huge variances neither underflow nor overflow
+    sd = np.sqrt(np.diag(S))
+    live = sd > 0
+    R = np.where(np.outer(live, live), S / np.where(live, sd, 1.0)[:, None] / np.where(live, sd, 1.0)[None, :], 0.0)
+    L = sd[:, None] * _sqrt_psd(np.clip(R, -1.0, 1.0))  # u = mu + L xi
     edges = special.ndtri(np.linspace(special.ndtr(-TAIL), special.ndtr(TAIL), (CELLS_1D if d == 1 else CELLS_2D) + 1))
     if d == 1:
         lo_box, hi_box = edges[None, :-1], edges[None, 1:]
@@ -88,6 +98,24 @@ def grid_bounds(plan: Plan, formula: Formula, vars_: list[int], vals: np.ndarray
             break
         lo_box, hi_box, mass = _split(lo_box[:, unknown], hi_box[:, unknown], d)
     return max(p_lo - SLACK, 0.0), max(q_lo - SLACK, 0.0)
+
+
+def _invalid_moments(mu: np.ndarray, S: np.ndarray) -> str:
+    """Why (mu, S) is not a usable Gaussian (NaN/infinite entries, a negative variance, a correlation
+    outside [-1, 1], not positive semidefinite), or ''."""
+    if not (np.all(np.isfinite(S)) and np.all(np.isfinite(mu))):
+        return "a Gaussian mean or covariance is NaN or infinite"
+    dg = np.diag(S)
+    if np.any(dg < 0):
+        return "a Gaussian variance is negative"
+    sd = np.sqrt(dg)
+    live = sd > 0
+    with np.errstate(all="ignore"):
+        R = np.where(np.outer(live, live), S / np.where(live, sd, 1.0)[:, None] / np.where(live, sd, 1.0)[None, :], 0.0)
+    off = ~np.outer(live, live) & (S != 0)
+    if np.any(np.abs(R) > 1 + 1e-9) or np.any(off) or np.min(np.linalg.eigvalsh((R + R.T) / 2)) < -1e-9:
+        return "a covariance is not positive semidefinite"
+    return ""
 
 
 def _split(lo: np.ndarray, hi: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
