@@ -31,6 +31,7 @@ SLACK = 1e-13  # subtracted from every computed lower bound: covers quadrature a
 EXACT_1D_MAX_ATOMS = 400
 EXACT_2D_MAX_CELLS = 4096
 PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
+MAX_PADDED_TERMS = 4_000_000  # a template's padded term arrays; beyond, split by term counts
 MAX_COV_ENTRIES = 4_000_000  # covariance entries one template may gather; beyond, Frechet on the marginals
 CORR_TOL = 1e-9  # a correlation further than this outside [-1, 1] means the covariance is not valid
 
@@ -49,6 +50,7 @@ class Template:
     data: dict[str, Any] = field(default_factory=dict)
     parent: Template | None = None
     rows: np.ndarray | None = None
+    comps: dict[int, list[list[Formula]]] = field(default_factory=dict)  # components of each and/or node
 
     def subset(self, rows: np.ndarray) -> Template:
         """The same template restricted to some instances (index arrays sliced, caches shared)."""
@@ -57,7 +59,7 @@ class Template:
         data = {k: ({dn: {kk: cut(vv) for kk, vv in info.items()} for dn, info in v.items()} if k == "dirs"
                     else cut(v)) for k, v in self.data.items()}
         return Template(self.shape, self.atom_ids[rows], self.det_ids[rows], self.groups_draws, self.dirs, data,
-                        self, rows)
+                        self, rows, self.comps)
 
 
 def _dir_key(a: Atom) -> Any:
@@ -87,13 +89,26 @@ def nnf(f: Formula, neg: bool = False) -> Formula:
     return (op, out) if len(out) != 1 else out[0]
 
 
+_FAMILY_CODE = {"gaussian": 0, "beta": 1, "gamma": 2, "exponential": 3, "poisson": 4, "bernoulli": 5}
+
+
+def _partition(plan: Plan, children: list[Formula]) -> tuple[tuple[int, ...], ...]:
+    """The children of an and/or grouped so that no two groups share a draw (in order of first member)."""
+    draws = [frozenset().union(*(plan.atoms[a].draws for a in formula_atoms(c))) for c in children]
+    if len(draws) == 2:
+        return ((0, 1),) if not draws[0].isdisjoint(draws[1]) else ((0,), (1,))
+    return tuple(tuple(g) for g in independent_groups(draws))
+
+
 def _signature(plan: Plan, f: Formula) -> tuple[Any, Formula, list[int], list[int], list[frozenset[int]], list[Any]]:
+    """The structure of a formula: unrolled instances of one sub-formula get one signature. It holds the
+    atoms' kinds, operators and direction pattern and each and/or node's partition into independent
+    groups (so every instance of a template has the same independence structure), but not the number
+    of terms of a Gaussian direction: instances with different term counts share a template (padded)."""
     atoms_pos: list[int] = []
     dets: list[int] = []
-    draw_names: dict[int, int] = {}
     dir_names: dict[Any, int] = {}
     sig: list[Any] = []
-    cdraws: list[frozenset[int]] = []
     cdirs: list[Any] = []
 
     def walk(g: Formula) -> Formula:
@@ -102,13 +117,10 @@ def _signature(plan: Plan, f: Formula) -> tuple[Any, Formula, list[int], list[in
             a = plan.atoms[g[1]]
             pos = len(atoms_pos)
             atoms_pos.append(g[1])
-            ds = frozenset(draw_names.setdefault(d, len(draw_names)) for d in a.draws)
             key = _dir_key(a)
             dn = dir_names.setdefault(key, len(dir_names))
-            fam = tuple(plan.bases[v].family for v, _ in a.lin)
-            blocks = tuple(draw_names.setdefault(plan.bases[v].draw, len(draw_names)) for v, _ in a.lin)
-            sig.append(("a", a.kind, a.op, dn, tuple(sorted(ds)), fam, blocks, key[0]))
-            cdraws.append(ds)
+            fam = () if key[0] == "lin" else tuple(_FAMILY_CODE.get(plan.bases[v].family, 9) for v, _ in a.lin)
+            sig.append(("a", a.kind, a.op, dn, fam, key[0]))
             cdirs.append(dn)
             return ("atom", pos)
         if tag == "det":
@@ -118,11 +130,12 @@ def _signature(plan: Plan, f: Formula) -> tuple[Any, Formula, list[int], list[in
         if tag == "not":
             sig.append(("not",))
             return ("not", walk(g[1]))
-        sig.append((tag, len(g[1])))
-        return (tag, [walk(c) for c in g[1]])
+        groups = _partition(plan, g[1])
+        sig.append((tag, len(g[1]), groups))
+        return (tag, [walk(c) for c in g[1]], groups)
 
     shape = walk(f)
-    return tuple(sig), shape, atoms_pos, dets, cdraws, cdirs
+    return tuple(sig), shape, atoms_pos, dets, [], cdirs
 
 
 def make_templates(plan: Plan, formulas: list[Formula]) -> tuple[list[Template], list[tuple[int, int]]]:
@@ -135,7 +148,18 @@ def make_templates(plan: Plan, formulas: list[Formula]) -> tuple[list[Template],
         by_sig[sig].append(i)
     templates: list[Template] = []
     where = [(0, 0)] * len(formulas)
-    for members in by_sig.values():
+    groups: list[list[int]] = []
+    for members in by_sig.values():  # padded term arrays must stay small: else split by term counts
+        lin_pos = [p for p, a in enumerate(info[members[0]][1]) if _dir_key(plan.atoms[a])[0] == "lin"]
+        kv = [tuple(len(plan.atoms[info[m][1][p]].lin) for p in lin_pos) for m in members]
+        if lin_pos and len(members) * sum(max(k[j] for k in kv) for j in range(len(lin_pos))) > MAX_PADDED_TERMS:
+            split: dict[tuple[int, ...], list[int]] = defaultdict(list)
+            for m, k in zip(members, kv):
+                split[k].append(m)
+            groups.extend(split.values())
+        else:
+            groups.append(members)
+    for members in groups:
         shape, _, _, cd, cdir = info[members[0]]
         atom_ids = np.array([info[m][1] for m in members], dtype=np.int64).reshape(len(members), -1)
         det_ids = np.array([info[m][2] for m in members], dtype=np.int64).reshape(len(members), -1)
@@ -180,13 +204,20 @@ def _prepare(plan: Plan, t: Template) -> None:
         first = atoms[t.atom_ids[0, p]]
         info: dict[str, Any] = {"kind": first.kind, "pos": p}
         if first.kind == "gauss":
-            if len(first.lin) == 1:
-                terms = [[(atoms[row[p]].lin[0][0], plan.sym.const(1.0))] for row in t.atom_ids]
-            else:
-                terms = [list(atoms[row[p]].lin) for row in t.atom_ids]
-            info["vars"] = np.array([[v for v, _ in tr] for tr in terms], dtype=np.int64)
-            info["coefs"] = np.array([[c for _, c in tr] for tr in terms], dtype=np.int64)
-            info["means"] = np.array([[plan.bases[v].mean for v, _ in tr] for tr in terms], dtype=np.int64)
+            if _dir_key(first)[0] == "var":
+                vs = np.array([[atoms[row[p]].lin[0][0]] for row in t.atom_ids], dtype=np.int64).reshape(n, 1)
+                cs = np.full((n, 1), plan.sym.const(1.0), dtype=np.int64)
+            else:  # rows may have different term counts: padded with a variable that has no mass
+                lins = [atoms[row[p]].lin for row in t.atom_ids]
+                k = max(len(lin) for lin in lins)
+                vs = np.full((n, k), len(plan.bases), dtype=np.int64)
+                cs = np.full((n, k), plan.det.zero, dtype=np.int64)
+                for i, lin in enumerate(lins):
+                    if lin:
+                        arr = np.array(lin, dtype=np.int64)
+                        vs[i, :len(lin)], cs[i, :len(lin)] = arr[:, 0], arr[:, 1]
+            info["vars"], info["coefs"] = vs, cs
+            info["means"] = _cov_tables(plan)["mean"][vs]
             info["varn"] = _var_nodes(plan, info["vars"])
         elif first.kind == "other":
             info["family"] = plan.bases[first.lin[0][0]].family
@@ -205,15 +236,18 @@ def _cov_tables(plan: Plan) -> dict[str, np.ndarray]:
     got = getattr(plan, "_cov_tables", None)
     if got is not None:
         return got  # type: ignore[no-any-return]
-    nb = len(plan.bases)
-    blk = np.arange(nb, dtype=np.int64)
-    start = np.zeros(nb, dtype=np.int64)
-    loc = np.zeros(nb, dtype=np.int64)
-    dim = np.ones(nb, dtype=np.int64)
+    nb = len(plan.bases)  # index nb: a padding variable (no mass, in no block)
+    blk = np.arange(nb + 1, dtype=np.int64)
+    blk[nb] = -1
+    start = np.zeros(nb + 1, dtype=np.int64)
+    loc = np.zeros(nb + 1, dtype=np.int64)
+    dim = np.ones(nb + 1, dtype=np.int64)
+    mean = np.full(nb + 1, plan.det.zero, dtype=np.int64)
     flat: list[int] = []
     seen: dict[int, int] = {}
     for b in plan.bases:
         blk[b.id] = b.block
+        mean[b.id] = b.mean
         if b.family != "gaussian":
             start[b.id] = len(flat)
             flat.append(plan.det.zero)
@@ -226,7 +260,9 @@ def _cov_tables(plan: Plan) -> dict[str, np.ndarray]:
                 seen[b.draw] = len(flat)
                 flat.extend(plan.ir.nodes[b.draw].args[k:k + k * k])
             start[b.id], loc[b.id], dim[b.id] = seen[b.draw], j, k
-    got = {"blk": blk, "start": start, "loc": loc, "dim": dim, "flat": np.array(flat + [plan.det.zero], dtype=np.int64)}
+    start[nb] = len(flat)
+    got = {"blk": blk, "start": start, "loc": loc, "dim": dim, "mean": mean,
+           "flat": np.array(flat + [plan.det.zero], dtype=np.int64)}
     plan._cov_tables = got  # type: ignore[attr-defined]
     return got
 
@@ -246,8 +282,9 @@ def _block_pairs(plan: Plan, v1: np.ndarray, v2: np.ndarray) -> tuple[np.ndarray
     n, k1 = v1.shape
     k2 = v2.shape[1]
     nb = len(plan.bases) + 1
-    key1 = np.repeat(np.arange(n, dtype=np.int64), k1) * nb + tb["blk"][v1].ravel()
-    key2 = np.repeat(np.arange(n, dtype=np.int64), k2) * nb + tb["blk"][v2].ravel()
+    b1, b2 = tb["blk"][v1].ravel(), tb["blk"][v2].ravel()
+    key1 = np.where(b1 < 0, -2, np.repeat(np.arange(n, dtype=np.int64), k1) * nb + b1)  # padding matches nothing
+    key2 = np.where(b2 < 0, -3, np.repeat(np.arange(n, dtype=np.int64), k2) * nb + b2)
     o2 = np.argsort(key2, kind="stable")
     s2 = key2[o2]
     lo = np.searchsorted(s2, key1, "left")
@@ -458,13 +495,13 @@ class _Eval:
             return q, p
         if tag == "atom":
             return self.joint(f)
-        comps = self.components(f[1])
+        comps = self.components(f)
         parts = [self.ev(c[0]) if len(c) == 1 else self.joint((tag, c)) for c in comps]
         return _independent(tag, parts)
 
-    def components(self, children: list[Formula]) -> list[list[Formula]]:
-        draws = [frozenset().union(*(self.t.groups_draws[p] for p in formula_atoms(c))) for c in children]
-        return [[children[i] for i in group] for group in independent_groups(draws)]
+    def components(self, f: Formula) -> list[list[Formula]]:
+        """The independent groups of an and/or node's children (fixed per template, see _partition)."""
+        return [[f[1][i] for i in g] for g in f[2]]
 
     def _literal(self, f: Formula) -> tuple[int, bool] | None:
         """(atom position, negated) when f is a Gaussian atom or its negation with a strict/weak order op."""

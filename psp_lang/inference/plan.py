@@ -169,9 +169,16 @@ class SymDet:
         return ref
 
 
+MAX_AFFINE_TERMS = 1_000_000  # terms of all affine forms together (a sum of T draws per step costs T^2 / 2)
+MAX_DRAW_VISITS = 300_000  # IR nodes visited to find the draws of non-affine atoms, in all
+
+
 def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[BaseVar], dict[int, str]]:
-    """The affine form of each random numeric node that has one; why the others do not."""
+    """The affine form of each random numeric node that has one; why the others do not. Once the forms
+    would hold more than MAX_AFFINE_TERMS terms in all, further nodes get none (their comparisons are
+    then bounded by [0, 1], with that reason)."""
     nodes = ir.nodes
+    total = 0
     forms: dict[int, Affine] = {}
     bases: list[BaseVar] = []
     why: dict[int, str] = {}
@@ -260,8 +267,11 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
                 reason = "it divides by a random value"
         else:
             reason = f"'{op}' is not affine"
+        if f is not None and total + len(f.terms) > MAX_AFFINE_TERMS:
+            f, reason = None, f"its affine form would take the forms past {MAX_AFFINE_TERMS:,} terms in all (the limit)"
         if f is not None:
             forms[n.id] = f
+            total += len(f.terms)
         else:
             inner = next((why[a] for a in n.args if a in why), None)
             why[n.id] = inner or f"{op} at line {n.span.line}: {reason or 'an input is not affine'}"
@@ -304,6 +314,7 @@ def build_plan(ir: IRProgram) -> Plan:
     nodes = ir.nodes
     atoms: list[Atom] = []
     atom_of: dict[object, int] = {}
+    budget = [MAX_DRAW_VISITS]  # shared by all _draws_of calls; below 0: some draws sets are incomplete
 
     def supports(lin: tuple[tuple[int, int], ...]) -> frozenset[int]:
         return frozenset(bases[v].draw for v, _ in lin)  # draw node ids: one id space for all atoms
@@ -319,7 +330,7 @@ def build_plan(ir: IRProgram) -> Plan:
         elif n.op == "bernoulli":
             a = Atom(ref, "bern", "", (), n.args[0], frozenset([ref]))
             if nodes[n.args[0]].level == RANDOM:
-                a = Atom(ref, "opaque", "", (), -1, _draws_of(ir, ref), "its probability is random")
+                a = Atom(ref, "opaque", "", (), -1, _draws_of(ir, ref, budget), "its probability is random")
         else:
             a = _compare_atom(ref, n.op, n.args[0], n.args[1])
         atoms.append(a)
@@ -332,7 +343,7 @@ def build_plan(ir: IRProgram) -> Plan:
                      (forms.get(y) if sym.levels[y] == RANDOM else Affine(y, ()))
             if fx is None or fy is None:
                 reason = why.get(x) or why.get(y) or "not affine"
-                a = Atom(ref, "opaque", op, (), -1, _draws_of(ir, ref), reason)
+                a = Atom(ref, "opaque", op, (), -1, _draws_of(ir, ref, budget), reason)
             else:
                 terms = dict(fx.terms)
                 for v, c in fy.terms:
@@ -398,6 +409,9 @@ def build_plan(ir: IRProgram) -> Plan:
         return f
 
     top = formula(ir.output)
+    if budget[0] < 0:  # some atom's draws were not traced: treat every atom as dependent on every other
+        for i, a in enumerate(atoms):
+            atoms[i] = Atom(a.node, a.kind, a.op, a.lin, a.threshold, a.draws | {-1}, a.reason)
     det = DetEval(sym.ops, sym.args, sym.levels, sym.attrs, {p.name: p.shape for p in ir.params})
     plan = Plan(ir, sym, det, bases, atoms, top)
     plan.forms = forms
@@ -427,7 +441,10 @@ def _operands(nodes: list[Node], ref: int, op: str) -> list[int]:
     return out
 
 
-def _draws_of(ir: IRProgram, ref: int) -> frozenset[int]:
+def _draws_of(ir: IRProgram, ref: int, budget: list[int]) -> frozenset[int]:
+    """The draws a node depends on. Each visit costs one unit of budget[0]; once it is spent the answer is
+    {-1} (unknown) and the caller makes every atom depend on every other (sound: dependence is never assumed
+    away)."""
     out: set[int] = set()
     stack = [ref]
     seen: set[int] = set()
@@ -436,6 +453,9 @@ def _draws_of(ir: IRProgram, ref: int) -> frozenset[int]:
         if r in seen:
             continue
         seen.add(r)
+        budget[0] -= 1
+        if budget[0] < 0:
+            return frozenset([-1])
         n = ir.nodes[r]
         if n.op in DRAWS:
             out.add(r)
