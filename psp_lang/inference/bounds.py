@@ -347,6 +347,7 @@ class _Eval:
         self.thr = self.g(t.data["thr"])
         self.coef = self.g(t.data["coef"])
         self._moments: dict[int, dict[str, np.ndarray]] = {}
+        self._err = np.zeros(0)  # the last standardisation's rounding bound (see standard_err)
         self.bad = np.zeros(self.n, dtype=bool)  # rows whose inputs cannot be trusted: they get [0, 1]
         with np.errstate(invalid="ignore"):
             self.flag(np.isnan(self.thr) | ~np.isfinite(self.coef), "a comparison's coefficient or threshold is NaN "
@@ -401,9 +402,12 @@ class _Eval:
         live = sd > 0
         with np.errstate(all="ignore"):
             z = np.where(live, m / np.where(live, sd, 1.0), 0.0)
-            mean = np.sum(np.where(u != 0, u * z, 0.0), axis=1)
+            uz = np.where(u != 0, u * z, 0.0)
+            mean = np.sum(uz, axis=1)
+            absmean = np.sum(np.abs(uz), axis=1)
             pt = np.sum(np.where(live, 0.0, c * m), axis=1)
-        out = {"E": E, "pt": np.nan_to_num(pt), "mean": np.nan_to_num(mean), "u": u, "s": sd}
+        out = {"E": E, "pt": np.nan_to_num(pt), "mean": np.nan_to_num(mean), "u": u, "s": sd,
+               "absmean": np.nan_to_num(absmean), "gamma": np.full(self.n, (c.shape[1] + 4) * 2.3e-16)}
         try:
             r = self._corr_terms(dn, dn, out, out)
         except _TooLarge as e:
@@ -450,11 +454,22 @@ class _Eval:
 
     def standard(self, dn: int, x: np.ndarray, c: np.ndarray | float = 1.0) -> np.ndarray:
         """(x / c - mean) / sd of direction dn for thresholds x of  c * Z  (broadcast on the first axis)."""
+        return self.standard_err(dn, x, c)[0]
+
+    def standard_err(self, dn: int, x: np.ndarray, c: np.ndarray | float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """The standardised thresholds h and, per threshold, a bound on the probability that the rounding
+        error of h can move: h is a difference of terms as large as |x/c| / sd and |mean| / sd, so when the
+        threshold is far from the sd's scale (ill-conditioned) h is only known to +-delta, and any mass
+        within delta of h (at most delta * phi(|h| - delta)) is uncertain."""
         mo = self.moments(dn)
         ex = (slice(None),) + (None,) * (np.ndim(x) - 1)
         E, pt, mean, sd = mo["E"][ex], mo["pt"][ex], mo["mean"][ex], mo["sd"][ex]
         with np.errstate(all="ignore"):
-            return (_scaled_ratio(x, c, E) - _scaled_ratio(pt, 1.0, E) - mean) / sd  # type: ignore[no-any-return]
+            a, b = _scaled_ratio(x, c, E), _scaled_ratio(pt, 1.0, E)
+            h = (a - b - mean) / sd
+            delta = mo["gamma"][ex] * ((np.abs(a) + np.abs(b) + mo["absmean"][ex]) / sd + np.abs(h))
+            err = delta * np.exp(-0.5 * np.maximum(np.abs(h) - delta, 0.0) ** 2) * 0.3989422804014327
+        return h, np.where(np.isfinite(err), err, 0.0)
 
     def point(self, dn: int) -> np.ndarray:
         """The value of direction dn where its sd is 0 (a point mass)."""
@@ -524,10 +539,11 @@ class _Eval:
         if neg:
             below = not below
         # literal: c*Z below/above t, i.e. U below/above (t/c - m)/s for c > 0 (flipped for c < 0)
-        z = self.standard(dn, t, c)
+        z, err = self.standard_err(dn, t, c)
         sd = self.moments(dn)["sd"]
         eps = np.sign(c) * (1.0 if below else -1.0)  # U = eps * (Z - m)/s
         g = z * eps
+        self._err = err
         return g, eps, (sd > 0) & (c != 0) & np.isfinite(g)
 
     def fast(self, f: Formula) -> tuple[np.ndarray, np.ndarray] | None:
@@ -537,7 +553,8 @@ class _Eval:
             g, _, ok = self._standard(*lit)
             if not np.all(ok):
                 return None
-            return np.maximum(special.ndtr(g) - SLACK, 0.0), np.maximum(special.ndtr(-g) - SLACK, 0.0)
+            e = self._err + SLACK
+            return np.maximum(special.ndtr(g) - e, 0.0), np.maximum(special.ndtr(-g) - e, 0.0)
         if f[0] not in ("and", "or") or len(f[1]) != 2:
             return None
         l1, l2 = self._literal(f[1][0]), self._literal(f[1][1])
@@ -546,7 +563,9 @@ class _Eval:
         if f[0] == "or":  # P(A or B) = 1 - P(not A and not B)
             l1, l2 = (l1[0], not l1[1]), (l2[0], not l2[1])
         g1, e1, ok1 = self._standard(*l1)
+        err1 = self._err
         g2, e2, ok2 = self._standard(*l2)
+        err = err1 + self._err + SLACK  # Pr(X < h, Y < k) moves by at most phi * |dh| + phi * |dk|
         if not np.all(ok1 & ok2):
             return None  # a point mass: the general path handles it
         rc = self.corr(self.t.dirs[l1[0]], self.t.dirs[l2[0]])
@@ -562,7 +581,7 @@ class _Eval:
         na, nb = special.ndtr(-g1), special.ndtr(-g2)
         both = np.where(small, f_lo, 1.0 - (na + nb - f_lo))
         neither = np.where(small, 1.0 - f_hi, na + nb - f_hi)
-        p, q = np.maximum(both - SLACK, 0.0), np.maximum(neither - SLACK, 0.0)
+        p, q = np.maximum(both - err, 0.0), np.maximum(neither - err, 0.0)
         return (p, q) if f[0] == "and" else (q, p)
 
     def joint(self, f: Formula) -> tuple[np.ndarray, np.ndarray]:
@@ -634,6 +653,7 @@ class _Eval:
         truth = {p: self._compare(p, reps) for p in pos}
         val = self._atom_truth(f, truth, reps.shape)
         lt, le, gt, ge = self._cdfs(info, b)
+        err = np.sum(self._err, axis=1) if info["kind"] == "gauss" else 0.0  # rounding of the breaks
         # open intervals: (-inf, b0), (b0, b1), ..., (b_{k-1}, inf); points b_j
         lo_le = np.concatenate([np.zeros((n, 1)), le], axis=1)
         hi_lt = np.concatenate([lt, np.ones((n, 1))], axis=1)
@@ -646,8 +666,8 @@ class _Eval:
             repeat = np.concatenate([np.zeros((n, 1), dtype=bool), b[:, 1:] == b[:, :-1]], axis=1)
             point = np.where(repeat, 0.0, point)
         mass = np.maximum(np.concatenate([interval, np.maximum(point, 0.0)], axis=1), 0.0)
-        p_lo = np.sum(mass * val, axis=1)
-        q_lo = np.sum(mass * ~val, axis=1)
+        p_lo = np.sum(mass * val, axis=1) - err
+        q_lo = np.sum(mass * ~val, axis=1) - err
         return np.maximum(p_lo - SLACK, 0.0), np.maximum(q_lo - SLACK, 0.0)
 
     def _cdfs(self, info: dict[str, Any], x: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -656,7 +676,7 @@ class _Eval:
             dn = info["pos_dir"] if "pos_dir" in info else self.t.dirs[info["pos"]]
             s = self.moments(dn)["sd"][:, None]
             m = self.point(dn)[:, None]
-            h = self.standard(dn, x)
+            h, self._err = self.standard_err(dn, x)
             cdf = np.where(s > 0, special.ndtr(h), (m <= x).astype(float))
             cdf_lt = np.where(s > 0, cdf, (m < x).astype(float))
             sf = np.where(s > 0, special.ndtr(-h), (m > x).astype(float))
@@ -707,8 +727,9 @@ class _Eval:
         ok = (s1 > 0) & (s2 > 0) & (np.abs(r) < 1 - 1e-12)
         p1 = [p for p in pos if self.t.dirs[p] == d1]
         p2 = [p for p in pos if self.t.dirs[p] == d2]
-        b1 = self.standard(d1, self._breaks(p1))
-        b2 = self.standard(d2, self._breaks(p2))
+        b1, err1 = self.standard_err(d1, self._breaks(p1))
+        b2, err2 = self.standard_err(d2, self._breaks(p2))
+        err = np.sum(err1, axis=1) + np.sum(err2, axis=1)  # a break line moved by delta moves <= phi * delta
         b1 = np.nan_to_num(b1, posinf=0.0, neginf=0.0)
         b2 = np.nan_to_num(b2, posinf=0.0, neginf=0.0)
         n = self.n
@@ -737,8 +758,8 @@ class _Eval:
         q_lo = np.sum(mass * ~val, axis=(1, 2))
         if not np.all(ok):
             self.notes.add("a degenerate (zero-variance or perfectly correlated) pair was bounded by [0, 1]")
-        p_lo = np.where(ok, np.maximum(p_lo - SLACK, 0.0), 0.0)
-        q_lo = np.where(ok, np.maximum(q_lo - SLACK, 0.0), 0.0)
+        p_lo = np.where(ok, np.maximum(p_lo - err - SLACK, 0.0), 0.0)
+        q_lo = np.where(ok, np.maximum(q_lo - err - SLACK, 0.0), 0.0)
         return p_lo, q_lo
 
 
@@ -994,9 +1015,14 @@ def _planar_bounds(info: dict[str, Any], vals: np.ndarray) -> tuple[np.ndarray, 
         sd = np.where(sd > 0, sd, 1.0)
         eps = info["eps"][None, :]
         v = eps[..., None] * w / sd[..., None]
-        g = eps * (_scaled_ratio(t, 1.0, E) - np.sum(u * zm[:, None, :], axis=2)) / sd  # success: v . xi < g
+        A, uz = _scaled_ratio(t, 1.0, E), u * zm[:, None, :]
+        g = eps * (A - np.sum(uz, axis=2)) / sd  # success: v . xi < g
         good &= ~np.any(np.isnan(g), axis=1)
         g = np.where(good[:, None], g, 0.0)
+        # rounding of g when the threshold or the mean is far from the sd's scale (see _Eval.standard_err)
+        delta = 3e-15 * ((np.abs(A) + np.sum(np.abs(uz), axis=2)) / sd + np.abs(g))
+        gerr = np.where(good[:, None], delta * np.exp(-0.5 * np.maximum(np.abs(g) - delta, 0.0) ** 2) * 0.4, 0.0)
+        gerr = 3.0 * np.sum(np.nan_to_num(gerr), axis=1)  # each q_i and each pair term moves by at most this
     q = special.ndtr(-g)
     order = np.argsort(np.arctan2(v[..., 1], v[..., 0]), axis=1)
     vs = np.take_along_axis(v, order[..., None], axis=1)
@@ -1012,9 +1038,9 @@ def _planar_bounds(info: dict[str, Any], vals: np.ndarray) -> tuple[np.ndarray, 
     l_fail = np.max(q, axis=1)
     if n > 1:
         l_fail = np.maximum(l_fail, np.max(qs + qb - hi, axis=1))
-    p_lo = np.maximum(0.0, 1.0 - u_fail - SLACK)
-    q_lo = np.maximum(0.0, l_fail - SLACK)
-    return p_lo, q_lo, q, ~good
+    p_lo = np.maximum(0.0, 1.0 - u_fail - gerr - SLACK)
+    q_lo = np.maximum(0.0, l_fail - gerr - SLACK)
+    return p_lo, q_lo, np.minimum(q + gerr[:, None], 1.0), ~good
 
 
 @dataclass
@@ -1058,7 +1084,7 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
     """Bounds for B value tables at once: vals has shape (B, det table size)."""
     plan = bp.plan
     B = vals.shape[0]
-    notes: set[str] = set()
+    notes: set[str] = set(plan.cut_notes)
     comp_p, comp_q = bp.whole_gather.apply(_eval_templates(plan, bp.single, vals, notes), B)
     conj_fail = np.full((B, len(plan.conjuncts)), np.nan)
     if len(bp.single_comp):

@@ -306,6 +306,7 @@ class Plan:
     conjuncts: list[tuple[Formula, int]] = field(default_factory=list)  # (formula, IR node) of the top AND
     negated: bool = False
     forms: dict[int, Affine] = field(default_factory=dict)  # affine forms of random numeric nodes
+    cut_notes: list[str] = field(default_factory=list)  # work limits the plan hit (shown with every bound)
 
 
 def build_plan(ir: IRProgram) -> Plan:
@@ -415,6 +416,9 @@ def build_plan(ir: IRProgram) -> Plan:
     det = DetEval(sym.ops, sym.args, sym.levels, sym.attrs, {p.name: p.shape for p in ir.params})
     plan = Plan(ir, sym, det, bases, atoms, top)
     plan.forms = forms
+    if budget[0] < 0:
+        plan.cut_notes.append(f"tracing the draws of non-affine comparisons stopped at {MAX_DRAW_VISITS:,} IR nodes "
+                              "(the limit): all comparisons were treated as dependent")
     # the conjuncts of the top-level AND, with the IR node each came from (for --explain)
     out = nodes[ir.output]
     if top[0] == "and":
