@@ -219,6 +219,7 @@ def _prepare(plan: Plan, t: Template) -> None:
             info["vars"], info["coefs"] = vs, cs
             info["means"] = _cov_tables(plan)["mean"][vs]
             info["varn"] = _var_nodes(plan, info["vars"])
+            info["cmv"] = np.concatenate([info["coefs"], info["means"], info["varn"]], axis=1)  # one gather
         elif first.kind == "other":
             info["family"] = plan.bases[first.lin[0][0]].family
             info["params"] = np.array([list(plan.bases[atoms[row[p]].lin[0][0]].args) for row in t.atom_ids],
@@ -325,12 +326,23 @@ def _pairs_index(plan: Plan, t: Template, d1: int, d2: int) -> tuple[np.ndarray,
     return got  # type: ignore[no-any-return]
 
 
+def _scale_terms(c: np.ndarray, sd: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """2**E = the power of two of max |c_i sd_i| per row, and u = c sd 2**-E, without forming c * sd."""
+    mc, ec = np.frexp(c)
+    ms, es = np.frexp(sd)
+    um, ue = mc * ms, ec + es
+    if k == 1:  # one term: u is its mantissa
+        return np.where(um[:, 0] != 0, ue[:, 0], 0), um
+    E = np.max(np.where(um != 0, ue, -(1 << 30)), axis=1)
+    E[E == -(1 << 30)] = 0
+    return E, np.ldexp(um, np.maximum(ue - E[:, None], -2200))
+
+
 def _scaled_ratio(t: np.ndarray, c: np.ndarray | float, E: np.ndarray) -> np.ndarray:
     """(t / c) * 2**-E without intermediate overflow or underflow (powers of two are exact)."""
     mt, et = np.frexp(t)
     mc, ec = np.frexp(c)
-    with np.errstate(all="ignore"):
-        return np.ldexp(mt / mc, np.clip(et - ec - E, -2200, 2200))  # type: ignore[no-any-return]
+    return np.ldexp(mt / mc, np.minimum(np.maximum(et - ec - E, -2200), 2200))  # type: ignore[no-any-return]
 
 
 # --- evaluation ----------------------------------------------------------------------------
@@ -349,7 +361,7 @@ class _Eval:
         self._moments: dict[int, dict[str, np.ndarray]] = {}
         self._err = np.zeros(0)  # the last standardisation's rounding bound (see standard_err)
         self.bad = np.zeros(self.n, dtype=bool)  # rows whose inputs cannot be trusted: they get [0, 1]
-        with np.errstate(invalid="ignore"):
+        if np.isnan(self.thr).any() or not np.isfinite(self.coef).all():
             self.flag(np.isnan(self.thr) | ~np.isfinite(self.coef), "a comparison's coefficient or threshold is NaN "
                       "or infinite")
 
@@ -384,40 +396,52 @@ class _Eval:
             return got
         info = self.t.data["dirs"][dn]
         pos = info["pos"]
-        c = self.g(info["coefs"])
-        m = self.g(info["means"])
-        var = self.g(info["varn"])
-        with np.errstate(invalid="ignore"):
+        cmv = self.g(info["cmv"])
+        k = cmv.shape[1] // 3
+        c, m, var = cmv[:, :k], cmv[:, k:2 * k], cmv[:, 2 * k:]
+        clean = bool(np.isfinite(cmv).all() and (var >= 0).all())
+        if not clean:  # (errors are ignored here: run() evaluates under np.errstate(all="ignore"))
             self.flag(~np.isfinite(m).all(axis=1), "a Gaussian mean is NaN or infinite", pos)
             self.flag(~(var >= 0).all(axis=1) | ~np.isfinite(var).all(axis=1),
                       "a Gaussian variance is negative, NaN or infinite", pos)
-        self.flag(~np.isfinite(c).all(axis=1), "a coefficient is NaN or infinite", pos)
-        sd = np.sqrt(np.where(np.isfinite(var) & (var > 0), var, 0.0))
-        mc, ec = np.frexp(np.where(np.isfinite(c), c, 0.0))
-        ms, es = np.frexp(sd)
-        um, ue = mc * ms, ec + es
-        nz = um != 0
-        E = np.where(nz.any(axis=1), np.max(np.where(nz, ue, -(1 << 30)), axis=1), 0)
-        u = np.ldexp(um, np.maximum(ue - E[:, None], -2200))
+            self.flag(~np.isfinite(c).all(axis=1), "a coefficient is NaN or infinite", pos)
+            var = np.where(np.isfinite(var) & (var > 0), var, 0.0)
+            c = np.where(np.isfinite(c), c, 0.0)
+            m = np.where(np.isfinite(m), m, 0.0)
+        sd = np.sqrt(var)
+        ab = np.abs(cmv)
+        moderate = clean and bool(np.all((ab < 1e100) & ((ab > 1e-100) | (ab == 0))))
+        if moderate:  # the common case: no scaling needed, products stay far from under/overflow
+            E = np.zeros(self.n, dtype=np.int64)
+            u = c * sd
+        else:
+            E, u = _scale_terms(c, sd, k)
         live = sd > 0
-        with np.errstate(all="ignore"):
-            z = np.where(live, m / np.where(live, sd, 1.0), 0.0)
-            uz = np.where(u != 0, u * z, 0.0)
-            mean = np.sum(uz, axis=1)
-            absmean = np.sum(np.abs(uz), axis=1)
-            pt = np.sum(np.where(live, 0.0, c * m), axis=1)
-        out = {"E": E, "pt": np.nan_to_num(pt), "mean": np.nan_to_num(mean), "u": u, "s": sd,
-               "absmean": np.nan_to_num(absmean), "gamma": np.full(self.n, (c.shape[1] + 4) * 2.3e-16)}
+        has_pt = not bool(live.all())
+        uz = u * (m / sd if not has_pt else np.where(live, m / np.where(live, sd, 1.0), 0.0))
+        if not np.isfinite(uz).all():  # m / sd overflowed where u underflowed (0 * inf)
+            uz = np.where(u != 0, np.nan_to_num(uz, nan=0.0), 0.0)
+        mean = uz[:, 0] if k == 1 else np.sum(uz, axis=1)
+        absmean = np.abs(mean) if k == 1 else np.sum(np.abs(uz), axis=1)
+        pt = np.sum(np.where(live, 0.0, c * m), axis=1) if has_pt else np.zeros(self.n)
+        if not (np.isfinite(mean).all() and np.isfinite(pt).all()):
+            self.flag(~(np.isfinite(mean) & np.isfinite(pt)), "a Gaussian mean overflows", pos)
+            mean, pt, absmean = (np.where(np.isfinite(v), v, 0.0) for v in (mean, pt, absmean))
+        out = {"E": E, "pt": pt, "mean": mean, "u": u, "s": sd, "absmean": absmean, "has_pt": has_pt,
+               "moderate": moderate,
+               "gamma": (c.shape[1] + 4) * 2.3e-16}
         try:
-            r = self._corr_terms(dn, dn, out, out)
+            r = u[:, 0] * u[:, 0] if u.shape[1] == 1 else self._corr_terms(dn, dn, out, out)
         except _TooLarge as e:
             self.flag(np.ones(self.n, dtype=bool), f"the variance needs {e.args[0]:,} covariance entries "
                       f"(limit {MAX_COV_ENTRIES:,})", pos)
             r = np.zeros(self.n)
-        self.flag(~(r >= -CORR_TOL * np.maximum(1.0, np.sum(u * u, axis=1))),
-                  "a covariance is not positive semidefinite", pos)
+        if u.shape[1] > 1 and not (r >= -CORR_TOL * np.maximum(1.0, np.sum(u * u, axis=1))).all():
+            self.flag(~(r >= -CORR_TOL * np.maximum(1.0, np.sum(u * u, axis=1))),
+                      "a covariance is not positive semidefinite", pos)
         out["sd"] = np.sqrt(np.maximum(r, 0.0))
-        out["sd"][self.bad] = 1.0  # widened rows: any finite value, the result is replaced
+        if self.bad.any():
+            out["sd"][self.bad] = 1.0  # widened rows: any finite value, the result is replaced
         self._moments[dn] = out
         return out
 
@@ -432,11 +456,12 @@ class _Eval:
         rows = np.arange(self.n)[:, None]
         si, sj = m1["s"][rows, ii], m2["s"][rows, jj]
         ok = (si > 0) & (sj > 0)
-        with np.errstate(all="ignore"):
-            rho = np.where(ok, cc / np.where(ok, si, 1.0) / np.where(ok, sj, 1.0), 0.0)
-        self.flag(~(np.abs(rho) <= 1.0 + CORR_TOL) & ok, "a correlation is outside [-1, 1] (the covariance is "
-                  "not valid)", self.t.data["dirs"][d1]["pos"])
-        rho = np.clip(np.nan_to_num(rho), -1.0, 1.0)
+        rho = np.where(ok, cc / np.where(ok, si, 1.0) / np.where(ok, sj, 1.0), 0.0)
+        if not (np.abs(rho) <= 1.0 + CORR_TOL).all():
+            self.flag(~(np.abs(rho) <= 1.0 + CORR_TOL) & ok, "a correlation is outside [-1, 1] (the covariance is "
+                      "not valid)", self.t.data["dirs"][d1]["pos"])
+            rho = np.where(np.isnan(rho), 0.0, rho)
+        rho = np.minimum(np.maximum(rho, -1.0), 1.0)
         return np.sum(m1["u"][rows, ii] * m2["u"][rows, jj] * rho, axis=1)  # type: ignore[no-any-return]
 
     def corr(self, d1: int, d2: int) -> np.ndarray | None:
@@ -448,9 +473,8 @@ class _Eval:
             self.notes.add(f"a correlation needed more than {MAX_COV_ENTRIES:,} covariance entries: "
                            "those parts were combined with Frechet bounds")
             return None
-        with np.errstate(all="ignore"):
-            r = cov / m1["sd"] / m2["sd"]
-        return np.clip(np.nan_to_num(r), -1.0, 1.0)
+        r = cov / m1["sd"] / m2["sd"]
+        return np.minimum(np.maximum(np.where(np.isnan(r), 0.0, r), -1.0), 1.0)
 
     def standard(self, dn: int, x: np.ndarray, c: np.ndarray | float = 1.0) -> np.ndarray:
         """(x / c - mean) / sd of direction dn for thresholds x of  c * Z  (broadcast on the first axis)."""
@@ -463,12 +487,22 @@ class _Eval:
         within delta of h (at most delta * phi(|h| - delta)) is uncertain."""
         mo = self.moments(dn)
         ex = (slice(None),) + (None,) * (np.ndim(x) - 1)
-        E, pt, mean, sd = mo["E"][ex], mo["pt"][ex], mo["mean"][ex], mo["sd"][ex]
-        with np.errstate(all="ignore"):
-            a, b = _scaled_ratio(x, c, E), _scaled_ratio(pt, 1.0, E)
-            h = (a - b - mean) / sd
-            delta = mo["gamma"][ex] * ((np.abs(a) + np.abs(b) + mo["absmean"][ex]) / sd + np.abs(h))
-            err = delta * np.exp(-0.5 * np.maximum(np.abs(h) - delta, 0.0) ** 2) * 0.3989422804014327
+        E, mean, sd = mo["E"][ex], mo["mean"][ex], mo["sd"][ex]
+        # E = 0 everywhere: plain division (an overflow to inf or underflow to 0 there is beyond any sd's scale)
+        a = (x / c if not isinstance(c, float) or c != 1.0 else x) if mo["moderate"] else _scaled_ratio(x, c, E)
+        if mo["has_pt"]:
+            b = _scaled_ratio(mo["pt"][ex], 1.0, E)
+            a = a - b
+            big = np.abs(a) + 2 * np.abs(b)
+        else:
+            big = np.abs(a)
+        h = (a - mean) / sd
+        ah = np.abs(h)
+        delta = mo["gamma"] * ((big + mo["absmean"][ex]) / sd + ah)
+        dmax = np.max(delta, initial=0.0)
+        if dmax * max(1, h.size // max(self.n, 1)) < 2.5e-14:  # all of it is far below SLACK
+            return h, np.zeros(h.shape)
+        err = delta * np.exp(-0.5 * np.maximum(ah - delta, 0.0) ** 2) * 0.3989422804014327
         return h, np.where(np.isfinite(err), err, 0.0)
 
     def point(self, dn: int) -> np.ndarray:
@@ -486,15 +520,15 @@ class _Eval:
 
     def run(self) -> tuple[np.ndarray, np.ndarray]:
         """The template's (p_lo, q_lo); rows with untrusted inputs (or, as a last guard, NaN) get (0, 0)."""
-        p, q = self.ev(self.t.shape)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(all="ignore"):
+            p, q = self.ev(self.t.shape)
             nan = np.isnan(p) | np.isnan(q)
         if nan.any() and not self.bad[nan].all():
             self.notes.add("a bound evaluated to NaN; that part is widened to [0, 1]")
         drop = self.bad | nan
-        p = np.where(drop, 0.0, np.clip(np.nan_to_num(p), 0.0, 1.0))
-        q = np.where(drop, 0.0, np.clip(np.nan_to_num(q), 0.0, 1.0))
-        return p, q
+        if drop.any():
+            p, q = np.where(drop, 0.0, p), np.where(drop, 0.0, q)
+        return np.minimum(np.maximum(p, 0.0), 1.0), np.minimum(np.maximum(q, 0.0), 1.0)
 
     # formula -> (p_lo, q_lo)
     def ev(self, f: Formula) -> tuple[np.ndarray, np.ndarray]:
@@ -993,8 +1027,11 @@ def _planar_bounds(info: dict[str, Any], vals: np.ndarray) -> tuple[np.ndarray, 
     mu = vals[:, info["mean"]]  # (B, 2)
     S = vals[:, info["cov"]]  # (B, 2, 2)
     # scale-free: sd s_k of each variable, their correlation rho, and per conjunct u = c s 2**-E with
-    # 2**E the power of two of max |c_k s_k|; the whitened normal is w = L^T u with L L^T = [[1, rho], [rho, 1]]
+    # 2**E the power of two of max |c_k s_k|; the whitened normal is w = L^T u with L L^T = [[1, rho], [rho, 1]].
+    # For moderate magnitudes (all in [1e-100, 1e100] or 0; the common case) E = 0 and u = c s directly.
     with np.errstate(all="ignore"):
+        ab = np.abs(np.concatenate([c.reshape(B, -1), S.reshape(B, -1), mu, t], axis=1))
+        moderate = bool(np.all((ab < 1e100) & ((ab > 1e-100) | (ab == 0))))
         good = np.all(np.isfinite(S.reshape(B, -1)), axis=1) & np.all(np.isfinite(mu), axis=1) \
             & np.all(np.isfinite(c.reshape(B, -1)), axis=1) & ~np.any(np.isnan(t), axis=1)
         good &= (S[:, 0, 0] > 0) & (S[:, 1, 1] > 0)
@@ -1002,12 +1039,16 @@ def _planar_bounds(info: dict[str, Any], vals: np.ndarray) -> tuple[np.ndarray, 
         rho = S[:, 0, 1] / s[:, 0] / s[:, 1]
         good &= np.abs(rho) < 1.0 - 1e-10
         rho = np.where(good, rho, 0.0)
-        mc, ec = np.frexp(np.where(good[:, None, None], c, 0.0))
-        ms, es = np.frexp(s)
-        um, ue = mc * ms[:, None, :], ec + es[:, None, :]
-        nz = um != 0
-        E = np.where(nz.any(axis=2), np.max(np.where(nz, ue, -(1 << 30)), axis=2), 0)  # (B, n)
-        u = np.ldexp(um, np.maximum(ue - E[..., None], -2200))
+        if moderate:
+            E = np.zeros(t.shape, dtype=np.int64)
+            u = c * s[:, None, :]
+        else:
+            mc, ec = np.frexp(np.where(good[:, None, None], c, 0.0))
+            ms, es = np.frexp(s)
+            um, ue = mc * ms[:, None, :], ec + es[:, None, :]
+            nz = um != 0
+            E = np.where(nz.any(axis=2), np.max(np.where(nz, ue, -(1 << 30)), axis=2), 0)  # (B, n)
+            u = np.ldexp(um, np.maximum(ue - E[..., None], -2200))
         zm = np.where(good[:, None], mu / s, 0.0)  # standardised means
         w = np.stack([u[..., 0] + rho[:, None] * u[..., 1], np.sqrt(1 - rho * rho)[:, None] * u[..., 1]], axis=2)
         sd = np.sqrt(np.sum(w * w, axis=2))
@@ -1015,7 +1056,7 @@ def _planar_bounds(info: dict[str, Any], vals: np.ndarray) -> tuple[np.ndarray, 
         sd = np.where(sd > 0, sd, 1.0)
         eps = info["eps"][None, :]
         v = eps[..., None] * w / sd[..., None]
-        A, uz = _scaled_ratio(t, 1.0, E), u * zm[:, None, :]
+        A, uz = (t if moderate else _scaled_ratio(t, 1.0, E)), u * zm[:, None, :]
         g = eps * (A - np.sum(uz, axis=2)) / sd  # success: v . xi < g
         good &= ~np.any(np.isnan(g), axis=1)
         g = np.where(good[:, None], g, 0.0)
