@@ -399,7 +399,13 @@ class _Eval:
         cmv = self.g(info["cmv"])
         k = cmv.shape[1] // 3
         c, m, var = cmv[:, :k], cmv[:, k:2 * k], cmv[:, 2 * k:]
-        clean = bool(np.isfinite(cmv).all() and (var >= 0).all())
+        ab = np.abs(cmv)
+        mx = ab.max()
+        clean = bool(mx < 1e100 and (var >= 0).all())  # (NaN fails the first test)
+        # moderate magnitudes (the common case): no scaling needed, products stay far from under/overflow
+        moderate = clean and bool(np.where(ab == 0, 1.0, ab).min() > 1e-100)
+        if not clean:
+            clean = bool(np.isfinite(mx) and (var >= 0).all())
         if not clean:  # (errors are ignored here: run() evaluates under np.errstate(all="ignore"))
             self.flag(~np.isfinite(m).all(axis=1), "a Gaussian mean is NaN or infinite", pos)
             self.flag(~(var >= 0).all(axis=1) | ~np.isfinite(var).all(axis=1),
@@ -409,9 +415,7 @@ class _Eval:
             c = np.where(np.isfinite(c), c, 0.0)
             m = np.where(np.isfinite(m), m, 0.0)
         sd = np.sqrt(var)
-        ab = np.abs(cmv)
-        moderate = clean and bool(np.all((ab < 1e100) & ((ab > 1e-100) | (ab == 0))))
-        if moderate:  # the common case: no scaling needed, products stay far from under/overflow
+        if moderate:
             E = np.zeros(self.n, dtype=np.int64)
             u = c * sd
         else:
@@ -419,12 +423,12 @@ class _Eval:
         live = sd > 0
         has_pt = not bool(live.all())
         uz = u * (m / sd if not has_pt else np.where(live, m / np.where(live, sd, 1.0), 0.0))
-        if not np.isfinite(uz).all():  # m / sd overflowed where u underflowed (0 * inf)
+        if not moderate and not np.isfinite(uz).all():  # m / sd overflowed where u underflowed (0 * inf)
             uz = np.where(u != 0, np.nan_to_num(uz, nan=0.0), 0.0)
         mean = uz[:, 0] if k == 1 else np.sum(uz, axis=1)
         absmean = np.abs(mean) if k == 1 else np.sum(np.abs(uz), axis=1)
         pt = np.sum(np.where(live, 0.0, c * m), axis=1) if has_pt else np.zeros(self.n)
-        if not (np.isfinite(mean).all() and np.isfinite(pt).all()):
+        if not moderate and not (np.isfinite(mean).all() and np.isfinite(pt).all()):
             self.flag(~(np.isfinite(mean) & np.isfinite(pt)), "a Gaussian mean overflows", pos)
             mean, pt, absmean = (np.where(np.isfinite(v), v, 0.0) for v in (mean, pt, absmean))
         out = {"E": E, "pt": pt, "mean": mean, "u": u, "s": sd, "absmean": absmean, "has_pt": has_pt,
@@ -482,9 +486,11 @@ class _Eval:
 
     def standard_err(self, dn: int, x: np.ndarray, c: np.ndarray | float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """The standardised thresholds h and, per threshold, a bound on the probability that the rounding
-        error of h can move: h is a difference of terms as large as |x/c| / sd and |mean| / sd, so when the
-        threshold is far from the sd's scale (ill-conditioned) h is only known to +-delta, and any mass
-        within delta of h (at most delta * phi(|h| - delta)) is uncertain."""
+        error of h can move. h is a difference of terms as large as |x/c| / sd and |mean| / sd: when the
+        threshold or the mean is far from the sd's scale (ill-conditioned), h is known only to +-delta with
+        delta = dc + gamma |h|, dc = gamma (|x/c| + sum |u_i m_i / s_i|) / sd. The mass within delta of h is
+        at most delta * phi(|h| - delta) <= 0.41 dc + 0.5 gamma (max of x phi(x / 2) < 0.5), so that is
+        subtracted (no exp needed; for well-conditioned h it is far below SLACK)."""
         mo = self.moments(dn)
         ex = (slice(None),) + (None,) * (np.ndim(x) - 1)
         E, mean, sd = mo["E"][ex], mo["mean"][ex], mo["sd"][ex]
@@ -497,13 +503,8 @@ class _Eval:
         else:
             big = np.abs(a)
         h = (a - mean) / sd
-        ah = np.abs(h)
-        delta = mo["gamma"] * ((big + mo["absmean"][ex]) / sd + ah)
-        dmax = np.max(delta, initial=0.0)
-        if dmax * max(1, h.size // max(self.n, 1)) < 2.5e-14:  # all of it is far below SLACK
-            return h, np.zeros(h.shape)
-        err = delta * np.exp(-0.5 * np.maximum(ah - delta, 0.0) ** 2) * 0.3989422804014327
-        return h, np.where(np.isfinite(err), err, 0.0)
+        err = (0.41 * mo["gamma"]) * (big + mo["absmean"][ex]) / sd + 0.5 * mo["gamma"]
+        return h, np.where(np.isfinite(err) & (sd > 0), err, 0.0)
 
     def point(self, dn: int) -> np.ndarray:
         """The value of direction dn where its sd is 0 (a point mass)."""
@@ -1061,9 +1062,9 @@ def _planar_bounds(info: dict[str, Any], vals: np.ndarray) -> tuple[np.ndarray, 
         good &= ~np.any(np.isnan(g), axis=1)
         g = np.where(good[:, None], g, 0.0)
         # rounding of g when the threshold or the mean is far from the sd's scale (see _Eval.standard_err)
-        delta = 3e-15 * ((np.abs(A) + np.sum(np.abs(uz), axis=2)) / sd + np.abs(g))
-        gerr = np.where(good[:, None], delta * np.exp(-0.5 * np.maximum(np.abs(g) - delta, 0.0) ** 2) * 0.4, 0.0)
-        gerr = 3.0 * np.sum(np.nan_to_num(gerr), axis=1)  # each q_i and each pair term moves by at most this
+        gamma = 3e-15  # the whitening adds a few roundings to those of _Eval.standard_err
+        gerr = (0.41 * gamma) * (np.abs(A) + np.sum(np.abs(uz), axis=2)) / sd + 0.5 * gamma
+        gerr = 3.0 * np.sum(np.where(good[:, None] & np.isfinite(gerr), gerr, 0.0), axis=1)  # q_i and pairs move
     q = special.ndtr(-g)
     order = np.argsort(np.arctan2(v[..., 1], v[..., 0]), axis=1)
     vs = np.take_along_axis(v, order[..., None], axis=1)
