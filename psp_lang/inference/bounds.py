@@ -435,7 +435,14 @@ class _Eval:
                "moderate": moderate,
                "gamma": (c.shape[1] + 4) * 2.3e-16}
         try:
-            r = u[:, 0] * u[:, 0] if u.shape[1] == 1 else self._corr_terms(dn, dn, out, out)
+            if u.shape[1] == 1:
+                r = u[:, 0] * u[:, 0]
+            elif moderate and self.B == 1:  # c^T S c directly: every product is within 1e+-300
+                ii, jj, cc = _pairs_index(self.plan, self.t, dn, dn)
+                rows = np.arange(self.n)[:, None] * k
+                r = np.sum(c.ravel().take(rows + ii) * c.ravel().take(rows + jj) * self.g(cc), axis=1)
+            else:
+                r = self._corr_terms(dn, dn, out, out)
         except _TooLarge as e:
             self.flag(np.ones(self.n, dtype=bool), f"the variance needs {e.args[0]:,} covariance entries "
                       f"(limit {MAX_COV_ENTRIES:,})", pos)
@@ -455,10 +462,12 @@ class _Eval:
         if ii.shape[1] == 0:
             return np.zeros(self.n)
         cc = self.g(cc)
+        k1, k2 = m1["s"].shape[1], m2["s"].shape[1]
         if self.B > 1:
             ii, jj = np.tile(ii, (self.B, 1)), np.tile(jj, (self.B, 1))
         rows = np.arange(self.n)[:, None]
-        si, sj = m1["s"][rows, ii], m2["s"][rows, jj]
+        fi, fj = rows * k1 + ii, rows * k2 + jj  # flat positions: one take per array
+        si, sj = m1["s"].ravel().take(fi), m2["s"].ravel().take(fj)
         ok = (si > 0) & (sj > 0)
         rho = np.where(ok, cc / np.where(ok, si, 1.0) / np.where(ok, sj, 1.0), 0.0)
         if not (np.abs(rho) <= 1.0 + CORR_TOL).all():
@@ -466,7 +475,7 @@ class _Eval:
                       "not valid)", self.t.data["dirs"][d1]["pos"])
             rho = np.where(np.isnan(rho), 0.0, rho)
         rho = np.minimum(np.maximum(rho, -1.0), 1.0)
-        return np.sum(m1["u"][rows, ii] * m2["u"][rows, jj] * rho, axis=1)  # type: ignore[no-any-return]
+        return np.sum(m1["u"].ravel().take(fi) * m2["u"].ravel().take(fj) * rho, axis=1)  # type: ignore[no-any-return]
 
     def corr(self, d1: int, d2: int) -> np.ndarray | None:
         """The correlation of two directions; None when it would cost too many covariance entries."""
@@ -509,6 +518,8 @@ class _Eval:
     def point(self, dn: int) -> np.ndarray:
         """The value of direction dn where its sd is 0 (a point mass)."""
         mo = self.moments(dn)
+        if mo["moderate"]:
+            return mo["pt"] + mo["mean"]  # type: ignore[no-any-return]
         with np.errstate(all="ignore"):
             return mo["pt"] + np.ldexp(mo["mean"], np.clip(mo["E"], -2200, 2200))  # type: ignore[no-any-return]
 
@@ -709,9 +720,13 @@ class _Eval:
         """Pr(U < x), Pr(U <= x), Pr(U > x), Pr(U >= x) for the direction's variable."""
         if info["kind"] == "gauss":
             dn = info["pos_dir"] if "pos_dir" in info else self.t.dirs[info["pos"]]
-            s = self.moments(dn)["sd"][:, None]
-            m = self.point(dn)[:, None]
+            mo = self.moments(dn)
             h, self._err = self.standard_err(dn, x)
+            if mo["sd"].all():  # no point masses
+                cdf, sf = special.ndtr(h), special.ndtr(-h)
+                return cdf, cdf, sf, sf
+            s = mo["sd"][:, None]
+            m = self.point(dn)[:, None]
             cdf = np.where(s > 0, special.ndtr(h), (m <= x).astype(float))
             cdf_lt = np.where(s > 0, cdf, (m < x).astype(float))
             sf = np.where(s > 0, special.ndtr(-h), (m > x).astype(float))
