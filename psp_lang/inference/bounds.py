@@ -512,8 +512,14 @@ class _Eval:
         else:
             big = np.abs(a)
         h = (a - mean) / sd
-        err = (0.41 * mo["gamma"]) * (big + mo["absmean"][ex]) / sd + 0.5 * mo["gamma"]
-        return h, np.where(np.isfinite(err) & (sd > 0), err, 0.0)
+        dc = mo["gamma"] * (big + mo["absmean"][ex]) / sd
+        err = np.where(np.isfinite(dc) & (sd > 0), 0.41 * dc + 0.5 * mo["gamma"], 0.0)
+        if np.max(err, initial=0.0) > SLACK:  # it matters: the exact form (thresholds deep in a tail move no mass)
+            ah = np.abs(h)
+            delta = dc + mo["gamma"] * ah
+            tight = delta * np.exp(-0.5 * np.maximum(ah - delta, 0.0) ** 2) * 0.3989422804014327
+            err = np.where(np.isfinite(tight), np.minimum(err, tight), err)
+        return h, err
 
     def point(self, dn: int) -> np.ndarray:
         """The value of direction dn where its sd is 0 (a point mass)."""
