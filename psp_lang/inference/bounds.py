@@ -369,7 +369,7 @@ class _Eval:
         """Rows (or (rows, positions)) where an input of the bound is out of range: noted, then widened."""
         if bad.ndim == 2:
             cols = np.flatnonzero(bad.any(axis=0))
-            bad = bad.any(axis=1)
+            bad = np.asarray(bad.any(axis=1))
             pos = int(cols[0]) if len(cols) else pos
         if not bad.any():
             return
