@@ -25,6 +25,7 @@ from scipy.stats import norm
 import psp_lang.api as api
 import psp_lang.inference.bounds as B
 import psp_lang.inference.plan as PL
+from psp_lang import diagnostics as D
 
 ROOT = Path(__file__).resolve().parent.parent
 EX = ROOT / "examples"
@@ -173,10 +174,16 @@ _PROG_SUM2 = api.load(SUM2)
                                   "x = Gaussian(0.0, 1.0);\n  y = Gaussian(log(m - 1.0), 1.0);\n"
                                   "  return x + y < 0.5 && x - y < 1.0;"])
 def test_nan_inputs_widen_with_note(body: str) -> None:
+    # the API rejects a NaN draw argument with a located error; the bound engine itself, given one, widens
     src = f"bool f(double m)\n{{\n  {body}\n}}\n"
-    lo, hi, notes = _q(api.load(src), {"m": 0.5})
-    assert (lo, hi) == (0.0, 1.0)
-    assert any(n.startswith("line ") and "NaN" in n for n in notes), notes
+    prog = api.load(src)
+    if "Gaussian(log" in body:
+        with pytest.raises(D.CompileError, match="the mean is nan"):
+            prog.query({"m": 0.5})
+    qp = prog.compiled({"m": 0.5})
+    b = qp.bound(qp.plan.det.run({"m": np.array(0.5)}))
+    assert (b.lower, b.upper) == (0.0, 1.0)
+    assert any(n.startswith("line ") and "NaN" in n for n in b.notes), b.notes
 
 
 def test_final_guard_never_nan() -> None:
