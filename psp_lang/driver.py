@@ -18,6 +18,7 @@ from .frontend import ast as A
 from .frontend.elaborate import DEFAULT_MAX_UNROLL, elaborate
 from .frontend.parse import parse
 from .frontend.shapes import shapes_from_values
+from .inference.params import locate_values
 from .ir.program import IRProgram
 from .source import MAX_SOURCE_BYTES, SourceFile
 from .values import ParamValues
@@ -112,7 +113,8 @@ def compile(source: SourceFile, *, entry: str | None = None, shapes: dict[str, A
     if program is None or stop_after == "ast":
         return Compilation(source, program, None, syntax_errors)
     all_shapes, shape_errors = _shapes(source, program, entry, shapes, params, params_name)
-    if shape_errors:
+    if shape_errors:  # errors about values read from a file point into the file (file:line:col)
+        shape_errors = locate_values(CompileError(shape_errors, source), params).diagnostics
         return Compilation(source, program, None, syntax_errors + shape_errors)
     ir, errors = elaborate(program, source.name, entry=entry, shapes=all_shapes, max_unroll=max_unroll,
                            assume_unknown=assume_unknown)
