@@ -177,7 +177,7 @@ def locate_values(e: D.CompileError, values: Any) -> D.CompileError:
     for d in e.diagnostics:
         m = _NAMED.match(d.message) if d.code in ("I602", "I603", "I605") else None
         pos = positions.get(m.group(1)) if m else None
-        if m is None or pos is None:
+        if m is None or pos is None or d.message[m.end():].startswith(" (value at "):  # located already
             out.append(d)
             continue
         rest = d.message[m.end():]
