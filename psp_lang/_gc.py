@@ -14,6 +14,7 @@ from contextlib import contextmanager
 
 @contextmanager
 def paused() -> Iterator[None]:
+    """Turn off the cyclic garbage collector for the duration of a with block, restoring it after."""
     was_enabled = gc.isenabled()
     gc.disable()
     try:

@@ -90,6 +90,8 @@ def _check_params_arg(params: object, what: str = "params") -> None:
 
 @dataclass
 class Risk:
+    """One conjunct of the safety condition with a high bound on its failure probability (for explain)."""
+
     line: int
     col: int
     label: str
@@ -103,6 +105,7 @@ class Risk:
 
 
 def prob_text(p: float) -> str:
+    """A probability for people: near 1 as `1 - q`, so small failure probabilities stay visible."""
     if 0.999999 < p < 1.0:
         return f"1 - {1.0 - p:.3g}"
     return f"{p:.6g}"
@@ -110,6 +113,8 @@ def prob_text(p: float) -> str:
 
 @dataclass
 class QueryResult:
+    """The answer to one query: the certified interval, its verdict, the sampling check, notes and timings."""
+
     lower_bound: float
     upper_bound: float
     threshold: float
@@ -127,6 +132,7 @@ class QueryResult:
         return f"[{prob_text(self.lower_bound)}, {prob_text(self.upper_bound)}]"
 
     def explain(self, top: int = 5) -> str:
+        """The interval, the riskiest `top` conjuncts and the notes, as lines of text."""
         lines = [f"Pr(safe) in {self.interval_text()} ({self.method})"]
         for r in self.risks[:top]:
             lines.append("  " + str(r))
@@ -134,6 +140,7 @@ class QueryResult:
         return "\n".join(lines)
 
     def to_json(self) -> dict[str, Any]:
+        """The result as a JSON-ready dict (the `pspc query --json` output)."""
         return {
             "lower_bound": self.lower_bound, "upper_bound": self.upper_bound, "fail_upper": self.fail_upper,
             "threshold": self.threshold, "verdict": self.verdict, "method": self.method, "notes": self.notes,
@@ -322,11 +329,13 @@ class BatchResult:
 
     @property
     def verdict(self) -> np.ndarray:
+        """Per candidate: "safe", "unsafe" or "undecided" against the threshold."""
         return np.where(self.lower_bound >= self.threshold, "safe",
                         np.where(self.upper_bound < self.threshold, "unsafe", "undecided"))
 
     @property
     def safe(self) -> np.ndarray:
+        """Per candidate: whether the certified lower bound reaches the threshold."""
         return self.lower_bound >= self.threshold
 
     def __len__(self) -> int:

@@ -255,6 +255,7 @@ _common = [
 
 
 def common(f: F) -> F:
+    """Add the options every program-reading command shares (--entry, --params, --shape, --max-unroll)."""
     for opt in reversed(_common):
         f = opt(f)
     return f

@@ -65,10 +65,12 @@ class Family:
 
     @property
     def arity(self) -> int:
+        """The number of parameters the family takes."""
         return len(self.params)
 
     @property
     def signature(self) -> str:
+        """The call form for messages and hovers, e.g. `Gaussian(mean, variance)`."""
         s = f"{self.name}({', '.join(self.params)})"
         return f"{s} or {self.alt_signature}" if self.alt_signature else s
 

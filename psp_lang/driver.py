@@ -38,6 +38,7 @@ def read_source(path: str | Path) -> SourceFile:
 
 
 def source_from_bytes(name: str, data: bytes) -> SourceFile:
+    """Decode a program's bytes as UTF-8 (dropping a BOM); a located error if too large or not UTF-8."""
     if len(data) > MAX_SOURCE_BYTES:
         raise CompileError([D.source_too_large(name, MAX_SOURCE_BYTES)], None)
     try:
@@ -56,6 +57,7 @@ CompileError = D.CompileError
 
 
 def entry_function(program: A.Program, entry: str | None) -> A.Function | None:
+    """The function named `entry` (default: the last one in the file), or None if there is none."""
     if entry is None:
         return program.functions[-1] if program.functions else None
     for fn in program.functions:

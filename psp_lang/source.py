@@ -33,6 +33,7 @@ class Span:
     synthetic: bool = False
 
     def as_synthetic(self) -> Span:
+        """The same region, marked as belonging to a node the compiler invented."""
         return Span(self.line, self.col, self.end_line, self.end_col, self.start, self.end, True)
 
     def to(self, other: Span) -> Span:
@@ -40,6 +41,7 @@ class Span:
         return Span(self.line, self.col, other.end_line, other.end_col, self.start, other.end)
 
     def to_json(self) -> list[int]:
+        """The span as `[line, col, end_line, end_col]`."""
         return [self.line, self.col, self.end_line, self.end_col]
 
 
@@ -79,9 +81,11 @@ class SourceFile:
         return Span(line, col, end_line, end_col, start, end)
 
     def position(self, offset: int) -> tuple[int, int]:
+        """The 1-based (line, column) of a 0-based text offset."""
         i = bisect.bisect_right(self._line_starts, offset) - 1
         return i + 1, offset - self._line_starts[i] + 1
 
     @property
     def line_count(self) -> int:
+        """The number of lines, counting an empty last line after a final line break."""
         return len(self._line_starts)

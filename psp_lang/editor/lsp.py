@@ -135,17 +135,20 @@ def _refresh(ls: LanguageServer, uri: str, version: int | None, retry: bool = Fa
 
 @server.feature(T.TEXT_DOCUMENT_DID_OPEN)
 def did_open(ls: LanguageServer, params: T.DidOpenTextDocumentParams) -> None:
+    """Check a newly opened document and publish its diagnostics."""
     _refresh(ls, params.text_document.uri, params.text_document.version)
 
 
 @server.feature(T.TEXT_DOCUMENT_DID_CHANGE)
 def did_change(ls: LanguageServer, params: T.DidChangeTextDocumentParams) -> None:
+    """Re-check an open document after an edit and publish its diagnostics."""
     if params.text_document.uri in _docs:
         _refresh(ls, params.text_document.uri, params.text_document.version)
 
 
 @server.feature(T.TEXT_DOCUMENT_DID_SAVE)
 def did_save(ls: LanguageServer, params: T.DidSaveTextDocumentParams) -> None:
+    """Re-check an open document on save, retrying a live Pr(safe) query that ran over its budget."""
     old = _docs.get(params.text_document.uri)
     if old is None:
         return  # never opened: nothing is read from disk
@@ -154,6 +157,7 @@ def did_save(ls: LanguageServer, params: T.DidSaveTextDocumentParams) -> None:
 
 @server.feature(T.TEXT_DOCUMENT_DID_CLOSE)
 def did_close(ls: LanguageServer, params: T.DidCloseTextDocumentParams) -> None:
+    """Forget a closed document."""
     _docs.pop(params.text_document.uri, None)
 
 
@@ -164,6 +168,7 @@ def _doc(ls: LanguageServer, uri: str) -> _Doc | None:
 
 @server.feature(T.TEXT_DOCUMENT_HOVER)
 def hover(ls: LanguageServer, params: T.HoverParams) -> T.Hover | None:
+    """The hover text for the name or distribution under the cursor."""
     doc = _doc(ls, params.text_document.uri)
     if doc is None or doc.index is None:
         return None
@@ -176,6 +181,7 @@ def hover(ls: LanguageServer, params: T.HoverParams) -> T.Hover | None:
 
 @server.feature(T.TEXT_DOCUMENT_DOCUMENT_SYMBOL)
 def document_symbol(ls: LanguageServer, params: T.DocumentSymbolParams) -> list[T.DocumentSymbol] | None:
+    """The outline: each function with its parameters and locals."""
     doc = _doc(ls, params.text_document.uri)
     if doc is None:
         return None
@@ -197,6 +203,7 @@ def document_symbol(ls: LanguageServer, params: T.DocumentSymbolParams) -> list[
 
 @server.feature(T.TEXT_DOCUMENT_DEFINITION)
 def definition(ls: LanguageServer, params: T.DefinitionParams) -> T.Location | None:
+    """The declaration of the name under the cursor."""
     doc = _doc(ls, params.text_document.uri)
     if doc is None or doc.index is None:
         return None
@@ -206,6 +213,7 @@ def definition(ls: LanguageServer, params: T.DefinitionParams) -> T.Location | N
 
 @server.feature(T.TEXT_DOCUMENT_REFERENCES)
 def references(ls: LanguageServer, params: T.ReferenceParams) -> list[T.Location] | None:
+    """Every use of the name under the cursor (with its declaration when asked)."""
     doc = _doc(ls, params.text_document.uri)
     if doc is None:
         return None
@@ -222,6 +230,7 @@ def references(ls: LanguageServer, params: T.ReferenceParams) -> list[T.Location
 
 @server.feature(T.TEXT_DOCUMENT_COMPLETION, T.CompletionOptions(trigger_characters=["."]))
 def completion(ls: LanguageServer, params: T.CompletionParams) -> T.CompletionList | None:
+    """Keywords, distributions, built-ins and the names in scope at the cursor."""
     doc = _doc(ls, params.text_document.uri)
     if doc is None:
         return None
@@ -249,6 +258,7 @@ def completion(ls: LanguageServer, params: T.CompletionParams) -> T.CompletionLi
 
 @server.feature(T.TEXT_DOCUMENT_FORMATTING)
 def formatting(ls: LanguageServer, params: T.DocumentFormattingParams) -> list[T.TextEdit] | None:
+    """One edit replacing the document with its `pspc fmt` form (nothing if it does not parse)."""
     doc = _doc(ls, params.text_document.uri)
     if doc is None:
         return None
@@ -392,6 +402,7 @@ def _query_done(ls: LanguageServer, doc: _Doc, fut: asyncio.Future[Any]) -> None
 
 @server.feature(T.TEXT_DOCUMENT_CODE_LENS)
 async def code_lens(ls: LanguageServer, params: T.CodeLensParams) -> list[T.CodeLens] | None:
+    """The Pr(safe) lens on the entry function, once its live query has finished."""
     doc = _doc(ls, params.text_document.uri)
     if doc is None:
         return None

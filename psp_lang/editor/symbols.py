@@ -11,6 +11,8 @@ from ..source import Span
 
 @dataclass
 class Symbol:
+    """A declared name: a function, parameter, local or loop variable, with its type and spans."""
+
     name: str
     kind: str  # "function" | "parameter" | "local" | "loop variable"
     type: str
@@ -21,6 +23,8 @@ class Symbol:
 
 @dataclass
 class Ref:
+    """One use of a name, resolved to the symbol it refers to (None if undeclared)."""
+
     name: str
     span: Span
     function: str
@@ -30,6 +34,8 @@ class Ref:
 
 @dataclass
 class Index:
+    """The symbols and references of one program, for editor look-ups by text offset."""
+
     symbols: list[Symbol] = field(default_factory=list)
     refs: list[Ref] = field(default_factory=list)
     calls: list[A.Call] = field(default_factory=list)
@@ -46,16 +52,19 @@ class Index:
         return None, None
 
     def in_function(self, offset: int) -> str | None:
+        """The name of the function whose text contains a 0-based offset, or None."""
         for name, fn in self.functions.items():
             if fn.span.start <= offset <= fn.span.end:
                 return name
         return None
 
     def references(self, sym: Symbol) -> list[Span]:
+        """The spans of a symbol's declaration and of every reference to it."""
         return [sym.span] + [r.span for r in self.refs if r.symbol is sym]
 
 
 def build_index(program: A.Program) -> Index:
+    """Collect the declarations and references of a program into an Index."""
     ix = Index()
     for fn in program.functions:
         ix.functions.setdefault(fn.name, fn)

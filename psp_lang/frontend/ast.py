@@ -9,6 +9,8 @@ from ..source import Span
 
 @dataclass(frozen=True)
 class TypeRef:
+    """A written type: a base type, and for an array its dimensions."""
+
     base: str  # "bool" | "int" | "double"
     dims: tuple[Expr | None, ...] | None  # None: scalar; (None,): double[]; (10, 2): double[10, 2]
     span: Span
@@ -33,6 +35,8 @@ def _dim_text(d: object) -> str:
 
 @dataclass(frozen=True)
 class Num:
+    """A number literal (`is_int` tells an int from a double)."""
+
     value: int | float
     is_int: bool
     span: Span
@@ -40,18 +44,24 @@ class Num:
 
 @dataclass(frozen=True)
 class BoolLit:
+    """A boolean literal: `true` or `false` (also `True`, `False`)."""
+
     value: bool
     span: Span
 
 
 @dataclass(frozen=True)
 class Name:
+    """A use of a variable or parameter by name."""
+
     id: str
     span: Span
 
 
 @dataclass(frozen=True)
 class Unary:
+    """A prefix operator applied to one operand."""
+
     op: str  # "-" | "+" | "!"
     operand: Expr
     span: Span
@@ -59,6 +69,8 @@ class Unary:
 
 @dataclass(frozen=True)
 class Binary:
+    """An infix operator applied to two operands."""
+
     op: str  # + - * / % < <= > >= == != && ||
     left: Expr
     right: Expr
@@ -68,6 +80,8 @@ class Binary:
 
 @dataclass(frozen=True)
 class Index:
+    """An array element: `base[i]` or `base[i, j]`."""
+
     base: Expr
     indices: tuple[Expr, ...]
     span: Span
@@ -75,6 +89,8 @@ class Index:
 
 @dataclass(frozen=True)
 class Call:
+    """A call of a function, built-in or distribution by name."""
+
     func: str
     args: tuple[Expr, ...]
     span: Span
@@ -99,6 +115,8 @@ Expr = Num | BoolLit | Name | Unary | Binary | Index | Call | Member
 
 @dataclass(frozen=True)
 class VarDecl:
+    """A variable declaration, with an optional initial value (`tilde` when written with `~`)."""
+
     type: TypeRef
     name: str
     init: Expr | None
@@ -109,6 +127,8 @@ class VarDecl:
 
 @dataclass(frozen=True)
 class Assign:
+    """An assignment to a variable or array element, plain, compound or a draw (`~`)."""
+
     target: str
     indices: tuple[Expr, ...]  # () for a plain variable
     op: str  # "=" | "~" | "+=" | "-=" | "*=" | "/="
@@ -119,6 +139,8 @@ class Assign:
 
 @dataclass(frozen=True)
 class For:
+    """A bounded for loop: loop variable, start, condition, step and body."""
+
     var: str
     declared: bool
     var_span: Span
@@ -133,12 +155,16 @@ class For:
 
 @dataclass(frozen=True)
 class Return:
+    """The return statement that ends a function."""
+
     value: Expr
     span: Span
 
 
 @dataclass(frozen=True)
 class Block:
+    """A braced sequence of statements."""
+
     stmts: tuple[Stmt, ...]
     span: Span
 
@@ -148,6 +174,8 @@ Stmt = VarDecl | Assign | For | Return | Block
 
 @dataclass(frozen=True)
 class Param:
+    """A function parameter: its type and name."""
+
     type: TypeRef
     name: str
     span: Span
@@ -156,6 +184,8 @@ class Param:
 
 @dataclass(frozen=True)
 class Function:
+    """A function definition: return type, name, parameters and body."""
+
     ret: TypeRef
     name: str
     params: tuple[Param, ...]
@@ -166,6 +196,8 @@ class Function:
 
 @dataclass(frozen=True)
 class Program:
+    """A whole source file: its functions in order."""
+
     functions: tuple[Function, ...]
     span: Span
 

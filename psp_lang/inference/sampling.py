@@ -53,6 +53,8 @@ _MVN_WHAT = ("a mean that is NaN or infinite", "a covariance that is not finite,
 
 @dataclass
 class SamplingResult:
+    """A Monte Carlo estimate of Pr(True) with its confidence interval and the alarm interval."""
+
     estimate: float
     ci_low: float
     ci_high: float
@@ -68,6 +70,7 @@ class SamplingResult:
     alarm_confidence: float = ALARM_CONFIDENCE
 
     def to_json(self) -> dict[str, object]:
+        """The sampling result as a JSON-ready dict."""
         return {"estimate": self.estimate, "ci_low": self.ci_low, "ci_high": self.ci_high, "samples": self.samples,
                 "confidence": self.confidence, "seed": self.seed, "seconds": round(self.seconds, 6),
                 "invalid": self.invalid, "notes": list(self.notes), "alarm_low": self.alarm_low,
@@ -75,6 +78,7 @@ class SamplingResult:
 
 
 def clopper_pearson(k: int, n: int, confidence: float) -> tuple[float, float]:
+    """The exact two-sided binomial confidence interval for k successes in n runs."""
     alpha = 1 - confidence
     lo = 0.0 if k == 0 else float(stats.beta.ppf(alpha / 2, k, n - k + 1))
     hi = 1.0 if k == n else float(stats.beta.ppf(1 - alpha / 2, k + 1, n - k))
@@ -151,6 +155,7 @@ class Sampler:
 
     def run(self, vals: np.ndarray, samples: int, seed: int | None, confidence: float = 0.99,
             progress: bool = False) -> SamplingResult:
+        """Draw `samples` runs from the value table `vals` and estimate Pr(True) with its intervals."""
         check_run_arguments(samples, confidence)
         samples = int(samples)
         t0 = time.perf_counter()

@@ -45,6 +45,7 @@ _LEVELS = {v: k for k, v in LEVEL_NAMES.items()}
 
 
 def schema() -> dict[str, Any]:
+    """The JSON schema of a factor graph file."""
     text = resources.files("psp_lang.ir").joinpath("factor_graph.schema.json").read_text(encoding="utf-8")
     return json.loads(text)  # type: ignore[no-any-return]
 
@@ -54,6 +55,7 @@ def _span_json(s: Span) -> list[int]:
 
 
 def to_json_obj(ir: IRProgram) -> dict[str, Any]:
+    """The factor graph of an IR as a JSON-ready dict (nodes, edges, params, contexts)."""
     nodes = ir.nodes
     out_nodes = []
     edges = []

@@ -45,6 +45,8 @@ class Node:
 
 @dataclass(frozen=True)
 class ParamInfo:
+    """An entry-function parameter as compiled: base type, shape, and for an int scalar its value."""
+
     name: str
     base: str  # "bool" | "int" | "double"
     shape: tuple[int, ...]  # () for a scalar
@@ -53,6 +55,7 @@ class ParamInfo:
 
     @property
     def size(self) -> int:
+        """The number of elements (1 for a scalar)."""
         n = 1
         for d in self.shape:
             n *= d
@@ -61,6 +64,8 @@ class ParamInfo:
 
 @dataclass
 class IRProgram:
+    """A compiled program: its parameters, nodes in topological order, output node and loop contexts."""
+
     source_name: str
     entry: str
     params: list[ParamInfo]
@@ -69,12 +74,15 @@ class IRProgram:
     contexts: list[tuple[tuple[str, int], ...]] = field(default_factory=lambda: [()])
 
     def context_text(self, ctx: int) -> str:
+        """The loop indices of a context for messages, e.g. `i = 3, j = 0`."""
         return ", ".join(f"{k} = {v}" for k, v in self.contexts[ctx])
 
     def shape_key(self) -> tuple[tuple[str, tuple[int, ...], int | None], ...]:
+        """The input shape this IR was compiled for: each parameter's name, shape and int value."""
         return tuple((p.name, p.shape, p.value) for p in self.params)
 
     def draws(self) -> list[Node]:
+        """The draw nodes, in order."""
         return [n for n in self.nodes if n.op in DRAWS]
 
 
@@ -101,6 +109,7 @@ def _bits(mask: int) -> list[int]:
 
 
 def format_const(value: object) -> str:
+    """A constant's value as the IR text shows it."""
     if isinstance(value, bool):
         return "True" if value else "False"
     if isinstance(value, float):
