@@ -475,7 +475,7 @@ def int_param_range(span: Span, name: str, value: int, file: str | None = None) 
 
 
 def dist_arg_too_large(span: Span, name: str, what: str, value: object, limit: str, why: str) -> Diagnostic:
-    """The error for a distribution argument too large to handle."""
+    """The error for a constant distribution argument above what the sampler handles (e.g. a huge Poisson rate)."""
     return _err("R531", span, f"{name}: {what} {value} is too large (at most {limit}: {why})")
 
 
@@ -499,12 +499,12 @@ def tilde_needs_dist(span: Span) -> Diagnostic:
 
 
 def dist_arg(span: Span, name: str, message: str) -> Diagnostic:
-    """The error for an invalid distribution argument."""
+    """The error for a constant distribution argument that breaks its rule (e.g. a negative variance)."""
     return _err("R503", span, f"{name}: {message}")
 
 
 def dist_signature(span: Span, name: str, message: str) -> Diagnostic:
-    """The error for a distribution called with arguments that match none of its forms."""
+    """The error for distribution arguments of the wrong shape or type (e.g. a vector Gaussian's covariance)."""
     return _err("R504", span, f"{name}: {message}")
 
 
@@ -621,7 +621,7 @@ def unknown_param(span: Span, name: str, file: str | None, candidates: Iterable[
 
 
 def invalid_dist_value(span: Span, message: str, where: str) -> Diagnostic:
-    """The error for a parameter value that makes a distribution argument invalid."""
+    """The error for parameter values that make a draw's argument invalid, saying where it came from."""
     return _err("I606", span, f"{message}{where}")
 
 
