@@ -761,3 +761,596 @@ def lsp_lens_timeout(budget: float) -> str:
     """The lens text when the live query ran over its time budget."""
     return (f"pspc: Pr(safe) not computed live: over the {budget:g} s budget; run `pspc query` on it "
             "(saving the file retries)")
+
+
+# --- input files -------------------------------------------------------------------------
+
+def file_unreadable(file: str, reason: str) -> Diagnostic:
+    """The error for an input file the operating system cannot read."""
+    return input_error(file, f"cannot read the file: {reason}")
+
+
+def file_not_utf8() -> str:
+    """The reason given for an input file whose bytes are not valid UTF-8."""
+    return "the file is not valid UTF-8"
+
+
+def elaboration_empty() -> Diagnostic:
+    """The internal error when elaboration returned no program and no diagnostic."""
+    return internal("elaboration produced no program")
+
+
+# --- shape options -----------------------------------------------------------------------
+
+def shape_option_form(text: str) -> str:
+    """The message for a --shape option that is not NAME=N[,M]."""
+    return f"--shape expects NAME=N[,M], e.g. x=300,2; got {text!r}"
+
+
+def shape_option_not_whole(text: str, number: str | None) -> str:
+    """The message for a --shape size that is not whole digits (naming it when it looks like a number)."""
+    hint = f" ({number!r} is not a whole number written in digits)" if number is not None else ""
+    return f"--shape expects whole numbers after '=', e.g. x=300,2; got {text!r}{hint}"
+
+
+def shape_option_range(digits: str) -> str:
+    """The message for a --shape number outside the 64-bit int range."""
+    return f"--shape value {digits[:30]}{'...' if len(digits) > 30 else ''} does not fit in a 64-bit int"
+
+
+def shape_option_negative(text: str) -> str:
+    """The message for a --shape option with a negative array size."""
+    return f"--shape sizes cannot be negative; got {text!r}"
+
+
+# --- parameter files ---------------------------------------------------------------------
+
+def params_invalid_json(detail: str) -> str:
+    """The message for a parameter file that is not valid JSON, with the parser's detail."""
+    return f"invalid JSON: {detail}"
+
+
+def params_empty() -> str:
+    """The message for an empty parameter file."""
+    return params_invalid_json("the file is empty; expected a JSON object mapping parameter names to values")
+
+
+def params_not_object() -> str:
+    """The message for a parameter file holding JSON other than an object."""
+    return "expected a JSON object mapping parameter names to values"
+
+
+def params_expect_key() -> str:
+    """The message for a parameter object member that does not start with a quoted key."""
+    return params_invalid_json("Expecting property name enclosed in double quotes")
+
+
+def params_expect_colon() -> str:
+    """The message for a parameter object key not followed by ':'."""
+    return params_invalid_json("Expecting ':' delimiter")
+
+
+def params_expect_comma() -> str:
+    """The message for a parameter object member not followed by ',' or '}'."""
+    return params_invalid_json("Expecting ',' delimiter")
+
+
+def params_not_closed() -> str:
+    """The message for a parameter object that ends before its '}'."""
+    return params_invalid_json("the object is not closed; expected '}'")
+
+
+def params_extra_data() -> str:
+    """The message for text after the parameter object."""
+    return params_invalid_json("Extra data after the object")
+
+
+def params_value_of(key: str) -> str:
+    """How a parameter file's value is named in a message about it."""
+    return f"the value of '{key}'"
+
+
+def params_constant(name: str) -> str:
+    """The message for NaN or Infinity written in a parameter file."""
+    return f"{name} is not a number a parameter can take (NaN and infinities are rejected)"
+
+
+# --- parameter values --------------------------------------------------------------------
+
+def param_missing() -> str:
+    """The problem of a declared parameter the values do not give."""
+    return "missing from the parameters"
+
+
+def param_not_json_int(kind: str) -> str:
+    """The problem of an int parameter given something other than an integer."""
+    return f"expected a JSON integer, found {kind}"
+
+
+def param_ragged_rows() -> str:
+    """The problem of an array parameter given nested lists of different lengths (front end)."""
+    return "the nested lists are ragged (rows of different lengths)"
+
+
+def param_ragged() -> str:
+    """The problem of an array parameter given nested lists of different lengths (binding)."""
+    return "the nested lists are ragged"
+
+
+def param_not_array(kind: str) -> str:
+    """The problem of an array parameter given a scalar or another non-array."""
+    return f"expected an array, found {kind}"
+
+
+def param_rank(rank: int, found: int) -> str:
+    """The problem of an array parameter given an array of another rank."""
+    return f"expected an array of rank {rank}, found rank {found}"
+
+
+def param_shape(shape: Sequence[int], found: Sequence[int], compiled: bool = False) -> str:
+    """The problem of an array parameter given an array of another shape than compiled."""
+    return f"expected shape {list(shape)}{' (the compiled shape)' if compiled else ''}, found {list(found)}"
+
+
+def param_values_kind(base: str, kind: object) -> str:
+    """The problem of a parameter whose elements are not of its declared type."""
+    want = "true or false values" if base == "bool" else ("integers" if base == "int" else "numbers")
+    return f"expected {want}, found {kind}"
+
+
+def param_not_bools() -> str:
+    """The problem of a bool parameter with an element that is not true or false."""
+    return "expected true or false values"
+
+
+def param_not_scalar(base: str) -> str:
+    """The problem of a scalar parameter given an array."""
+    return f"expected a single {base}, found an array"
+
+
+def param_unreadable() -> str:
+    """The problem of a parameter value numpy cannot turn into an array."""
+    return "could not be read as an array"
+
+
+def param_int_too_large(bits: int) -> str:
+    """The problem of a parameter element too large for a 64-bit integer."""
+    return f"integers must be below 2**63 in magnitude, found one of {bits} bits"
+
+
+def param_not_finite(value: object) -> str:
+    """The problem of a parameter element that is NaN or infinite."""
+    return f"values must be finite, found {value}"
+
+
+def param_compiled_value(name: str, value: int, found: int) -> str:
+    """The problem of an int parameter whose value differs from the one the program was compiled for."""
+    return f"the program was compiled for {name} = {value}, found {found}"
+
+
+def batch_not_stackable() -> Diagnostic:
+    """The error when a batch of candidates cannot be stacked yet no single candidate is wrong."""
+    return input_error("<batch>", "the candidates could not be stacked into arrays")
+
+
+# --- query arguments ---------------------------------------------------------------------
+
+def expect_probability() -> str:
+    """What a threshold must be."""
+    return "a number between 0 and 1"
+
+
+def expect_open_probability() -> str:
+    """What a confidence level must be."""
+    return "a number strictly between 0 and 1"
+
+
+def expect_sample_count(limit: int) -> str:
+    """What a sample count must be."""
+    return f"a whole number from 0 to {limit:,}"
+
+
+def expect_seed() -> str:
+    """What a seed must be (its type)."""
+    return "a whole number or None"
+
+
+def expect_nonnegative_seed() -> str:
+    """What a seed must be (its value)."""
+    return "a non-negative whole number or None"
+
+
+def expect_params_dict() -> str:
+    """What a parameter object passed to the API must be."""
+    return "a dict mapping parameter names to values"
+
+
+def expect_param_names() -> str:
+    """What the keys of a parameter object must be."""
+    return "parameter names (strings)"
+
+
+def expect_params_list() -> str:
+    """What a batch of candidates passed to the API must be."""
+    return "a list of parameter dicts"
+
+
+def mvn_problem(slot: int) -> str:
+    """What went wrong with a vector Gaussian's argument (0: the mean, 1: the covariance)."""
+    return ("a mean that is NaN or infinite",
+            "a covariance that is not finite, symmetric and positive semidefinite")[slot]
+
+
+def sampling_disagreement_bug() -> str:
+    """The line printed to stderr when the certified bound and the sampling interval disagree."""
+    return "pspc: BUG: the certified bound and the sampling interval disagree; please report it\n"
+
+
+def output_dir_missing(file: str, parent: str) -> Diagnostic:
+    """The error for an output file in a directory that does not exist."""
+    return output_error(file, f"the directory '{parent}' does not exist", "create it first, or write somewhere else")
+
+
+# --- language server ---------------------------------------------------------------------
+
+def lsp_nests_too_deeply() -> Diagnostic:
+    """The internal error when a document nests too deeply to process while editing."""
+    return internal("the program nests too deeply to process")
+
+
+def lsp_worker_stopped() -> str:
+    """The lens text when the live query's worker stopped without answering."""
+    return lsp_worker_failed("stopped (out of memory?)")
+
+
+def lsp_header_too_long(limit: int) -> str:
+    """The stream error for a header line over the limit."""
+    return lsp_stream_error(f"a header line is longer than {limit} bytes")
+
+
+def lsp_no_content_length() -> str:
+    """The stream error for a message without a Content-Length header."""
+    return lsp_stream_error("a message has no Content-Length header")
+
+
+def lsp_too_many_headers(limit: int) -> str:
+    """The stream error for a message with too many header lines."""
+    return lsp_stream_error(f"a message has more than {limit} header lines")
+
+
+def lsp_malformed_header(line: bytes) -> str:
+    """The stream error for a header line without a ':'."""
+    return lsp_stream_error(f"a malformed header line {line[:60]!r}")
+
+
+def lsp_bad_content_length(value: bytes) -> str:
+    """The stream error for a Content-Length that is not a whole number."""
+    return lsp_stream_error(f"Content-Length is not a whole number: {value[:40]!r}")
+
+
+def rpc_parse_error() -> str:
+    """The JSON-RPC error text for a message body that is not JSON."""
+    return "Parse error: the message body is not valid JSON"
+
+
+def rpc_not_object() -> str:
+    """The JSON-RPC error text for a message that is not a JSON object."""
+    return "Invalid Request: a message must be a JSON object"
+
+
+def rpc_bad_envelope() -> str:
+    """The JSON-RPC error text for a message with a wrong jsonrpc, method or id."""
+    return 'Invalid Request: expected "jsonrpc": "2.0", a string "method" and an integer or string "id"'
+
+
+def rpc_no_method() -> str:
+    """The JSON-RPC error text for a message with neither a method nor an id."""
+    return 'Invalid Request: a message needs a "method" or an "id"'
+
+
+def rpc_shutting_down() -> str:
+    """The JSON-RPC error text for a request after shutdown."""
+    return "Invalid Request: the server is shutting down"
+
+
+def rpc_not_initialized() -> str:
+    """The JSON-RPC error text for a request before initialize."""
+    return "Server not initialized: send 'initialize' first"
+
+
+def rpc_params_shape() -> str:
+    """Why a request's params were refused, when the protocol library does not say."""
+    return "the parameters do not have the shape the method expects"
+
+
+def rpc_invalid_params(method: str, why: str) -> str:
+    """The JSON-RPC error text for a request whose params do not fit the method (at most 1000 characters)."""
+    return f"Invalid params for {method}: {why}"[:1000]
+
+
+def rpc_internal_error(method: str) -> str:
+    """The JSON-RPC error text for a request whose handler failed."""
+    return f"Internal error while handling {method}"
+
+
+def pygls_deserialize_log() -> str:
+    """The start of pygls' log record for a message it cannot structure (filtered out, not shown)."""
+    return "Unable to deserialize message"
+
+
+# --- editor ------------------------------------------------------------------------------
+
+def inferred_type() -> str:
+    """The type shown for a local declared by its first assignment."""
+    return "inferred from its first assignment"
+
+
+def lens_query_failed(params_file: str, reason: str) -> str:
+    """The lens text when the live query refused the program or its parameters."""
+    return f"pspc: cannot query with {params_file}: {reason}"
+
+
+def lens_internal_error(exc: BaseException) -> str:
+    """The lens text when the live query hit a bug in the engine (first line only)."""
+    return f"pspc: internal error in the query: {type(exc).__name__}: {exc}".splitlines()[0]
+
+
+def len_doc() -> str:
+    """The hover text of the builtin len."""
+    return "len(a): the length of a's first dimension"
+
+
+def hover_random(draws: Sequence[str]) -> str:
+    """The hover line for a random variable, naming the draws it depends on."""
+    return "random: depends on the draw" + ("s " if len(draws) > 1 else " ") + ", ".join(f"`{d}`" for d in draws)
+
+
+# --- graph files -------------------------------------------------------------------------
+
+def graph_unreadable(file: str, reason: str) -> Diagnostic:
+    """The error for a graph file that cannot be read or decoded as JSON."""
+    return input_error(file, f"cannot read the graph: {reason}")
+
+
+def graph_duplicate_key() -> str:
+    """Why a graph file's JSON is refused: an object repeats a key."""
+    return "an object has a key twice"
+
+
+def graph_too_deep() -> str:
+    """Why a graph file's JSON is refused: it nests too deeply to parse."""
+    return "it nests too deeply"
+
+
+def graph_file_too_large(limit: int) -> str:
+    """The problem of a graph file over its size limit (in bytes)."""
+    return f"the file is larger than {limit // 2**20} MiB"
+
+
+def graph_not_pspc(file: str, reason: str) -> Diagnostic:
+    """The error for a JSON file that is not a pspc factor graph of a version this pspc reads."""
+    return input_error(file, f"not a pspc factor graph: {reason}")
+
+
+def graph_no_format() -> str:
+    """Why a JSON file is not a pspc factor graph: no format marker."""
+    return 'missing "format": "pspc-factor-graph"'
+
+
+def graph_version(found: object, supported: int) -> str:
+    """Why a JSON file is not a readable pspc factor graph: another version."""
+    return f"version {found!r} is not supported (this pspc reads version {supported})"
+
+
+def graph_missing_keys(keys: Iterable[str]) -> str:
+    """The problem of a graph (or node) object without some required keys."""
+    return f"missing {', '.join(repr(k) for k in keys)}"
+
+
+def graph_unknown_key(key: str) -> str:
+    """The problem of a graph (or node) object with a key the format does not have."""
+    return f"unknown key {key!r}"
+
+
+def graph_nodes_not_list() -> str:
+    """The problem of a graph whose nodes are not a list."""
+    return '"nodes" must be a list'
+
+
+def graph_not_string(key: str) -> str:
+    """The problem of a graph whose source or entry is not a string."""
+    return f"{key!r} must be a string"
+
+
+def graph_entry_empty() -> str:
+    """The problem of a graph with an empty entry name."""
+    return "'entry' is empty"
+
+
+def graph_bad_edges() -> str:
+    """The problem of a graph whose edges are not pairs of node ids."""
+    return "'edges' must be a list of [from, to] pairs of node ids"
+
+
+def graph_bad_output(output: object, count: int) -> str:
+    """The problem of a graph whose output is not one of its nodes."""
+    return f"the output {output!r} is not a node (there are {count})"
+
+
+def graph_output_not_bool(type_: str) -> str:
+    """The problem of a graph whose output node is not a bool."""
+    return f"the output must be a bool, found {type_}"
+
+
+def graph_params_not_list() -> str:
+    """The problem of a graph whose parameters are not a list."""
+    return "'params' must be a list"
+
+
+def graph_param_where(index: int, name: str | None = None) -> str:
+    """How a graph's parameter is named in a message about it."""
+    return f"parameter {index}" + (f" ('{name}')" if name is not None else "")
+
+
+def graph_param_keys(where: str) -> str:
+    """The problem of a graph parameter without exactly its keys."""
+    return f"{where} must have exactly the keys name, type, shape, value, span"
+
+
+def graph_param_name(where: str, name: object) -> str:
+    """The problem of a graph parameter with an empty or repeated name."""
+    return f"{where}: the name must be a distinct non-empty string, found {name!r}"
+
+
+def graph_param_type(where: str, base: object) -> str:
+    """The problem of a graph parameter of an unknown type."""
+    return f"{where}: the type must be bool, int or double, found {base!r}"
+
+
+def graph_param_shape(where: str) -> str:
+    """The problem of a graph parameter whose shape is not a list of sizes."""
+    return f"{where}: the shape must be a list of non-negative integers"
+
+
+def graph_param_shape_too_large(where: str, shape: object) -> str:
+    """The problem of a graph parameter with more than 2**63 elements."""
+    return f"{where}: the shape {shape} is too large"
+
+
+def graph_param_value(where: str, value: object) -> str:
+    """The problem of a graph parameter with a value it cannot have."""
+    return f"{where}: only an int scalar has a value (a 64-bit integer), found {value!r}"
+
+
+def graph_contexts_not_list() -> str:
+    """The problem of a graph without a list of loop contexts."""
+    return "'contexts' must be a non-empty list"
+
+
+def graph_bad_context() -> str:
+    """The problem of a graph loop context that is not a list of pairs."""
+    return "each context must be a list of [loop variable, value] pairs"
+
+
+def graph_bad_span(what: str) -> str:
+    """The problem of a node's or parameter's span that is not four sizes."""
+    return f"{what}: the span must be 4 non-negative integers [line, col, end_line, end_col]"
+
+
+def graph_node_not_object() -> str:
+    """The problem of a graph node that is not an object."""
+    return "a node must be a JSON object"
+
+
+def graph_node_id(found: object) -> str:
+    """The problem of a graph node numbered out of order."""
+    return f"the id is {found!r}; nodes must be numbered 0, 1, 2, ... in order"
+
+
+def graph_unknown_op(op: object) -> str:
+    """The problem of a graph node with an op pspc does not have."""
+    return f"unknown op {op!r}"
+
+
+def graph_inputs_not_list() -> str:
+    """The problem of a graph node whose inputs are not node ids."""
+    return "'inputs' must be a list of node ids"
+
+
+def graph_input_not_earlier(a: int) -> str:
+    """The problem of a graph node reading itself or a later node."""
+    return f"input {a} is not an earlier node (a node may only read nodes before it)"
+
+
+def graph_mvn_dim(found: object) -> str:
+    """The problem of an mvn node without a valid dimension."""
+    return f"an mvn draw needs a dimension 'dim' >= 1, found {found!r}"
+
+
+def graph_arity(op: str, arity: int, found: int) -> str:
+    """The problem of a graph node with the wrong number of inputs for its op."""
+    return f"'{op}' takes {arity} input{'s' if arity != 1 else ''}, found {found}"
+
+
+def graph_reads_mvn(a: int) -> str:
+    """The problem of a node other than 'elem' reading an mvn draw."""
+    return f"input {a} is an mvn draw, which only 'elem' nodes may read"
+
+
+def graph_const_type(type_: object) -> str:
+    """The problem of a constant node of an unknown type."""
+    return f"a constant's type must be bool, int or double, found {type_!r}"
+
+
+def graph_const_value(type_: str, value: object) -> str:
+    """The problem of a constant node whose value does not fit its type (or is not finite)."""
+    return f"the {type_} constant has the value {value!r}" + (
+        " (constants must be finite)" if isinstance(value, float) else "")
+
+
+def graph_undeclared_param(name: object) -> str:
+    """The problem of a node reading a parameter the graph does not declare."""
+    return f"reads the parameter {name!r}, which the graph does not declare"
+
+
+def graph_param_index(index: object, name: object, shape: Sequence[int]) -> str:
+    """The problem of a node reading an element outside its parameter's shape."""
+    return f"index {index!r} is not an element of the parameter '{name}' of shape {list(shape)}"
+
+
+def graph_elem_needs_mvn() -> str:
+    """The problem of an 'elem' node that does not read an mvn draw."""
+    return "an 'elem' node must read an mvn draw"
+
+
+def graph_bad_component(component: object, dim: object) -> str:
+    """The problem of an 'elem' node reading a component the draw does not have."""
+    return f"component {component!r} is not a component of the {dim}-dimensional draw"
+
+
+def graph_folds_to_const(op: str) -> str:
+    """The problem of a node that reads only constants (which pspc would have folded)."""
+    return f"'{op}' reads only constants; pspc folds such a node into a const"
+
+
+def graph_node_type(op: str, inputs: Sequence[str], expect: str, found: object) -> str:
+    """The problem of a node whose stored type differs from its op's result type."""
+    return f"'{op}' of {', '.join(inputs) or 'no inputs'} has type {expect}, but the node says {found!r}"
+
+
+def graph_node_level(found: object, level: str) -> str:
+    """The problem of a node whose stored level differs from the one its op and inputs give."""
+    return f"the level is {found!r}, but its op and inputs make it {level!r}"
+
+
+def graph_node_random(random: bool, level: str) -> str:
+    """The problem of a node whose 'random' flag does not match its level."""
+    return f"'random' must be {'true' if random else 'false'} for a {level} node"
+
+
+def graph_bad_ctx(ctx: object, count: int) -> str:
+    """The problem of a node whose loop context is not one of the graph's."""
+    return f"ctx {ctx!r} is not a context (there are {count})"
+
+
+def graph_label_not_string() -> str:
+    """The problem of a node whose label is not a string."""
+    return "the label must be a string"
+
+
+def graph_cpt_not_object() -> str:
+    """The problem of a node whose probability table is not an object."""
+    return "'cpt' must be an object"
+
+
+_INPUT_KINDS = {"bool": "bool inputs", "int": "int inputs", "numeric": "numeric (int or double) inputs"}
+
+
+def graph_input_type(op: str, kind: str, found: str) -> str:
+    """The problem of a node with an input of a type its op does not take (kind: bool, int or numeric)."""
+    return f"'{op}' needs {_INPUT_KINDS[kind]}, found an input of type {found}"
+
+
+def graph_eq_types(op: str, inputs: Sequence[str]) -> str:
+    """The problem of a comparison node mixing bools and numbers."""
+    return f"'{op}' needs two bools or two numbers, found {' and '.join(inputs)}"

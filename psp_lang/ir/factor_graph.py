@@ -150,30 +150,28 @@ def read_graph(path: str, max_nodes: int = MAX_GRAPH_NODES) -> IRProgram:
         with open(path, "rb") as f:
             data = f.read(limit + 1)
     except OSError as e:
-        raise D.CompileError([D.input_error(path, f"cannot read the graph: {e.strerror or e}")], None) from None
+        raise D.CompileError([D.graph_unreadable(path, str(e.strerror or e))], None) from None
     count = data.count(b'"op"')
     if count > max_nodes:
         raise D.CompileError([D.graph_too_large(path, count, max_nodes)], None)
     if len(data) > limit:
-        raise D.CompileError([D.graph_error(path, None, f"the file is larger than {limit // 2**20} MiB")], None)
+        raise D.CompileError([D.graph_error(path, None, D.graph_file_too_large(limit))], None)
 
     def hook(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
         out = dict(pairs)
         if len(out) != len(pairs):
-            raise ValueError("an object has a key twice")
+            raise ValueError(D.graph_duplicate_key())
         return out
 
     try:
         obj = json.loads(data.decode("utf-8"), object_pairs_hook=hook)
     except UnicodeDecodeError:
-        raise D.CompileError([D.input_error(path, "cannot read the graph: the file is not valid UTF-8")],
-                             None) from None
+        raise D.CompileError([D.graph_unreadable(path, D.file_not_utf8())], None) from None
     except json.JSONDecodeError as e:
-        raise D.CompileError([D.input_error(f"{path}:{e.lineno}:{e.colno}", f"cannot read the graph: {e.msg}")],
-                             None) from None
+        raise D.CompileError([D.graph_unreadable(f"{path}:{e.lineno}:{e.colno}", e.msg)], None) from None
     except (ValueError, RecursionError) as e:
-        msg = "it nests too deeply" if isinstance(e, RecursionError) else str(e)
-        raise D.CompileError([D.input_error(path, f"cannot read the graph: {msg}")], None) from None
+        msg = D.graph_too_deep() if isinstance(e, RecursionError) else str(e)
+        raise D.CompileError([D.graph_unreadable(path, msg)], None) from None
     return from_json_obj(obj, path, max_nodes, consume=True)
 
 
@@ -198,7 +196,7 @@ _SPANS: dict[tuple[int, ...], Span] = {}  # spans repeat across unrolled nodes: 
 def _span_of(v: object, node: int | None, what: str) -> Span:
     if not (type(v) is list and len(v) == 4 and type(v[0]) is int and type(v[1]) is int and type(v[2]) is int
             and type(v[3]) is int and 0 <= min(v) and max(v) < _INT_LIMIT):
-        raise _Bad(node, f"{what}: the span must be 4 non-negative integers [line, col, end_line, end_col]")
+        raise _Bad(node, D.graph_bad_span(what))
     key = (v[0], v[1], v[2], v[3])
     sp = _SPANS.get(key)
     if sp is None:
@@ -219,12 +217,12 @@ def from_json_obj(obj: Any, name: str = "<graph>", max_nodes: int = MAX_GRAPH_NO
     dropped from obj once read (halves the peak memory of a large graph).
     """
     def bad(msg: str) -> D.CompileError:
-        return D.CompileError([D.input_error(name, f"not a pspc factor graph: {msg}")], None)
+        return D.CompileError([D.graph_not_pspc(name, msg)], None)
 
     if not isinstance(obj, dict) or obj.get("format") != FORMAT:
-        raise bad("missing \"format\": \"pspc-factor-graph\"")
+        raise bad(D.graph_no_format())
     if obj.get("version") != VERSION:
-        raise bad(f"version {obj.get('version')!r} is not supported (this pspc reads version {VERSION})")
+        raise bad(D.graph_version(obj.get("version"), VERSION))
     try:
         ir = _check_graph(obj, max_nodes, consume)
     except _Bad as e:
@@ -239,26 +237,26 @@ def from_json_obj(obj: Any, name: str = "<graph>", max_nodes: int = MAX_GRAPH_NO
 def _check_graph(obj: dict[str, Any], max_nodes: int, consume: bool) -> IRProgram | int:
     missing = sorted(_TOP_KEYS - obj.keys())
     if missing:
-        raise _Bad(None, f"missing {', '.join(repr(k) for k in missing)}")
+        raise _Bad(None, D.graph_missing_keys(missing))
     extra = sorted(obj.keys() - _TOP_KEYS)
     if extra:
-        raise _Bad(None, f"unknown key {extra[0]!r}")
+        raise _Bad(None, D.graph_unknown_key(extra[0]))
     raw_nodes = obj["nodes"]
     if not isinstance(raw_nodes, list):
-        raise _Bad(None, "\"nodes\" must be a list")
+        raise _Bad(None, D.graph_nodes_not_list())
     if len(raw_nodes) > max_nodes:
         return len(raw_nodes)
     for key in ("source", "entry"):
         if not isinstance(obj[key], str):
-            raise _Bad(None, f"{key!r} must be a string")
+            raise _Bad(None, D.graph_not_string(key))
     if not obj["entry"]:
-        raise _Bad(None, "'entry' is empty")
+        raise _Bad(None, D.graph_entry_empty())
     params = _check_params(obj["params"])
     contexts = _check_contexts(obj["contexts"])
     edges = obj["edges"]
     if not isinstance(edges, list) or not all(isinstance(e, list) and len(e) == 2 and all(_is_int(x) for x in e)
                                               for e in edges):
-        raise _Bad(None, "'edges' must be a list of [from, to] pairs of node ids")
+        raise _Bad(None, D.graph_bad_edges())
     by_name = {p.name: p for p in params}
     nodes: list[Node] = []
     for i, d in enumerate(raw_nodes):
@@ -267,84 +265,84 @@ def _check_graph(obj: dict[str, Any], max_nodes: int, consume: bool) -> IRProgra
             raw_nodes[i] = None
     out = obj["output"]
     if not _int_in(out, 0, len(nodes)):
-        raise _Bad(None, f"the output {out!r} is not a node (there are {len(nodes)})")
+        raise _Bad(None, D.graph_bad_output(out, len(nodes)))
     if nodes[out].type != "bool":
-        raise _Bad(out, f"the output must be a bool, found {nodes[out].type}")
+        raise _Bad(out, D.graph_output_not_bool(nodes[out].type))
     return IRProgram(obj["source"], obj["entry"], params, nodes, out, contexts)
 
 
 def _check_params(raw: object) -> list[ParamInfo]:
     if not isinstance(raw, list):
-        raise _Bad(None, "'params' must be a list")
+        raise _Bad(None, D.graph_params_not_list())
     params: list[ParamInfo] = []
     seen: set[str] = set()
     for j, p in enumerate(raw):
-        where = f"parameter {j}"
+        where = D.graph_param_where(j)
         if not isinstance(p, dict) or set(p) != {"name", "type", "shape", "value", "span"}:
-            raise _Bad(None, f"{where} must have exactly the keys name, type, shape, value, span")
+            raise _Bad(None, D.graph_param_keys(where))
         nm, base, shape, value = p["name"], p["type"], p["shape"], p["value"]
         if not isinstance(nm, str) or not nm or nm in seen:
-            raise _Bad(None, f"{where}: the name must be a distinct non-empty string, found {nm!r}")
+            raise _Bad(None, D.graph_param_name(where, nm))
         seen.add(nm)
         if base not in ("bool", "int", "double"):
-            raise _Bad(None, f"{where} ('{nm}'): the type must be bool, int or double, found {base!r}")
+            raise _Bad(None, D.graph_param_type(D.graph_param_where(j, nm), base))
         if not isinstance(shape, list) or not all(_int_in(x, 0, _INT_LIMIT) for x in shape):
-            raise _Bad(None, f"{where} ('{nm}'): the shape must be a list of non-negative integers")
+            raise _Bad(None, D.graph_param_shape(D.graph_param_where(j, nm)))
         size = 1
         for x in shape:
             size *= x
         if size > _INT_LIMIT:
-            raise _Bad(None, f"{where} ('{nm}'): the shape {shape} is too large")
+            raise _Bad(None, D.graph_param_shape_too_large(D.graph_param_where(j, nm), shape))
         if value is not None and not (base == "int" and not shape and _int_in(value, -_INT_LIMIT, _INT_LIMIT)):
-            raise _Bad(None, f"{where} ('{nm}'): only an int scalar has a value (a 64-bit integer), found {value!r}")
+            raise _Bad(None, D.graph_param_value(D.graph_param_where(j, nm), value))
         params.append(ParamInfo(nm, base, tuple(shape), _span_of(p["span"], None, where), value))
     return params
 
 
 def _check_contexts(raw: object) -> list[tuple[tuple[str, int], ...]]:
     if not isinstance(raw, list) or not raw:
-        raise _Bad(None, "'contexts' must be a non-empty list")
+        raise _Bad(None, D.graph_contexts_not_list())
     out = []
     for c in raw:
         if not isinstance(c, list) or not all(isinstance(kv, list) and len(kv) == 2 and isinstance(kv[0], str)
                                               and _int_in(kv[1], -_INT_LIMIT, _INT_LIMIT) for kv in c):
-            raise _Bad(None, "each context must be a list of [loop variable, value] pairs")
+            raise _Bad(None, D.graph_bad_context())
         out.append(tuple((k, v) for k, v in c))
     return out
 
 
 def _check_node(i: int, d: object, nodes: list[Node], params: dict[str, ParamInfo], n_ctx: int) -> Node:
     if type(d) is not dict:
-        raise _Bad(i, "a node must be a JSON object")
+        raise _Bad(i, D.graph_node_not_object())
     keys = d.keys()
     if not (_NODE_KEYS <= keys and keys <= _NODE_ALL):
         missing = sorted(_NODE_KEYS - keys)
         if missing:
-            raise _Bad(i, f"missing {', '.join(repr(k) for k in missing)}")
-        raise _Bad(i, f"unknown key {sorted(keys - _NODE_ALL)[0]!r}")
+            raise _Bad(i, D.graph_missing_keys(missing))
+        raise _Bad(i, D.graph_unknown_key(sorted(keys - _NODE_ALL)[0]))
     if d["id"] != i or type(d["id"]) is not int:
-        raise _Bad(i, f"the id is {d['id']!r}; nodes must be numbered 0, 1, 2, ... in order")
+        raise _Bad(i, D.graph_node_id(d["id"]))
     op, ty, args = d["op"], d["type"], d["inputs"]
     if op not in OPS:
-        raise _Bad(i, f"unknown op {op!r}")
+        raise _Bad(i, D.graph_unknown_op(op))
     if type(args) is not list or not all(type(a) is int for a in args):
-        raise _Bad(i, "'inputs' must be a list of node ids")
+        raise _Bad(i, D.graph_inputs_not_list())
     if args and not (0 <= min(args) and max(args) < i):
         a = next(a for a in args if not 0 <= a < i)
-        raise _Bad(i, f"input {a} is not an earlier node (a node may only read nodes before it)")
+        raise _Bad(i, D.graph_input_not_earlier(a))
     if op == "mvn":
         k = d.get("dim")
         if not _int_in(k, 1, 2**16):
-            raise _Bad(i, f"an mvn draw needs a dimension 'dim' >= 1, found {k!r}")
+            raise _Bad(i, D.graph_mvn_dim(k))
         arity = k + k * k  # type: ignore[operator]
     else:
         arity = _ARITY[op]
     if len(args) != arity:
-        raise _Bad(i, f"'{op}' takes {arity} input{'s' if arity != 1 else ''}, found {len(args)}")
+        raise _Bad(i, D.graph_arity(op, arity, len(args)))
     ins = [nodes[a] for a in args]
     for a, n in zip(args, ins):
         if n.op == "mvn" and op != "elem":
-            raise _Bad(i, f"input {a} is an mvn draw, which only 'elem' nodes may read")
+            raise _Bad(i, D.graph_reads_mvn(a))
     in_types = [n.type for n in ins]
     attr: object = None
     if op == "const":
@@ -357,28 +355,27 @@ def _check_node(i: int, d: object, nodes: list[Node], params: dict[str, ParamInf
             ok = isinstance(attr, (int, float)) and not isinstance(attr, bool) and math.isfinite(attr)
             attr = float(attr) if ok else attr  # type: ignore[arg-type]
         else:
-            raise _Bad(i, f"a constant's type must be bool, int or double, found {ty!r}")
+            raise _Bad(i, D.graph_const_type(ty))
         if not ok:
-            raise _Bad(i, f"the {ty} constant has the value {attr!r}" + (
-                " (constants must be finite)" if isinstance(attr, float) else ""))
+            raise _Bad(i, D.graph_const_value(ty, attr))
         expect = ty
         level = CONST
     elif op == "param":
         pname, index = d.get("param"), d.get("index")
         p = params.get(pname) if isinstance(pname, str) else None
         if p is None:
-            raise _Bad(i, f"reads the parameter {pname!r}, which the graph does not declare")
+            raise _Bad(i, D.graph_undeclared_param(pname))
         if not ((index is None and not p.shape) or (p.shape and _int_in(index, 0, p.size))):
-            raise _Bad(i, f"index {index!r} is not an element of the parameter '{pname}' of shape {list(p.shape)}")
+            raise _Bad(i, D.graph_param_index(index, pname, p.shape))
         attr = (pname, index)
         expect = p.base
         level = DET
     elif op == "elem":
         c = d.get("component")
         if ins[0].op != "mvn":
-            raise _Bad(i, "an 'elem' node must read an mvn draw")
+            raise _Bad(i, D.graph_elem_needs_mvn())
         if not _int_in(c, 0, int(ins[0].attr)):  # type: ignore[call-overload]
-            raise _Bad(i, f"component {c!r} is not a component of the {ins[0].attr}-dimensional draw")
+            raise _Bad(i, D.graph_bad_component(c, ins[0].attr))
         attr = c
         expect = "double"
         level = RANDOM
@@ -388,21 +385,21 @@ def _check_node(i: int, d: object, nodes: list[Node], params: dict[str, ParamInf
             attr = d["dim"]
         level = RANDOM if op in DRAWS else max((n.level for n in ins), default=CONST)
         if level == CONST:
-            raise _Bad(i, f"'{op}' reads only constants; pspc folds such a node into a const")
+            raise _Bad(i, D.graph_folds_to_const(op))
     if ty != expect:
-        raise _Bad(i, f"'{op}' of {', '.join(in_types) or 'no inputs'} has type {expect}, but the node says {ty!r}")
+        raise _Bad(i, D.graph_node_type(op, in_types, expect, ty))
     stored = _LEVELS.get(d["level"]) if isinstance(d["level"], str) else None
     if stored != level:
-        raise _Bad(i, f"the level is {d['level']!r}, but its op and inputs make it {LEVEL_NAMES[level]!r}")
+        raise _Bad(i, D.graph_node_level(d["level"], LEVEL_NAMES[level]))
     if d["random"] is not (level == RANDOM):
-        raise _Bad(i, f"'random' must be {'true' if level == RANDOM else 'false'} for a {LEVEL_NAMES[level]} node")
+        raise _Bad(i, D.graph_node_random(level == RANDOM, LEVEL_NAMES[level]))
     if not _int_in(d["ctx"], 0, n_ctx):
-        raise _Bad(i, f"ctx {d['ctx']!r} is not a context (there are {n_ctx})")
+        raise _Bad(i, D.graph_bad_ctx(d["ctx"], n_ctx))
     label = d.get("label", "")
     if not isinstance(label, str):
-        raise _Bad(i, "the label must be a string")
+        raise _Bad(i, D.graph_label_not_string())
     if "cpt" in d and not isinstance(d["cpt"], dict):
-        raise _Bad(i, "'cpt' must be an object")
+        raise _Bad(i, D.graph_cpt_not_object())
     span = _span_of(d["span"], i, "the node")
     witness = -1 if level == CONST else (i if op in DRAWS or op == "param" else
                                          next(n.witness for n in ins if n.level == level))
@@ -411,19 +408,19 @@ def _check_node(i: int, d: object, nodes: list[Node], params: dict[str, ParamInf
 
 def _result_type(i: int, op: str, ins: list[str]) -> str:
     """The type of an op's result from its input types, as the elaborator types it."""
-    def need(types: tuple[str, ...], words: str) -> None:
+    def need(types: tuple[str, ...], kind: str) -> None:
         for t in ins:
             if t not in types:
-                raise _Bad(i, f"'{op}' needs {words}, found an input of type {t}")
+                raise _Bad(i, D.graph_input_type(op, kind, t))
 
     if op in LOGIC:
-        need(("bool",), "bool inputs")
+        need(("bool",), "bool")
         return "bool"
     if op in ("eq", "ne"):
         if not (all(t == "bool" for t in ins) or all(t in _NUMERIC for t in ins)):
-            raise _Bad(i, f"'{op}' needs two bools or two numbers, found {' and '.join(ins)}")
+            raise _Bad(i, D.graph_eq_types(op, ins))
         return "bool"
-    need(_NUMERIC, "numeric (int or double) inputs")
+    need(_NUMERIC, "numeric")
     if op in COMPARE:
         return "bool"
     if op in _DRAW_TYPE:
@@ -432,7 +429,7 @@ def _result_type(i: int, op: str, ins: list[str]) -> str:
         return f"double[{_mvn_dim(len(ins))}]"
     all_int = all(t == "int" for t in ins)
     if op in ("idiv", "mod"):
-        need(("int",), "int inputs")
+        need(("int",), "int")
         return "int"
     if op in ("add", "sub", "mul", "neg", "abs", "min", "max"):
         return "int" if all_int else "double"
@@ -446,18 +443,28 @@ def _mvn_dim(n_args: int) -> int:
     return k
 
 
+def _dot_attrs(**attrs: object) -> str:
+    """Graphviz attributes, ``k=v`` separated by commas."""
+    return ", ".join(f"{k}={v}" for k, v in attrs.items())
+
+
+_DOT_NODE = _dot_attrs(fontname='"Helvetica"', fontsize=10)
+_DOT_DRAW = ", " + _dot_attrs(style="filled", fillcolor='"#ffe6cc"')
+_DOT_OUTPUT = ", " + _dot_attrs(style="filled", fillcolor='"#cce5ff"', peripheries=2)
+
+
 def to_dot(ir: IRProgram) -> str:
     """Graphviz DOT of the graphical model: the random nodes and the edges between them."""
-    lines = [f'digraph "{ir.entry}" {{', "  rankdir=LR;", '  node [fontname="Helvetica", fontsize=10];']
+    lines = [f'digraph "{ir.entry}" {{', "  rankdir=LR;", f"  node [{_DOT_NODE}];"]
     for n in ir.nodes:
         if n.level != RANDOM:
             continue
         ctx = ir.context_text(n.ctx)
         label = f"{n.op}" + (f" {n.label}" if n.label else "") + f"\\nline {n.span.line}" + (f", {ctx}" if ctx else "")
         shape = "ellipse" if n.op in DRAWS else ("box" if n.type == "bool" else "oval")
-        style = ', style=filled, fillcolor="#ffe6cc"' if n.op in DRAWS else ""
+        style = _DOT_DRAW if n.op in DRAWS else ""
         if n.id == ir.output:
-            style = ', style=filled, fillcolor="#cce5ff", peripheries=2'
+            style = _DOT_OUTPUT
         lines.append(f'  n{n.id} [label="{label}", shape={shape}{style}];')
     for n in ir.nodes:
         if n.level == RANDOM:
