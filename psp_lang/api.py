@@ -59,21 +59,21 @@ def _is_real(v: object) -> bool:
 def check_query_args(threshold: object, samples: object = 0, seed: object = None, confidence: object = 0.99) -> None:
     """The query arguments a user passes: a located, clear error for each one out of range."""
     if not _is_real(threshold):
-        raise _arg_problem("threshold", "a number between 0 and 1", threshold, type_error=True)
+        raise _arg_problem("threshold", D.expect_probability(), threshold, type_error=True)
     if not (math.isfinite(float(threshold)) and 0.0 <= float(threshold) <= 1.0):  # type: ignore[arg-type]
-        raise _arg_problem("threshold", "a number between 0 and 1", threshold)
+        raise _arg_problem("threshold", D.expect_probability(), threshold)
     if not _is_int(samples):
-        raise _arg_problem("samples", f"a whole number from 0 to {MAX_SAMPLES:,}", samples, type_error=True)
+        raise _arg_problem("samples", D.expect_sample_count(MAX_SAMPLES), samples, type_error=True)
     if not 0 <= int(samples) <= MAX_SAMPLES:  # type: ignore[call-overload]
-        raise _arg_problem("samples", f"a whole number from 0 to {MAX_SAMPLES:,}", samples)
+        raise _arg_problem("samples", D.expect_sample_count(MAX_SAMPLES), samples)
     if seed is not None and not _is_int(seed):
-        raise _arg_problem("seed", "a whole number or None", seed, type_error=True)
+        raise _arg_problem("seed", D.expect_seed(), seed, type_error=True)
     if seed is not None and int(seed) < 0:  # type: ignore[call-overload]
-        raise _arg_problem("seed", "a non-negative whole number or None", seed)
+        raise _arg_problem("seed", D.expect_nonnegative_seed(), seed)
     if not _is_real(confidence):
-        raise _arg_problem("confidence", "a number strictly between 0 and 1", confidence, type_error=True)
+        raise _arg_problem("confidence", D.expect_open_probability(), confidence, type_error=True)
     if not (math.isfinite(float(confidence)) and 0.0 < float(confidence) < 1.0):  # type: ignore[arg-type]
-        raise _arg_problem("confidence", "a number strictly between 0 and 1", confidence)
+        raise _arg_problem("confidence", D.expect_open_probability(), confidence)
 
 
 def _int_text(v: int) -> str:
@@ -82,10 +82,10 @@ def _int_text(v: int) -> str:
 
 def _check_params_arg(params: object, what: str = "params") -> None:
     if not isinstance(params, dict):
-        raise _arg_problem(what, "a dict mapping parameter names to values", params, type_error=True)
+        raise _arg_problem(what, D.expect_params_dict(), params, type_error=True)
     bad = next((k for k in params if not isinstance(k, str)), None)
     if bad is not None:
-        raise _arg_problem(f"the keys of {what}", "parameter names (strings)", bad, type_error=True)
+        raise _arg_problem(D.keys_of(what), D.expect_param_names(), bad, type_error=True)
 
 
 @dataclass
@@ -259,8 +259,7 @@ class Program:
         t0 = time.perf_counter()
         check_query_args(threshold)
         if not isinstance(params_list, (list, tuple)):
-            raise _arg_problem("params_list", "a list of parameter dicts", type(params_list).__name__,
-                               type_error=True)
+            raise _arg_problem("params_list", D.expect_params_list(), params_list, type_error=True)
         for k, params in enumerate(params_list):
             _check_params_arg(params, f"candidate {k}")
         n = len(params_list)

@@ -160,8 +160,7 @@ def _check_output(output: str | None, inputs: Sequence[str | None]) -> None:
     except OSError:
         parent = os.path.dirname(os.path.realpath(output))
         if not os.path.isdir(parent):
-            raise D.CompileError([D.output_error(output, f"the directory '{parent}' does not exist",
-                                                 "create it first, or write somewhere else")], None) from None
+            raise D.CompileError([D.output_dir_missing(output, parent)], None) from None
         return
     if stat.S_ISDIR(ost.st_mode):
         raise D.CompileError([D.output_error(output, "it is a directory", "give a file name")], None)
@@ -397,7 +396,7 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
         out.extend("note: " + n for n in r.notes)
         _write_output("\n".join(out) + "\n", output)
     if r.disagreement:
-        sys.stderr.write("pspc: BUG: the certified bound and the sampling interval disagree; please report it\n")
+        sys.stderr.write(D.sampling_disagreement_bug())
 
 
 @main.command("fmt")

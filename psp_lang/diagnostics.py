@@ -970,6 +970,11 @@ def expect_param_names() -> str:
     return "parameter names (strings)"
 
 
+def keys_of(what: str) -> str:
+    """How the keys of an API argument are named in a message about them."""
+    return f"the keys of {what}"
+
+
 def expect_params_list() -> str:
     """What a batch of candidates passed to the API must be."""
     return "a list of parameter dicts"
@@ -1063,12 +1068,12 @@ def rpc_params_shape() -> str:
     return "the parameters do not have the shape the method expects"
 
 
-def rpc_invalid_params(method: str, why: str) -> str:
+def rpc_invalid_params(method: object, why: str) -> str:
     """The JSON-RPC error text for a request whose params do not fit the method (at most 1000 characters)."""
     return f"Invalid params for {method}: {why}"[:1000]
 
 
-def rpc_internal_error(method: str) -> str:
+def rpc_internal_error(method: object) -> str:
     """The JSON-RPC error text for a request whose handler failed."""
     return f"Internal error while handling {method}"
 

@@ -34,7 +34,7 @@ def read_source(path: str | Path) -> SourceFile:
         with p.open("rb") as f:
             data = f.read(MAX_SOURCE_BYTES + 1)  # never more: /dev/zero or a huge file stops here
     except OSError as e:
-        raise CompileError([D.input_error(str(path), f"cannot read the file: {e.strerror or e}")], None) from None
+        raise CompileError([D.file_unreadable(str(path), str(e.strerror or e))], None) from None
     return source_from_bytes(str(path), data)
 
 
@@ -122,7 +122,7 @@ def compile(source: SourceFile, *, entry: str | None = None, shapes: dict[str, A
                            assume_unknown=assume_unknown)
     diagnostics = syntax_errors + errors
     if ir is None and not diagnostics:
-        diagnostics = [D.internal("elaboration produced no program")]
+        diagnostics = [D.elaboration_empty()]
     return Compilation(source, program, ir if not diagnostics else None, diagnostics)
 
 
@@ -168,19 +168,17 @@ def parse_shape_option(text: str) -> tuple[str, tuple[int, ...]]:
     against the declaration (and the unroll limit) when the program is elaborated."""
     name, sep, dims = text.partition("=")
     if not sep or not name.strip():
-        raise ValueError(f"--shape expects NAME=N[,M], e.g. x=300,2; got {text!r}")
+        raise ValueError(D.shape_option_form(text))
     values: list[int] = []
     for d in (part.strip() for part in dims.split(",")):
         if not re.fullmatch(r"-?[0-9]+", d):
-            hint = ""
-            if re.fullmatch(r"[-+]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][-+]?[0-9]+)?", d):
-                hint = f" ({d!r} is not a whole number written in digits)"
-            raise ValueError(f"--shape expects whole numbers after '=', e.g. x=300,2; got {text!r}{hint}")
+            number = re.fullmatch(r"[-+]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][-+]?[0-9]+)?", d)
+            raise ValueError(D.shape_option_not_whole(text, d if number else None))
         if len(d.lstrip("-")) > 19 or not -(2**63) <= int(d) < 2**63:
-            raise ValueError(f"--shape value {d[:30]}{'...' if len(d) > 30 else ''} does not fit in a 64-bit int")
+            raise ValueError(D.shape_option_range(d))
         values.append(int(d))
     if len(values) > 1 and any(v < 0 for v in values):
-        raise ValueError(f"--shape sizes cannot be negative; got {text!r}")
+        raise ValueError(D.shape_option_negative(text))
     return name.strip(), tuple(values)
 
 
@@ -204,13 +202,13 @@ def load_params(path: str | Path) -> ParamValues:
         with open(path, "rb") as f:
             data = f.read(MAX_PARAMS_BYTES + 1)
     except OSError as e:
-        raise CompileError([D.input_error(name, f"cannot read the file: {e.strerror or e}")], None) from None
+        raise CompileError([D.file_unreadable(name, str(e.strerror or e))], None) from None
     if len(data) > MAX_PARAMS_BYTES:
         raise CompileError([D.params_too_large(name, MAX_PARAMS_BYTES)], None)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
-        raise CompileError([D.input_error(name, "the file is not valid UTF-8")], None) from None
+        raise CompileError([D.input_error(name, D.file_not_utf8())], None) from None
     if text.startswith("\ufeff"):
         text = " " + text[1:]  # keep offsets (and so columns) of the rest
     def position(offset: int) -> tuple[int, int]:
@@ -237,7 +235,7 @@ def load_params(path: str | Path) -> ParamValues:
         try:
             return decoder.raw_decode(text, i)
         except json.JSONDecodeError as e:
-            raise fail(e.pos, f"invalid JSON: {e.msg}") from None
+            raise fail(e.pos, D.params_invalid_json(e.msg)) from None
         except RecursionError:
             raise fail(i, D.params_too_deep(what, MAX_PARAMS_DEPTH)) from None
         except ValueError as e:
@@ -248,28 +246,28 @@ def load_params(path: str | Path) -> ParamValues:
     i = _WS.match(text, 0).end()  # type: ignore[union-attr]
     if not text.startswith("{", i):
         if i == len(text):
-            raise fail(i, "invalid JSON: the file is empty; expected a JSON object mapping parameter names to values")
+            raise fail(i, D.params_empty())
         decode(i, "the file")  # a JSON error, if any, is the better message
-        raise CompileError([D.input_error(name, "expected a JSON object mapping parameter names to values")], None)
+        raise CompileError([D.input_error(name, D.params_not_object())], None)
     i = _WS.match(text, i + 1).end()  # type: ignore[union-attr]
     if text.startswith("}", i):
         i += 1
     else:
         while True:
             if not text.startswith('"', i):
-                raise fail(i, "invalid JSON: Expecting property name enclosed in double quotes")
+                raise fail(i, D.params_expect_key())
             key_at = i
             key, i = decode(i, "a key")
             i = _WS.match(text, i).end()  # type: ignore[union-attr]
             if not text.startswith(":", i):
-                raise fail(i, "invalid JSON: Expecting ':' delimiter")
+                raise fail(i, D.params_expect_colon())
             i = _WS.match(text, i + 1).end()  # type: ignore[union-attr]
             if key in values:
                 raise fail(key_at, D.params_duplicate_key(key))
             at = i
-            value, i = decode(i, f"the value of '{key}'")
+            value, i = decode(i, D.params_value_of(key))
             if _depth(value, MAX_PARAMS_DEPTH) > MAX_PARAMS_DEPTH:
-                raise fail(at, D.params_too_deep(f"the value of '{key}'", MAX_PARAMS_DEPTH))
+                raise fail(at, D.params_too_deep(D.params_value_of(key), MAX_PARAMS_DEPTH))
             values[key] = value
             line += text.count("\n", line_at, at)
             line_at = at
@@ -281,11 +279,10 @@ def load_params(path: str | Path) -> ParamValues:
             if text.startswith("}", i):
                 i += 1
                 break
-            raise fail(i, "invalid JSON: Expecting ',' delimiter" if i < len(text) else
-                       "invalid JSON: the object is not closed; expected '}'")
+            raise fail(i, D.params_expect_comma() if i < len(text) else D.params_not_closed())
     i = _WS.match(text, i).end()  # type: ignore[union-attr]
     if i != len(text):
-        raise fail(i, "invalid JSON: Extra data after the object")
+        raise fail(i, D.params_extra_data())
     return values
 
 
@@ -325,4 +322,4 @@ def _depth(v: Any, limit: int) -> int:
 
 
 def _reject_constant(name: str) -> None:
-    raise ValueError(f"{name} is not a number a parameter can take (NaN and infinities are rejected)")
+    raise ValueError(D.params_constant(name))

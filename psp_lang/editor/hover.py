@@ -6,6 +6,7 @@ whether a variable is random, and which draws it depends on, comes from the comp
 
 from __future__ import annotations
 
+from .. import diagnostics as D
 from .. import driver
 from ..distributions import DRAW_OPS, FAMILIES
 from ..ir.program import RANDOM, IRProgram, draw_dependencies
@@ -16,7 +17,7 @@ KEYWORDS = ["bool", "int", "double", "for", "return", "True", "False"]
 BUILTIN_DOCS = {
     "abs": "abs(x)", "sqrt": "sqrt(x)", "exp": "exp(x)", "log": "log(x)", "sin": "sin(x)", "cos": "cos(x)",
     "tan": "tan(x)", "atan2": "atan2(y, x)", "pow": "pow(x, y)", "min": "min(a, b)", "max": "max(a, b)",
-    "floor": "floor(x)", "ceil": "ceil(x)", "len": "len(a): the length of a's first dimension",
+    "floor": "floor(x)", "ceil": "ceil(x)", "len": D.len_doc(),
 }
 
 Randomness = dict[str, tuple[bool, list[str]]]  # variable name -> (random?, the draws it depends on)
@@ -62,8 +63,7 @@ def hover_at(index: Index, info: Randomness, offset: int) -> tuple[str, Span] | 
     if sym.kind != "function":
         rnd, deps = info.get(sym.name, (False, []))
         if rnd:
-            lines.append("random: depends on the draw" + ("s " if len(deps) > 1 else " ")
-                         + ", ".join(f"`{d}`" for d in deps))
+            lines.append(D.hover_random(deps))
         elif sym.name in info or sym.kind == "parameter":
             lines.append("deterministic")
     return "\n\n".join(lines), (ref.span if ref else sym.span)

@@ -36,7 +36,7 @@ from .. import diagnostics as D
 from ..source import SourceFile, Span
 from .format import format_text
 from .hover import BUILTIN_DOCS, KEYWORDS, dist_docs, hover_at, randomness
-from .symbols import Index, build_index
+from .symbols import Index, build_index, query_worker
 
 LIVE_QUERY_BUDGET = 2.0  # seconds a live (code lens) query may take before it is abandoned
 LIVE_QUERY_MAX_NODES = 50_000  # programs unrolling to more nodes get no live query at all
@@ -77,7 +77,7 @@ class _Doc:
                 if self.nodes <= 200_000:  # hover's random/deterministic facts: skipped on huge unrolls
                     self.info = randomness(ir)
         except RecursionError:
-            self.diagnostics = [D.internal("the program nests too deeply to process")]
+            self.diagnostics = [D.lsp_nests_too_deeply()]
 
 
 def _path(uri: str) -> str | None:
@@ -295,7 +295,8 @@ class _QueryRunner:
         self._proc: subprocess.Popen[bytes] | None = None
         self.budget = float(os.environ.get("PSPC_LSP_QUERY_BUDGET", LIVE_QUERY_BUDGET))  # tests shorten it
         self._closed = False
-        self.argv = [sys.executable, "-c", "from psp_lang.editor.symbols import query_worker; query_worker()"]
+        worker = f"from {query_worker.__module__} import {query_worker.__name__}; {query_worker.__name__}()"
+        self.argv = [sys.executable, "-c", worker]
 
     def submit(self, request: dict[str, Any], current: Callable[[], bool]) -> Future[dict[str, Any] | None]:
         return self._pool.submit(self._run, request, current)
@@ -339,7 +340,7 @@ class _QueryRunner:
                 return json.loads(line)  # type: ignore[no-any-return]
         self.stop()  # over budget (or the worker died): kill it, the next query starts a fresh one
         if ready:
-            return {"title": D.lsp_worker_failed("stopped (out of memory?)"), "risk": None}
+            return {"title": D.lsp_worker_stopped(), "risk": None}
         return {"title": D.lsp_lens_timeout(self.budget), "risk": None, "timeout": True}
 
     def close(self) -> None:
@@ -476,23 +477,23 @@ def read_message(stream: Any) -> bytes | None:
         if not line:
             return None
         if len(line) > MAX_HEADER_LINE:
-            raise _StreamError(D.lsp_stream_error(f"a header line is longer than {MAX_HEADER_LINE} bytes"))
+            raise _StreamError(D.lsp_header_too_long(MAX_HEADER_LINE))
         if not line.strip():
             if length is not None:
                 break
             if headers:
-                raise _StreamError(D.lsp_stream_error("a message has no Content-Length header"))
+                raise _StreamError(D.lsp_no_content_length())
             continue  # a stray blank line between messages
         headers += 1
         if headers > MAX_HEADERS:
-            raise _StreamError(D.lsp_stream_error(f"a message has more than {MAX_HEADERS} header lines"))
+            raise _StreamError(D.lsp_too_many_headers(MAX_HEADERS))
         name, sep, value = line.partition(b":")
         if not sep:
-            raise _StreamError(D.lsp_stream_error(f"a malformed header line {line[:60]!r}"))
+            raise _StreamError(D.lsp_malformed_header(line))
         if name.strip().lower() == b"content-length":
             v = value.strip()
             if not v.isdigit():
-                raise _StreamError(D.lsp_stream_error(f"Content-Length is not a whole number: {v[:40]!r}"))
+                raise _StreamError(D.lsp_bad_content_length(v))
             if len(v) > 12 or int(v) > MAX_MESSAGE_BYTES:
                 raise _StreamError(D.lsp_message_too_large(v.decode(), MAX_MESSAGE_BYTES))
             length = int(v)
@@ -521,31 +522,30 @@ def dispatch(protocol: LanguageServerProtocol, body: bytes) -> None:
     try:
         data = json.loads(body)
     except (ValueError, RecursionError):
-        _reply_error(protocol, None, -32700, "Parse error: the message body is not valid JSON")
+        _reply_error(protocol, None, -32700, D.rpc_parse_error())
         return
     if not isinstance(data, dict):
-        _reply_error(protocol, None, -32600, "Invalid Request: a message must be a JSON object")
+        _reply_error(protocol, None, -32600, D.rpc_not_object())
         return
     msg_id = data.get("id")
     has_id = "id" in data and msg_id is not None
     method = data.get("method")
     if data.get("jsonrpc") != "2.0" or (has_id and not _valid_id(msg_id)) or ("method" in data and
                                                                           not isinstance(method, str)):
-        _reply_error(protocol, msg_id if _valid_id(msg_id) else None, -32600,
-                     'Invalid Request: expected "jsonrpc": "2.0", a string "method" and an integer or string "id"')
+        _reply_error(protocol, msg_id if _valid_id(msg_id) else None, -32600, D.rpc_bad_envelope())
         return
     is_request = has_id and method is not None
     if method is None:
         if not has_id:
-            _reply_error(protocol, None, -32600, 'Invalid Request: a message needs a "method" or an "id"')
+            _reply_error(protocol, None, -32600, D.rpc_no_method())
             return  # else a response to one of our requests
     elif protocol._shutdown and method != T.EXIT:
         if is_request:
-            _reply_error(protocol, msg_id, -32600, "Invalid Request: the server is shutting down")
+            _reply_error(protocol, msg_id, -32600, D.rpc_shutting_down())
         return
     elif protocol._workspace is None and method not in (T.INITIALIZE, T.EXIT):
         if is_request:
-            _reply_error(protocol, msg_id, -32002, "Server not initialized: send 'initialize' first")
+            _reply_error(protocol, msg_id, -32002, D.rpc_not_initialized())
         return
     try:
         message = protocol.structure_message(data)
@@ -554,15 +554,15 @@ def dispatch(protocol: LanguageServerProtocol, body: bytes) -> None:
             cause = e.__cause__
             why = ("; ".join(cattrs.transform_error(cause, format_exception=_why))
                    if isinstance(cause, cattrs.BaseValidationError)
-                   else "the parameters do not have the shape the method expects")
-            _reply_error(protocol, msg_id, -32602, f"Invalid params for {method}: {why}"[:1000])
+                   else D.rpc_params_shape())
+            _reply_error(protocol, msg_id, -32602, D.rpc_invalid_params(method, why))
         return
     try:
         protocol.handle_message(message)
     except Exception:  # noqa: BLE001 - logged; the client still gets an answer
         logging.getLogger(__name__).exception("cannot handle %s", method)
         if is_request:
-            _reply_error(protocol, msg_id, -32603, f"Internal error while handling {method}")
+            _reply_error(protocol, msg_id, -32603, D.rpc_internal_error(method))
 
 
 async def _serve(stream: Any) -> int:
@@ -607,7 +607,7 @@ async def _serve(stream: Any) -> int:
 def _quiet_deserialize(record: logging.LogRecord) -> bool:
     """pygls logs a traceback for every message it cannot structure; the client gets -32602 from
     dispatch, and stderr (the editor's output panel) gets no traceback."""
-    return not str(record.msg).startswith("Unable to deserialize message")
+    return not str(record.msg).startswith(D.pygls_deserialize_log())
 
 
 def serve() -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from .. import diagnostics as D
 from ..distributions import FAMILIES
 from ..frontend import ast as A
 from ..source import Span
@@ -103,7 +104,7 @@ def _walk_stmt(s: A.Stmt, fn: str, scope: dict[str, Symbol], ix: Index) -> None:
         if s.target in scope:
             ix.refs.append(Ref(s.target, s.target_span, fn, False, scope[s.target]))
         else:
-            ty = _dist_type(s.value) or "inferred from its first assignment"
+            ty = _dist_type(s.value) or D.inferred_type()
             _declare(ix, scope, s.target, "local", ty, s.target_span, s.span, fn)
     elif isinstance(s, A.For):
         for e in (s.start, s.cond, s.step):
@@ -159,7 +160,6 @@ def query_worker() -> None:
     import sys
     from pathlib import Path
 
-    from .. import diagnostics as D
     from .. import driver
     from ..source import SourceFile
 
@@ -186,8 +186,8 @@ def query_worker() -> None:
                 k = r.risks[0]
                 risk = [k.line, k.col, f"riskiest step: {k}"]
         except (D.CompileError, ValueError, OSError, MemoryError, RecursionError) as e:
-            title = f"pspc: cannot query with {pf.name}: " + (str(e).strip().splitlines() or [type(e).__name__])[0]
+            title = D.lens_query_failed(pf.name, (str(e).strip().splitlines() or [type(e).__name__])[0])
         except Exception as e:  # noqa: BLE001 - a bug in the engine must not take the worker down
-            title = f"pspc: internal error in the query: {type(e).__name__}: {e}".splitlines()[0]
+            title = D.lens_internal_error(e)
         out.write(json.dumps({"title": title, "risk": risk}).encode() + b"\n")
         out.flush()

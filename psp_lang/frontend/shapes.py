@@ -22,7 +22,7 @@ def shapes_from_values(fn: A.Function, values: dict[str, Any], file: str | None)
             errors.append(D.unknown_param(fn.name_span, key, file, names))
     for p in fn.params:
         if p.name not in values:
-            errors.append(D.param_error(p.name_span, p.name, "missing from the parameters", file))
+            errors.append(D.param_error(p.name_span, p.name, D.param_missing(), file))
             continue
         v = values[p.name]
         if p.type.dims is None:
@@ -30,8 +30,7 @@ def shapes_from_values(fn: A.Function, values: dict[str, Any], file: str | None)
                 if isinstance(v, np.integer):
                     v = int(v)
                 if isinstance(v, bool) or not isinstance(v, int):
-                    errors.append(D.param_error(p.name_span, p.name, f"expected a JSON integer, found {_kind(v)}",
-                                                file))
+                    errors.append(D.param_error(p.name_span, p.name, D.param_not_json_int(_kind(v)), file))
                 elif not -(2**63) <= v < 2**63:
                     errors.append(D.int_param_range(p.name_span, p.name, v, file))
                 else:
@@ -39,12 +38,11 @@ def shapes_from_values(fn: A.Function, values: dict[str, Any], file: str | None)
             continue
         shape = _nested_shape(v)
         if shape is None:
-            errors.append(D.param_error(p.name_span, p.name, "the nested lists are ragged (rows of different lengths)"
-                                        if isinstance(v, list) else f"expected an array, found {_kind(v)}", file))
+            errors.append(D.param_error(p.name_span, p.name, D.param_ragged_rows() if isinstance(v, list)
+                                        else D.param_not_array(_kind(v)), file))
             continue
         if len(shape) != len(p.type.dims):
-            errors.append(D.param_error(p.name_span, p.name,
-                                        f"expected an array of rank {len(p.type.dims)}, found rank {len(shape)}", file))
+            errors.append(D.param_error(p.name_span, p.name, D.param_rank(len(p.type.dims), len(shape)), file))
             continue
         fixed: list[int | None] = [int(d.value) if isinstance(d, A.Num) and d.is_int else None for d in p.type.dims]
         if any(f is not None and f != g for f, g in zip(fixed, shape)):

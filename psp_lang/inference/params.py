@@ -31,7 +31,7 @@ def bind_values(ir: IRProgram, values: dict[str, Any], file: str | None = None) 
             errors.append(D.unknown_param(sp, key, file, known))
     for p in ir.params:
         if p.name not in values:
-            errors.append(D.param_error(p.span, p.name, "missing from the parameters", file))
+            errors.append(D.param_error(p.span, p.name, D.param_missing(), file))
             continue
         problem, arr = _convert(p, values[p.name])
         if problem:
@@ -74,41 +74,39 @@ def _convert_checked(p: ParamInfo, v: Any) -> tuple[str | None, np.ndarray | Non
     if isinstance(v, np.ndarray):
         arr = v
         if arr.shape != p.shape:
-            return f"expected shape {list(p.shape)}, found {list(arr.shape)}", None
+            return D.param_shape(p.shape, arr.shape), None
         if arr.dtype.kind not in ("bO" if p.base == "bool" else "fiuO"):
-            want = "true or false values" if p.base == "bool" else ("integers" if p.base == "int" else "numbers")
-            return f"expected {want}, found {_kind(arr)}", None
+            return D.param_values_kind(p.base, _kind(arr)), None
     else:
         if p.shape:
             shape = _nested_shape(v)
             if shape is None:
-                return ("the nested lists are ragged" if isinstance(v, (list, tuple)) else
-                        f"expected an array, found {_kind(v)}"), None
+                return (D.param_ragged() if isinstance(v, (list, tuple)) else D.param_not_array(_kind(v))), None
             if shape != p.shape:
-                return f"expected shape {list(p.shape)} (the compiled shape), found {list(shape)}", None
+                return D.param_shape(p.shape, shape, compiled=True), None
         elif isinstance(v, (list, tuple)):
-            return f"expected a single {p.base}, found an array", None
+            return D.param_not_scalar(p.base), None
         try:
             arr = np.asarray(v, dtype=object)
         except ValueError:
-            return "could not be read as an array", None
+            return D.param_unreadable(), None
     flat = arr.reshape(-1)
     if p.base == "bool":
         if not all(isinstance(x, (bool, np.bool_)) for x in flat):
-            return "expected true or false values", None
+            return D.param_not_bools(), None
         return None, np.asarray(arr, dtype=bool)
     for x in flat:
         if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
-            return f"expected {'integers' if p.base == 'int' else 'numbers'}, found {_kind(x)}", None
+            return D.param_values_kind(p.base, _kind(x)), None
         if isinstance(x, int) and not -_INT_LIMIT <= x < _INT_LIMIT:
-            return f"integers must be below 2**63 in magnitude, found one of {x.bit_length()} bits", None
+            return D.param_int_too_large(x.bit_length()), None
         if p.base == "int" and not (isinstance(x, (int, np.integer)) or float(x).is_integer()):
-            return f"expected integers, found {x}", None
+            return D.param_values_kind("int", x), None
         if not math.isfinite(float(x)):
-            return f"values must be finite, found {x}", None
+            return D.param_not_finite(x), None
     res = np.asarray(arr, dtype=np.float64)
     if p.value is not None and int(res) != p.value:
-        return f"the program was compiled for {p.name} = {p.value}, found {int(res)}", None
+        return D.param_compiled_value(p.name, p.value, int(res)), None
     return None, res
 
 
@@ -158,7 +156,7 @@ def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]]) -> dict[str, np.
                                           d.notes + (D.in_candidate(k),), d.help, d.file)
                              for d in e.diagnostics]
             raise
-    raise D.CompileError([D.input_error("<batch>", "the candidates could not be stacked into arrays")], None)
+    raise D.CompileError([D.batch_not_stackable()], None)
 
 
 _NAMED = re.compile(r"^(?:unknown )?parameter '(.*?)'(?=[ :]|$)")

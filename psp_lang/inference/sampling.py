@@ -47,9 +47,6 @@ MIN_CHUNK = 1024  # samples per chunk when MAX_CHUNK_ELEMENTS allows (fewer chun
 MAX_SAMPLES = 100_000_000
 ALARM_CONFIDENCE = 1 - 1e-9
 
-# what went wrong with a vector Gaussian, per argument slot (other families: distributions.Family)
-_MVN_WHAT = ("a mean that is NaN or infinite", "a covariance that is not finite, symmetric and positive semidefinite")
-
 
 @dataclass
 class SamplingResult:
@@ -100,8 +97,7 @@ def check_run_arguments(samples: object, confidence: object) -> None:
         raise D.CompileError([D.too_many_samples(int(samples), MAX_SAMPLES)], None)
     if isinstance(confidence, bool) or not isinstance(confidence, (int, float, np.floating)) \
             or not 0 < float(confidence) < 1:
-        raise D.CompileError([D.sampling_argument("confidence", confidence, "a number strictly between 0 and 1")],
-                             None)
+        raise D.CompileError([D.sampling_argument("confidence", confidence, D.expect_open_probability())], None)
 
 
 class Sampler:
@@ -209,7 +205,7 @@ class Sampler:
             fam = family_of_op(op)
             assert fam is not None
             if op == "mvn":
-                what = _MVN_WHAT[slot]
+                what = D.mvn_problem(int(slot))  # the other families word theirs in distributions.Family
             else:
                 what = fam.undrawable_text if slot == self.slots - 1 else fam.invalid_arg_text(int(slot))
             dist = ("an " if fam.name[0] in "AEIOU" else "a ") + fam.name
