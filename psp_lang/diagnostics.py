@@ -8,6 +8,7 @@ terminal form ``file:line:col: error: message`` with the source line and a caret
 from __future__ import annotations
 
 import difflib
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -980,11 +981,15 @@ def expect_params_list() -> str:
     return "a list of parameter dicts"
 
 
+# --- sampling ----------------------------------------------------------------------------
+
 def mvn_problem(slot: int) -> str:
     """What went wrong with a vector Gaussian's argument (0: the mean, 1: the covariance)."""
     return ("a mean that is NaN or infinite",
             "a covariance that is not finite, symmetric and positive semidefinite")[slot]
 
+
+# --- command line ------------------------------------------------------------------------
 
 def sampling_disagreement_bug() -> str:
     """The line printed to stderr when the certified bound and the sampling interval disagree."""
@@ -1290,7 +1295,7 @@ def graph_const_type(type_: object) -> str:
 def graph_const_value(type_: str, value: object) -> str:
     """The problem of a constant node whose value does not fit its type (or is not finite)."""
     return f"the {type_} constant has the value {value!r}" + (
-        " (constants must be finite)" if isinstance(value, float) else "")
+        " (constants must be finite)" if isinstance(value, float) and not math.isfinite(value) else "")
 
 
 def graph_undeclared_param(name: object) -> str:
