@@ -21,7 +21,8 @@ import numpy as np
 
 from . import diagnostics as D
 from . import driver
-from .frontend.elaborate import DEFAULT_MAX_UNROLL, covariance_problem
+from .distributions import covariance_problem
+from .frontend.elaborate import DEFAULT_MAX_UNROLL
 from .inference.bounds import BoundPlan, BoundResult, build_bound_plan, compute_bounds, compute_bounds_batch
 from .inference.params import bind_batch, bind_values, locate_values
 from .inference.plan import Plan, build_plan

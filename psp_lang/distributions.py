@@ -35,6 +35,8 @@ class Rule:
     index: int
     ok: Callable[[np.ndarray], np.ndarray]
     message: str  # what must hold, e.g. "the variance must be >= 0"
+    limit: float | None = None  # for an upper limit only: the limit, and why it exists (the elaborator reports
+    why: str = ""  # a constant above it as "too large")
 
 
 @dataclass(frozen=True)
@@ -132,6 +134,14 @@ def _positive(x: np.ndarray) -> np.ndarray:
     return x > 0
 
 
+def _finite_inverse(x: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", over="ignore"):
+        return np.isfinite(1.0 / x)
+
+
+_TINY_RATE = "the rate is so small that 1/rate overflows a double"
+
+
 def _continuous(cdf: np.ndarray, sf: np.ndarray) -> CdfQuad:
     return cdf, cdf, sf, sf
 
@@ -198,18 +208,20 @@ register(Family(
     _beta_cdfs, (0.0, 1.0)))
 register(Family(
     "Gamma", "double", ("shape", "rate"), "A positive double with shape > 0 and rate > 0 (mean shape / rate).",
-    (Rule(0, _positive, "the shape must be > 0"), Rule(1, _positive, "the rate must be > 0")),
+    (Rule(0, _positive, "the shape must be > 0"), Rule(1, _positive, "the rate must be > 0"),
+     Rule(1, _finite_inverse, _TINY_RATE)),
     lambda rng, a, shape: rng.gamma(a[0], 1.0 / a[1], shape),
     _gamma_cdfs, (0.0, np.inf)))
 register(Family(
     "Exponential", "double", ("rate",), "A positive double with rate > 0 (mean 1 / rate).",
-    (Rule(0, _positive, "the rate must be > 0"),),
+    (Rule(0, _positive, "the rate must be > 0"), Rule(0, _finite_inverse, _TINY_RATE)),
     lambda rng, a, shape: rng.exponential(1.0 / a[0], shape),
     _exponential_cdfs, (0.0, np.inf)))
 register(Family(
     "Poisson", "int", ("rate",), "A count (int) with rate >= 0.",
     (Rule(0, lambda v: v >= 0, "the rate must be >= 0"),
-     Rule(0, lambda v: v <= POISSON_MAX_RATE, f"the rate must be at most {POISSON_MAX_RATE:g}")),
+     Rule(0, lambda v: v <= POISSON_MAX_RATE, f"the rate must be at most {POISSON_MAX_RATE:g}",
+          POISSON_MAX_RATE, "a count must fit in a 64-bit int")),
     lambda rng, a, shape: rng.poisson(a[0], shape).astype(float),
     _poisson_cdfs, (0.0, np.inf), discrete=True))
 

@@ -11,6 +11,7 @@ Part of the core layer: imports nothing of the package.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -19,6 +20,7 @@ import numpy as np
 
 Interval = tuple[np.ndarray, np.ndarray]
 IntervalFn = Callable[[list[Interval], tuple[int, ...], tuple[int, ...]], Interval]
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1  # ints are 64-bit machine integers
 
 
 @dataclass(frozen=True)
@@ -29,8 +31,70 @@ class Operator:
     arity: int
     kind: str  # "arith" | "compare" | "logic" | "builtin"
     vec: Callable[..., Any]
+    fold: Callable[..., Any]  # the meaning on Python scalars; may raise FoldError
     interval: IntervalFn | None = None  # None: no interval meaning (comparisons, logic)
 
+
+# --- folding: the meaning on Python scalars ---------------------------------------------------
+
+class FoldError(Exception):
+    """An operation on constants has no finite, in-range result.
+
+    ``kind``: "int_division_by_zero", "domain" (``problem`` says why, e.g. "log of zero"),
+    "int_overflow" (the result does not fit in 64 bits) or "double_overflow" (it is infinite)."""
+
+    def __init__(self, kind: str, problem: str = "") -> None:
+        super().__init__(problem or kind)
+        self.kind = kind
+        self.problem = problem
+
+
+def _c_idiv(a: int, b: int) -> int:
+    if b == 0:
+        raise FoldError("int_division_by_zero")
+    q = abs(a) // abs(b)
+    return q if (a >= 0) == (b >= 0) else -q
+
+
+def _c_mod(a: int, b: int) -> int:
+    return a - _c_idiv(a, b) * b
+
+
+def _fdiv(a: float, b: float) -> float:
+    if b == 0:
+        raise FoldError("domain", "division by zero")
+    return float(a / b)
+
+
+def _flog(a: float) -> float:
+    if a <= 0:
+        raise FoldError("domain", "log of zero" if a == 0 else "log of a negative number")
+    return math.log(a)
+
+
+def _fsqrt(a: float) -> float:
+    if a < 0:
+        raise FoldError("domain", "sqrt of a negative number")
+    return math.sqrt(a)
+
+
+def _fpow(a: float, b: float) -> float:
+    if a < 0 and not float(b).is_integer():
+        raise FoldError("domain", "pow of a negative number to a non-integer power")
+    if a == 0 and b < 0:
+        raise FoldError("domain", "pow of zero to a negative power")
+    return math.pow(a, b)
+
+
+def _ffloor(a: float) -> float:
+    return float(math.floor(a)) if math.isfinite(a) else a
+
+
+def _fceil(a: float) -> float:
+    return float(math.ceil(a)) if math.isfinite(a) else a
+
+
+# --- the vectorised and interval meanings -----------------------------------------------------
 
 def _trunc_div(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.trunc(a / b)
@@ -130,41 +194,58 @@ def _pow(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) ->
 
 
 OPERATORS: dict[str, Operator] = {o.name: o for o in (
-    Operator("add", 2, "arith", np.add, _add),
-    Operator("sub", 2, "arith", np.subtract, _sub),
-    Operator("mul", 2, "arith", np.multiply, _mul),
-    Operator("div", 2, "arith", np.divide, _div),
-    Operator("idiv", 2, "arith", _trunc_div),
-    Operator("mod", 2, "arith", np.fmod),
-    Operator("neg", 1, "arith", np.negative, _neg),
-    Operator("lt", 2, "compare", np.less),
-    Operator("le", 2, "compare", np.less_equal),
-    Operator("gt", 2, "compare", np.greater),
-    Operator("ge", 2, "compare", np.greater_equal),
-    Operator("eq", 2, "compare", np.equal),
-    Operator("ne", 2, "compare", np.not_equal),
-    Operator("and", 2, "logic", np.logical_and),
-    Operator("or", 2, "logic", np.logical_or),
-    Operator("not", 1, "logic", np.logical_not),
-    Operator("abs", 1, "builtin", np.abs, _abs),
-    Operator("sqrt", 1, "builtin", np.sqrt, _sqrt),
-    Operator("exp", 1, "builtin", np.exp, _monotone(np.exp)),
-    Operator("log", 1, "builtin", np.log, _log),
-    Operator("sin", 1, "builtin", np.sin, _unit),
-    Operator("cos", 1, "builtin", np.cos, _unit),
-    Operator("tan", 1, "builtin", np.tan),
-    Operator("atan2", 2, "builtin", np.arctan2),
-    Operator("pow", 2, "builtin", np.power, _pow),
-    Operator("min", 2, "builtin", np.minimum, _min),
-    Operator("max", 2, "builtin", np.maximum, _max),
-    Operator("floor", 1, "builtin", np.floor, _monotone(np.floor)),
-    Operator("ceil", 1, "builtin", np.ceil, _monotone(np.ceil)),
+    Operator("add", 2, "arith", np.add, lambda a, b: a + b, _add),
+    Operator("sub", 2, "arith", np.subtract, lambda a, b: a - b, _sub),
+    Operator("mul", 2, "arith", np.multiply, lambda a, b: a * b, _mul),
+    Operator("div", 2, "arith", np.divide, _fdiv, _div),
+    Operator("idiv", 2, "arith", _trunc_div, _c_idiv),
+    Operator("mod", 2, "arith", np.fmod, _c_mod),
+    Operator("neg", 1, "arith", np.negative, lambda a: -a, _neg),
+    Operator("lt", 2, "compare", np.less, lambda a, b: a < b),
+    Operator("le", 2, "compare", np.less_equal, lambda a, b: a <= b),
+    Operator("gt", 2, "compare", np.greater, lambda a, b: a > b),
+    Operator("ge", 2, "compare", np.greater_equal, lambda a, b: a >= b),
+    Operator("eq", 2, "compare", np.equal, lambda a, b: a == b),
+    Operator("ne", 2, "compare", np.not_equal, lambda a, b: a != b),
+    Operator("and", 2, "logic", np.logical_and, lambda a, b: a and b),
+    Operator("or", 2, "logic", np.logical_or, lambda a, b: a or b),
+    Operator("not", 1, "logic", np.logical_not, lambda a: not a),
+    Operator("abs", 1, "builtin", np.abs, abs, _abs),
+    Operator("sqrt", 1, "builtin", np.sqrt, _fsqrt, _sqrt),
+    Operator("exp", 1, "builtin", np.exp, math.exp, _monotone(np.exp)),
+    Operator("log", 1, "builtin", np.log, _flog, _log),
+    Operator("sin", 1, "builtin", np.sin, math.sin, _unit),
+    Operator("cos", 1, "builtin", np.cos, math.cos, _unit),
+    Operator("tan", 1, "builtin", np.tan, math.tan),
+    Operator("atan2", 2, "builtin", np.arctan2, math.atan2),
+    Operator("pow", 2, "builtin", np.power, _fpow, _pow),
+    Operator("min", 2, "builtin", np.minimum, min, _min),
+    Operator("max", 2, "builtin", np.maximum, max, _max),
+    Operator("floor", 1, "builtin", np.floor, _ffloor, _monotone(np.floor)),
+    Operator("ceil", 1, "builtin", np.ceil, _fceil, _monotone(np.ceil)),
 )}
 
 #: the vectorised meaning of every operator, for the evaluators
 VEC: dict[str, Callable[..., Any]] = {name: o.vec for name, o in OPERATORS.items()}
 #: the built-in functions a program may call, with their arity
 BUILTINS: dict[str, int] = {name: o.arity for name, o in OPERATORS.items() if o.kind == "builtin"}
+
+
+def fold_value(op: str, ty: str, vals: list[Any]) -> Any:
+    """The value of ``op`` on constants of result type ``ty``: an int must fit in 64 bits and a double must
+    be finite (C's undefined behaviour and IEEE's inf/NaN are errors); raises FoldError otherwise."""
+    try:
+        v = OPERATORS[op].fold(*vals)
+    except OverflowError:
+        raise FoldError("double_overflow") from None
+    except ValueError:
+        raise FoldError("domain", "not a real number") from None
+    if ty == "int":
+        if not INT64_MIN <= v <= INT64_MAX:
+            raise FoldError("int_overflow")
+    elif ty == "double" and not math.isfinite(v):
+        raise FoldError("double_overflow")
+    return v
 
 
 def interval(op: str, args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:

@@ -10,20 +10,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..distributions import DRAW_OPS, FAMILIES
+from ..operators import BUILTINS as OPERATOR_BUILTINS
+from ..operators import OPERATORS
 from ..source import Span
 
 CONST, DET, RANDOM = 0, 1, 2
 LEVEL_NAMES = {CONST: "const", DET: "det", RANDOM: "random"}
 
-ARITH = ("add", "sub", "mul", "div", "idiv", "mod", "neg")
-COMPARE = ("lt", "le", "gt", "ge", "eq", "ne")
-LOGIC = ("and", "or", "not")
-BUILTINS = {  # name -> arity
-    "abs": 1, "sqrt": 1, "exp": 1, "log": 1, "sin": 1, "cos": 1, "tan": 1, "atan2": 2,
-    "pow": 2, "min": 2, "max": 2, "floor": 1, "ceil": 1,
-}
-DRAWS = ("gaussian", "bernoulli", "beta", "gamma", "exponential", "poisson", "mvn")
-OPS = ("const", "param", "elem") + ARITH + COMPARE + LOGIC + tuple(BUILTINS) + DRAWS
+ARITH = tuple(name for name, o in OPERATORS.items() if o.kind == "arith")  # add sub mul div idiv mod neg
+COMPARE = tuple(name for name, o in OPERATORS.items() if o.kind == "compare")  # lt le gt ge eq ne
+LOGIC = tuple(name for name, o in OPERATORS.items() if o.kind == "logic")  # and or not
+BUILTINS = OPERATOR_BUILTINS  # name -> arity
+DRAWS = DRAW_OPS  # every op that draws; a live set: distributions.register() adds to it
+OPS = (("const", "param", "elem") + ARITH + COMPARE + LOGIC + tuple(BUILTINS)
+       + tuple(f.op for f in FAMILIES.values()) + ("mvn",))  # the ops known when this module was imported
 MAX_GRAPH_NODES = 1_000_000  # the most nodes a graph file may hold: frontend.elaborate.DEFAULT_MAX_UNROLL
 
 

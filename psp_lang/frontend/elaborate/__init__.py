@@ -1,0 +1,94 @@
+"""Elaboration: an AST plus input shapes in, a checked, inlined and unrolled IR out.
+
+Resolves names, checks types, tracks which values are compile-time constants,
+deterministic functions of the parameters, or random; inlines calls, unrolls
+loops, folds constants and checks indices. Errors are collected: a statement
+that fails is skipped and its target poisoned so that it causes no cascade.
+
+One job per module, each a class in one chain of subclasses (``state`` is the first, ``Elaborator`` here
+the last): ``builder`` (IR nodes), ``scopes`` (functions, parameters, names), ``expressions``,
+``arrays``, ``calls``, ``draws``, ``statements``. This module adds the expression dispatch and the
+whole-program driver.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import Any
+
+from ... import diagnostics as D
+from ..._gc import paused
+from ...ir.program import IRProgram
+from .. import ast as A
+from .builder import compact
+from .statements import Statements
+from .values import ASSUMED_LENGTH, DEFAULT_MAX_UNROLL, POISON, Arr, Binding, Fatal, Scalar, Value
+
+__all__ = ["ASSUMED_LENGTH", "DEFAULT_MAX_UNROLL", "POISON", "RECURSION_LIMIT", "Arr", "Binding", "Elaborator",
+           "Scalar", "Value", "elaborate"]
+
+RECURSION_LIMIT = 5000  # while elaborating: room for ~900 levels of nested expressions, calls or blocks
+
+
+def elaborate(program: A.Program, source_name: str, *, entry: str | None = None,
+              shapes: dict[str, object] | None = None, max_unroll: int = DEFAULT_MAX_UNROLL,
+              assume_unknown: bool = False) -> tuple[IRProgram | None, list[D.Diagnostic]]:
+    """Elaborate ``program`` for the given input shapes (array dims, and values of int parameters)."""
+    el = Elaborator(program, source_name, shapes or {}, max_unroll, assume_unknown)
+    old_limit = sys.getrecursionlimit()
+    if old_limit < RECURSION_LIMIT:
+        sys.setrecursionlimit(RECURSION_LIMIT)  # nesting costs ~5 frames a level; flat chains cost none
+    try:
+        with paused():
+            ir = el.run(entry)
+    except RecursionError:  # nesting far deeper than the parser's limit
+        el.error(D.statement_too_deep(el.cur_span))
+        ir = None
+    finally:
+        if sys.getrecursionlimit() == RECURSION_LIMIT > old_limit:
+            sys.setrecursionlimit(old_limit)
+    return (ir if not el.diags else None), el.diags
+
+
+class Elaborator(Statements):
+    def expr(self, e: A.Expr) -> Value:
+        return _EXPR[type(e)](self, e)
+
+    def run(self, entry: str | None) -> IRProgram | None:
+        self.check_functions()
+        if not self.program.functions:
+            return None
+        if entry is None:
+            fn = self.program.functions[-1]
+        elif entry in self.functions:
+            fn = self.functions[entry]
+        else:
+            self.error(D.entry_not_found(self.program.functions[-1].name_span, entry, self.functions))
+            return None
+        if fn.ret.dims is not None or fn.ret.base != "bool":
+            self.error(D.entry_not_bool(fn.ret.span, fn.name, str(fn.ret)))
+        if self.diags:
+            return None
+        self.scopes = [{}]
+        for p in fn.params:
+            self.bind_entry_param(p)
+        if self.diags:
+            return None
+        try:
+            result = self.run_body(fn)
+        except Fatal:
+            return None
+        if self.diags or not isinstance(result, Scalar):
+            return None
+        params = [self.param_infos[p.name] for p in fn.params]
+        nodes, output = compact(self.nodes, result.ref)
+        return IRProgram(self.source_name, fn.name, params, nodes, output, self.contexts)
+
+
+#: the method that elaborates each kind of expression (the one dispatch of the elaborator)
+_EXPR: dict[type, Callable[[Elaborator, Any], Value]] = {
+    A.Num: Elaborator.expr_num, A.BoolLit: Elaborator.expr_bool, A.Name: Elaborator.expr_name,
+    A.Binary: Elaborator.binary, A.Unary: Elaborator.expr_unary, A.Index: Elaborator.index,
+    A.Call: Elaborator.call, A.Member: Elaborator.member,
+}

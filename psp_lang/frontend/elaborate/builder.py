@@ -1,0 +1,154 @@
+"""IR node building: operations on node ids in, deduplicated, constant-folded and simplified IR nodes out.
+
+Also counts every operation against the unroll limit (``tick``), and drops the nodes the output does not
+read once the program is elaborated (``compact``).
+"""
+
+from __future__ import annotations
+
+import math
+
+from ... import diagnostics as D
+from ...distributions import DRAW_OPS
+from ...ir.program import CONST, DET, RANDOM, Node
+from ...operators import FoldError, fold_value
+from ...source import Span
+from .state import State
+from .values import Fatal
+
+_SYMBOL = {"add": "+", "sub": "-", "mul": "*", "div": "/", "idiv": "/", "mod": "%"}
+
+
+class Builder(State):
+    def tick(self, span: Span, n: int = 1) -> None:
+        """Count ``n`` operations (before doing or allocating them); stop at the limit."""
+        self.ops += n
+        if self.ops > self.max_unroll:
+            where = f" at line {span.line}" + (f" ({self.loop_text()})" if self.loop_stack else "")
+            self.error(D.unroll_limit(span, self.max_unroll, where))
+            raise Fatal()
+
+    def const(self, value: object, ty: str) -> int:
+        if ty == "int":
+            value = int(value)  # type: ignore[call-overload]
+        elif ty == "double":
+            value = float(value)  # type: ignore[arg-type]
+        key = (ty, value if not (isinstance(value, float) and math.isnan(value)) else "nan")
+        ref = self.consts.get(key)
+        if ref is None:
+            ref = len(self.nodes)
+            self.nodes.append(Node(ref, "const", ty, (), CONST, value, Span(1, 1, 1, 1, 0, 0, True), 0, -1))
+            self.consts[key] = ref
+        return ref
+
+    def param_node(self, name: str, index: int | None, ty: str, span: Span) -> int:
+        key = (name, index)
+        ref = self.param_nodes.get(key)
+        if ref is None:
+            ref = len(self.nodes)
+            self.nodes.append(Node(ref, "param", ty, (), DET, (name, index), span, 0, ref))
+            self.param_nodes[key] = ref
+        return ref
+
+    def node(self, op: str, ty: str, args: tuple[int, ...], span: Span, attr: object = None) -> int:
+        self.tick(span)
+        nodes = self.nodes
+        if op in DRAW_OPS:
+            ref = len(nodes)
+            nodes.append(Node(ref, op, ty, args, RANDOM, attr, span, self.ctx, ref))
+            return ref
+        level, witness = CONST, -1
+        for a in args:
+            n = nodes[a]
+            if n.level > level:
+                level, witness = n.level, n.witness
+        if level == CONST:
+            return self.const(self.fold(op, ty, [nodes[a].attr for a in args], span), ty)
+        simplified = self.simplify(op, args)
+        if simplified is not None:
+            return simplified
+        key = (op, args, attr)
+        got = self.cse.get(key)
+        if got is None:
+            ref = len(nodes)
+            nodes.append(Node(ref, op, ty, args, level, attr, span, self.ctx, witness))
+            self.cse[key] = ref
+            return ref
+        return got
+
+    def fold(self, op: str, ty: str, vals: list[object], span: Span) -> object:
+        """The value of an operation on constants (``operators.fold_value``: an int result must fit in 64 bits
+        and a double result must be finite); where there is none, a located compile-time error."""
+        try:
+            return fold_value(op, ty, vals)
+        except FoldError as err:
+            if err.kind == "int_division_by_zero":
+                raise self.fail(D.division_by_zero(span)) from None
+            text = fold_text(op, vals)
+            if err.kind == "domain":
+                raise self.fail(D.double_domain(span, err.problem, text, self.loop_text())) from None
+            if err.kind == "int_overflow":
+                raise self.fail(D.int_overflow(span, text, self.loop_text())) from None
+            raise self.fail(D.double_overflow(span, text, self.loop_text())) from None
+
+    def simplify(self, op: str, args: tuple[int, ...]) -> int | None:
+        """Identities that never change a value: True && x, False || x, !!x, x + 0, x * 1."""
+        nodes = self.nodes
+        if op in ("and", "or"):
+            for a, b in ((args[0], args[1]), (args[1], args[0])):
+                n = nodes[a]
+                if n.op == "const":
+                    if bool(n.attr) == (op == "and"):
+                        return b
+                    return a
+            if args[0] == args[1]:
+                return args[0]
+        elif op == "not" and nodes[args[0]].op == "not":
+            return nodes[args[0]].args[0]
+        elif op in ("add", "sub") and nodes[args[1]].op == "const" and nodes[args[1]].attr == 0 \
+                and nodes[args[0]].type == "double":
+            return args[0]
+        elif op in ("mul", "div") and nodes[args[1]].op == "const" and nodes[args[1]].attr == 1 \
+                and nodes[args[0]].type == "double":
+            return args[0]
+        elif op == "mul" and nodes[args[0]].op == "const" and nodes[args[0]].attr == 1 \
+                and nodes[args[1]].type == "double":
+            return args[1]
+        return None
+
+    def draw_name(self, ref: int) -> tuple[str, Span]:
+        n = self.nodes[ref]
+        if n.op == "elem":
+            n = self.nodes[n.args[0]]
+        return (n.label or n.op), n.span
+
+
+def fold_text(op: str, vals: list[object]) -> str:
+    """The folded operation as the user would write it, e.g. `log(-1.0)` or `4294967296 * 4294967296`."""
+    texts = [repr(v) if isinstance(v, float) else str(v) for v in vals]
+    if op in _SYMBOL:
+        return f"{texts[0]} {_SYMBOL[op]} {texts[1]}"
+    if op == "neg":
+        return f"-({texts[0]})"
+    return f"{op}({', '.join(texts)})"
+
+
+def compact(nodes: list[Node], output: int) -> tuple[list[Node], int]:
+    """Drop the nodes the output does not read, renumbering the rest in order."""
+    live = bytearray(len(nodes))
+    live[output] = 1
+    for n in reversed(nodes):
+        if live[n.id]:
+            for a in n.args:
+                live[a] = 1
+    new_id = [-1] * len(nodes)
+    out: list[Node] = []
+    for n in nodes:
+        if live[n.id]:
+            new_id[n.id] = len(out)
+            n.id = len(out)
+            out.append(n)
+    for n in out:
+        n.args = tuple(new_id[a] for a in n.args)
+        n.witness = new_id[n.witness] if n.witness >= 0 else -1
+    return out, new_id[output]
