@@ -7,15 +7,13 @@ that fails is skipped and its target poisoned so that it causes no cascade.
 
 One job per module, each a class in one chain of subclasses (``state`` is the first, ``Elaborator`` here
 the last): ``builder`` (IR nodes), ``scopes`` (functions, parameters, names), ``expressions``,
-``arrays``, ``calls``, ``draws``, ``statements``. This module adds the expression dispatch and the
-whole-program driver.
+``arrays``, ``calls``, ``draws``, ``statements``. This module adds the dispatch on node classes (``expr``,
+``stmt``: the elaborator's one ``match`` on them) and the whole-program driver.
 """
 
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
-from typing import Any
 
 from ... import diagnostics as D
 from ..._gc import paused
@@ -23,7 +21,7 @@ from ...ir.program import IRProgram
 from .. import ast as A
 from .builder import compact
 from .statements import Statements
-from .values import ASSUMED_LENGTH, DEFAULT_MAX_UNROLL, POISON, Arr, Binding, Fatal, Scalar, Value
+from .values import ASSUMED_LENGTH, DEFAULT_MAX_UNROLL, POISON, Abort, Arr, Binding, Fatal, Scalar, Value
 
 __all__ = ["ASSUMED_LENGTH", "DEFAULT_MAX_UNROLL", "POISON", "RECURSION_LIMIT", "Arr", "Binding", "Elaborator",
            "Scalar", "Value", "elaborate"]
@@ -53,7 +51,48 @@ def elaborate(program: A.Program, source_name: str, *, entry: str | None = None,
 
 class Elaborator(Statements):
     def expr(self, e: A.Expr) -> Value:
-        return _EXPR[type(e)](self, e)
+        match e:  # the commonest kinds first
+            case A.Name():
+                return self.expr_name(e)
+            case A.Num():
+                return self.expr_num(e)
+            case A.Binary():
+                return self.binary(e)
+            case A.Index():
+                return self.index(e)
+            case A.Call():
+                return self.call(e)
+            case A.Unary():
+                return self.expr_unary(e)
+            case A.Member():
+                return self.member(e)
+            case A.BoolLit():
+                return self.expr_bool(e)
+
+    def stmt(self, s: A.Stmt) -> None:
+        self.cur_span = s.span
+        ops_before = self.ops
+        try:
+            match s:
+                case A.VarDecl():
+                    self.stmt_decl(s)
+                case A.Assign():
+                    self.stmt_assign(s)
+                case A.For():
+                    self.stmt_for(s)
+                case A.Block():  # here, not in a method: one stack frame per nested block
+                    self.scopes.append({})
+                    try:
+                        for t in s.stmts:
+                            self.stmt(t)
+                    finally:
+                        self.scopes.pop()
+                case A.Return():
+                    self.error(D.return_not_last(s.span))
+        except Abort:
+            pass
+        if self.ops == ops_before:
+            self.tick(s.span)  # every statement costs at least one operation, so loops of them are bounded
 
     def run(self, entry: str | None) -> IRProgram | None:
         self.check_functions()
@@ -85,10 +124,3 @@ class Elaborator(Statements):
         nodes, output = compact(self.nodes, result.ref)
         return IRProgram(self.source_name, fn.name, params, nodes, output, self.contexts)
 
-
-#: the method that elaborates each kind of expression (the one dispatch of the elaborator)
-_EXPR: dict[type, Callable[[Elaborator, Any], Value]] = {
-    A.Num: Elaborator.expr_num, A.BoolLit: Elaborator.expr_bool, A.Name: Elaborator.expr_name,
-    A.Binary: Elaborator.binary, A.Unary: Elaborator.expr_unary, A.Index: Elaborator.index,
-    A.Call: Elaborator.call, A.Member: Elaborator.member,
-}

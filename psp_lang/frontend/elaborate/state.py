@@ -60,6 +60,10 @@ class State:
         """The value of an expression (``Elaborator.expr``)."""
         raise NotImplementedError
 
+    def stmt(self, s: A.Stmt) -> None:
+        """Elaborate a statement; a failed one is skipped (``Elaborator.stmt``)."""
+        raise NotImplementedError
+
     def const_int(self, e: A.Expr, what: str) -> int:
         """An expression that must be a compile-time int (``Expressions.const_int``)."""
         raise NotImplementedError

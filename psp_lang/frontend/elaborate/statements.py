@@ -33,30 +33,6 @@ class Statements(Draws):
             return POISON
         return self.convert(value, fn.ret, ret.value.span, f"the return value of '{fn.name}'")
 
-    def stmt(self, s: A.Stmt) -> None:
-        self.cur_span = s.span
-        ops_before = self.ops
-        try:
-            if isinstance(s, A.VarDecl):
-                self.stmt_decl(s)
-            elif isinstance(s, A.Assign):
-                self.stmt_assign(s)
-            elif isinstance(s, A.For):
-                self.stmt_for(s)
-            elif isinstance(s, A.Block):
-                self.scopes.append({})
-                try:
-                    for t in s.stmts:
-                        self.stmt(t)
-                finally:
-                    self.scopes.pop()
-            elif isinstance(s, A.Return):
-                self.error(D.return_not_last(s.span))
-        except Abort:
-            pass
-        if self.ops == ops_before:
-            self.tick(s.span)  # every statement costs at least one operation, so loops of them are bounded
-
     def stmt_decl(self, s: A.VarDecl) -> None:
         ty = s.type
         try:
