@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from .. import diagnostics as D
+from ..operators import INT64_MAX, INT64_MIN
 from ..values import kind as _kind
 from ..values import nested_shape as _nested_shape
 from . import ast as A
@@ -32,7 +33,7 @@ def shapes_from_values(fn: A.Function, values: dict[str, Any], file: str | None)
                 if isinstance(v, bool) or not isinstance(v, int):
                     errors.append(D.param_error(p.name_span, p.name, f"expected a JSON integer, found {_kind(v)}",
                                                 file))
-                elif not -(2**63) <= v < 2**63:
+                elif not INT64_MIN <= v <= INT64_MAX:
                     errors.append(D.int_param_range(p.name_span, p.name, v, file))
                 else:
                     out[p.name] = v

@@ -1,9 +1,10 @@
 """The IR: a straight-line, single-assignment program over parameters, constants and draws.
 
-Built by elaborate.py, read by factor_graph.py and the inference runtime. Every
+Built by the frontend's elaborate package, read by factor_graph.py and the inference runtime. Every
 node is a scalar (one exception: a multivariate Gaussian draw, whose components
 are read by ``elem`` nodes). Nodes are in topological order: a node's inputs
-always have smaller ids.
+always have smaller ids. The op tables below are derived from ``operators.OPERATORS`` and
+``distributions.FAMILIES``.
 """
 
 from __future__ import annotations
