@@ -56,10 +56,10 @@ class Elaborator(Statements):
                 return self.expr_name(e)
             case A.Num():
                 return self.expr_num(e)
-            case A.Binary():
-                return self.binary(e)
             case A.Index():
                 return self.index(e)
+            case A.Binary():
+                return self.binary(e)
             case A.Call():
                 return self.call(e)
             case A.Unary():
