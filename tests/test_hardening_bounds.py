@@ -23,7 +23,9 @@ from hypothesis import strategies as st
 from scipy.stats import norm
 
 import psp_lang.api as api
+import psp_lang.inference.affine as AF
 import psp_lang.inference.bounds as B
+import psp_lang.inference.covariance as CV
 import psp_lang.inference.plan as PL
 from psp_lang import diagnostics as D
 
@@ -228,7 +230,7 @@ def test_random_walk_bounded_and_tight() -> None:
 
 
 def test_affine_term_limit_cuts_soundly(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(PL, "MAX_AFFINE_TERMS", 200)
+    monkeypatch.setattr(AF, "MAX_AFFINE_TERMS", 200)
     lo, hi, notes = _q(api.load(WALK), {"T": 40, "q": 1.0, "c": 3.0})
     ref = api.load(WALK).query({"T": 40, "q": 1.0, "c": 3.0}, samples=200_000, seed=3).sampling
     assert lo <= ref.ci_high and hi >= ref.ci_low
@@ -236,10 +238,10 @@ def test_affine_term_limit_cuts_soundly(monkeypatch: pytest.MonkeyPatch) -> None
 
 
 def test_cov_entry_limit_cuts_soundly(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(B, "MAX_COV_ENTRIES", 5)
+    monkeypatch.setattr(CV, "MAX_COV_ENTRIES", 5)
     lo, hi, notes = _q(api.load(WALK), {"T": 10, "q": 1.0, "c": 2.0})
     assert lo <= hi and any("covariance entries" in n for n in notes), notes
-    monkeypatch.setattr(B, "MAX_COV_ENTRIES", 4_000_000)
+    monkeypatch.setattr(CV, "MAX_COV_ENTRIES", 4_000_000)
     lo2, hi2, _ = _q(api.load(WALK), {"T": 10, "q": 1.0, "c": 2.0})
     assert lo <= lo2 + 1e-12 and hi >= hi2 - 1e-12
 
@@ -257,5 +259,5 @@ def test_block_pairs_are_sparse() -> None:
     comp = prog.compiled({"T": 50, "q": 1.0, "c": 2.0})
     plan = comp.plan
     v = np.array([[b.id for b in plan.bases]], dtype=np.int64)
-    ii, jj, cc = B._block_pairs(plan, v, v)
+    ii, jj, cc = CV.block_pairs(CV.CovTables.of(plan), v, v)
     assert ii.shape == (1, len(plan.bases)) and np.all(ii == jj)

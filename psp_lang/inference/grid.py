@@ -18,8 +18,11 @@ from typing import Any
 import numpy as np
 from scipy import special
 
-from .bounds import SLACK, nnf
-from .plan import Formula, Plan
+from ..ir.program import RANDOM
+from ..operators import interval as op_interval
+from .covariance import cov_node
+from .formula import COMPARE_OPS, SLACK, And, AtomRef, DetRef, Formula, Not, nnf
+from .plan import Plan
 from .sampling import _sqrt_psd
 
 CELLS_1D = 1024
@@ -50,10 +53,6 @@ def grid_vars(plan: Plan, formula: Formula, atom_ids: list[int]) -> list[int] | 
     return sorted(set(vars_))
 
 
-_UNKNOWN = "unknown"
-_MONOTONE_UP = {"exp": np.exp, "floor": np.floor, "ceil": np.ceil}
-
-
 def grid_bounds(plan: Plan, formula: Formula, vars_: list[int], vals: np.ndarray,
                 notes: set[str] | None = None) -> tuple[float, float]:
     """(p_lo, q_lo) for one value table (vals is 1-d); (0, 0), noted, when the Gaussian's moments are
@@ -61,9 +60,7 @@ def grid_bounds(plan: Plan, formula: Formula, vars_: list[int], vals: np.ndarray
     bases = plan.bases
     d = len(vars_)
     mu = np.array([vals[bases[v].mean] for v in vars_])
-    from .bounds import _cov_node
-
-    S = np.array([[vals[_cov_node(plan, a, b)] for b in vars_] for a in vars_])
+    S = np.array([[vals[cov_node(plan, a, b)] for b in vars_] for a in vars_])
     why = _invalid_moments(mu, S)
     if why:
         if notes is not None:
@@ -172,30 +169,29 @@ def _evaluate(plan: Plan, formula: Formula, vals: np.ndarray, vars_: list[int], 
         if got is not None:
             return got
         n = nodes[ref] if ref < len(nodes) else None
-        if plan.sym.levels[ref] != 2:  # deterministic: a point
+        if plan.sym.levels[ref] != RANDOM:  # deterministic: a point
             v = np.full(shape, vals[ref])
             out = (v, v)
         elif ref in forms:
             out = affine(ref)
         else:
             assert n is not None
-            out = _op_interval(n.op, [interval(a) for a in n.args], n.args, shape)
+            out = op_interval(n.op, [interval(a) for a in n.args], n.args, shape)
         memo[ref] = out
         return out
 
     def truth(f: Formula) -> tuple[np.ndarray, np.ndarray]:
         """(certainly true, certainly false) per cell."""
-        tag = f[0]
-        if tag == "det":
-            v = bool(vals[f[1]] != 0)
+        if isinstance(f, DetRef):
+            v = bool(vals[f.node] != 0)
             return np.full(shape, v), np.full(shape, not v)
-        if tag == "not":
-            t, fl = truth(f[1])
+        if isinstance(f, Not):
+            t, fl = truth(f.child)
             return fl, t
-        if tag == "atom":
-            a = plan.atoms[f[1]]
+        if isinstance(f, AtomRef):
+            a = plan.atoms[f.id]
             n = nodes[a.node]
-            if a.kind == "bern" or n.op not in ("lt", "le", "gt", "ge", "eq", "ne"):
+            if a.kind == "bern" or n.op not in COMPARE_OPS:
                 z = np.zeros(shape, dtype=bool)
                 return z, z
             xlo, xhi = interval(n.args[0])
@@ -208,78 +204,11 @@ def _evaluate(plan: Plan, formula: Formula, vals: np.ndarray, vars_: list[int], 
                          "ne": ((lo > 0) | (hi < 0), (lo == 0) & (hi == 0))}
             t, fl = rules[n.op]
             return t & ~bad, fl & ~bad
-        parts = [truth(c) for c in f[1]]
+        parts = [truth(c) for c in f.children]
         ts = np.array([p[0] for p in parts])
         fs = np.array([p[1] for p in parts])
-        if tag == "and":
+        if isinstance(f, And):
             return np.asarray(ts.all(axis=0)), np.asarray(fs.any(axis=0))
         return np.asarray(ts.any(axis=0)), np.asarray(fs.all(axis=0))
 
     return truth(formula)
-
-
-def _op_interval(op: str, args: list[tuple[np.ndarray, np.ndarray]], refs: tuple[int, ...],
-                 shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """Interval arithmetic, outward where exactness is not available; [-inf, inf] when unsupported."""
-    inf = np.full(shape, np.inf)
-    unknown = (-inf, inf)
-    with np.errstate(all="ignore"):
-        if op == "add":
-            (a, b), (c, d) = args
-            return a + c, b + d
-        if op == "sub":
-            (a, b), (c, d) = args
-            return a - d, b - c
-        if op == "neg":
-            (a, b), = args
-            return -b, -a
-        if op == "mul":
-            (a, b), (c, d) = args
-            if refs[0] == refs[1]:  # x * x: a square, not a product of independent intervals
-                return _square(a, b)
-            ps = np.stack([a * c, a * d, b * c, b * d])
-            lo, hi = np.min(ps, axis=0), np.max(ps, axis=0)
-            nan = np.isnan(lo) | np.isnan(hi)
-            return np.where(nan, -np.inf, lo), np.where(nan, np.inf, hi)
-        if op == "div":
-            (a, b), (c, d) = args
-            zero = (c <= 0) & (d >= 0)
-            ps = np.stack([a / c, a / d, b / c, b / d])
-            lo, hi = np.min(ps, axis=0), np.max(ps, axis=0)
-            bad = zero | np.isnan(lo) | np.isnan(hi)
-            return np.where(bad, -np.inf, lo), np.where(bad, np.inf, hi)
-        if op == "abs":
-            (a, b), = args
-            lo = np.where(a >= 0, a, np.where(b <= 0, -b, 0.0))
-            return lo, np.maximum(np.abs(a), np.abs(b))
-        if op == "sqrt":
-            (a, b), = args
-            ok = a >= 0  # a negative part would make the program's value NaN: leave it unknown
-            return np.where(ok, np.sqrt(np.maximum(a, 0)), -np.inf), np.where(ok, np.sqrt(np.maximum(b, 0)), np.inf)
-        if op == "log":
-            (a, b), = args
-            ok = a > 0
-            return np.where(ok, np.log(np.maximum(a, 1e-300)), -np.inf), np.where(ok, np.log(np.maximum(b, 1e-300)),
-                                                                                    np.inf)
-        if op in _MONOTONE_UP:
-            (a, b), = args
-            f = _MONOTONE_UP[op]
-            return f(a), f(b)
-        if op in ("min", "max"):
-            (a, b), (c, d) = args
-            if op == "min":
-                return np.minimum(a, c), np.minimum(b, d)
-            return np.maximum(a, c), np.maximum(b, d)
-        if op in ("sin", "cos"):
-            return np.full(shape, -1.0), np.full(shape, 1.0)
-        if op == "pow":
-            (a, b), (c, d) = args
-            if np.all(c == 2.0) and np.all(d == 2.0):
-                return _square(a, b)
-            return unknown
-    return unknown
-
-
-def _square(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    lo = np.where((a <= 0) & (b >= 0), 0.0, np.minimum(a * a, b * b))
-    return lo, np.maximum(a * a, b * b)

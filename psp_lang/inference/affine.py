@@ -1,0 +1,214 @@
+"""Affine forms: the IR's random numeric nodes in, each one's form  offset + sum(coef * base variable)  out.
+
+The base variables are the primitive random scalars (a Gaussian draw, an MVN component, another family's
+scalar draw); coefficients and offsets are deterministic nodes that ``SymDet`` adds to the node table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..distributions import family_of_op
+from ..ir.program import CONST, RANDOM, IRProgram
+from ..operators import VEC
+
+
+@dataclass(frozen=True)
+class BaseVar:
+    """A primitive random scalar: a Gaussian draw, an MVN component, or another family's draw."""
+
+    id: int
+    family: str  # the IR op of its family: "gaussian", or a scalar family with cdfs ("beta", "poisson", ...)
+    block: int  # Gaussian variables in one block may correlate (an MVN); others are independent
+    draw: int  # the IR draw node
+    mean: int  # det node of the mean (Gaussians)
+    args: tuple[int, ...] = ()  # det nodes of the family's parameters (non-Gaussian)
+
+
+@dataclass
+class Affine:
+    """offset + sum(coef * base variable), every node deterministic."""
+
+    offset: int  # det node
+    terms: tuple[tuple[int, int], ...]  # (base var id, det coefficient node), sorted by var
+
+    def gaussian(self, bases: list[BaseVar]) -> bool:
+        """Whether every term is a Gaussian variable."""
+        return all(bases[v].family == "gaussian" for v, _ in self.terms)
+
+
+def _measurable(op: str) -> bool:
+    """A scalar draw of a non-Gaussian family the bound engine measures on its own (through its cdfs)."""
+    fam = family_of_op(op)
+    return fam is not None and op not in ("gaussian", "mvn") and fam.cdfs is not None
+
+
+class SymDet:
+    """Synthetic deterministic nodes the plan adds (coefficients, offsets), with folding and sharing."""
+
+    def __init__(self, ir: IRProgram) -> None:
+        self.ops = [n.op for n in ir.nodes]
+        self.args = [n.args for n in ir.nodes]
+        self.levels = [n.level for n in ir.nodes]
+        self.attrs: list[object] = [n.attr for n in ir.nodes]
+        self.consts: dict[float, int] = {}
+        self.cse: dict[tuple[str, tuple[int, ...]], int] = {}
+        for n in ir.nodes:
+            if n.op == "const" and n.type != "bool":
+                self.consts.setdefault(float(n.attr), n.id)  # type: ignore[arg-type]
+
+    def const(self, v: float) -> int:
+        """The node of a constant (shared)."""
+        ref = self.consts.get(v)
+        if ref is None:
+            ref = self._add("const", (), CONST, v)
+            self.consts[v] = ref
+        return ref
+
+    def _add(self, op: str, args: tuple[int, ...], level: int, attr: object = None) -> int:
+        self.ops.append(op)
+        self.args.append(args)
+        self.levels.append(level)
+        self.attrs.append(attr)
+        return len(self.ops) - 1
+
+    def is_const(self, ref: int, v: float) -> bool:
+        """Whether a node is the constant v."""
+        return self.ops[ref] == "const" and float(self.attrs[ref]) == v  # type: ignore[arg-type]
+
+    def op(self, op: str, *args: int) -> int:
+        """The node of op(args): folded when the args are constants, shared when it exists already."""
+        if op == "mul":
+            a, b = args
+            if self.is_const(a, 1.0):
+                return b
+            if self.is_const(b, 1.0):
+                return a
+            if self.is_const(a, 0.0) or self.is_const(b, 0.0):
+                return self.const(0.0)
+        if op in ("add", "sub") and self.is_const(args[1], 0.0):
+            return args[0]
+        if op == "add" and self.is_const(args[0], 0.0):
+            return args[1]
+        if all(self.ops[a] == "const" for a in args):
+            vals = [float(self.attrs[a]) for a in args]  # type: ignore[arg-type]
+            with np.errstate(all="ignore"):
+                return self.const(float(VEC[op](*vals)))
+        key = (op, args)
+        ref = self.cse.get(key)
+        if ref is None:
+            level = max(self.levels[a] for a in args)
+            ref = self._add(op, args, level)
+            self.cse[key] = ref
+        return ref
+
+
+MAX_AFFINE_TERMS = 1_000_000  # terms of all affine forms together (a sum of T draws per step costs T^2 / 2)
+
+
+def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[BaseVar], dict[int, str]]:
+    """The affine form of each random numeric node that has one; why the others do not. Once the forms
+    would hold more than MAX_AFFINE_TERMS terms in all, further nodes get none (their comparisons are
+    then bounded by [0, 1], with that reason)."""
+    nodes = ir.nodes
+    total = 0
+    forms: dict[int, Affine] = {}
+    bases: list[BaseVar] = []
+    why: dict[int, str] = {}
+    zero = sym.const(0.0)
+    one = sym.const(1.0)
+
+    def det_form(ref: int) -> Affine:
+        return Affine(ref, ())
+
+    def form_of(ref: int) -> Affine | None:
+        n = nodes[ref]
+        if n.level != RANDOM:
+            return det_form(ref)
+        return forms.get(ref)
+
+    def combine(a: Affine, b: Affine, sign: float) -> Affine:
+        terms = dict(a.terms)
+        for v, c in b.terms:
+            cb = c if sign > 0 else sym.op("neg", c)
+            terms[v] = sym.op("add", terms[v], cb) if v in terms else cb
+        off = sym.op("add" if sign > 0 else "sub", a.offset, b.offset)
+        return Affine(off, tuple(sorted(terms.items())))
+
+    def scale(a: Affine, k: int) -> Affine:
+        return Affine(sym.op("mul", a.offset, k), tuple((v, sym.op("mul", c, k)) for v, c in a.terms))
+
+    mvn_blocks: dict[int, int] = {}
+    for n in nodes:
+        if n.level != RANDOM or n.type == "bool" or n.op == "mvn":
+            continue
+        op = n.op
+        f: Affine | None = None
+        reason = ""
+        if op == "gaussian":
+            mean, var = n.args
+            if nodes[var].level == RANDOM:
+                reason = "its variance is random"
+            else:
+                mf = form_of(mean)
+                if mf is None:
+                    reason = "its mean is not affine in Gaussian draws"
+                else:
+                    det_mean = nodes[mean].level != RANDOM
+                    bv = BaseVar(len(bases), "gaussian", len(bases), n.id, mean if det_mean else zero, (var,))
+                    bases.append(bv)
+                    f = Affine(zero, ((bv.id, one),)) if det_mean else combine(mf, Affine(zero, ((bv.id, one),)), 1)
+        elif op == "elem":
+            mvn = nodes[n.args[0]]
+            k = int(mvn.attr)  # type: ignore[call-overload]
+            if any(nodes[a].level == RANDOM for a in mvn.args):
+                reason = "its mean or covariance is random"
+            else:
+                block = mvn_blocks.setdefault(mvn.id, len(bases))
+                j = int(n.attr)  # type: ignore[call-overload]
+                bv = BaseVar(len(bases), "gaussian", block, mvn.id, mvn.args[j], (k, j))
+                bases.append(bv)
+                f = Affine(zero, ((bv.id, one),))
+        elif _measurable(op):
+            if any(nodes[a].level == RANDOM for a in n.args):
+                reason = "its parameters are random"
+            else:
+                bv = BaseVar(len(bases), op, len(bases), n.id, zero, n.args)
+                bases.append(bv)
+                f = Affine(zero, ((bv.id, one),))
+        elif op in ("add", "sub"):
+            a, b = form_of(n.args[0]), form_of(n.args[1])
+            if a is not None and b is not None:
+                f = combine(a, b, 1 if op == "add" else -1)
+        elif op == "neg":
+            a = form_of(n.args[0])
+            if a is not None:
+                f = scale(a, sym.const(-1.0))
+        elif op == "mul":
+            x, y = n.args
+            if nodes[x].level != RANDOM and form_of(y) is not None:
+                f = scale(form_of(y), x)  # type: ignore[arg-type]
+            elif nodes[y].level != RANDOM and form_of(x) is not None:
+                f = scale(form_of(x), y)  # type: ignore[arg-type]
+            else:
+                reason = "it multiplies two random values"
+        elif op == "div":
+            x, y = n.args
+            if nodes[y].level != RANDOM and form_of(x) is not None:
+                f = scale(form_of(x), sym.op("div", one, y))  # type: ignore[arg-type]
+            else:
+                reason = "it divides by a random value"
+        else:
+            reason = f"'{op}' is not affine"
+        if f is not None and total + len(f.terms) > MAX_AFFINE_TERMS:
+            f, reason = None, f"its affine form would take the forms past {MAX_AFFINE_TERMS:,} terms in all (the limit)"
+        if f is not None:
+            forms[n.id] = f
+            total += len(f.terms)
+        else:
+            inner = next((why[a] for a in n.args if a in why), None)
+            why[n.id] = inner or f"{op} at line {n.span.line}: {reason or 'an input is not affine'}"
+    return forms, bases, why
+

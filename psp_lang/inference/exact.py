@@ -1,0 +1,153 @@
+"""Exact bounds: a formula on one scalar variable, or on two correlated Gaussian directions, in; (p_lo, q_lo) out.
+
+On one variable the truth set is a union of intervals between the atoms' break points, measured with the
+variable's CDF (point masses included; a non-Gaussian family's through ``Family.cdfs``). On two Gaussian
+directions the plane is cut at every break line into cells, measured with the bivariate normal CDF.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import special
+
+from ..distributions import BY_OP
+from ..operators import VEC
+from .bvn import bvn_lower
+from .formula import SLACK, And, AtomRef, DetRef, Formula, Not
+from .moments import TemplateValues
+from .templates import Direction
+
+Bounds = tuple[np.ndarray, np.ndarray]
+
+
+def atom_truth(tv: TemplateValues, f: Formula, truth: dict[int, np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
+    """The formula's truth at representative points, given each atom position's truth there."""
+    if isinstance(f, AtomRef):
+        return truth[f.id]
+    if isinstance(f, DetRef):
+        v = tv.values_at(tv.t.det_ids[:, f.node]) != 0
+        return np.broadcast_to(v.reshape((-1,) + (1,) * (len(shape) - 1)), shape)
+    if isinstance(f, Not):
+        return ~atom_truth(tv, f.child, truth, shape)
+    vals = [atom_truth(tv, c, truth, shape) for c in f.children]
+    return np.logical_and.reduce(vals) if isinstance(f, And) else np.logical_or.reduce(vals)
+
+
+def _compare(tv: TemplateValues, p: int, z: np.ndarray) -> np.ndarray:
+    """Atom position p's comparison at variable values z (n, ...)."""
+    a = tv.plan.atoms[tv.t.atom_ids[0, p]]
+    c = tv.coef[:, p].reshape((-1,) + (1,) * (z.ndim - 1))
+    t = tv.thr[:, p].reshape((-1,) + (1,) * (z.ndim - 1))
+    return VEC[a.op](c * z, t)  # type: ignore[no-any-return]
+
+
+def _breaks(tv: TemplateValues, pos: list[int]) -> np.ndarray:
+    """The atoms' break points (threshold / coefficient) in the variable's units, sorted per row."""
+    with np.errstate(all="ignore"):
+        b = tv.thr[:, pos] / tv.coef[:, pos]
+    b = np.where(np.isfinite(b), b, 0.0)
+    return np.sort(b, axis=1)
+
+
+def exact_1d(tv: TemplateValues, f: Formula, pos: list[int], dn: int) -> Bounds:
+    """A formula whose atoms all compare one scalar variable (direction dn)."""
+    info = tv.t.directions[dn]
+    b = _breaks(tv, pos)  # (n, k) sorted break points in the variable's units
+    n, k = b.shape
+    span = np.abs(b).max(axis=1, keepdims=True) + 1.0
+    mids = np.concatenate([b[:, :1] - span, (b[:, :-1] + b[:, 1:]) / 2, b[:, -1:] + span], axis=1)
+    reps = np.concatenate([mids, b], axis=1)  # k+1 open intervals, then k points
+    truth = {p: _compare(tv, p, reps) for p in pos}
+    val = atom_truth(tv, f, truth, reps.shape)
+    lt, le, gt, ge, round_err = _cdfs(tv, dn, info, b)
+    err = np.sum(round_err, axis=1) if info.kind == "gauss" else 0.0  # rounding of the breaks
+    # open intervals: (-inf, b0), (b0, b1), ..., (b_{k-1}, inf); points b_j
+    lo_le = np.concatenate([np.zeros((n, 1)), le], axis=1)
+    hi_lt = np.concatenate([lt, np.ones((n, 1))], axis=1)
+    lo_gt = np.concatenate([np.ones((n, 1)), gt], axis=1)
+    hi_ge = np.concatenate([ge, np.zeros((n, 1))], axis=1)
+    upper_tail = lo_le > 0.5
+    interval = np.where(upper_tail, lo_gt - hi_ge, hi_lt - lo_le)
+    point = np.minimum(le - lt, ge - gt) if k else np.zeros((n, 0))
+    if k > 1:  # a repeated break point is one point: count its mass once
+        repeat = np.concatenate([np.zeros((n, 1), dtype=bool), b[:, 1:] == b[:, :-1]], axis=1)
+        point = np.where(repeat, 0.0, point)
+    mass = np.maximum(np.concatenate([interval, np.maximum(point, 0.0)], axis=1), 0.0)
+    p_lo = np.sum(mass * val, axis=1) - err
+    q_lo = np.sum(mass * ~val, axis=1) - err
+    return np.maximum(p_lo - SLACK, 0.0), np.maximum(q_lo - SLACK, 0.0)
+
+
+def _cdfs(tv: TemplateValues, dn: int, info: Direction, x: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Pr(U < x), Pr(U <= x), Pr(U > x), Pr(U >= x) for the direction's variable, and (Gaussian) the
+    rounding allowance of the standardised x. A Gaussian direction is measured scale-free (see moments);
+    any other family through its ``cdfs``, after its parameters are checked against its rules."""
+    if info.kind == "gauss":
+        mo = tv.moments(dn)
+        h, err = tv.standard_err(dn, x)
+        if mo.sd.all():  # no point masses
+            cdf, sf = special.ndtr(h), special.ndtr(-h)
+            return cdf, cdf, sf, sf, err
+        s = mo.sd[:, None]
+        m = tv.point(dn)[:, None]
+        cdf = np.where(s > 0, special.ndtr(h), (m <= x).astype(float))
+        cdf_lt = np.where(s > 0, cdf, (m < x).astype(float))
+        sf = np.where(s > 0, special.ndtr(-h), (m > x).astype(float))
+        sf_ge = np.where(s > 0, sf, (m >= x).astype(float))
+        return cdf_lt, cdf, sf, sf_ge, err
+    fam = BY_OP[info.family]
+    assert fam.cdfs is not None  # affine.py gives a base variable only to families with cdfs
+    prm = tv.values_at(info.params)
+    args = [prm[:, j:j + 1] for j in range(prm.shape[1])]
+    bad, _ = fam.invalid(args)
+    tv.flag(np.asarray(np.any(bad, axis=1)), f"a {info.family} parameter is out of range, NaN or infinite", info.pos)
+    with np.errstate(all="ignore"):
+        lt, le, gt, ge = fam.cdfs(args, x)
+    return lt, le, gt, ge, np.zeros(0)
+
+
+def exact_2d(tv: TemplateValues, f: Formula, pos: list[int], d1: int, d2: int) -> Bounds | None:
+    """A formula whose atoms compare two Gaussian directions; None when their correlation would cost too
+    many covariance entries (the caller combines the parts instead)."""
+    s1 = tv.moments(d1).sd
+    s2 = tv.moments(d2).sd
+    r = tv.corr(d1, d2)
+    if r is None:
+        return None
+    ok = (s1 > 0) & (s2 > 0) & (np.abs(r) < 1 - 1e-12)
+    p1 = [p for p in pos if tv.t.dir_of[p] == d1]
+    p2 = [p for p in pos if tv.t.dir_of[p] == d2]
+    b1, err1 = tv.standard_err(d1, _breaks(tv, p1))
+    b2, err2 = tv.standard_err(d2, _breaks(tv, p2))
+    err = np.sum(err1, axis=1) + np.sum(err2, axis=1)  # a break line moved by delta moves <= phi * delta
+    b1 = np.nan_to_num(b1, posinf=0.0, neginf=0.0)
+    b2 = np.nan_to_num(b2, posinf=0.0, neginf=0.0)
+    n = tv.n
+
+    def reps(b: np.ndarray) -> np.ndarray:
+        span = np.abs(b).max(axis=1, keepdims=True) + 1.0
+        return np.concatenate([b[:, :1] - span, (b[:, :-1] + b[:, 1:]) / 2, b[:, -1:] + span], axis=1)
+
+    r1, r2 = reps(b1), reps(b2)  # (n, k1+1), (n, k2+1)
+    z1 = tv.unstandard(d1, r1[:, :, None])
+    z2 = tv.unstandard(d2, r2[:, None, :])
+    shape = (n, r1.shape[1], r2.shape[1])
+    truth = {p: np.broadcast_to(_compare(tv, p, z1), shape) for p in p1}
+    truth.update({p: np.broadcast_to(_compare(tv, p, z2), shape) for p in p2})
+    val = atom_truth(tv, f, truth, shape)
+    inf = np.full((n, 1), np.inf)
+    g1 = np.concatenate([-inf, b1, inf], axis=1)
+    g2 = np.concatenate([-inf, b2, inf], axis=1)
+    H = np.broadcast_to(g1[:, :, None], (n, g1.shape[1], g2.shape[1]))
+    K = np.broadcast_to(g2[:, None, :], (n, g1.shape[1], g2.shape[1]))
+    R = np.broadcast_to(r[:, None, None], H.shape)
+    F = bvn_lower(H, K, R)
+    mass = F[:, 1:, 1:] - F[:, :-1, 1:] - F[:, 1:, :-1] + F[:, :-1, :-1]
+    mass = np.maximum(mass, 0.0)
+    p_lo = np.sum(mass * val, axis=(1, 2))
+    q_lo = np.sum(mass * ~val, axis=(1, 2))
+    if not np.all(ok):
+        tv.notes.add("a degenerate (zero-variance or perfectly correlated) pair was bounded by [0, 1]")
+    p_lo = np.where(ok, np.maximum(p_lo - err - SLACK, 0.0), 0.0)
+    q_lo = np.where(ok, np.maximum(q_lo - err - SLACK, 0.0), 0.0)
+    return p_lo, q_lo

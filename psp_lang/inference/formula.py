@@ -1,0 +1,131 @@
+"""The returned bool as a formula: atoms (comparisons of random values, Bernoulli draws) under and/or/not.
+
+The data types every stage of the bound engine reads (``Formula``, ``Atom``), the normal form they work on
+(``nnf``), and the constants the bound methods share (``SLACK``, the exact methods' size limits).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+SLACK = 1e-13  # subtracted from every computed lower bound: covers quadrature and rounding error
+EXACT_1D_MAX_ATOMS = 400  # atoms on one scalar variable measured exactly (the truth set's break points)
+EXACT_2D_MAX_CELLS = 4096  # grid cells on two Gaussian directions measured exactly with the bivariate CDF
+ORDER_OPS = ("lt", "le", "gt", "ge")  # the comparisons whose truth set on one variable is a half-line
+COMPARE_OPS = ORDER_OPS + ("eq", "ne")
+
+
+@dataclass(frozen=True, slots=True)
+class AtomRef:
+    """An atom: an index into ``Plan.atoms`` (in a template's shape: the atom's position in the template)."""
+
+    id: int
+
+
+@dataclass(frozen=True, slots=True)
+class DetRef:
+    """A deterministic bool node (known once the parameters are): an IR node id, or a position in a template."""
+
+    node: int
+
+
+@dataclass(frozen=True, slots=True)
+class Not:
+    """The negation of a formula."""
+
+    child: Formula
+
+
+@dataclass(frozen=True, slots=True)
+class And:
+    """A conjunction; in a template's shape, ``groups`` partitions the children into independent groups."""
+
+    children: tuple[Formula, ...]
+    groups: tuple[tuple[int, ...], ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Or:
+    """A disjunction; ``groups`` as for ``And``."""
+
+    children: tuple[Formula, ...]
+    groups: tuple[tuple[int, ...], ...] = ()
+
+
+Formula = AtomRef | DetRef | Not | And | Or
+
+
+def junction(conj: bool, children: Iterable[Formula], groups: tuple[tuple[int, ...], ...] = ()) -> And | Or:
+    """And (conj) or Or of the children."""
+    return And(tuple(children), groups) if conj else Or(tuple(children), groups)
+
+
+@dataclass
+class Atom:
+    """A comparison of random values (or a Bernoulli draw), read as  sum(coef * var) op threshold."""
+
+    node: int  # the IR node (a comparison or a Bernoulli draw)
+    kind: str  # "gauss" | "other" (one non-Gaussian scalar draw) | "bern" | "opaque" (no certified bound)
+    op: str  # for comparisons: lt le gt ge eq ne, read as  L op threshold
+    lin: tuple[tuple[int, int], ...]  # the linear part: (base var, coef node)
+    threshold: int  # det node: the comparison is  sum(coef * var) op threshold
+    draws: frozenset[int]  # base-variable blocks / draw ids it depends on (for independence)
+    reason: str = ""
+
+
+def nnf(f: Formula, neg: bool = False) -> Formula:
+    """Negations pushed to the leaves and nested and/or of one kind flattened, so that independent
+    parts of a clause (Figure 3's x and y distances) can be grouped and multiplied."""
+    if isinstance(f, Not):
+        return nnf(f.child, not neg)
+    if isinstance(f, (AtomRef, DetRef)):
+        return Not(f) if neg else f
+    conj = isinstance(f, And) != neg
+    kind = And if conj else Or
+    out: list[Formula] = []
+    for c in f.children:
+        g = nnf(c, neg)
+        if isinstance(g, kind):
+            out.extend(g.children)
+        else:
+            out.append(g)
+    return junction(conj, out) if len(out) != 1 else out[0]
+
+
+def formula_atoms(f: Formula, out: list[int] | None = None) -> list[int]:
+    """The atom ids of a formula, in traversal order (with repeats)."""
+    if out is None:
+        out = []
+    if isinstance(f, AtomRef):
+        out.append(f.id)
+    elif isinstance(f, Not):
+        formula_atoms(f.child, out)
+    elif isinstance(f, (And, Or)):
+        for g in f.children:
+            formula_atoms(g, out)
+    return out
+
+
+def independent_groups(draws: list[frozenset[int]]) -> list[list[int]]:
+    """Indices grouped so that no two groups share a draw (union-find), in order of first member."""
+    parent = list(range(len(draws)))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    owner: dict[int, int] = {}
+    for i, ds in enumerate(draws):
+        for d in ds:
+            if d in owner:
+                parent[find(i)] = find(owner[d])
+            else:
+                owner[d] = i
+    groups: dict[int, list[int]] = defaultdict(list)
+    for i in range(len(draws)):
+        groups[find(i)].append(i)
+    return list(groups.values())

@@ -1,0 +1,129 @@
+"""The angular Hunter bound: a conjunction of Gaussian literals in one 2-D Gaussian space in, bounds out.
+
+Every conjunct is a half-plane in the whitened plane of two Gaussian variables; sorted by angle, neighbours
+are the most correlated, and Hunter's bound along the cycle of angular neighbours minus its weakest edge
+(a spanning tree) is nearly the best one for half-planes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import special
+
+from .bvn import bvn_bracket
+from .covariance import cov_node
+from .formula import ORDER_OPS, SLACK, AtomRef, Formula, Not, nnf
+from .moments import scaled_ratio
+from .plan import Plan
+
+
+@dataclass(frozen=True)
+class PlanarInfo:
+    """Index arrays of a planar component: per conjunct its two coefficients and threshold, and the plane's
+    mean and covariance nodes."""
+
+    coef: np.ndarray  # (n, 2) coefficient nodes
+    thr: np.ndarray  # (n,) threshold nodes
+    eps: np.ndarray  # (n,) +1 where the literal holds below its threshold, -1 above
+    mean: np.ndarray  # (2,) mean nodes
+    cov: np.ndarray  # (2, 2) covariance nodes
+
+
+def planar_info(plan: Plan, formulas: list[Formula]) -> PlanarInfo | None:
+    """Index arrays when every conjunct is one Gaussian literal over the same two Gaussian variables."""
+    atoms, negs = [], []
+    for f in formulas:
+        g = nnf(f)
+        neg = isinstance(g, Not)
+        if isinstance(g, Not):
+            g = g.child
+        if not isinstance(g, AtomRef):
+            return None
+        a = plan.atoms[g.id]
+        if a.kind != "gauss" or a.op not in ORDER_OPS:
+            return None
+        atoms.append(a)
+        negs.append(neg)
+    vars_ = sorted({v for a in atoms for v, _ in a.lin})
+    if len(vars_) != 2:
+        return None
+    zero = plan.det.zero
+    coef = np.array([[dict(a.lin).get(v, zero) for v in vars_] for a in atoms], dtype=np.int64)
+    below = np.array([(a.op in ("lt", "le")) != neg for a, neg in zip(atoms, negs)])
+    return PlanarInfo(coef, np.array([a.threshold for a in atoms], dtype=np.int64), np.where(below, 1.0, -1.0),
+                      np.array([plan.bases[v].mean for v in vars_], dtype=np.int64),
+                      np.array([[cov_node(plan, v1, v2) for v2 in vars_] for v1 in vars_], dtype=np.int64))
+
+
+def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Bounds for a conjunction of Gaussian literals in one 2-D Gaussian space.
+
+    Hunter's bound along the conjuncts sorted by angle in the whitened plane (the cycle of angular
+    neighbours minus its weakest edge: a spanning tree, and nearly the best one for half-planes),
+    and for the upper bound the best single or neighbouring-pair failure. Returns p_lo, q_lo, the
+    per-conjunct failure probabilities, and a mask of the value tables where the plane is degenerate.
+    """
+    B = vals.shape[0]
+    c = vals[:, info.coef]  # (B, n, 2)
+    t = vals[:, info.thr]  # (B, n)
+    mu = vals[:, info.mean]  # (B, 2)
+    S = vals[:, info.cov]  # (B, 2, 2)
+    # scale-free: sd s_k of each variable, their correlation rho, and per conjunct u = c s 2**-E with
+    # 2**E the power of two of max |c_k s_k|; the whitened normal is w = L^T u with L L^T = [[1, rho], [rho, 1]].
+    # For moderate magnitudes (all in [1e-100, 1e100] or 0; the common case) E = 0 and u = c s directly.
+    with np.errstate(all="ignore"):
+        ab = np.abs(np.concatenate([c.reshape(B, -1), S.reshape(B, -1), mu, t], axis=1))
+        moderate = bool(np.all((ab < 1e100) & ((ab > 1e-100) | (ab == 0))))
+        good = np.all(np.isfinite(S.reshape(B, -1)), axis=1) & np.all(np.isfinite(mu), axis=1) \
+            & np.all(np.isfinite(c.reshape(B, -1)), axis=1) & ~np.any(np.isnan(t), axis=1)
+        good &= (S[:, 0, 0] > 0) & (S[:, 1, 1] > 0)
+        s = np.sqrt(np.where(good[:, None], np.stack([S[:, 0, 0], S[:, 1, 1]], axis=1), 1.0))
+        rho = S[:, 0, 1] / s[:, 0] / s[:, 1]
+        good &= np.abs(rho) < 1.0 - 1e-10
+        rho = np.where(good, rho, 0.0)
+        if moderate:
+            E = np.zeros(t.shape, dtype=np.int64)
+            u = c * s[:, None, :]
+        else:
+            mc, ec = np.frexp(np.where(good[:, None, None], c, 0.0))
+            ms, es = np.frexp(s)
+            um, ue = mc * ms[:, None, :], ec + es[:, None, :]
+            nz = um != 0
+            E = np.where(nz.any(axis=2), np.max(np.where(nz, ue, -(1 << 30)), axis=2), 0)  # (B, n)
+            u = np.ldexp(um, np.maximum(ue - E[..., None], -2200))
+        zm = np.where(good[:, None], mu / s, 0.0)  # standardised means
+        w = np.stack([u[..., 0] + rho[:, None] * u[..., 1], np.sqrt(1 - rho * rho)[:, None] * u[..., 1]], axis=2)
+        sd = np.sqrt(np.sum(w * w, axis=2))
+        good &= np.all(sd > 0, axis=1)
+        sd = np.where(sd > 0, sd, 1.0)
+        eps = info.eps[None, :]
+        v = eps[..., None] * w / sd[..., None]
+        A, uz = (t if moderate else scaled_ratio(t, 1.0, E)), u * zm[:, None, :]
+        g = eps * (A - np.sum(uz, axis=2)) / sd  # success: v . xi < g
+        good &= ~np.any(np.isnan(g), axis=1)
+        g = np.where(good[:, None], g, 0.0)
+        # rounding of g when the threshold or the mean is far from the sd's scale (see TemplateValues.standard_err)
+        gamma = 3e-15  # the whitening adds a few roundings to those of TemplateValues.standard_err
+        gerr = (0.41 * gamma) * (np.abs(A) + np.sum(np.abs(uz), axis=2)) / sd + 0.5 * gamma
+        gerr = 3.0 * np.sum(np.where(good[:, None] & np.isfinite(gerr), gerr, 0.0), axis=1)  # q_i and pairs move
+    q = special.ndtr(-g)
+    order = np.argsort(np.arctan2(v[..., 1], v[..., 0]), axis=1)
+    vs = np.take_along_axis(v, order[..., None], axis=1)
+    gs = np.take_along_axis(g, order, axis=1)
+    qs = np.take_along_axis(q, order, axis=1)
+    gb, qb = np.roll(gs, -1, axis=1), np.roll(qs, -1, axis=1)
+    r = np.sum(vs * np.roll(vs, -1, axis=1), axis=2)
+    lo, hi = bvn_bracket(-gs, -gb, r)  # Pr(both fail), bracketed soundly as |r| -> 1
+    lo = np.maximum(lo - SLACK, 0.0)
+    n = q.shape[1]
+    tree = np.sum(lo, axis=1) - np.min(lo, axis=1) if n > 1 else np.zeros(B)
+    u_fail = np.minimum(1.0, np.maximum(np.sum(q, axis=1) - tree, np.max(q, axis=1)))
+    l_fail = np.max(q, axis=1)
+    if n > 1:
+        l_fail = np.maximum(l_fail, np.max(qs + qb - hi, axis=1))
+    p_lo = np.maximum(0.0, 1.0 - u_fail - gerr - SLACK)
+    q_lo = np.maximum(0.0, l_fail - gerr - SLACK)
+    return p_lo, q_lo, np.minimum(q + gerr[:, None], 1.0), ~good
+
