@@ -31,56 +31,63 @@ PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not eva
 Bounds = tuple[np.ndarray, np.ndarray]
 
 
-@dataclass
-class Gather:
-    """Where each formula's result sits: per template, the rows to take and the slots to put them in."""
+@dataclass(frozen=True)
+class TemplateSet:
+    """Formulas grouped into templates, and where each formula's (p_lo, q_lo) goes: per template, the rows
+    to take and the slots to put them in."""
 
-    parts: list[tuple[int, np.ndarray, np.ndarray]]
-    size: int
+    templates: list[Template]
+    parts: list[tuple[int, np.ndarray, np.ndarray]]  # (template, its rows, their slots)
+    size: int  # the number of slots
 
     @staticmethod
-    def of(where: list[tuple[int, int]], slots: list[int] | None = None, size: int | None = None) -> Gather:
-        """From each formula's (template, row) and the slot it fills (default: its index)."""
+    def of(plan: Plan, cov: CovTables, formulas: list[Formula], slots: list[int] | None = None,
+           size: int | None = None) -> TemplateSet:
+        """The templates of some formulas; formula k fills slot slots[k] (default: k) of size slots."""
+        templates, where = make_templates(plan, cov, formulas)
         by_t: dict[int, tuple[list[int], list[int]]] = defaultdict(lambda: ([], []))
         for k, (ti, row) in enumerate(where):
             by_t[ti][0].append(row)
             by_t[ti][1].append(slots[k] if slots is not None else k)
         parts = [(ti, np.array(rows, dtype=np.int64), np.array(dest, dtype=np.int64))
                  for ti, (rows, dest) in sorted(by_t.items())]
-        return Gather(parts, size if size is not None else len(where))
+        return TemplateSet(templates, parts, size if size is not None else len(where))
 
-    def apply_needed(self, plan: Plan, templates: list[Template], vals: np.ndarray, notes: set[str],
-                     need: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Like apply, but only the slots with need[slot] are evaluated; the others get (0, 0),
-        which is always a valid pair of lower bounds."""
+    def bounds(self, plan: Plan, vals: np.ndarray, notes: set[str],
+               need: np.ndarray | None = None) -> Bounds:
+        """(B, size) arrays of p_lo and q_lo. With need, only the slots with need[slot] are evaluated; the
+        others get (0, 0), which is always a valid pair of lower bounds."""
         B = vals.shape[0]
         p = np.zeros((B, self.size))
         q = np.zeros((B, self.size))
         for ti, rows, dest in self.parts:
-            sel = need[dest]
-            if not sel.any():
-                continue
-            if sel.all():
-                t, rows_t, dest_t = templates[ti], rows, dest
-            else:
-                t = templates[ti].subset(rows[sel])
-                rows_t, dest_t = np.arange(int(sel.sum())), dest[sel]
+            t = self.templates[ti]
+            if need is not None:
+                sel = need[dest]
+                if not sel.any():
+                    continue
+                if not sel.all():
+                    t = t.subset(rows[sel])
+                    rows, dest = np.arange(int(sel.sum())), dest[sel]
             pr, qr = TemplateEval(plan, t, vals, notes).run()
-            p[:, dest_t] = pr.reshape(B, -1)[:, rows_t]
-            q[:, dest_t] = qr.reshape(B, -1)[:, rows_t]
-        return p, q
-
-    def apply(self, results: list[tuple[np.ndarray, np.ndarray]], B: int) -> tuple[np.ndarray, np.ndarray]:
-        """(B, size) arrays of p_lo and q_lo."""
-        p = np.zeros((B, self.size))
-        q = np.zeros((B, self.size))
-        for ti, rows, dest in self.parts:
-            p[:, dest] = results[ti][0].reshape(B, -1)[:, rows]
-            q[:, dest] = results[ti][1].reshape(B, -1)[:, rows]
+            p[:, dest] = pr.reshape(B, -1)[:, rows]
+            q[:, dest] = qr.reshape(B, -1)[:, rows]
         return p, q
 
 
-@dataclass
+@dataclass(frozen=True)
+class Chains:
+    """The components bounded by Hunter's bound along the chain of their consecutive conjuncts."""
+
+    conjuncts: TemplateSet  # the conjuncts of chained and planar components (slots: conjunct index)
+    pairs: TemplateSet  # consecutive pairs of those conjuncts, as a OR b (q_lo: both fail)
+    pair_a: np.ndarray  # first conjunct of each pair
+    pair_b: np.ndarray  # second conjunct of each pair
+    members: list[tuple[int, np.ndarray, np.ndarray]]  # (component, its conjuncts, its pairs)
+    any_plain: bool  # some component is chained and not planar (else the chains are planar fallbacks)
+
+
+@dataclass(frozen=True)
 class BoundPlan:
     """What a query reads: independent components of conjuncts and how each is bounded.
 
@@ -92,18 +99,10 @@ class BoundPlan:
     plan: Plan
     comp_members: list[list[int]]  # conjunct indices of each component
     comp_formulas: list[Formula]
-    whole_templates: list[Template]  # templates of the components evaluated whole
-    whole_gather: Gather
+    whole: TemplateSet  # the components evaluated whole (slots: component index)
     single_comp: np.ndarray  # one-conjunct whole components ...
     single_conj: np.ndarray  # ... and their conjunct (for --explain)
-    conj_templates: list[Template]  # conjuncts of chained and planar components
-    conj_gather: Gather
-    pair_templates: list[Template]  # consecutive pairs of those conjuncts, as a OR b (q_lo: both fail)
-    pair_gather: Gather
-    pair_a: np.ndarray  # first conjunct of each pair
-    pair_b: np.ndarray  # second conjunct of each pair
-    chains: list[tuple[int, np.ndarray, np.ndarray]]  # (component, its conjuncts, its pairs)
-    has_chain: bool  # some component is chained and not planar
+    chains: Chains
     planar: dict[int, PlanarInfo]  # planar components: their index arrays
     grids: dict[int, list[int]]  # grid components: their Gaussian variables
 
@@ -148,24 +147,22 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
                 pair_comp.append(ci)
     whole = [comp_formulas[i] for i, k in enumerate(kinds) if k == "whole"]
     cov = CovTables.of(plan)
-    whole_templates, whole_where = make_templates(plan, cov, whole)
-    chained = sorted({i for ci, k in enumerate(kinds) if k in ("chain", "planar") for i in members[ci]})
-    conj_templates, cw = make_templates(plan, cov, [conj[i] for i in chained])
-    pair_templates, pair_where = make_templates(plan, cov, [Or((conj[a], conj[b])) for a, b in pairs])
     whole_ids = [i for i, k in enumerate(kinds) if k == "whole"]
+    chained = sorted({i for ci, k in enumerate(kinds) if k in ("chain", "planar") for i in members[ci]})
     singles = [(ci, m[0]) for ci, m in enumerate(members) if len(m) == 1 and kinds[ci] == "whole"]
     single_comp, single_conj = (np.array(v, dtype=np.int64) for v in zip(*singles)) if singles else \
         (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
     pc = np.array(pair_comp, dtype=np.int64)
     chains = [(ci, np.array(members[ci], dtype=np.int64), np.flatnonzero(pc == ci))
               for ci, k in enumerate(kinds) if k in ("chain", "planar")]
-    return BoundPlan(
-        plan=plan, comp_members=members, comp_formulas=comp_formulas, whole_templates=whole_templates,
-        whole_gather=Gather.of(whole_where, whole_ids, len(members)), single_comp=single_comp,
-        single_conj=single_conj, conj_templates=conj_templates, conj_gather=Gather.of(cw, chained, len(conj)),
-        pair_templates=pair_templates, pair_gather=Gather.of(pair_where),
+    chain_plan = Chains(
+        conjuncts=TemplateSet.of(plan, cov, [conj[i] for i in chained], chained, len(conj)),
+        pairs=TemplateSet.of(plan, cov, [Or((conj[a], conj[b])) for a, b in pairs]),
         pair_a=np.array([x for x, _ in pairs], dtype=np.int64), pair_b=np.array([y for _, y in pairs], dtype=np.int64),
-        chains=chains, has_chain="chain" in kinds, planar=planar_infos, grids=grids)
+        members=chains, any_plain="chain" in kinds)
+    return BoundPlan(plan=plan, comp_members=members, comp_formulas=comp_formulas,
+                     whole=TemplateSet.of(plan, cov, whole, whole_ids, len(members)), single_comp=single_comp,
+                     single_conj=single_conj, chains=chain_plan, planar=planar_infos, grids=grids)
 
 
 @dataclass
@@ -192,10 +189,6 @@ class BatchBounds:
     conjunct_fail: np.ndarray  # (B, conjuncts)
 
 
-def _eval_templates(plan: Plan, templates: list[Template], vals: np.ndarray, notes: set[str]) -> list[Bounds]:
-    return [TemplateEval(plan, t, vals, notes).run() for t in templates]
-
-
 def compute_bounds(bp: BoundPlan, vals: np.ndarray) -> BoundResult:
     """Bounds for one value table (1-d)."""
     b = compute_bounds_batch(bp, vals[None, :])
@@ -208,25 +201,25 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
     plan = bp.plan
     B = vals.shape[0]
     notes: set[str] = set(plan.cut_notes)
-    comp_p, comp_q = bp.whole_gather.apply(_eval_templates(plan, bp.whole_templates, vals, notes), B)
+    comp_p, comp_q = bp.whole.bounds(plan, vals, notes)
     conj_fail = np.full((B, len(plan.conjuncts)), np.nan)
     if len(bp.single_comp):
         conj_fail[:, bp.single_conj] = 1.0 - comp_p[:, bp.single_comp]
     methods = set()
-    if bp.whole_templates:
+    if bp.whole.templates:
         methods.add("exact" if not notes else "partial")
     planar: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     for ci, info in bp.planar.items():
         planar[ci] = planar_bounds(info, vals)
         methods.add("hunter-angular")
-    need_chain = bp.has_chain or any(bool(np.any(r[3])) for r in planar.values())
-    if need_chain:
-        cp, cq = bp.conj_gather.apply(_eval_templates(plan, bp.conj_templates, vals, notes), B)
-        a, b = bp.pair_a, bp.pair_b
+    ch = bp.chains
+    if ch.any_plain or any(bool(np.any(r[3])) for r in planar.values()):
+        cp, cq = ch.conjuncts.bounds(plan, vals, notes)
+        a, b = ch.pair_a, ch.pair_b
         # a pair can only tighten the bound by Pr(both fail) <= min(q_a, q_b): skip the negligible ones
         need = np.any(np.minimum(1.0 - cp[:, a], 1.0 - cp[:, b]) > PAIR_NEGLIGIBLE, axis=0)
-        pp, pq = bp.pair_gather.apply_needed(plan, bp.pair_templates, vals, notes, need)
-    for ci, mem, sel in bp.chains:
+        pp, pq = ch.pairs.bounds(plan, vals, notes, need)
+    for ci, mem, sel in ch.members:
         if ci in planar and not np.any(planar[ci][3]):
             continue
         comp_p[:, ci], comp_q[:, ci], conj_fail[:, mem] = hunter_chain((cp, cq), (pp, pq), mem, sel, a, b)
