@@ -40,7 +40,6 @@ def scaled_ratio(t: np.ndarray, c: np.ndarray | float, E: np.ndarray) -> np.ndar
     return np.ldexp(mt / mc, np.minimum(np.maximum(et - ec - E, -2200), 2200))  # type: ignore[no-any-return]
 
 
-
 @dataclass
 class Moments:
     """A Gaussian direction  sum_i c_i Z_i  per row, as  pt + 2**E (mean + sd U)  with U standard normal."""
@@ -69,7 +68,6 @@ class TemplateValues:
         self.thr = self.values_at(t.thr)
         self.coef = self.values_at(t.coef)
         self._moments: dict[int, Moments] = {}
-        self.err = np.zeros(0)  # the last standardisation's rounding bound (see standard_err)
         self.bad = np.zeros(self.n, dtype=bool)  # rows whose inputs cannot be trusted: they get [0, 1]
         if np.isnan(self.thr).any() or not np.isfinite(self.coef).all():
             self.flag(np.isnan(self.thr) | ~np.isfinite(self.coef), "a comparison's coefficient or threshold is NaN "
