@@ -19,7 +19,7 @@ import numpy as np
 
 from .covariance import CovTables
 from .evaluate import TemplateEval
-from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Or, formula_atoms, independent_groups
+from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, formula_atoms, independent_groups
 from .grid import grid_bounds, grid_vars
 from .hunter import hunter_chain, one_minus_prod_1m
 from .plan import Plan
@@ -122,14 +122,14 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
         comp_formulas.append(cf)
         atom_ids = formula_atoms(cf)
         atoms = [plan.atoms[a] for a in atom_ids]
-        if any(a.kind == "opaque" for a in atoms):
+        if any(a.kind == Kind.OPAQUE for a in atoms):
             gv = grid_vars(plan, cf, atom_ids)
             if gv is not None:  # not affine, but over at most two Gaussian dimensions: integrate on a grid
                 kinds.append("grid")
                 grids[ci] = gv
                 continue
         dirs = {dir_key(a) for a in atoms}
-        one_dim = len(dirs) == 1 and all(a.kind in ("gauss", "other") for a in atoms) \
+        one_dim = len(dirs) == 1 and all(a.kind in (Kind.GAUSS, Kind.OTHER) for a in atoms) \
             and len(atoms) <= EXACT_1D_MAX_ATOMS
         planar = planar_info(plan, [conj[i] for i in mem]) if len(mem) > 1 and not one_dim else None
         if len(mem) == 1 or one_dim:

@@ -23,6 +23,7 @@ from .formula import (
     AtomRef,
     DetRef,
     Formula,
+    Kind,
     Not,
     Or,
     formula_atoms,
@@ -76,7 +77,7 @@ class TemplateEval(TemplateValues):
         if not isinstance(f, AtomRef):
             return None
         a = self.plan.atoms[self.t.atom_ids[0, f.id]]
-        if a.kind != "gauss" or a.op not in ORDER_OPS:
+        if a.kind != Kind.GAUSS or a.op not in ORDER_OPS:
             return None
         return f.id, neg
 
@@ -142,9 +143,9 @@ class TemplateEval(TemplateValues):
         pos = formula_atoms(f)
         kinds = {self.plan.atoms[self.t.atom_ids[0, p]].kind for p in pos}
         dirs = sorted({self.t.dir_of[p] for p in pos})
-        if kinds <= {"gauss", "other"} and len(dirs) == 1 and len(pos) <= EXACT_1D_MAX_ATOMS:
+        if kinds <= {Kind.GAUSS, Kind.OTHER} and len(dirs) == 1 and len(pos) <= EXACT_1D_MAX_ATOMS:
             return exact_1d(self, f, pos, dirs[0])
-        if kinds == {"gauss"} and len(dirs) == 2:
+        if kinds == {Kind.GAUSS} and len(dirs) == 2:
             k1 = sum(1 for p in pos if self.t.dir_of[p] == dirs[0])
             if (k1 + 1) * (len(pos) - k1 + 1) <= EXACT_2D_MAX_CELLS:
                 got = exact_2d(self, f, pos, dirs[0], dirs[1])
@@ -154,7 +155,7 @@ class TemplateEval(TemplateValues):
                     return frechet(isinstance(f, And), [self.bound_formula(c) for c in f.children])
                 z = np.zeros(self.n)
                 return z, z
-        if kinds == {"bern"} and len(pos) == 1:
+        if kinds == {Kind.BERN} and len(pos) == 1:
             p = self.values_at(self.t.directions[dirs[0]].p)
             with np.errstate(invalid="ignore"):
                 self.flag(~((p >= 0) & (p <= 1)), "a Bernoulli probability is outside [0, 1] or NaN", pos[0])

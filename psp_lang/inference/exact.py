@@ -13,7 +13,7 @@ from scipy import special
 from ..distributions import BY_OP
 from ..operators import VEC
 from .bvn import bvn_lower
-from .formula import SLACK, And, AtomRef, DetRef, Formula, Not
+from .formula import SLACK, And, AtomRef, DetRef, Formula, Kind, Not
 from .moments import TemplateValues
 from .templates import Direction
 
@@ -60,7 +60,7 @@ def exact_1d(tv: TemplateValues, f: Formula, pos: list[int], dn: int) -> Bounds:
     truth = {p: _compare(tv, p, reps) for p in pos}
     val = atom_truth(tv, f, truth, reps.shape)
     lt, le, gt, ge, round_err = _cdfs(tv, dn, info, b)
-    err = np.sum(round_err, axis=1) if info.kind == "gauss" else 0.0  # rounding of the breaks
+    err = np.sum(round_err, axis=1) if info.kind == Kind.GAUSS else 0.0  # rounding of the breaks
     # open intervals: (-inf, b0), (b0, b1), ..., (b_{k-1}, inf); points b_j
     lo_le = np.concatenate([np.zeros((n, 1)), le], axis=1)
     hi_lt = np.concatenate([lt, np.ones((n, 1))], axis=1)
@@ -82,7 +82,7 @@ def _cdfs(tv: TemplateValues, dn: int, info: Direction, x: np.ndarray) -> tuple[
     """Pr(U < x), Pr(U <= x), Pr(U > x), Pr(U >= x) for the direction's variable, and (Gaussian) the
     rounding allowance of the standardised x. A Gaussian direction is measured scale-free (see moments);
     any other family through its ``cdfs``, after its parameters are checked against its rules."""
-    if info.kind == "gauss":
+    if info.kind == Kind.GAUSS:
         mo = tv.moments(dn)
         h, err = tv.standard_err(dn, x)
         if mo.sd.all():  # no point masses

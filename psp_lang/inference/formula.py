@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Iterable
 from dataclasses import dataclass
+from enum import StrEnum
 
 SLACK = 1e-13  # subtracted from every computed lower bound: covers quadrature and rounding error
 EXACT_1D_MAX_ATOMS = 400  # atoms on one scalar variable measured exactly (the truth set's break points)
@@ -62,12 +63,21 @@ def junction(conj: bool, children: Iterable[Formula], groups: tuple[tuple[int, .
     return And(tuple(children), groups) if conj else Or(tuple(children), groups)
 
 
+class Kind(StrEnum):
+    """What an atom compares, which decides how it can be bounded."""
+
+    GAUSS = "gauss"  # an affine form of Gaussian draws
+    OTHER = "other"  # one scalar draw of another family (measured through its cdfs)
+    BERN = "bern"  # a Bernoulli draw
+    OPAQUE = "opaque"  # anything else: no certified bound of its own (a grid, or [0, 1])
+
+
 @dataclass
 class Atom:
     """A comparison of random values (or a Bernoulli draw), read as  sum(coef * var) op threshold."""
 
     node: int  # the IR node (a comparison or a Bernoulli draw)
-    kind: str  # "gauss" | "other" (one non-Gaussian scalar draw) | "bern" | "opaque" (no certified bound)
+    kind: Kind
     op: str  # for comparisons: lt le gt ge eq ne, read as  L op threshold
     lin: tuple[tuple[int, int], ...]  # the linear part: (base var, coef node)
     threshold: int  # det node: the comparison is  sum(coef * var) op threshold

@@ -21,7 +21,7 @@ from scipy import special
 from ..ir.program import RANDOM
 from ..operators import interval as op_interval
 from .covariance import cov_node
-from .formula import COMPARE_OPS, SLACK, And, AtomRef, DetRef, Formula, Not, nnf
+from .formula import COMPARE_OPS, SLACK, And, AtomRef, DetRef, Formula, Kind, Not, nnf
 from .plan import Plan
 from .sampling import _sqrt_psd
 
@@ -191,7 +191,7 @@ def _evaluate(plan: Plan, formula: Formula, vals: np.ndarray, vars_: list[int], 
         if isinstance(f, AtomRef):
             a = plan.atoms[f.id]
             n = nodes[a.node]
-            if a.kind == "bern" or n.op not in COMPARE_OPS:
+            if a.kind == Kind.BERN or n.op not in COMPARE_OPS:
                 z = np.zeros(shape, dtype=bool)
                 return z, z
             xlo, xhi = interval(n.args[0])

@@ -15,7 +15,7 @@ from ..distributions import DRAW_OPS
 from ..ir.program import RANDOM, IRProgram, Node
 from .affine import Affine, BaseVar, SymDet, affine_forms
 from .det_eval import DetEval
-from .formula import And, Atom, AtomRef, DetRef, Formula, Not, Or, junction
+from .formula import And, Atom, AtomRef, DetRef, Formula, Kind, Not, Or, junction
 
 MAX_DRAW_VISITS = 300_000  # IR nodes visited to find the draws of non-affine atoms, in all
 
@@ -57,9 +57,9 @@ def build_plan(ir: IRProgram) -> Plan:
             assert x is not None and y is not None
             a = _compare_atom(ref, op, x, y)
         elif n.op == "bernoulli":
-            a = Atom(ref, "bern", "", (), n.args[0], frozenset([ref]))
+            a = Atom(ref, Kind.BERN, "", (), n.args[0], frozenset([ref]))
             if nodes[n.args[0]].level == RANDOM:
-                a = Atom(ref, "opaque", "", (), -1, _draws_of(ir, ref, budget), "its probability is random")
+                a = Atom(ref, Kind.OPAQUE, "", (), -1, _draws_of(ir, ref, budget), "its probability is random")
         else:
             a = _compare_atom(ref, n.op, n.args[0], n.args[1])
         atoms.append(a)
@@ -71,7 +71,7 @@ def build_plan(ir: IRProgram) -> Plan:
         fy = forms.get(y) if sym.levels[y] == RANDOM else Affine(y, ())
         if fx is None or fy is None:
             reason = why.get(x) or why.get(y) or "not affine"
-            return Atom(ref, "opaque", op, (), -1, _draws_of(ir, ref, budget), reason)
+            return Atom(ref, Kind.OPAQUE, op, (), -1, _draws_of(ir, ref, budget), reason)
         terms = dict(fx.terms)
         for v, c in fy.terms:
             nc = sym.op("neg", c)
@@ -80,10 +80,10 @@ def build_plan(ir: IRProgram) -> Plan:
         thr = sym.op("sub", fy.offset, fx.offset)
         fams = {bases[v].family for v, _ in lin}
         if fams <= {"gaussian"}:
-            return Atom(ref, "gauss", op, lin, thr, supports(lin))
+            return Atom(ref, Kind.GAUSS, op, lin, thr, supports(lin))
         if len(lin) == 1:
-            return Atom(ref, "other", op, lin, thr, supports(lin))
-        return Atom(ref, "opaque", op, lin, thr, supports(lin), "it mixes a non-Gaussian draw with other draws")
+            return Atom(ref, Kind.OTHER, op, lin, thr, supports(lin))
+        return Atom(ref, Kind.OPAQUE, op, lin, thr, supports(lin), "it mixes a non-Gaussian draw with other draws")
 
     flip = {"lt": "gt", "le": "ge", "gt": "lt", "ge": "le"}
 

@@ -14,7 +14,7 @@ from scipy import special
 
 from .bvn import bvn_bracket
 from .covariance import cov_node
-from .formula import ORDER_OPS, SLACK, AtomRef, Formula, Not, nnf
+from .formula import ORDER_OPS, SLACK, AtomRef, Formula, Kind, Not, nnf
 from .moments import scaled_ratio
 from .plan import Plan
 
@@ -42,7 +42,7 @@ def planar_info(plan: Plan, formulas: list[Formula]) -> PlanarInfo | None:
         if not isinstance(g, AtomRef):
             return None
         a = plan.atoms[g.id]
-        if a.kind != "gauss" or a.op not in ORDER_OPS:
+        if a.kind != Kind.GAUSS or a.op not in ORDER_OPS:
             return None
         atoms.append(a)
         negs.append(neg)

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .covariance import CovTables, block_pairs
-from .formula import And, Atom, AtomRef, DetRef, Formula, Not, formula_atoms, independent_groups, junction, nnf
+from .formula import And, Atom, AtomRef, DetRef, Formula, Kind, Not, formula_atoms, independent_groups, junction, nnf
 from .plan import Plan
 
 MAX_PADDED_TERMS = 4_000_000  # a template's padded term arrays; beyond, split by term counts
@@ -31,7 +31,7 @@ class Direction:
     instances: for a Gaussian direction its variables, coefficients, means and variances; for another
     family's variable the family and its parameters; for a Bernoulli draw its probability."""
 
-    kind: str  # the atoms' kind: "gauss" | "other" | "bern" | "opaque"
+    kind: Kind  # the atoms' kind
     pos: int  # the first atom position on it
     vars: np.ndarray = field(default_factory=_ints)  # (n, k) base variables (gauss)
     coefs: np.ndarray = field(default_factory=_ints)  # (n, k) their coefficient nodes
@@ -85,9 +85,9 @@ class Template:
 
 def dir_key(a: Atom) -> DirKey:
     """What an atom compares: one variable, a Gaussian linear combination, or (opaque, bern) itself."""
-    if a.kind in ("gauss", "other") and len(a.lin) == 1:
+    if a.kind in (Kind.GAUSS, Kind.OTHER) and len(a.lin) == 1:
         return ("var", a.lin[0][0])
-    if a.kind == "gauss":
+    if a.kind == Kind.GAUSS:
         return ("lin", a.lin)
     return ("atom", a.node)
 
@@ -203,7 +203,7 @@ def _prepare(plan: Plan, t: Template) -> None:
             continue
         first = atoms[t.atom_ids[0, p]]
         d = Direction(first.kind, p)
-        if first.kind == "gauss":
+        if first.kind == Kind.GAUSS:
             if dir_key(first)[0] == "var":
                 vs = np.array([[atoms[row[p]].lin[0][0]] for row in t.atom_ids], dtype=np.int64).reshape(n, 1)
                 cs = np.full((n, 1), plan.sym.const(1.0), dtype=np.int64)
@@ -218,11 +218,11 @@ def _prepare(plan: Plan, t: Template) -> None:
                         vs[i, :len(lin)], cs[i, :len(lin)] = arr[:, 0], arr[:, 1]
             d.vars, d.coefs, d.means = vs, cs, t.cov.mean[vs]
             d.cmv = np.concatenate([cs, d.means, t.cov.var_nodes(vs)], axis=1)  # one gather
-        elif first.kind == "other":
+        elif first.kind == Kind.OTHER:
             d.family = plan.bases[first.lin[0][0]].family
             d.params = np.array([list(plan.bases[atoms[row[p]].lin[0][0]].args) for row in t.atom_ids],
                                 dtype=np.int64)
-        elif first.kind == "bern":
+        elif first.kind == Kind.BERN:
             d.p = np.array([atoms[row[p]].threshold for row in t.atom_ids], dtype=np.int64)
         t.directions[dn] = d
 
