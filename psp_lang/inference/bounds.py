@@ -23,7 +23,7 @@ from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, formula_atoms, 
 from .grid import grid_bounds, grid_vars
 from .hunter import hunter_chain, one_minus_prod_1m
 from .plan import Plan
-from .planar import PlanarInfo, planar_bounds, planar_info
+from .planar import PlanarBounds, PlanarInfo, planar_bounds, planar_info
 from .templates import Template, dir_key, formula_draws, make_templates
 
 PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
@@ -208,19 +208,19 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
     methods = set()
     if bp.whole.templates:
         methods.add("exact" if not notes else "partial")
-    planar: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+    planar: dict[int, PlanarBounds] = {}
     for ci, info in bp.planar.items():
         planar[ci] = planar_bounds(info, vals)
         methods.add("hunter-angular")
     ch = bp.chains
-    if ch.any_plain or any(bool(np.any(r[3])) for r in planar.values()):
+    if ch.any_plain or any(bool(np.any(r.degenerate)) for r in planar.values()):
         cp, cq = ch.conjuncts.bounds(plan, vals, notes)
         a, b = ch.pair_a, ch.pair_b
         # a pair can only tighten the bound by Pr(both fail) <= min(q_a, q_b): skip the negligible ones
         need = np.any(np.minimum(1.0 - cp[:, a], 1.0 - cp[:, b]) > PAIR_NEGLIGIBLE, axis=0)
         pp, pq = ch.pairs.bounds(plan, vals, notes, need)
     for ci, mem, sel in ch.members:
-        if ci in planar and not np.any(planar[ci][3]):
+        if ci in planar and not np.any(planar[ci].degenerate):
             continue
         comp_p[:, ci], comp_q[:, ci], conj_fail[:, mem] = hunter_chain((cp, cq), (pp, pq), mem, sel, a, b)
         if ci not in planar:

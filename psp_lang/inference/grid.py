@@ -13,13 +13,12 @@ as tight as the grid is fine.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from scipy import special
 
-from ..ir.program import RANDOM
+from ..ir.program import RANDOM, Node
 from ..operators import interval as op_interval
+from .affine import Affine
 from .covariance import cov_node
 from .formula import COMPARE_OPS, SLACK, And, AtomRef, DetRef, Formula, Kind, Not, nnf
 from .plan import Plan
@@ -82,7 +81,7 @@ def grid_bounds(plan: Plan, formula: Formula, vars_: list[int], vals: np.ndarray
         lo_box, hi_box = np.stack([A0.ravel(), A1.ravel()]), np.stack([B0.ravel(), B1.ravel()])
         mass = np.prod(special.ndtr(hi_box) - special.ndtr(lo_box), axis=0)
     index = {v: i for i, v in enumerate(vars_)}
-    forms: dict[int, Any] = plan.forms
+    forms: dict[int, Affine] = plan.forms
     nodes = plan.ir.nodes
     f_nnf = nnf(formula)
     p_lo = q_lo = 0.0
@@ -139,8 +138,8 @@ def _split(lo: np.ndarray, hi: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarr
 
 
 def _evaluate(plan: Plan, formula: Formula, vals: np.ndarray, vars_: list[int], index: dict[int, int],
-              mu: np.ndarray, L: np.ndarray, lo_box: np.ndarray, hi_box: np.ndarray, forms: dict[int, Any],
-              nodes: list[Any]) -> tuple[np.ndarray, np.ndarray]:
+              mu: np.ndarray, L: np.ndarray, lo_box: np.ndarray, hi_box: np.ndarray, forms: dict[int, Affine],
+              nodes: list[Node]) -> tuple[np.ndarray, np.ndarray]:
     """(certainly true, certainly false) of the formula on each box."""
     bases = plan.bases
     d = len(vars_)

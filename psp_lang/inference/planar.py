@@ -8,6 +8,7 @@ are the most correlated, and Hunter's bound along the cycle of angular neighbour
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy import special
@@ -29,6 +30,15 @@ class PlanarInfo:
     eps: np.ndarray  # (n,) +1 where the literal holds below its threshold, -1 above
     mean: np.ndarray  # (2,) mean nodes
     cov: np.ndarray  # (2, 2) covariance nodes
+
+
+class PlanarBounds(NamedTuple):
+    """A planar component's bounds per value table."""
+
+    p_lo: np.ndarray
+    q_lo: np.ndarray
+    conj_fail: np.ndarray  # (B, conjuncts) upper bounds on each conjunct's failure
+    degenerate: np.ndarray  # (B,) where the plane is singular (the caller falls back to the chain)
 
 
 def planar_info(plan: Plan, formulas: list[Formula]) -> PlanarInfo | None:
@@ -57,7 +67,7 @@ def planar_info(plan: Plan, formulas: list[Formula]) -> PlanarInfo | None:
                       np.array([[cov_node(plan, v1, v2) for v2 in vars_] for v1 in vars_], dtype=np.int64))
 
 
-def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
     """Bounds for a conjunction of Gaussian literals in one 2-D Gaussian space.
 
     Hunter's bound along the conjuncts sorted by angle in the whitened plane (the cycle of angular
@@ -125,5 +135,5 @@ def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> tuple[np.ndarray, np.nd
         l_fail = np.maximum(l_fail, np.max(qs + qb - hi, axis=1))
     p_lo = np.maximum(0.0, 1.0 - u_fail - gerr - SLACK)
     q_lo = np.maximum(0.0, l_fail - gerr - SLACK)
-    return p_lo, q_lo, np.minimum(q + gerr[:, None], 1.0), ~good
+    return PlanarBounds(p_lo, q_lo, np.minimum(q + gerr[:, None], 1.0), ~good)
 
