@@ -52,22 +52,25 @@ class TemplateEval(TemplateValues):
 
     def bound_formula(self, f: Formula) -> Bounds:
         """(p_lo, q_lo) of a sub-formula of the template's shape."""
-        if isinstance(f, DetRef):
-            v = self.values_at(self.t.det_ids[:, f.node]) != 0
-            return v.astype(float), (~v).astype(float)
-        if isinstance(f, Not):
-            quick = self.closed_form(f)
-            if quick is not None:
-                return quick
-            p, q = self.bound_formula(f.child)
-            return q, p
-        if isinstance(f, AtomRef):
-            return self.bound_dependent(f)
-        conj = isinstance(f, And)
-        # the independent groups of the children (fixed per template, see templates._partition)
-        comps = [[f.children[i] for i in g] for g in f.groups]
-        parts = [self.bound_formula(c[0]) if len(c) == 1 else self.bound_dependent(junction(conj, c)) for c in comps]
-        return independent(conj, parts)
+        match f:
+            case DetRef(pos):
+                v = self.values_at(self.t.det_ids[:, pos]) != 0
+                return v.astype(float), (~v).astype(float)
+            case Not(child):
+                quick = self.closed_form(f)
+                if quick is not None:
+                    return quick
+                p, q = self.bound_formula(child)
+                return q, p
+            case AtomRef():
+                return self.bound_dependent(f)
+            case And(children, groups) | Or(children, groups):
+                conj = isinstance(f, And)
+                # the independent groups of the children (fixed per template, see templates._partition)
+                comps = [[children[i] for i in g] for g in groups]
+                parts = [self.bound_formula(c[0]) if len(c) == 1 else self.bound_dependent(junction(conj, c))
+                         for c in comps]
+                return independent(conj, parts)
 
     def _literal(self, f: Formula) -> tuple[int, bool] | None:
         """(atom position, negated) when f is a Gaussian atom or its negation with a strict/weak order op."""

@@ -13,7 +13,7 @@ from scipy import special
 from ..distributions import BY_OP
 from ..operators import VEC
 from .bvn import bvn_lower
-from .formula import SLACK, And, AtomRef, DetRef, Formula, Kind, Not
+from .formula import SLACK, And, AtomRef, DetRef, Formula, Kind, Not, Or
 from .moments import TemplateValues
 from .templates import Direction
 
@@ -22,15 +22,17 @@ Bounds = tuple[np.ndarray, np.ndarray]
 
 def atom_truth(tv: TemplateValues, f: Formula, truth: dict[int, np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
     """The formula's truth at representative points, given each atom position's truth there."""
-    if isinstance(f, AtomRef):
-        return truth[f.id]
-    if isinstance(f, DetRef):
-        v = tv.values_at(tv.t.det_ids[:, f.node]) != 0
-        return np.broadcast_to(v.reshape((-1,) + (1,) * (len(shape) - 1)), shape)
-    if isinstance(f, Not):
-        return ~atom_truth(tv, f.child, truth, shape)
-    vals = [atom_truth(tv, c, truth, shape) for c in f.children]
-    return np.logical_and.reduce(vals) if isinstance(f, And) else np.logical_or.reduce(vals)
+    match f:
+        case AtomRef(pos):
+            return truth[pos]
+        case DetRef(pos):
+            v = tv.values_at(tv.t.det_ids[:, pos]) != 0
+            return np.broadcast_to(v.reshape((-1,) + (1,) * (len(shape) - 1)), shape)
+        case Not(child):
+            return ~atom_truth(tv, child, truth, shape)
+        case And(children) | Or(children):
+            vals = [atom_truth(tv, c, truth, shape) for c in children]
+            return np.logical_and.reduce(vals) if isinstance(f, And) else np.logical_or.reduce(vals)
 
 
 def _compare(tv: TemplateValues, p: int, z: np.ndarray) -> np.ndarray:

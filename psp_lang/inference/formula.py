@@ -88,33 +88,36 @@ class Atom:
 def nnf(f: Formula, neg: bool = False) -> Formula:
     """Negations pushed to the leaves and nested and/or of one kind flattened, so that independent
     parts of a clause (Figure 3's x and y distances) can be grouped and multiplied."""
-    if isinstance(f, Not):
-        return nnf(f.child, not neg)
-    if isinstance(f, (AtomRef, DetRef)):
-        return Not(f) if neg else f
-    conj = isinstance(f, And) != neg
-    kind = And if conj else Or
-    out: list[Formula] = []
-    for c in f.children:
-        g = nnf(c, neg)
-        if isinstance(g, kind):
-            out.extend(g.children)
-        else:
-            out.append(g)
-    return junction(conj, out) if len(out) != 1 else out[0]
+    match f:
+        case Not(child):
+            return nnf(child, not neg)
+        case AtomRef() | DetRef():
+            return Not(f) if neg else f
+        case And(children) | Or(children):
+            conj = isinstance(f, And) != neg
+            kind = And if conj else Or
+            out: list[Formula] = []
+            for c in children:
+                g = nnf(c, neg)
+                if isinstance(g, kind):
+                    out.extend(g.children)
+                else:
+                    out.append(g)
+            return junction(conj, out) if len(out) != 1 else out[0]
 
 
 def formula_atoms(f: Formula, out: list[int] | None = None) -> list[int]:
     """The atom ids of a formula, in traversal order (with repeats)."""
     if out is None:
         out = []
-    if isinstance(f, AtomRef):
-        out.append(f.id)
-    elif isinstance(f, Not):
-        formula_atoms(f.child, out)
-    elif isinstance(f, (And, Or)):
-        for g in f.children:
-            formula_atoms(g, out)
+    match f:
+        case AtomRef(i):
+            out.append(i)
+        case Not(child):
+            formula_atoms(child, out)
+        case And(children) | Or(children):
+            for g in children:
+                formula_atoms(g, out)
     return out
 
 
