@@ -101,8 +101,10 @@ def _cdfs(tv: TemplateValues, dn: int, info: Direction, x: np.ndarray) -> tuple[
     assert fam.cdfs is not None  # affine.py gives a base variable only to families with cdfs
     prm = tv.values_at(info.params)
     args = [prm[:, j:j + 1] for j in range(prm.shape[1])]
-    bad, _ = fam.invalid(args)
-    tv.flag(np.asarray(np.any(bad, axis=1)), f"a {info.family} parameter is out of range, NaN or infinite", info.pos)
+    if args:  # the family's rules, and every parameter finite
+        broken, _ = fam.invalid(args)
+        bad = np.asarray(np.any(broken, axis=1)) | ~np.isfinite(prm).all(axis=1)
+        tv.flag(bad, f"a {info.family} parameter is out of range, NaN or infinite", info.pos)
     with np.errstate(all="ignore"):
         lt, le, gt, ge = fam.cdfs(args, x)
     return lt, le, gt, ge, np.zeros(0)
