@@ -32,7 +32,6 @@ def rayleigh():  # type: ignore[no-untyped-def]
 SRC = "bool S(double s, double t) {\n  r = Rayleigh(s);\n  return r < t;\n}\n"
 
 
-@pytest.mark.xfail(strict=False, reason="needs h/elabsplit (the elaborator's family table)")
 def test_registered_family_compiles_queries_and_samples(rayleigh: dist.Family) -> None:
     prog = api.load(SRC)
     r = prog.query({"s": 2.0, "t": 3.0}, samples=20_000, seed=1)
@@ -42,7 +41,6 @@ def test_registered_family_compiles_queries_and_samples(rayleigh: dist.Family) -
     assert r.sampling is not None and r.sampling.ci_low <= truth <= r.sampling.ci_high
 
 
-@pytest.mark.xfail(strict=False, reason="needs h/elabsplit (the elaborator's family table)")
 def test_registered_family_argument_rules(rayleigh: dist.Family) -> None:
     with pytest.raises(api.D.CompileError) as e:
         api.load("bool S(double t) { r = Rayleigh(-1.0); return r < t; }").query({"t": 1.0})
