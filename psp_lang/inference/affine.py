@@ -57,7 +57,7 @@ class SymDet:
         self.cse: dict[tuple[str, tuple[int, ...]], int] = {}
         for n in ir.nodes:
             if n.op == "const" and n.type != "bool":
-                self.consts.setdefault(float(n.attr), n.id)  # type: ignore[arg-type]
+                self.consts.setdefault(float(n.value), n.id)
 
     def const(self, v: float) -> int:
         """The node of a constant (shared)."""
@@ -162,12 +162,12 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
                     f = Affine(zero, ((bv.id, one),)) if det_mean else combine(mf, Affine(zero, ((bv.id, one),)), 1)
         elif op == "elem":
             mvn = nodes[n.args[0]]
-            k = int(mvn.attr)  # type: ignore[call-overload]
+            k = mvn.dim
             if any(nodes[a].level == RANDOM for a in mvn.args):
                 reason = "its mean or covariance is random"
             else:
                 block = mvn_blocks.setdefault(mvn.id, len(bases))
-                j = int(n.attr)  # type: ignore[call-overload]
+                j = n.component
                 bv = BaseVar(len(bases), "gaussian", block, mvn.id, mvn.args[j], (k, j))
                 bases.append(bv)
                 f = Affine(zero, ((bv.id, one),))

@@ -90,8 +90,7 @@ def _check_mvn(ir: IRProgram, g: DrawGroup, vals: np.ndarray) -> list[D.Diagnost
     errors = []
     for i in g.ids:
         n = ir.nodes[int(i)]
-        k = n.attr
-        assert isinstance(k, int)
+        k = n.dim
         mean = vals[list(n.args[:k])]
         if not np.isfinite(mean).all():
             j = int(np.argmin(np.isfinite(mean)))
@@ -113,8 +112,7 @@ def check_batch(ir: IRProgram, groups: list[DrawGroup], vals: np.ndarray, source
         if g.op == "mvn":
             for i in g.ids:
                 n = ir.nodes[int(i)]
-                k = n.attr
-                assert isinstance(k, int)
+                k = n.dim
                 bad_rows |= ~np.all(np.isfinite(vals[:, list(n.args[:k])]), axis=1)
                 S = vals[:, list(n.args[k:])].reshape(-1, k, k)
                 sym_ok = np.all(S == np.transpose(S, (0, 2, 1)), axis=(1, 2)) & np.all(np.isfinite(S), axis=(1, 2))
@@ -143,8 +141,7 @@ def check_batch(ir: IRProgram, groups: list[DrawGroup], vals: np.ndarray, source
 
 def _arg_error(ir: IRProgram, arg: int, draw: Node, msg: str) -> D.Diagnostic:
     w = ir.nodes[arg].witness
-    attr = ir.nodes[w].attr if w >= 0 and ir.nodes[w].op == "param" else None
-    param = attr[0] if isinstance(attr, tuple) else None
+    param = ir.nodes[w].param.name if w >= 0 and ir.nodes[w].op == "param" else None
     fam = family_of_op(draw.op)
     return D.invalid_dist_value(draw.span, f"{fam.name if fam else draw.op}: {msg}",
                                 D.draw_origin(param, ir.context_text(draw.ctx)))

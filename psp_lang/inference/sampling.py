@@ -117,7 +117,7 @@ class Sampler:
         self.components: dict[int, list[tuple[int, int]]] = defaultdict(list)
         for n in rand:
             if n.op == "elem":
-                self.components[n.args[0]].append((int(n.attr), n.id))  # type: ignore[call-overload]
+                self.components[n.args[0]].append((n.component, n.id))
         depth: dict[int, int] = {}
         groups: dict[tuple[int, str, tuple[bool, ...]], list[int]] = defaultdict(list)
         for n in rand:
@@ -131,7 +131,7 @@ class Sampler:
             if op == "mvn":
                 for i in ids:
                     self.steps.append((op, np.array([i]), [], ()))
-                    k = int(nodes[i].attr)  # type: ignore[call-overload]
+                    k = nodes[i].dim
                     widest = max(widest, 4 * k * k + 4 * k)
                 continue
             cols = []
@@ -259,7 +259,7 @@ class Sampler:
     def _mvn(self, M: np.ndarray, vals: np.ndarray, ref: int, m: int, rng: np.random.Generator,
              inv: np.ndarray, counts: np.ndarray) -> None:
         node = self.ir.nodes[ref]
-        k = int(node.attr)  # type: ignore[call-overload]
+        k = node.dim
         nodes = self.ir.nodes
 
         def stack(ids: tuple[int, ...]) -> np.ndarray:

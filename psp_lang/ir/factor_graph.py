@@ -32,9 +32,11 @@ from .program import (
     MAX_GRAPH_NODES,
     OPS,
     RANDOM,
+    Attr,
     IRProgram,
     Node,
     ParamInfo,
+    ParamRef,
 )
 
 FORMAT = "pspc-factor-graph"
@@ -71,9 +73,7 @@ def to_json_obj(ir: IRProgram) -> dict[str, Any]:
         if n.op == "const":
             d["value"] = n.attr
         elif n.op == "param":
-            assert isinstance(n.attr, tuple)
-            d["param"] = n.attr[0]
-            d["index"] = n.attr[1]
+            d["param"], d["index"] = n.param
         elif n.op == "elem":
             d["component"] = n.attr
         elif n.op == "mvn":
@@ -344,20 +344,20 @@ def _check_node(i: int, d: object, nodes: list[Node], params: dict[str, ParamInf
         if n.op == "mvn" and op != "elem":
             raise _Bad(i, D.graph_reads_mvn(a))
     in_types = [n.type for n in ins]
-    attr: object = None
+    attr: Attr = None
     if op == "const":
-        attr = d.get("value")
+        value = d.get("value")
         if ty == "bool":
-            ok = isinstance(attr, bool)
+            ok = isinstance(value, bool)
         elif ty == "int":
-            ok = _int_in(attr, -_INT_LIMIT, _INT_LIMIT)
+            ok = _int_in(value, -_INT_LIMIT, _INT_LIMIT)
         elif ty == "double":
-            ok = isinstance(attr, (int, float)) and not isinstance(attr, bool) and math.isfinite(attr)
-            attr = float(attr) if ok else attr  # type: ignore[arg-type]
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
         else:
             raise _Bad(i, D.graph_const_type(ty))
         if not ok:
-            raise _Bad(i, D.graph_const_value(ty, attr))
+            raise _Bad(i, D.graph_const_value(ty, value))
+        attr = float(value) if ty == "double" else value  # type: ignore[arg-type]  # checked above
         expect = ty
         level = CONST
     elif op == "param":
@@ -367,14 +367,14 @@ def _check_node(i: int, d: object, nodes: list[Node], params: dict[str, ParamInf
             raise _Bad(i, D.graph_undeclared_param(pname))
         if not ((index is None and not p.shape) or (p.shape and _int_in(index, 0, p.size))):
             raise _Bad(i, D.graph_param_index(index, pname, p.shape))
-        attr = (pname, index)
+        attr = ParamRef(str(pname), index)
         expect = p.base
         level = DET
     elif op == "elem":
         c = d.get("component")
         if ins[0].op != "mvn":
             raise _Bad(i, D.graph_elem_needs_mvn())
-        if not _int_in(c, 0, int(ins[0].attr)):  # type: ignore[call-overload]
+        if not _int_in(c, 0, ins[0].dim):
             raise _Bad(i, D.graph_bad_component(c, ins[0].attr))
         attr = c
         expect = "double"

@@ -10,6 +10,7 @@ always have smaller ids. The op tables below are derived from ``operators.OPERAT
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from ..distributions import DRAW_OPS, FAMILIES
 from ..operators import BUILTINS as OPERATOR_BUILTINS
@@ -29,20 +30,55 @@ OPS = (("const", "param", "elem") + ARITH + COMPARE + LOGIC + tuple(BUILTINS)
 MAX_GRAPH_NODES = 1_000_000  # the most nodes a graph file may hold: frontend.elaborate.DEFAULT_MAX_UNROLL
 
 
+class ParamRef(NamedTuple):
+    """A parameter element a ``param`` node reads: the parameter's name and flat index (None: a scalar)."""
+
+    name: str
+    flat: int | None
+
+
+Attr = bool | int | float | ParamRef | None  # what Node.attr holds; read it through the typed properties
+
+
 @dataclass(slots=True)
 class Node:
-    """One IR operation. ``attr``: a const's value, a param's (name, flat index), an elem's component."""
+    """One IR operation. ``attr`` holds, by op: a const's ``value``, a param's ``param`` (a ParamRef),
+    an elem's ``component`` j, an mvn's ``dim`` k; nothing for the others. Read it through those properties."""
 
     id: int
     op: str
     type: str  # "bool" | "int" | "double" (an mvn draw: "double[k]")
     args: tuple[int, ...]
     level: int  # CONST, DET (depends on parameters only) or RANDOM (depends on a draw)
-    attr: object
+    attr: Attr
     span: Span
     ctx: int  # index into IRProgram.contexts: the loop indices that produced this node
     witness: int  # a param or draw node this value depends on (-1 for constants)
     label: str = ""  # the source variable first assigned this value
+
+    @property
+    def value(self) -> bool | int | float:
+        """A const node's value."""
+        assert self.op == "const" and isinstance(self.attr, (bool, int, float)), self.op
+        return self.attr
+
+    @property
+    def param(self) -> ParamRef:
+        """The parameter element a param node reads."""
+        assert self.op == "param" and isinstance(self.attr, ParamRef), self.op
+        return self.attr
+
+    @property
+    def component(self) -> int:
+        """The component j of its mvn draw that an elem node reads."""
+        assert self.op == "elem" and isinstance(self.attr, int), self.op
+        return self.attr
+
+    @property
+    def dim(self) -> int:
+        """The dimension k of an mvn draw."""
+        assert self.op == "mvn" and isinstance(self.attr, int), self.op
+        return self.attr
 
 
 @dataclass(frozen=True)
@@ -131,8 +167,7 @@ def dump(prog: IRProgram) -> str:
         if n.op == "const":
             rhs = f"const {format_const(n.attr)}"
         elif n.op == "param":
-            assert isinstance(n.attr, tuple)
-            name, idx = n.attr
+            name, idx = n.param
             rhs = f"param {name}[{idx}]" if idx is not None else f"param {name}"
         else:
             extra = f" #{n.attr}" if n.op == "elem" else ""

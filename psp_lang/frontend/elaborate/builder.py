@@ -10,7 +10,7 @@ import math
 
 from ... import diagnostics as D
 from ...distributions import DRAW_OPS
-from ...ir.program import CONST, DET, RANDOM, Node
+from ...ir.program import CONST, DET, RANDOM, Attr, Node, ParamRef
 from ...operators import FoldError, fold_value
 from ...source import Span
 from .state import State
@@ -28,11 +28,11 @@ class Builder(State):
             self.error(D.unroll_limit(span, self.max_unroll, where))
             raise Fatal()
 
-    def const(self, value: object, ty: str) -> int:
+    def const(self, value: bool | int | float, ty: str) -> int:
         if ty == "int":
-            value = int(value)  # type: ignore[call-overload]
+            value = int(value)
         elif ty == "double":
-            value = float(value)  # type: ignore[arg-type]
+            value = float(value)
         key = (ty, value if not (isinstance(value, float) and math.isnan(value)) else "nan")
         ref = self.consts.get(key)
         if ref is None:
@@ -46,11 +46,11 @@ class Builder(State):
         ref = self.param_nodes.get(key)
         if ref is None:
             ref = len(self.nodes)
-            self.nodes.append(Node(ref, "param", ty, (), DET, (name, index), span, 0, ref))
+            self.nodes.append(Node(ref, "param", ty, (), DET, ParamRef(name, index), span, 0, ref))
             self.param_nodes[key] = ref
         return ref
 
-    def node(self, op: str, ty: str, args: tuple[int, ...], span: Span, attr: object = None) -> int:
+    def node(self, op: str, ty: str, args: tuple[int, ...], span: Span, attr: Attr = None) -> int:
         self.tick(span)
         nodes = self.nodes
         if op in DRAW_OPS:
@@ -76,7 +76,7 @@ class Builder(State):
             return ref
         return got
 
-    def fold(self, op: str, ty: str, vals: list[object], span: Span) -> object:
+    def fold(self, op: str, ty: str, vals: list[object], span: Span) -> bool | int | float:
         """The value of an operation on constants (``operators.fold_value``: an int result must fit in 64 bits
         and a double result must be finite); where there is none, a located compile-time error."""
         try:

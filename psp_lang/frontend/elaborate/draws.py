@@ -47,7 +47,7 @@ class Draws(Calls):
             n = self.nodes[args[r.index].ref]
             if n.op != "const":
                 continue
-            x = float(n.attr)  # type: ignore[arg-type]
+            x = float(n.value)
             if math.isfinite(x) and bool(r.ok(np.asarray(x))):
                 continue
             span = e.args[r.index].span
@@ -72,7 +72,7 @@ class Draws(Calls):
         self.materialize(sigma)
         cells = [self.nodes[r] for r in sigma.elems]
         if all(c.op == "const" for c in cells):
-            m = np.array([float(c.attr) for c in cells]).reshape(k, k)  # type: ignore[arg-type]
+            m = np.array([float(c.value) for c in cells]).reshape(k, k)
             problem = covariance_problem(m)
             if problem:
                 raise self.fail(D.dist_arg(e.args[1].span, "Gaussian", problem))

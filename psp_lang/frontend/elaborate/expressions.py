@@ -126,7 +126,7 @@ class Expressions(Scopes):
         if isinstance(v, Scalar):
             n = self.nodes[v.ref]
             if n.op == "const" and v.ty == "int":
-                return n.attr  # type: ignore[return-value]
+                return int(n.value)
         v = self.scalar(v, e.span, what)
         return self.const_int_of(v, e.span, what)
 
@@ -137,7 +137,7 @@ class Expressions(Scopes):
             raise self.fail(D.random_compile_time(span, what, name, dspan))
         if n.level == DET:
             w = self.nodes[n.witness]
-            raise self.fail(D.runtime_compile_time(span, what, str(w.attr[0])))  # type: ignore[index]
+            raise self.fail(D.runtime_compile_time(span, what, w.param.name))
         if v.ty != "int":
             raise self.fail(D.not_integer(span, what, v.ty))
-        return int(n.attr)  # type: ignore[call-overload]
+        return int(n.value)
