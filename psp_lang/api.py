@@ -28,9 +28,9 @@ from .inference.query import QueryPlan
 from .inference.sampling import SamplingResult
 from .ir.factor_graph import read_graph
 from .ir.program import IRProgram
+from .limits import MAX_SAMPLES
 from .source import NO_SPAN, SourceFile
 
-MAX_SAMPLES = 10**8  # Monte Carlo samples per query (about a minute of sampling for a mid-sized program)
 MAX_CACHED_SHAPES = 16  # plans kept per Program (least recently used dropped first)
 
 

@@ -22,13 +22,13 @@ import click
 from . import diagnostics as D
 from . import driver
 from .driver import DEFAULT_MAX_UNROLL
+from .limits import MAX_SAMPLES
 from .source import SourceFile
 
 EXIT_OK, EXIT_CHANGED, EXIT_USER, EXIT_INTERNAL = 0, 1, 2, 3
 F = TypeVar("F", bound=Callable[..., Any])
 
 
-MAX_SAMPLES = 100_000_000  # the limit of --samples: about a minute of sampling for a small program
 
 
 def _guard(f: F) -> F:

@@ -20,6 +20,7 @@ from .frontend.parse import parse
 from .frontend.shapes import shapes_from_values
 from .inference.params import locate_values
 from .ir.program import IRProgram
+from .limits import INT_LIMIT as _INT_LIMIT
 from .source import MAX_SOURCE_BYTES, SourceFile
 from .values import ParamValues
 
@@ -184,7 +185,6 @@ def parse_shape_option(text: str) -> tuple[str, tuple[int, ...]]:
 
 MAX_PARAMS_BYTES = 64 * 2**20  # a parameter file larger than this is refused (read at most this + 1 bytes)
 MAX_PARAMS_DEPTH = 32  # nesting of lists in a parameter value (a rank-32 array is far beyond any real input)
-_INT_LIMIT = 2**63  # JSON integers are 64-bit in every other reader; anything larger is a mistake
 _WS = re.compile(r"[ \t\n\r]*")
 _BIG_NUMBER = re.compile(r"[0-9]{19}|[eE]\+?0*[1-9][0-9]{2}")  # a literal that may reach 2**63 or overflow
 

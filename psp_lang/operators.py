@@ -18,9 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from .limits import INT64_MAX, INT64_MIN
+
 Interval = tuple[np.ndarray, np.ndarray]
 IntervalFn = Callable[[list[Interval], tuple[int, ...], tuple[int, ...]], Interval]
-INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1  # ints are 64-bit machine integers
 
 
 @dataclass(frozen=True)

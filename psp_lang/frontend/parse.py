@@ -30,6 +30,7 @@ from lark.tree import Meta
 from lark.visitors import Transformer_NonRecursive
 
 from .. import diagnostics as D
+from ..limits import INT64_MAX
 from ..source import MAX_SOURCE_BYTES, SourceFile, Span
 from . import ast as A
 
@@ -38,7 +39,7 @@ MAX_TOKENS = 500_000  # tokens in one file (about 60,000 statements)
 MAX_NESTING = 200  # open parentheses, brackets and braces plus prefix operators ('-', '!') at one point
 MAX_TREE_DEPTH = 250  # depth of the syntax tree (nested loops without braces, long non-associative chains)
 BALANCE_MIN_TERMS = 64  # chains of + - * && || with at least this many terms are built as balanced trees
-INT_MAX = 2**63 - 1  # ints are 64-bit machine integers, as in C
+INT_MAX = INT64_MAX  # ints are 64-bit machine integers, as in C
 
 TOKEN_WORDS = {
     "NAME": "a name", "INT": "an integer", "FLOAT": "a number", "BASETYPE": "a type",

@@ -10,10 +10,9 @@ import numpy as np
 
 from .. import diagnostics as D
 from ..ir.program import IRProgram, ParamInfo
+from ..limits import INT_LIMIT as _INT_LIMIT
 from ..values import kind as _kind
 from ..values import nested_shape as _nested_shape
-
-_INT_LIMIT = 2**63
 
 
 def bind_values(ir: IRProgram, values: dict[str, Any], file: str | None = None) -> dict[str, np.ndarray]:

@@ -39,12 +39,12 @@ from scipy import stats
 from .. import diagnostics as D
 from ..distributions import BY_OP, Family, family_of_op
 from ..ir.program import RANDOM, IRProgram
+from ..limits import MAX_SAMPLES
 from ..operators import VEC as NP_OPS
 
 CHUNK_ELEMENTS = 4_000_000  # the working set aimed at per chunk, in doubles (32 MB)
 MAX_CHUNK_ELEMENTS = 32_000_000  # never more than this at once (256 MB), even for a huge program
 MIN_CHUNK = 1024  # samples per chunk when MAX_CHUNK_ELEMENTS allows (fewer chunks: less per-step overhead)
-MAX_SAMPLES = 100_000_000
 ALARM_CONFIDENCE = 1 - 1e-9
 
 

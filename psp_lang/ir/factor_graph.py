@@ -19,6 +19,7 @@ from typing import Any
 
 from .. import diagnostics as D
 from .._gc import paused
+from ..limits import INT_LIMIT as _INT_LIMIT
 from ..source import Span
 from .program import (
     ARITH,
@@ -140,7 +141,6 @@ _ARITY = {**{op: 2 for op in ARITH + COMPARE + ("and", "or")}, "neg": 1, "not": 
           "const": 0, "param": 0, "elem": 1}
 _DRAW_TYPE = {"gaussian": "double", "bernoulli": "bool", "beta": "double", "gamma": "double",
               "exponential": "double", "poisson": "int"}
-_INT_LIMIT = 2**63
 
 
 def read_graph(path: str, max_nodes: int = MAX_GRAPH_NODES) -> IRProgram:

@@ -1,0 +1,8 @@
+"""Limits that several stages share (a stage's own limits stand beside its code, named in the README).
+
+Part of the core layer: imports nothing.
+"""
+
+MAX_SAMPLES = 100_000_000  # Monte Carlo samples per query: about a minute of sampling for a small program
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1  # ints are 64-bit machine integers, as in C
+INT_LIMIT = 2**63  # integers read from JSON (parameters, graphs) must be smaller than this in magnitude
