@@ -50,7 +50,9 @@ def elaborate(program: A.Program, source_name: str, *, entry: str | None = None,
 
 
 class Elaborator(Statements):
+    """The whole elaborator: every part's methods, the dispatch on node classes and the driver."""
     def expr(self, e: A.Expr) -> Value:
+        """The value of an expression, dispatched on its node class."""
         match e:  # the commonest kinds first
             case A.Name():
                 return self.expr_name(e)
@@ -70,6 +72,7 @@ class Elaborator(Statements):
                 return self.expr_bool(e)
 
     def stmt(self, s: A.Stmt) -> None:
+        """Elaborate one statement; a failed one is skipped, and every one costs an operation."""
         self.cur_span = s.span
         ops_before = self.ops
         try:
@@ -95,6 +98,7 @@ class Elaborator(Statements):
             self.tick(s.span)  # every statement costs at least one operation, so loops of them are bounded
 
     def run(self, entry: str | None) -> IRProgram | None:
+        """Elaborate the entry function (the last one, or ``entry``); its IR program, or None on errors."""
         self.check_functions()
         if not self.program.functions:
             return None

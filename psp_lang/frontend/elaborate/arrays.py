@@ -16,7 +16,9 @@ from .values import Abort, Arr, Poison, Scalar, Value, type_text
 
 
 class Arrays(Expressions):
+    """Indexing and member expressions on arrays."""
     def flat_index(self, arr: Arr, indices: tuple[A.Expr, ...], span: Span) -> tuple[int, tuple[int, ...]]:
+        """The row-major offset of constant indices into an array, and the shape left over."""
         if len(indices) > len(arr.shape):
             raise self.fail(D.index_count(span, len(arr.shape), len(indices)))
         flat = 0
@@ -33,6 +35,7 @@ class Arrays(Expressions):
         return flat * math.prod(rest), rest
 
     def unflatten(self, arr: Arr, flat: int) -> list[int]:
+        """The indices of a row-major offset into an array."""
         out = []
         for n in reversed(arr.shape):
             out.append(flat % n)
@@ -40,6 +43,7 @@ class Arrays(Expressions):
         return out[::-1]
 
     def element(self, arr: Arr, flat: int, span: Span) -> int:
+        """The node of an array element, creating a parameter element's node when first read."""
         ref = arr.elems[flat]
         if ref < 0:
             assert arr.param is not None
@@ -48,11 +52,13 @@ class Arrays(Expressions):
         return ref
 
     def materialize(self, arr: Arr) -> None:
+        """Create the nodes of all the parameter elements of an array not read yet."""
         for i, r in enumerate(arr.elems):
             if r < 0:
                 self.element(arr, i, self.param_infos[arr.param].span if arr.param else Span(1, 1, 1, 1, 0, 0, True))
 
     def index(self, e: A.Index) -> Value:
+        """The value of an indexing expression: an element or a sub-array."""
         base = self.expr(e.base)
         if isinstance(base, Poison):
             raise Abort()
@@ -68,6 +74,7 @@ class Arrays(Expressions):
         return sub
 
     def member(self, e: A.Member) -> Value:
+        """The value of `.Length` or `.GetLength(d)` on an array."""
         base = self.expr(e.base)
         if not isinstance(base, Arr):
             raise self.fail(D.not_an_array(e.base.span, e.name, type_text(base)))

@@ -20,6 +20,7 @@ _SYMBOL = {"add": "+", "sub": "-", "mul": "*", "div": "/", "idiv": "/", "mod": "
 
 
 class Builder(State):
+    """IR node building: constants, parameters and operations, folded, simplified and deduplicated."""
     def tick(self, span: Span, n: int = 1) -> None:
         """Count ``n`` operations (before doing or allocating them); stop at the limit."""
         self.ops += n
@@ -29,6 +30,7 @@ class Builder(State):
             raise Fatal()
 
     def const(self, value: object, ty: str) -> int:
+        """The node of a constant of the given type (one node per distinct value)."""
         if ty == "int":
             value = int(value)  # type: ignore[call-overload]
         elif ty == "double":
@@ -42,6 +44,7 @@ class Builder(State):
         return ref
 
     def param_node(self, name: str, index: int | None, ty: str, span: Span) -> int:
+        """The node of a parameter (or one element of an array parameter), one per element."""
         key = (name, index)
         ref = self.param_nodes.get(key)
         if ref is None:
@@ -51,6 +54,7 @@ class Builder(State):
         return ref
 
     def node(self, op: str, ty: str, args: tuple[int, ...], span: Span, attr: object = None) -> int:
+        """The node of an operation: a new draw, a folded constant, a simplified or a shared node."""
         self.tick(span)
         nodes = self.nodes
         if op in DRAW_OPS:
@@ -117,6 +121,7 @@ class Builder(State):
         return None
 
     def draw_name(self, ref: int) -> tuple[str, Span]:
+        """The label (or op) and span of the draw a random node depends on, for messages."""
         n = self.nodes[ref]
         if n.op == "elem":
             n = self.nodes[n.args[0]]

@@ -16,7 +16,9 @@ from .values import Abort, Arr, Binding, Poison, Scalar, Value, type_text
 
 
 class Calls(Arrays):
+    """Calls to len, built-in functions and user functions, and conversions of stored values."""
     def call(self, e: A.Call) -> Value:
+        """The value of a call expression."""
         if e.func in FAMILIES:
             raise self.fail(D.dist_not_here(e.span, e.func))
         b = self.lookup(e.func)
@@ -38,6 +40,7 @@ class Calls(Arrays):
         return self.inline(fn, e)
 
     def builtin(self, e: A.Call) -> Scalar:
+        """The value of a call to a built-in numeric function (abs, min, max, exp, log, ...)."""
         arity = BUILTINS[e.func]
         if len(e.args) != arity:
             raise self.fail(D.wrong_arg_count(e.span, e.func, f"{arity} argument{'s' if arity > 1 else ''}",
@@ -55,6 +58,7 @@ class Calls(Arrays):
         return Scalar(ty, self.node(e.func, ty, tuple(v.ref for v in vals), e.span))
 
     def inline(self, fn: A.Function, e: A.Call) -> Value:
+        """The value of a call to a user function: its body inlined with the arguments bound."""
         if len(e.args) != len(fn.params):
             raise self.fail(D.wrong_arg_count(e.span, fn.name, f"{len(fn.params)} argument"
                                               f"{'' if len(fn.params) == 1 else 's'}", len(e.args)))

@@ -20,7 +20,9 @@ from .values import Arr, Scalar, Value, type_text
 
 
 class Draws(Calls):
+    """Distribution calls: one random node per draw, arguments checked against the family's rules."""
     def draw(self, e: A.Call, target: str) -> Value:
+        """The value of a draw from a family, labelled with the target variable's name."""
         name = e.func
         fam = FAMILIES[name]
         if len(e.args) != fam.arity:
@@ -57,6 +59,7 @@ class Draws(Calls):
             raise self.fail(D.dist_arg(span, fam.name, f"{r.message}, found {n.attr}"))
 
     def mvn(self, e: A.Call, vals: list[Value], target: str) -> Value:
+        """The elements of a vector draw ``Gaussian(Mu, Sigma)``, its shapes and covariance checked."""
         mu, sigma = vals
         assert isinstance(mu, Arr)
         if len(mu.shape) != 1 or mu.base == "bool":

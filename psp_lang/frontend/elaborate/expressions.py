@@ -22,7 +22,9 @@ CMP_OPS = {"<": "lt", "<=": "le", ">": "gt", ">=": "ge", "==": "eq", "!=": "ne"}
 
 
 class Expressions(Scopes):
+    """Literals, names, operators and compile-time ints."""
     def expr_num(self, e: A.Num) -> Value:
+        """The constant node of a number literal (checked to fit its type)."""
         ref = self.num_cache.get(id(e))
         if ref is None:
             if e.is_int and e.value > INT64_MAX:
@@ -34,9 +36,11 @@ class Expressions(Scopes):
         return Scalar("int" if e.is_int else "double", ref)
 
     def expr_bool(self, e: A.BoolLit) -> Value:
+        """The constant node of a bool literal."""
         return Scalar("bool", self.const(e.value, "bool"))
 
     def expr_name(self, e: A.Name) -> Value:
+        """The value a name is bound to in the innermost scope that has it."""
         name = e.id
         for scope in reversed(self.scopes):
             b = scope.get(name)
@@ -49,6 +53,7 @@ class Expressions(Scopes):
         raise self.fail(D.undefined_name(e.span, name, self.visible_names()))
 
     def expr_unary(self, e: A.Unary) -> Value:
+        """The value of a chain of unary operators, walked with a loop."""
         chain = [e]  # `- - - x` or `!!!b`: walked with a loop, not a recursion per operator
         while isinstance(chain[-1].operand, A.Unary):
             chain.append(chain[-1].operand)  # type: ignore[arg-type]
@@ -59,6 +64,7 @@ class Expressions(Scopes):
         return v
 
     def unary(self, e: A.Unary, v: Scalar) -> Scalar:
+        """One unary operator applied to a scalar."""
         if e.op == "!":
             self.need(v, ("bool",), "!", "a bool", e.span)
             return Scalar("bool", self.node("not", "bool", (v.ref,), e.span))
@@ -68,10 +74,12 @@ class Expressions(Scopes):
         return Scalar(v.ty, self.node("neg", v.ty, (v.ref,), e.span))
 
     def need(self, v: Scalar, types: tuple[str, ...], op: str, words: str, span: Span) -> None:
+        """Check that an operand has one of the types an operator takes."""
         if v.ty not in types:
             raise self.fail(D.operand_type(span, op, v.ty, words))
 
     def scalar(self, v: Value, span: Span, what: str) -> Scalar:
+        """A value that must be a scalar (an array is an error; poison abandons quietly)."""
         if isinstance(v, Scalar):
             return v
         if isinstance(v, Arr):
@@ -96,6 +104,7 @@ class Expressions(Scopes):
         return left
 
     def combine(self, e: A.Binary, left: Scalar, right: Scalar) -> Scalar:
+        """One binary operator applied to two scalars, its operand types checked."""
         op = e.op
         if op in ("&&", "||"):
             for v, sub in ((left, e.left), (right, e.right)):
@@ -122,6 +131,7 @@ class Expressions(Scopes):
         return Scalar(ty, self.node(opname, ty, (left.ref, right.ref), e.span))
 
     def const_int(self, e: A.Expr, what: str) -> int:
+        """An expression that must be a compile-time int: its value."""
         v = self.expr(e)
         if isinstance(v, Scalar):
             n = self.nodes[v.ref]
@@ -131,6 +141,7 @@ class Expressions(Scopes):
         return self.const_int_of(v, e.span, what)
 
     def const_int_of(self, v: Scalar, span: Span, what: str) -> int:
+        """A scalar that must be a compile-time int: its value, or why it is not one."""
         n = self.nodes[v.ref]
         if n.level == RANDOM:
             name, dspan = self.draw_name(n.witness)

@@ -21,6 +21,7 @@ SIZE_BUILTINS = ("len",)
 
 
 class Scopes(Builder):
+    """The function table, the entry's parameters and the stack of scopes."""
     def check_functions(self) -> None:
         """Checks that need no unrolling: duplicates, return placement, recursion."""
         for fn in self.program.functions:
@@ -67,6 +68,7 @@ class Scopes(Builder):
         return tuple(out)
 
     def bind_entry_param(self, p: A.Param) -> None:
+        """Bind an entry parameter to its given (or declared, or assumed) value or shape."""
         ty = p.type
         given = self.shapes.get(p.name)
         try:
@@ -135,6 +137,7 @@ class Scopes(Builder):
         self.scopes[0][p.name] = Binding(Arr(ty.base, shape, [-1] * size, p.name, assumed), p.name_span)
 
     def lookup(self, name: str) -> Binding | None:
+        """The binding of a name in the innermost scope that has it, or None."""
         for scope in reversed(self.scopes):
             b = scope.get(name)
             if b is not None:
@@ -142,18 +145,21 @@ class Scopes(Builder):
         return None
 
     def visible_names(self) -> list[str]:
+        """All the names visible in the current scopes, sorted (for suggestions)."""
         names: set[str] = set()
         for scope in self.scopes:
             names.update(scope)
         return sorted(names)
 
     def declare(self, name: str, value: Value, span: Span) -> None:
+        """Bind a new name in the innermost scope (a redeclaration is an error)."""
         scope = self.scopes[-1]
         if name in scope and not isinstance(scope[name].value, Poison):
             raise self.fail(D.redeclared(span, name, scope[name].span))
         scope[name] = Binding(value, span)
 
     def label(self, value: Value, name: str) -> None:
+        """Name a scalar's non-constant node after the variable it is stored in, if unnamed."""
         if isinstance(value, Scalar):
             n = self.nodes[value.ref]
             if n.level > CONST and not n.label:

@@ -14,6 +14,7 @@ from .values import Abort, Binding, Value
 
 
 class State:
+    """The elaborator's shared state: program, shapes, options, IR nodes so far and diagnostics."""
     def __init__(self, program: A.Program, source_name: str, shapes: dict[str, object],
                  max_unroll: int, assume_unknown: bool) -> None:
         self.program = program
@@ -42,16 +43,19 @@ class State:
     # --- diagnostics --------------------------------------------------------------------
 
     def error(self, d: D.Diagnostic) -> None:
+        """Record a diagnostic, once per code and span."""
         key = (d.code, d.span.start, d.span.end)
         if key not in self._seen:
             self._seen.add(key)
             self.diags.append(d)
 
     def fail(self, d: D.Diagnostic) -> Abort:
+        """Record a diagnostic; the exception that abandons the current statement."""
         self.error(d)
         return Abort()
 
     def loop_text(self) -> str:
+        """The current loop variables and their values, e.g. `i = 3, j = 0`."""
         return ", ".join(f"{k} = {v}" for k, v in self.loop_stack)
 
     # --- defined by later parts ---------------------------------------------------------

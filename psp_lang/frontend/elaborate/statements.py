@@ -20,7 +20,9 @@ FLIP = {"<": ">", "<=": ">=", ">": "<", ">=": "<="}
 
 
 class Statements(Draws):
+    """Declarations, assignments, blocks and unrolled for loops."""
     def run_body(self, fn: A.Function) -> Value:
+        """Elaborate a function body in the current scopes; its return value."""
         stmts = fn.body.stmts
         for s in stmts[:-1]:
             self.stmt(s)
@@ -34,6 +36,7 @@ class Statements(Draws):
         return self.convert(value, fn.ret, ret.value.span, f"the return value of '{fn.name}'")
 
     def stmt_decl(self, s: A.VarDecl) -> None:
+        """Elaborate a declaration, with or without an initial value."""
         ty = s.type
         try:
             if s.init is None:
@@ -50,6 +53,7 @@ class Statements(Draws):
         self.declare(s.name, value, s.name_span)
 
     def default_value(self, ty: A.TypeRef) -> Value:
+        """The zero value of a declared type (an array's elements counted first)."""
         zero = self.const(False if ty.base == "bool" else 0, ty.base)
         dims = self.dims_of(ty)
         if dims is None:
@@ -68,6 +72,7 @@ class Statements(Draws):
         return Arr(ty.base, shape, [zero] * size)
 
     def rhs(self, e: A.Expr, tilde: bool, target: str) -> Value:
+        """The value of the right-hand side of a declaration or assignment (a draw or an expression)."""
         if isinstance(e, A.Call) and e.func in FAMILIES:
             return self.draw(e, target)
         if tilde:
@@ -75,6 +80,7 @@ class Statements(Draws):
         return self.expr(e)
 
     def stmt_assign(self, s: A.Assign) -> None:
+        """Elaborate an assignment to a variable or an array element (plain, compound or ~)."""
         value: Value
         b = self.lookup(s.target)
         if b is not None and b.loop_var:
@@ -129,6 +135,7 @@ class Statements(Draws):
         arr.elems[flat] = value.ref
 
     def stmt_for(self, s: A.For) -> None:
+        """Unroll a for loop with compile-time bounds, its iteration count checked first."""
         start = self.const_int(s.start, "the loop start")
         cond = s.cond
         if not (isinstance(cond, A.Binary) and cond.op in FLIP):

@@ -15,12 +15,14 @@ ASSUMED_LENGTH = 4  # `pspc check` without shapes: unknown lengths are assumed t
 
 @dataclass(slots=True)
 class Scalar:
+    """A scalar value: its type and the node holding it."""
     ty: str
     ref: int
 
 
 @dataclass(slots=True)
 class Arr:
+    """An array value: element type, shape and its elements' nodes."""
     base: str
     shape: tuple[int, ...]
     elems: list[int]  # flat, row-major; -1: a parameter element not read yet
@@ -38,6 +40,7 @@ Value = Scalar | Arr | Poison
 
 @dataclass(slots=True)
 class Binding:
+    """What a name is bound to: its value, where it was declared, whether it is a loop variable."""
     value: Value
     span: Span
     loop_var: bool = False
