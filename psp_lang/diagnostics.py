@@ -1364,3 +1364,112 @@ def graph_input_type(op: str, kind: str, found: str) -> str:
 def graph_eq_types(op: str, inputs: Sequence[str]) -> str:
     """The problem of a comparison node mixing bools and numbers."""
     return f"'{op}' needs two bools or two numbers, found {' and '.join(inputs)}"
+
+
+# --- elaboration (moved from frontend/elaborate) ---
+
+
+def elab_getlength_dimension() -> str:
+    """What the argument of GetLength is, in a message about compile-time ints."""
+    return "the dimension of GetLength"
+
+
+def elab_len_argument() -> str:
+    """What the argument of len is, in a message about a value that is not an array."""
+    return "the argument of len"
+
+
+def elab_help_compare_for_bool() -> str:
+    """The help of a type mismatch where a bool is expected."""
+    return "compare to get a bool, e.g. `x > 0`"
+
+
+def elab_help_no_narrowing() -> str:
+    """The help of a type mismatch storing a double where an int is expected."""
+    return "PSP has no implicit narrowing; declare the variable as double"
+
+
+def elab_mvn_mean_shape(found: str) -> str:
+    """The problem of a vector Gaussian whose mean is not a double vector."""
+    return f"the mean vector must be double[k], found {found}"
+
+
+def elab_mvn_covariance_shape(k: int, found: str) -> str:
+    """The problem of a vector Gaussian whose covariance is not a k x k double matrix."""
+    return f"the covariance must be double[{k}, {k}] to match the mean, found {found}"
+
+
+def elab_left_operand(op: str) -> str:
+    """What the left operand of a binary operator is, in a message."""
+    return f"the left operand of '{op}'"
+
+
+def elab_right_operand(op: str) -> str:
+    """What the right operand of a binary operator is, in a message."""
+    return f"the right operand of '{op}'"
+
+
+def elab_bools_or_numbers() -> str:
+    """The operands `==` and `!=` take when one of them is a bool."""
+    return "two bools or two numbers"
+
+
+def elab_param_array_sizes(items: Sequence[object]) -> str:
+    """The problem of an array parameter given sizes that are not whole numbers >= 0."""
+    return "array sizes must be whole numbers >= 0, found " + ", ".join(
+        "a huge number" if isinstance(g, int) and abs(g) >= 10**30 else repr(g) for g in items)
+
+
+def elab_param_expected_int(given: object) -> str:
+    """The problem of an int parameter given a value that is not an int."""
+    return f"expected an int value, found {given!r}"
+
+
+def elab_param_int_needs_value(name: str) -> str:
+    """The problem of an int parameter given no value."""
+    return f"int parameters are fixed at compile time; give its value with --params or --shape {name}=VALUE"
+
+
+def elab_return_value(fn: str) -> str:
+    """What a function's return value is, in a type mismatch."""
+    return f"the return value of '{fn}'"
+
+
+def elab_initial_value(name: str) -> str:
+    """What a variable's initial value is, in a type mismatch."""
+    return f"the initial value of '{name}'"
+
+
+def elab_element_assignment(target: str) -> str:
+    """What an assignment to an array element is, in a type mismatch."""
+    return f"assignment to an element of '{target}'"
+
+
+def elab_local_array_size() -> str:
+    """What a local array declaration needs instead of open dimensions."""
+    return "a size such as double[10]"
+
+
+def elab_unroll_at_line(line: int, loop: str) -> str:
+    """Where the unroll limit was reached: a line, and the loop variables if in a loop."""
+    return f" at line {line}" + (f" ({loop})" if loop else "")
+
+
+def elab_unroll_array(size: int) -> str:
+    """Why the unroll limit was reached: a local array too large."""
+    return f" (an array of {size:,} elements)"
+
+
+def elab_unroll_loop_count(count: int) -> str:
+    """Why the unroll limit was reached: one loop runs too many times."""
+    return f" (this loop alone runs {count:,} times)"
+
+
+def elab_unroll_iterations(count: int, per_iteration: int) -> str:
+    """Why the unroll limit was reached: a loop's iterations times the work of one."""
+    return f" ({count:,} iterations of about {per_iteration:,} operations)"
+
+
+def elab_last_step(var: str, text: str) -> str:
+    """The overflowing operation of a loop's final `var += step`, in an int overflow message."""
+    return f"the last step of '{var}', {text},"

@@ -18,6 +18,10 @@ EXEMPT_MODULES = {"diagnostics.py", "distributions.py"}
 MOVED = {  # modules whose wording has moved already: these must stay clean
     "api.py", "cli.py", "driver.py", "editor/hover.py", "editor/lsp.py", "editor/symbols.py",
     "frontend/shapes.py", "inference/params.py", "inference/sampling.py", "ir/factor_graph.py",
+    "frontend/elaborate/__init__.py", "frontend/elaborate/arrays.py", "frontend/elaborate/builder.py",
+    "frontend/elaborate/calls.py", "frontend/elaborate/draws.py", "frontend/elaborate/expressions.py",
+    "frontend/elaborate/scopes.py", "frontend/elaborate/state.py", "frontend/elaborate/statements.py",
+    "frontend/elaborate/values.py",
 }
 WORDS = re.compile(r"[A-Za-z]{2,}")
 

@@ -83,7 +83,7 @@ class Arrays(Expressions):
         if e.name == "GetLength" and e.args is not None:
             if len(e.args) != 1:
                 raise self.fail(D.wrong_arg_count(e.span, "GetLength", "1 argument", len(e.args)))
-            d = self.const_int(e.args[0], "the dimension of GetLength")
+            d = self.const_int(e.args[0], D.elab_getlength_dimension())
             if not 0 <= d < len(base.shape):
                 raise self.fail(D.bad_dimension(e.args[0].span, d, len(base.shape)))
             return Scalar("int", self.const(base.shape[d], "int"))

@@ -25,7 +25,7 @@ class Builder(State):
         """Count ``n`` operations (before doing or allocating them); stop at the limit."""
         self.ops += n
         if self.ops > self.max_unroll:
-            where = f" at line {span.line}" + (f" ({self.loop_text()})" if self.loop_stack else "")
+            where = D.elab_unroll_at_line(span.line, self.loop_text())
             self.error(D.unroll_limit(span, self.max_unroll, where))
             raise Fatal()
 

@@ -29,7 +29,7 @@ class Calls(Arrays):
                 raise self.fail(D.wrong_arg_count(e.span, "len", "1 argument", len(e.args)))
             arr = self.expr(e.args[0])
             if not isinstance(arr, Arr):
-                raise self.fail(D.not_an_array(e.args[0].span, "the argument of len", type_text(arr)))
+                raise self.fail(D.not_an_array(e.args[0].span, D.elab_len_argument(), type_text(arr)))
             return Scalar("int", self.const(arr.shape[0], "int"))
         if e.func in BUILTINS:
             return self.builtin(e)
@@ -97,9 +97,9 @@ class Calls(Arrays):
                 return Scalar(ty.base, v.ref)
             help = None
             if ty.base == "bool":
-                help = "compare to get a bool, e.g. `x > 0`"
+                help = D.elab_help_compare_for_bool()
             elif ty.base == "int" and v.ty == "double":
-                help = "PSP has no implicit narrowing; declare the variable as double"
+                help = D.elab_help_no_narrowing()
             raise self.fail(D.type_mismatch(span, what, ty.base, v.ty, help))
         if not isinstance(v, Arr):
             raise self.fail(D.type_mismatch(span, what, str(ty), v.ty))

@@ -63,13 +63,11 @@ class Draws(Calls):
         mu, sigma = vals
         assert isinstance(mu, Arr)
         if len(mu.shape) != 1 or mu.base == "bool":
-            raise self.fail(D.dist_signature(e.args[0].span, "Gaussian", f"the mean vector must be double[k], "
-                                             f"found {type_text(mu)}"))
+            raise self.fail(D.dist_signature(e.args[0].span, "Gaussian", D.elab_mvn_mean_shape(type_text(mu))))
         k = mu.shape[0]
         if not isinstance(sigma, Arr) or sigma.shape != (k, k) or sigma.base == "bool":
             raise self.fail(D.dist_signature(e.args[1].span, "Gaussian",
-                                             f"the covariance must be double[{k}, {k}] to match the mean, "
-                                             f"found {type_text(sigma)}"))
+                                             D.elab_mvn_covariance_shape(k, type_text(sigma))))
         self.tick(e.span, k * k + k)
         self.materialize(mu)
         self.materialize(sigma)

@@ -90,16 +90,16 @@ class Expressions(Scopes):
         """A left-deep chain `a + b - c < d ...` with a loop over its operators (no recursion per term),
         in the same order as the recursion: left operand, right operand, operator."""
         if not isinstance(e.left, A.Binary):  # the common case, without the list
-            left = self.scalar(self.expr(e.left), e.left.span, f"the left operand of '{e.op}'")
-            right = self.scalar(self.expr(e.right), e.right.span, f"the right operand of '{e.op}'")
+            left = self.scalar(self.expr(e.left), e.left.span, D.elab_left_operand(e.op))
+            right = self.scalar(self.expr(e.right), e.right.span, D.elab_right_operand(e.op))
             return self.combine(e, left, right)
         spine = [e]
         while isinstance(spine[-1].left, A.Binary):
             spine.append(spine[-1].left)  # type: ignore[arg-type]
         first = spine[-1].left
-        left = self.scalar(self.expr(first), first.span, f"the left operand of '{spine[-1].op}'")
+        left = self.scalar(self.expr(first), first.span, D.elab_left_operand(spine[-1].op))
         for b in reversed(spine):
-            right = self.scalar(self.expr(b.right), b.right.span, f"the right operand of '{b.op}'")
+            right = self.scalar(self.expr(b.right), b.right.span, D.elab_right_operand(b.op))
             left = self.combine(b, left, right)
         return left
 
@@ -113,7 +113,7 @@ class Expressions(Scopes):
             return Scalar("bool", self.node("and" if op == "&&" else "or", "bool", (left.ref, right.ref), e.span))
         if op in ("==", "!=") and (left.ty == "bool" or right.ty == "bool"):
             if left.ty != right.ty:
-                raise self.fail(D.operand_type(e.op_span, op, f"{left.ty} and {right.ty}", "two bools or two numbers"))
+                raise self.fail(D.operand_type(e.op_span, op, f"{left.ty} and {right.ty}", D.elab_bools_or_numbers()))
             return Scalar("bool", self.node(CMP_OPS[op], "bool", (left.ref, right.ref), e.span))
         for v, sub in ((left, e.left), (right, e.right)):
             if v.ty == "bool":

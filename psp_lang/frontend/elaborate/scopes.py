@@ -80,12 +80,11 @@ class Scopes(Builder):
                 if given is None:
                     if not self.assume_unknown:
                         self.error(D.param_error(p.name_span, p.name,
-                                                 "int parameters are fixed at compile time; give its value "
-                                                 f"with --params or --shape {p.name}=VALUE"))
+                                                 D.elab_param_int_needs_value(p.name)))
                         return
                     given = 1
                 if not isinstance(given, int) or isinstance(given, bool):
-                    self.error(D.param_error(p.name_span, p.name, f"expected an int value, found {given!r}"))
+                    self.error(D.param_error(p.name_span, p.name, D.elab_param_expected_int(given)))
                     return
                 if not INT64_MIN <= given <= INT64_MAX:
                     self.error(D.int_param_range(p.name_span, p.name, given))
@@ -118,9 +117,7 @@ class Scopes(Builder):
             if not isinstance(given, tuple) or any(isinstance(g, bool) or not isinstance(g, int) or g < 0
                                                    for g in given):
                 items = given if isinstance(given, tuple) else (given,)
-                self.error(D.param_error(p.name_span, p.name, "array sizes must be whole numbers >= 0, found "
-                                         + ", ".join("a huge number" if isinstance(g, int) and abs(g) >= 10**30
-                                                     else repr(g) for g in items)))
+                self.error(D.param_error(p.name_span, p.name, D.elab_param_array_sizes(items)))
                 return
             if (not isinstance(given, tuple) or len(given) != len(dims)
                     or any(d is not None and d != g for d, g in zip(dims, given))):

@@ -33,7 +33,7 @@ class Statements(Draws):
             value = self.expr(ret.value)
         except Abort:
             return POISON
-        return self.convert(value, fn.ret, ret.value.span, f"the return value of '{fn.name}'")
+        return self.convert(value, fn.ret, ret.value.span, D.elab_return_value(fn.name))
 
     def stmt_decl(self, s: A.VarDecl) -> None:
         """Elaborate a declaration, with or without an initial value."""
@@ -45,7 +45,7 @@ class Statements(Draws):
                 value = self.default_value(ty)
             else:
                 value = self.rhs(s.init, s.tilde, s.name)
-                value = self.convert(value, ty, s.init.span, f"the initial value of '{s.name}'")
+                value = self.convert(value, ty, s.init.span, D.elab_initial_value(s.name))
         except Abort:
             self.scopes[-1].setdefault(s.name, Binding(POISON, s.name_span))
             raise
@@ -59,14 +59,14 @@ class Statements(Draws):
         if dims is None:
             return Scalar(ty.base, zero)
         if any(d is None for d in dims):
-            raise self.fail(D.type_mismatch(ty.span, "a local array", "a size such as double[10]", str(ty)))
+            raise self.fail(D.type_mismatch(ty.span, "a local array", D.elab_local_array_size(), str(ty)))
         shape = tuple(int(d) for d in dims if d is not None)
         for d in shape:
             if d <= 0:
                 raise self.fail(D.bad_array_size(ty.span, d))
         size = math.prod(shape)
         if self.ops + size > self.max_unroll:  # checked before the elements are allocated
-            self.error(D.unroll_limit(ty.span, self.max_unroll, f" (an array of {size:,} elements)"))
+            self.error(D.unroll_limit(ty.span, self.max_unroll, D.elab_unroll_array(size)))
             raise Fatal()
         self.ops += size
         return Arr(ty.base, shape, [zero] * size)
@@ -129,7 +129,7 @@ class Statements(Draws):
         if sub_shape:
             raise self.fail(D.index_count(s.span, len(arr.shape), len(s.indices)))
         value = self.convert(value, A.TypeRef(arr.base, None, s.span), s.value.span,
-                             f"assignment to an element of '{s.target}'")
+                             D.elab_element_assignment(s.target))
         assert isinstance(value, Scalar)
         self.label(value, f"{s.target}[{','.join(map(str, self.unflatten(arr, flat)))}]")
         arr.elems[flat] = value.ref
@@ -162,15 +162,14 @@ class Statements(Draws):
         count = range_len(start, stop, step)  # counted before anything is unrolled
         if count > self.max_unroll or self.ops + count > self.max_unroll:
             self.error(D.unroll_limit(s.head_span, self.max_unroll,
-                                      f" (this loop alone runs {count:,} times)"))
+                                      D.elab_unroll_loop_count(count)))
             raise Fatal()
         if count == 0:
             return
         last = start + (count - 1) * step
         if not INT64_MIN <= last + step <= INT64_MAX:  # the final `i += step` overflows, as in C
             raise self.fail(D.int_overflow(s.step.span if not s.step.span.synthetic else s.head_span,
-                                           f"the last step of '{s.var}', "
-                                           f"{fold_text('add' if step > 0 else 'sub', [last, abs(step)])},", ""))
+                                           D.elab_last_step(s.var, fold_text('add' if step > 0 else 'sub', [last, abs(step)])), ""))
         rng = range(start, stop, step)
         errors_before = len(self.diags)
         outer_ctx = self.ctx
@@ -180,7 +179,7 @@ class Statements(Draws):
                 per_iteration = self.ops - ops_at_start
                 if self.ops + per_iteration * (count - 1) > self.max_unroll:
                     self.error(D.unroll_limit(s.head_span, self.max_unroll,
-                                              f" ({count:,} iterations of about {per_iteration:,} operations)"))
+                                              D.elab_unroll_iterations(count, per_iteration)))
                     raise Fatal()
             self.loop_stack.append((s.var, v))
             key = tuple(self.loop_stack)
