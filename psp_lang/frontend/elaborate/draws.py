@@ -20,7 +20,9 @@ from .values import Arr, Scalar, Value, type_text
 
 
 class Draws(Calls):
+    """Distribution calls: one random node per draw, arguments checked against the family's rules."""
     def draw(self, e: A.Call, target: str) -> Value:
+        """The value of a draw from a family, labelled with the target variable's name."""
         name = e.func
         fam = FAMILIES[name]
         if len(e.args) != fam.arity:
@@ -57,16 +59,15 @@ class Draws(Calls):
             raise self.fail(D.dist_arg(span, fam.name, f"{r.message}, found {n.attr}"))
 
     def mvn(self, e: A.Call, vals: list[Value], target: str) -> Value:
+        """The elements of a vector draw ``Gaussian(Mu, Sigma)``, its shapes and covariance checked."""
         mu, sigma = vals
         assert isinstance(mu, Arr)
         if len(mu.shape) != 1 or mu.base == "bool":
-            raise self.fail(D.dist_signature(e.args[0].span, "Gaussian", f"the mean vector must be double[k], "
-                                             f"found {type_text(mu)}"))
+            raise self.fail(D.dist_signature(e.args[0].span, "Gaussian", D.elab_mvn_mean_shape(type_text(mu))))
         k = mu.shape[0]
         if not isinstance(sigma, Arr) or sigma.shape != (k, k) or sigma.base == "bool":
             raise self.fail(D.dist_signature(e.args[1].span, "Gaussian",
-                                             f"the covariance must be double[{k}, {k}] to match the mean, "
-                                             f"found {type_text(sigma)}"))
+                                             D.elab_mvn_covariance_shape(k, type_text(sigma))))
         self.tick(e.span, k * k + k)
         self.materialize(mu)
         self.materialize(sigma)

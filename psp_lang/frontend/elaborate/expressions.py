@@ -22,7 +22,9 @@ CMP_OPS = {"<": "lt", "<=": "le", ">": "gt", ">=": "ge", "==": "eq", "!=": "ne"}
 
 
 class Expressions(Scopes):
+    """Literals, names, operators and compile-time ints."""
     def expr_num(self, e: A.Num) -> Value:
+        """The constant node of a number literal (checked to fit its type)."""
         ref = self.num_cache.get(id(e))
         if ref is None:
             if e.is_int and e.value > INT64_MAX:
@@ -34,9 +36,11 @@ class Expressions(Scopes):
         return Scalar("int" if e.is_int else "double", ref)
 
     def expr_bool(self, e: A.BoolLit) -> Value:
+        """The constant node of a bool literal."""
         return Scalar("bool", self.const(e.value, "bool"))
 
     def expr_name(self, e: A.Name) -> Value:
+        """The value a name is bound to in the innermost scope that has it."""
         name = e.id
         for scope in reversed(self.scopes):
             b = scope.get(name)
@@ -49,6 +53,7 @@ class Expressions(Scopes):
         raise self.fail(D.undefined_name(e.span, name, self.visible_names()))
 
     def expr_unary(self, e: A.Unary) -> Value:
+        """The value of a chain of unary operators, walked with a loop."""
         chain = [e]  # `- - - x` or `!!!b`: walked with a loop, not a recursion per operator
         while isinstance(chain[-1].operand, A.Unary):
             chain.append(chain[-1].operand)  # type: ignore[arg-type]
@@ -59,6 +64,7 @@ class Expressions(Scopes):
         return v
 
     def unary(self, e: A.Unary, v: Scalar) -> Scalar:
+        """One unary operator applied to a scalar."""
         if e.op == "!":
             self.need(v, ("bool",), "!", "a bool", e.span)
             return Scalar("bool", self.node("not", "bool", (v.ref,), e.span))
@@ -68,10 +74,12 @@ class Expressions(Scopes):
         return Scalar(v.ty, self.node("neg", v.ty, (v.ref,), e.span))
 
     def need(self, v: Scalar, types: tuple[str, ...], op: str, words: str, span: Span) -> None:
+        """Check that an operand has one of the types an operator takes."""
         if v.ty not in types:
             raise self.fail(D.operand_type(span, op, v.ty, words))
 
     def scalar(self, v: Value, span: Span, what: str) -> Scalar:
+        """A value that must be a scalar (an array is an error; poison abandons quietly)."""
         if isinstance(v, Scalar):
             return v
         if isinstance(v, Arr):
@@ -82,20 +90,21 @@ class Expressions(Scopes):
         """A left-deep chain `a + b - c < d ...` with a loop over its operators (no recursion per term),
         in the same order as the recursion: left operand, right operand, operator."""
         if not isinstance(e.left, A.Binary):  # the common case, without the list
-            left = self.scalar(self.expr(e.left), e.left.span, f"the left operand of '{e.op}'")
-            right = self.scalar(self.expr(e.right), e.right.span, f"the right operand of '{e.op}'")
+            left = self.scalar(self.expr(e.left), e.left.span, D.elab_left_operand(e.op))
+            right = self.scalar(self.expr(e.right), e.right.span, D.elab_right_operand(e.op))
             return self.combine(e, left, right)
         spine = [e]
         while isinstance(spine[-1].left, A.Binary):
             spine.append(spine[-1].left)  # type: ignore[arg-type]
         first = spine[-1].left
-        left = self.scalar(self.expr(first), first.span, f"the left operand of '{spine[-1].op}'")
+        left = self.scalar(self.expr(first), first.span, D.elab_left_operand(spine[-1].op))
         for b in reversed(spine):
-            right = self.scalar(self.expr(b.right), b.right.span, f"the right operand of '{b.op}'")
+            right = self.scalar(self.expr(b.right), b.right.span, D.elab_right_operand(b.op))
             left = self.combine(b, left, right)
         return left
 
     def combine(self, e: A.Binary, left: Scalar, right: Scalar) -> Scalar:
+        """One binary operator applied to two scalars, its operand types checked."""
         op = e.op
         if op in ("&&", "||"):
             for v, sub in ((left, e.left), (right, e.right)):
@@ -104,7 +113,7 @@ class Expressions(Scopes):
             return Scalar("bool", self.node("and" if op == "&&" else "or", "bool", (left.ref, right.ref), e.span))
         if op in ("==", "!=") and (left.ty == "bool" or right.ty == "bool"):
             if left.ty != right.ty:
-                raise self.fail(D.operand_type(e.op_span, op, f"{left.ty} and {right.ty}", "two bools or two numbers"))
+                raise self.fail(D.operand_type(e.op_span, op, f"{left.ty} and {right.ty}", D.elab_bools_or_numbers()))
             return Scalar("bool", self.node(CMP_OPS[op], "bool", (left.ref, right.ref), e.span))
         for v, sub in ((left, e.left), (right, e.right)):
             if v.ty == "bool":
@@ -122,6 +131,7 @@ class Expressions(Scopes):
         return Scalar(ty, self.node(opname, ty, (left.ref, right.ref), e.span))
 
     def const_int(self, e: A.Expr, what: str) -> int:
+        """An expression that must be a compile-time int: its value."""
         v = self.expr(e)
         if isinstance(v, Scalar):
             n = self.nodes[v.ref]
@@ -131,6 +141,7 @@ class Expressions(Scopes):
         return self.const_int_of(v, e.span, what)
 
     def const_int_of(self, v: Scalar, span: Span, what: str) -> int:
+        """A scalar that must be a compile-time int: its value, or why it is not one."""
         n = self.nodes[v.ref]
         if n.level == RANDOM:
             name, dspan = self.draw_name(n.witness)
