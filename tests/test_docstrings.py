@@ -5,8 +5,6 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import pytest
-
 PACKAGE = Path(__file__).resolve().parent.parent / "psp_lang"
 
 
@@ -30,7 +28,6 @@ def _missing(path: Path) -> list[str]:
     return out
 
 
-@pytest.mark.xfail(strict=False, reason="docstrings of modules under rewrite are added later")
 def test_public_names_have_docstrings() -> None:
     missing = [m for p in sorted(PACKAGE.rglob("*.py")) for m in _missing(p)]
     assert not missing, f"{len(missing)} public names without a docstring:\n" + "\n".join(missing)
