@@ -1364,3 +1364,193 @@ def graph_input_type(op: str, kind: str, found: str) -> str:
 def graph_eq_types(op: str, inputs: Sequence[str]) -> str:
     """The problem of a comparison node mixing bools and numbers."""
     return f"'{op}' needs two bools or two numbers, found {' and '.join(inputs)}"
+
+
+# --- bound engine (moved from inference) ---
+# --- bound engine: plan notes (why a comparison or draw has no affine form; the plan's cuts) ---
+
+def affine_variance_random() -> str:
+    """Why a Gaussian draw has no affine form: its variance is random."""
+    return "its variance is random"
+
+
+def affine_mean_not_affine() -> str:
+    """Why a Gaussian draw has no affine form: its mean is not affine in Gaussian draws."""
+    return "its mean is not affine in Gaussian draws"
+
+
+def affine_mvn_random() -> str:
+    """Why an element of a multivariate normal has no affine form: its mean or covariance is random."""
+    return "its mean or covariance is random"
+
+
+def affine_params_random() -> str:
+    """Why a draw has no affine form: its parameters are random."""
+    return "its parameters are random"
+
+
+def affine_product_of_random() -> str:
+    """Why a product has no affine form: both factors are random."""
+    return "it multiplies two random values"
+
+
+def affine_divides_by_random() -> str:
+    """Why a quotient has no affine form: its divisor is random."""
+    return "it divides by a random value"
+
+
+def affine_op_not_affine(op: str) -> str:
+    """Why an operation has no affine form: the operator itself is not affine."""
+    return f"'{op}' is not affine"
+
+
+def affine_too_many_terms(limit: int) -> str:
+    """Why a value has no affine form: the affine forms would exceed their total term limit."""
+    return f"its affine form would take the forms past {limit:,} terms in all (the limit)"
+
+
+def affine_input_not_affine() -> str:
+    """Why an operation has no affine form when one of its inputs has none."""
+    return "an input is not affine"
+
+
+def affine_why(op: str, line: int, reason: str) -> str:
+    """The located reason a value has no affine form (``reason`` empty: an input has none)."""
+    return f"{op} at line {line}: {reason or affine_input_not_affine()}"
+
+
+def atom_not_affine() -> str:
+    """Why a comparison has no certified bound when no more precise reason is known."""
+    return "not affine"
+
+
+def atom_bernoulli_random() -> str:
+    """Why a Bernoulli draw is opaque to the bound engine: its probability is random."""
+    return "its probability is random"
+
+
+def atom_mixed_draws() -> str:
+    """Why a comparison is opaque to the bound engine: it mixes a non-Gaussian draw with other draws."""
+    return "it mixes a non-Gaussian draw with other draws"
+
+
+def plan_draw_trace_cut(limit: int) -> str:
+    """The note when tracing the draws of non-affine comparisons hit its IR node limit."""
+    return (f"tracing the draws of non-affine comparisons stopped at {limit:,} IR nodes "
+            "(the limit): all comparisons were treated as dependent")
+
+
+# --- bound engine: bound notes (a part of the interval widened, and why) ---
+
+def bound_widened_at(line: int, what: str) -> str:
+    """The note for a bound input that is out of range at some parameter values (``what`` says which)."""
+    return f"line {line}: {what} at these parameter values; the bound there is widened to [0, 1]"
+
+
+def bound_arith_nan() -> str:
+    """The last-guard note when the bound arithmetic produced NaN."""
+    return "the bound arithmetic produced NaN; the interval is widened (lower 0 / upper 1 there)"
+
+
+def bound_eval_nan() -> str:
+    """The note when a template's bound evaluated to NaN."""
+    return "a bound evaluated to NaN; that part is widened to [0, 1]"
+
+
+def bound_bernoulli_out_of_range() -> str:
+    """What is wrong with a Bernoulli probability outside [0, 1] or NaN."""
+    return "a Bernoulli probability is outside [0, 1] or NaN"
+
+
+def bound_not_affine_in_draws() -> str:
+    """Why a comparison has no certified bound when its atom gives no reason."""
+    return "not affine in the draws"
+
+
+def bound_uncertified(line: int, reason: str) -> str:
+    """The note for a comparison with no certified bound (``reason`` empty: not affine in the draws)."""
+    return (f"line {line}: no certified bound for this comparison "
+            f"({reason or bound_not_affine_in_draws()}); it contributes [0, 1]")
+
+
+def bound_frechet_directions() -> str:
+    """The note when dependent sub-formulas over several directions were combined with Frechet bounds."""
+    return "dependent sub-formulas over several directions were combined with Frechet bounds"
+
+
+def bound_family_param_invalid(family: str) -> str:
+    """What is wrong with a draw whose family parameter is out of range, NaN or infinite."""
+    return f"a {family} parameter is out of range, NaN or infinite"
+
+
+def bound_degenerate_pair() -> str:
+    """The note when a degenerate pair of Gaussian directions was bounded by [0, 1]."""
+    return "a degenerate (zero-variance or perfectly correlated) pair was bounded by [0, 1]"
+
+
+def bound_gaussian_nonfinite() -> str:
+    """What is wrong with a Gaussian whose mean or covariance is NaN or infinite."""
+    return "a Gaussian mean or covariance is NaN or infinite"
+
+
+def bound_variance_negative() -> str:
+    """What is wrong with a Gaussian whose variance is negative."""
+    return "a Gaussian variance is negative"
+
+
+def bound_not_psd() -> str:
+    """What is wrong with a covariance that is not positive semidefinite."""
+    return "a covariance is not positive semidefinite"
+
+
+def bound_comparison_nonfinite() -> str:
+    """What is wrong with a comparison whose coefficient or threshold is NaN or infinite."""
+    return "a comparison's coefficient or threshold is NaN or infinite"
+
+
+def bound_mean_nonfinite() -> str:
+    """What is wrong with a Gaussian direction whose mean is NaN or infinite."""
+    return "a Gaussian mean is NaN or infinite"
+
+
+def bound_variance_invalid() -> str:
+    """What is wrong with a Gaussian direction whose variance is negative, NaN or infinite."""
+    return "a Gaussian variance is negative, NaN or infinite"
+
+
+def bound_coefficient_nonfinite() -> str:
+    """What is wrong with a direction whose coefficient is NaN or infinite."""
+    return "a coefficient is NaN or infinite"
+
+
+def bound_variance_too_large(needed: int, limit: int) -> str:
+    """What is wrong with a variance that needs more covariance entries than the limit."""
+    return f"the variance needs {needed:,} covariance entries (limit {limit:,})"
+
+
+def bound_correlation_invalid() -> str:
+    """What is wrong with a correlation outside [-1, 1]."""
+    return "a correlation is outside [-1, 1] (the covariance is not valid)"
+
+
+def bound_correlation_too_large(limit: int) -> str:
+    """The note when a correlation needed more covariance entries than the limit (Frechet bounds instead)."""
+    return (f"a correlation needed more than {limit:,} covariance entries: "
+            "those parts were combined with Frechet bounds")
+
+
+# --- bound engine: folding problems (operators.FoldError codes of kind "domain", worded) ---
+
+_FOLD_PROBLEMS = {
+    "division_by_zero": "division by zero",
+    "log_zero": "log of zero",
+    "log_negative": "log of a negative number",
+    "sqrt_negative": "sqrt of a negative number",
+    "pow_negative_fractional": "pow of a negative number to a non-integer power",
+    "pow_zero_negative": "pow of zero to a negative power",
+}
+
+
+def fold_problem(code: str) -> str:
+    """The words for an operators.FoldError problem code (e.g. "log_zero" -> "log of zero")."""
+    return _FOLD_PROBLEMS.get(code, code)

@@ -40,7 +40,8 @@ class Operator:
 class FoldError(Exception):
     """An operation on constants has no finite, in-range result.
 
-    ``kind``: "int_division_by_zero", "domain" (``problem`` says why, e.g. "log of zero"),
+    ``kind``: "int_division_by_zero", "domain" (``problem`` is a code saying why, e.g. "log_zero"; the
+    caller words it: diagnostics.fold_problem),
     "int_overflow" (the result does not fit in 64 bits) or "double_overflow" (it is infinite)."""
 
     def __init__(self, kind: str, problem: str = "") -> None:
@@ -62,27 +63,27 @@ def _c_mod(a: int, b: int) -> int:
 
 def _fdiv(a: float, b: float) -> float:
     if b == 0:
-        raise FoldError("domain", "division by zero")
+        raise FoldError("domain", "division_by_zero")
     return float(a / b)
 
 
 def _flog(a: float) -> float:
     if a <= 0:
-        raise FoldError("domain", "log of zero" if a == 0 else "log of a negative number")
+        raise FoldError("domain", "log_zero" if a == 0 else "log_negative")
     return math.log(a)
 
 
 def _fsqrt(a: float) -> float:
     if a < 0:
-        raise FoldError("domain", "sqrt of a negative number")
+        raise FoldError("domain", "sqrt_negative")
     return math.sqrt(a)
 
 
 def _fpow(a: float, b: float) -> float:
     if a < 0 and not float(b).is_integer():
-        raise FoldError("domain", "pow of a negative number to a non-integer power")
+        raise FoldError("domain", "pow_negative_fractional")
     if a == 0 and b < 0:
-        raise FoldError("domain", "pow of zero to a negative power")
+        raise FoldError("domain", "pow_zero_negative")
     return math.pow(a, b)
 
 

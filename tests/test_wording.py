@@ -18,6 +18,8 @@ EXEMPT_MODULES = {"diagnostics.py", "distributions.py"}
 MOVED = {  # modules whose wording has moved already: these must stay clean
     "api.py", "cli.py", "driver.py", "editor/hover.py", "editor/lsp.py", "editor/symbols.py",
     "frontend/shapes.py", "inference/params.py", "inference/sampling.py", "ir/factor_graph.py",
+    "inference/affine.py", "inference/bounds.py", "inference/evaluate.py", "inference/exact.py",
+    "inference/grid.py", "inference/moments.py", "inference/plan.py", "operators.py",
 }
 WORDS = re.compile(r"[A-Za-z]{2,}")
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import diagnostics as D
 from ..distributions import family_of_op
 from ..ir.program import CONST, RANDOM, IRProgram
 from ..operators import VEC
@@ -150,11 +151,11 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
         if op == "gaussian":
             mean, var = n.args
             if nodes[var].level == RANDOM:
-                reason = "its variance is random"
+                reason = D.affine_variance_random()
             else:
                 mf = form_of(mean)
                 if mf is None:
-                    reason = "its mean is not affine in Gaussian draws"
+                    reason = D.affine_mean_not_affine()
                 else:
                     det_mean = nodes[mean].level != RANDOM
                     bv = BaseVar(len(bases), "gaussian", len(bases), n.id, mean if det_mean else zero, (var,))
@@ -164,7 +165,7 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
             mvn = nodes[n.args[0]]
             k = int(mvn.attr)  # type: ignore[call-overload]
             if any(nodes[a].level == RANDOM for a in mvn.args):
-                reason = "its mean or covariance is random"
+                reason = D.affine_mvn_random()
             else:
                 block = mvn_blocks.setdefault(mvn.id, len(bases))
                 j = int(n.attr)  # type: ignore[call-overload]
@@ -173,7 +174,7 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
                 f = Affine(zero, ((bv.id, one),))
         elif _measurable(op):
             if any(nodes[a].level == RANDOM for a in n.args):
-                reason = "its parameters are random"
+                reason = D.affine_params_random()
             else:
                 bv = BaseVar(len(bases), op, len(bases), n.id, zero, n.args)
                 bases.append(bv)
@@ -193,22 +194,22 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
             elif nodes[y].level != RANDOM and form_of(x) is not None:
                 f = scale(form_of(x), y)  # type: ignore[arg-type]
             else:
-                reason = "it multiplies two random values"
+                reason = D.affine_product_of_random()
         elif op == "div":
             x, y = n.args
             if nodes[y].level != RANDOM and form_of(x) is not None:
                 f = scale(form_of(x), sym.op("div", one, y))  # type: ignore[arg-type]
             else:
-                reason = "it divides by a random value"
+                reason = D.affine_divides_by_random()
         else:
-            reason = f"'{op}' is not affine"
+            reason = D.affine_op_not_affine(op)
         if f is not None and total + len(f.terms) > MAX_AFFINE_TERMS:
-            f, reason = None, f"its affine form would take the forms past {MAX_AFFINE_TERMS:,} terms in all (the limit)"
+            f, reason = None, D.affine_too_many_terms(MAX_AFFINE_TERMS)
         if f is not None:
             forms[n.id] = f
             total += len(f.terms)
         else:
             inner = next((why[a] for a in n.args if a in why), None)
-            why[n.id] = inner or f"{op} at line {n.span.line}: {reason or 'an input is not affine'}"
+            why[n.id] = inner or D.affine_why(op, n.span.line, reason)
     return forms, bases, why
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import diagnostics as D
 from .covariance import CovTables
 from .evaluate import TemplateEval
 from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, formula_atoms, independent_groups
@@ -247,7 +248,7 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
     with np.errstate(invalid="ignore"):
         nan_lo, nan_hi = np.isnan(lower), np.isnan(upper) | np.isnan(fail_upper)
     if nan_lo.any() or nan_hi.any():
-        notes.add("the bound arithmetic produced NaN; the interval is widened (lower 0 / upper 1 there)")
+        notes.add(D.bound_arith_nan())
         lower, upper = np.where(nan_lo, 0.0, lower), np.where(nan_hi, 1.0, upper)
         fail_upper = np.where(nan_lo | np.isnan(fail_upper), 1.0 - lower, fail_upper)
     lower = np.clip(lower, 0.0, 1.0)

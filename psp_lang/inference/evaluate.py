@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import special
 
+from .. import diagnostics as D
 from .bvn import bvn_bracket
 from .exact import exact_1d, exact_2d
 from .formula import (
@@ -44,7 +45,7 @@ class TemplateEval(TemplateValues):
             p, q = self.bound_formula(self.t.shape)
             nan = np.isnan(p) | np.isnan(q)
         if nan.any() and not self.bad[nan].all():
-            self.notes.add("a bound evaluated to NaN; that part is widened to [0, 1]")
+            self.notes.add(D.bound_eval_nan())
         drop = self.bad | nan
         if drop.any():
             p, q = np.where(drop, 0.0, p), np.where(drop, 0.0, q)
@@ -161,13 +162,12 @@ class TemplateEval(TemplateValues):
         if kinds == {Kind.BERN} and len(pos) == 1:
             p = self.values_at(self.t.directions[dirs[0]].p)
             with np.errstate(invalid="ignore"):
-                self.flag(~((p >= 0) & (p <= 1)), "a Bernoulli probability is outside [0, 1] or NaN", pos[0])
+                self.flag(~((p >= 0) & (p <= 1)), D.bound_bernoulli_out_of_range(), pos[0])
             p = np.clip(np.nan_to_num(p), 0, 1)
             return p, 1 - p
         if isinstance(f, AtomRef):
             a = self.plan.atoms[self.t.atom_ids[0, f.id]]
-            self.notes.add(f"line {self.plan.ir.nodes[a.node].span.line}: no certified bound for this comparison "
-                           f"({a.reason or 'not affine in the draws'}); it contributes [0, 1]")
+            self.notes.add(D.bound_uncertified(self.plan.ir.nodes[a.node].span.line, a.reason))
             z = np.zeros(self.n)
             return z, z
         if isinstance(f, Not):
@@ -175,6 +175,6 @@ class TemplateEval(TemplateValues):
             return q, p
         assert isinstance(f, (And, Or))
         parts = [self.bound_formula(c) for c in f.children]
-        self.notes.add("dependent sub-formulas over several directions were combined with Frechet bounds")
+        self.notes.add(D.bound_frechet_directions())
         return frechet(isinstance(f, And), parts)
 

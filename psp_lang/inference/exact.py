@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import special
 
+from .. import diagnostics as D
 from ..distributions import BY_OP
 from ..operators import VEC
 from .bvn import bvn_lower
@@ -104,7 +105,7 @@ def _cdfs(tv: TemplateValues, dn: int, info: Direction, x: np.ndarray) -> tuple[
     if args:  # the family's rules, and every parameter finite
         broken, _ = fam.invalid(args)
         bad = np.asarray(np.any(broken, axis=1)) | ~np.isfinite(prm).all(axis=1)
-        tv.flag(bad, f"a {info.family} parameter is out of range, NaN or infinite", info.pos)
+        tv.flag(bad, D.bound_family_param_invalid(info.family), info.pos)
     with np.errstate(all="ignore"):
         lt, le, gt, ge = fam.cdfs(args, x)
     return lt, le, gt, ge, np.zeros(0)
@@ -151,7 +152,7 @@ def exact_2d(tv: TemplateValues, f: Formula, pos: list[int], d1: int, d2: int) -
     p_lo = np.sum(mass * val, axis=(1, 2))
     q_lo = np.sum(mass * ~val, axis=(1, 2))
     if not np.all(ok):
-        tv.notes.add("a degenerate (zero-variance or perfectly correlated) pair was bounded by [0, 1]")
+        tv.notes.add(D.bound_degenerate_pair())
     p_lo = np.where(ok, np.maximum(p_lo - err - SLACK, 0.0), 0.0)
     q_lo = np.where(ok, np.maximum(q_lo - err - SLACK, 0.0), 0.0)
     return p_lo, q_lo

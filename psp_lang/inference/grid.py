@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import special
 
+from .. import diagnostics as D
 from ..ir.program import RANDOM, Node
 from ..operators import interval as op_interval
 from .affine import Affine
@@ -64,7 +65,7 @@ def grid_bounds(plan: Plan, formula: Formula, vars_: list[int], vals: np.ndarray
     if why:
         if notes is not None:
             line = plan.ir.nodes[bases[vars_[0]].draw].span.line
-            notes.add(f"line {line}: {why} at these parameter values; the bound there is widened to [0, 1]")
+            notes.add(D.bound_widened_at(line, why))
         return 0.0, 0.0
     # whiten scale-free: L = diag(s) chol(correlation), so tiny or huge variances neither underflow nor overflow
     sd = np.sqrt(np.diag(S))
@@ -100,17 +101,17 @@ def _invalid_moments(mu: np.ndarray, S: np.ndarray) -> str:
     """Why (mu, S) is not a usable Gaussian (NaN/infinite entries, a negative variance, a correlation
     outside [-1, 1], not positive semidefinite), or ''."""
     if not (np.all(np.isfinite(S)) and np.all(np.isfinite(mu))):
-        return "a Gaussian mean or covariance is NaN or infinite"
+        return D.bound_gaussian_nonfinite()
     dg = np.diag(S)
     if np.any(dg < 0):
-        return "a Gaussian variance is negative"
+        return D.bound_variance_negative()
     sd = np.sqrt(dg)
     live = sd > 0
     with np.errstate(all="ignore"):
         R = np.where(np.outer(live, live), S / np.where(live, sd, 1.0)[:, None] / np.where(live, sd, 1.0)[None, :], 0.0)
     off = ~np.outer(live, live) & (S != 0)
     if np.any(np.abs(R) > 1 + 1e-9) or np.any(off) or np.min(np.linalg.eigvalsh((R + R.T) / 2)) < -1e-9:
-        return "a covariance is not positive semidefinite"
+        return D.bound_not_psd()
     return ""
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import diagnostics as D
 from .covariance import TooLarge
 from .formula import SLACK
 from .plan import Plan
@@ -70,8 +71,7 @@ class TemplateValues:
         self._moments: dict[int, Moments] = {}
         self.bad = np.zeros(self.n, dtype=bool)  # rows whose inputs cannot be trusted: they get [0, 1]
         if np.isnan(self.thr).any() or not np.isfinite(self.coef).all():
-            self.flag(np.isnan(self.thr) | ~np.isfinite(self.coef), "a comparison's coefficient or threshold is NaN "
-                      "or infinite")
+            self.flag(np.isnan(self.thr) | ~np.isfinite(self.coef), D.bound_comparison_nonfinite())
 
     def flag(self, bad: np.ndarray, what: str, pos: int | None = None) -> None:
         """Rows (or (rows, positions)) where an input of the bound is out of range: noted, then widened."""
@@ -85,7 +85,7 @@ class TemplateValues:
         row = int(np.flatnonzero(bad)[0]) % self.t.atom_ids.shape[0]
         atom = self.plan.atoms[self.t.atom_ids[row, pos if pos is not None else 0]]
         line = self.plan.ir.nodes[atom.node].span.line
-        self.notes.add(f"line {line}: {what} at these parameter values; the bound there is widened to [0, 1]")
+        self.notes.add(D.bound_widened_at(line, what))
 
     def values_at(self, idx: np.ndarray) -> np.ndarray:
         """Gather det values for index arrays whose first axis is the instance."""
@@ -115,10 +115,10 @@ class TemplateValues:
         if not clean:
             clean = bool(np.isfinite(mx) and (var >= 0).all())
         if not clean:  # (errors are ignored here: the caller evaluates under np.errstate(all="ignore"))
-            self.flag(~np.isfinite(m).all(axis=1), "a Gaussian mean is NaN or infinite", pos)
+            self.flag(~np.isfinite(m).all(axis=1), D.bound_mean_nonfinite(), pos)
             self.flag(~(var >= 0).all(axis=1) | ~np.isfinite(var).all(axis=1),
-                      "a Gaussian variance is negative, NaN or infinite", pos)
-            self.flag(~np.isfinite(c).all(axis=1), "a coefficient is NaN or infinite", pos)
+                      D.bound_variance_invalid(), pos)
+            self.flag(~np.isfinite(c).all(axis=1), D.bound_coefficient_nonfinite(), pos)
             var = np.where(np.isfinite(var) & (var > 0), var, 0.0)
             c = np.where(np.isfinite(c), c, 0.0)
             m = np.where(np.isfinite(m), m, 0.0)
@@ -149,12 +149,11 @@ class TemplateValues:
             else:
                 r = self._corr_terms(dn, dn, u, sd, u, sd)
         except TooLarge as e:
-            self.flag(np.ones(self.n, dtype=bool), f"the variance needs {e.args[0]:,} covariance entries "
-                      f"(limit {e.args[1]:,})", pos)
+            self.flag(np.ones(self.n, dtype=bool), D.bound_variance_too_large(e.args[0], e.args[1]), pos)
             r = np.zeros(self.n)
         if u.shape[1] > 1 and not (r >= -CORR_TOL * np.maximum(1.0, np.sum(u * u, axis=1))).all():
             self.flag(~(r >= -CORR_TOL * np.maximum(1.0, np.sum(u * u, axis=1))),
-                      "a covariance is not positive semidefinite", pos)
+                      D.bound_not_psd(), pos)
         out = Moments(E, pt, mean, u, sd, absmean, has_pt, moderate, (c.shape[1] + 4) * 2.3e-16,
                       np.sqrt(np.maximum(r, 0.0)))
         if self.bad.any():
@@ -178,8 +177,7 @@ class TemplateValues:
         ok = (si > 0) & (sj > 0)
         rho = np.where(ok, cc / np.where(ok, si, 1.0) / np.where(ok, sj, 1.0), 0.0)
         if not (np.abs(rho) <= 1.0 + CORR_TOL).all():
-            self.flag(~(np.abs(rho) <= 1.0 + CORR_TOL) & ok, "a correlation is outside [-1, 1] (the covariance is "
-                      "not valid)", self.t.directions[d1].pos)
+            self.flag(~(np.abs(rho) <= 1.0 + CORR_TOL) & ok, D.bound_correlation_invalid(), self.t.directions[d1].pos)
             rho = np.where(np.isnan(rho), 0.0, rho)
         rho = np.minimum(np.maximum(rho, -1.0), 1.0)
         return np.sum(u1.ravel().take(fi) * u2.ravel().take(fj) * rho, axis=1)  # type: ignore[no-any-return]
@@ -190,8 +188,7 @@ class TemplateValues:
         try:
             cov = self._corr_terms(d1, d2, m1.u, m1.s, m2.u, m2.s)
         except TooLarge as e:
-            self.notes.add(f"a correlation needed more than {e.args[1]:,} covariance entries: "
-                           "those parts were combined with Frechet bounds")
+            self.notes.add(D.bound_correlation_too_large(e.args[1]))
             return None
         r = cov / m1.sd / m2.sd
         return np.minimum(np.maximum(np.where(np.isnan(r), 0.0, r), -1.0), 1.0)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from .. import diagnostics as D
 from ..distributions import DRAW_OPS
 from ..ir.program import RANDOM, IRProgram, Node
 from .affine import Affine, BaseVar, SymDet, affine_forms
@@ -59,7 +60,7 @@ def build_plan(ir: IRProgram) -> Plan:
         elif n.op == "bernoulli":
             a = Atom(ref, Kind.BERN, "", (), n.args[0], frozenset([ref]))
             if nodes[n.args[0]].level == RANDOM:
-                a = Atom(ref, Kind.OPAQUE, "", (), -1, _draws_of(ir, ref, budget), "its probability is random")
+                a = Atom(ref, Kind.OPAQUE, "", (), -1, _draws_of(ir, ref, budget), D.atom_bernoulli_random())
         else:
             a = _compare_atom(ref, n.op, n.args[0], n.args[1])
         atoms.append(a)
@@ -70,7 +71,7 @@ def build_plan(ir: IRProgram) -> Plan:
         fx = forms.get(x) if sym.levels[x] == RANDOM else Affine(x, ())
         fy = forms.get(y) if sym.levels[y] == RANDOM else Affine(y, ())
         if fx is None or fy is None:
-            reason = why.get(x) or why.get(y) or "not affine"
+            reason = why.get(x) or why.get(y) or D.atom_not_affine()
             return Atom(ref, Kind.OPAQUE, op, (), -1, _draws_of(ir, ref, budget), reason)
         terms = dict(fx.terms)
         for v, c in fy.terms:
@@ -83,7 +84,7 @@ def build_plan(ir: IRProgram) -> Plan:
             return Atom(ref, Kind.GAUSS, op, lin, thr, supports(lin))
         if len(lin) == 1:
             return Atom(ref, Kind.OTHER, op, lin, thr, supports(lin))
-        return Atom(ref, Kind.OPAQUE, op, lin, thr, supports(lin), "it mixes a non-Gaussian draw with other draws")
+        return Atom(ref, Kind.OPAQUE, op, lin, thr, supports(lin), D.atom_mixed_draws())
 
     flip = {"lt": "gt", "le": "ge", "gt": "lt", "ge": "le"}
 
@@ -139,8 +140,7 @@ def build_plan(ir: IRProgram) -> Plan:
     plan = Plan(ir, sym, det, bases, atoms, top)
     plan.forms = forms
     if budget[0] < 0:
-        plan.cut_notes.append(f"tracing the draws of non-affine comparisons stopped at {MAX_DRAW_VISITS:,} IR nodes "
-                              "(the limit): all comparisons were treated as dependent")
+        plan.cut_notes.append(D.plan_draw_trace_cut(MAX_DRAW_VISITS))
     # the conjuncts of the top-level AND, with the IR node each came from (for --explain)
     out = nodes[ir.output]
     if isinstance(top, And):

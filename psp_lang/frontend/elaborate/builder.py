@@ -86,7 +86,7 @@ class Builder(State):
                 raise self.fail(D.division_by_zero(span)) from None
             text = fold_text(op, vals)
             if err.kind == "domain":
-                raise self.fail(D.double_domain(span, err.problem, text, self.loop_text())) from None
+                raise self.fail(D.double_domain(span, D.fold_problem(err.problem), text, self.loop_text())) from None
             if err.kind == "int_overflow":
                 raise self.fail(D.int_overflow(span, text, self.loop_text())) from None
             raise self.fail(D.double_overflow(span, text, self.loop_text())) from None
