@@ -20,6 +20,9 @@ MOVED = {  # modules whose wording has moved already: these must stay clean
     "frontend/shapes.py", "inference/params.py", "inference/sampling.py", "ir/factor_graph.py",
     "inference/affine.py", "inference/bounds.py", "inference/evaluate.py", "inference/exact.py",
     "inference/grid.py", "inference/moments.py", "inference/plan.py", "operators.py",
+    "inference/__init__.py", "inference/bvn.py", "inference/covariance.py", "inference/det_eval.py",
+    "inference/draw_args.py", "inference/formula.py", "inference/hunter.py", "inference/planar.py",
+    "inference/query.py", "inference/templates.py",
 }
 WORDS = re.compile(r"[A-Za-z]{2,}")
 
