@@ -11,18 +11,8 @@ import ast
 import re
 from pathlib import Path
 
-import pytest
-
 PACKAGE = Path(__file__).resolve().parent.parent / "psp_lang"
 EXEMPT_MODULES = {"diagnostics.py", "distributions.py"}
-MOVED = {  # modules whose wording has moved already: these must stay clean
-    "api.py", "cli.py", "driver.py", "editor/hover.py", "editor/lsp.py", "editor/symbols.py",
-    "frontend/shapes.py", "inference/params.py", "inference/sampling.py", "ir/factor_graph.py",
-    "frontend/elaborate/__init__.py", "frontend/elaborate/arrays.py", "frontend/elaborate/builder.py",
-    "frontend/elaborate/calls.py", "frontend/elaborate/draws.py", "frontend/elaborate/expressions.py",
-    "frontend/elaborate/scopes.py", "frontend/elaborate/state.py", "frontend/elaborate/statements.py",
-    "frontend/elaborate/values.py",
-}
 WORDS = re.compile(r"[A-Za-z]{2,}")
 
 
@@ -58,13 +48,6 @@ def wording_outside_diagnostics() -> list[str]:
     return found
 
 
-@pytest.mark.xfail(strict=False, reason="frontend/elaborate and inference/bounds|plan|grid are moved next")
 def test_user_facing_wording_is_in_diagnostics() -> None:
     found = wording_outside_diagnostics()
-    assert not found, f"{len(found)} messages outside diagnostics.py:\n" + "\n".join(found)
-
-
-def test_moved_modules_keep_their_wording_in_diagnostics() -> None:
-    assert all((PACKAGE / m).is_file() for m in MOVED)
-    found = [f for f in wording_outside_diagnostics() if f.split(":", 1)[0] in MOVED]
     assert not found, f"{len(found)} messages outside diagnostics.py:\n" + "\n".join(found)
