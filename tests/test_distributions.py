@@ -41,6 +41,26 @@ def test_registered_family_compiles_queries_and_samples(rayleigh: dist.Family) -
     assert r.sampling is not None and r.sampling.ci_low <= truth <= r.sampling.ci_high
 
 
+@pytest.mark.parametrize("cmp,truth", [("r < t", lambda s, t: stats.rayleigh(scale=s).cdf(t)),
+                                        ("r > t", lambda s, t: stats.rayleigh(scale=s).sf(t)),
+                                        ("r > t && r < 2 * t",
+                                         lambda s, t: stats.rayleigh(scale=s).cdf(2 * t) - stats.rayleigh(scale=s).cdf(t))])
+def test_registered_family_bound_is_exact(rayleigh: dist.Family, cmp: str, truth) -> None:  # type: ignore[no-untyped-def]
+    r = api.load(f"bool S(double s, double t) {{\n  r = Rayleigh(s);\n  return {cmp};\n}}\n").query(
+        {"s": 2.0, "t": 3.0}, samples=20_000, seed=1, confidence=0.999)
+    exact = truth(2.0, 3.0)
+    assert r.lower_bound <= exact <= r.upper_bound and r.upper_bound - r.lower_bound < 1e-9, (r, exact)
+    assert r.sampling is not None and r.sampling.ci_low <= exact <= r.sampling.ci_high
+
+
+def test_registered_family_invalid_parameter_is_widened_by_the_bound_engine(rayleigh: dist.Family) -> None:
+    """Below the draw-argument check (which rejects it with a located error), the bound engine itself
+    reads the family's rules: a scale breaking them widens the bound to [0, 1], with a note."""
+    qp = api.load(SRC).compiled({"s": 2.0, "t": 3.0})
+    b = qp.bound(qp.plan.det.run({"s": np.array(-1.0), "t": np.array(3.0)}))
+    assert (b.lower, b.upper) == (0.0, 1.0) and any("rayleigh parameter" in n for n in b.notes), b
+
+
 def test_registered_family_argument_rules(rayleigh: dist.Family) -> None:
     with pytest.raises(api.D.CompileError) as e:
         api.load("bool S(double t) { r = Rayleigh(-1.0); return r < t; }").query({"t": 1.0})
