@@ -395,7 +395,7 @@ def test_fuzz_graph_files(graph: dict[str, Any], edits: list[tuple[int, str, int
         n = nodes[where % len(nodes)]
         if field == "op" and pick % 3:
             n["op"] = OPS[pick % len(OPS)]
-        elif field == "inputs" and pick % 3 and n["inputs"]:
+        elif field == "inputs" and pick % 3 and isinstance(n["inputs"], list) and n["inputs"]:
             n["inputs"][pick % len(n["inputs"])] = pick % len(nodes)
         elif field == "value" and pick % 2 and n["op"] == "const":
             n["value"] = (pick % 1000) / 100 - 5

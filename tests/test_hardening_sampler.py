@@ -309,5 +309,8 @@ def test_fuzz_draw_parameters(family: str, a: float, b: float, ea: str, eb: str,
         assert near(r.successes, r.samples, float(cdf(a, b, t)))
     if how == "det" and plain and family == "Bernoulli" and r.invalid == 0:
         assert near(r.successes, r.samples, a)
-    if how == "det" and not plain and ea != "a0":
+    with np.errstate(all="ignore"):
+        a_value = {"log(z - 1.0)": np.nan, "1.0 / z": np.inf, "-1.0 / z": -np.inf,
+                   "a0 * 1e300 * 1e300": np.float64(a) * 1e300 * 1e300}.get(ea, a)
+    if how == "det" and not plain and ea != "a0" and not np.isfinite(a_value):
         assert r.invalid == r.samples or family == "Bernoulli" and ea.startswith("-")  # NaN or +-inf: invalid
