@@ -1551,6 +1551,12 @@ def plan_draw_trace_cut(limit: int) -> str:
 
 # --- bound engine: bound notes (a part of the interval widened, and why) ---
 
+def bound_program_rounding(magnitude: float) -> str:
+    """The note for comparisons whose double arithmetic loses digits (an offset far larger than the spread)."""
+    return (f"the program's double arithmetic passes through magnitudes up to {magnitude:.3g} before a comparison "
+            "(as in x + 1e16 - 1e16, which loses x); the bound allows for that rounding, which widens it")
+
+
 def bound_widened_at(line: int, what: str) -> str:
     """The note for a bound input that is out of range at some parameter values (``what`` says which)."""
     return f"line {line}: {what} at these parameter values; the bound there is widened to [0, 1]"

@@ -261,3 +261,29 @@ def test_block_pairs_are_sparse() -> None:
     v = np.array([[b.id for b in plan.bases]], dtype=np.int64)
     ii, jj, cc = CV.block_pairs(CV.CovTables.of(plan), v, v)
     assert ii.shape == (1, len(plan.bases)) and np.all(ii == jj)
+
+
+# --- the program's own double arithmetic -------------------------------------------------------
+
+ABSORB = "bool F(double big) { double x = Gaussian(3.0, 1.0); double y = x + big; return y - big > 0; }"
+ABSORB_LOOP = """bool F(double p0) {
+  double p = p0;
+  for (int i = 0; i < 10; i++) { double d = Gaussian(0.5, 0.01); p = p + d; }
+  return p - p0 > 4.0;
+}"""
+
+
+@pytest.mark.parametrize("src,params", [(ABSORB, {"big": 1e16}), (ABSORB, {"big": 1e15}), (ABSORB, {"big": 1e300}),
+                                        (ABSORB_LOOP, {"p0": 1e16})])
+def test_absorbed_random_part_is_not_certified(src: str, params: dict[str, float]) -> None:
+    """x + 1e16 - 1e16 is not x in doubles: the certified lower bound stays below what the program computes
+    (its own Monte Carlo estimate), and a note says why the interval is wide."""
+    r = api.load(src).query(params, samples=20_000, seed=3)
+    assert r.sampling is not None and not r.disagreement
+    assert r.lower_bound <= r.sampling.ci_high and r.upper_bound >= r.sampling.ci_low
+    assert any("double arithmetic" in n for n in r.notes)
+
+
+def test_moderate_offsets_keep_the_bound_tight() -> None:
+    r = api.load(ABSORB).query({"big": 1e6})
+    assert r.upper_bound - r.lower_bound < 1e-8 and r.lower_bound <= norm.cdf(3.0) <= r.upper_bound

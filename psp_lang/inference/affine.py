@@ -34,6 +34,9 @@ class Affine:
 
     offset: int  # det node
     terms: tuple[tuple[int, int], ...]  # (base var id, det coefficient node), sorted by var
+    # det node bounding the deterministic magnitudes the program's double arithmetic passed through on the
+    # way to this value: its rounding error is at most a few eps times this (x + 1e16 - 1e16 loses x)
+    mag: int = -1
 
     def gaussian(self, bases: list[BaseVar]) -> bool:
         """Whether every term is a Gaussian variable."""
@@ -122,7 +125,10 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
     one = sym.const(1.0)
 
     def det_form(ref: int) -> Affine:
-        return Affine(ref, ())
+        return Affine(ref, (), zero)
+
+    def mag_of(a: Affine) -> int:
+        return a.mag if a.mag >= 0 else zero
 
     def form_of(ref: int) -> Affine | None:
         n = nodes[ref]
@@ -136,10 +142,14 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
             cb = c if sign > 0 else sym.op("neg", c)
             terms[v] = sym.op("add", terms[v], cb) if v in terms else cb
         off = sym.op("add" if sign > 0 else "sub", a.offset, b.offset)
-        return Affine(off, tuple(sorted(terms.items())))
+        # this double add/sub rounds by <= eps |result|: its deterministic part is at most |off_a| + |off_b|
+        mag = sym.op("add", sym.op("add", mag_of(a), mag_of(b)),
+                     sym.op("add", sym.op("abs", a.offset), sym.op("abs", b.offset)))
+        return Affine(off, tuple(sorted(terms.items())), mag)
 
     def scale(a: Affine, k: int) -> Affine:
-        return Affine(sym.op("mul", a.offset, k), tuple((v, sym.op("mul", c, k)) for v, c in a.terms))
+        mag = sym.op("mul", sym.op("abs", k), sym.op("add", mag_of(a), sym.op("abs", a.offset)))
+        return Affine(sym.op("mul", a.offset, k), tuple((v, sym.op("mul", c, k)) for v, c in a.terms), mag)
 
     mvn_blocks: dict[int, int] = {}
     for n in nodes:

@@ -95,7 +95,7 @@ class TemplateEval(TemplateValues):
         if neg:
             below = not below
         # literal: c*Z below/above t, i.e. U below/above (t/c - m)/s for c > 0 (flipped for c < 0)
-        z, err = self.standard_err(dn, t, c)
+        z, err = self.standard_err(dn, t, c, self.mag[:, p])
         sd = self.moments(dn).sd
         eps = np.sign(c) * (1.0 if below else -1.0)  # U = eps * (Z - m)/s
         g = z * eps

@@ -52,6 +52,13 @@ def _breaks(tv: TemplateValues, pos: list[int]) -> np.ndarray:
     return np.sort(b, axis=1)
 
 
+def _break_mag(tv: TemplateValues, pos: list[int]) -> np.ndarray:
+    """Per row, the largest rounding magnitude (Atom.mag) of the atoms, in the variable's units: (n, 1)."""
+    with np.errstate(all="ignore"):
+        m = np.abs(tv.mag[:, pos] / tv.coef[:, pos])
+    return np.max(np.where(np.isnan(m), np.inf, m), axis=1, keepdims=True) if len(pos) else np.zeros((tv.n, 1))
+
+
 def exact_1d(tv: TemplateValues, f: Formula, pos: list[int], dn: int) -> Bounds:
     """A formula whose atoms all compare one scalar variable (direction dn)."""
     info = tv.t.directions[dn]
@@ -62,7 +69,7 @@ def exact_1d(tv: TemplateValues, f: Formula, pos: list[int], dn: int) -> Bounds:
     reps = np.concatenate([mids, b], axis=1)  # k+1 open intervals, then k points
     truth = {p: _compare(tv, p, reps) for p in pos}
     val = atom_truth(tv, f, truth, reps.shape)
-    lt, le, gt, ge, round_err = _cdfs(tv, dn, info, b)
+    lt, le, gt, ge, round_err = _cdfs(tv, dn, info, b, _break_mag(tv, pos))
     err = np.sum(round_err, axis=1) if info.kind == Kind.GAUSS else 0.0  # rounding of the breaks
     # open intervals: (-inf, b0), (b0, b1), ..., (b_{k-1}, inf); points b_j
     lo_le = np.concatenate([np.zeros((n, 1)), le], axis=1)
@@ -81,13 +88,14 @@ def exact_1d(tv: TemplateValues, f: Formula, pos: list[int], dn: int) -> Bounds:
     return np.maximum(p_lo - SLACK, 0.0), np.maximum(q_lo - SLACK, 0.0)
 
 
-def _cdfs(tv: TemplateValues, dn: int, info: Direction, x: np.ndarray) -> tuple[np.ndarray, ...]:
+def _cdfs(tv: TemplateValues, dn: int, info: Direction, x: np.ndarray,
+          mag: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """Pr(U < x), Pr(U <= x), Pr(U > x), Pr(U >= x) for the direction's variable, and (Gaussian) the
     rounding allowance of the standardised x. A Gaussian direction is measured scale-free (see moments);
     any other family through its ``cdfs``, after its parameters are checked against its rules."""
     if info.kind == Kind.GAUSS:
         mo = tv.moments(dn)
-        h, err = tv.standard_err(dn, x)
+        h, err = tv.standard_err(dn, x, 1.0, mag)
         if mo.sd.all():  # no point masses
             cdf, sf = special.ndtr(h), special.ndtr(-h)
             return cdf, cdf, sf, sf, err
@@ -122,8 +130,8 @@ def exact_2d(tv: TemplateValues, f: Formula, pos: list[int], d1: int, d2: int) -
     ok = (s1 > 0) & (s2 > 0) & (np.abs(r) < 1 - 1e-12)
     p1 = [p for p in pos if tv.t.dir_of[p] == d1]
     p2 = [p for p in pos if tv.t.dir_of[p] == d2]
-    b1, err1 = tv.standard_err(d1, _breaks(tv, p1))
-    b2, err2 = tv.standard_err(d2, _breaks(tv, p2))
+    b1, err1 = tv.standard_err(d1, _breaks(tv, p1), 1.0, _break_mag(tv, p1))
+    b2, err2 = tv.standard_err(d2, _breaks(tv, p2), 1.0, _break_mag(tv, p2))
     err = np.sum(err1, axis=1) + np.sum(err2, axis=1)  # a break line moved by delta moves <= phi * delta
     b1 = np.nan_to_num(b1, posinf=0.0, neginf=0.0)
     b2 = np.nan_to_num(b2, posinf=0.0, neginf=0.0)

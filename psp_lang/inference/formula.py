@@ -83,6 +83,9 @@ class Atom:
     threshold: int  # det node: the comparison is  sum(coef * var) op threshold
     draws: frozenset[int]  # base-variable blocks / draw ids it depends on (for independence)
     reason: str = ""
+    # det node: a bound on the deterministic magnitudes the program's double arithmetic passed through to
+    # compute both sides (-1: none); the comparison's rounding band is a few eps times it
+    mag: int = -1
 
 
 def nnf(f: Formula, neg: bool = False) -> Formula:

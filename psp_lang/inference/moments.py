@@ -68,6 +68,7 @@ class TemplateValues:
         self.n = self.B * t.atom_ids.shape[0]
         self.thr = self.values_at(t.thr)
         self.coef = self.values_at(t.coef)
+        self.mag = self.values_at(t.mag)
         self._moments: dict[int, Moments] = {}
         self.bad = np.zeros(self.n, dtype=bool)  # rows whose inputs cannot be trusted: they get [0, 1]
         if np.isnan(self.thr).any() or not np.isfinite(self.coef).all():
@@ -193,13 +194,16 @@ class TemplateValues:
         r = cov / m1.sd / m2.sd
         return np.minimum(np.maximum(np.where(np.isnan(r), 0.0, r), -1.0), 1.0)
 
-    def standard_err(self, dn: int, x: np.ndarray, c: np.ndarray | float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    def standard_err(self, dn: int, x: np.ndarray, c: np.ndarray | float = 1.0,
+                     mag: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The standardised thresholds h and, per threshold, a bound on the probability that the rounding
         error of h can move. h is a difference of terms as large as |x/c| / sd and |mean| / sd: when the
         threshold or the mean is far from the sd's scale (ill-conditioned), h is known only to +-delta with
         delta = dc + gamma |h|, dc = gamma (|x/c| + sum |u_i m_i / s_i|) / sd. The mass within delta of h is
         at most delta * phi(|h| - delta) <= 0.41 dc + 0.5 gamma (max of x phi(x / 2) < 0.5), so that is
-        subtracted (no exp needed; for well-conditioned h it is far below SLACK)."""
+        subtracted (no exp needed; for well-conditioned h it is far below SLACK). ``mag`` (the atoms'
+        Atom.mag, in x's units times c) adds the program's own rounding: its double arithmetic passed through
+        magnitudes that large (x + 1e16 - 1e16), so its comparison is known only to a few eps times mag."""
         mo = self.moments(dn)
         ex = (slice(None),) + (None,) * (np.ndim(x) - 1)
         E, mean, sd = mo.E[ex], mo.mean[ex], mo.sd[ex]
@@ -211,6 +215,17 @@ class TemplateValues:
             big = np.abs(a) + 2 * np.abs(b)
         else:
             big = np.abs(a)
+        m_bad = None
+        if mag is not None:
+            with np.errstate(all="ignore"):
+                m = np.abs(mag / c if not isinstance(c, float) or c != 1.0 else mag) if mo.moderate \
+                    else np.abs(scaled_ratio(mag, c, E))
+            m_bad = ~np.isfinite(m)  # the program's rounding is unknown there: all of its mass may move
+            big = big + np.where(m_bad, 0.0, m)
+            with np.errstate(all="ignore"):
+                material = m_bad | (mo.gamma * np.where(m_bad, 0.0, m) > 1e-9 * sd)
+            if np.any(material):
+                self.notes.add(D.bound_program_rounding(float(np.max(np.abs(np.where(m_bad, np.inf, mag))))))
         h = (a - mean) / sd
         dc = mo.gamma * (big + mo.absmean[ex]) / sd
         err = np.where(np.isfinite(dc) & (sd > 0), 0.41 * dc + 0.5 * mo.gamma, 0.0)
@@ -219,6 +234,8 @@ class TemplateValues:
             delta = dc + mo.gamma * ah
             tight = delta * np.exp(-0.5 * np.maximum(ah - delta, 0.0) ** 2) * 0.3989422804014327
             err = np.where(np.isfinite(tight), np.minimum(err, tight), err)
+        if m_bad is not None and m_bad.any():
+            err = np.where(m_bad, 1.0, err)
         return h, err
 
     def point(self, dn: int) -> np.ndarray:

@@ -81,7 +81,8 @@ def build_plan(ir: IRProgram) -> Plan:
         thr = sym.op("sub", fy.offset, fx.offset)
         fams = {bases[v].family for v, _ in lin}
         if fams <= {"gaussian"}:
-            return Atom(ref, Kind.GAUSS, op, lin, thr, supports(lin))
+            mag = sym.op("add", fx.mag if fx.mag >= 0 else sym.const(0.0), fy.mag if fy.mag >= 0 else sym.const(0.0))
+            return Atom(ref, Kind.GAUSS, op, lin, thr, supports(lin), "", mag)
         if len(lin) == 1:
             return Atom(ref, Kind.OTHER, op, lin, thr, supports(lin))
         return Atom(ref, Kind.OPAQUE, op, lin, thr, supports(lin), D.atom_mixed_draws())
@@ -135,7 +136,7 @@ def build_plan(ir: IRProgram) -> Plan:
     top = formula(ir.output)
     if budget[0] < 0:  # some atom's draws were not traced: treat every atom as dependent on every other
         for i, a in enumerate(atoms):
-            atoms[i] = Atom(a.node, a.kind, a.op, a.lin, a.threshold, a.draws | {-1}, a.reason)
+            atoms[i] = Atom(a.node, a.kind, a.op, a.lin, a.threshold, a.draws | {-1}, a.reason, a.mag)
     det = DetEval(sym.ops, sym.args, sym.levels, sym.attrs, {p.name: p.shape for p in ir.params})
     plan = Plan(ir, sym, det, bases, atoms, top)
     plan.forms = forms

@@ -30,6 +30,7 @@ class PlanarInfo:
     eps: np.ndarray  # (n,) +1 where the literal holds below its threshold, -1 above
     mean: np.ndarray  # (2,) mean nodes
     cov: np.ndarray  # (2, 2) covariance nodes
+    mag: np.ndarray  # (n,) nodes bounding the program's rounding of each comparison (Atom.mag)
 
 
 class PlanarBounds(NamedTuple):
@@ -64,7 +65,8 @@ def planar_info(plan: Plan, formulas: list[Formula]) -> PlanarInfo | None:
     below = np.array([(a.op in ("lt", "le")) != neg for a, neg in zip(atoms, negs)])
     return PlanarInfo(coef, np.array([a.threshold for a in atoms], dtype=np.int64), np.where(below, 1.0, -1.0),
                       np.array([plan.bases[v].mean for v in vars_], dtype=np.int64),
-                      np.array([[cov_node(plan, v1, v2) for v2 in vars_] for v1 in vars_], dtype=np.int64))
+                      np.array([[cov_node(plan, v1, v2) for v2 in vars_] for v1 in vars_], dtype=np.int64),
+                      np.array([a.mag if a.mag >= 0 else zero for a in atoms], dtype=np.int64))
 
 
 def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
@@ -116,8 +118,11 @@ def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
         g = np.where(good[:, None], g, 0.0)
         # rounding of g when the threshold or the mean is far from the sd's scale (see TemplateValues.standard_err)
         gamma = 3e-15  # the whitening adds a few roundings to those of TemplateValues.standard_err
-        gerr = (0.41 * gamma) * (np.abs(A) + np.sum(np.abs(uz), axis=2)) / sd + 0.5 * gamma
-        gerr = 3.0 * np.sum(np.where(good[:, None] & np.isfinite(gerr), gerr, 0.0), axis=1)  # q_i and pairs move
+        # and the program's own rounding: its double arithmetic passed through magnitudes up to mag (Atom.mag)
+        mag = np.abs(vals[:, info.mag])
+        M = mag if moderate else np.abs(scaled_ratio(mag, 1.0, E))
+        gerr = (0.41 * gamma) * (np.abs(A) + M + np.sum(np.abs(uz), axis=2)) / sd + 0.5 * gamma
+        gerr = 3.0 * np.sum(np.where(good[:, None], np.where(np.isfinite(gerr), gerr, 1.0), 0.0), axis=1)  # q_i, pairs move
     q = special.ndtr(-g)
     order = np.argsort(np.arctan2(v[..., 1], v[..., 0]), axis=1)
     vs = np.take_along_axis(v, order[..., None], axis=1)
