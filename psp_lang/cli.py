@@ -22,7 +22,7 @@ import click
 from . import diagnostics as D
 from . import driver
 from .driver import DEFAULT_MAX_UNROLL
-from .limits import MAX_SAMPLES
+from .limits import MAX_SAMPLES, MAX_UNROLL_CEILING
 from .source import SourceFile
 
 EXIT_OK, EXIT_CHANGED, EXIT_USER, EXIT_INTERNAL = 0, 1, 2, 3
@@ -248,7 +248,8 @@ _common = [
                  help="A JSON file of parameter values; the shapes are taken from it."),
     click.option("--shape", "shape", metavar="NAME=N[,M]", multiple=True,
                  help="The shape of an array parameter (x=300,2) or the value of an int parameter (N=5); repeatable."),
-    click.option("--max-unroll", type=click.IntRange(min=1), default=DEFAULT_MAX_UNROLL, show_default=True,
+    click.option("--max-unroll", type=click.IntRange(min=1, max=MAX_UNROLL_CEILING), default=DEFAULT_MAX_UNROLL,
+                 show_default=True,
                  help="Stop with an error when unrolling exceeds this many operations."),
 ]
 
@@ -363,7 +364,8 @@ def check_cmd(files: tuple[str, ...], entry: str | None, params_file: str | None
               help="Confidence of the sampling interval (Clopper-Pearson).")
 @click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text", show_default=True)
 @click.option("--explain", is_flag=True, help="List the steps that carry most of the failure probability.")
-@click.option("--max-unroll", type=click.IntRange(min=1), default=DEFAULT_MAX_UNROLL, show_default=True)
+@click.option("--max-unroll", type=click.IntRange(min=1, max=MAX_UNROLL_CEILING), default=DEFAULT_MAX_UNROLL,
+              show_default=True, help="Stop with an error when unrolling exceeds this many operations.")
 @click.option("-o", "--output", metavar="FILE", help="Write the result to FILE instead of stdout.")
 @_guard
 def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, samples: int, no_sampling: bool,

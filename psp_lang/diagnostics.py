@@ -57,24 +57,41 @@ class CompileError(Exception):
 def render(d: Diagnostic, source: SourceFile | None) -> str:
     """Terminal form: location, message, source line with a caret, notes, help."""
     name = d.file or (source.name if source else "<input>")
+    message = _clip(d.message, MAX_MESSAGE_CHARS)
     if d.file is not None or source is None:
-        out = [f"{name}: {d.severity}: {d.message}\n"]
+        out = [f"{name}: {d.severity}: {message}\n"]
     else:
-        out = [f"{name}:{d.span.line}:{d.span.col}: {d.severity}: {d.message}\n"]
+        out = [f"{name}:{d.span.line}:{d.span.col}: {d.severity}: {message}\n"]
         text = source.line_text(d.span.line)
         if text or d.span.line <= source.line_count:
             gutter = str(d.span.line)
             pad = " " * len(gutter)
             width = (d.span.end_col - d.span.col) if d.span.end_line == d.span.line else len(text) - d.span.col + 1
             width = max(1, width)
-            caret = " " * (d.span.col - 1) + "^" * width
+            start = d.span.col - 1
             expanded = text.replace("\t", " ")
+            if len(expanded) > MAX_SOURCE_LINE_CHARS:  # a window around the caret, not megabytes of one line
+                lo = max(0, start - MAX_SOURCE_LINE_CHARS // 2)
+                hi = lo + MAX_SOURCE_LINE_CHARS
+                shown = ("..." if lo else "") + expanded[lo:hi] + ("..." if hi < len(expanded) else "")
+                start = start - lo + (3 if lo else 0)
+                width = min(width, hi - (d.span.col - 1))
+                expanded = shown
+            caret = " " * start + "^" * max(1, width)
             out.append(f" {gutter} | {expanded}\n {pad} | {caret}\n")
     for note in d.notes:
         out.append(f"  note: {note}\n")
     if d.help:
         out.append(f"  help: {d.help}\n")
     return "".join(out)
+
+
+MAX_MESSAGE_CHARS = 2000  # a message quoting a huge literal is cut (with "...") in the terminal form
+MAX_SOURCE_LINE_CHARS = 160  # a longer source line is shown as a window around the caret
+
+
+def _clip(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def _err(code: str, span: Span, message: str, *, notes: Iterable[str] = (), help: str | None = None) -> Diagnostic:

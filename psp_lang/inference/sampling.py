@@ -321,11 +321,12 @@ def _sqrt_cov(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     finite = np.all(np.isfinite(S), axis=(1, 2))
     S = np.where(finite[:, None, None], S, np.eye(k))
     scale = np.maximum(1.0, np.max(np.abs(S), axis=(1, 2)))
-    sym = np.max(np.abs(S - np.transpose(S, (0, 2, 1))), axis=(1, 2)) <= 1e-9 * scale
+    S = S / scale[:, None, None]  # scale-free: entries near 1e308 would overflow in S + S^T and in eigh
+    sym = np.max(np.abs(S - np.transpose(S, (0, 2, 1))), axis=(1, 2)) <= 1e-9
     S = (S + np.transpose(S, (0, 2, 1))) / 2
     w, V = np.linalg.eigh(S)
-    bad = ~finite | ~sym | (w[:, 0] < -1e-9 * scale)
-    L = V * np.sqrt(np.maximum(w, 0.0))[:, None, :]
+    bad = ~finite | ~sym | (w[:, 0] < -1e-9)
+    L = V * (np.sqrt(np.maximum(w, 0.0))[:, None, :] * np.sqrt(scale)[:, None, None])
     if bad.any():
         L[bad] = np.eye(k)
     return L, bad
@@ -333,7 +334,12 @@ def _sqrt_cov(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _sqrt_psd(S: np.ndarray) -> np.ndarray:
     """A square root L with L L^T = S, for a symmetric positive semidefinite S."""
-    S = (S + S.T) / 2
+    scale = max(1.0, float(np.max(np.abs(S)))) if S.size else 1.0
+    return np.sqrt(scale) * _sqrt_psd_unit((S / scale + S.T / scale) / 2)
+
+
+def _sqrt_psd_unit(S: np.ndarray) -> np.ndarray:
+    """_sqrt_psd of a symmetric S with entries at most 1 in magnitude."""
     try:
         return np.linalg.cholesky(S)
     except np.linalg.LinAlgError:
