@@ -1568,6 +1568,12 @@ def plan_draw_trace_cut(limit: int) -> str:
 
 # --- bound engine: bound notes (a part of the interval widened, and why) ---
 
+def sampling_cut(requested: int, run: int, nodes: int, limit: int) -> str:
+    """The note when the sampling check ran fewer samples than asked (its work would pass the limit)."""
+    return (f"the sampling check ran {run:,} of the {requested:,} samples asked for: the program has {nodes:,} "
+            f"random nodes, and a query evaluates at most {limit:,} of them in all")
+
+
 def bound_program_rounding(magnitude: float) -> str:
     """The note for comparisons whose double arithmetic loses digits (an offset far larger than the spread)."""
     return (f"the program's double arithmetic passes through magnitudes up to {magnitude:.3g} before a comparison "

@@ -314,3 +314,14 @@ def test_fuzz_draw_parameters(family: str, a: float, b: float, ea: str, eb: str,
                    "a0 * 1e300 * 1e300": np.float64(a) * 1e300 * 1e300}.get(ea, a)
     if how == "det" and not plain and ea != "a0" and not np.isfinite(a_value):
         assert r.invalid == r.samples or family == "Bernoulli" and ea.startswith("-")  # NaN or +-inf: invalid
+
+
+def test_sampling_work_is_bounded_and_the_cut_is_said(monkeypatch: pytest.MonkeyPatch) -> None:
+    import psp_lang.inference.sampling as S
+
+    monkeypatch.setattr(S, "MAX_SAMPLE_WORK", 50_000)
+    src = ("bool F(double c) { double p = 0.0; for (int i = 0; i < 100; i++) { double d = Gaussian(0.0, 1.0); "
+           "p = p + d; } return p < c; }")
+    r, _ = sample(src, {"c": 10.0}, n=10_000)
+    assert r.samples < 10_000 and r.samples * 100 <= 2 * 50_000
+    assert "ran" in r.notes[0] and "of the 10,000 samples asked for" in r.notes[0]

@@ -44,6 +44,7 @@ from ..operators import VEC as NP_OPS
 
 CHUNK_ELEMENTS = 4_000_000  # the working set aimed at per chunk, in doubles (32 MB)
 MAX_CHUNK_ELEMENTS = 32_000_000  # never more than this at once (256 MB), even for a huge program
+MAX_SAMPLE_WORK = 2_000_000_000  # random-node evaluations per query (about 10-30 s): more samples are cut
 MIN_CHUNK = 1024  # samples per chunk when MAX_CHUNK_ELEMENTS allows (fewer chunks: less per-step overhead)
 ALARM_CONFIDENCE = 1 - 1e-9
 
@@ -153,7 +154,9 @@ class Sampler:
             progress: bool = False) -> SamplingResult:
         """Draw `samples` runs from the value table `vals` and estimate Pr(True) with its intervals."""
         check_run_arguments(samples, confidence)
-        samples = int(samples)
+        samples = requested = int(samples)
+        if self.n_rows * samples > MAX_SAMPLE_WORK:  # bounded: the work is estimated before it is started
+            samples = max(1, MAX_SAMPLE_WORK // self.n_rows)
         t0 = time.perf_counter()
         rng = np.random.default_rng(seed)
         out = self.ir.nodes[self.output]
@@ -187,8 +190,11 @@ class Sampler:
         alarm = max(ALARM_CONFIDENCE, confidence)
         alo, ahi = interval(k, bad, samples, alarm)
         est = k / samples if samples else float("nan")
+        notes = self._notes(counts, samples)
+        if samples < requested:
+            notes.insert(0, D.sampling_cut(requested, samples, self.n_rows, MAX_SAMPLE_WORK))
         return SamplingResult(est, lo, hi, samples, k, confidence, seed, time.perf_counter() - t0, bad,
-                              self._notes(counts, samples), alo, ahi, alarm)
+                              notes, alo, ahi, alarm)
 
     def _notes(self, counts: np.ndarray, samples: int) -> list[str]:
         """One note per (line, distribution, what went wrong), most frequent first."""
