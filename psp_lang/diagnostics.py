@@ -1568,6 +1568,11 @@ def plan_draw_trace_cut(limit: int) -> str:
 
 # --- bound engine: bound notes (a part of the interval widened, and why) ---
 
+def graph_cpt_mismatch(op: str) -> str:
+    """A graph node whose conditional probability table is not its op's (a tampered or hand-edited file)."""
+    return f"its 'cpt' is not the table of a random '{op}' of its inputs (the file was edited?); remove it or recompile"
+
+
 def sampling_cut(requested: int, run: int, nodes: int, limit: int) -> str:
     """The note when the sampling check ran fewer samples than asked (its work would pass the limit)."""
     return (f"the sampling check ran {run:,} of the {requested:,} samples asked for: the program has {nodes:,} "

@@ -464,3 +464,16 @@ def test_python_values_from_the_api() -> None:
             assert e.value.diagnostics[0].message.startswith(msg), e.value.diagnostics[0].message
     assert prog.query({**base, "x": (1.0,)}).lower_bound == pytest.approx(prog.query(base).lower_bound)
     assert prog.query_batch([{**base, "x": (1.0,)}]).lower_bound[0] == pytest.approx(prog.query(base).lower_bound)
+
+
+def test_graph_with_a_tampered_probability_table_is_rejected(graph: dict[str, Any]) -> None:
+    node = next(n for n in graph["nodes"] if "cpt" in n)
+    for tamper in (lambda c: c["rows"][0].__setitem__(-1, 2.0), lambda c: c["parents"].reverse(),
+                   lambda c: c["rows"].pop()):
+        h = copy.deepcopy(graph)
+        tampered = next(n for n in h["nodes"] if n["id"] == node["id"]) if "id" in node else h["nodes"][graph["nodes"].index(node)]
+        tamper(tampered["cpt"])
+        if tampered["cpt"] == node["cpt"]:
+            continue  # reversing a symmetric parent list changes nothing
+        with pytest.raises(D.CompileError, match="'cpt' is not the table"):
+            fg.from_json_obj(h, "g.json")

@@ -403,7 +403,12 @@ def _check_node(i: int, d: object, nodes: list[Node], params: dict[str, ParamInf
     span = _span_of(d["span"], i, "the node")
     witness = -1 if level == CONST else (i if op in DRAWS or op == "param" else
                                          next(n.witness for n in ins if n.level == level))
-    return Node(i, op, ty, tuple(args), level, attr, span, d["ctx"], witness, label)
+    node = Node(i, op, ty, tuple(args), level, attr, span, d["ctx"], witness, label)
+    if "cpt" in d:  # a table is documentation of the node's logic: it must be exactly that logic's table
+        wants_cpt = level == RANDOM and op in _LOGIC and all(n.type == "bool" for n in ins)
+        if not wants_cpt or d["cpt"] != _cpt(node):
+            raise _Bad(i, D.graph_cpt_mismatch(op))
+    return node
 
 
 def _result_type(i: int, op: str, ins: list[str]) -> str:
