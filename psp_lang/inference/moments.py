@@ -216,7 +216,7 @@ class TemplateValues:
         else:
             big = np.abs(a)
         m_bad = None
-        if mag is not None:
+        if mag is not None and np.any(mag):  # (zero where the program's offsets are all zero: nothing to add)
             with np.errstate(all="ignore"):
                 m = np.abs(mag / c if not isinstance(c, float) or c != 1.0 else mag) if mo.moderate \
                     else np.abs(scaled_ratio(mag, c, E))
