@@ -380,8 +380,10 @@ def _result(comp: QueryPlan, b: BoundResult, threshold: float, sampling: Samplin
 
 def load(path_or_source: str | Path, *, entry: str | None = None, max_unroll: int = DEFAULT_MAX_UNROLL) -> Program:
     """Load a .psp file, a compiled graph (.json from `pspc compile`), or program text."""
+    if not isinstance(path_or_source, (str, Path)):
+        raise _arg_problem("path_or_source", D.load_argument_expected(), path_or_source, type_error=True)
     text = str(path_or_source)
-    p = Path(text) if "\n" not in text and len(text) < 4096 else None
+    p = Path(text) if text.strip() and "\n" not in text and len(text) < 4096 else None
     if p is not None and p.suffix == ".json":  # a missing file is a read error, not program text
         ir = read_graph(str(p), max_unroll)
         if entry is not None and entry != ir.entry:

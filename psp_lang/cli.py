@@ -145,6 +145,8 @@ def _shapes(values: tuple[str, ...]) -> dict[str, Any]:
             name, dims = driver.parse_shape_option(v)
         except ValueError as e:
             raise click.BadParameter(str(e), param_hint="--shape") from None
+        if name in out:
+            raise click.BadParameter(D.shape_repeated(name), param_hint="--shape")
         out[name] = dims
     return out
 

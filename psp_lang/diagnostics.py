@@ -1573,6 +1573,16 @@ def graph_cpt_mismatch(op: str) -> str:
     return f"its 'cpt' is not the table of a random '{op}' of its inputs (the file was edited?); remove it or recompile"
 
 
+def load_argument_expected() -> str:
+    """What psp_lang.load takes (for the error when it is given something else)."""
+    return "a path to a .psp or graph .json file, or program text (a str or a pathlib.Path)"
+
+
+def shape_repeated(name: str) -> str:
+    """The --shape error when one parameter is given twice."""
+    return f"'{name}' is given twice; give each parameter's shape once"
+
+
 def sampling_cut(requested: int, run: int, nodes: int, limit: int) -> str:
     """The note when the sampling check ran fewer samples than asked (its work would pass the limit)."""
     return (f"the sampling check ran {run:,} of the {requested:,} samples asked for: the program has {nodes:,} "

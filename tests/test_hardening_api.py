@@ -477,3 +477,20 @@ def test_graph_with_a_tampered_probability_table_is_rejected(graph: dict[str, An
             continue  # reversing a symmetric parent list changes nothing
         with pytest.raises(D.CompileError, match="'cpt' is not the table"):
             fg.from_json_obj(h, "g.json")
+
+
+@pytest.mark.parametrize("arg", [None, b"bool F() { return True; }", 3])
+def test_load_takes_a_path_or_text(arg: object) -> None:
+    with pytest.raises(TypeError, match="a path to a .psp or graph .json file, or program text"):
+        api.load(arg)  # type: ignore[arg-type]
+
+
+def test_load_of_empty_text_is_an_empty_program_not_a_directory() -> None:
+    with pytest.raises(D.CompileError, match="no function definition"):
+        api.load("")
+
+
+def test_a_repeated_shape_is_an_error() -> None:
+    r = CliRunner().invoke(main, ["check", str(EXAMPLES / "avoid_obstacle.psp"), "--shape", "x=3,2",
+                                  "--shape", "x=4,2"])
+    assert r.exit_code == 2 and "'x' is given twice" in r.output
