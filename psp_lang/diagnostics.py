@@ -1583,6 +1583,12 @@ def shape_repeated(name: str) -> str:
     return f"'{name}' is given twice; give each parameter's shape once"
 
 
+def bound_point_mass_inexact() -> str:
+    """The widening note where a rounded comparison meets a point mass (its side is the program's rounding)."""
+    return ("a comparison the program computes with rounding (e.g. x / 10.0 <= 0.3) meets a point mass (a "
+            "discrete draw or a variance-0 Gaussian), which the rounding may put on either side")
+
+
 def sampling_cut(requested: int, run: int, nodes: int, limit: int) -> str:
     """The note when the sampling check ran fewer samples than asked (its work would pass the limit)."""
     return (f"the sampling check ran {run:,} of the {requested:,} samples asked for: the program has {nodes:,} "

@@ -29,6 +29,8 @@ import psp_lang.inference.covariance as CV
 import psp_lang.inference.plan as PL
 from psp_lang import diagnostics as D
 
+from .conftest import EXAMPLES
+
 ROOT = Path(__file__).resolve().parent.parent
 EX = ROOT / "examples"
 
@@ -287,3 +289,38 @@ def test_absorbed_random_part_is_not_certified(src: str, params: dict[str, float
 def test_moderate_offsets_keep_the_bound_tight() -> None:
     r = api.load(ABSORB).query({"big": 1e6})
     assert r.upper_bound - r.lower_bound < 1e-8 and r.lower_bound <= norm.cdf(3.0) <= r.upper_bound
+
+
+# --- point masses at a comparison the program rounds --------------------------------------------------
+
+TIES = [  # (program, params, the probability the program computes in doubles)
+    ("bool F(){ int x = Poisson(3.0); return x/10.0 <= 0.3; }", {}, 0.6472318887822313),  # 3/10.0 == 0.3
+    ("bool F(){ int x = Poisson(3.0); return x/10.0 != 0.3; }", {}, 0.7759619407010553),
+    ("bool F(){ int x = Poisson(3.0); return x + 0.1 + 0.2 <= 3.3; }", {}, 0.42319008112684353),
+    ("bool F(double mu){ double x = Gaussian(mu, 0.0); return x/10.0 > 0.3; }", {"mu": 3.0}, 0.0),
+    ("bool F(){ double x = Gaussian(3.0, 0.0); return x/10.0 <= 0.3; }", {}, 1.0),
+    ("bool F(){ int x0 = Poisson(3.0); return 1e-05 + 0.5*x0 > 0.50001; }", {}, 0.8008517265285442),
+]
+
+
+@pytest.mark.parametrize("src,params,truth", TIES)
+def test_point_mass_at_a_rounded_comparison_is_not_decided_by_the_engine(src: str, params: dict[str, float],
+                                                                         truth: float) -> None:
+    r = api.load(src).query(params, samples=0)
+    assert r.lower_bound <= truth + 1e-12 and truth - 1e-12 <= r.upper_bound, (r.lower_bound, r.upper_bound)
+
+
+@pytest.mark.parametrize("src", ["bool F(){ int x = Poisson(3.0); return x <= 3; }",
+                                 "bool F(){ int x = Poisson(3.0); return x + 1 <= 4; }",
+                                 "bool F(){ int x = Poisson(3.0); return 2 * x < 7; }"])
+def test_exact_comparisons_of_counts_stay_exact(src: str) -> None:
+    from scipy.stats import poisson
+    r = api.load(src).query({}, samples=0)
+    assert abs(r.lower_bound - poisson(3.0).cdf(3)) < 1e-12 and r.upper_bound - r.lower_bound < 1e-12
+
+
+def test_a_zero_coefficient_needs_no_rounding_allowance() -> None:
+    """braking_dynamics: a brake command of 0 gives a comparison whose coefficient is 0 (no widening)."""
+    r = api.load(EXAMPLES / "braking_dynamics.psp").query(
+        json.loads((EXAMPLES / "braking_dynamics.params.json").read_text()), samples=0)
+    assert r.upper_bound - r.lower_bound < 1e-9 and r.method == "exact"

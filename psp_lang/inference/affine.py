@@ -37,6 +37,9 @@ class Affine:
     # det node bounding the deterministic magnitudes the program's double arithmetic passed through on the
     # way to this value: its rounding error is at most a few eps times this (x + 1e16 - 1e16 loses x)
     mag: int = -1
+    # whether the program computes the random part exactly (draws, int arithmetic, adding an exact 0,
+    # multiplying by +-1): only then is a comparison decided at a point mass the way the program decides it
+    exact: bool = True
 
     def gaussian(self, bases: list[BaseVar]) -> bool:
         """Whether every term is a Gaussian variable."""
@@ -145,11 +148,12 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
         # this double add/sub rounds by <= eps |result|: its deterministic part is at most |off_a| + |off_b|
         mag = sym.op("add", sym.op("add", mag_of(a), mag_of(b)),
                      sym.op("add", sym.op("abs", a.offset), sym.op("abs", b.offset)))
-        return Affine(off, tuple(sorted(terms.items())), mag)
+        return Affine(off, tuple(sorted(terms.items())), mag, a.exact and b.exact)
 
     def scale(a: Affine, k: int) -> Affine:
         mag = sym.op("mul", sym.op("abs", k), sym.op("add", mag_of(a), sym.op("abs", a.offset)))
-        return Affine(sym.op("mul", a.offset, k), tuple((v, sym.op("mul", c, k)) for v, c in a.terms), mag)
+        exact = a.exact and (sym.is_const(k, 1.0) or sym.is_const(k, -1.0))
+        return Affine(sym.op("mul", a.offset, k), tuple((v, sym.op("mul", c, k)) for v, c in a.terms), mag, exact)
 
     mvn_blocks: dict[int, int] = {}
     for n in nodes:
@@ -193,6 +197,9 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
             a, b = form_of(n.args[0]), form_of(n.args[1])
             if a is not None and b is not None:
                 f = combine(a, b, 1 if op == "add" else -1)
+                zero_side = any(not g.terms and sym.is_const(g.offset, 0.0) for g in (a, b))
+                if n.type != "int" and not zero_side:  # a double add rounds (ints are exact)
+                    f = Affine(f.offset, f.terms, f.mag, False)
         elif op == "neg":
             a = form_of(n.args[0])
             if a is not None:
@@ -203,6 +210,8 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
                 f = scale(form_of(y), x)  # type: ignore[arg-type]
             elif nodes[y].level != RANDOM and form_of(x) is not None:
                 f = scale(form_of(x), y)  # type: ignore[arg-type]
+            if f is not None and n.type == "int":  # an int product is exact
+                f = Affine(f.offset, f.terms, f.mag, form_of(x).exact and form_of(y).exact)  # type: ignore[union-attr]
             else:
                 reason = D.affine_product_of_random()
         elif op == "div":

@@ -56,7 +56,8 @@ def _break_mag(tv: TemplateValues, pos: list[int]) -> np.ndarray:
     """Per row, the largest rounding magnitude (Atom.mag) of the atoms, in the variable's units: (n, 1)."""
     with np.errstate(all="ignore"):
         m = np.abs(tv.mag[:, pos] / tv.coef[:, pos])
-    return np.max(np.where(np.isnan(m), np.inf, m), axis=1, keepdims=True) if len(pos) else np.zeros((tv.n, 1))
+    m = np.where(tv.coef[:, pos] == 0, 0.0, np.where(np.isnan(m), np.inf, m))  # c = 0: no variable to round
+    return np.max(m, axis=1, keepdims=True) if len(pos) else np.zeros((tv.n, 1))
 
 
 def exact_1d(tv: TemplateValues, f: Formula, pos: list[int], dn: int) -> Bounds:

@@ -86,6 +86,9 @@ class Atom:
     # det node: a bound on the deterministic magnitudes the program's double arithmetic passed through to
     # compute both sides (-1: none); the comparison's rounding band is a few eps times it
     mag: int = -1
+    # whether the program computes both sides exactly (see affine.Affine.exact) and so does the engine's
+    # threshold and coefficient: only then may a point mass sitting at the comparison's break be decided
+    exact: bool = True
 
 
 def nnf(f: Formula, neg: bool = False) -> Formula:

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import diagnostics as D
+from ..distributions import BY_OP
 from .covariance import TooLarge
-from .formula import SLACK
+from .formula import SLACK, Kind
 from .plan import Plan
 from .templates import Template
 
@@ -73,6 +74,8 @@ class TemplateValues:
         self.bad = np.zeros(self.n, dtype=bool)  # rows whose inputs cannot be trusted: they get [0, 1]
         if np.isnan(self.thr).any() or not np.isfinite(self.coef).all():
             self.flag(np.isnan(self.thr) | ~np.isfinite(self.coef), D.bound_comparison_nonfinite())
+        if t.exact.size and not t.exact.all():
+            self._flag_inexact_point_masses()
 
     def flag(self, bad: np.ndarray, what: str, pos: int | None = None) -> None:
         """Rows (or (rows, positions)) where an input of the bound is out of range: noted, then widened."""
@@ -87,6 +90,23 @@ class TemplateValues:
         atom = self.plan.atoms[self.t.atom_ids[row, pos if pos is not None else 0]]
         line = self.plan.ir.nodes[atom.node].span.line
         self.notes.add(D.bound_widened_at(line, what))
+
+    def _flag_inexact_point_masses(self) -> None:
+        """Rows where a comparison the program computes inexactly (x / 10.0 <= 0.3) meets a point mass (a
+        discrete family, a Gaussian of variance 0): the program may decide the mass at the break either way,
+        so the engine's own arithmetic cannot decide it: those rows are widened to [0, 1], with a note."""
+        inexact = np.tile(~self.t.exact, (self.B, 1))  # (n, positions)
+        for p in np.flatnonzero(inexact.any(axis=0)):
+            dn = self.t.dir_of[p]
+            info = self.t.directions[dn]
+            if info.kind == Kind.GAUSS:
+                rows = inexact[:, p] & ~(self.moments(dn).sd > 0)
+            elif info.kind == Kind.OTHER:
+                fam = BY_OP.get(info.family)
+                rows = inexact[:, p] & (fam is None or fam.discrete)
+            else:
+                continue
+            self.flag(rows, D.bound_point_mass_inexact(), int(p))
 
     def values_at(self, idx: np.ndarray) -> np.ndarray:
         """Gather det values for index arrays whose first axis is the instance."""
@@ -220,6 +240,8 @@ class TemplateValues:
             with np.errstate(all="ignore"):
                 m = np.abs(mag / c if not isinstance(c, float) or c != 1.0 else mag) if mo.moderate \
                     else np.abs(scaled_ratio(mag, c, E))
+            if not isinstance(c, float):  # a zero coefficient: the comparison does not depend on the variable
+                m = np.where(c == 0, 0.0, m)
             m_bad = ~np.isfinite(m)  # the program's rounding is unknown there: all of its mass may move
             big = big + np.where(m_bad, 0.0, m)
             with np.errstate(all="ignore"):

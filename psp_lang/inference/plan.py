@@ -80,11 +80,15 @@ def build_plan(ir: IRProgram) -> Plan:
         lin = tuple(sorted(terms.items()))
         thr = sym.op("sub", fy.offset, fx.offset)
         fams = {bases[v].family for v, _ in lin}
+        ints = ir.nodes[x].type == "int" and ir.nodes[y].type == "int"  # the engine's own arithmetic is exact
+        exact = fx.exact and fy.exact and (ints or (
+            all(sym.is_const(c, 1.0) or sym.is_const(c, -1.0) for _, c in lin)
+            and (sym.is_const(fx.offset, 0.0) or sym.is_const(fy.offset, 0.0))))
         if fams <= {"gaussian"}:
             mag = sym.op("add", fx.mag if fx.mag >= 0 else sym.const(0.0), fy.mag if fy.mag >= 0 else sym.const(0.0))
-            return Atom(ref, Kind.GAUSS, op, lin, thr, supports(lin), "", mag)
+            return Atom(ref, Kind.GAUSS, op, lin, thr, supports(lin), "", mag, exact)
         if len(lin) == 1:
-            return Atom(ref, Kind.OTHER, op, lin, thr, supports(lin))
+            return Atom(ref, Kind.OTHER, op, lin, thr, supports(lin), "", -1, exact)
         return Atom(ref, Kind.OPAQUE, op, lin, thr, supports(lin), D.atom_mixed_draws())
 
     flip = {"lt": "gt", "le": "ge", "gt": "lt", "ge": "le"}
@@ -136,7 +140,7 @@ def build_plan(ir: IRProgram) -> Plan:
     top = formula(ir.output)
     if budget[0] < 0:  # some atom's draws were not traced: treat every atom as dependent on every other
         for i, a in enumerate(atoms):
-            atoms[i] = Atom(a.node, a.kind, a.op, a.lin, a.threshold, a.draws | {-1}, a.reason, a.mag)
+            atoms[i] = Atom(a.node, a.kind, a.op, a.lin, a.threshold, a.draws | {-1}, a.reason, a.mag, a.exact)
     det = DetEval(sym.ops, sym.args, sym.levels, sym.attrs, {p.name: p.shape for p in ir.params})
     plan = Plan(ir, sym, det, bases, atoms, top)
     plan.forms = forms
