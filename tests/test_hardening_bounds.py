@@ -324,3 +324,15 @@ def test_a_zero_coefficient_needs_no_rounding_allowance() -> None:
     r = api.load(EXAMPLES / "braking_dynamics.psp").query(
         json.loads((EXAMPLES / "braking_dynamics.params.json").read_text()), samples=0)
     assert r.upper_bound - r.lower_bound < 1e-9 and r.method == "exact"
+
+
+@pytest.mark.parametrize("src,truth", [
+    ("bool F(){ double x = Gaussian(0.0, 1.0); return min(x, 5.0) >= 3.0; }", norm.sf(3.0)),
+    ("bool F(){ double x = Gaussian(0.0, 1.0); return max(x, 5.0) >= 3.0 && abs(x) < 1.0; }",
+     norm.cdf(1.0) - norm.cdf(-1.0)),
+    ("bool F(){ double x = Gaussian(0.0, 1.0); return max(x, 1.0) < 3.0; }", norm.cdf(3.0)),
+])
+def test_min_max_against_a_constant_split_into_a_known_part(src: str, truth: float) -> None:
+    """min(x, 5.0) >= 3.0 is x >= 3.0 and 5.0 >= 3.0: the known part is a deterministic value, not an atom."""
+    r = api.load(src).query({}, samples=0)
+    assert r.lower_bound <= truth <= r.upper_bound and r.upper_bound - r.lower_bound < 1e-9

@@ -96,6 +96,8 @@ def build_plan(ir: IRProgram) -> Plan:
     def compare(ref: int, op: str, x: int, y: int) -> Formula:
         """x op y as a formula; abs/min/max of random values against a bound become and/or of comparisons."""
         lx, ly, ox, oy = sym.levels[x], sym.levels[y], sym.ops[x], sym.ops[y]
+        if lx != RANDOM and ly != RANDOM:  # a part of a split min/max/abs that compares known values
+            return DetRef(sym.op(op, x, y))
         if op in flip and ly == RANDOM and oy in ("abs", "min", "max") and lx != RANDOM:
             return compare(ref, flip[op], y, x)
         if op in flip and lx == RANDOM and ox in ("abs", "min", "max") and ly != RANDOM:
