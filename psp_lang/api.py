@@ -215,11 +215,8 @@ class Program:
         if got is not None:
             self._cache.move_to_end(key)
             return got
-        try:
-            got = driver.compile(self.source, entry=self.entry, params=params, params_name=params_name,
-                                 max_unroll=self.max_unroll).query_plan
-        except D.CompileError as e:
-            raise locate_values(e, params) from None
+        got = driver.compile(self.source, entry=self.entry, params=params, params_name=params_name,
+                             max_unroll=self.max_unroll).query_plan  # its errors point into the params file
         if key is not None:
             self._cache[key] = got
             while len(self._cache) > MAX_CACHED_SHAPES:
@@ -276,10 +273,9 @@ class Program:
             for start in range(0, len(all_idx), step):
                 idx = all_idx[start:start + step]
                 try:
-                    vals = qp.evaluate_batch([params_list[k] for k in idx], self.source)
+                    vals = qp.evaluate_batch([params_list[k] for k in idx], idx, self.source)
                 except D.CompileError as e:
                     e.source = e.source or self.source
-                    _renumber(e, idx)
                     raise _in_program(e, qp.ir, self.source) from None
                 b = qp.bound_batch(vals)
                 lower[idx], upper[idx] = b.lower, b.upper
@@ -297,22 +293,6 @@ def _in_program(e: D.CompileError, ir: IRProgram, source: SourceFile | None) -> 
                                       f"{ir.source_name}:{d.span.line}:{d.span.col}")
                          for d in e.diagnostics]
     return e
-
-
-def _renumber(e: D.CompileError, idx: list[int]) -> None:
-    """bind_batch numbers candidates within its chunk; name them by their index in the whole batch."""
-    out = []
-    for d in e.diagnostics:
-        notes = tuple(_batch_note(n, idx) for n in d.notes)
-        out.append(D.Diagnostic(d.code, d.severity, d.span, d.message, notes, d.help, d.file))
-    e.diagnostics = out
-
-
-def _batch_note(note: str, idx: list[int]) -> str:
-    head, tail = "in candidate ", " of the batch"
-    if note.startswith(head) and note.endswith(tail) and note[len(head):-len(tail)].isdigit():
-        return f"{head}{idx[int(note[len(head):-len(tail)])]}{tail}"
-    return note
 
 
 @dataclass

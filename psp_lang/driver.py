@@ -116,15 +116,21 @@ def compile(source: SourceFile, *, entry: str | None = None, shapes: dict[str, A
     if program is None or stop_after == "ast":
         return Compilation(source, program, None, syntax_errors)
     all_shapes, shape_errors = _shapes(source, program, entry, shapes, params, params_name)
-    if shape_errors:  # errors about values read from a file point into the file (file:line:col)
-        shape_errors = locate_values(CompileError(shape_errors, source), params).diagnostics
-        return Compilation(source, program, None, syntax_errors + shape_errors)
+    if shape_errors:
+        return Compilation(source, program, None, _located(syntax_errors + shape_errors, source, params))
     ir, errors = elaborate(program, source.name, entry=entry, shapes=all_shapes, max_unroll=max_unroll,
                            assume_unknown=assume_unknown)
     diagnostics = syntax_errors + errors
     if ir is None and not diagnostics:
         diagnostics = [D.elaboration_empty()]
-    return Compilation(source, program, ir if not diagnostics else None, diagnostics)
+    return Compilation(source, program, ir if not diagnostics else None, _located(diagnostics, source, params))
+
+
+def _located(diagnostics: list[D.Diagnostic], source: SourceFile, params: dict[str, Any] | None) -> list[D.Diagnostic]:
+    """Errors about values read from a parameter file point into the file (file:line:col)."""
+    if params is None or not diagnostics:
+        return diagnostics
+    return locate_values(CompileError(diagnostics, source), params).diagnostics
 
 
 def _shapes(source: SourceFile, program: A.Program, entry: str | None, shapes: dict[str, Any] | None,

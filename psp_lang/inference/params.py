@@ -109,11 +109,12 @@ def _convert_checked(p: ParamInfo, v: Any) -> tuple[str | None, np.ndarray | Non
     return None, res
 
 
-def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]],
+               numbers: list[int] | None = None) -> dict[str, np.ndarray]:
     """Stack many candidates' parameters (leading batch axis), checked with vector operations.
 
     When anything is off, each candidate is checked on its own so that the error names the
-    parameter and the candidate.
+    parameter and the candidate (by its entry in ``numbers``, its position in the caller's batch).
     """
     names = {p.name for p in ir.params}
     out: dict[str, np.ndarray] = {}
@@ -152,7 +153,8 @@ def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]]) -> dict[str, np.
             bind_values(ir, c)
         except D.CompileError as e:
             e.diagnostics = [D.Diagnostic(d.code, d.severity, d.span, d.message,
-                                          d.notes + (D.in_candidate(k),), d.help, d.file)
+                                          d.notes + (D.in_candidate(numbers[k] if numbers else k),), d.help,
+                                          d.file)
                              for d in e.diagnostics]
             raise
     raise D.CompileError([D.batch_not_stackable()], None)
@@ -174,7 +176,7 @@ def locate_values(e: D.CompileError, values: Any) -> D.CompileError:
     for d in e.diagnostics:
         m = _NAMED.match(d.message) if d.code in ("I602", "I603", "I605") else None
         pos = positions.get(m.group(1)) if m else None
-        if m is None or pos is None or d.message[m.end():].startswith(" (value at "):  # located already
+        if m is None or pos is None:
             out.append(d)
             continue
         rest = d.message[m.end():]

@@ -57,10 +57,11 @@ class QueryPlan:
         draw_args.check(self.ir, self.draws, vals, source)
         return vals
 
-    def evaluate_batch(self, candidates: Sequence[dict[str, Any]], source: SourceFile | None) -> np.ndarray:
-        """The value tables of many candidates, one row each (messages name a candidate by its position)."""
-        vals = self.plan.det.run_batch(bind_batch(self.ir, list(candidates)))
-        draw_args.check_batch(self.ir, self.draws, vals, source, list(range(len(candidates))))
+    def evaluate_batch(self, candidates: Sequence[dict[str, Any]], numbers: list[int],
+                       source: SourceFile | None) -> np.ndarray:
+        """The value tables of many candidates, one row each (messages name candidate k as ``numbers[k]``)."""
+        vals = self.plan.det.run_batch(bind_batch(self.ir, list(candidates), numbers))
+        draw_args.check_batch(self.ir, self.draws, vals, source, numbers)
         return vals
 
     def bound(self, vals: np.ndarray) -> BoundResult:
