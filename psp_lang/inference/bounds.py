@@ -20,12 +20,16 @@ import numpy as np
 from .. import diagnostics as D
 from .covariance import CovTables
 from .evaluate import TemplateEval
-from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, formula_atoms, independent_groups
+from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, independent_groups
 from .grid import grid_bounds, grid_vars
 from .hunter import hunter_chain, one_minus_prod_1m
+from .methods import Builder, Component, ComponentMethod, Context
 from .plan import Plan
 from .planar import PlanarBounds, PlanarInfo, planar_bounds, planar_info
 from .templates import Template, dir_key, formula_draws, make_templates
+
+#: the certified methods tried, in order, on each component before the built-in kinds (see ``methods``)
+BUILDERS: list[Builder] = []
 
 PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
 
@@ -106,6 +110,7 @@ class BoundPlan:
     chains: Chains
     planar: dict[int, PlanarInfo]  # planar components: their index arrays
     grids: dict[int, list[int]]  # grid components: their Gaussian variables
+    methods: dict[int, ComponentMethod]  # components taken by a method of BUILDERS
 
 
 def build_bound_plan(plan: Plan) -> BoundPlan:
@@ -118,10 +123,19 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     pair_comp = []
     planar_infos: dict[int, PlanarInfo] = {}
     grids: dict[int, list[int]] = {}
+    taken: dict[int, ComponentMethod] = {}
+    cov = CovTables.of(plan)
+    ctx = Context(plan, lambda fs: TemplateSet.of(plan, cov, fs))
     for ci, mem in enumerate(members):
         cf: Formula = conj[mem[0]] if len(mem) == 1 else And(tuple(conj[i] for i in mem))
         comp_formulas.append(cf)
-        atom_ids = formula_atoms(cf)
+        comp = Component(ci, tuple(mem), cf, tuple(plan.conjuncts[i][1] for i in mem), plan.negated)
+        method = next((m for m in (b(ctx, comp) for b in BUILDERS) if m is not None), None)
+        if method is not None:
+            kinds.append("method")
+            taken[ci] = method
+            continue
+        atom_ids = sorted(atom_set(cf))
         atoms = [plan.atoms[a] for a in atom_ids]
         if any(a.kind == Kind.OPAQUE for a in atoms):
             gv = grid_vars(plan, cf, atom_ids)
@@ -147,7 +161,6 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
                 pairs.append((a, b))
                 pair_comp.append(ci)
     whole = [comp_formulas[i] for i, k in enumerate(kinds) if k == "whole"]
-    cov = CovTables.of(plan)
     whole_ids = [i for i, k in enumerate(kinds) if k == "whole"]
     chained = sorted({i for ci, k in enumerate(kinds) if k in ("chain", "planar") for i in members[ci]})
     singles = [(ci, m[0]) for ci, m in enumerate(members) if len(m) == 1 and kinds[ci] == "whole"]
@@ -163,7 +176,8 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
         members=chains, any_plain="chain" in kinds)
     return BoundPlan(plan=plan, comp_members=members, comp_formulas=comp_formulas,
                      whole=TemplateSet.of(plan, cov, whole, whole_ids, len(members)), single_comp=single_comp,
-                     single_conj=single_conj, chains=chain_plan, planar=planar_infos, grids=grids)
+                     single_conj=single_conj, chains=chain_plan, planar=planar_infos, grids=grids,
+                     methods=taken)
 
 
 @dataclass
@@ -231,6 +245,11 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
             for row in range(B):
                 comp_p[row, ci], comp_q[row, ci] = grid_bounds(plan, bp.comp_formulas[ci], gv, vals[row], notes)
         methods.add("grid")
+    for ci, m in bp.methods.items():
+        comp_p[:, ci], comp_q[:, ci] = m.bounds(vals, notes, 0)
+        if len(bp.comp_members[ci]) == 1:
+            conj_fail[:, bp.comp_members[ci][0]] = 1.0 - comp_p[:, ci]
+        methods.add(m.name)
     for ci, (pl, ql, qs, degenerate) in planar.items():
         mem = np.array(bp.comp_members[ci], dtype=np.int64)
         comp_p[:, ci] = np.where(degenerate, comp_p[:, ci], pl)
@@ -255,8 +274,10 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
     upper = np.clip(np.maximum(upper, lower), 0.0, 1.0)
     fail_upper = np.clip(fail_upper, 0.0, 1.0)
     hunter = sorted(m for m in methods if m.startswith("hunter"))
-    if hunter or "grid" in methods:
-        method = " + ".join(hunter + (["grid"] if "grid" in methods else [])) + (" x exact" if "exact" in methods else "")
+    named = sorted(methods - {"exact", "partial", "grid"} - set(hunter))
+    if hunter or named or "grid" in methods:
+        method = " + ".join(hunter + (["grid"] if "grid" in methods else []) + named) \
+            + (" x exact" if "exact" in methods else "")
     else:
         method = "exact" if not notes else "frechet"
     if notes and "partial" not in method:

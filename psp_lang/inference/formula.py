@@ -127,6 +127,46 @@ def formula_atoms(f: Formula, out: list[int] | None = None) -> list[int]:
     return out
 
 
+def atom_set(f: Formula) -> set[int]:
+    """The atom ids of a formula, each once; shared sub-formulas are visited once (a formula built from a
+    value read twice per step is a DAG whose tree is exponentially larger)."""
+    out: set[int] = set()
+    seen: set[int] = set()
+    stack = [f]
+    while stack:
+        g = stack.pop()
+        if id(g) in seen:
+            continue
+        seen.add(id(g))
+        match g:
+            case AtomRef(i):
+                out.add(i)
+            case Not(child):
+                stack.append(child)
+            case And(children) | Or(children):
+                stack.extend(children)
+    return out
+
+
+def tree_size(f: Formula, limit: int) -> int:
+    """The number of nodes of a formula expanded as a tree, counted on its DAG (each shared sub-formula
+    once); the count saturates at limit + 1."""
+    memo: dict[int, int] = {}
+    stack: list[tuple[Formula, bool]] = [(f, False)]
+    while stack:
+        g, done = stack.pop()
+        if id(g) in memo:
+            continue
+        kids: tuple[Formula, ...] = (g.child,) if isinstance(g, Not) else \
+            g.children if isinstance(g, (And, Or)) else ()
+        if done or not kids:
+            memo[id(g)] = min(limit + 1, 1 + sum(memo[id(c)] for c in kids))
+            continue
+        stack.append((g, True))
+        stack.extend((c, False) for c in kids if id(c) not in memo)
+    return memo[id(f)]
+
+
 def independent_groups(draws: list[frozenset[int]]) -> list[list[int]]:
     """Indices grouped so that no two groups share a draw (union-find), in order of first member."""
     parent = list(range(len(draws)))

@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .covariance import CovTables, block_pairs
-from .formula import And, Atom, AtomRef, DetRef, Formula, Kind, Not, formula_atoms, independent_groups, junction, nnf
+from .formula import (And, Atom, AtomRef, DetRef, Formula, Kind, Not, atom_set, formula_atoms, independent_groups,
+                      junction, nnf)
 from .plan import Plan
 
 MAX_PADDED_TERMS = 4_000_000  # a template's padded term arrays; beyond, split by term counts
@@ -97,7 +98,7 @@ def dir_key(a: Atom) -> DirKey:
 
 def formula_draws(plan: Plan, f: Formula) -> frozenset[int]:
     """The draws a formula depends on."""
-    return frozenset().union(*(plan.atoms[a].draws for a in formula_atoms(f)))
+    return frozenset().union(*(plan.atoms[a].draws for a in atom_set(f)))
 
 
 def _partition(plan: Plan, children: tuple[Formula, ...]) -> tuple[tuple[int, ...], ...]:
