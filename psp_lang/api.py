@@ -22,13 +22,13 @@ import numpy as np
 from . import diagnostics as D
 from . import driver
 from .driver import DEFAULT_MAX_UNROLL
-from .inference.bounds import BoundResult
+from .inference.bounds import BoundResult, Settings
 from .inference.params import locate_values
 from .inference.query import QueryPlan
 from .inference.sampling import SamplingResult
 from .ir.factor_graph import read_graph
 from .ir.program import IRProgram
-from .limits import MAX_SAMPLES
+from .limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE, MAX_SAMPLES
 from .source import NO_SPAN, SourceFile
 
 MAX_CACHED_SHAPES = 16  # plans kept per Program (least recently used dropped first)
@@ -74,6 +74,23 @@ def check_query_args(threshold: object, samples: object = 0, seed: object = None
         raise _arg_problem("confidence", D.expect_open_probability(), confidence, type_error=True)
     if not (math.isfinite(float(confidence)) and 0.0 < float(confidence) < 1.0):  # type: ignore[arg-type]
         raise _arg_problem("confidence", D.expect_open_probability(), confidence)
+
+
+STOPS = ("width", "verdict")
+
+
+def check_refine_args(budget: object, tolerance: object, stop: object) -> None:
+    """The refinement arguments: a budget in seconds > 0, a tolerance in [0, 1], a stop rule."""
+    if not _is_real(budget):
+        raise _arg_problem("budget", D.expect_budget(), budget, type_error=True)
+    if not (math.isfinite(float(budget)) and float(budget) > 0.0):  # type: ignore[arg-type]
+        raise _arg_problem("budget", D.expect_budget(), budget)
+    if not _is_real(tolerance):
+        raise _arg_problem("tolerance", D.expect_probability(), tolerance, type_error=True)
+    if not (math.isfinite(float(tolerance)) and 0.0 <= float(tolerance) <= 1.0):  # type: ignore[arg-type]
+        raise _arg_problem("tolerance", D.expect_probability(), tolerance)
+    if stop not in STOPS:
+        raise _arg_problem("stop", D.expect_one_of(STOPS), stop, type_error=not isinstance(stop, str))
 
 
 def _int_text(v: int) -> str:
@@ -225,11 +242,18 @@ class Program:
 
     def query(self, params: dict[str, Any], *, threshold: float = 0.95, samples: int = 0, seed: int | None = None,
               confidence: float = 0.99, explain: bool = True, params_name: str | None = None,
-              progress: bool = False) -> QueryResult:
-        """Bound Pr(the program returns True) for one parameter set; ``samples > 0`` adds a Monte Carlo check."""
+              progress: bool = False, budget: float = DEFAULT_BUDGET, tolerance: float = DEFAULT_TOLERANCE,
+              stop: str = "width") -> QueryResult:
+        """Bound Pr(the program returns True) for one parameter set; ``samples > 0`` adds a Monte Carlo check.
+
+        The bound is refined (where its methods can) until ``upper - lower <= tolerance``, or with
+        ``stop="verdict"`` until the verdict at ``threshold`` is decided, or until ``budget`` seconds are spent.
+        """
         t0 = time.perf_counter()
         _check_params_arg(params)
         check_query_args(threshold, samples, seed, confidence)
+        check_refine_args(budget, tolerance, stop)
+        settings = Settings(float(budget), float(tolerance), stop, float(threshold))
         if params_name is None:
             params_name = getattr(params, "file", None)
         qp = self.compiled(params, params_name)
@@ -240,21 +264,26 @@ class Program:
             e.source = e.source or self.source
             raise _in_program(locate_values(e, params), qp.ir, self.source) from None
         t2 = time.perf_counter()
-        b = qp.bound(vals)
+        b = qp.bound(vals, settings)
         t3 = time.perf_counter()
         sampling = qp.sample(vals, samples, seed, confidence, progress) if samples > 0 else None
         t4 = time.perf_counter()
         return _result(qp, b, threshold, sampling, {"compile": t1 - t0, "evaluate": t2 - t1, "bound": t3 - t2,
                                                     "sampling": t4 - t3, "total": t4 - t0}, explain)
 
-    def query_batch(self, params_list: list[dict[str, Any]], *, threshold: float = 0.95) -> BatchResult:
+    def query_batch(self, params_list: list[dict[str, Any]], *, threshold: float = 0.95,
+                    budget: float = DEFAULT_BUDGET, tolerance: float = DEFAULT_TOLERANCE,
+                    stop: str = "width") -> BatchResult:
         """Score many candidates (e.g. RRT* edges) in one vectorised call per input shape.
 
         Returns arrays: ``lower_bound``, ``upper_bound``, ``verdict``; ``result[k]`` is candidate k's
-        QueryResult. Pass numpy arrays for the fastest path.
+        QueryResult. Pass numpy arrays for the fastest path. ``budget`` (seconds, for the whole call),
+        ``tolerance`` and ``stop`` as for ``query``.
         """
         t0 = time.perf_counter()
         check_query_args(threshold)
+        check_refine_args(budget, tolerance, stop)
+        deadline = t0 + float(budget)
         if not isinstance(params_list, (list, tuple)):
             raise _arg_problem("params_list", D.expect_params_list(), params_list, type_error=True)
         for k, params in enumerate(params_list):
@@ -277,7 +306,8 @@ class Program:
                 except D.CompileError as e:
                     e.source = e.source or self.source
                     raise _in_program(e, qp.ir, self.source) from None
-                b = qp.bound_batch(vals)
+                left = max(deadline - time.perf_counter(), 1e-3)
+                b = qp.bound_batch(vals, Settings(left, float(tolerance), stop, float(threshold)))
                 lower[idx], upper[idx] = b.lower, b.upper
                 for k in idx:
                     methods[k] = b.method

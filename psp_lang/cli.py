@@ -22,7 +22,7 @@ import click
 from . import diagnostics as D
 from . import driver
 from .driver import DEFAULT_MAX_UNROLL
-from .limits import MAX_SAMPLES, MAX_UNROLL_CEILING
+from .limits import CLI_BUDGET, DEFAULT_TOLERANCE, MAX_SAMPLES, MAX_UNROLL_CEILING
 from .source import SourceFile
 
 EXIT_OK, EXIT_CHANGED, EXIT_USER, EXIT_INTERNAL = 0, 1, 2, 3
@@ -368,10 +368,17 @@ def check_cmd(files: tuple[str, ...], entry: str | None, params_file: str | None
 @click.option("--explain", is_flag=True, help="List the steps that carry most of the failure probability.")
 @click.option("--max-unroll", type=click.IntRange(min=1, max=MAX_UNROLL_CEILING), default=DEFAULT_MAX_UNROLL,
               show_default=True, help="Stop with an error when unrolling exceeds this many operations.")
+@click.option("--budget", type=_FiniteRange(1e-3, 1e6), default=CLI_BUDGET, show_default=True,
+              metavar="SECONDS", help=D.option_budget_text())
+@click.option("--tolerance", type=_FiniteRange(0, 1), default=DEFAULT_TOLERANCE, show_default=True,
+              metavar="W", help=D.option_tolerance_text())
+@click.option("--stop", type=click.Choice(["width", "verdict"]), default="width", show_default=True,
+              help=D.option_stop_text())
 @click.option("-o", "--output", metavar="FILE", help="Write the result to FILE instead of stdout.")
 @_guard
 def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, samples: int, no_sampling: bool,
-              seed: int, confidence: float, fmt: str, explain: bool, max_unroll: int, output: str | None) -> None:
+              seed: int, confidence: float, fmt: str, explain: bool, max_unroll: int, budget: float,
+              tolerance: float, stop: str, output: str | None) -> None:
     """Bound Pr(FILE returns True) for the parameters in PARAMS.json. FILE is a .psp or a compiled graph."""
     _check_output(output, [file, params_file])
     from .api import Program, load
@@ -385,7 +392,8 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
     params = driver.load_params(params_file)
     n = 0 if no_sampling else samples
     r = prog.query(params, threshold=threshold, samples=n, seed=seed, confidence=confidence,
-                   params_name=params_file, progress=sys.stderr.isatty())
+                   params_name=params_file, progress=sys.stderr.isatty(), budget=budget, tolerance=tolerance,
+                   stop=stop)
     if fmt == "json":
         _write_output(_json_text(r.to_json(), indent=2, sort_keys=True), output)
     else:

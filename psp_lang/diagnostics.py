@@ -953,6 +953,16 @@ def batch_not_stackable() -> Diagnostic:
 
 # --- query arguments ---------------------------------------------------------------------
 
+def expect_budget() -> str:
+    """What a time budget must be."""
+    return "a number of seconds greater than 0"
+
+
+def expect_one_of(choices: tuple[str, ...]) -> str:
+    """What a choice argument must be."""
+    return "one of " + ", ".join(repr(c) for c in choices)
+
+
 def expect_probability() -> str:
     """What a threshold must be."""
     return "a number between 0 and 1"
@@ -1609,6 +1619,36 @@ def bound_widened_at(line: int, what: str) -> str:
 def bound_arith_nan() -> str:
     """The last-guard note when the bound arithmetic produced NaN."""
     return "the bound arithmetic produced NaN; the interval is widened (lower 0 / upper 1 there)"
+
+
+def bound_formula_too_large(limit: int) -> str:
+    """The note when a component's formula, expanded as a tree, is too large for the template evaluator."""
+    return (f"a part of the condition expands to more than {limit:,} formula nodes (a value read several "
+            "times per step, over many steps) and no method here evaluates it as a graph; it is bounded by "
+            "[0, 1]")
+
+
+def bound_budget_spent(budget: float, method: str, level: int, levels: int, width: float) -> str:
+    """The note when refinement stopped because the time budget would be overrun."""
+    return (f"refinement stopped at the {budget:g} s budget: the {method} bound is at level {level + 1} of "
+            f"{levels} (width {width:.3g}); a larger --budget (budget= in the API) refines further")
+
+
+def option_budget_text() -> str:
+    """The --budget option's help."""
+    return ("Seconds the certified bound may spend refining (methods with cells or tables refine the "
+            "widest part first); the best interval so far is returned, with a note, when it is spent.")
+
+
+def option_tolerance_text() -> str:
+    """The --tolerance option's help."""
+    return "Stop refining once upper - lower is below this width."
+
+
+def option_stop_text() -> str:
+    """The --stop option's help."""
+    return ("'width': refine until the tolerance (or the budget); 'verdict': stop as soon as the verdict "
+            "at --threshold is decided (a planner's use).")
 
 
 def bound_eval_nan() -> str:

@@ -12,15 +12,17 @@ This module decides which (``build_bound_plan``, once per plan) and runs it (``c
 
 from __future__ import annotations
 
+import time
 from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
 
 from .. import diagnostics as D
+from ..limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE
 from .covariance import CovTables
 from .evaluate import TemplateEval
-from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, independent_groups
+from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, independent_groups, tree_size
 from .grid import grid_bounds, grid_vars
 from .hunter import hunter_chain, one_minus_prod_1m
 from .methods import Builder, Component, ComponentMethod, Context
@@ -31,7 +33,10 @@ from .templates import Template, dir_key, formula_draws, make_templates
 #: the certified methods tried, in order, on each component before the built-in kinds (see ``methods``)
 BUILDERS: list[Builder] = []
 
-PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
+PAIR_NEGLIGIBLE = 1e-13
+MAX_FORMULA_TREE = 2_000_000  # a component whose formula, expanded as a tree, is larger is not templated ...
+MAX_SHARED_TREE = 10_000  # ... nor one above this that is more than twice its DAG (sub-formulas read twice)
+REFINE_GROWTH = 4.0  # a level costs about this many times the one before it (methods multiply cells by 4)  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
 
 Bounds = tuple[np.ndarray, np.ndarray]
 
@@ -111,6 +116,7 @@ class BoundPlan:
     planar: dict[int, PlanarInfo]  # planar components: their index arrays
     grids: dict[int, list[int]]  # grid components: their Gaussian variables
     methods: dict[int, ComponentMethod]  # components taken by a method of BUILDERS
+    cut: list[int]  # components too large to template: [0, 1] with a note
 
 
 def build_bound_plan(plan: Plan) -> BoundPlan:
@@ -134,6 +140,10 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
         if method is not None:
             kinds.append("method")
             taken[ci] = method
+            continue
+        tree, dag = tree_size(cf, MAX_FORMULA_TREE)
+        if tree > MAX_FORMULA_TREE or (tree > MAX_SHARED_TREE and tree > 2 * dag):
+            kinds.append("cut")
             continue
         atom_ids = sorted(atom_set(cf))
         atoms = [plan.atoms[a] for a in atom_ids]
@@ -177,7 +187,7 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     return BoundPlan(plan=plan, comp_members=members, comp_formulas=comp_formulas,
                      whole=TemplateSet.of(plan, cov, whole, whole_ids, len(members)), single_comp=single_comp,
                      single_conj=single_conj, chains=chain_plan, planar=planar_infos, grids=grids,
-                     methods=taken)
+                     methods=taken, cut=[i for i, k in enumerate(kinds) if k == "cut"])
 
 
 @dataclass
@@ -204,18 +214,53 @@ class BatchBounds:
     conjunct_fail: np.ndarray  # (B, conjuncts)
 
 
-def compute_bounds(bp: BoundPlan, vals: np.ndarray) -> BoundResult:
+@dataclass(frozen=True)
+class Settings:
+    """When refinement stops: the width is under ``tolerance``, or (``stop="verdict"``) the verdict at
+    ``threshold`` is decided, or ``budget`` seconds are spent (then the best interval so far is returned
+    with a note). Only methods with several levels refine; the others answer once."""
+
+    budget: float = DEFAULT_BUDGET
+    tolerance: float = DEFAULT_TOLERANCE
+    stop: str = "width"  # "width" | "verdict"
+    threshold: float = 0.95
+
+
+def compute_bounds(bp: BoundPlan, vals: np.ndarray, settings: Settings | None = None) -> BoundResult:
     """Bounds for one value table (1-d)."""
-    b = compute_bounds_batch(bp, vals[None, :])
+    b = compute_bounds_batch(bp, vals[None, :], settings)
     return BoundResult(float(b.lower[0]), float(b.upper[0]), float(b.fail_upper[0]), b.method, b.notes,
                        b.conjunct_fail[0])
 
 
-def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
+def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | None = None) -> BatchBounds:
     """Bounds for B value tables at once: vals has shape (B, det table size)."""
+    t0 = time.perf_counter()
+    settings = settings or Settings()
+    plan = bp.plan
+    notes: set[str] = set(plan.cut_notes)
+    comp_p, comp_q, conj_fail, methods = _components(bp, vals, notes)
+    if bp.methods:
+        _refine(bp, vals, comp_p, comp_q, settings, notes, t0)
+    lower, upper, fail_upper = _combine(plan, comp_p, comp_q, notes)
+    hunter = sorted(m for m in methods if m.startswith("hunter"))
+    named = sorted(methods - {"exact", "partial", "grid"} - set(hunter))
+    if hunter or named or "grid" in methods:
+        method = " + ".join(hunter + (["grid"] if "grid" in methods else []) + named) \
+            + (" x exact" if "exact" in methods else "")
+    else:
+        method = "exact" if not notes else "frechet"
+    if notes and "partial" not in method:
+        method += " (widened)"
+    return BatchBounds(lower, upper, fail_upper, method, sorted(notes), conj_fail)
+
+
+def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                           set[str]]:
+    """Every component's (p_lo, q_lo), shape (B, components), at the first level of its method; the
+    conjuncts' failure bounds (for --explain); the methods used."""
     plan = bp.plan
     B = vals.shape[0]
-    notes: set[str] = set(plan.cut_notes)
     comp_p, comp_q = bp.whole.bounds(plan, vals, notes)
     conj_fail = np.full((B, len(plan.conjuncts)), np.nan)
     if len(bp.single_comp):
@@ -247,15 +292,23 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
         methods.add("grid")
     for ci, m in bp.methods.items():
         comp_p[:, ci], comp_q[:, ci] = m.bounds(vals, notes, 0)
-        if len(bp.comp_members[ci]) == 1:
-            conj_fail[:, bp.comp_members[ci][0]] = 1.0 - comp_p[:, ci]
         methods.add(m.name)
+    if bp.cut:
+        notes.add(D.bound_formula_too_large(MAX_SHARED_TREE))
     for ci, (pl, ql, qs, degenerate) in planar.items():
         mem = np.array(bp.comp_members[ci], dtype=np.int64)
         comp_p[:, ci] = np.where(degenerate, comp_p[:, ci], pl)
         comp_q[:, ci] = np.where(degenerate, comp_q[:, ci], ql)
         conj_fail[:, mem] = np.where(degenerate[:, None], conj_fail[:, mem], qs)
-    # independent components multiply
+    for ci in list(bp.methods) + list(bp.cut):
+        if len(bp.comp_members[ci]) == 1:
+            conj_fail[:, bp.comp_members[ci][0]] = 1.0 - comp_p[:, ci]
+    return comp_p, comp_q, conj_fail, methods
+
+
+def _combine(plan: Plan, comp_p: np.ndarray, comp_q: np.ndarray, notes: set[str]) -> tuple[np.ndarray, np.ndarray,
+                                                                                        np.ndarray]:
+    """Independent components multiply: (lower, upper, fail_upper) over the batch, checked and clipped."""
     lower = np.prod(comp_p, axis=1)
     fail_lo = one_minus_prod_1m(comp_q)
     upper = 1.0 - fail_lo
@@ -273,13 +326,39 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray) -> BatchBounds:
     lower = np.clip(lower, 0.0, 1.0)
     upper = np.clip(np.maximum(upper, lower), 0.0, 1.0)
     fail_upper = np.clip(fail_upper, 0.0, 1.0)
-    hunter = sorted(m for m in methods if m.startswith("hunter"))
-    named = sorted(methods - {"exact", "partial", "grid"} - set(hunter))
-    if hunter or named or "grid" in methods:
-        method = " + ".join(hunter + (["grid"] if "grid" in methods else []) + named) \
-            + (" x exact" if "exact" in methods else "")
-    else:
-        method = "exact" if not notes else "frechet"
-    if notes and "partial" not in method:
-        method += " (widened)"
-    return BatchBounds(lower, upper, fail_upper, method, sorted(notes), conj_fail)
+    return lower, upper, fail_upper
+
+
+def _refine(bp: BoundPlan, vals: np.ndarray, comp_p: np.ndarray, comp_q: np.ndarray, settings: Settings,
+            notes: set[str], t0: float) -> None:
+    """Refine, in place, the component that contributes most width, level by level, until every row is
+    within the tolerance (or decided, for stop="verdict") or the budget would be overrun. Each level's
+    (p_lo, q_lo) are lower bounds, so the elementwise max of two levels is one too: refining never loosens."""
+    level = {ci: 0 for ci in bp.methods}
+    spent = {ci: 0.0 for ci in bp.methods}  # seconds the component's last level took
+    deadline = t0 + settings.budget
+    while True:
+        lower, upper, _ = _combine(bp.plan, comp_p, comp_q, set())
+        open_rows = upper - lower > settings.tolerance
+        if settings.stop == "verdict":
+            open_rows &= (lower < settings.threshold) & (upper >= settings.threshold)
+        if not open_rows.any():
+            return
+        width = 1.0 - comp_p[open_rows] - comp_q[open_rows]
+        order = np.argsort(-np.max(width, axis=0))
+        pick = next((int(ci) for ci in order if int(ci) in level
+                     and level[int(ci)] + 1 < bp.methods[int(ci)].levels and np.max(width[:, ci]) > 0), None)
+        if pick is None:
+            return
+        m = bp.methods[pick]
+        now = time.perf_counter()
+        if now + REFINE_GROWTH * spent[pick] > deadline:
+            notes.add(D.bound_budget_spent(settings.budget, m.name, level[pick], m.levels,
+                                           float(np.max(upper[open_rows] - lower[open_rows]))))
+            return
+        level[pick] += 1
+        rows = np.flatnonzero(open_rows)
+        p, q = m.bounds(vals[rows], notes, level[pick])
+        comp_p[rows, pick] = np.maximum(comp_p[rows, pick], p)
+        comp_q[rows, pick] = np.maximum(comp_q[rows, pick], q)
+        spent[pick] = time.perf_counter() - now

@@ -148,9 +148,9 @@ def atom_set(f: Formula) -> set[int]:
     return out
 
 
-def tree_size(f: Formula, limit: int) -> int:
-    """The number of nodes of a formula expanded as a tree, counted on its DAG (each shared sub-formula
-    once); the count saturates at limit + 1."""
+def tree_size(f: Formula, limit: int) -> tuple[int, int]:
+    """(tree, dag): the number of nodes of a formula expanded as a tree (saturating at limit + 1) and the
+    number of distinct sub-formulas, both counted on its DAG (each shared sub-formula visited once)."""
     memo: dict[int, int] = {}
     stack: list[tuple[Formula, bool]] = [(f, False)]
     while stack:
@@ -164,7 +164,7 @@ def tree_size(f: Formula, limit: int) -> int:
             continue
         stack.append((g, True))
         stack.extend((c, False) for c in kids if id(c) not in memo)
-    return memo[id(f)]
+    return memo[id(f)], len(memo)
 
 
 def independent_groups(draws: list[frozenset[int]]) -> list[list[int]]:

@@ -164,8 +164,12 @@ def _operands(nodes: list[Node], ref: int, op: str) -> list[int]:
     """The operands of a chain of random and/or nodes of one kind, left to right."""
     out: list[int] = []
     stack = [ref]
+    seen: set[int] = set()  # x && x is x: a shared operand (a value read twice) is taken once
     while stack:
         r = stack.pop()
+        if r in seen:
+            continue
+        seen.add(r)
         m = nodes[r]
         if m.op == op and m.level == RANDOM:
             stack.extend(reversed(m.args))

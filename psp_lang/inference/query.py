@@ -16,7 +16,15 @@ import numpy as np
 from ..ir.program import IRProgram
 from ..source import SourceFile
 from . import draw_args
-from .bounds import BatchBounds, BoundPlan, BoundResult, build_bound_plan, compute_bounds, compute_bounds_batch
+from .bounds import (
+    BatchBounds,
+    BoundPlan,
+    BoundResult,
+    Settings,
+    build_bound_plan,
+    compute_bounds,
+    compute_bounds_batch,
+)
 from .params import bind_batch, bind_values
 from .plan import Plan, build_plan
 from .sampling import Sampler, SamplingResult
@@ -64,13 +72,13 @@ class QueryPlan:
         draw_args.check_batch(self.ir, self.draws, vals, source, numbers)
         return vals
 
-    def bound(self, vals: np.ndarray) -> BoundResult:
-        """The certified interval for one value table."""
-        return compute_bounds(self.bounds, vals)
+    def bound(self, vals: np.ndarray, settings: Settings | None = None) -> BoundResult:
+        """The certified interval for one value table (refined within settings' budget and tolerance)."""
+        return compute_bounds(self.bounds, vals, settings)
 
-    def bound_batch(self, vals: np.ndarray) -> BatchBounds:
+    def bound_batch(self, vals: np.ndarray, settings: Settings | None = None) -> BatchBounds:
         """The certified intervals for many value tables (one per row)."""
-        return compute_bounds_batch(self.bounds, vals)
+        return compute_bounds_batch(self.bounds, vals, settings)
 
     def sample(self, vals: np.ndarray, samples: int, seed: int | None, confidence: float,
                progress: bool = False) -> SamplingResult:

@@ -13,8 +13,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .covariance import CovTables, block_pairs
-from .formula import (And, Atom, AtomRef, DetRef, Formula, Kind, Not, atom_set, formula_atoms, independent_groups,
-                      junction, nnf)
+from .formula import (
+    And,
+    Atom,
+    AtomRef,
+    DetRef,
+    Formula,
+    Kind,
+    Not,
+    atom_set,
+    independent_groups,
+    junction,
+    nnf,
+)
 from .plan import Plan
 
 MAX_PADDED_TERMS = 4_000_000  # a template's padded term arrays; beyond, split by term counts
