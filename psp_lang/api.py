@@ -121,6 +121,27 @@ class Risk:
         return f"line {self.line}{name}{ctx}: Pr(fail) <= {self.fail_upper:.3g}"
 
 
+@dataclass
+class Component:
+    """One independent part of the safety condition (conjuncts sharing draws): its method and interval."""
+
+    line: int
+    col: int
+    label: str
+    context: str
+    conjuncts: int
+    method: str
+    lower_bound: float
+    upper_bound: float
+
+    def __str__(self) -> str:
+        name = f" `{self.label}`" if self.label else ""
+        ctx = f", {self.context}" if self.context else ""
+        more = f" and {self.conjuncts - 1} more" if self.conjuncts > 1 else ""
+        return (f"line {self.line}{name}{ctx}{more}: [{prob_text(self.lower_bound)}, "
+                f"{prob_text(self.upper_bound)}] by {self.method}")
+
+
 def prob_text(p: float) -> str:
     """A probability for people: near 1 as `1 - q`, so small failure probabilities stay visible."""
     if 0.999999 < p < 1.0:
@@ -143,6 +164,7 @@ class QueryResult:
     risks: list[Risk] = field(default_factory=list)
     fail_upper: float = 0.0
     disagreement: bool = False
+    components: list[Component] = field(default_factory=list)  # the widest independent parts, widest first
 
     def interval_text(self) -> str:
         """The interval for people: near 1, as 1 - (failure probability), so no digits are hidden."""
@@ -153,6 +175,7 @@ class QueryResult:
         lines = [f"Pr(safe) in {self.interval_text()} ({self.method})"]
         for r in self.risks[:top]:
             lines.append("  " + str(r))
+        lines.extend("  part " + str(c) for c in self.components[:top])
         lines.extend("  note: " + n for n in self.notes)
         return "\n".join(lines)
 
@@ -166,6 +189,9 @@ class QueryResult:
              "seconds": 0.0},
             "disagreement": self.disagreement,
             "timings": {k: round(v, 6) for k, v in self.timings.items()},
+            "components": [{"line": c.line, "col": c.col, "label": c.label, "context": c.context,
+                            "conjuncts": c.conjuncts, "method": c.method, "lower_bound": c.lower_bound,
+                            "upper_bound": c.upper_bound} for c in self.components],
             "risks": [{"line": r.line, "col": r.col, "label": r.label, "context": r.context,
                        "fail_upper": r.fail_upper} for r in self.risks],
         }
@@ -384,8 +410,13 @@ def _result(comp: QueryPlan, b: BoundResult, threshold: float, sampling: Samplin
         disagree = sampling.alarm_high < b.lower - 1e-9 or sampling.alarm_low > b.upper + 1e-9
         if disagree:
             notes.append(D.sampling_disagreement(sampling.alarm_confidence))
+    parts = []
+    for pt in b.parts:
+        n = comp.ir.nodes[pt.node]
+        parts.append(Component(n.span.line, n.span.col, n.label, comp.ir.context_text(n.ctx), pt.conjuncts,
+                               pt.method, pt.lower, pt.upper))
     return QueryResult(b.lower, b.upper, threshold, verdict, b.method, notes, sampling, timings, risks,
-                       b.fail_upper, disagree)
+                       b.fail_upper, disagree, parts)
 
 
 def load(path_or_source: str | Path, *, entry: str | None = None, max_unroll: int = DEFAULT_MAX_UNROLL) -> Program:

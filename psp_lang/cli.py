@@ -405,6 +405,7 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
                        f"{100 * s.confidence:g}% CI [{s.ci_low:.6g}, {s.ci_high:.6g}]")
         if explain:
             out.extend("  " + str(k) for k in r.risks[:5])
+            out.extend("  part " + str(c) for c in r.components[:5])
         out.extend("note: " + n for n in r.notes)
         _write_output("\n".join(out) + "\n", output)
     if r.disagreement:

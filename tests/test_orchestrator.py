@@ -133,3 +133,19 @@ def test_a_value_read_twice_per_step_does_not_expand_as_a_tree() -> None:
     assert 0.0 <= r.lower_bound <= r.upper_bound <= 1.0
     if r.upper_bound - r.lower_bound > 0.5:
         assert r.notes
+
+
+def test_each_independent_part_is_reported_with_its_method_and_interval() -> None:
+    src = """bool S(double a, double b) {
+        g = Gaussian(0.0, 1.0);
+        h = Gaussian(0.0, 4.0);
+        return g < a && h < b;
+    }"""
+    r = api.load(src).query({"a": 1.0, "b": 1.0})
+    parts = r.to_json()["components"]
+    assert [c["line"] for c in parts] == [4, 4] and [c["col"] for c in parts] == [25, 16]  # h < b is riskier
+    want = [stats.norm.cdf(0.5), stats.norm.cdf(1.0)]
+    for c, p in zip(parts, want):
+        assert c["method"] == "exact" and c["lower_bound"] <= p <= c["upper_bound"]
+        assert c["upper_bound"] - c["lower_bound"] < 1e-9
+    assert "part line 4" in r.explain()

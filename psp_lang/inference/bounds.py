@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,6 +36,7 @@ BUILDERS: list[Builder] = []
 PAIR_NEGLIGIBLE = 1e-13
 MAX_FORMULA_TREE = 2_000_000  # a component whose formula, expanded as a tree, is larger is not templated ...
 MAX_SHARED_TREE = 10_000  # ... nor one above this that is more than twice its DAG (sub-formulas read twice)
+MAX_PARTS = 10  # components a single query's answer lists (the widest)
 REFINE_GROWTH = 4.0  # a level costs about this many times the one before it (methods multiply cells by 4)  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
 
 Bounds = tuple[np.ndarray, np.ndarray]
@@ -116,6 +117,7 @@ class BoundPlan:
     planar: dict[int, PlanarInfo]  # planar components: their index arrays
     grids: dict[int, list[int]]  # grid components: their Gaussian variables
     methods: dict[int, ComponentMethod]  # components taken by a method of BUILDERS
+    kinds: list[str]  # per component, the name of the method that bounds it
     cut: list[int]  # components too large to template: [0, 1] with a note
 
 
@@ -187,7 +189,25 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     return BoundPlan(plan=plan, comp_members=members, comp_formulas=comp_formulas,
                      whole=TemplateSet.of(plan, cov, whole, whole_ids, len(members)), single_comp=single_comp,
                      single_conj=single_conj, chains=chain_plan, planar=planar_infos, grids=grids,
-                     methods=taken, cut=[i for i, k in enumerate(kinds) if k == "cut"])
+                     methods=taken, kinds=[_kind_name(k, taken.get(i)) for i, k in enumerate(kinds)], cut=[i for i, k in enumerate(kinds) if k == "cut"])
+
+
+def _kind_name(kind: str, method: ComponentMethod | None) -> str:
+    if method is not None:
+        return method.name
+    return {"whole": "exact", "chain": "hunter-chain", "planar": "hunter-angular", "cut": "none"}.get(kind, kind)
+
+
+@dataclass(frozen=True)
+class Part:
+    """One independent component of a query's answer: its method and its own interval (for a program that is
+    an OR: a group of its disjuncts, and the interval of their OR)."""
+
+    method: str
+    lower: float
+    upper: float
+    node: int  # the IR node of its first conjunct
+    conjuncts: int
 
 
 @dataclass
@@ -200,6 +220,7 @@ class BoundResult:
     method: str
     notes: list[str]
     conjunct_fail: np.ndarray  # per conjunct: an upper bound on Pr(that conjunct fails)
+    parts: list[Part] = field(default_factory=list)  # the components, widest first (at most MAX_PARTS)
 
 
 @dataclass
@@ -212,6 +233,8 @@ class BatchBounds:
     method: str
     notes: list[str]
     conjunct_fail: np.ndarray  # (B, conjuncts)
+    comp_p: np.ndarray | None = None  # (B, components): lower bounds on Pr(component true) ...
+    comp_q: np.ndarray | None = None  # ... and on Pr(component false)
 
 
 @dataclass(frozen=True)
@@ -229,8 +252,16 @@ class Settings:
 def compute_bounds(bp: BoundPlan, vals: np.ndarray, settings: Settings | None = None) -> BoundResult:
     """Bounds for one value table (1-d)."""
     b = compute_bounds_batch(bp, vals[None, :], settings)
+    parts = []
+    if b.comp_p is not None and b.comp_q is not None:
+        p, q = (b.comp_q[0], b.comp_p[0]) if bp.plan.negated else (b.comp_p[0], b.comp_q[0])  # of the disjuncts
+        for ci in np.lexsort((p, np.round(p + q, 12)))[:MAX_PARTS]:  # widest first, then the least safe
+            if p[ci] + q[ci] < 1.0 or len(p) > 1:
+                mem = bp.comp_members[ci]
+                parts.append(Part(bp.kinds[ci], float(p[ci]), float(1.0 - q[ci]), bp.plan.conjuncts[mem[0]][1],
+                                  len(mem)))
     return BoundResult(float(b.lower[0]), float(b.upper[0]), float(b.fail_upper[0]), b.method, b.notes,
-                       b.conjunct_fail[0])
+                       b.conjunct_fail[0], parts)
 
 
 def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | None = None) -> BatchBounds:
@@ -252,7 +283,7 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | N
         method = "exact" if not notes else "frechet"
     if notes and "partial" not in method:
         method += " (widened)"
-    return BatchBounds(lower, upper, fail_upper, method, sorted(notes), conj_fail)
+    return BatchBounds(lower, upper, fail_upper, method, sorted(notes), conj_fail, comp_p, comp_q)
 
 
 def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
