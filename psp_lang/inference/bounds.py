@@ -20,18 +20,19 @@ import numpy as np
 
 from .. import diagnostics as D
 from ..limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE
+from . import condition
 from .covariance import CovTables
 from .evaluate import TemplateEval
 from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, independent_groups, tree_size
 from .grid import grid_bounds, grid_vars
 from .hunter import hunter_chain, one_minus_prod_1m
-from .methods import Builder, Component, ComponentMethod, Context
+from .methods import Builder, Component, ComponentMethod, Context, PlanBounds
 from .plan import Plan
 from .planar import PlanarBounds, PlanarInfo, planar_bounds, planar_info
 from .templates import Template, dir_key, formula_draws, make_templates
 
 #: the certified methods tried, in order, on each component before the built-in kinds (see ``methods``)
-BUILDERS: list[Builder] = []
+BUILDERS: list[Builder] = [condition.build]
 
 PAIR_NEGLIGIBLE = 1e-13
 MAX_FORMULA_TREE = 2_000_000  # a component whose formula, expanded as a tree, is larger is not templated ...
@@ -133,12 +134,13 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     grids: dict[int, list[int]] = {}
     taken: dict[int, ComponentMethod] = {}
     cov = CovTables.of(plan)
-    ctx = Context(plan, lambda fs: TemplateSet.of(plan, cov, fs))
+    ctx = Context(plan, lambda fs: TemplateSet.of(plan, cov, fs), _plan_bounds)
     for ci, mem in enumerate(members):
         cf: Formula = conj[mem[0]] if len(mem) == 1 else And(tuple(conj[i] for i in mem))
         comp_formulas.append(cf)
         comp = Component(ci, tuple(mem), cf, tuple(plan.conjuncts[i][1] for i in mem), plan.negated)
-        method = next((m for m in (b(ctx, comp) for b in BUILDERS) if m is not None), None)
+        method = None if plan.formula_only else next((m for m in (b(ctx, comp) for b in BUILDERS) if m is not None),
+                                                     None)
         if method is not None:
             kinds.append("method")
             taken[ci] = method
@@ -208,6 +210,17 @@ class Part:
     upper: float
     node: int  # the IR node of its first conjunct
     conjuncts: int
+
+
+def _plan_bounds(plan: Plan) -> PlanBounds:
+    """A sub-plan's bounds as a function of its value tables (see methods.Context)."""
+    bp = build_bound_plan(plan)
+
+    def run(vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        b = compute_bounds_batch(bp, vals, Settings(tolerance=1.0))
+        return b.lower, b.upper, b.notes
+
+    return run
 
 
 @dataclass

@@ -46,14 +46,20 @@ class Component:
     negated: bool  # the plan is negated (the program is an OR): each member is NOT its IR node
 
 
+#: a whole plan's bounds: value tables (B, size) in, (lower, upper, notes) on Pr(its formula) out
+PlanBounds = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, list[str]]]
+
+
 @dataclass(frozen=True)
 class Context:
-    """What a builder may use: the plan, and a way to bound any formulas of it with the built-in
-    template evaluator (exact on one scalar or two Gaussian directions, independent products, Frechet
-    otherwise), vectorised over the formulas and the batch."""
+    """What a builder may use: the plan; a way to bound any formulas of it with the built-in template
+    evaluator (exact on one scalar or two Gaussian directions, independent products, Frechet otherwise),
+    vectorised over the formulas and the batch; and the orchestrator itself for another plan (a
+    ``formula_only`` sub-plan: no method of BUILDERS takes its components), built once."""
 
     plan: Plan
     formula_bounds: Callable[[list[Formula]], FormulaBounds]
+    plan_bounds: Callable[[Plan], PlanBounds]
 
 
 class ComponentMethod(Protocol):

@@ -35,6 +35,9 @@ class Plan:
     negated: bool = False
     forms: dict[int, Affine] = field(default_factory=dict)  # affine forms of random numeric nodes
     cut_notes: list[str] = field(default_factory=list)  # work limits the plan hit (shown with every bound)
+    # a sub-plan whose formula reads extra deterministic inputs (a case of some draws, see ``condition``): its
+    # IR no longer says what the formula computes, so only the formula-level methods may bound it
+    formula_only: bool = False
 
 
 def build_plan(ir: IRProgram) -> Plan:
