@@ -1,4 +1,5 @@
-"""Vectorised bivariate normal probabilities (Genz's BVNU, after Drezner and Wesolowsky).
+"""Vectorised bivariate normal probabilities (Genz's BVNU, after Drezner and Wesolowsky, for |r| < 0.925;
+Owen's T function above, where BVNU's series costs most).
 
 ``bvn_lower(h, k, r)`` = Pr(X < h, Y < k) for standard normals with correlation r,
 elementwise over arrays; absolute error about 1e-15. r = +-1 are handled exactly.
@@ -7,7 +8,7 @@ elementwise over arrays; absolute error about 1e-15. r = +-1 are handled exactly
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import ndtr
+from scipy.special import ndtr, owens_t
 
 _W6 = np.array([0.1713244923791705, 0.3607615730481384, 0.4679139345726904])
 _X6 = np.array([0.9324695142031522, 0.6612093864662647, 0.2386191860831970])
@@ -49,45 +50,41 @@ def _upper_mid(h: np.ndarray, k: np.ndarray, r: np.ndarray, w: np.ndarray, x: np
 
 
 def _upper_high(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Pr(X > h, Y > k) for |r| >= 0.925 (including |r| = 1)."""
-    w, x = _RULES[2]
-    tp = 2 * np.pi
-    neg = r < 0
-    k = np.where(neg, -k, k)
-    hk = h * k
-    bvn = np.zeros_like(h)
-    inner = np.abs(r) < 1
-    if np.any(inner):
-        hi, ki, hki, ri = h[inner], k[inner], hk[inner], r[inner]
-        as_ = (1 - ri) * (1 + ri)
-        a = np.sqrt(as_)
-        bs = (hi - ki) ** 2
-        c = (4 - hki) / 8
-        d = (12 - hki) / 80
-        asr = -(bs / as_ + hki) / 2
-        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-            b1 = np.where(asr > -100, a * np.exp(np.maximum(asr, -100.0))
-                          * (1 - c * (bs - as_) * (1 - d * bs) / 3 + c * d * as_ * as_), 0.0)
-            b = np.sqrt(bs)
-            sp = np.sqrt(tp) * ndtr(-b / a)
-            b1 = b1 - np.where(hki > -100, np.exp(np.minimum(-hki / 2, 700.0)) * sp * b
-                               * (1 - c * bs * (1 - d * bs) / 3), 0.0)
-            a2 = a / 2
-            xs = (a2[:, None] * x[None, :]) ** 2
-            asr2 = -(bs[:, None] / xs + hki[:, None]) / 2
-            sp2 = 1 + c[:, None] * xs * (1 + 5 * d[:, None] * xs)
-            rs = np.sqrt(1 - xs)
-            ep = np.exp(np.maximum(-(hki[:, None] / 2) * xs / (1 + rs) ** 2, -700.0)) / rs
-            vals = np.where(asr2 > -100, np.exp(np.maximum(asr2, -100.0)) * (sp2 - ep), 0.0)
-        b1 = (a2 * (vals @ w) - b1) / tp
-        bvn[inner] = b1
-    pos = ~neg
+    """Pr(X > h, Y > k) for |r| >= 0.925 (including |r| = 1): Owen's T for |r| < 1, exact at |r| = 1."""
     out = np.empty_like(h)
-    out[pos] = bvn[pos] + ndtr(-np.maximum(h[pos], k[pos]))
-    hn, kn, bn = h[neg], k[neg], bvn[neg]
-    lower = np.where(hn < 0, ndtr(kn) - ndtr(hn), ndtr(-hn) - ndtr(-kn))
-    out[neg] = np.where(hn >= kn, -bn, lower - bn)
+    inner = np.abs(r) < 1
+    if inner.all():
+        return owen_lower(-h, -k, r)
+    out[inner] = owen_lower(-h[inner], -k[inner], r[inner])
+    one = r >= 1  # X = Y
+    out[one] = ndtr(-np.maximum(h[one], k[one]))
+    neg = r <= -1  # Y = -X: h < X < -k
+    out[neg] = np.maximum(ndtr(-k[neg]) - ndtr(h[neg]), 0.0)
     return out
+
+
+def owen_lower(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Pr(X < h, Y < k) for |r| < 1 and finite h, k (Owen 1956):
+    Phi(h)/2 + Phi(k)/2 - T(h, a_h) - T(k, a_k) - beta, a_h = (k - r h) / (h sqrt(1 - r^2)) and a_k alike,
+    beta = 1/2 when h k < 0 or (h k = 0 and h + k < 0), else 0. At h = 0 (k != 0), a_h = sign(k) inf and
+    T(0, +-inf) = +-1/4; at h = k = 0 the limit along h = k is taken (a = (1 - r) / sqrt(1 - r^2)).
+    scipy's owens_t is accurate to about 1e-16 absolute, so the result is too (a few terms of size <= 1)."""
+    h = h + 0.0  # -0.0 -> 0.0: the sign of a zero decides the sign of an infinite a
+    k = k + 0.0
+    pos = r >= 0
+    m = np.where(pos, 1.0 - r, 1.0 + r)  # exact (Sterbenz) for |r| >= 1/2, where the cancellation is
+    s = np.sqrt(m * (2.0 - m))
+    both = (h == 0) & (k == 0)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        # a_h = (k - r h) / (h s) = ((k - h) / h + (1 - r)) / s, or ((k + h) / h - (1 + r)) / s for r < 0:
+        # no product r h whose rounding would swamp k - r h when r is near +-1
+        ah = np.where(pos, (k - h) / h + m, (k + h) / h - m) / s
+        ak = np.where(pos, (h - k) / k + m, (h + k) / k - m) / s
+        diag = (1.0 - r) / s  # h = k = 0: the limit along h = k
+        ah, ak = np.where(both, diag, ah), np.where(both, diag, ak)
+    opposite = ((h < 0) & (k > 0)) | ((h > 0) & (k < 0))
+    beta = np.where(opposite | (((h == 0) | (k == 0)) & (h + k < 0)), 0.5, 0.0)
+    return 0.5 * ndtr(h) + 0.5 * ndtr(k) - owens_t(h, ah) - owens_t(k, ak) - beta  # type: ignore[no-any-return]
 
 
 def bvn_upper(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
