@@ -332,8 +332,7 @@ class Program:
                 except D.CompileError as e:
                     e.source = e.source or self.source
                     raise _in_program(e, qp.ir, self.source) from None
-                left = max(deadline - time.perf_counter(), 1e-3)
-                b = qp.bound_batch(vals, Settings(left, float(tolerance), stop, float(threshold)))
+                b = qp.bound_batch(vals, Settings(float(budget), float(tolerance), stop, float(threshold), deadline))
                 lower[idx], upper[idx] = b.lower, b.upper
                 for k in idx:
                     methods[k] = b.method

@@ -260,6 +260,7 @@ class Settings:
     tolerance: float = DEFAULT_TOLERANCE
     stop: str = "width"  # "width" | "verdict"
     threshold: float = 0.95
+    deadline: float | None = None  # a time.perf_counter() by which to stop (default: budget from now)
 
 
 def compute_bounds(bp: BoundPlan, vals: np.ndarray, settings: Settings | None = None) -> BoundResult:
@@ -283,9 +284,10 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | N
     settings = settings or Settings()
     plan = bp.plan
     notes: set[str] = set(plan.cut_notes)
-    comp_p, comp_q, conj_fail, methods = _components(bp, vals, notes)
+    spent: dict[int, float] = {}
+    comp_p, comp_q, conj_fail, methods = _components(bp, vals, notes, spent)
     if bp.methods:
-        _refine(bp, vals, comp_p, comp_q, settings, notes, t0)
+        _refine(bp, vals, comp_p, comp_q, settings, notes, t0, spent)
     lower, upper, fail_upper = _combine(plan, comp_p, comp_q, notes)
     hunter = sorted(m for m in methods if m.startswith("hunter"))
     named = sorted(methods - {"exact", "partial", "grid"} - set(hunter))
@@ -299,10 +301,10 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | N
     return BatchBounds(lower, upper, fail_upper, method, sorted(notes), conj_fail, comp_p, comp_q)
 
 
-def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                                           set[str]]:
+def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],
+                spent: dict[int, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray, set[str]]:
     """Every component's (p_lo, q_lo), shape (B, components), at the first level of its method; the
-    conjuncts' failure bounds (for --explain); the methods used."""
+    conjuncts' failure bounds (for --explain); the methods used. ``spent`` gets each method's seconds."""
     plan = bp.plan
     B = vals.shape[0]
     comp_p, comp_q = bp.whole.bounds(plan, vals, notes)
@@ -335,7 +337,9 @@ def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str]) -> tuple[np.nd
                 comp_p[row, ci], comp_q[row, ci] = grid_bounds(plan, bp.comp_formulas[ci], gv, vals[row], notes)
         methods.add("grid")
     for ci, m in bp.methods.items():
+        t0 = time.perf_counter()
         comp_p[:, ci], comp_q[:, ci] = m.bounds(vals, notes, 0)
+        spent[ci] = time.perf_counter() - t0
         methods.add(m.name)
     if bp.cut:
         notes.add(D.bound_formula_too_large(MAX_SHARED_TREE))
@@ -374,13 +378,12 @@ def _combine(plan: Plan, comp_p: np.ndarray, comp_q: np.ndarray, notes: set[str]
 
 
 def _refine(bp: BoundPlan, vals: np.ndarray, comp_p: np.ndarray, comp_q: np.ndarray, settings: Settings,
-            notes: set[str], t0: float) -> None:
+            notes: set[str], t0: float, spent: dict[int, float]) -> None:
     """Refine, in place, the component that contributes most width, level by level, until every row is
     within the tolerance (or decided, for stop="verdict") or the budget would be overrun. Each level's
     (p_lo, q_lo) are lower bounds, so the elementwise max of two levels is one too: refining never loosens."""
-    level = {ci: 0 for ci in bp.methods}
-    spent = {ci: 0.0 for ci in bp.methods}  # seconds the component's last level took
-    deadline = t0 + settings.budget
+    level = {ci: 0 for ci in bp.methods}  # spent: seconds each component's last level took
+    deadline = settings.deadline if settings.deadline is not None else t0 + settings.budget
     while True:
         lower, upper, _ = _combine(bp.plan, comp_p, comp_q, set())
         open_rows = upper - lower > settings.tolerance

@@ -23,10 +23,12 @@ from .formula import And, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, jun
 from .methods import Bounds, Component, Context, PlanBounds
 from .plan import Plan
 
-MAX_CASES_TABLE = 4_000_000  # doubles of the per-case value tables per candidate (cases x table size)
+MAX_CASE_DOUBLES = 4_000_000  # doubles the cases of one candidate hold at once (32 MB)
+ROW_DOUBLES_PER_CONJUNCT = 1_000  # doubles the bound evaluation holds per conjunct and row (query.py's estimate)
+ROW_DOUBLES_PER_NODE = 100  # ... and per formula node (an atom's moments, its exact measure's break points)
 MAX_SHARED = 10  # Bernoulli draws conditioned on at most (1,024 cases)
 EPS = 2.0**-53
-MAX_TREE = 10_000  # formula nodes (expanded as a tree) of a component this method looks into
+MAX_TREE = 2_000_000  # formula nodes (expanded as a tree) of a component this method looks into
 
 
 @dataclass
@@ -37,6 +39,7 @@ class Conditioned:
     sub: PlanBounds  # the component with the shared draws as deterministic inputs (extra value columns)
     p_nodes: np.ndarray  # per shared draw: the det node of its probability
     cases: np.ndarray  # (2^k, k) 0/1: each case's values of the shared draws
+    row_doubles: int  # doubles one candidate's cases hold at once (the batch chunking reads it)
     name: str = "conditioning"
     levels: int = 1
 
@@ -44,11 +47,16 @@ class Conditioned:
         """Lower bounds on Pr(component true) and Pr(component false), one per row of vals."""
         B, n = vals.shape
         C, k = self.cases.shape
-        ext = np.empty((B, C, n + k))
-        ext[:, :, :n] = vals[:, None, :]
-        ext[:, :, n:] = self.cases[None, :, :]
-        sub_lo, sub_hi, sub_notes = self.sub(ext.reshape(B * C, n + k))
-        notes.update(sub_notes)
+        sub_lo, sub_hi = np.empty(B * C), np.empty(B * C)
+        step = max(1, MAX_CASE_DOUBLES // self.row_doubles)  # candidates per chunk: memory stays bounded
+        for start in range(0, B, step):
+            rows = vals[start:start + step]
+            ext = np.empty((len(rows), C, n + k))
+            ext[:, :, :n] = rows[:, None, :]
+            ext[:, :, n:] = self.cases[None, :, :]
+            lo, hi, sub_notes = self.sub(ext.reshape(-1, n + k))
+            sub_lo[start * C:(start + len(rows)) * C], sub_hi[start * C:(start + len(rows)) * C] = lo, hi
+            notes.update(sub_notes)
         p = np.clip(vals[:, self.p_nodes], 0.0, 1.0)  # (B, k); checked in [0, 1] before any bound
         w = np.prod(np.where(self.cases[None, :, :] == 1, p[:, None, :], 1.0 - p[:, None, :]), axis=2)  # (B, C)
         shrink = 1.0 - (k + C + 4) * EPS
@@ -62,8 +70,8 @@ def build(ctx: Context, comp: Component) -> Conditioned | None:
     """A Conditioned method for a component whose parts share Bernoulli draws, else None."""
     plan = ctx.plan
     tree, dag = tree_size(comp.formula, MAX_TREE)
-    if plan.formula_only or tree > MAX_TREE:
-        return None
+    if plan.formula_only or tree > MAX_TREE or tree > 2 * dag:
+        return None  # a formula that only expands as a tree: not looked into (see bounds.MAX_SHARED_TREE)
     members = [plan.conjuncts[i][0] for i in comp.members]
     atoms = [atom_set(f) for f in members]
     if any(plan.atoms[a].kind == Kind.OPAQUE for s in atoms for a in s):
@@ -71,7 +79,10 @@ def build(ctx: Context, comp: Component) -> Conditioned | None:
     if all(plan.atoms[a].kind == Kind.BERN for s in atoms for a in s):
         return None  # only coins: exact elsewhere (or enumerated)
     shared = _shared_bernoullis(plan, members, atoms)
-    if not shared or len(shared) > MAX_SHARED or (2 ** len(shared)) * (plan.det.size + len(shared)) > MAX_CASES_TABLE:
+    # per candidate, each case holds a value table and the sub-plan's working arrays (bounds' estimate of
+    # ROW_DOUBLES_PER_CONJUNCT doubles per conjunct): above MAX_CASE_DOUBLES, not conditioned
+    per_case = plan.det.size + len(shared) + ROW_DOUBLES_PER_CONJUNCT * len(members) + ROW_DOUBLES_PER_NODE * tree
+    if not shared or len(shared) > MAX_SHARED or (2 ** len(shared)) * per_case > MAX_CASE_DOUBLES:
         return None
     col = {a: plan.det.size + j for j, a in enumerate(shared)}
     conj = [(_substitute(f, col), node) for f, (node) in zip(members, comp.nodes)]
@@ -81,7 +92,7 @@ def build(ctx: Context, comp: Component) -> Conditioned | None:
     k = len(shared)
     cases = ((np.arange(2**k)[:, None] >> np.arange(k)[None, :]) & 1).astype(float)
     p_nodes = np.array([plan.atoms[a].threshold for a in shared], dtype=np.int64)
-    return Conditioned(plan, sub, p_nodes, cases)
+    return Conditioned(plan, sub, p_nodes, cases, (2**k) * per_case)
 
 
 def _shared_bernoullis(plan: Plan, members: list[Formula], atoms: list[set[int]]) -> list[int]:
@@ -97,6 +108,23 @@ def _shared_bernoullis(plan: Plan, members: list[Formula], atoms: list[set[int]]
             if a in seen and seen[a] != i:
                 shared.add(a)
             seen.setdefault(a, i)
+    coins: dict[int, frozenset[int]] = {}  # per sub-formula: the Bernoulli atoms under it (memoised)
+
+    def under(g: Formula) -> frozenset[int]:
+        got = coins.get(id(g))
+        if got is None:
+            match g:
+                case AtomRef(i):
+                    got = frozenset([i]) if i in bern else frozenset()
+                case Not(child):
+                    got = under(child)
+                case And(children) | Or(children):
+                    got = frozenset().union(*(under(c) for c in children))
+                case _:
+                    got = frozenset()
+            coins[id(g)] = got
+        return got
+
     visited: set[int] = set()
     stack = [nnf(f) for f in members]
     while stack:
@@ -109,7 +137,7 @@ def _shared_bernoullis(plan: Plan, members: list[Formula], atoms: list[set[int]]
         elif isinstance(g, (And, Or)):
             count: dict[int, int] = {}
             for c in g.children:
-                for a in atom_set(c) & bern:
+                for a in under(c):
                     count[a] = count.get(a, 0) + 1
             shared.update(a for a, n in count.items() if n > 1)
             stack.extend(g.children)

@@ -149,14 +149,18 @@ def atom_set(f: Formula) -> set[int]:
 
 
 def tree_size(f: Formula, limit: int) -> tuple[int, int]:
-    """(tree, dag): the number of nodes of a formula expanded as a tree (saturating at limit + 1) and the
-    number of distinct sub-formulas, both counted on its DAG (each shared sub-formula visited once)."""
+    """(tree, dag): the number of nodes of a formula expanded as a tree (saturating at limit + 1), and the
+    size of its DAG: each distinct and/or/not once, with one per edge to its children (so a leaf read by many
+    parents, an atom shared by many steps, counts per read, as in the tree; only shared and/or/not nodes,
+    a value read twice per step, make the tree larger). Both are counted on the DAG."""
     memo: dict[int, int] = {}
+    seen: dict[int, Formula] = {}
     stack: list[tuple[Formula, bool]] = [(f, False)]
     while stack:
         g, done = stack.pop()
         if id(g) in memo:
             continue
+        seen[id(g)] = g
         kids: tuple[Formula, ...] = (g.child,) if isinstance(g, Not) else \
             g.children if isinstance(g, (And, Or)) else ()
         if done or not kids:
@@ -164,7 +168,27 @@ def tree_size(f: Formula, limit: int) -> tuple[int, int]:
             continue
         stack.append((g, True))
         stack.extend((c, False) for c in kids if id(c) not in memo)
-    return memo[id(f)], len(memo)
+    dag = 1 + sum(1 + len(g.children) if isinstance(g, (And, Or)) else 2 if isinstance(g, Not) else 0
+                  for g in seen.values())
+    return memo[id(f)], dag
+
+
+def formula_depth(f: Formula, limit: int) -> int:
+    """The nesting depth of a formula (each shared sub-formula visited once), saturating at limit + 1."""
+    depth: dict[int, int] = {}
+    stack: list[tuple[Formula, bool]] = [(f, False)]
+    while stack:
+        g, done = stack.pop()
+        if id(g) in depth:
+            continue
+        kids: tuple[Formula, ...] = (g.child,) if isinstance(g, Not) else \
+            g.children if isinstance(g, (And, Or)) else ()
+        if done or not kids:
+            depth[id(g)] = min(limit + 1, 1 + max((depth[id(c)] for c in kids), default=0))
+            continue
+        stack.append((g, True))
+        stack.extend((c, False) for c in kids if id(c) not in depth)
+    return depth[id(f)]
 
 
 def independent_groups(draws: list[frozenset[int]]) -> list[list[int]]:

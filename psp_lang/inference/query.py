@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from .._deep import run_deep
 from ..ir.program import IRProgram
 from ..source import SourceFile
 from . import draw_args
@@ -25,10 +26,12 @@ from .bounds import (
     compute_bounds,
     compute_bounds_batch,
 )
+from .formula import formula_depth
 from .params import bind_batch, bind_values
 from .plan import Plan, build_plan
 from .sampling import Sampler, SamplingResult
 
+SHALLOW_DEPTH = 150  # formulas nested deeper than this are bounded in a thread with a deep stack (_deep)
 BATCH_BYTES = 256 * 2**20  # query_batch keeps each chunk's value tables and temporaries under this
 _BATCH_TABLE_COPIES = 4  # the value table, its tiled templates and their temporaries (measured on examples/)
 _BATCH_PER_CONJUNCT = 1000  # doubles per conjunct the bound evaluation holds per candidate (measured)
@@ -39,8 +42,10 @@ class QueryPlan:
 
     def __init__(self, ir: IRProgram) -> None:
         self.ir = ir
-        self.plan: Plan = build_plan(ir)
-        self.bounds: BoundPlan = build_bound_plan(self.plan)
+        # the plan and its formulas are built by recursion as deep as the program's nesting after unrolling
+        self.plan: Plan = run_deep(lambda: build_plan(ir))
+        self.bounds: BoundPlan = run_deep(lambda: build_bound_plan(self.plan))
+        self.deep = formula_depth(self.plan.formula, SHALLOW_DEPTH) > SHALLOW_DEPTH  # queries recurse as deep
         self.draws = draw_args.draw_groups(ir)
         self._sampler: Sampler | None = None
 
@@ -54,8 +59,9 @@ class QueryPlan:
     @property
     def batch_chunk(self) -> int:
         """How many candidates are scored at once, so a chunk stays under BATCH_BYTES."""
+        methods = sum(int(getattr(m, "row_doubles", 0)) for m in self.bounds.methods.values())
         per = 8 * (_BATCH_TABLE_COPIES * self.plan.det.size
-                   + _BATCH_PER_CONJUNCT * max(1, len(self.plan.conjuncts)))
+                   + _BATCH_PER_CONJUNCT * max(1, len(self.plan.conjuncts)) + methods)
         return max(1, BATCH_BYTES // per)
 
     def evaluate(self, params: dict[str, Any], params_name: str | None, source: SourceFile | None) -> np.ndarray:
@@ -74,10 +80,14 @@ class QueryPlan:
 
     def bound(self, vals: np.ndarray, settings: Settings | None = None) -> BoundResult:
         """The certified interval for one value table (refined within settings' budget and tolerance)."""
+        if self.deep:
+            return run_deep(lambda: compute_bounds(self.bounds, vals, settings))
         return compute_bounds(self.bounds, vals, settings)
 
     def bound_batch(self, vals: np.ndarray, settings: Settings | None = None) -> BatchBounds:
         """The certified intervals for many value tables (one per row)."""
+        if self.deep:
+            return run_deep(lambda: compute_bounds_batch(self.bounds, vals, settings))
         return compute_bounds_batch(self.bounds, vals, settings)
 
     def sample(self, vals: np.ndarray, samples: int, seed: int | None, confidence: float,
