@@ -1713,3 +1713,23 @@ _FOLD_PROBLEMS = {
 def fold_problem(code: str) -> str:
     """The words for an operators.FoldError problem code (e.g. "log_zero" -> "log of zero")."""
     return _FOLD_PROBLEMS.get(code, code)
+
+
+# --- inference/discrete.py: exact discrete propagation ---
+
+def discrete_table_cut(needed: int, limit: int, lost: float) -> str:
+    """The note when the discrete propagation's state table reached its limit and dropped its lightest states."""
+    return (f"exact discrete propagation needed {needed:,} states (limit {limit:,}): the lightest states were "
+            f"dropped, and their probability mass (at most {lost:.3g}) is left as width")
+
+
+def discrete_invalid_draw(family: str) -> str:
+    """The note when a draw's random parameter is invalid in some runs (the program has no result there)."""
+    return (f"a {family} draw gets an invalid parameter in some runs (the program has no result there): "
+            "those runs count neither as True nor as False")
+
+
+def discrete_poisson_support(limit: int) -> str:
+    """The note when a Poisson rate is too large to enumerate its counts."""
+    return (f"a Poisson rate is so large that its likely counts span more than {limit:,} values: those runs "
+            "were left out of the exact discrete propagation (the interval is widened)")

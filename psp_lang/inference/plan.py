@@ -35,6 +35,7 @@ class Plan:
     negated: bool = False
     forms: dict[int, Affine] = field(default_factory=dict)  # affine forms of random numeric nodes
     cut_notes: list[str] = field(default_factory=list)  # work limits the plan hit (shown with every bound)
+    node_formula: dict[int, Formula] = field(default_factory=dict)  # the formula of each random bool node seen
 
 
 def build_plan(ir: IRProgram) -> Plan:
@@ -146,6 +147,7 @@ def build_plan(ir: IRProgram) -> Plan:
     det = DetEval(sym.ops, sym.args, sym.levels, sym.attrs, {p.name: p.shape for p in ir.params})
     plan = Plan(ir, sym, det, bases, atoms, top)
     plan.forms = forms
+    plan.node_formula = memo
     if budget[0] < 0:
         plan.cut_notes.append(D.plan_draw_trace_cut(MAX_DRAW_VISITS))
     # the conjuncts of the top-level AND, with the IR node each came from (for --explain)
