@@ -52,9 +52,22 @@ from .. import diagnostics as D
 from ..distributions import POISSON_MAX_RATE, family_of_op
 from ..ir.program import RANDOM, Node
 from ..operators import VEC
-from .formula import And, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, independent_groups
+from .formula import (
+    EXACT_1D_MAX_ATOMS,
+    And,
+    Atom,
+    AtomRef,
+    DetRef,
+    Formula,
+    Kind,
+    Not,
+    Or,
+    atom_set,
+    independent_groups,
+)
 from .methods import Component, ComponentMethod, Context, FormulaBounds
 from .plan import Plan
+from .templates import dir_key
 
 MAX_CONE = 400_000  # random IR nodes a component's cone may hold (more: not taken)
 PRIVACY_BUDGET = 400_000  # node visits for the pseudo-Bernoulli privacy checks, per component
@@ -306,15 +319,25 @@ def _atoms_draws(plan: Plan, f: Formula) -> frozenset[int]:
     return frozenset().union(*(plan.atoms[a].draws for a in atom_set(f)))
 
 
-def _builtin_exact(plan: Plan, f: Formula) -> bool:
-    """Whether the built-in engine computes f exactly: every atom a comparison it decides exactly on one
-    draw (or a Bernoulli draw), and f read-once up to groups of children that share a single draw."""
-    for a in atom_set(f):
-        atom = plan.atoms[a]
-        if atom.kind == Kind.OPAQUE or not atom.exact or len(atom.draws) != 1 or -1 in atom.draws:
-            return False
-    memo: dict[int, frozenset[int]] = {}
-    stack: list[tuple[Formula, bool]] = [(f, False)]
+def _scalar(atom: Atom) -> bool:
+    """An atom the built-in engine measures exactly on one variable (a comparison of one scalar draw)."""
+    return atom.kind in (Kind.GAUSS, Kind.OTHER) and len(atom.lin) == 1 and atom.exact
+
+
+def _builtin_exact(plan: Plan, comp: Component) -> bool:
+    """Whether the built-in engine computes the component exactly, so it is left to it: one conjunct that
+    is read-once over single draws (children of an and/or that share a draw only when they compare one
+    scalar variable, which is measured exactly), every comparison decided exactly; or several conjuncts
+    over one scalar variable (what ``bounds`` evaluates whole)."""
+    ids = atom_set(comp.formula)
+    atoms = [plan.atoms[a] for a in ids]
+    if any(a.kind == Kind.OPAQUE or not a.exact or len(a.draws) != 1 or -1 in a.draws for a in atoms):
+        return False
+    if len(comp.members) > 1:
+        return all(_scalar(a) for a in atoms) and len({dir_key(a) for a in atoms}) == 1 \
+            and len(atoms) <= EXACT_1D_MAX_ATOMS
+    memo: dict[int, tuple[frozenset[int], bool]] = {}  # (draws, every atom below is scalar)
+    stack: list[tuple[Formula, bool]] = [(comp.formula, False)]
     visits = 0
     while stack:
         g, done = stack.pop()
@@ -324,9 +347,9 @@ def _builtin_exact(plan: Plan, f: Formula) -> bool:
         if visits > READ_ONCE_LIMIT:
             return False
         if isinstance(g, AtomRef):
-            memo[id(g)] = plan.atoms[g.id].draws
+            memo[id(g)] = (plan.atoms[g.id].draws, _scalar(plan.atoms[g.id]))
         elif isinstance(g, DetRef):
-            memo[id(g)] = frozenset()
+            memo[id(g)] = (frozenset(), True)
         else:
             kids = (g.child,) if isinstance(g, Not) else g.children
             if not done:
@@ -335,10 +358,11 @@ def _builtin_exact(plan: Plan, f: Formula) -> bool:
                 continue
             ds = [memo[id(c)] for c in kids]
             if isinstance(g, (And, Or)):
-                for grp in independent_groups(ds):
-                    if len(grp) > 1 and len(frozenset().union(*(ds[i] for i in grp))) > 1:
+                for grp in independent_groups([d for d, _ in ds]):
+                    if len(grp) > 1 and (len(frozenset().union(*(ds[i][0] for i in grp))) > 1
+                                         or not all(ds[i][1] for i in grp)):
                         return False
-            memo[id(g)] = frozenset().union(*ds)
+            memo[id(g)] = (frozenset().union(*(d for d, _ in ds)), all(sc for _, sc in ds))
     return True
 
 
@@ -406,7 +430,7 @@ def build(ctx: Context, comp: Component) -> ComponentMethod | None:
     draws = _atoms_draws(plan, comp.formula)
     if -1 not in draws and not any(_discrete_op(nodes[d]) for d in draws if 0 <= d < len(nodes)):
         return None
-    if _builtin_exact(plan, comp.formula):
+    if _builtin_exact(plan, comp):
         return None
     cone = _cone(nodes, comp.nodes)
     if cone is None:
