@@ -1719,8 +1719,8 @@ def fold_problem(code: str) -> str:
 
 def discrete_table_cut(needed: int, limit: int, lost: float) -> str:
     """The note when the discrete propagation's state table reached its limit and dropped its lightest states."""
-    return (f"exact discrete propagation needed {needed:,} states (limit {limit:,}): the lightest states were "
-            f"dropped, and their probability mass (at most {lost:.3g}) is left as width")
+    return (f"exact discrete propagation needed up to {needed:,} states (limit {limit:,}): the lightest states "
+            f"were dropped, and their probability mass (at most {lost:.3g} in all) is left as width")
 
 
 def discrete_invalid_draw(family: str) -> str:

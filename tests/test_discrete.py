@@ -343,7 +343,7 @@ def test_invalid_random_parameter_counts_as_neither() -> None:
 
 LIMIT = """bool F(double lam) {
   int s = 0;
-  for (int i = 0; i < 8; i++) { int x ~ Poisson(lam); s = s * 1000 + x; }
+  for (int i = 0; i < 3; i++) { int x ~ Poisson(lam); s = s * 100000 + x; }
   return s % 7 != 3;
 }"""
 
@@ -351,7 +351,7 @@ LIMIT = """bool F(double lam) {
 def test_table_limit_gives_a_note_not_an_oom() -> None:
     code = ("import resource, json, psp_lang\n"
             "resource.setrlimit(resource.RLIMIT_AS, (3 * 2**30, 3 * 2**30))\n"
-            f"r = psp_lang.load({LIMIT!r}).query({{'lam': 60.0}})\n"
+            f"r = psp_lang.load({LIMIT!r}).query({{'lam': 5000.0}})\n"
             "print(json.dumps([r.lower_bound, r.upper_bound, r.notes]))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
@@ -383,3 +383,34 @@ def test_cli_end_to_end() -> None:
     d = json.loads(out.stdout)
     assert d["method"] == "discrete" and d["upper_bound"] - d["lower_bound"] < 1e-12
     assert math.isclose(d["lower_bound"], 0.269781774978, rel_tol=1e-9)
+
+
+def test_batch_of_generated_programs() -> None:
+    for seed in range(5):
+        g = Gen(100 + seed)
+        b = api.load(g.program()).query_batch([{"flag": True}, {"flag": False}, {"flag": True}])
+        for k, flag in enumerate((True, False, True)):
+            t = g.truth(flag)
+            assert b.lower_bound[k] <= t + 1e-13 and t - 1e-13 <= b.upper_bound[k]
+            assert b.upper_bound[k] - b.lower_bound[k] < 1e-12
+
+
+@pytest.mark.parametrize("expr,truth", [
+    # -0.0 and 0.0 compare equal but are different values: 1 / x tells them apart (n = 0 gives -0.0)
+    ("double x = (n - 1) * 0.0; return 1.0 / x > 0;", lambda k: k >= 1),
+    # NaN (sqrt of a negative count difference) fails every comparison
+    ("double x = sqrt(n - 2.0); return !(x < 1.0);", lambda k: (k < 2) | (k >= 3)),
+    # int division by a count that may be 0 (inf or NaN in the program's arithmetic)
+    ("double x = 3.0 / n; return x >= 1.0 || x != x;", lambda k: (k <= 3)),
+    ("int y = n * n - 3 * n; return y / 10.0 <= 0.4 && y % 3 != 1;",
+     lambda k: ((k * k - 3 * k) / 10.0 <= 0.4) & (np.fmod(k * k - 3 * k, 3) != 1)),
+])
+def test_point_masses_are_decided_as_the_program_decides(expr: str, truth) -> None:  # type: ignore[no-untyped-def]
+    src = f"bool F(double lam) {{ int n ~ Poisson(lam); int m ~ Poisson(0.5); bool c = m < 2; {expr[:-1]} && c; }}"
+    r = api.load(src.replace("return ", "bool out = ").replace(" && c; }", "; return out && c && (m != n || m == n); }")) \
+        .query({"lam": 1.7})
+    k = np.arange(60)
+    with np.errstate(all="ignore"):
+        t = float(np.sum(stats.poisson(1.7).pmf(k)[truth(k.astype(float))])) * stats.poisson(0.5).cdf(1)
+    assert "discrete" in r.method
+    assert r.lower_bound <= t + 1e-13 and t - 1e-13 <= r.upper_bound and r.upper_bound - r.lower_bound < 1e-12

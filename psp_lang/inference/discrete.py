@@ -28,15 +28,17 @@ on those events: a Bernoulli split is exact, a pseudo-Bernoulli split uses lower
 probabilities and is independent of everything else in the cone (privacy), a Poisson split keeps a subset
 of the counts with weights below their pmf (delta_k bounds the rounding of exp(k log lam - lam -
 lgamma(k + 1)) from above), runs whose draw has an invalid parameter (the program has no result there) and
-states dropped at the table limit lose their mass, and merging adds disjoint events. Deterministic nodes are
-computed exactly as the program computes them, so each state's final value is the program's value on every
-run of its event. Hence the weight of the true states is at most Pr(true) and that of the false states at
+states dropped at the table limit lose their mass, and merging adds disjoint events (two states of one row
+with the same bits in every live column have the same future: every later step reads only live columns and
+the row's known values). Deterministic nodes are computed exactly as the program computes them, so each
+state's final value is the program's value on every run of its event. Hence the weight of the true states is at most Pr(true) and that of the false states at
 most Pr(false). Floating point: each weight is a sum of products of factors; every split costs at most two
 roundings and a merge of g states g - 1 additions, all of nonnegative numbers, so every weight (and the
-final sums) is within (1 + u)^N of its exact value, N counted as the pass runs; the result is multiplied by
-1 - 2 (N + 4) u and an allowance for subnormal rounding (one half-ulp of the smallest subnormal per value
-ever computed) is subtracted. Transcendental built-ins are numpy's, as in the sampler and the deterministic
-evaluator: that evaluation is the program's meaning here.
+final sums) is within (1 + u)^N of its exact value, N counted as the pass runs; (1 + u)^N - 1 < 1.1 N u
+while N u < 1e-3 (beyond, the bounds are 0). The result is multiplied by 1 - 1.1 (N + 4) u and an allowance
+for subnormal rounding (one half-ulp of the smallest subnormal per value ever computed) is subtracted.
+Transcendental built-ins are numpy's, as in the sampler and the deterministic evaluator: that evaluation is
+the program's meaning here.
 """
 
 from __future__ import annotations
@@ -111,6 +113,8 @@ class _Table:
     err: int = 0  # roundings so far on any weight, in units of U
     created: int = 0  # weight values ever computed (for the subnormal allowance)
     merged_at: int = 0  # table size after the last merge
+    needed: int = 0  # the most states a split needed, when it was above the limit
+    lost: float = 0.0  # the weight dropped at the limit
 
     def take(self, idx: np.ndarray) -> None:
         """Keep (or repeat) the states idx."""
@@ -144,14 +148,29 @@ class _Table:
                 radix = len(u)
             key = key * r + code
             radix *= r
-        u, first, inv = np.unique(key, return_index=True, return_inverse=True)
-        if len(u) == n:
-            return
-        self.err += int(np.bincount(inv).max()) - 1
-        self.created += len(u)
-        self.w = np.bincount(inv, weights=self.w, minlength=len(u))
+        if radix <= 4 * n + 4096:  # few possible keys: count them directly (no sort)
+            cnt = np.bincount(key, minlength=radix)
+            present = np.flatnonzero(cnt)
+            m = len(present)
+            if m == n:
+                return
+            g = int(cnt.max())
+            w = np.bincount(key, weights=self.w, minlength=radix)[present]
+            rep = np.empty(radix, dtype=np.int64)
+            rep[key] = np.arange(n)  # some state of each key (they agree on every live column)
+            first = rep[present]
+        else:
+            _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+            m = len(first)
+            if m == n:
+                return
+            g = int(np.bincount(inv).max())
+            w = np.bincount(inv, weights=self.w, minlength=m)
+        self.err += g - 1  # a key's weights are added one after the other: g - 1 roundings
+        self.created += m
+        self.w = w
         self.T, self.row = self.T[:, first], self.row[first]
-        self.merged_at = len(u)
+        self.merged_at = m
 
 
 @dataclass
@@ -190,6 +209,8 @@ class DiscreteMethod:
                     self._split(st, tab, vals, notes, cap, pl, ql)
                 if len(tab.w) == 0:
                     break
+            if tab.needed:
+                notes.add(D.discrete_table_cut(tab.needed, cap, tab.lost))
             ok = np.ones(len(tab.w), dtype=bool)
             ok &= self._arg(self.finals[0], tab, vals) != 0  # the members' literals, ANDed as the pass ran
             for a in self.finals[1:]:
@@ -197,7 +218,9 @@ class DiscreteMethod:
                 ok &= (v == 0) if self.negated else (v != 0)
         p = np.bincount(tab.row[ok], weights=tab.w[ok], minlength=B)
         q = np.bincount(tab.row[~ok], weights=tab.w[~ok], minlength=B)
-        rel = min(1.0, 2.0 * (tab.err + len(tab.w) + 4) * U)
+        per_row = int(np.bincount(tab.row, minlength=B).max()) if len(tab.w) else 0
+        rel = (tab.err + per_row + 4) * U
+        rel = 1.1 * rel if rel < 1e-3 else 1.0
         slack = 2.0 * (tab.created + len(tab.w)) * SUBNORMAL_HALF_ULP
         return np.maximum(0.0, p * (1.0 - rel) - slack), np.maximum(0.0, q * (1.0 - rel) - slack)
 
@@ -220,8 +243,8 @@ class DiscreteMethod:
         order = np.argsort(-tab.w, kind="stable")
         f = fan[order] if isinstance(fan, np.ndarray) else np.full(len(order), fan)
         keep = order[np.cumsum(f) <= cap]
-        lost = float(tab.w.sum() - tab.w[keep].sum())
-        notes.add(D.discrete_table_cut(need, cap, lost))
+        tab.lost += float(tab.w.sum() - tab.w[keep].sum())
+        tab.needed = max(tab.needed, need)
         tab.take(np.sort(keep))
         tab.merged_at = len(tab.w)
         return True
