@@ -351,13 +351,22 @@ LIMIT = """bool F(double lam) {
 def test_table_limit_gives_a_note_not_an_oom() -> None:
     code = ("import resource, json, psp_lang\n"
             "resource.setrlimit(resource.RLIMIT_AS, (3 * 2**30, 3 * 2**30))\n"
-            f"r = psp_lang.load({LIMIT!r}).query({{'lam': 5000.0}})\n"
-            "print(json.dumps([r.lower_bound, r.upper_bound, r.notes]))\n")
+            f"prog = psp_lang.load({LIMIT!r})\n"
+            "r = prog.query({'lam': 5000.0})\n"
+            "b = prog.query_batch([{'lam': 5000.0}, {'lam': 0.5}, {'lam': 5000.0}])\n"
+            "print(json.dumps([r.lower_bound, r.upper_bound, r.notes, b.lower_bound.tolist(), b.upper_bound.tolist()]))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
     assert out.returncode == 0, out.stderr
-    lo, hi, notes = json.loads(out.stdout)
+    lo, hi, notes, blo, bhi = json.loads(out.stdout)
     assert 0 <= lo <= hi <= 1 and any("states (limit" in n for n in notes), notes
+    # in a batch, the rows that fit stay exact: the pass halves the rows until only single rows are cut
+    x = np.arange(16)
+    pmf = stats.poisson(0.5).pmf(x)
+    s = (x[:, None, None] * 10**10 + x[None, :, None] * 10**5 + x[None, None, :])
+    truth = float(np.sum(pmf[:, None, None] * pmf[None, :, None] * pmf[None, None, :] * (s % 7 != 3)))
+    assert blo[1] <= truth <= bhi[1] and bhi[1] - blo[1] < 1e-12
+    assert blo[0] == lo and bhi[0] == hi and blo[2] == lo
 
 
 def test_huge_rate_is_left_to_the_cdfs_or_noted() -> None:

@@ -81,6 +81,9 @@ MERGE_GROWTH = 2  # merge before a split when the table has grown this much sinc
 U = 2.0 ** -53  # unit roundoff
 SUBNORMAL_HALF_ULP = 2.0 ** -1075
 
+BITS_AT_ONCE = 24  # bool columns folded into one merge key per matrix product
+POW2 = 1 << np.arange(BITS_AT_ONCE, dtype=np.int64)
+
 OP, BERN, POIS, PSEUDO = 0, 1, 2, 3
 DRAWS = {"bernoulli": BERN, "poisson": POIS}
 
@@ -100,6 +103,10 @@ class Step:
     bools: tuple[bool, ...]  # whether each live column holds a bool
     may_merge: bool  # a column died since the previous split
     pseudo: int = -1  # PSEUDO: the index of its formula
+
+
+class _TooBig(Exception):
+    """Several rows together need more states than the table limit."""
 
 
 @dataclass
@@ -134,13 +141,16 @@ class _Table:
             return
         key = self.row.astype(np.int64)
         radix = self.B
+        parts: list[tuple[np.ndarray, int]] = []  # (codes, how many values they take)
+        bool_slots = [s for s, b in zip(live, bools) if b]
+        for c in range(0, len(bool_slots), BITS_AT_ONCE):  # bool columns: BITS_AT_ONCE bits per matrix product
+            chunk = bool_slots[c:c + BITS_AT_ONCE]
+            parts.append((POW2[:len(chunk)] @ (self.T[chunk] != 0).astype(np.int64), 1 << len(chunk)))
         for s, is_bool in zip(live, bools):
-            col = self.T[s]
-            if is_bool:
-                code, r = (col != 0).astype(np.int64), 2
-            else:
-                u, code = np.unique(np.ascontiguousarray(col).view(np.int64), return_inverse=True)
-                r = len(u)
+            if not is_bool:
+                u, code = np.unique(np.ascontiguousarray(self.T[s]).view(np.int64), return_inverse=True)
+                parts.append((code, len(u)))
+        for code, r in parts:
             if r == 1:
                 continue
             if radix * r >= 1 << 62:
@@ -187,13 +197,30 @@ class DiscreteMethod:
     levels: int = 2
 
     def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> tuple[np.ndarray, np.ndarray]:
-        """Lower bounds on Pr(component true) and Pr(component false), per row of vals."""
+        """Lower bounds on Pr(component true) and Pr(component false), per row of vals. The rows go through
+        the pass together; when they need more states than the limit, they are halved and go through
+        again, so the limit only ever cuts a single row's table."""
         level = min(max(level, 0), self.levels - 1)
         B = vals.shape[0]
-        cap = MAX_CELLS[level] // (self.slots + 3)  # states at most
         pl = ql = np.zeros((B, 0))
         if self.pseudo is not None:
             pl, ql = self.pseudo.bounds(self.plan, vals, notes)
+        p, q = np.zeros(B), np.zeros(B)
+        todo = [(0, B)] if B else []
+        while todo:
+            a, b = todo.pop()
+            try:
+                p[a:b], q[a:b] = self._pass(vals[a:b], pl[a:b], ql[a:b], notes, level)
+            except _TooBig:
+                m = (a + b) // 2
+                todo += [(m, b), (a, m)]
+        return p, q
+
+    def _pass(self, vals: np.ndarray, pl: np.ndarray, ql: np.ndarray, notes: set[str],
+              level: int) -> tuple[np.ndarray, np.ndarray]:
+        """The forward pass over some rows (raises _TooBig when several rows exceed the table limit)."""
+        B = vals.shape[0]
+        cap = MAX_CELLS[level] // (self.slots + 3)  # states at most
         tab = _Table(np.zeros((self.slots, B)), np.arange(B), np.ones(B), B, created=B, merged_at=B)
         with np.errstate(all="ignore"):
             for st in self.steps:
@@ -240,6 +267,8 @@ class DiscreteMethod:
         if tab.merged_at != len(tab.w):
             tab.merge(st.live, st.bools)
             return True
+        if tab.B > 1:
+            raise _TooBig  # the caller halves the rows first
         order = np.argsort(-tab.w, kind="stable")
         f = fan[order] if isinstance(fan, np.ndarray) else np.full(len(order), fan)
         keep = order[np.cumsum(f) <= cap]
@@ -541,7 +570,7 @@ def _schedule(plan: Plan, order: list[int], pseudo: set[int], members: set[int],
             kind, fn = OP, (more if len(reads[it]) == 2 else first)
         args: tuple[Arg, ...] = tuple((slot_of[a], -1) if a == ACC or nodes[a].level == RANDOM else (-1, a)
                                       for a in reads[it])
-        cols = sorted(live.items(), key=lambda kv: kv[1])
+        cols = sorted(live.items(), key=lambda kv: kv[1]) if kind != OP else []  # what a merge compares
         snap = tuple(s for _, s in cols), tuple(u == ACC or nodes[u].type == "bool" for u, _ in cols)
         may_merge = died and kind != OP
         if kind != OP:
