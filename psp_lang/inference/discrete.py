@@ -367,21 +367,16 @@ def _discrete_op(n: Node) -> bool:
     return n.op in DRAWS and fam is not None and fam.discrete
 
 
-def _atoms_draws(plan: Plan, f: Formula) -> frozenset[int]:
-    return frozenset().union(*(plan.atoms[a].draws for a in atom_set(f)))
-
-
 def _scalar(atom: Atom) -> bool:
     """An atom the built-in engine measures exactly on one variable (a comparison of one scalar draw)."""
     return atom.kind in (Kind.GAUSS, Kind.OTHER) and len(atom.lin) == 1 and atom.exact
 
 
-def _builtin_exact(plan: Plan, comp: Component) -> bool:
+def _builtin_exact(plan: Plan, comp: Component, ids: set[int]) -> bool:
     """Whether the built-in engine computes the component exactly, so it is left to it: one conjunct that
     is read-once over single draws (children of an and/or that share a draw only when they compare one
     scalar variable, which is measured exactly), every comparison decided exactly; or several conjuncts
     over one scalar variable (what ``bounds`` evaluates whole)."""
-    ids = atom_set(comp.formula)
     atoms = [plan.atoms[a] for a in ids]
     if any(a.kind == Kind.OPAQUE or not a.exact or len(a.draws) != 1 or -1 in a.draws for a in atoms):
         return False
@@ -479,10 +474,11 @@ def build(ctx: Context, comp: Component) -> ComponentMethod | None:
     """The forward pass of a component of Bernoulli and Poisson draws, or None (see the module docstring)."""
     plan = ctx.plan
     nodes = plan.ir.nodes
-    draws = _atoms_draws(plan, comp.formula)
+    ids = atom_set(comp.formula)
+    draws = frozenset().union(*(plan.atoms[a].draws for a in ids))
     if -1 not in draws and not any(_discrete_op(nodes[d]) for d in draws if 0 <= d < len(nodes)):
         return None
-    if _builtin_exact(plan, comp):
+    if _builtin_exact(plan, comp, ids):
         return None
     cone = _cone(nodes, comp.nodes)
     if cone is None:
