@@ -295,7 +295,7 @@ def test_moderate_offsets_keep_the_bound_tight() -> None:
 
 TIES = [  # (program, params, the probability the program computes in doubles)
     ("bool F(){ int x = Poisson(3.0); return x/10.0 <= 0.3; }", {}, 0.6472318887822313),  # 3/10.0 == 0.3
-    ("bool F(){ int x = Poisson(3.0); return x/10.0 != 0.3; }", {}, 0.7759619407010553),
+    ("bool F(){ int x = Poisson(3.0); return x/10.0 != 0.3; }", {}, 0.7759581923446123),  # 1 - pmf(3)
     ("bool F(){ int x = Poisson(3.0); return x + 0.1 + 0.2 <= 3.3; }", {}, 0.42319008112684353),
     ("bool F(double mu){ double x = Gaussian(mu, 0.0); return x/10.0 > 0.3; }", {"mu": 3.0}, 0.0),
     ("bool F(){ double x = Gaussian(3.0, 0.0); return x/10.0 <= 0.3; }", {}, 1.0),

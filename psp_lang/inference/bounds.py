@@ -20,7 +20,7 @@ import numpy as np
 
 from .. import diagnostics as D
 from ..limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE
-from . import condition
+from . import condition, discrete
 from .covariance import CovTables
 from .evaluate import TemplateEval
 from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, independent_groups, tree_size
@@ -32,13 +32,13 @@ from .planar import PlanarBounds, PlanarInfo, planar_bounds, planar_info
 from .templates import Template, dir_key, formula_draws, make_templates
 
 #: the certified methods tried, in order, on each component before the built-in kinds (see ``methods``)
-BUILDERS: list[Builder] = [condition.build]
+BUILDERS: list[Builder] = [discrete.build, condition.build]
 
-PAIR_NEGLIGIBLE = 1e-13
+PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
 MAX_FORMULA_TREE = 2_000_000  # a component whose formula, expanded as a tree, is larger is not templated ...
 MAX_SHARED_TREE = 10_000  # ... nor one above this that is more than twice its DAG (sub-formulas read twice)
 MAX_PARTS = 10  # components a single query's answer lists (the widest)
-REFINE_GROWTH = 4.0  # a level costs about this many times the one before it (methods multiply cells by 4)  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
+REFINE_GROWTH = 4.0  # a level costs about this many times the one before it (methods multiply cells by 4)
 
 Bounds = tuple[np.ndarray, np.ndarray]
 

@@ -38,6 +38,7 @@ class Plan:
     # a sub-plan whose formula reads extra deterministic inputs (a case of some draws, see ``condition``): its
     # IR no longer says what the formula computes, so only the formula-level methods may bound it
     formula_only: bool = False
+    node_formula: dict[int, Formula] = field(default_factory=dict)  # the formula of each random bool node seen
 
 
 def build_plan(ir: IRProgram) -> Plan:
@@ -149,6 +150,7 @@ def build_plan(ir: IRProgram) -> Plan:
     det = DetEval(sym.ops, sym.args, sym.levels, sym.attrs, {p.name: p.shape for p in ir.params})
     plan = Plan(ir, sym, det, bases, atoms, top)
     plan.forms = forms
+    plan.node_formula = memo
     if budget[0] < 0:
         plan.cut_notes.append(D.plan_draw_trace_cut(MAX_DRAW_VISITS))
     # the conjuncts of the top-level AND, with the IR node each came from (for --explain)
