@@ -1713,3 +1713,22 @@ _FOLD_PROBLEMS = {
 def fold_problem(code: str) -> str:
     """The words for an operators.FoldError problem code (e.g. "log_zero" -> "log of zero")."""
     return _FOLD_PROBLEMS.get(code, code)
+
+
+# --- inference/hierarchical.py: a draw whose argument is another draw, bounded over cells of that draw ---
+
+def hier_cell_widened(line: int) -> str:
+    """The note when, on part of the outer draw's range, a parameter computed from it is invalid or unbounded."""
+    return (f"line {line}: on part of the hierarchical draw's range a distribution parameter computed from it "
+            "is invalid, unbounded or not a number; that part contributes [0, 1]")
+
+
+def hier_cells_capped(line: int, cells: int) -> str:
+    """The note when the outer draw's cells were limited by the memory budget."""
+    return f"line {line}: the hierarchical draw was split into only {cells} cells (memory limit)"
+
+
+def hier_too_large(line: int, size: int) -> str:
+    """The note when even the coarsest split of the outer draw exceeds the memory budget."""
+    return (f"line {line}: bounding this hierarchical draw needs {size:,} interval values per candidate "
+            "(over the limit); it contributes [0, 1]")

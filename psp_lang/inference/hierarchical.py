@@ -1,0 +1,767 @@
+"""Hierarchical draws: a component in which one scalar draw U feeds another draw's argument, bounded by
+splitting U's distribution into cells and bounding the conditional probability over each cell.
+
+Detection (plan time). An *outer* draw U is a continuous scalar draw (a family with ``cdfs``, not discrete)
+with deterministic arguments that some other draw of the component reads as an argument. The IR is
+copied with U's node replaced by a ``param`` node of a pseudo-parameter (node ids kept, levels recomputed:
+U's descendants become deterministic where U was their only random input) and with the component's
+conjunction as output; its ``Plan`` is built. The method takes the component only when every atom of that
+plan is then a Gaussian comparison over scalar Gaussian draws, a comparison of one scalar draw of another
+family, or a Bernoulli draw (all with order operators), i.e. the component *given U = u* is one the engine
+bounds well, with every coefficient, threshold and draw parameter a deterministic function of (u, params).
+
+Cells (query time). U's support is cut at quantiles j / K (and at 10^-j, 1 - 10^-j in both tails, so the
+cells reaching +-inf carry negligible mass); the mass of cell k is computed from U's exact cdf at its
+edges, so the edges need not be exact quantiles. Pr(F) = sum_k Pr(U in cell k) E[Pr(F | U) | cell k].
+
+Per cell, a certified range of Pr(F | U = u) over u in the cell (route (a): interval evaluation).
+1. The transformed deterministic nodes are evaluated with interval arithmetic (``operators.interval``;
+   comparisons and logic three-valued) over u in [lo_k, hi_k]; the other nodes are the value table's.
+   Every interval end is widened by 4 ulps relative after each operation. The program's own operations on
+   a box are evaluated at its extreme points with the same double operations, and round-to-nearest is
+   monotone, so the program's value lies inside; the widening covers library functions that are a few
+   ulps off and the engine's own synthetic nodes. An operation with no interval meaning gives [-inf, inf].
+2. Each atom's probability is bounded over the box of its inputs. The one-sided probabilities are
+   monotone in each input separately, for any fixed values of the others, so the extremes over a box are
+   at its corners (move one coordinate at a time to the end that does not increase / decrease the value):
+   - Gaussian direction L = sum c_i Z_i (independent scalar draws), mean M = sum c_i m_i, variance
+     V = sum c_i^2 v_i: Pr(L < T) = Pr(N(0, V) < D), D = T - M, is non-decreasing in D and, for fixed D,
+     monotone in V (non-increasing when D > 0, non-decreasing when D <= 0, point mass V = 0 included: for
+     D = 0 it is 0 at V = 0 and 1/2 above, or 1 and 1/2 for <=). So the range over the box is spanned by
+     D's ends at V's ends. Above-type atoms likewise with the survival function.
+   - One scalar draw X of family f compared as c X op T: with c of one sign on the cell, X op' b with
+     b = T / c; Pr(X <= b) is non-decreasing in b, and for fixed b monotone in each parameter: Gamma
+     non-increasing in the shape and non-decreasing in the rate (X = G / rate, G stochastically increasing
+     in the shape); Exponential non-decreasing in the rate; Beta(a, b) non-increasing in a and
+     non-decreasing in b (stochastically increasing in a, decreasing in b); Poisson non-increasing in the
+     rate. So evaluating the family's exact ``cdfs`` at the 2^arity corners and b's ends spans the range.
+   - A Bernoulli draw: Pr(true) = p, in p's interval.
+   The program's rounding (``Atom.exact`` false) moves the threshold by at most gamma (|T| + |M| + mag)
+   (the engine's own allowance, see ``moments.standard_err``): the lower bound uses the threshold moved
+   inward by that band, the upper bound outward. A parameter interval that reaches outside its family's
+   rules or is not finite (the program could draw from an invalid distribution there) gives the cell
+   [0, 1], with a note.
+3. Atoms combine by the formula: children of and/or with disjoint draws are independent given u (their
+   bounds multiply; U is the only shared randomness and it is fixed); dependent children get Frechet
+   bounds, except literals that all compare one scalar variable L, whose conjunction is an intersection of
+   half-lines: Pr = max(0, min Pr(above) + min Pr(below) - 1) exactly (two opposite half-lines cover the
+   line or are disjoint), a function non-decreasing in each literal's probability.
+4. lower = sum_k m_k lo_k and (lower bound on Pr(false)) sum_k m_k (1 - hi_k), each minus an allowance for
+   the masses' and sums' rounding: the cdfs are trusted to 1e-14 absolute per edge (as the engine trusts
+   them to ``SLACK``), so 2 (K + 1) 1e-14 + SLACK plus 1e-15 per formula node is subtracted.
+
+Closed forms, as one cell of mass 1:
+- U = Beta(a, b) read only by one Bernoulli draw, as its p: given u, Pr(F | u) is affine in u (F depends on
+  u only through that Bernoulli, independent of every other draw), so E Pr(F | U) = Pr(F | u = a / (a + b)):
+  the cell is [a/(a+b)] widened by 4 ulps.
+- U = Gamma(k, rate) read only by one Poisson draw, as its rate: the count is marginally negative binomial,
+  Pr(N <= n) = I_p(k, n + 1) with p = rate / (1 + rate) (regularized incomplete beta, monotone in p; p is
+  widened by 4 ulps), and the atom on it is measured with that cdf.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy import special
+
+from .. import diagnostics as D
+from ..distributions import BY_OP, DRAW_OPS, family_of_op
+from ..ir.program import CONST, DET, RANDOM, IRProgram, Node, ParamInfo, ParamRef
+from ..operators import interval as op_interval
+from .formula import ORDER_OPS, SLACK, And, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, nnf, tree_size
+from .methods import Bounds, Component, Context
+from .plan import build_plan
+
+PSEUDO = "__hierarchical_u"  # the pseudo-parameter that stands for the outer draw
+LEVEL_CELLS = (64, 256, 1024)  # cells of U per level (plus the tail cells)
+TAIL_DIGITS = 30  # tail edges at 10^-j, j = 1..TAIL_DIGITS, on each infinite or heavy side
+MAX_CANDIDATES = 4  # outer draws tried per component
+MAX_SLOTS = 200_000  # deterministic nodes evaluated per cell
+MAX_FORMULA = 20_000  # formula nodes
+CHUNK_DOUBLES = 8_000_000  # per chunk of rows: slots x cells x rows (two tables)
+CDF_TRUST = 1e-14  # absolute accuracy trusted of each cdf value at an edge
+WIDEN = 4 * np.finfo(float).eps
+CONTINUOUS_OUTER = ("gaussian", "beta", "gamma", "exponential")
+OTHER_FAMILIES = ("beta", "gamma", "exponential", "poisson")
+_BELOW = ("lt", "le")
+
+
+# --- detection ------------------------------------------------------------------------------------
+
+
+def _ancestors(ir: IRProgram, roots: list[int]) -> set[int]:
+    keep: set[int] = set()
+    stack = list(roots)
+    while stack:
+        r = stack.pop()
+        if r in keep:
+            continue
+        keep.add(r)
+        stack.extend(ir.nodes[r].args)
+    return keep
+
+
+def _transform(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> IRProgram:
+    """The IR with node u a pseudo-parameter, nodes outside ``keep`` constants, output the component."""
+    nodes: list[Node] = []
+    levels: list[int] = []
+    for n in ir.nodes:
+        if n.id not in keep:
+            m = replace(n, op="const", args=(), level=CONST, attr=False if n.type == "bool" else 0.0, witness=-1)
+        elif n.id == u:
+            m = replace(n, op="param", args=(), level=DET, attr=ParamRef(PSEUDO, None))
+        elif n.op == "const":
+            m = n
+        elif n.op == "param":
+            m = replace(n, level=DET)
+        elif n.op in DRAW_OPS:
+            m = replace(n, level=RANDOM)
+        else:
+            m = replace(n, level=max((levels[a] for a in n.args), default=CONST))
+        nodes.append(m)
+        levels.append(m.level)
+    parts = list(comp.nodes)
+    if comp.negated:
+        for r in list(parts):
+            nodes.append(replace(nodes[r], id=len(nodes), op="not", type="bool", args=(r,), attr=None,
+                                 level=nodes[r].level))
+        parts = list(range(len(nodes) - len(parts), len(nodes)))
+    out = parts[0]
+    for r in parts[1:]:
+        nodes.append(replace(nodes[r], id=len(nodes), op="and", type="bool", args=(out, r), attr=None,
+                             level=max(nodes[out].level, nodes[r].level)))
+        out = len(nodes) - 1
+    span = ir.nodes[u].span
+    return IRProgram(ir.source_name, ir.entry, list(ir.params) + [ParamInfo(PSEUDO, "double", (), span)],
+                     nodes, out, ir.contexts)
+
+
+@dataclass
+class _Spec:
+    """Everything a query needs, built once (see the module docstring)."""
+
+    u: int  # the outer draw's IR node
+    u_family: str
+    u_args: tuple[int, ...]  # its det argument nodes (value-table columns)
+    closed: str  # "" (cells), "mean" (beta-Bernoulli), "nbinom" (gamma-Poisson)
+    line: int
+    # interval evaluator: slots, fixed slots, steps
+    n_slots: int
+    fixed_cols: np.ndarray  # value-table columns of the fixed slots
+    fixed_slots: np.ndarray
+    const_slots: np.ndarray
+    const_vals: np.ndarray
+    u_slot: int
+    steps: list[tuple[str, np.ndarray, list[np.ndarray], tuple[int, int], bool]]  # op, out, args, refs, bool
+    zero_slot: int
+    # atoms (positions into the formula's atom list)
+    gauss: dict[str, np.ndarray] = field(default_factory=dict)
+    other: list[dict[str, object]] = field(default_factory=list)
+    bern: dict[str, np.ndarray] = field(default_factory=dict)
+    n_atoms: int = 0
+    formula: object = None  # the compiled formula (see _compile)
+    atom_line: list[int] = field(default_factory=list)
+    size: int = 1  # formula nodes
+
+
+def _candidates(ir: IRProgram, draws: frozenset[int], keep: set[int]) -> list[int]:
+    """The component's continuous scalar draws with deterministic arguments that some other draw's
+    argument depends on (through deterministic operations on random values), in node order."""
+    if any(d < 0 for d in draws):
+        return []
+    feeds: set[int] = set()  # draws some draw's argument reads
+    budget = MAX_SLOTS
+    for n in sorted(keep):
+        if ir.nodes[n].op not in DRAW_OPS:
+            continue
+        stack = [a for a in ir.nodes[n].args if ir.nodes[a].level == RANDOM]
+        seen: set[int] = set()
+        while stack and budget > 0:
+            r = stack.pop()
+            if r in seen:
+                continue
+            seen.add(r)
+            budget -= 1
+            if ir.nodes[r].op in DRAW_OPS:
+                feeds.add(r)
+                continue
+            stack.extend(a for a in ir.nodes[r].args if ir.nodes[a].level == RANDOM)
+    out = []
+    for d in sorted(feeds & draws):
+        node = ir.nodes[d]
+        fam = family_of_op(node.op)
+        if node.op not in CONTINUOUS_OUTER or fam is None or fam.cdfs is None:
+            continue
+        if any(ir.nodes[a].level == RANDOM for a in node.args):
+            continue
+        out.append(d)
+    return out[:MAX_CANDIDATES]
+
+
+def build(ctx: Context, comp: Component) -> HierarchicalMethod | None:
+    """The method for a component whose only obstacle is an outer draw feeding other draws' arguments."""
+    plan = ctx.plan
+    ids = atom_set(comp.formula)
+    if not any(plan.atoms[a].kind == Kind.OPAQUE for a in ids):
+        return None
+    draws = frozenset().union(*(plan.atoms[a].draws for a in ids))
+    ir = plan.ir
+    keep = _ancestors(ir, list(comp.nodes))
+    for u in _candidates(ir, draws, keep):
+        spec = _try(ir, u, comp, keep)
+        if spec is not None:
+            return HierarchicalMethod(spec)
+    return None
+
+
+def _try(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> _Spec | None:
+    ir2 = _transform(ir, u, comp, keep)
+    plan2 = build_plan(ir2)
+    if plan2.cut_notes:
+        return None
+    f = nnf(plan2.formula)
+    if tree_size(f, MAX_FORMULA) > MAX_FORMULA:
+        return None
+    readers = [r for r in keep if u in ir.nodes[r].args]
+    closed = ""
+    un = ir.nodes[u]
+    if len(readers) == 1:
+        rd = ir.nodes[readers[0]]
+        if un.op == "beta" and rd.op == "bernoulli" and rd.args[0] == u:
+            closed = "mean"
+        elif un.op == "gamma" and rd.op == "poisson" and rd.args[0] == u:
+            closed = "nbinom"
+    atoms = plan2.atoms
+    bases = plan2.bases
+    used = sorted(atom_set(f))
+    for a in used:
+        at = atoms[a]
+        if at.kind == Kind.GAUSS:
+            if at.op not in ORDER_OPS or any(ir2.nodes[bases[v].draw].op != "gaussian" for v, _ in at.lin):
+                return None
+        elif at.kind == Kind.OTHER:
+            fam = BY_OP.get(bases[at.lin[0][0]].family)
+            if at.op not in ORDER_OPS or fam is None or fam.op not in OTHER_FAMILIES:
+                return None
+            if fam.discrete and not at.exact:
+                return None
+        elif at.kind != Kind.BERN:
+            return None
+    pos = {a: i for i, a in enumerate(used)}
+    sym = plan2.sym
+    n_ir = len(ir.nodes)
+    zero = sym.const(0.0)
+    roots: list[int] = [zero]
+    dets: list[int] = []
+
+    def renumber(g: Formula) -> Formula:
+        match g:
+            case AtomRef(i):
+                return AtomRef(pos[i])
+            case DetRef(n):
+                dets.append(n)
+                return DetRef(n)
+            case Not(c):
+                return Not(renumber(c))
+            case And(cs) | Or(cs):
+                return type(g)(tuple(renumber(c) for c in cs))
+        raise AssertionError(g)
+
+    shape = renumber(f)
+    roots.extend(dets)
+    g_rows: list[tuple[int, list[int], list[int], list[int], int, int, bool, str]] = []
+    o_rows: list[tuple[int, str, list[int], int, int, bool, str]] = []
+    b_rows: list[tuple[int, int]] = []
+    for a in used:
+        at = atoms[a]
+        if at.kind == Kind.GAUSS:
+            cs = [c for _, c in at.lin]
+            ms = [bases[v].mean for v, _ in at.lin]
+            vs = [bases[v].args[0] for v, _ in at.lin]
+            mag = at.mag if at.mag >= 0 else zero
+            g_rows.append((pos[a], cs, ms, vs, at.threshold, mag, at.exact, at.op))
+            roots.extend(cs + ms + vs + [at.threshold, mag])
+        elif at.kind == Kind.OTHER:
+            bv = bases[at.lin[0][0]]
+            prm = list(bv.args)
+            fam_op = bv.family
+            if closed == "nbinom" and ir.nodes[bv.draw].args[0] == u:
+                fam_op, prm = "nbinom", list(un.args)
+            o_rows.append((pos[a], fam_op, prm, at.lin[0][1], at.threshold, at.exact, at.op))
+            roots.extend(prm + [at.lin[0][1], at.threshold])
+        else:
+            b_rows.append((pos[a], at.threshold))
+            roots.append(at.threshold)
+    ev = _evaluator(ir, sym, n_ir, u, roots)
+    if ev is None:
+        return None
+    slot, n_slots, fixed_cols, fixed_slots, const_slots, const_vals, steps = ev
+    spec = _Spec(u, un.op, tuple(un.args), closed, un.span.line, n_slots, fixed_cols, fixed_slots, const_slots,
+                 const_vals, slot[u] if u in slot else n_slots, steps, slot[zero])
+    if u not in slot:  # u itself is not read by any evaluated node (a closed form): a spare slot
+        spec.n_slots += 1
+    spec.n_atoms = len(used)
+    spec.atom_line = [ir2.nodes[atoms[a].node].span.line for a in used]
+    spec.size = tree_size(shape, MAX_FORMULA)
+    if g_rows:
+        T = max(len(r[1]) for r in g_rows)
+
+        def pad(cols: list[list[int]]) -> np.ndarray:
+            return np.array([[slot[x] for x in c] + [slot[zero]] * (T - len(c)) for c in cols], dtype=np.int64)
+        spec.gauss = {"pos": np.array([r[0] for r in g_rows]), "c": pad([r[1] for r in g_rows]),
+                      "m": pad([r[2] for r in g_rows]), "v": pad([r[3] for r in g_rows]),
+                      "t": np.array([slot[r[4]] for r in g_rows]), "mag": np.array([slot[r[5]] for r in g_rows]),
+                      "inexact": np.array([not r[6] for r in g_rows]),
+                      "below": np.array([r[7] in _BELOW for r in g_rows]), "terms": np.array([T])}
+    by_fam: dict[str, list[tuple[int, list[int], int, int, bool, str]]] = defaultdict(list)
+    for r in o_rows:
+        by_fam[r[1]].append((r[0], r[2], r[3], r[4], r[5], r[6]))
+    for fam_op, rows in by_fam.items():
+        spec.other.append({"family": fam_op, "pos": np.array([r[0] for r in rows]),
+                           "prm": np.array([[slot[x] for x in r[1]] for r in rows], dtype=np.int64),
+                           "c": np.array([slot[r[2]] for r in rows]), "t": np.array([slot[r[3]] for r in rows]),
+                           "inexact": np.array([not r[4] for r in rows]),
+                           "below": np.array([r[5] in _BELOW for r in rows]),
+                           "strict": np.array([r[5] in ("lt", "gt") for r in rows])})
+    if b_rows:
+        spec.bern = {"pos": np.array([r[0] for r in b_rows]), "p": np.array([slot[r[1]] for r in b_rows])}
+    spec.formula = _compile(shape, atoms, used, bases, slot, plan2)
+    return spec
+
+
+def _evaluator(ir: IRProgram, sym: object, n_ir: int, u: int, roots: list[int]) -> tuple | None:  # type: ignore[type-arg]
+    """Slots and vectorised steps evaluating ``roots`` (det nodes of the transformed plan) over a cell."""
+    ops, args, levels, attrs = sym.ops, sym.args, sym.levels, sym.attrs  # type: ignore[attr-defined]
+    slot: dict[int, int] = {}
+    fixed: list[int] = []
+    consts: list[tuple[int, float]] = []
+    evals: list[int] = []
+    seen: set[int] = set()
+    stack = list(dict.fromkeys(roots))
+    order: list[int] = []
+    while stack:  # the closure, stopping at nodes the value table holds
+        r = stack.pop()
+        if r in seen:
+            continue
+        seen.add(r)
+        if levels[r] == RANDOM:
+            return None
+        order.append(r)
+        if r == u or ops[r] == "const" or (r < n_ir and ir.nodes[r].level != RANDOM):
+            continue
+        stack.extend(args[r])
+        if len(seen) > MAX_SLOTS:
+            return None
+    for r in sorted(order):
+        slot[r] = len(slot)
+        if r == u:
+            continue
+        if ops[r] == "const":
+            consts.append((slot[r], float(attrs[r])))  # type: ignore[arg-type]
+        elif r < n_ir and ir.nodes[r].level != RANDOM:
+            fixed.append(r)
+        else:
+            evals.append(r)
+    depth: dict[int, int] = {}
+    groups: dict[tuple[int, str, bool], list[int]] = defaultdict(list)
+    for r in sorted(evals):
+        d = 1 + max((depth.get(a, 0) for a in args[r]), default=0)
+        depth[r] = d
+        same = len(args[r]) == 2 and args[r][0] == args[r][1]
+        groups[(d, ops[r], same)].append(r)
+    steps = []
+    for (_d, op, same), rs in sorted(groups.items()):
+        arity = len(args[rs[0]])
+        cols = [np.array([slot[args[r][j]] for r in rs], dtype=np.int64) for j in range(arity)]
+        is_bool = sym.ops[rs[0]] in ("lt", "le", "gt", "ge", "eq", "ne", "and", "or", "not")  # type: ignore[attr-defined]
+        steps.append((op, np.array([slot[r] for r in rs], dtype=np.int64), cols, (0, 0) if same else (0, 1),
+                      is_bool))
+    return (slot, len(slot), np.array([r for r in fixed], dtype=np.int64),
+            np.array([slot[r] for r in fixed], dtype=np.int64),
+            np.array([s for s, _ in consts], dtype=np.int64), np.array([v for _, v in consts]), steps)
+
+
+# --- the formula, compiled -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Junction:
+    """An and/or: its independent groups; per group, how its dependent members combine."""
+
+    conj: bool
+    groups: tuple[tuple[object, ...], ...]  # per group: its compiled members
+    half: tuple[tuple[bool, ...] | None, ...]  # per group: per literal, "above" (the half-line rule), or None
+
+
+def _compile(shape: Formula, atoms: list, used: list[int], bases: list, slot: dict[int, int], plan2: object) -> object:  # type: ignore[type-arg]
+    """The formula as nested tuples the query walks: ("a", pos), ("d", slot), ("n", child), _Junction."""
+    from .formula import independent_groups
+
+    def draws(g: Formula) -> frozenset[int]:
+        return frozenset().union(*(atoms[used[i]].draws for i in atom_set(g)))
+
+    def literal(g: Formula) -> tuple[tuple[int, ...], bool] | None:
+        neg = isinstance(g, Not)
+        h = g.child if isinstance(g, Not) else g
+        if not isinstance(h, AtomRef):
+            return None
+        at = atoms[used[h.id]]
+        if at.kind not in (Kind.GAUSS, Kind.OTHER) or at.op not in ORDER_OPS:
+            return None
+        return tuple(x for pair in at.lin for x in pair), (at.op not in _BELOW) != neg
+
+    def walk(g: Formula) -> object:
+        match g:
+            case AtomRef(i):
+                return ("a", i)
+            case DetRef(n):
+                return ("d", slot[n])
+            case Not(c):
+                return ("n", walk(c))
+            case And(cs) | Or(cs):
+                parts = independent_groups([draws(c) for c in cs])
+                groups, half = [], []
+                for p in parts:
+                    members = [cs[i] for i in p]
+                    lits = [literal(c) for c in members]
+                    h = None
+                    if len(members) > 1 and all(x is not None for x in lits) and len({x[0] for x in lits}) == 1:  # type: ignore[index]
+                        h = tuple(x[1] for x in lits)  # type: ignore[index]
+                    groups.append(tuple(walk(c) for c in members))
+                    half.append(h)
+                return _Junction(isinstance(g, And), tuple(groups), tuple(half))
+        raise AssertionError(g)
+
+    return walk(shape)
+
+
+# --- the query ------------------------------------------------------------------------------------
+
+
+def _widen(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    with np.errstate(all="ignore"):
+        lo2 = np.where(np.isfinite(lo), lo - np.abs(lo) * WIDEN, lo)
+        hi2 = np.where(np.isfinite(hi), hi + np.abs(hi) * WIDEN, hi)
+    return np.where(np.isnan(lo2), -np.inf, lo2), np.where(np.isnan(hi2), np.inf, hi2)
+
+
+def _bool_interval(op: str, a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...] | None) -> tuple[np.ndarray, np.ndarray]:
+    """Three-valued comparisons and logic on intervals (0/1 ends)."""
+    al, ah = a
+    if op == "not":
+        return 1.0 - ah, 1.0 - al
+    assert b is not None
+    bl, bh = b
+    if op == "and":
+        return np.minimum(al, bl), np.minimum(ah, bh)
+    if op == "or":
+        return np.maximum(al, bl), np.maximum(ah, bh)
+    sure = {"lt": ah < bl, "le": ah <= bl, "gt": al > bh, "ge": al >= bh,
+            "eq": (al == ah) & (bl == bh) & (al == bl), "ne": (ah < bl) | (al > bh)}[op]
+    never = {"lt": al >= bh, "le": al > bh, "gt": ah <= bl, "ge": ah < bl,
+             "eq": (ah < bl) | (al > bh), "ne": (al == ah) & (bl == bh) & (al == bl)}[op]
+    unknown = np.isnan(al) | np.isnan(ah) | np.isnan(bl) | np.isnan(bh)
+    return np.where(sure & ~unknown, 1.0, 0.0), np.where(never & ~unknown, 0.0, 1.0)
+
+
+def _cells(spec: _Spec, vals: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row: cell ends lo, hi and masses, (B, C) each."""
+    B = vals.shape[0]
+    prm = [vals[:, a][:, None] for a in spec.u_args]
+    fam = BY_OP[spec.u_family]
+    assert fam.cdfs is not None
+    if spec.closed == "mean":
+        a, b = prm
+        with np.errstate(all="ignore"):
+            m = a / (a + b)
+        lo, hi = _widen(m, m)
+        return np.clip(lo, 0.0, 1.0), np.clip(hi, 0.0, 1.0), np.ones((B, 1))
+    if spec.closed == "nbinom":
+        return np.zeros((B, 1)), np.full((B, 1), np.inf), np.ones((B, 1))
+    q = np.arange(1, K) / K
+    t = 10.0 ** -np.arange(1, TAIL_DIGITS + 1)
+    t = t[t < 1.0 / K]
+    with np.errstate(all="ignore"):
+        if spec.u_family == "gaussian":
+            m, v = prm
+            s = np.sqrt(v)
+            inner = m + s * special.ndtri(q)
+            low = m + s * special.ndtri(t)
+            high = m - s * special.ndtri(t)
+        elif spec.u_family == "beta":
+            a, b = prm
+            inner = special.betaincinv(a, b, q)
+            low = special.betaincinv(a, b, t)
+            high = 1.0 - special.betaincinv(b, a, t)
+        elif spec.u_family == "gamma":
+            k, r = prm
+            inner = special.gammaincinv(k, q) / r
+            low = special.gammaincinv(k, t) / r
+            high = special.gammainccinv(k, t) / r
+        else:
+            (r,) = prm
+            inner = -np.log1p(-q) / r
+            low = -np.log1p(-t) / r
+            high = -np.log(t) / r
+    s_lo, s_hi = fam.support
+    edges = np.concatenate([np.full((B, 1), s_lo), low, inner, high, np.full((B, 1), s_hi)], axis=1)
+    edges = np.clip(edges, s_lo, s_hi)
+    if spec.u_family == "gaussian":  # a point mass (variance 0): one cell at it
+        pt = ~(prm[1] > 0)
+        edges = np.where(pt, prm[0], edges)
+    bad = np.isnan(edges).any(axis=1, keepdims=True)
+    edges = np.where(bad, np.concatenate([np.full((B, edges.shape[1] - 1), s_lo), np.full((B, 1), s_hi)], axis=1),
+                     edges)
+    edges = np.sort(edges, axis=1)
+    with np.errstate(all="ignore"):
+        _, le, gt, _ = fam.cdfs(prm, edges)
+    le = np.where(edges == -np.inf, 0.0, np.where(edges == np.inf, 1.0, le))
+    gt = np.where(edges == -np.inf, 1.0, np.where(edges == np.inf, 0.0, gt))
+    le[:, -1], gt[:, -1] = 1.0, 0.0
+    if spec.u_family == "gaussian":
+        le[:, 0] = np.where(pt[:, 0], 0.0, le[:, 0])  # the mass sits in the cell [m, m]
+        gt[:, 0] = np.where(pt[:, 0], 1.0, gt[:, 0])
+    else:
+        le[:, 0], gt[:, 0] = 0.0, 1.0  # continuous: no mass at (or below) the support's lower end
+    mass = np.where(le[:, :-1] < 0.5, le[:, 1:] - le[:, :-1], gt[:, :-1] - gt[:, 1:])
+    mass = np.where(np.isfinite(mass), np.maximum(mass, 0.0), np.nan)
+    return edges[:, :-1], edges[:, 1:], mass
+
+
+class HierarchicalMethod:
+    """A component bounded over cells of its outer draw (see the module docstring)."""
+
+    name = "hierarchical"
+
+    def __init__(self, spec: _Spec) -> None:
+        self.spec = spec
+        self.levels = 1 if spec.closed else len(LEVEL_CELLS)
+
+    def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
+        """Lower bounds on Pr(component true) and Pr(component false), per row (see the module docstring)."""
+        spec = self.spec
+        want = LEVEL_CELLS[min(level, len(LEVEL_CELLS) - 1)]
+        K = want
+        while K > LEVEL_CELLS[0] and self._per_row(K) > CHUNK_DOUBLES:
+            K //= 4
+        if self._per_row(K) > CHUNK_DOUBLES:
+            notes.add(D.hier_too_large(spec.line, self._per_row(K)))
+            z = np.zeros(vals.shape[0])
+            return z, z
+        if K < want:
+            notes.add(D.hier_cells_capped(spec.line, K))
+        rows = max(1, CHUNK_DOUBLES // self._per_row(K))
+        p_out, q_out = np.zeros(vals.shape[0]), np.zeros(vals.shape[0])
+        for s in range(0, vals.shape[0], rows):
+            p_out[s:s + rows], q_out[s:s + rows] = self._chunk(vals[s:s + rows], K, notes)
+        return p_out, q_out
+
+    def _per_row(self, K: int) -> int:
+        """Doubles one row of the batch holds at K cells: the interval table, the Gaussian terms, the atoms."""
+        spec = self.spec
+        cells = 1 if spec.closed else K + 2 * TAIL_DIGITS + 2
+        terms = int(spec.gauss["c"].size) if spec.gauss else 0
+        return cells * (2 * spec.n_slots + 12 * terms + 24 * spec.n_atoms + 8)
+
+    def _chunk(self, vals: np.ndarray, K: int, notes: set[str]) -> Bounds:
+        spec = self.spec
+        B = vals.shape[0]
+        with np.errstate(all="ignore"):
+            ulo, uhi, mass = _cells(spec, vals, K)
+            C = ulo.shape[1]
+            LO = np.zeros((B, spec.n_slots, C))
+            HI = np.zeros((B, spec.n_slots, C))
+            LO[:, spec.fixed_slots, :] = vals[:, spec.fixed_cols][:, :, None]
+            HI[:, spec.fixed_slots, :] = vals[:, spec.fixed_cols][:, :, None]
+            LO[:, spec.const_slots, :] = spec.const_vals[None, :, None]
+            HI[:, spec.const_slots, :] = spec.const_vals[None, :, None]
+            if spec.u_slot < spec.n_slots:
+                LO[:, spec.u_slot, :], HI[:, spec.u_slot, :] = ulo, uhi
+            for op, out, cols, refs, is_bool in spec.steps:
+                a = [(LO[:, c, :], HI[:, c, :]) for c in cols]
+                if is_bool:
+                    lo, hi = _bool_interval(op, a[0], a[1] if len(a) > 1 else None)
+                else:
+                    lo, hi = op_interval(op, a, refs, a[0][0].shape)
+                    lo, hi = _widen(lo, hi)
+                LO[:, out, :], HI[:, out, :] = lo, hi
+            plo = np.zeros((B, spec.n_atoms, C))
+            phi = np.ones((B, spec.n_atoms, C))
+            bad = np.zeros((B, spec.n_atoms, C), dtype=bool)
+            if spec.gauss:
+                self._gauss(LO, HI, plo, phi, bad)
+            for grp in spec.other:
+                self._other(grp, LO, HI, plo, phi, bad)
+            if spec.bern:
+                g = spec.bern
+                pl, ph = LO[:, g["p"], :], HI[:, g["p"], :]
+                ok = (pl >= 0) & (ph <= 1) & (pl <= ph)
+                plo[:, g["pos"], :], phi[:, g["pos"], :] = pl, ph
+                bad[:, g["pos"], :] |= ~ok
+            bad |= np.isnan(plo) | np.isnan(phi)
+            if bad.any():
+                weight = np.where(np.isnan(mass), 1.0, mass)[:, None, :]
+                hit = (bad * weight).sum(axis=(0, 2)) > SLACK  # (a tail cell of mass 1e-30: no note)
+                for i in np.flatnonzero(hit)[:1]:
+                    notes.add(D.hier_cell_widened(spec.atom_line[int(i)]))
+                plo = np.where(bad, 0.0, plo)
+                phi = np.where(bad, 1.0, phi)
+            plo, phi = np.clip(plo, 0.0, 1.0), np.clip(phi, 0.0, 1.0)
+            lo, hi = _eval(spec.formula, plo, phi, LO, HI)
+            nan_mass = np.isnan(mass).any(axis=1)
+            m = np.where(np.isnan(mass), 0.0, mass)
+            allow = SLACK + 2 * (C + 1) * CDF_TRUST + 1e-15 * (spec.size + C)
+            p = np.sum(m * lo, axis=1) - allow
+            q = np.sum(m * (1.0 - hi), axis=1) - allow
+            bad_row = nan_mass | np.isnan(p) | np.isnan(q)
+        if bad_row.any():
+            notes.add(D.hier_cell_widened(spec.line))
+        p = np.where(bad_row, 0.0, np.maximum(p, 0.0))
+        q = np.where(bad_row, 0.0, np.maximum(q, 0.0))
+        return np.minimum(p, 1.0), np.minimum(q, 1.0)
+
+    def _gauss(self, LO: np.ndarray, HI: np.ndarray, plo: np.ndarray, phi: np.ndarray, bad: np.ndarray) -> None:
+        g = self.spec.gauss
+        cl, ch = LO[:, g["c"], :], HI[:, g["c"], :]  # (B, A, T, C)
+        ml, mh = LO[:, g["m"], :], HI[:, g["m"], :]
+        vl, vh = LO[:, g["v"], :], HI[:, g["v"], :]
+        prods = np.stack([cl * ml, cl * mh, ch * ml, ch * mh])
+        Ml, Mh = _widen(np.sum(np.min(prods, axis=0), axis=2), np.sum(np.max(prods, axis=0), axis=2))
+        sql = np.where((cl <= 0) & (ch >= 0), 0.0, np.minimum(cl * cl, ch * ch))
+        sqh = np.maximum(cl * cl, ch * ch)
+        Vl, Vh = _widen(np.sum(sql * vl, axis=2), np.sum(sqh * vh, axis=2))
+        Vl = np.maximum(Vl, 0.0)
+        Tl, Th = LO[:, g["t"], :], HI[:, g["t"], :]
+        Dl, Dh = _widen(Tl - Mh, Th - Ml)
+        gamma = (int(g["terms"][0]) + 4) * 2.3e-16
+        mag = HI[:, g["mag"], :]
+        band = np.where(g["inexact"][None, :, None],
+                        gamma * (np.maximum(np.abs(Tl), np.abs(Th)) + np.maximum(np.abs(Ml), np.abs(Mh)) + mag), 0.0)
+        finite = np.isfinite(cl).all(axis=2) & np.isfinite(ch).all(axis=2) & np.isfinite(ml).all(axis=2) \
+            & np.isfinite(mh).all(axis=2) & np.isfinite(vh).all(axis=2) & np.isfinite(Tl) & np.isfinite(Th) \
+            & np.isfinite(band)
+        bad[:, g["pos"], :] |= ~finite | ~(vl >= 0).all(axis=2)
+        below = g["below"][None, :, None]
+        # lower: Pr(Z < x_lo) (the inner event), upper: Pr(Z <= x_hi) (the outer one), Z ~ N(0, V); an
+        # above-type atom Pr(Z > d) is Pr(-Z < -d), by symmetry
+        x_lo = np.where(below, Dl - band, -(Dh + band))
+        x_hi = np.where(below, Dh + band, -(Dl - band))
+        lows, highs = [], []
+        for V in (Vl, Vh):
+            s = np.sqrt(V)
+            live = s > 0
+            sl = np.where(live, s, 1.0)
+            lows.append(np.where(live, special.ndtr(x_lo / sl), (x_lo > 0).astype(float)))
+            highs.append(np.where(live, special.ndtr(x_hi / sl), (x_hi >= 0).astype(float)))
+        plo[:, g["pos"], :] = np.minimum(*lows)
+        phi[:, g["pos"], :] = np.maximum(*highs)
+
+    def _other(self, g: dict[str, object], LO: np.ndarray, HI: np.ndarray, plo: np.ndarray, phi: np.ndarray,
+               bad: np.ndarray) -> None:
+        fam_op = str(g["family"])
+        pos, prm, cs, ts = (np.asarray(g[k]) for k in ("pos", "prm", "c", "t"))
+        inexact, below = np.asarray(g["inexact"]), np.asarray(g["below"])
+        cl, ch = LO[:, cs, :], HI[:, cs, :]
+        tl, th = LO[:, ts, :], HI[:, ts, :]
+        pos_c, neg_c = cl > 0, ch < 0
+        bl = np.where(pos_c, np.minimum(tl / cl, tl / ch), np.minimum(th / cl, th / ch))
+        bh = np.where(pos_c, np.maximum(th / cl, th / ch), np.maximum(tl / cl, tl / ch))
+        point = (tl == th) & (cl == ch)  # known values: the engine's own break t / c, as exact_1d takes it
+        wl, wh = _widen(bl, bh)
+        bl, bh = np.where(point, bl, wl), np.where(point, bh, wh)
+        band = np.where(inexact[None, :, None], 8 * np.finfo(float).eps * np.maximum(np.abs(bl), np.abs(bh)), 0.0)
+        bl, bh = bl - band, bh + band
+        below_x = np.where(pos_c, below[None, :, None], ~below[None, :, None])  # c < 0 flips the comparison
+        pl = [LO[:, prm[:, j], :] for j in range(prm.shape[1])]
+        ph = [HI[:, prm[:, j], :] for j in range(prm.shape[1])]
+        ok = (pos_c | neg_c) & np.isfinite(bl) & np.isfinite(bh)
+        for j in range(prm.shape[1]):
+            ok &= np.isfinite(pl[j]) & np.isfinite(ph[j])
+        cdfs = _nbinom_cdfs if fam_op == "nbinom" else BY_OP[fam_op].cdfs
+        assert cdfs is not None
+        if fam_op != "nbinom":
+            fam = BY_OP[fam_op]
+            for ends in (pl, ph):
+                broken, _ = fam.invalid(ends)
+                ok &= ~np.asarray(broken)
+        strict = np.asarray(g["strict"])[None, :, None]
+        lows, highs = [], []
+        for corner in range(1 << prm.shape[1]):
+            args = [ph[j] if corner >> j & 1 else pl[j] for j in range(prm.shape[1])]
+            q_lo = cdfs(args, bl)  # (lt, le, gt, ge) at the lower break end
+            q_hi = cdfs(args, bh)
+            # below-type X op b (lt/le): non-decreasing in b; above-type (gt/ge): non-increasing
+            lows.append(np.where(below_x, np.where(strict, q_lo[0], q_lo[1]), np.where(strict, q_hi[2], q_hi[3])))
+            highs.append(np.where(below_x, np.where(strict, q_hi[0], q_hi[1]), np.where(strict, q_lo[2], q_lo[3])))
+        plo[:, pos, :] = np.minimum.reduce(lows)
+        phi[:, pos, :] = np.maximum.reduce(highs)
+        bad[:, pos, :] |= ~ok
+
+
+def _nbinom_cdfs(args: list[np.ndarray], x: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The negative binomial's one-sided probabilities (Gamma(k, rate) mixed Poisson), p widened 4 ulps."""
+    k, r = args
+    p = r / (1.0 + r)
+    p_lo, p_hi = np.clip(p * (1 - WIDEN), 0, 1), np.clip(p * (1 + WIDEN), 0, 1)
+    q_lo, q_hi = np.clip(1.0 / (1.0 + r) * (1 - WIDEN), 0, 1), np.clip(1.0 / (1.0 + r) * (1 + WIDEN), 0, 1)
+
+    def le(n: np.ndarray, lower: bool) -> np.ndarray:  # Pr(N <= n): increasing in p
+        nn = np.maximum(n, 0.0)
+        v = special.betainc(k, nn + 1, p_lo if lower else p_hi)
+        return np.where(n >= 0, v, 0.0)
+
+    def gt(n: np.ndarray, lower: bool) -> np.ndarray:  # Pr(N > n) = I_{1-p}(n + 1, k): increasing in 1 - p
+        nn = np.maximum(n, 0.0)
+        v = special.betainc(nn + 1, k, q_lo if lower else q_hi)
+        return np.where(n >= 0, v, 1.0)
+
+    fl, cm1 = np.floor(x), np.ceil(x) - 1
+    return le(cm1, True), le(fl, True), gt(fl, True), gt(cm1, True)
+
+
+def _eval(node: object, plo: np.ndarray, phi: np.ndarray, LO: np.ndarray, HI: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of Pr(formula true | U in cell), (B, C) each."""
+    if isinstance(node, tuple):
+        kind = node[0]
+        if kind == "a":
+            return plo[:, node[1], :], phi[:, node[1], :]
+        if kind == "d":
+            return (LO[:, node[1], :] > 0.5).astype(float), (HI[:, node[1], :] > 0.5).astype(float)
+        lo, hi = _eval(node[1], plo, phi, LO, HI)
+        return 1.0 - hi, 1.0 - lo
+    assert isinstance(node, _Junction)
+    conj = node.conj
+    glo, ghi = [], []
+    for members, half in zip(node.groups, node.half):
+        parts = [_eval(m, plo, phi, LO, HI) for m in members]
+        if len(parts) == 1:
+            lo, hi = parts[0]
+        elif half is not None:
+            lo, hi = _half(parts, half, conj)
+        elif conj:
+            lo = np.maximum(np.sum([p[0] for p in parts], axis=0) - (len(parts) - 1), 0.0)
+            hi = np.minimum.reduce([p[1] for p in parts])
+        else:
+            lo = np.maximum.reduce([p[0] for p in parts])
+            hi = np.minimum(np.sum([p[1] for p in parts], axis=0), 1.0)
+        glo.append(lo)
+        ghi.append(hi)
+    if conj:
+        return np.prod(glo, axis=0), np.prod(ghi, axis=0)
+    return 1.0 - np.prod([1.0 - x for x in glo], axis=0), 1.0 - np.prod([1.0 - x for x in ghi], axis=0)
+
+
+def _half(parts: list[tuple[np.ndarray, np.ndarray]], above: tuple[bool, ...], conj: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Literals on one scalar variable: the conjunction of half-lines (an or through its complement)."""
+    if not conj:  # or = not (and of the negations): a negated literal flips its side and its bounds
+        lo, hi = _half([(1.0 - h, 1.0 - lo_) for lo_, h in parts], tuple(not a for a in above), True)
+        return 1.0 - hi, 1.0 - lo
+    one = np.ones_like(parts[0][0])
+    a_lo = np.minimum.reduce([p[0] for p, a in zip(parts, above) if a] or [one])
+    a_hi = np.minimum.reduce([p[1] for p, a in zip(parts, above) if a] or [one])
+    b_lo = np.minimum.reduce([p[0] for p, a in zip(parts, above) if not a] or [one])
+    b_hi = np.minimum.reduce([p[1] for p, a in zip(parts, above) if not a] or [one])
+    return np.maximum(a_lo + b_lo - 1.0, 0.0), np.maximum(a_hi + b_hi - 1.0, 0.0)
