@@ -473,12 +473,13 @@ def _cells(spec: _Spec, vals: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarra
     prm = [vals[:, a][:, None] for a in spec.u_args]
     fam = BY_OP[spec.u_family]
     assert fam.cdfs is not None
-    if spec.closed == "mean":
+    if spec.closed == "mean":  # a / (a + b) from the halves (no overflow); 4 ulps and 1e-300 (underflow) added
         a, b = prm
         with np.errstate(all="ignore"):
-            m = a / (a + b)
-        lo, hi = _widen(m, m)
-        return np.clip(lo, 0.0, 1.0), np.clip(hi, 0.0, 1.0), np.ones((B, 1))
+            m = (a * 0.5) / (a * 0.5 + b * 0.5)
+        lo = np.clip(m * (1 - WIDEN) - 1e-300, 0.0, 1.0)
+        hi = np.clip(m * (1 + WIDEN) + 1e-300, 0.0, 1.0)
+        return np.where(np.isnan(lo), 0.0, lo), np.where(np.isnan(hi), 1.0, hi), np.ones((B, 1))
     if spec.closed == "nbinom":
         return np.zeros((B, 1)), np.full((B, 1), np.inf), np.ones((B, 1))
     q = np.arange(1, K) / K
@@ -682,15 +683,17 @@ class HierarchicalMethod:
             ok &= np.isfinite(pl[j]) & np.isfinite(ph[j])
         cdfs = _nbinom_cdfs if fam_op == "nbinom" else BY_OP[fam_op].cdfs
         assert cdfs is not None
-        if fam_op != "nbinom":
+        if fam_op == "nbinom":
+            pl, ph = _nbinom_params(pl, ph)
+        else:
             fam = BY_OP[fam_op]
             for ends in (pl, ph):
                 broken, _ = fam.invalid(ends)
                 ok &= ~np.asarray(broken)
         strict = np.asarray(g["strict"])[None, :, None]
         lows, highs = [], []
-        for corner in range(1 << prm.shape[1]):
-            args = [ph[j] if corner >> j & 1 else pl[j] for j in range(prm.shape[1])]
+        for corner in range(1 << len(pl)):
+            args = [ph[j] if corner >> j & 1 else pl[j] for j in range(len(pl))]
             q_lo = cdfs(args, bl)  # (lt, le, gt, ge) at the lower break end
             q_hi = cdfs(args, bh)
             # below-type X op b (lt/le): non-decreasing in b; above-type (gt/ge): non-increasing
@@ -702,24 +705,28 @@ class HierarchicalMethod:
 
 
 def _nbinom_cdfs(args: list[np.ndarray], x: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The negative binomial's one-sided probabilities (Gamma(k, rate) mixed Poisson), p widened 4 ulps."""
-    k, r = args
-    p = r / (1.0 + r)
-    p_lo, p_hi = np.clip(p * (1 - WIDEN), 0, 1), np.clip(p * (1 + WIDEN), 0, 1)
-    q_lo, q_hi = np.clip(1.0 / (1.0 + r) * (1 - WIDEN), 0, 1), np.clip(1.0 / (1.0 + r) * (1 + WIDEN), 0, 1)
-
-    def le(n: np.ndarray, lower: bool) -> np.ndarray:  # Pr(N <= n): increasing in p
-        nn = np.maximum(n, 0.0)
-        v = special.betainc(k, nn + 1, p_lo if lower else p_hi)
-        return np.where(n >= 0, v, 0.0)
-
-    def gt(n: np.ndarray, lower: bool) -> np.ndarray:  # Pr(N > n) = I_{1-p}(n + 1, k): increasing in 1 - p
-        nn = np.maximum(n, 0.0)
-        v = special.betainc(nn + 1, k, q_lo if lower else q_hi)
-        return np.where(n >= 0, v, 1.0)
-
+    """The negative binomial's one-sided probabilities from (k, p, q = 1 - p) (see ``_nbinom_params``):
+    Pr(N <= n) = I_p(k, n + 1) reads only p (non-decreasing in p, non-increasing in k), Pr(N > n) =
+    I_q(n + 1, k) reads only q (non-decreasing in q, in k): monotone in each argument, as corners need."""
+    k, p, q = args
     fl, cm1 = np.floor(x), np.ceil(x) - 1
-    return le(cm1, True), le(fl, True), gt(fl, True), gt(cm1, True)
+
+    def le(n: np.ndarray) -> np.ndarray:
+        return np.where(n >= 0, special.betainc(k, np.maximum(n, 0.0) + 1, p), 0.0)
+
+    def gt(n: np.ndarray) -> np.ndarray:
+        return np.where(n >= 0, special.betainc(np.maximum(n, 0.0) + 1, k, q), 1.0)
+
+    return le(cm1), le(fl), gt(fl), gt(cm1)
+
+
+def _nbinom_params(pl: list[np.ndarray], ph: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """(k, rate) intervals to (k, p, q) intervals, p = rate / (1 + rate) and q = 1 / (1 + rate) (monotone in
+    the rate; two correctly rounded operations each, widened by 4 ulps relative)."""
+    (kl, rl), (kh, rh) = pl, ph
+    p_lo, p_hi = rl / (1.0 + rl) * (1 - WIDEN), np.minimum(rh / (1.0 + rh) * (1 + WIDEN), 1.0)
+    q_lo, q_hi = 1.0 / (1.0 + rh) * (1 - WIDEN), np.minimum(1.0 / (1.0 + rl) * (1 + WIDEN), 1.0)
+    return [kl, p_lo, q_lo], [kh, p_hi, q_hi]
 
 
 def _eval(node: object, plo: np.ndarray, phi: np.ndarray, LO: np.ndarray, HI: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
