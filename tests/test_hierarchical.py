@@ -40,7 +40,8 @@ def check_mc(lo: float, hi: float, hits: np.ndarray) -> None:
 
 
 def program(name: str) -> tuple[str, list[dict]]:  # type: ignore[type-arg]
-    return (DATA / f"{name}.psp").read_text(), json.loads((DATA / f"{name}.params.json").read_text())
+    sets = [json.loads((DATA / f"{name}.{i}.json").read_text()) for i in (1, 2, 3)]
+    return (DATA / f"{name}.psp").read_text(), sets
 
 
 def mc(name: str, p: dict, rng: np.random.Generator) -> np.ndarray:  # type: ignore[type-arg]

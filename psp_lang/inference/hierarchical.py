@@ -76,12 +76,13 @@ from .methods import Bounds, Component, Context
 from .plan import build_plan
 
 PSEUDO = "__hierarchical_u"  # the pseudo-parameter that stands for the outer draw
-LEVEL_CELLS = (64, 256, 1024)  # cells of U per level (plus the tail cells)
+LEVEL_CELLS = (64, 256, 1024, 4096)  # cells of U per level (plus the tail cells)
 TAIL_DIGITS = 30  # tail edges at 10^-j, j = 1..TAIL_DIGITS, on each infinite or heavy side
+CELL_CACHE = 64  # argument sets of U whose cells are kept
 MAX_CANDIDATES = 4  # outer draws tried per component
 MAX_SLOTS = 200_000  # deterministic nodes evaluated per cell
 MAX_FORMULA = 20_000  # formula nodes
-CHUNK_DOUBLES = 8_000_000  # per chunk of rows: slots x cells x rows (two tables)
+CHUNK_DOUBLES = 24_000_000  # doubles held at once per chunk of rows (see HierarchicalMethod._per_row)
 CDF_TRUST = 1e-14  # absolute accuracy trusted of each cdf value at an edge
 WIDEN = 4 * np.finfo(float).eps
 CONTINUOUS_OUTER = ("gaussian", "beta", "gamma", "exponential")
@@ -467,10 +468,10 @@ def _bool_interval(op: str, a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]
     return np.where(sure & ~unknown, 1.0, 0.0), np.where(never & ~unknown, 0.0, 1.0)
 
 
-def _cells(spec: _Spec, vals: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per row: cell ends lo, hi and masses, (B, C) each."""
-    B = vals.shape[0]
-    prm = [vals[:, a][:, None] for a in spec.u_args]
+def _cells(spec: _Spec, args: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row of U's arguments (B, arity): cell ends lo, hi and masses, (B, C) each."""
+    B = args.shape[0]
+    prm = [args[:, j:j + 1] for j in range(args.shape[1])]
     fam = BY_OP[spec.u_family]
     assert fam.cdfs is not None
     if spec.closed == "mean":  # a / (a + b) from the halves (no overflow); 4 ulps and 1e-300 (underflow) added
@@ -540,6 +541,7 @@ class HierarchicalMethod:
     def __init__(self, spec: _Spec) -> None:
         self.spec = spec
         self.levels = 1 if spec.closed else len(LEVEL_CELLS)
+        self._cache: dict[tuple[int, tuple[float, ...]], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
         """Lower bounds on Pr(component true) and Pr(component false), per row (see the module docstring)."""
@@ -560,6 +562,25 @@ class HierarchicalMethod:
             p_out[s:s + rows], q_out[s:s + rows] = self._chunk(vals[s:s + rows], K, notes)
         return p_out, q_out
 
+    def _cells(self, args: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The cells of U for each row; for a few distinct argument sets (hyperparameters are often
+        constants), computed once per set and kept (at most CELL_CACHE sets)."""
+        uniq, inv = np.unique(args, axis=0, return_inverse=True)
+        if len(uniq) > 8:
+            return _cells(self.spec, args, K)
+        parts = []
+        for row in uniq:
+            key = (K, tuple(float(x) for x in row))
+            got = self._cache.get(key)
+            if got is None:
+                got = _cells(self.spec, row[None, :], K)
+                if len(self._cache) >= CELL_CACHE:
+                    self._cache.pop(next(iter(self._cache)))
+                self._cache[key] = got
+            parts.append(got)
+        idx = np.asarray(inv).reshape(-1)
+        return tuple(np.concatenate([p[j] for p in parts], axis=0)[idx] for j in range(3))  # type: ignore[return-value]
+
     def _per_row(self, K: int) -> int:
         """Doubles one row of the batch holds at K cells: the interval table, the Gaussian terms, the atoms."""
         spec = self.spec
@@ -571,7 +592,7 @@ class HierarchicalMethod:
         spec = self.spec
         B = vals.shape[0]
         with np.errstate(all="ignore"):
-            ulo, uhi, mass = _cells(spec, vals, K)
+            ulo, uhi, mass = self._cells(vals[:, list(spec.u_args)], K)
             C = ulo.shape[1]
             LO = np.zeros((B, spec.n_slots, C))
             HI = np.zeros((B, spec.n_slots, C))
