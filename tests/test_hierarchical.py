@@ -129,6 +129,28 @@ def test_gaussian_variance_gamma_against_scale_mixture() -> None:
     assert lo <= truth <= hi and hi - lo < 5e-3
 
 
+def test_student_t_closed_form() -> None:
+    src = """bool S(double a, double b, double c, double m, double t) {
+      g = Gamma(a, b); x = Gaussian(m, c / g); return x < t && x > -t; }"""
+    for a, b, c, m, t in [(3.0, 2.0, 1.0, 0.0, 1.0), (1e-3, 1.0, 1.0, 0.5, 2.0), (1e3, 1e3, 4.0, 0.2, 0.1),
+                          (2.0, 1e-100, 1e100, 0.0, 1.0)]:
+        r = api.load(src).query({"a": a, "b": b, "c": c, "m": m, "t": t}, samples=0)
+        s = np.sqrt(c * b / a)
+        truth = special.stdtr(2 * a, (t - m) / s) - special.stdtr(2 * a, (-t - m) / s)
+        assert r.lower_bound <= truth + 1e-12 and r.upper_bound >= truth - 1e-12, (a, b, r.lower_bound, truth)
+        assert r.upper_bound - r.lower_bound < 1e-9, r.method
+
+
+def test_student_variable_shared_with_another_draw_uses_cells() -> None:
+    src = "bool S() { g = Gamma(3.0, 2.0); x = Gaussian(0.0, 1.0 / g); y = Gaussian(x, 1.0); return y < 1.0; }"
+    rng = np.random.default_rng(19)
+    x = rng.normal(0.0, np.sqrt(1.0 / rng.gamma(3.0, 1 / 2.0, N)))
+    hits = rng.normal(x, 1.0) < 1.0
+    got = levels(src, {})
+    assert len(got) > 1
+    check_mc(*got[-1], hits)
+
+
 @pytest.mark.parametrize("shape,rate", [(1e-3, 1.0), (1e3, 1.0), (2.0, 1e-150), (2.0, 1e150), (1e-3, 1e100)])
 def test_gamma_extremes_stay_sound(shape: float, rate: float) -> None:
     src = "bool S(double k, double r, double t) { v = Gamma(k, r); x = Gaussian(1.0, v); return x < t; }"

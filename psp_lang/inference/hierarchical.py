@@ -57,6 +57,11 @@ Closed forms, as one cell of mass 1:
 - U = Gamma(k, rate) read only by one Poisson draw, as its rate: the count is marginally negative binomial,
   Pr(N <= n) = I_p(k, n + 1) with p = rate / (1 + rate) (regularized incomplete beta, monotone in p; p is
   widened by 4 ulps), and the atom on it is measured with that cdf.
+- U = Gamma(a, b) read only by c / U, read only as the variance of X = Gaussian(m, c / U) (m, c
+  deterministic), X compared alone in every atom: X = m + sqrt(c b / a) T_2a (Student-t; s widened 8 ulps),
+  measured with ``scipy.special.stdtr``; its one-sided probabilities are monotone in the threshold, in m,
+  in s (with the sign of t - m) and in the degrees of freedom (likewise), so corners apply again.
+A closed form's atom is bounded under the marginal law of its draw; the formula's rules hold for any law.
 """
 
 from __future__ import annotations
@@ -71,7 +76,8 @@ from .. import diagnostics as D
 from ..distributions import BY_OP, DRAW_OPS, family_of_op
 from ..ir.program import CONST, DET, RANDOM, IRProgram, Node, ParamInfo, ParamRef
 from ..operators import interval as op_interval
-from .formula import ORDER_OPS, SLACK, And, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, nnf, tree_size
+from .affine import BaseVar
+from .formula import ORDER_OPS, SLACK, And, Atom, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, nnf, tree_size
 from .methods import Bounds, Component, Context
 from .plan import build_plan
 
@@ -251,6 +257,9 @@ def _try(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> _Spec | None
                 return None
         elif at.kind != Kind.BERN:
             return None
+    student_var = _student_var(ir, u, readers, keep, bases, [atoms[a] for a in used]) if not closed else None
+    if student_var is not None:
+        closed = "student"
     pos = {a: i for i, a in enumerate(used)}
     sym = plan2.sym
     n_ir = len(ir.nodes)
@@ -274,11 +283,18 @@ def _try(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> _Spec | None
     shape = renumber(f)
     roots.extend(dets)
     g_rows: list[tuple[int, list[int], list[int], list[int], int, int, bool, str]] = []
-    o_rows: list[tuple[int, str, list[int], int, int, bool, str]] = []
+    o_rows: list[tuple[int, str, list[int], int, int, bool, str, int]] = []
     b_rows: list[tuple[int, int]] = []
     for a in used:
         at = atoms[a]
-        if at.kind == Kind.GAUSS:
+        if at.kind == Kind.GAUSS and student_var is not None and at.lin[0][0] == student_var:
+            x = ir.nodes[bases[student_var].draw]
+            d = ir.nodes[x.args[1]]
+            prm = [un.args[0], un.args[1], d.args[0], x.args[0]]  # shape, rate, the variance's numerator, mean
+            mag = at.mag if at.mag >= 0 else zero
+            o_rows.append((pos[a], "student", prm, at.lin[0][1], at.threshold, at.exact, at.op, mag))
+            roots.extend(prm + [at.lin[0][1], at.threshold, mag])
+        elif at.kind == Kind.GAUSS:
             cs = [c for _, c in at.lin]
             ms = [bases[v].mean for v, _ in at.lin]
             vs = [bases[v].args[0] for v, _ in at.lin]
@@ -291,7 +307,7 @@ def _try(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> _Spec | None
             fam_op = bv.family
             if closed == "nbinom" and ir.nodes[bv.draw].args[0] == u:
                 fam_op, prm = "nbinom", list(un.args)
-            o_rows.append((pos[a], fam_op, prm, at.lin[0][1], at.threshold, at.exact, at.op))
+            o_rows.append((pos[a], fam_op, prm, at.lin[0][1], at.threshold, at.exact, at.op, zero))
             roots.extend(prm + [at.lin[0][1], at.threshold])
         else:
             b_rows.append((pos[a], at.threshold))
@@ -317,16 +333,17 @@ def _try(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> _Spec | None
                       "t": np.array([slot[r[4]] for r in g_rows]), "mag": np.array([slot[r[5]] for r in g_rows]),
                       "inexact": np.array([not r[6] for r in g_rows]),
                       "below": np.array([r[7] in _BELOW for r in g_rows]), "terms": np.array([T])}
-    by_fam: dict[str, list[tuple[int, list[int], int, int, bool, str]]] = defaultdict(list)
+    by_fam: dict[str, list[tuple[int, list[int], int, int, bool, str, int]]] = defaultdict(list)
     for r in o_rows:
-        by_fam[r[1]].append((r[0], r[2], r[3], r[4], r[5], r[6]))
+        by_fam[r[1]].append((r[0], r[2], r[3], r[4], r[5], r[6], r[7]))
     for fam_op, rows in by_fam.items():
         spec.other.append({"family": fam_op, "pos": np.array([r[0] for r in rows]),
                            "prm": np.array([[slot[x] for x in r[1]] for r in rows], dtype=np.int64),
                            "c": np.array([slot[r[2]] for r in rows]), "t": np.array([slot[r[3]] for r in rows]),
                            "inexact": np.array([not r[4] for r in rows]),
                            "below": np.array([r[5] in _BELOW for r in rows]),
-                           "strict": np.array([r[5] in ("lt", "gt") for r in rows])})
+                           "strict": np.array([r[5] in ("lt", "gt") for r in rows]),
+                           "mag": np.array([slot[r[6]] for r in rows])})
     if b_rows:
         spec.bern = {"pos": np.array([r[0] for r in b_rows]), "p": np.array([slot[r[1]] for r in b_rows])}
     spec.formula = _compile(shape, atoms, used, bases, slot, plan2)
@@ -481,7 +498,7 @@ def _cells(spec: _Spec, args: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarra
         lo = np.clip(m * (1 - WIDEN) - 1e-300, 0.0, 1.0)
         hi = np.clip(m * (1 + WIDEN) + 1e-300, 0.0, 1.0)
         return np.where(np.isnan(lo), 0.0, lo), np.where(np.isnan(hi), 1.0, hi), np.ones((B, 1))
-    if spec.closed == "nbinom":
+    if spec.closed in ("nbinom", "student"):
         return np.zeros((B, 1)), np.full((B, 1), np.inf), np.ones((B, 1))
     q = np.arange(1, K) / K
     t = 10.0 ** -np.arange(1, TAIL_DIGITS + 1)
@@ -694,7 +711,9 @@ class HierarchicalMethod:
         point = (tl == th) & (cl == ch)  # known values: the engine's own break t / c, as exact_1d takes it
         wl, wh = _widen(bl, bh)
         bl, bh = np.where(point, bl, wl), np.where(point, bh, wh)
-        band = np.where(inexact[None, :, None], 8 * np.finfo(float).eps * np.maximum(np.abs(bl), np.abs(bh)), 0.0)
+        mag = HI[:, np.asarray(g["mag"]), :] / np.minimum(np.abs(cl), np.abs(ch))
+        band = np.where(inexact[None, :, None],
+                        8 * np.finfo(float).eps * (np.maximum(np.abs(bl), np.abs(bh)) + np.where(mag > 0, mag, 0.0)), 0.0)
         bl, bh = bl - band, bh + band
         below_x = np.where(pos_c, below[None, :, None], ~below[None, :, None])  # c < 0 flips the comparison
         pl = [LO[:, prm[:, j], :] for j in range(prm.shape[1])]
@@ -702,10 +721,13 @@ class HierarchicalMethod:
         ok = (pos_c | neg_c) & np.isfinite(bl) & np.isfinite(bh)
         for j in range(prm.shape[1]):
             ok &= np.isfinite(pl[j]) & np.isfinite(ph[j])
-        cdfs = _nbinom_cdfs if fam_op == "nbinom" else BY_OP[fam_op].cdfs
+        cdfs = {"nbinom": _nbinom_cdfs, "student": _student_cdfs}.get(fam_op) or BY_OP[fam_op].cdfs
         assert cdfs is not None
         if fam_op == "nbinom":
             pl, ph = _nbinom_params(pl, ph)
+        elif fam_op == "student":
+            ok &= pl[2] >= 0  # a negative variance: every run is invalid
+            pl, ph = _student_params(pl, ph)
         else:
             fam = BY_OP[fam_op]
             for ends in (pl, ph):
@@ -739,6 +761,50 @@ def _nbinom_cdfs(args: list[np.ndarray], x: np.ndarray) -> tuple[np.ndarray, ...
         return np.where(n >= 0, special.betainc(np.maximum(n, 0.0) + 1, k, q), 1.0)
 
     return le(cm1), le(fl), gt(fl), gt(cm1)
+
+
+def _student_var(ir: IRProgram, u: int, readers: list[int], keep: set[int], bases: list[BaseVar],
+                 atoms: list[Atom]) -> int | None:
+    """The base variable of X in  g = Gamma(a, b); X = Gaussian(m, c / g)  (g read only there, c / g read
+    only as X's variance, m and c deterministic), when every atom reads X alone; else None."""
+    nodes = ir.nodes
+    if nodes[u].op != "gamma" or len(readers) != 1:
+        return None
+    d = nodes[readers[0]]
+    if d.op != "div" or d.args[1] != u or nodes[d.args[0]].level == RANDOM:
+        return None
+    xs = [r for r in keep if d.id in nodes[r].args]
+    if len(xs) != 1 or nodes[xs[0]].op != "gaussian" or nodes[xs[0]].args != (nodes[xs[0]].args[0], d.id):
+        return None
+    x = nodes[xs[0]]
+    if nodes[x.args[0]].level == RANDOM:
+        return None
+    xv = next((b.id for b in bases if b.draw == x.id), None)
+    if xv is None or any(xv in {v for v, _ in a.lin} and len(a.lin) != 1 for a in atoms):
+        return None
+    return xv
+
+
+def _student_params(pl: list[np.ndarray], ph: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """(a, b, c, m) intervals to (nu, loc, s): X = loc + s T_nu with nu = 2 a, s = sqrt(c b / a) (s is
+    non-decreasing in c and b, non-increasing in a; four correctly rounded operations, widened 8 ulps)."""
+    (al, bl, cl, ml), (ah, bh, ch, mh) = pl, ph
+    s_lo = np.sqrt(np.maximum(cl, 0.0) * bl / ah) * (1 - 2 * WIDEN)
+    s_hi = np.sqrt(np.maximum(ch, 0.0) * bh / al) * (1 + 2 * WIDEN)
+    return [2.0 * al, ml, s_lo], [2.0 * ah, mh, s_hi]
+
+
+def _student_cdfs(args: list[np.ndarray], x: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Pr(X < x), Pr(X <= x), Pr(X > x), Pr(X >= x) for X = loc + s T_nu (s = 0: a point mass at loc).
+    Each is monotone in x, in loc, in s (with the sign of x - loc) and in nu (likewise): corners apply."""
+    nu, loc, s = args
+    live = s > 0
+    z = (x - loc) / np.where(live, s, 1.0)
+    cdf = np.where(live, special.stdtr(nu, z), (loc <= x).astype(float))
+    sf = np.where(live, special.stdtr(nu, -z), (loc > x).astype(float))
+    lt = np.where(live, cdf, (loc < x).astype(float))
+    ge = np.where(live, sf, (loc >= x).astype(float))
+    return lt, cdf, sf, ge
 
 
 def _nbinom_params(pl: list[np.ndarray], ph: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
