@@ -2,7 +2,7 @@
 splitting U's distribution into cells and bounding the conditional probability over each cell.
 
 Detection (plan time). An *outer* draw U is a continuous scalar draw (a family with ``cdfs``, not discrete)
-with deterministic arguments that some other draw of the component reads as an argument. The IR is
+with deterministic arguments that some other draw's argument depends on (through deterministic operations). The IR is
 copied with U's node replaced by a ``param`` node of a pseudo-parameter (node ids kept, levels recomputed:
 U's descendants become deterministic where U was their only random input) and with the component's
 conjunction as output; its ``Plan`` is built. The method takes the component only when every atom of that
@@ -735,10 +735,15 @@ class HierarchicalMethod:
                 ok &= ~np.asarray(broken)
         strict = np.asarray(g["strict"])[None, :, None]
         lows, highs = [], []
-        for corner in range(1 << len(pl)):
-            args = [ph[j] if corner >> j & 1 else pl[j] for j in range(len(pl))]
+        dims = [j for j in range(len(pl)) if not np.array_equal(pl[j], ph[j])]  # known values: one corner
+        same_b = np.array_equal(bl, bh)
+        for corner in range(1 << len(dims)):
+            args = list(pl)
+            for i, j in enumerate(dims):
+                if corner >> i & 1:
+                    args[j] = ph[j]
             q_lo = cdfs(args, bl)  # (lt, le, gt, ge) at the lower break end
-            q_hi = cdfs(args, bh)
+            q_hi = q_lo if same_b else cdfs(args, bh)
             # below-type X op b (lt/le): non-decreasing in b; above-type (gt/ge): non-increasing
             lows.append(np.where(below_x, np.where(strict, q_lo[0], q_lo[1]), np.where(strict, q_hi[2], q_hi[3])))
             highs.append(np.where(below_x, np.where(strict, q_hi[0], q_hi[1]), np.where(strict, q_lo[2], q_lo[3])))
