@@ -225,3 +225,42 @@ def test_not_hierarchical_is_untouched() -> None:
                 "bool S() { x = Gaussian(0.0, 1.0); return x < 1.0; }"]:
         qp = api.load(src).compiled({})
         assert not any(isinstance(m, HierarchicalMethod) for m in qp.bounds.methods.values())
+
+
+def _sim_cases(rng: np.random.Generator, n: int) -> list[tuple[str, np.ndarray]]:
+    u = rng.exponential(0.5, n)
+    e1 = rng.normal(u, np.sqrt(np.exp(u))) < 1.0
+    g = rng.normal(0.0, 1.0, n)
+    x = rng.normal(2 * g, np.sqrt(np.exp(g)))
+    p = rng.beta(2.0, 3.0, n)
+    k = rng.poisson(3 * rng.gamma(2.0, 1.0, n) + 1.0)
+    b = rng.beta(1 + (w := rng.beta(2.0, 2.0, n)), 2 - w)
+    s = rng.normal(0, np.sqrt(1 / rng.gamma(2.0, 1.0, n)))
+    return [
+        ("bool S() { u = Exponential(2.0); x = Gaussian(u, exp(u)); return x < 1.0; }", e1),
+        ("bool S() { u = Gaussian(0.0, 1.0); x = Gaussian(2.0 * u, exp(u)); return x > 0.5 || x < -3.0; }",
+         (x > 0.5) | (x < -3.0)),
+        ("bool S() { p = Beta(2.0, 3.0); c = Bernoulli(p * p); d = Bernoulli(1.0 - p); return c || d; }",
+         (rng.random(n) < p * p) | (rng.random(n) < 1 - p)),
+        ("bool S() { u = Gamma(2.0, 1.0); n = Poisson(3.0 * u + 1.0); return n >= 2 && n < 6; }", (k >= 2) & (k < 6)),
+        ("bool S() { u = Beta(2.0, 2.0); b = Beta(1.0 + u, 2.0 - u); return b < 0.3 || b > 0.9; }",
+         (b < 0.3) | (b > 0.9)),
+        ("bool S() { s = Gamma(2.0, 1.0); x = Gaussian(0.0, 1.0 / s); return x < 1.0 || x > 2.0; }",
+         (s < 1.0) | (s > 2.0)),
+    ]
+
+
+def test_more_shapes_against_monte_carlo() -> None:
+    """Outer Exponential / Gaussian draws, exp of the outer draw, Bernoulli(p * p), an affine Poisson rate,
+    a Beta whose parameters are random, programs that are an OR (a negated plan), closed forms in an OR."""
+    n = 400_000
+    for src, hits in _sim_cases(np.random.default_rng(23), n):
+        prog = api.load(src)
+        r = prog.query({}, samples=0)
+        assert "hierarchical" in r.method, src
+        check_mc(r.lower_bound, r.upper_bound, hits)
+        qp = prog.compiled({})
+        m = next(m for m in qp.bounds.methods.values() if isinstance(m, HierarchicalMethod))
+        p, q = m.bounds(qp.evaluate({}, None, None)[None], set(), m.levels - 1)
+        lo, hi = (p[0], 1 - q[0]) if not qp.plan.negated else (q[0], 1 - p[0])
+        check_mc(lo, hi, hits)
