@@ -264,3 +264,20 @@ def test_more_shapes_against_monte_carlo() -> None:
         p, q = m.bounds(qp.evaluate({}, None, None)[None], set(), m.levels - 1)
         lo, hi = (p[0], 1 - q[0]) if not qp.plan.negated else (q[0], 1 - p[0])
         check_mc(lo, hi, hits)
+
+
+def test_equality_on_a_count() -> None:
+    """n == k on a count with a random rate: Pr(N <= k) - Pr(N < k), bounded over each cell."""
+    for src, truth in [
+        ("bool S() { s = Gamma(2.0, 1.0); n = Poisson(s); return n != 2; }", 1 - stats.nbinom.pmf(2, 2, 0.5)),
+        ("bool S() { s = Gamma(2.0, 1.0); n = Poisson(s); return n == 1 || n > 3; }",
+         stats.nbinom.pmf(1, 2, 0.5) + stats.nbinom.sf(3, 2, 0.5)),
+    ]:
+        r = api.load(src).query({}, samples=0)
+        assert r.lower_bound <= truth + 1e-12 and r.upper_bound >= truth - 1e-12
+    src = "bool S() { u = Beta(2.0, 2.0); n = Poisson(4.0 * u); return n == 1; }"
+    rng = np.random.default_rng(29)
+    hits = rng.poisson(4.0 * rng.beta(2.0, 2.0, N)) == 1
+    for lo, hi in levels(src, {}):
+        check_mc(lo, hi, hits)
+    assert hi - lo < 2e-3

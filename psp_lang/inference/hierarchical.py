@@ -77,7 +77,22 @@ from ..distributions import BY_OP, DRAW_OPS, family_of_op
 from ..ir.program import CONST, DET, RANDOM, IRProgram, Node, ParamInfo, ParamRef
 from ..operators import interval as op_interval
 from .affine import BaseVar
-from .formula import ORDER_OPS, SLACK, And, Atom, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, nnf, tree_size
+from .formula import (
+    COMPARE_OPS,
+    ORDER_OPS,
+    SLACK,
+    And,
+    Atom,
+    AtomRef,
+    DetRef,
+    Formula,
+    Kind,
+    Not,
+    Or,
+    atom_set,
+    nnf,
+    tree_size,
+)
 from .methods import Bounds, Component, Context
 from .plan import build_plan
 
@@ -251,7 +266,7 @@ def _try(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> _Spec | None
                 return None
         elif at.kind == Kind.OTHER:
             fam = BY_OP.get(bases[at.lin[0][0]].family)
-            if at.op not in ORDER_OPS or fam is None or fam.op not in OTHER_FAMILIES:
+            if at.op not in COMPARE_OPS or fam is None or fam.op not in OTHER_FAMILIES:
                 return None
             if fam.discrete and not at.exact:
                 return None
@@ -343,6 +358,8 @@ def _try(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> _Spec | None
                            "inexact": np.array([not r[4] for r in rows]),
                            "below": np.array([r[5] in _BELOW for r in rows]),
                            "strict": np.array([r[5] in ("lt", "gt") for r in rows]),
+                           "eq": np.array([r[5] in ("eq", "ne") for r in rows]),
+                           "ne": np.array([r[5] == "ne" for r in rows]),
                            "mag": np.array([slot[r[6]] for r in rows])})
     if b_rows:
         spec.bern = {"pos": np.array([r[0] for r in b_rows]), "p": np.array([slot[r[1]] for r in b_rows])}
@@ -735,6 +752,7 @@ class HierarchicalMethod:
                 ok &= ~np.asarray(broken)
         strict = np.asarray(g["strict"])[None, :, None]
         lows, highs = [], []
+        point_mass: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         dims = [j for j in range(len(pl)) if not np.array_equal(pl[j], ph[j])]  # known values: one corner
         same_b = np.array_equal(bl, bh)
         for corner in range(1 << len(dims)):
@@ -747,8 +765,20 @@ class HierarchicalMethod:
             # below-type X op b (lt/le): non-decreasing in b; above-type (gt/ge): non-increasing
             lows.append(np.where(below_x, np.where(strict, q_lo[0], q_lo[1]), np.where(strict, q_hi[2], q_hi[3])))
             highs.append(np.where(below_x, np.where(strict, q_hi[0], q_hi[1]), np.where(strict, q_lo[2], q_lo[3])))
-        plo[:, pos, :] = np.minimum.reduce(lows)
-        phi[:, pos, :] = np.maximum.reduce(highs)
+            point_mass.append((q_lo[1], q_lo[0], q_hi[1]))  # Pr(X <= b_lo), Pr(X < b_lo), Pr(X <= b_hi)
+        lo_all, hi_all = np.minimum.reduce(lows), np.maximum.reduce(highs)
+        eq = np.asarray(g["eq"])
+        if eq.any():  # X == b: Pr(X <= b) - Pr(X < b); over the box, sup <= sup - inf and inf >= inf - sup
+            le_lo = np.minimum.reduce([c[0] for c in point_mass])
+            lt_lo = np.minimum.reduce([c[1] for c in point_mass])
+            lt_hi = np.maximum.reduce([c[1] for c in point_mass])
+            le_hi = np.maximum.reduce([c[2] for c in point_mass])
+            e_lo = np.where(bl == bh, np.maximum(le_lo - lt_hi, 0.0), 0.0)
+            e_hi = np.minimum(np.maximum(le_hi - lt_lo, 0.0), 1.0)
+            ne = np.asarray(g["ne"])[None, :, None]
+            lo_all = np.where(eq[None, :, None], np.where(ne, 1.0 - e_hi, e_lo), lo_all)
+            hi_all = np.where(eq[None, :, None], np.where(ne, 1.0 - e_lo, e_hi), hi_all)
+        plo[:, pos, :], phi[:, pos, :] = lo_all, hi_all
         bad[:, pos, :] |= ~ok
 
 
