@@ -7,7 +7,7 @@ copied with U's node replaced by a ``param`` node of a pseudo-parameter (node id
 U's descendants become deterministic where U was their only random input) and with the component's
 conjunction as output; its ``Plan`` is built. The method takes the component only when every atom of that
 plan is then a Gaussian comparison over scalar Gaussian draws, a comparison of one scalar draw of another
-family, or a Bernoulli draw (all with order operators), i.e. the component *given U = u* is one the engine
+family, or a Bernoulli draw (order operators; == and != also on one scalar draw), i.e. the component *given U = u* is one the engine
 bounds well, with every coefficient, threshold and draw parameter a deterministic function of (u, params).
 
 Cells (query time). U's support is cut at quantiles j / K (and at 10^-j, 1 - 10^-j in both tails, so the
@@ -35,6 +35,8 @@ Per cell, a certified range of Pr(F | U = u) over u in the cell (route (a): inte
      in the shape); Exponential non-decreasing in the rate; Beta(a, b) non-increasing in a and
      non-decreasing in b (stochastically increasing in a, decreasing in b); Poisson non-increasing in the
      rate. So evaluating the family's exact ``cdfs`` at the 2^arity corners and b's ends spans the range.
+   - X == b on one scalar draw: Pr(X <= b) - Pr(X < b); over the box its sup is at most sup Pr(X <= b_hi)
+     - inf Pr(X < b_lo) and (b known exactly) its inf at least inf Pr(X <= b) - sup Pr(X < b); != is 1 - ==.
    - A Bernoulli draw: Pr(true) = p, in p's interval.
    The program's rounding (``Atom.exact`` false) moves the threshold by at most gamma (|T| + |M| + mag)
    (the engine's own allowance, see ``moments.standard_err``): the lower bound uses the threshold moved
