@@ -78,7 +78,7 @@ from .. import diagnostics as D
 from ..distributions import BY_OP, DRAW_OPS, family_of_op
 from ..ir.program import CONST, DET, RANDOM, IRProgram, Node, ParamInfo, ParamRef
 from ..operators import interval as op_interval
-from .affine import BaseVar
+from .affine import BaseVar, SymDet
 from .formula import (
     COMPARE_OPS,
     ORDER_OPS,
@@ -92,6 +92,7 @@ from .formula import (
     Not,
     Or,
     atom_set,
+    independent_groups,
     nnf,
     tree_size,
 )
@@ -365,13 +366,13 @@ def _try(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> _Spec | None
                            "mag": np.array([slot[r[6]] for r in rows])})
     if b_rows:
         spec.bern = {"pos": np.array([r[0] for r in b_rows]), "p": np.array([slot[r[1]] for r in b_rows])}
-    spec.formula = _compile(shape, atoms, used, bases, slot, plan2)
+    spec.formula = _compile(shape, atoms, used, slot)
     return spec
 
 
-def _evaluator(ir: IRProgram, sym: object, n_ir: int, u: int, roots: list[int]) -> tuple | None:  # type: ignore[type-arg]
+def _evaluator(ir: IRProgram, sym: SymDet, n_ir: int, u: int, roots: list[int]) -> tuple | None:  # type: ignore[type-arg]
     """Slots and vectorised steps evaluating ``roots`` (det nodes of the transformed plan) over a cell."""
-    ops, args, levels, attrs = sym.ops, sym.args, sym.levels, sym.attrs  # type: ignore[attr-defined]
+    ops, args, levels, attrs = sym.ops, sym.args, sym.levels, sym.attrs
     slot: dict[int, int] = {}
     fixed: list[int] = []
     consts: list[tuple[int, float]] = []
@@ -413,7 +414,7 @@ def _evaluator(ir: IRProgram, sym: object, n_ir: int, u: int, roots: list[int]) 
     for (_d, op, same), rs in sorted(groups.items()):
         arity = len(args[rs[0]])
         cols = [np.array([slot[args[r][j]] for r in rs], dtype=np.int64) for j in range(arity)]
-        is_bool = sym.ops[rs[0]] in ("lt", "le", "gt", "ge", "eq", "ne", "and", "or", "not")  # type: ignore[attr-defined]
+        is_bool = ops[rs[0]] in ("lt", "le", "gt", "ge", "eq", "ne", "and", "or", "not")
         steps.append((op, np.array([slot[r] for r in rs], dtype=np.int64), cols, (0, 0) if same else (0, 1),
                       is_bool))
     return (slot, len(slot), np.array([r for r in fixed], dtype=np.int64),
@@ -433,9 +434,8 @@ class _Junction:
     half: tuple[tuple[bool, ...] | None, ...]  # per group: per literal, "above" (the half-line rule), or None
 
 
-def _compile(shape: Formula, atoms: list, used: list[int], bases: list, slot: dict[int, int], plan2: object) -> object:  # type: ignore[type-arg]
+def _compile(shape: Formula, atoms: list[Atom], used: list[int], slot: dict[int, int]) -> object:
     """The formula as nested tuples the query walks: ("a", pos), ("d", slot), ("n", child), _Junction."""
-    from .formula import independent_groups
 
     def draws(g: Formula) -> frozenset[int]:
         return frozenset().union(*(atoms[used[i]].draws for i in atom_set(g)))
