@@ -25,11 +25,13 @@ def method_of(src: str, params: dict) -> tuple[HierarchicalMethod, np.ndarray]: 
 
 
 def levels(src: str, params: dict) -> list[tuple[float, float]]:  # type: ignore[type-arg]
+    """The method's interval at each level, on Pr(program) (a program that is an OR has a negated plan)."""
     m, vals = method_of(src, params)
+    negated = api.load(src).compiled(params).plan.negated
     out = []
     for lv in range(m.levels):
         p, q = m.bounds(vals, set(), lv)
-        out.append((float(p[0]), 1.0 - float(q[0])))
+        out.append((float(q[0]), 1.0 - float(p[0])) if negated else (float(p[0]), 1.0 - float(q[0])))
     return out
 
 
@@ -281,3 +283,26 @@ def test_equality_on_a_count() -> None:
     for lo, hi in levels(src, {}):
         check_mc(lo, hi, hits)
     assert hi - lo < 2e-3
+
+
+def test_two_dependent_gaussian_directions() -> None:
+    """Two literals on different directions sharing draws (given the outer draw): a bivariate normal over
+    the box of standardised thresholds and correlation (Slepian), in an and and in an or."""
+    rng = np.random.default_rng(31)
+    u = rng.gamma(2.0, 0.5, N)
+    x = rng.normal(0.0, np.sqrt(u))
+    y = rng.normal(x, np.sqrt(u))
+    m = rng.normal(0.0, 1.0, N)
+    w = rng.normal(m, np.sqrt(rng.exponential(1.0, N)))
+    for src, hits in [
+        ("bool S() { u = Gamma(2.0, 2.0); x = Gaussian(0.0, u); y = Gaussian(x, u); return y - x < 1.0 && x < 0.5; }",
+         (y - x < 1.0) & (x < 0.5)),
+        ("bool S() { u = Gamma(2.0, 2.0); x = Gaussian(0.0, u); y = Gaussian(x, u); return !(y < 1.0) || x > 0.5; }",
+         (y >= 1.0) | (x > 0.5)),
+        ("bool S() { m = Gaussian(0.0, 1.0); v = Exponential(1.0); y = Gaussian(m, v); return y < 1.0 && m > -1.0; }",
+         (w < 1.0) & (m > -1.0)),
+    ]:
+        got = levels(src, {})
+        for lo, hi in got:
+            check_mc(lo, hi, hits)
+        assert got[-1][1] - got[-1][0] < 2e-3, got[-1]

@@ -45,7 +45,9 @@ Per cell, a certified range of Pr(F | U = u) over u in the cell (route (a): inte
    [0, 1], with a note.
 3. Atoms combine by the formula: children of and/or with disjoint draws are independent given u (their
    bounds multiply; U is the only shared randomness and it is fixed); dependent children get Frechet
-   bounds, except literals that all compare one scalar variable L, whose conjunction is an intersection of
+   bounds, intersected for two Gaussian literals on different directions with the bivariate normal over
+   the box of their standardised thresholds and correlation (see ``_bvn_pair``); literals that all
+   compare one scalar variable L, whose conjunction is an intersection of
    half-lines: Pr = max(0, min Pr(above) + min Pr(below) - 1) exactly (two opposite half-lines cover the
    line or are disjoint), a function non-decreasing in each literal's probability.
 4. lower = sum_k m_k lo_k and (lower bound on Pr(false)) sum_k m_k (1 - hi_k), each minus an allowance for
@@ -79,6 +81,7 @@ from ..distributions import BY_OP, DRAW_OPS, family_of_op
 from ..ir.program import CONST, DET, RANDOM, IRProgram, Node, ParamInfo, ParamRef
 from ..operators import interval as op_interval
 from .affine import BaseVar, SymDet
+from .bvn import bvn_lower
 from .formula import (
     COMPARE_OPS,
     ORDER_OPS,
@@ -366,7 +369,7 @@ def _try(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> _Spec | None
                            "mag": np.array([slot[r[6]] for r in rows])})
     if b_rows:
         spec.bern = {"pos": np.array([r[0] for r in b_rows]), "p": np.array([slot[r[1]] for r in b_rows])}
-    spec.formula = _compile(shape, atoms, used, slot)
+    spec.formula = _compile(shape, atoms, used, slot, {r[0]: i for i, r in enumerate(g_rows)})
     return spec
 
 
@@ -426,15 +429,28 @@ def _evaluator(ir: IRProgram, sym: SymDet, n_ir: int, u: int, roots: list[int]) 
 
 
 @dataclass(frozen=True)
+class _Pair:
+    """Two dependent Gaussian literals on different directions: their rows in the Gaussian arrays, whether
+    each is negated, and the term indices (in each atom's terms) of the base variables they share."""
+
+    rows: tuple[int, int]
+    neg: tuple[bool, bool]
+    t1: np.ndarray
+    t2: np.ndarray
+
+
+@dataclass(frozen=True)
 class _Junction:
     """An and/or: its independent groups; per group, how its dependent members combine."""
 
     conj: bool
     groups: tuple[tuple[object, ...], ...]  # per group: its compiled members
     half: tuple[tuple[bool, ...] | None, ...]  # per group: per literal, "above" (the half-line rule), or None
+    pairs: tuple[_Pair | None, ...] = ()  # per group: two Gaussian literals (bivariate normal), or None
 
 
-def _compile(shape: Formula, atoms: list[Atom], used: list[int], slot: dict[int, int]) -> object:
+def _compile(shape: Formula, atoms: list[Atom], used: list[int], slot: dict[int, int],
+             grow: dict[int, int]) -> object:
     """The formula as nested tuples the query walks: ("a", pos), ("d", slot), ("n", child), _Junction."""
 
     def draws(g: Formula) -> frozenset[int]:
@@ -450,6 +466,22 @@ def _compile(shape: Formula, atoms: list[Atom], used: list[int], slot: dict[int,
             return None
         return tuple(x for pair in at.lin for x in pair), (at.op not in _BELOW) != neg
 
+    def pair(members: list[Formula]) -> _Pair | None:
+        ids, negs = [], []
+        for c in members:
+            h = c.child if isinstance(c, Not) else c
+            if not isinstance(h, AtomRef) or h.id not in grow or atoms[used[h.id]].op not in ORDER_OPS:
+                return None
+            ids.append(h.id)
+            negs.append(isinstance(c, Not))
+        v1 = [v for v, _ in atoms[used[ids[0]]].lin]
+        v2 = [v for v, _ in atoms[used[ids[1]]].lin]
+        shared = sorted(set(v1) & set(v2))
+        if not shared:
+            return None
+        return _Pair((grow[ids[0]], grow[ids[1]]), (negs[0], negs[1]), np.array([v1.index(v) for v in shared]),
+                     np.array([v2.index(v) for v in shared]))
+
     def walk(g: Formula) -> object:
         match g:
             case AtomRef(i):
@@ -460,7 +492,7 @@ def _compile(shape: Formula, atoms: list[Atom], used: list[int], slot: dict[int,
                 return ("n", walk(c))
             case And(cs) | Or(cs):
                 parts = independent_groups([draws(c) for c in cs])
-                groups, half = [], []
+                groups, half, pairs = [], [], []
                 for p in parts:
                     members = [cs[i] for i in p]
                     lits = [literal(c) for c in members]
@@ -469,7 +501,8 @@ def _compile(shape: Formula, atoms: list[Atom], used: list[int], slot: dict[int,
                         h = tuple(x[1] for x in lits)  # type: ignore[index]
                     groups.append(tuple(walk(c) for c in members))
                     half.append(h)
-                return _Junction(isinstance(g, And), tuple(groups), tuple(half))
+                    pairs.append(pair(members) if h is None and len(members) == 2 else None)
+                return _Junction(isinstance(g, And), tuple(groups), tuple(half), tuple(pairs))
         raise AssertionError(g)
 
     return walk(shape)
@@ -649,8 +682,9 @@ class HierarchicalMethod:
             plo = np.zeros((B, spec.n_atoms, C))
             phi = np.ones((B, spec.n_atoms, C))
             bad = np.zeros((B, spec.n_atoms, C), dtype=bool)
+            gx: dict[str, np.ndarray] = {}
             if spec.gauss:
-                self._gauss(LO, HI, plo, phi, bad)
+                gx = self._gauss(LO, HI, plo, phi, bad)
             for grp in spec.other:
                 self._other(grp, LO, HI, plo, phi, bad)
             if spec.bern:
@@ -668,7 +702,7 @@ class HierarchicalMethod:
                 plo = np.where(bad, 0.0, plo)
                 phi = np.where(bad, 1.0, phi)
             plo, phi = np.clip(plo, 0.0, 1.0), np.clip(phi, 0.0, 1.0)
-            lo, hi = _eval(spec.formula, plo, phi, LO, HI)
+            lo, hi = _eval(spec.formula, plo, phi, LO, HI, gx)
             nan_mass = np.isnan(mass).any(axis=1)
             m = np.where(np.isnan(mass), 0.0, mass)
             allow = SLACK + 2 * (C + 1) * CDF_TRUST + 1e-15 * (spec.size + C)
@@ -681,7 +715,8 @@ class HierarchicalMethod:
         q = np.where(bad_row, 0.0, np.maximum(q, 0.0))
         return np.minimum(p, 1.0), np.minimum(q, 1.0)
 
-    def _gauss(self, LO: np.ndarray, HI: np.ndarray, plo: np.ndarray, phi: np.ndarray, bad: np.ndarray) -> None:
+    def _gauss(self, LO: np.ndarray, HI: np.ndarray, plo: np.ndarray, phi: np.ndarray,
+               bad: np.ndarray) -> dict[str, np.ndarray]:
         g = self.spec.gauss
         cl, ch = LO[:, g["c"], :], HI[:, g["c"], :]  # (B, A, T, C)
         ml, mh = LO[:, g["m"], :], HI[:, g["m"], :]
@@ -716,6 +751,8 @@ class HierarchicalMethod:
             highs.append(np.where(live, special.ndtr(x_hi / sl), (x_hi >= 0).astype(float)))
         plo[:, g["pos"], :] = np.minimum(*lows)
         phi[:, g["pos"], :] = np.maximum(*highs)
+        return {"x_lo": x_lo, "x_hi": x_hi, "Vl": Vl, "Vh": Vh, "cl": cl, "ch": ch, "vl": vl, "vh": vh,
+                "below": g["below"]}
 
     def _other(self, g: dict[str, object], LO: np.ndarray, HI: np.ndarray, plo: np.ndarray, phi: np.ndarray,
                bad: np.ndarray) -> None:
@@ -853,7 +890,8 @@ def _nbinom_params(pl: list[np.ndarray], ph: list[np.ndarray]) -> tuple[list[np.
     return [kl, p_lo, q_lo], [kh, p_hi, q_hi]
 
 
-def _eval(node: object, plo: np.ndarray, phi: np.ndarray, LO: np.ndarray, HI: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _eval(node: object, plo: np.ndarray, phi: np.ndarray, LO: np.ndarray, HI: np.ndarray,
+          gx: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) of Pr(formula true | U in cell), (B, C) each."""
     if isinstance(node, tuple):
         kind = node[0]
@@ -861,13 +899,14 @@ def _eval(node: object, plo: np.ndarray, phi: np.ndarray, LO: np.ndarray, HI: np
             return plo[:, node[1], :], phi[:, node[1], :]
         if kind == "d":
             return (LO[:, node[1], :] > 0.5).astype(float), (HI[:, node[1], :] > 0.5).astype(float)
-        lo, hi = _eval(node[1], plo, phi, LO, HI)
+        lo, hi = _eval(node[1], plo, phi, LO, HI, gx)
         return 1.0 - hi, 1.0 - lo
     assert isinstance(node, _Junction)
     conj = node.conj
     glo, ghi = [], []
-    for members, half in zip(node.groups, node.half):
-        parts = [_eval(m, plo, phi, LO, HI) for m in members]
+    pairs = node.pairs or (None,) * len(node.groups)
+    for members, half, pair in zip(node.groups, node.half, pairs):
+        parts = [_eval(m, plo, phi, LO, HI, gx) for m in members]
         if len(parts) == 1:
             lo, hi = parts[0]
         elif half is not None:
@@ -878,11 +917,62 @@ def _eval(node: object, plo: np.ndarray, phi: np.ndarray, LO: np.ndarray, HI: np
         else:
             lo = np.maximum.reduce([p[0] for p in parts])
             hi = np.minimum(np.sum([p[1] for p in parts], axis=0), 1.0)
+        if pair is not None:  # both bounds are sound: keep the tighter of each
+            b_lo, b_hi = _bvn_pair(pair, gx, conj)
+            lo, hi = np.maximum(lo, b_lo), np.minimum(hi, b_hi)
         glo.append(lo)
         ghi.append(hi)
     if conj:
         return np.prod(glo, axis=0), np.prod(ghi, axis=0)
     return 1.0 - np.prod([1.0 - x for x in glo], axis=0), 1.0 - np.prod([1.0 - x for x in ghi], axis=0)
+
+
+def _bvn_pair(pr: _Pair, gx: dict[str, np.ndarray], conj: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Two Gaussian literals eps_i Z_i < x_i (Z_i = L_i - M_i): Pr(both) = BVN(h1, h2, rho), h_i = x_i / sd_i,
+    rho = eps1 eps2 Cov(L1, L2) / (sd1 sd2), is non-decreasing in h1, h2 and rho (Slepian), so the box of
+    (h1, h2, rho) gives [BVN(lower ends), BVN(upper ends)] (bvn_lower's 1e-15 error: 1e-14 added). An or
+    is 1 - Pr(both negations). Cells where an sd may be 0 or a value is not finite get [0, 1]."""
+    (r1, r2), (n1, n2) = pr.rows, pr.neg
+    if not conj:
+        n1, n2 = not n1, not n2
+    below = gx["below"]
+
+    def lit(r: int, neg: bool) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        eps = 1.0 if below[r] else -1.0
+        x_in, x_out = gx["x_lo"][:, r], gx["x_hi"][:, r]
+        if neg:
+            eps, x_in, x_out = -eps, -x_out, -x_in
+        s_lo, s_hi = _widen(np.sqrt(gx["Vl"][:, r]), np.sqrt(gx["Vh"][:, r]))
+        s_lo = np.maximum(s_lo, 0.0)
+        return eps, x_in, x_out, s_lo, s_hi
+
+    e1, xi1, xo1, sl1, sh1 = lit(r1, n1)
+    e2, xi2, xo2, sl2, sh2 = lit(r2, n2)
+    ok = (sl1 > 0) & (sl2 > 0)
+    with np.errstate(all="ignore"):
+        h1 = (np.minimum(xi1 / sl1, xi1 / sh1), np.maximum(xo1 / sl1, xo1 / sh1))
+        h2 = (np.minimum(xi2 / sl2, xi2 / sh2), np.maximum(xo2 / sl2, xo2 / sh2))
+        a_l, a_h = gx["cl"][:, r1][:, pr.t1], gx["ch"][:, r1][:, pr.t1]  # (B, S, C)
+        b_l, b_h = gx["cl"][:, r2][:, pr.t2], gx["ch"][:, r2][:, pr.t2]
+        vl, vh = gx["vl"][:, r1][:, pr.t1], gx["vh"][:, r1][:, pr.t1]  # one variable: one variance
+        ps = np.stack([a_l * b_l, a_l * b_h, a_h * b_l, a_h * b_h])
+        p_lo, p_hi = np.min(ps, axis=0), np.max(ps, axis=0)
+        cov_lo = np.sum(np.minimum(p_lo * vl, p_lo * vh), axis=1)
+        cov_hi = np.sum(np.maximum(p_hi * vl, p_hi * vh), axis=1)
+        cov_lo, cov_hi = _widen(cov_lo, cov_hi)
+        d_lo, d_hi = _widen(sl1 * sl2, sh1 * sh2)
+        rs = np.stack([cov_lo / d_lo, cov_lo / d_hi, cov_hi / d_lo, cov_hi / d_hi])
+        rho_lo, rho_hi = _widen(np.min(rs, axis=0), np.max(rs, axis=0))
+        if e1 * e2 < 0:
+            rho_lo, rho_hi = -rho_hi, -rho_lo
+        rho_lo, rho_hi = np.clip(rho_lo, -1.0, 1.0), np.clip(rho_hi, -1.0, 1.0)
+        ok &= np.isfinite(h1[0]) & np.isfinite(h1[1]) & np.isfinite(h2[0]) & np.isfinite(h2[1]) \
+            & ~np.isnan(rho_lo) & ~np.isnan(rho_hi)
+        z = np.zeros_like(h1[0])
+        lo = bvn_lower(np.where(ok, h1[0], z), np.where(ok, h2[0], z), np.where(ok, rho_lo, z)) - 1e-14
+        hi = bvn_lower(np.where(ok, h1[1], z), np.where(ok, h2[1], z), np.where(ok, rho_hi, z)) + 1e-14
+    lo, hi = np.where(ok, np.maximum(lo, 0.0), 0.0), np.where(ok, np.minimum(hi, 1.0), 1.0)
+    return (lo, hi) if conj else (1.0 - hi, 1.0 - lo)
 
 
 def _half(parts: list[tuple[np.ndarray, np.ndarray]], above: tuple[bool, ...], conj: bool) -> tuple[np.ndarray, np.ndarray]:
