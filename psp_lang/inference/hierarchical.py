@@ -950,8 +950,8 @@ def _bvn_pair(pr: _Pair, gx: dict[str, np.ndarray], conj: bool) -> tuple[np.ndar
     e2, xi2, xo2, sl2, sh2 = lit(r2, n2)
     ok = (sl1 > 0) & (sl2 > 0)
     with np.errstate(all="ignore"):
-        h1 = (np.minimum(xi1 / sl1, xi1 / sh1), np.maximum(xo1 / sl1, xo1 / sh1))
-        h2 = (np.minimum(xi2 / sl2, xi2 / sh2), np.maximum(xo2 / sl2, xo2 / sh2))
+        h1 = _widen(np.minimum(xi1 / sl1, xi1 / sh1), np.maximum(xo1 / sl1, xo1 / sh1))
+        h2 = _widen(np.minimum(xi2 / sl2, xi2 / sh2), np.maximum(xo2 / sl2, xo2 / sh2))
         a_l, a_h = gx["cl"][:, r1][:, pr.t1], gx["ch"][:, r1][:, pr.t1]  # (B, S, C)
         b_l, b_h = gx["cl"][:, r2][:, pr.t2], gx["ch"][:, r2][:, pr.t2]
         vl, vh = gx["vl"][:, r1][:, pr.t1], gx["vh"][:, r1][:, pr.t1]  # one variable: one variance
