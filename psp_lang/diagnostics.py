@@ -1773,3 +1773,20 @@ def discrete_poisson_support(limit: int) -> str:
     """The note when a Poisson rate is too large to enumerate its counts."""
     return (f"a Poisson rate is so large that its likely counts span more than {limit:,} values: those runs "
             "were left out of the exact discrete propagation (the interval is widened)")
+# --- inference/hierarchical.py: a draw whose argument is another draw, bounded over cells of that draw ---
+
+def hier_cell_widened(line: int) -> str:
+    """The note when, on part of the outer draw's range, a parameter computed from it is invalid or unbounded."""
+    return (f"line {line}: on part of the hierarchical draw's range a distribution parameter computed from it "
+            "is invalid, unbounded or not a number; that part contributes [0, 1]")
+
+
+def hier_cells_capped(line: int, cells: int) -> str:
+    """The note when the outer draw's cells were limited by the memory budget."""
+    return f"line {line}: the hierarchical draw was split into only {cells} cells (memory limit)"
+
+
+def hier_too_large(line: int, size: int) -> str:
+    """The note when even the coarsest split of the outer draw exceeds the memory budget."""
+    return (f"line {line}: bounding this hierarchical draw needs {size:,} interval values per candidate "
+            "(over the limit); it contributes [0, 1]")
