@@ -1713,3 +1713,32 @@ _FOLD_PROBLEMS = {
 def fold_problem(code: str) -> str:
     """The words for an operators.FoldError problem code (e.g. "log_zero" -> "log of zero")."""
     return _FOLD_PROBLEMS.get(code, code)
+
+
+# --- inference/convolve.py: affine comparisons of several independent scalar draws ---
+
+def convolve_too_many_vars(line: int, n: int, limit: int) -> str:
+    """The note when a comparison mixes more independent draws than the cell method conditions on."""
+    return (f"line {line}: a comparison mixes {n} independent draws at these parameter values (the cell "
+            f"method takes at most {limit}); its component contributes [0, 1]")
+
+
+def convolve_work_limit(line: int, work: int, limit: int) -> str:
+    """The note when the cell method's arrays for one query would exceed the work limit."""
+    return (f"line {line}: conditioning on cells would need {work:,} array elements per query (limit "
+            f"{limit:,}); its component contributes [0, 1]")
+
+
+def convolve_level_cut(line: int, asked: int, used: int) -> str:
+    """The note when the cell method refines less than asked, to stay within its work limit."""
+    return f"line {line}: cell refinement {asked} would exceed the work limit; refinement {used} was used"
+
+
+def convolve_gauss_invalid() -> str:
+    """What is wrong with a Gaussian part whose mean or variance is not finite or not valid."""
+    return "the Gaussian part of a comparison has a non-finite or invalid mean, variance or correlation"
+
+
+def convolve_cdf_nonfinite(family: str) -> str:
+    """What is wrong when a family's cdf gives NaN at some parameter values."""
+    return f"a {family} distribution function is not finite"

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import diagnostics as D
+from . import convolve
 from .covariance import CovTables
 from .evaluate import TemplateEval
 from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, independent_groups
@@ -29,7 +30,7 @@ from .planar import PlanarBounds, PlanarInfo, planar_bounds, planar_info
 from .templates import Template, dir_key, formula_draws, make_templates
 
 #: the certified methods tried, in order, on each component before the built-in kinds (see ``methods``)
-BUILDERS: list[Builder] = []
+BUILDERS: list[Builder] = [convolve.build]
 
 PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
 
