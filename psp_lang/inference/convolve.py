@@ -141,6 +141,19 @@ def _is_int(fam: str) -> bool:
     return fam != GAUSS and BY_OP[fam].discrete and BY_OP[fam].result == "int"
 
 
+def _allocate(total: float, spread: np.ndarray) -> list[int]:
+    """Cells per conditioned variable: about total in all, in proportion to each one's spread (the
+    conditioning error of a variable is about its spread over its cell count)."""
+    m = len(spread)
+    if m == 0:
+        return []
+    w = np.where(np.isfinite(spread) & (spread > 0), spread, 0.0)
+    if not (w > 0).all():
+        w = np.where(w > 0, w, max(float(w.max()), 1.0) * 1e-3)
+    per = total ** (1.0 / m) * w / np.exp(np.mean(np.log(w)))
+    return [int(np.clip(round(x), 2, total)) for x in per]
+
+
 def _levels(k: int, lo_tail: bool, hi_tail: bool) -> tuple[np.ndarray, np.ndarray]:
     """Quantile levels q (and 1 - q, accurately) of k equal cells, with each unbounded end's last cell
     cut geometrically (so a tail cell that reaches infinity has a tiny mass)."""
@@ -330,24 +343,24 @@ class ConvolveMethod:
         b = vals.shape[0]
         A = len(self.order)
         # which variable is measured exactly: the widest spread, weighted by the atoms it enters
-        score = []
+        score, spread = [], []
         for e in ev:
             prm = e.params[:2] if e.fam == GAUSS else e.params
             with np.errstate(all="ignore"):
                 iqr = QUANTILES[e.fam](prm, np.array(0.75), np.array(0.25)) - \
                     QUANTILES[e.fam](prm, np.array(0.25), np.array(0.75))
-                w = iqr * np.max(np.abs(e.coef), axis=1) * (1 + np.sum(e.coef != 0, axis=1))
+                w = iqr * np.max(np.abs(e.coef), axis=1)
             w = np.where(np.isfinite(w), w, 0.0)
-            score.append(float(np.median(w)) if b else 0.0)
+            spread.append(float(np.median(w)) if b else 0.0)
+            score.append(spread[-1] * (1 + float(np.median(np.sum(e.coef != 0, axis=1))) if b else 0.0))
         yi = int(np.argmax(score))
         cond = [e for i, e in enumerate(ev) if i != yi]
+        sp = np.array([s for i, s in enumerate(spread) if i != yi])
         m = len(cond)
         lev = level
         while True:
-            k = max(2, int(round((CELLS0 * 4.0 ** lev) ** (1.0 / m)))) if m else 1
-            ncell = 1
-            for e in cond:
-                ncell *= k + 2 * self._ntail(k)
+            ks = _allocate(CELLS0 * 4.0 ** lev, sp)
+            ncell = int(np.prod([k + 2 * self._ntail(k) for k in ks])) if m else 1
             per_row = ncell * (2 * A) * (4 * A + 1) + ncell * A * 4
             if per_row <= MAX_ELEMS or lev == 0:
                 break
@@ -362,14 +375,14 @@ class ConvolveMethod:
         for s in range(0, b, chunk):
             sl = slice(s, s + chunk)
             sub = [e.rows(sl) for e in ev]
-            p[sl], q[sl] = self._core(vals[sl], sub, yi, k, notes)
+            p[sl], q[sl] = self._core(vals[sl], sub, yi, ks, notes)
         return p, q
 
     @staticmethod
     def _ntail(k: int) -> int:
         return max(1, int(np.ceil(np.log(1.0 / (k * TAIL_MASS)) / np.log(TAIL_RATIO))))
 
-    def _core(self, vals: np.ndarray, ev: list[_EVar], yi: int, k: int, notes: set[str]) -> Bounds:
+    def _core(self, vals: np.ndarray, ev: list[_EVar], yi: int, ks: list[int], notes: set[str]) -> Bounds:
         b = vals.shape[0]
         A = len(self.order)
         infos = [self.atoms[a] for a in self.order]
@@ -424,7 +437,7 @@ class ConvolveMethod:
         g_eff = np.where(exact, 0.0, gam[None, :])  # (b, A)
         # cells of the conditioned variables
         masses, ranges = [], []
-        for e in cond:
+        for e, k in zip(cond, ks):
             lo_s, hi_s = _support(e.fam, e.params)
             ql, qc = _levels(k, bool(np.any(np.isinf(lo_s))), bool(np.any(np.isinf(hi_s))))
             prm = [x[:, None] for x in e.params]
