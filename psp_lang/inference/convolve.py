@@ -187,9 +187,11 @@ class _AtomInfo:
 
 @dataclass(frozen=True)
 class _Group:
-    """Exponential / Gamma variables that may merge into one Gamma (same atoms)."""
+    """Exponential / Gamma variables that may merge into one Gamma (same atoms); a part of a larger
+    group (the ones that share one rate node) is merged only where the larger group is not."""
 
     vars: tuple[int, ...]
+    parent: int = -1  # the index of the larger group this is a part of
 
 
 @dataclass
@@ -326,6 +328,9 @@ class ConvolveMethod:
             ok, s = self._merge_mask(vals, g)
             masks.append(ok)
             sums.append(s)
+        for gi, g in enumerate(self.groups):
+            if g.parent >= 0:
+                masks[gi] = masks[gi] & ~masks[g.parent]
         keys = np.stack(masks, axis=1) if masks else np.zeros((B, 0), dtype=bool)
         uniq = np.unique(keys, axis=0) if B else keys
         for key in uniq:
@@ -447,8 +452,12 @@ class ConvolveMethod:
             edges = np.maximum.accumulate(edges, axis=1)
             edges = np.clip(edges, lo_s[:, None], hi_s[:, None])
             inner = edges[:, 1:-1]
-            if _is_int(e.fam):
+            if _is_int(e.fam):  # edges at half-integers; one integer per cell where the bulk has few
                 inner = np.where(np.isfinite(inner), np.floor(inner) + 0.5, inner)
+                first, last = inner[:, :1], inner[:, -1:]
+                unit = first + np.arange(inner.shape[1], dtype=np.float64)[None, :]
+                fits = np.isfinite(first) & np.isfinite(last) & (last - first < inner.shape[1]) & (first < 2.0 ** 52)
+                inner = np.where(fits, unit, inner)
             with np.errstate(all="ignore"):
                 lt, le, gt, ge = _cdfs(e.fam, prm, inner)
             n = inner.shape[1] + 1
@@ -786,8 +795,18 @@ def build(ctx: Context, comp: Component) -> ComponentMethod | None:
         if bases[v].family in ("exponential", "gamma"):
             pat = tuple(i for i in ids if v in infos[i].coef)
             by_pattern.setdefault(pat, []).append(v)
-    groups = [_Group(tuple(vs)) for vs in by_pattern.values() if len(vs) > 1]
-    n_min = len(nvars) - sum(len(g.vars) - 1 for g in groups) + (1 if gauss is not None else 0)
+    groups: list[_Group] = []
+    for vs in by_pattern.values():
+        if len(vs) < 2:
+            continue
+        whole = len(groups)
+        groups.append(_Group(tuple(vs)))
+        by_rate: dict[int, list[int]] = {}
+        for v in vs:
+            by_rate.setdefault(bases[v].args[-1], []).append(v)
+        if len(by_rate) > 1:
+            groups.extend(_Group(tuple(part), whole) for part in by_rate.values() if len(part) > 1)
+    n_min = len(nvars) - sum(len(g.vars) - 1 for g in groups if g.parent < 0) + (1 if gauss is not None else 0)
     if n_min > MAX_VARS:
         return None
     line = plan.ir.nodes[comp.nodes[0]].span.line if comp.nodes else 0
