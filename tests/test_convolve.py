@@ -50,10 +50,10 @@ ERLANG = """bool f(double l, double T) { double t1 = Exponential(l); double t2 =
   double t3 = Exponential(l); return t1 + t2 + t3 <= T; }"""
 
 
-@pytest.mark.parametrize("l, T", [(1.0, 3.0), (0.5, 2.0), (1e-200, 3e200), (1e155, 4e-155), (2.0, 0.01)])
-def test_erlang_is_exact(l: float, T: float) -> None:
-    lo, hi, method = _query(ERLANG, {"l": l, "T": T})
-    x = l * T
+@pytest.mark.parametrize("rate, T", [(1.0, 3.0), (0.5, 2.0), (1e-200, 3e200), (1e155, 4e-155), (2.0, 0.01)])
+def test_erlang_is_exact(rate: float, T: float) -> None:
+    lo, hi, method = _query(ERLANG, {"l": rate, "T": T})
+    x = rate * T
     exact = 1.0 - math.exp(-x) * (1.0 + x + x * x / 2)
     assert method == "convolve"
     _inside(lo, hi, exact)
