@@ -70,6 +70,21 @@ GAUSS = "_gauss"  # the Gaussian part's family name here: params (mean, sd)
 Quantile = Callable[[list[np.ndarray], np.ndarray, np.ndarray], np.ndarray]
 
 
+def _sided(lower: Callable[[np.ndarray], np.ndarray], upper: Callable[[np.ndarray], np.ndarray], q: np.ndarray,
+           qc: np.ndarray) -> np.ndarray:
+    """lower(q) where q < 1/2, else upper(1 - q) (given accurately as qc); with levels shared by the rows
+    (q of shape (1, n)) each side is evaluated on its own columns only."""
+    if q.ndim == 2 and q.shape[0] == 1:
+        low = q[0] < 0.5
+        a, b = lower(q[:, low]), upper(qc[:, ~low])
+        rows = np.broadcast_shapes(a.shape[:1], b.shape[:1])[0]
+        out = np.empty((rows, q.shape[1]))
+        out[:, low] = a
+        out[:, ~low] = b
+        return out
+    return np.where(q < 0.5, lower(q), upper(qc))
+
+
 def _q_exponential(p: list[np.ndarray], q: np.ndarray, qc: np.ndarray) -> np.ndarray:
     with np.errstate(all="ignore"):
         return -np.log(qc) / p[0]  # type: ignore[no-any-return]
@@ -77,20 +92,20 @@ def _q_exponential(p: list[np.ndarray], q: np.ndarray, qc: np.ndarray) -> np.nda
 
 def _q_gamma(p: list[np.ndarray], q: np.ndarray, qc: np.ndarray) -> np.ndarray:
     with np.errstate(all="ignore"):
-        x = np.where(q < 0.5, special.gammaincinv(p[0], q), special.gammainccinv(p[0], qc))
+        x = _sided(lambda v: special.gammaincinv(p[0], v), lambda v: special.gammainccinv(p[0], v), q, qc)
         return x / p[1]  # type: ignore[no-any-return]
 
 
 def _q_beta(p: list[np.ndarray], q: np.ndarray, qc: np.ndarray) -> np.ndarray:
     with np.errstate(all="ignore"):
-        return np.where(q < 0.5, special.betaincinv(p[0], p[1], q),  # type: ignore[no-any-return]
-                        1.0 - special.betaincinv(p[1], p[0], qc))
+        return _sided(lambda v: special.betaincinv(p[0], p[1], v),
+                      lambda v: 1.0 - special.betaincinv(p[1], p[0], v), q, qc)
 
 
 def _q_poisson(p: list[np.ndarray], q: np.ndarray, qc: np.ndarray) -> np.ndarray:
     lam = p[0]
     with np.errstate(all="ignore"):
-        z = np.where(q < 0.5, special.ndtri(q), -special.ndtri(qc))
+        z = _sided(special.ndtri, lambda v: -special.ndtri(v), q, qc)
         normal = lam + np.sqrt(lam) * z
         exact = special.pdtrik(q, lam)
         return np.where((lam > 1e6) | np.isnan(exact), normal, exact)  # type: ignore[no-any-return]
@@ -99,7 +114,7 @@ def _q_poisson(p: list[np.ndarray], q: np.ndarray, qc: np.ndarray) -> np.ndarray
 def _q_gauss(p: list[np.ndarray], q: np.ndarray, qc: np.ndarray) -> np.ndarray:
     m, s = p
     with np.errstate(all="ignore"):
-        z = np.where(q < 0.5, special.ndtri(q), -special.ndtri(qc))
+        z = _sided(special.ndtri, lambda v: -special.ndtri(v), q, qc)
         return np.where(s > 0, m + s * z, m)  # type: ignore[no-any-return]
 
 
@@ -224,10 +239,16 @@ class ConvolveMethod:
     line: int
     name: str = "convolve"
     levels: int = LEVELS
+    single: bool | None = None  # the formula is one atom (False) or its negation (True)
     _col: dict[int, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self._col = {a: i for i, a in enumerate(self.order)}
+        f, neg = self.formula, False
+        while isinstance(f, Not):
+            f, neg = f.child, not neg
+        if isinstance(f, AtomRef):
+            self.single = neg
 
     # --- per row: closed forms -------------------------------------------------------------------
     def _shape_rate(self, vals: np.ndarray, v: int) -> tuple[np.ndarray, np.ndarray]:
@@ -443,48 +464,17 @@ class ConvolveMethod:
         # cells of the conditioned variables
         masses, ranges = [], []
         for e, k in zip(cond, ks):
-            lo_s, hi_s = _support(e.fam, e.params)
-            ql, qc = _levels(k, bool(np.any(np.isinf(lo_s))), bool(np.any(np.isinf(hi_s))))
-            prm = [x[:, None] for x in e.params]
-            with np.errstate(all="ignore"):
-                edges = QUANTILES[e.fam](prm, ql[None, :], qc[None, :])  # (b, n+1)
-            edges = np.where(np.isnan(edges), -np.inf, edges)
-            edges = np.maximum.accumulate(edges, axis=1)
-            edges = np.clip(edges, lo_s[:, None], hi_s[:, None])
-            inner = edges[:, 1:-1]
-            if _is_int(e.fam):  # edges at half-integers; one integer per cell where the bulk has few
-                inner = np.where(np.isfinite(inner), np.floor(inner) + 0.5, inner)
-                first, last = inner[:, :1], inner[:, -1:]
-                unit = first + np.arange(inner.shape[1], dtype=np.float64)[None, :]
-                fits = np.isfinite(first) & np.isfinite(last) & (last - first < inner.shape[1]) & (first < 2.0 ** 52)
-                inner = np.where(fits, unit, inner)
-            with np.errstate(all="ignore"):
-                lt, le, gt, ge = _cdfs(e.fam, prm, inner)
-            n = inner.shape[1] + 1
-            lead = np.zeros((b, 1))
-            le_e = np.concatenate([lead, le, lead + 1.0], axis=1)  # Pr(X <= e_j), with e_0 below, e_n above
-            gt_e = np.concatenate([lead + 1.0, gt, lead], axis=1)
-            upper = le_e[:, :-1] > 0.5
-            mass = np.where(upper, gt_e[:, :-1] - gt_e[:, 1:], le_e[:, 1:] - le_e[:, :-1])
-            mass = np.maximum(np.nan_to_num(mass, nan=0.0), 0.0)
-            with np.errstate(all="ignore"):
-                cb = ~np.isfinite(le).all(axis=1) | ~np.isfinite(gt).all(axis=1)
+            prm_rows = np.stack(e.params + ([e.absmean] if e.absmean is not None else []), axis=1)
+            if b > 1:  # a batch usually varies thresholds, not distributions: cells once per parameter row
+                uniq, inv = np.unique(prm_rows, axis=0, return_inverse=True)
+                inv = inv.reshape(-1)
+            else:
+                uniq, inv = prm_rows, np.zeros(1, dtype=np.int64)
+            mass, lo, hi, inner, cb = _cells(e.fam, [uniq[:, j] for j in range(uniq.shape[1])], k)
+            mass, lo, hi, inner, cb = mass[inv], lo[inv], hi[inv], inner[inv], cb[inv]
             if cb.any():
                 bad |= cb
-                why.append(D.convolve_cdf_nonfinite(e.fam))
-            lo = np.concatenate([lo_s[:, None], inner], axis=1)
-            hi = np.concatenate([inner, hi_s[:, None]], axis=1)
-            if _is_int(e.fam):
-                lo = np.concatenate([lo_s[:, None], inner + 0.5], axis=1)
-                hi = np.concatenate([inner - 0.5, hi_s[:, None]], axis=1)
-                hi = np.maximum(hi, lo)  # an empty cell (mass 0): any range
-            if e.fam == GAUSS:  # the sd's and mean's rounding moves each edge's probability a little
-                s_ = e.params[1][:, None]
-                with np.errstate(all="ignore"):
-                    gerr = 64 * EPS * (np.abs(inner) + np.abs(e.params[0][:, None]) + e.absmean[:, None]) / s_  # type: ignore[index]
-                gerr = np.where(s_ > 0, np.minimum(0.41 * gerr + 1e-13, 1.0), 0.0)
-                mass = np.maximum(mass - 2 * np.concatenate([gerr, lead], axis=1), 0.0)
-            assert mass.shape[1] == n
+                why.append(D.convolve_cdf_nonfinite(e.fam if e.fam != GAUSS else "gaussian"))
             masses.append(mass)
             ranges.append((lo, hi))
             if np.any(exact):  # the exact path needs every product c x below INT_LIMIT
@@ -516,10 +506,51 @@ class ConvolveMethod:
         cm = cm.reshape(b, N)
         with np.errstate(all="ignore"):
             d0 = (g_eff * (np.abs(t) + mag))[:, :, None]
+            material = g_eff * mag > 1e-9 * (np.abs(t) + 1.0)
+        if np.any(material):  # the program's own rounding is large here: say so (the bound allows for it)
+            notes.add(D.bound_program_rounding(float(np.max(np.where(material, mag, 0.0)))))
+        with np.errstate(all="ignore"):
             sT = t[:, :, None] - d0 - Rp
             sF = t[:, :, None] + d0 - Rm
             bT, kT, bF, kF = _halflines(sT, sF, Y.coef[:, :, None], g_eff[:, :, None], exact[:, :, None],
                                         strict[None, :, None])
+        prm = [x[:, None, None] for x in Y.params]
+        if self.single is not None:  # one atom (or its negation): the two half-lines' masses directly
+            srt = np.concatenate([bT, bF], axis=1).transpose(0, 2, 1)  # (b, N, 2): for the allowance
+            prm2 = [x[:, None] for x in Y.params]
+            mT = _halfline_mass(Y.fam, prm2, bT[:, 0, :], kT[:, 0, :])
+            mF = _halfline_mass(Y.fam, prm2, bF[:, 0, :], kF[:, 0, :])
+            pc, qc_ = (mF, mT) if self.single else (mT, mF)
+            with np.errstate(all="ignore"):
+                ybad = ~np.isfinite(mT).all(axis=1) | ~np.isfinite(mF).all(axis=1)
+            if ybad.any():
+                bad |= ybad
+                why.append(D.convolve_cdf_nonfinite(Y.fam if Y.fam != GAUSS else "gaussian"))
+        else:
+            pc, qc_, srt = self._pieces(vals, Y, prm, bT, kT, bF, kF, bad, why)
+        allow = ALLOW + SLACK + CDF_REL * (4 * A + 1 + sum(mk.shape[1] for mk in masses))
+        if Y.fam == GAUSS:  # the standardisation's rounding: each break's probability moves a little
+            s_ = Y.params[1][:, None, None]
+            with np.errstate(all="ignore"):
+                gerr = 64 * EPS * (np.abs(srt) + np.abs(prm[0]) + Y.absmean[:, None, None]) / s_  # type: ignore[index]
+                gerr = np.where(s_ > 0, np.minimum(0.41 * gerr + 1e-13, 1.0), 0.0)
+            corr = 2 * np.sum(gerr, axis=2)
+            pc = pc - corr
+            qc_ = qc_ - corr
+        p = np.sum(cm * np.maximum(pc, 0.0), axis=1) - allow
+        q = np.sum(cm * np.maximum(qc_, 0.0), axis=1) - allow
+        p = np.where(bad | ~np.isfinite(p), 0.0, np.maximum(p, 0.0))
+        q = np.where(bad | ~np.isfinite(q), 0.0, np.maximum(q, 0.0))
+        for w in why:
+            notes.add(D.bound_widened_at(self.line, w))
+        return p, q
+
+    def _pieces(self, vals: np.ndarray, Y: _EVar, prm: list[np.ndarray], bT: np.ndarray, kT: np.ndarray,
+                bF: np.ndarray, kF: np.ndarray, bad: np.ndarray, why: list[str]) -> tuple[np.ndarray, ...]:
+        """Per cell, lower bounds on Pr(formula true) and false from Y's pieces between the break points
+        (three-valued truth of the formula on each piece); also the sorted breaks."""
+        b, N = bT.shape[0], bT.shape[2]
+        A = len(self.order)
         # pieces between the sorted break points, and the formula's three-valued truth on them
         brk = np.concatenate([bT, bF], axis=1).transpose(0, 2, 1)  # (b, N, 2A)
         kinds = np.concatenate([kT, kF], axis=1).transpose(0, 2, 1)
@@ -560,7 +591,6 @@ class ConvolveMethod:
 
         st, sf = tv(self.formula)
         # the pieces' masses under Y
-        prm = [x[:, None, None] for x in Y.params]
         lt, le, gt, ge = _cdfs(Y.fam, prm, srt)
         zero = np.zeros((b, N, 1))
         one = zero + 1.0
@@ -578,26 +608,66 @@ class ConvolveMethod:
         with np.errstate(all="ignore"):
             ybad = ~np.isfinite(lt).all(axis=(1, 2)) | ~np.isfinite(gt).all(axis=(1, 2))
         if ybad.any():
-            bad |= ybad
+            bad |= ybad  # (in place: the caller's array)
             why.append(D.convolve_cdf_nonfinite(Y.fam if Y.fam != GAUSS else "gaussian"))
         pc = np.sum(pm * st, axis=2)
         qc_ = np.sum(pm * sf, axis=2)
-        allow = ALLOW + SLACK + CDF_REL * (4 * A + 1 + sum(mk.shape[1] for mk in masses))
-        if Y.fam == GAUSS:  # the standardisation's rounding: each break's probability moves a little
-            s_ = Y.params[1][:, None, None]
-            with np.errstate(all="ignore"):
-                gerr = 64 * EPS * (np.abs(srt) + np.abs(prm[0]) + Y.absmean[:, None, None]) / s_  # type: ignore[index]
-                gerr = np.where(s_ > 0, np.minimum(0.41 * gerr + 1e-13, 1.0), 0.0)
-            corr = 2 * np.sum(gerr, axis=2)
-            pc = pc - corr
-            qc_ = qc_ - corr
-        p = np.sum(cm * np.maximum(pc, 0.0), axis=1) - allow
-        q = np.sum(cm * np.maximum(qc_, 0.0), axis=1) - allow
-        p = np.where(bad | ~np.isfinite(p), 0.0, np.maximum(p, 0.0))
-        q = np.where(bad | ~np.isfinite(q), 0.0, np.maximum(q, 0.0))
-        for w in why:
-            notes.add(D.bound_widened_at(self.line, w))
-        return p, q
+        return pc, qc_, srt
+
+
+def _halfline_mass(fam: str, prm: list[np.ndarray], bk: np.ndarray, kind: np.ndarray) -> np.ndarray:
+    """Pr(Y in the half-line (bk, kind)) for each entry."""
+    lt, le, gt, ge = _cdfs(fam, prm, bk)
+    out = np.where(kind == _ALL, 1.0, 0.0)
+    out = np.where(kind == _LT, lt, np.where(kind == _LE, le, out))
+    out = np.where(kind == _GT, gt, np.where(kind == _GE, ge, out))
+    return np.maximum(out, 0.0)  # type: ignore[no-any-return]
+
+
+def _cells(fam: str, params: list[np.ndarray], k: int) -> tuple[np.ndarray, ...]:
+    """A conditioned variable's cells for each parameter row: masses (lower bounds, summing to at most 1),
+    value ranges [lo, hi] (closed supersets of each cell), the interior edges, and the rows whose cdfs are
+    not finite. The Gaussian part's params are (mean, sd, absmean)."""
+    b = params[0].shape[0]
+    base = params[:2] if fam == GAUSS else params
+    lo_s, hi_s = _support(fam, base)
+    ql, qc = _levels(k, bool(np.any(np.isinf(lo_s))), bool(np.any(np.isinf(hi_s))))
+    prm = [x[:, None] for x in base]
+    with np.errstate(all="ignore"):
+        edges = QUANTILES[fam](prm, ql[None, :], qc[None, :])  # (b, n+1)
+    edges = np.where(np.isnan(edges), -np.inf, edges)
+    edges = np.maximum.accumulate(edges, axis=1)
+    edges = np.clip(edges, lo_s[:, None], hi_s[:, None])
+    inner = edges[:, 1:-1]
+    if _is_int(fam):  # edges at half-integers; one integer per cell where the bulk has few values
+        inner = np.where(np.isfinite(inner), np.floor(inner) + 0.5, inner)
+        first, last = inner[:, :1], inner[:, -1:]
+        unit = first + np.arange(inner.shape[1], dtype=np.float64)[None, :]
+        fits = np.isfinite(first) & np.isfinite(last) & (last - first < inner.shape[1]) & (first < 2.0 ** 52)
+        inner = np.where(fits, unit, inner)
+    with np.errstate(all="ignore"):
+        lt, le, gt, ge = _cdfs(fam, prm, inner)
+    lead = np.zeros((b, 1))
+    le_e = np.concatenate([lead, le, lead + 1.0], axis=1)  # Pr(X <= e_j), with e_0 below, e_n above
+    gt_e = np.concatenate([lead + 1.0, gt, lead], axis=1)
+    upper = le_e[:, :-1] > 0.5
+    mass = np.where(upper, gt_e[:, :-1] - gt_e[:, 1:], le_e[:, 1:] - le_e[:, :-1])
+    mass = np.maximum(np.nan_to_num(mass, nan=0.0), 0.0)
+    with np.errstate(all="ignore"):
+        cb = ~np.isfinite(le).all(axis=1) | ~np.isfinite(gt).all(axis=1)
+    lo = np.concatenate([lo_s[:, None], inner], axis=1)
+    hi = np.concatenate([inner, hi_s[:, None]], axis=1)
+    if _is_int(fam):
+        lo = np.concatenate([lo_s[:, None], inner + 0.5], axis=1)
+        hi = np.concatenate([inner - 0.5, hi_s[:, None]], axis=1)
+        hi = np.maximum(hi, lo)  # an empty cell (mass 0): any range
+    if fam == GAUSS:  # the sd's and mean's rounding moves each edge's probability a little
+        m_, s_, am = params[0][:, None], params[1][:, None], params[2][:, None]
+        with np.errstate(all="ignore"):
+            gerr = 64 * EPS * (np.abs(inner) + np.abs(m_) + am) / s_
+        gerr = np.where(s_ > 0, np.minimum(0.41 * gerr + 1e-13, 1.0), 0.0)
+        mass = np.maximum(mass - 2 * np.concatenate([gerr, lead], axis=1), 0.0)
+    return mass, lo, hi, inner, cb
 
 
 def m_len(masses: list[np.ndarray]) -> int:
