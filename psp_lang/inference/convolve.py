@@ -240,6 +240,7 @@ class ConvolveMethod:
     name: str = "convolve"
     levels: int = LEVELS
     single: bool | None = None  # the formula is one atom (False) or its negation (True)
+    fnodes: int = 0  # the formula's distinct nodes (each holds two arrays per cell and piece)
     _col: dict[int, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -249,6 +250,7 @@ class ConvolveMethod:
             f, neg = f.child, not neg
         if isinstance(f, AtomRef):
             self.single = neg
+        self.fnodes = tree_size(self.formula, MAX_TREE)
 
     # --- per row: closed forms -------------------------------------------------------------------
     def _shape_rate(self, vals: np.ndarray, v: int) -> tuple[np.ndarray, np.ndarray]:
@@ -387,7 +389,7 @@ class ConvolveMethod:
         while True:
             ks = _allocate(CELLS0 * 4.0 ** lev, sp)
             ncell = int(np.prod([k + 2 * self._ntail(k) for k in ks])) if m else 1
-            per_row = ncell * (2 * A) * (4 * A + 1) + ncell * A * 4
+            per_row = ncell * ((2 * A + 2 * self.fnodes) * (4 * A + 1) + A * 4)
             if per_row <= MAX_ELEMS or lev == 0:
                 break
             lev -= 1
@@ -878,6 +880,11 @@ def build(ctx: Context, comp: Component) -> ComponentMethod | None:
             groups.extend(_Group(tuple(part), whole) for part in by_rate.values() if len(part) > 1)
     n_min = len(nvars) - sum(len(g.vars) - 1 for g in groups if g.parent < 0) + (1 if gauss is not None else 0)
     if n_min > MAX_VARS:
+        return None
+    m0 = n_min - 1  # conditioned variables at best; level 0 must fit the work limit
+    k0 = max(2, int(round(CELLS0 ** (1.0 / m0)))) if m0 else 1
+    ncell = (k0 + 2 * ConvolveMethod._ntail(k0)) ** m0 if m0 else 1
+    if ncell * ((2 * len(ids) + 2 * tree_size(comp.formula, MAX_TREE)) * (4 * len(ids) + 1) + 4 * len(ids)) > MAX_ELEMS:
         return None
     line = plan.ir.nodes[comp.nodes[0]].span.line if comp.nodes else 0
     return ConvolveMethod(bases, comp.formula, infos, ids, nvars, groups, gauss, line)
