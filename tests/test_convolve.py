@@ -140,6 +140,11 @@ def test_poisson_point_masses() -> None:
         lo, hi, _ = _query(src3, {"T": T})
         _inside(lo, hi, float(special.pdtr(T - 1, 5.0)) if T > 0 else 0.0)
         assert hi - lo < 1e-9
+    # a double threshold against an exact int sum: still decided exactly at the point masses
+    src5 = "bool f(double T) { int n = Poisson(3.0); int k = Poisson(2.0); return n + k <= T; }"
+    lo, hi, _ = _query(src5, {"T": 5.0})
+    _inside(lo, hi, float(special.pdtr(5, 5.0)))
+    assert hi - lo < 1e-9
     # computed in doubles (0.1 * n rounds): sound, never decided at a point mass by the engine's arithmetic
     src4 = "bool f(double T) { int n = Poisson(3.0); int k = Poisson(2.0); return 0.1 * n + 0.1 * k <= T; }"
     lo, hi, _ = _query(src4, {"T": 0.5})

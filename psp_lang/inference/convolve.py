@@ -750,16 +750,18 @@ def _member(bk: np.ndarray, kind: np.ndarray, r: np.ndarray) -> np.ndarray:
 _SIGN = {"le": (1.0, False), "lt": (1.0, True), "ge": (-1.0, False), "gt": (-1.0, True)}
 
 
-def _opaque_rounding(ctx: Context, node: int) -> tuple[tuple[int, ...], bool] | None:
+def _opaque_rounding(ctx: Context, atom: int) -> tuple[tuple[int, ...], bool] | None:
     """For a comparison the plan left opaque: the mag nodes of the sides it compares (over every split of
-    min/max/abs, a sound over-count) and whether the program computes it exactly; None when unclear."""
+    min/max/abs, a sound over-count) and whether the program computes it exactly (as the plan decides
+    Atom.exact: exact forms, and int sides or +-1 coefficients with a zero offset); None when unclear."""
     plan = ctx.plan
     sym, ir = plan.sym, plan.ir
-    n = ir.nodes[node]
+    a = plan.atoms[atom]
+    n = ir.nodes[a.node]
     if len(n.args) != 2:
         return None
     mags: list[int] = []
-    exact = all(ir.nodes[a].type == "int" for a in n.args)
+    exact = True
     stack = list(n.args)
     seen = 0
     while stack:
@@ -770,7 +772,7 @@ def _opaque_rounding(ctx: Context, node: int) -> tuple[tuple[int, ...], bool] | 
         if sym.levels[r] != RANDOM:
             continue
         if sym.ops[r] in ("abs", "min", "max"):
-            exact = False
+            exact = False  # a split comparison: its sides are not the node's arguments
             stack.extend(sym.args[r])
             continue
         f = plan.forms.get(r)
@@ -779,6 +781,17 @@ def _opaque_rounding(ctx: Context, node: int) -> tuple[tuple[int, ...], bool] | 
         exact = exact and f.exact
         if f.mag >= 0:
             mags.append(f.mag)
+    if exact:
+        x, y = n.args
+        ints = ir.nodes[x].type == "int" and ir.nodes[y].type == "int"
+
+        def offset(r: int) -> int:
+            f = plan.forms.get(r)
+            return f.offset if sym.levels[r] == RANDOM and f is not None else r
+
+        unit = all(sym.is_const(c, 1.0) or sym.is_const(c, -1.0) for _, c in a.lin)
+        zero = sym.is_const(offset(x), 0.0) or sym.is_const(offset(y), 0.0)
+        exact = ints or (unit and zero)
     return tuple(mags), exact
 
 
@@ -847,7 +860,7 @@ def build(ctx: Context, comp: Component) -> ComponentMethod | None:
     for i in ids:
         a = plan.atoms[i]
         if a.kind == Kind.OPAQUE:
-            r = _opaque_rounding(ctx, a.node)
+            r = _opaque_rounding(ctx, i)
             if r is None:
                 return None
             mags, exact = r
