@@ -59,7 +59,8 @@ MAX_ATOMS = 24
 MAX_TREE = 4000  # the formula's size as a tree
 MAX_GAUSS_PAIRS = 100_000  # covariance entries of the Gaussian part
 MAX_ELEMS = 12_000_000  # array elements one chunk of rows may hold (per big temporary)
-TAIL_RATIO = 8.0  # an unbounded tail's cells: each 1/8 of the mass of the one before ...
+TAIL_RATIO = 8.0  # an unbounded tail's cells: each 1/8 of the mass of the one before (1/64 for several
+TAIL_RATIO_MANY = 64.0  # conditioned variables, whose cells multiply) ...
 TAIL_MASS = 1e-12  # ... down to a last cell of about this mass
 CDF_REL = 1e-14  # trusted relative accuracy of one cdf value
 ALLOW = 1e-12  # subtracted from every bound (cdf accuracy, sums of masses)
@@ -169,13 +170,18 @@ def _allocate(total: float, spread: np.ndarray) -> list[int]:
     return [int(np.clip(round(x), 2, total)) for x in per]
 
 
-def _levels(k: int, lo_tail: bool, hi_tail: bool) -> tuple[np.ndarray, np.ndarray]:
+def _ntail(k: int, ratio: float) -> int:
+    """The number of geometric cells that cut an unbounded tail of mass 1/k down to about TAIL_MASS."""
+    return max(1, int(np.ceil(np.log(1.0 / (k * TAIL_MASS)) / np.log(ratio))))
+
+
+def _levels(k: int, lo_tail: bool, hi_tail: bool, ratio: float = TAIL_RATIO) -> tuple[np.ndarray, np.ndarray]:
     """Quantile levels q (and 1 - q, accurately) of k equal cells, with each unbounded end's last cell
     cut geometrically (so a tail cell that reaches infinity has a tiny mass)."""
     j = np.arange(k + 1, dtype=np.float64)
     q, qc = j / k, (k - j) / k
-    n_tail = max(1, int(np.ceil(np.log(1.0 / (k * TAIL_MASS)) / np.log(TAIL_RATIO))))
-    geo = (1.0 / k) * TAIL_RATIO ** -np.arange(1, n_tail + 1, dtype=np.float64)
+    n_tail = _ntail(k, ratio)
+    geo = (1.0 / k) * ratio ** -np.arange(1, n_tail + 1, dtype=np.float64)
     if hi_tail and k > 1:
         q = np.concatenate([q[:-1], 1.0 - geo, [1.0]])
         qc = np.concatenate([qc[:-1], geo, [0.0]])
@@ -387,8 +393,9 @@ class ConvolveMethod:
         m = len(cond)
         lev = level
         while True:
-            ks = _allocate(CELLS0 * 4.0 ** lev, sp)
-            ncell = int(np.prod([k + 2 * self._ntail(k) for k in ks])) if m else 1
+            ks = _allocate(CELLS0 * 4.0 ** lev * (4.0 if m > 1 else 1.0), sp)
+            ratio = TAIL_RATIO if m <= 1 else TAIL_RATIO_MANY
+            ncell = int(np.prod([k + 2 * _ntail(k, ratio) for k in ks])) if m else 1
             per_row = ncell * ((2 * A + 2 * self.fnodes) * (4 * A + 1) + A * 4)
             if per_row <= MAX_ELEMS or lev == 0:
                 break
@@ -405,10 +412,6 @@ class ConvolveMethod:
             sub = [e.rows(sl) for e in ev]
             p[sl], q[sl] = self._core(vals[sl], sub, yi, ks, notes)
         return p, q
-
-    @staticmethod
-    def _ntail(k: int) -> int:
-        return max(1, int(np.ceil(np.log(1.0 / (k * TAIL_MASS)) / np.log(TAIL_RATIO))))
 
     def _core(self, vals: np.ndarray, ev: list[_EVar], yi: int, ks: list[int], notes: set[str]) -> Bounds:
         b = vals.shape[0]
@@ -472,7 +475,8 @@ class ConvolveMethod:
                 inv = inv.reshape(-1)
             else:
                 uniq, inv = prm_rows, np.zeros(1, dtype=np.int64)
-            mass, lo, hi, inner, cb = _cells(e.fam, [uniq[:, j] for j in range(uniq.shape[1])], k)
+            mass, lo, hi, inner, cb = _cells(e.fam, [uniq[:, j] for j in range(uniq.shape[1])], k,
+                                             TAIL_RATIO if len(cond) <= 1 else TAIL_RATIO_MANY)
             mass, lo, hi, inner, cb = mass[inv], lo[inv], hi[inv], inner[inv], cb[inv]
             if cb.any():
                 bad |= cb
@@ -626,14 +630,14 @@ def _halfline_mass(fam: str, prm: list[np.ndarray], bk: np.ndarray, kind: np.nda
     return np.maximum(out, 0.0)  # type: ignore[no-any-return]
 
 
-def _cells(fam: str, params: list[np.ndarray], k: int) -> tuple[np.ndarray, ...]:
+def _cells(fam: str, params: list[np.ndarray], k: int, ratio: float) -> tuple[np.ndarray, ...]:
     """A conditioned variable's cells for each parameter row: masses (lower bounds, summing to at most 1),
     value ranges [lo, hi] (closed supersets of each cell), the interior edges, and the rows whose cdfs are
     not finite. The Gaussian part's params are (mean, sd, absmean)."""
     b = params[0].shape[0]
     base = params[:2] if fam == GAUSS else params
     lo_s, hi_s = _support(fam, base)
-    ql, qc = _levels(k, bool(np.any(np.isinf(lo_s))), bool(np.any(np.isinf(hi_s))))
+    ql, qc = _levels(k, bool(np.any(np.isinf(lo_s))), bool(np.any(np.isinf(hi_s))), ratio)
     prm = [x[:, None] for x in base]
     with np.errstate(all="ignore"):
         edges = QUANTILES[fam](prm, ql[None, :], qc[None, :])  # (b, n+1)
@@ -895,8 +899,8 @@ def build(ctx: Context, comp: Component) -> ComponentMethod | None:
     if n_min > MAX_VARS:
         return None
     m0 = n_min - 1  # conditioned variables at best; level 0 must fit the work limit
-    k0 = max(2, int(round(CELLS0 ** (1.0 / m0)))) if m0 else 1
-    ncell = (k0 + 2 * ConvolveMethod._ntail(k0)) ** m0 if m0 else 1
+    k0 = max(2, int(round((CELLS0 * (4.0 if m0 > 1 else 1.0)) ** (1.0 / m0)))) if m0 else 1
+    ncell = (k0 + 2 * _ntail(k0, TAIL_RATIO if m0 <= 1 else TAIL_RATIO_MANY)) ** m0 if m0 else 1
     if ncell * ((2 * len(ids) + 2 * tree_size(comp.formula, MAX_TREE)) * (4 * len(ids) + 1) + 4 * len(ids)) > MAX_ELEMS:
         return None
     line = plan.ir.nodes[comp.nodes[0]].span.line if comp.nodes else 0
