@@ -12,8 +12,12 @@ draws X_i of measurable families (Beta, Gamma, Exponential, Poisson, ...) and at
    by quantile edges (equal mass, and geometrically thinner cells in an unbounded tail). Given a cell (a
    box of the conditioned values), each atom is, as a function of Y, surely true on a half-line T and
    surely false on a half-line F (the worst corners of the box); the formula is evaluated in three-valued
-   logic on the pieces between the break points, and the pieces' exact masses are summed.
-3. ``levels``: level L uses about 256 * 4^L cells in all.
+   logic on the pieces between the break points, and the pieces' exact masses are summed (one atom: the
+   two half-lines' masses directly). Y is the variable of widest spread (weighted by the atoms it enters);
+   the conditioned ones get cells in proportion to their spreads.
+3. ``levels``: level L uses about 256 * 4^L cells in all (4x that for several conditioned variables),
+   within a work limit (a finer level is cut back, with a note; a component that does not fit level 0 is
+   left to the other methods).
 
 Soundness sketch. Pr(f) = sum over cells of Pr(cell) Pr(f | cell), and given a cell, Y is independent of
 it (independent draws), so Pr(f | cell) >= Pr(Y in S), S = the pieces where f is surely true for every
@@ -27,11 +31,14 @@ taken as at most gam (|t| + mag + sum |c_i X_i|), gam = 64 eps (terms + 4) (mag:
 magnitudes, as Atom.mag). That is folded in exactly: u + gam |u| is monotone in u, so the surely-true test
 c_Y y + gam |c_Y y| < t - gam (|t| + mag) - sum_i max_box (c_i x + gam |c_i x|) is again a half-line in y,
 whose end is divided out with an outward nudge of 8 eps relative; the surely-false test is its mirror. A
-comparison the program computes exactly (int arithmetic, as Atom.exact) on a discrete Y is decided without
+comparison the program computes exactly (as Atom.exact: exact forms, and int sides or +-1 coefficients with
+a zero offset) on a discrete Y is decided without
 that band when every number involved is an integer below 2^50 (then all of these sums and products are
-exact, and a quotient s / c rounds to the correct side of every integer). A Gaussian part is standardised
-with a rounding allowance as in ``moments.TemplateValues.standard_err``; each cdf (scipy) is taken as
-accurate to 1e-14 relative, and 1e-12 + 1e-14 per summed difference is subtracted from every bound.
+exact, and a quotient s / c rounds to the correct side of every integer). The Gaussian part's mean and sd
+are computed scale-free (``moments.scale_terms``); the cdf at a standardised point b is taken as moved by at
+most 0.41 gam (|b| + |mu| + sum |c_i m_i|) / sd + 1e-13 by their rounding (as in ``standard_err``), which
+is subtracted twice per break and per cell edge. Each scipy cdf is taken as accurate to 1e-14, and 1e-12 +
+1e-14 per summed difference is subtracted from every bound.
 Rows with a non-finite or invalid input get (0, 0), with a note.
 """
 
@@ -499,11 +506,11 @@ class ConvolveMethod:
             with np.errstate(all="ignore"):
                 up = np.maximum(_term(lo[:, None, :], c, gc), _term(hi[:, None, :], c, gc))
                 dn = np.minimum(_term(lo[:, None, :], c, -gc), _term(hi[:, None, :], c, -gc))
-            ex_shape = [b, A] + [1] * m_len(masses)
+            ex_shape = [b, A] + [1] * len(masses)
             ex_shape[2 + d] = mk.shape[1]
             Rp = Rp + up.reshape(ex_shape)
             Rm = Rm + dn.reshape(ex_shape)
-            cs = [b] + [1] * m_len(masses)
+            cs = [b] + [1] * len(masses)
             cs[1 + d] = mk.shape[1]
             cm = cm * mk.reshape(cs)
         N = int(np.prod(shape[2:])) if len(shape) > 2 else 1
@@ -674,11 +681,6 @@ def _cells(fam: str, params: list[np.ndarray], k: int, ratio: float) -> tuple[np
         gerr = np.where(s_ > 0, np.minimum(0.41 * gerr + 1e-13, 1.0), 0.0)
         mass = np.maximum(mass - 2 * np.concatenate([gerr, lead], axis=1), 0.0)
     return mass, lo, hi, inner, cb
-
-
-def m_len(masses: list[np.ndarray]) -> int:
-    """The number of conditioned variables."""
-    return len(masses)
 
 
 def _term(x: np.ndarray, c: np.ndarray, gc: np.ndarray) -> np.ndarray:
