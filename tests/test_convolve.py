@@ -140,6 +140,15 @@ def test_poisson_point_masses() -> None:
         lo, hi, _ = _query(src3, {"T": T})
         _inside(lo, hi, float(special.pdtr(T - 1, 5.0)) if T > 0 else 0.0)
         assert hi - lo < 1e-9
+    # equalities of counts: exact at the point mass; of a continuous sum: probability 0
+    src6 = "bool f(int T) { int n = Poisson(3.0); int k = Poisson(2.0); return n - k == T && n < 4; }"
+    lo, hi, _ = _query(src6, {"T": 1})
+    _inside(lo, hi, sum(float(special.pdtr(j, 3.0) - special.pdtr(j - 1, 3.0)) * float(
+        special.pdtr(j - 1, 2.0) - (special.pdtr(j - 2, 2.0) if j >= 2 else 0.0)) for j in range(1, 4)))
+    assert hi - lo < 1e-9
+    src7 = "bool f(double T) { int n = Poisson(3.0); double e = Exponential(1.0); return n + e != T; }"
+    lo, hi, _ = _query(src7, {"T": 2.0})
+    assert hi == 1.0 and lo > 0.99
     # a double threshold against an exact int sum: still decided exactly at the point masses
     src5 = "bool f(double T) { int n = Poisson(3.0); int k = Poisson(2.0); return n + k <= T; }"
     lo, hi, _ = _query(src5, {"T": 5.0})

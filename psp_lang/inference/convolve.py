@@ -244,8 +244,8 @@ class ConvolveMethod:
 
     plan_bases: list  # type: ignore[type-arg]
     formula: Formula
-    atoms: dict[int, _AtomInfo]  # plan atom id -> info
-    order: list[int]  # plan atom ids, in column order
+    atoms: dict[object, _AtomInfo]  # column key (a plan atom id; (id, 0) and (id, 1) for eq / ne) -> info
+    order: list[object]  # column keys, in column order
     nvars: list[int]  # non-Gaussian base vars
     groups: list[_Group]
     gauss: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None
@@ -254,14 +254,15 @@ class ConvolveMethod:
     levels: int = LEVELS
     single: bool | None = None  # the formula is one atom (False) or its negation (True)
     fnodes: int = 0  # the formula's distinct nodes (each holds two arrays per cell and piece)
-    _col: dict[int, int] = field(default_factory=dict)
+    eqs: dict[int, str] = field(default_factory=dict)  # eq / ne atoms: L <= t and -L <= -t, both or not
+    _col: dict[object, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self._col = {a: i for i, a in enumerate(self.order)}
         f, neg = self.formula, False
         while isinstance(f, Not):
             f, neg = f.child, not neg
-        if isinstance(f, AtomRef):
+        if isinstance(f, AtomRef) and f.id not in self.eqs:
             self.single = neg
         self.fnodes = tree_size(self.formula, MAX_TREE)
 
@@ -582,6 +583,11 @@ class ConvolveMethod:
             if got is not None:
                 return got
             match f:
+                case AtomRef(i) if i in self.eqs:  # equal: both halves true; false: either false
+                    j0, j1 = col[(i, 0)], col[(i, 1)]
+                    st = member[:, :, j0, :] & member[:, :, j1, :]
+                    sf = member[:, :, A + j0, :] | member[:, :, A + j1, :]
+                    r = (st, sf) if self.eqs[i] == "eq" else (sf, st)
                 case AtomRef(i):
                     j = col[i]
                     r = (member[:, :, j, :], member[:, :, A + j, :])
@@ -813,7 +819,7 @@ def build(ctx: Context, comp: Component) -> ComponentMethod | None:
     gparts: list[tuple[tuple[int, int], ...]] = []
     for i in ids:
         a = plan.atoms[i]
-        if a.op not in _SIGN or not a.lin or a.threshold < 0:
+        if a.op not in _SIGN and a.op not in ("eq", "ne") or not a.lin or a.threshold < 0:
             return None
         if a.kind == Kind.OPAQUE:
             if a.reason != D.atom_mixed_draws():
@@ -861,7 +867,9 @@ def build(ctx: Context, comp: Component) -> ComponentMethod | None:
         jj = np.array([p[1] for p in pairs], dtype=np.int64)
         cc = np.array([p[2] for p in pairs], dtype=np.int64)
         gauss = (cn, mn, vn, ii, jj, cc)
-    infos: dict[int, _AtomInfo] = {}
+    infos: dict[object, _AtomInfo] = {}
+    eqs: dict[int, str] = {}
+    order: list[object] = []
     nvars: list[int] = []
     for i in ids:
         a = plan.atoms[i]
@@ -876,15 +884,21 @@ def build(ctx: Context, comp: Component) -> ComponentMethod | None:
         for v in coef:
             if v not in nvars:
                 nvars.append(v)
-        sign, strict = _SIGN[a.op]
-        infos[i] = _AtomInfo(coef, per_atom_lam.get(i, -2), a.threshold, sign, strict, mags, exact, len(a.lin),
-                             plan.ir.nodes[a.node].span.line)
+        line = plan.ir.nodes[a.node].span.line
+        halves: list[tuple[object, float, bool]] = [(i, *_SIGN[a.op])] if a.op in _SIGN else \
+            [((i, 0), 1.0, False), ((i, 1), -1.0, False)]
+        if a.op in ("eq", "ne"):
+            eqs[i] = a.op
+        for key, sign, strict in halves:
+            infos[key] = _AtomInfo(coef, per_atom_lam.get(i, -2), a.threshold, sign, strict, mags, exact,
+                                   len(a.lin), line)
+            order.append(key)
     nvars.sort()
     # closed forms: Exponential / Gamma variables entering exactly the same atoms
     by_pattern: dict[tuple[int, ...], list[int]] = {}
     for v in nvars:
         if bases[v].family in ("exponential", "gamma"):
-            pat = tuple(i for i in ids if v in infos[i].coef)
+            pat = tuple(i for i in ids if v in dict(plan.atoms[i].lin))
             by_pattern.setdefault(pat, []).append(v)
     groups: list[_Group] = []
     for vs in by_pattern.values():
@@ -903,8 +917,9 @@ def build(ctx: Context, comp: Component) -> ComponentMethod | None:
     m0 = n_min - 1  # conditioned variables at best; level 0 must fit the work limit
     k0 = max(2, int(round((CELLS0 * (4.0 if m0 > 1 else 1.0)) ** (1.0 / m0)))) if m0 else 1
     ncell = (k0 + 2 * _ntail(k0, TAIL_RATIO if m0 <= 1 else TAIL_RATIO_MANY)) ** m0 if m0 else 1
-    if ncell * ((2 * len(ids) + 2 * tree_size(comp.formula, MAX_TREE)) * (4 * len(ids) + 1) + 4 * len(ids)) > MAX_ELEMS:
+    nc = len(order)
+    if ncell * ((2 * nc + 2 * tree_size(comp.formula, MAX_TREE)) * (4 * nc + 1) + 4 * nc) > MAX_ELEMS:
         return None
     line = plan.ir.nodes[comp.nodes[0]].span.line if comp.nodes else 0
-    return ConvolveMethod(bases, comp.formula, infos, ids, nvars, groups, gauss, line)
+    return ConvolveMethod(bases, comp.formula, infos, order, nvars, groups, gauss, line, eqs=eqs)
 
