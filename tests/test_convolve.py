@@ -247,3 +247,34 @@ def test_paper_examples_untouched() -> None:
         params = json.loads((EXAMPLES / f"{psp.stem}.params.json").read_text())
         qp = psp_lang.load(psp).compiled(params)
         assert not any(isinstance(m, ConvolveMethod) for m in qp.bounds.methods.values()), psp.name
+
+
+def test_random_formulas_monte_carlo() -> None:
+    """and / or / not over comparisons that share draws (three-valued logic per cell) against numpy."""
+    rng = np.random.default_rng(21)
+    n = 400_000
+    draws = {"z": rng.beta(2.0, 3.0, n), "e": rng.exponential(1 / 1.5, n), "k": rng.poisson(2.0, n).astype(float),
+             "a": 0.3 + rng.standard_normal(n)}
+    decl = "double z = Beta(2.0, 3.0); double e = Exponential(1.5); int k = Poisson(2.0); " \
+           "double a = Gaussian(0.3, 1.0);"
+    terms = ["z + e", "e - 0.5 * z", "k + e", "a + e", "2.0 * z - e", "k - 3.0 * z", "e"]
+    ops = {"<": np.less, "<=": np.less_equal, ">": np.greater, ">=": np.greater_equal}
+    for _ in range(12):
+        atoms_src, atoms_mc = [], []
+        for _ in range(int(rng.integers(2, 4))):
+            t = str(rng.choice(terms))
+            op = str(rng.choice(list(ops)))
+            val = eval(t, {}, draws)  # noqa: S307 (the test's own arithmetic on its own strings)
+            thr = float(np.quantile(val, rng.uniform(0.2, 0.8)))
+            atoms_src.append(f"({t} {op} {thr!r})")
+            atoms_mc.append(ops[op](val, thr))
+        joins = [str(rng.choice(["&&", "||"])) for _ in atoms_src[1:]]
+        src_expr, hits = atoms_src[0], atoms_mc[0]
+        for j, s_, h in zip(joins, atoms_src[1:], atoms_mc[1:]):
+            src_expr = f"({src_expr} {j} {s_})"
+            hits = (hits & h) if j == "&&" else (hits | h)
+        if rng.random() < 0.3:
+            src_expr, hits = f"!{src_expr}", ~hits
+        src = f"bool f() {{ {decl} return {src_expr}; }}"
+        r = psp_lang.load(src).query({})
+        _mc_inside(r.lower_bound, r.upper_bound, hits)
