@@ -149,6 +149,15 @@ def poisson_mode(p: Params) -> Truth:
     return float(np.prod([(1 - r) * fc + r * fr for r in p["pRush"]])), "closed-form", 0.0
 
 
+def poisson_window(p: Params) -> Truth:
+    """Pr(lo <= n <= hi) - Pr(n = forbidden) when the forbidden count lies in the window."""
+    r, lo, hi, fb = float(p["rate"]), int(p["lo"]), int(p["hi"]), int(p["forbidden"])
+    v = float(stats.poisson.cdf(hi, r) - stats.poisson.cdf(lo - 1, r))
+    if lo <= fb <= hi:
+        v -= float(stats.poisson.pmf(fb, r))
+    return v, "closed-form", 0.0
+
+
 # ----------------------------------------------------------------------------- mixtures
 def dropout_two_gauss(p: Params) -> Truth:
     """Pr = pOk Phi((a - muL)/sdL) + (1 - pOk) Phi((b - muC)/sdC)."""
@@ -225,8 +234,7 @@ def shared_gamma_scale(p: Params) -> Truth:
 # ----------------------------------------------------------------------------- sums
 def erlang3(p: Params) -> Truth:
     """Sum of 3 iid Exponential(rate) is Erlang(3, rate)."""
-    lt = p["rate"] * p["deadline"]
-    return float(-math.expm1(-lt) - math.exp(-lt) * (lt + lt * lt / 2)), "closed-form", 0.0
+    return float(special.gammainc(3.0, p["rate"] * p["deadline"])), "closed-form", 0.0  # no cancellation
 
 
 def hypoexp(p: Params) -> Truth:
@@ -249,6 +257,26 @@ def gauss_plus_gamma(p: Params) -> Truth:
     v, e = quad(lambda o: float(stats.gamma.pdf(o, p["shape"], scale=1 / p["rate"]) *
                                 phi_cdf((p["line"] - p["mu"] - o) / sd)), 0.0, np.inf)
     return v, "quadrature", e
+
+
+def geofence_box(p: Params) -> Truth:
+    """Integral over x of phi_x(x) * Pr(|y| < halfY | x), the conditional of y given x in closed form."""
+    mu, S = np.asarray(p["Mu"], float), np.asarray(p["Sigma"], float)
+    sx = math.sqrt(S[0, 0])
+    beta = S[0, 1] / S[0, 0]
+    sc = math.sqrt(S[1, 1] - S[0, 1] ** 2 / S[0, 0])
+    hx, hy = float(p["halfX"]), float(p["halfY"])
+
+    def f(x: float) -> float:
+        m = mu[1] + beta * (x - mu[0])
+        return float(stats.norm.pdf(x, mu[0], sx) * (phi_cdf((hy - m) / sc) - phi_cdf((-hy - m) / sc)))
+    v, e = quad(f, -hx, hx)
+    return v, "quadrature", e
+
+
+def first_failure(p: Params) -> Truth:
+    """min of independent Exponentials is Exponential(sum of rates)."""
+    return float(math.exp(-float(np.sum(p["rate"])) * p["mission"])), "closed-form", 0.0
 
 
 def parallel_redundancy(p: Params) -> Truth:
@@ -375,6 +403,7 @@ PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Tru
     "kofn_gauss": (kofn_gauss, "discrete", None),
     "poisson_sum": (poisson_sum, "discrete", None),
     "poisson_mode": (poisson_mode, "discrete", None),
+    "poisson_window": (poisson_window, "discrete", None),
     "dropout_two_gauss": (dropout_two_gauss, "other", None),
     "mode_shared_gauss": (mode_shared_gauss, "other", None),
     "gamma_var_gauss": (gamma_var_gauss, "hier1d", None),
@@ -387,6 +416,8 @@ PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Tru
     "hypoexp": (hypoexp, "other", None),
     "beta_plus_exp": (beta_plus_exp, "other", None),
     "gauss_plus_gamma": (gauss_plus_gamma, "other", None),
+    "geofence_box": (geofence_box, "other", None),
+    "first_failure": (first_failure, "other", None),
     "parallel_redundancy": (parallel_redundancy, "other", None),
     "brake_gamma": (brake_gamma, "other", None),
     "drift_corridor": (drift_corridor, "other", None),
