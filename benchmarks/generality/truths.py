@@ -393,6 +393,83 @@ def paper_avoid_car_crash(p: Params) -> Truth:
     return mc(14, draw, 6 * MC_SAMPLES)
 
 
+# ----------------------------------------------------------------------------- probes: magnitudes, point masses, rounding
+def poisson_support(lam: float) -> np.ndarray:
+    """Counts 0..N with N far enough that the Poisson tail beyond it is below 1e-30."""
+    return np.arange(int(lam + 40 * math.sqrt(lam) + 60))
+
+
+def probe_lognormal(p: Params) -> Truth:
+    """exp(g) < vmax  <=>  g < log(vmax)."""
+    return float(phi_cdf((math.log(p["vmax"]) - p["m"]) / math.sqrt(p["s2"]))), "closed-form", 0.0
+
+
+def probe_poisson_float(p: Params) -> Truth:
+    """Enumerate the counts, comparing n * scale <= limit in IEEE doubles as the program does."""
+    ns = poisson_support(p["lambda"])
+    ok = np.array([float(n) * float(p["scale"]) <= float(p["limit"]) for n in ns])
+    return float(np.sum(stats.poisson.pmf(ns, p["lambda"]) * ok)), "exact-enumeration", 0.0
+
+
+def probe_int_ops(p: Params) -> Truth:
+    """Enumerate the counts: n / 2 truncates (n >= 0), n % 2, floor(n / 2.0)."""
+    ns = poisson_support(p["lambda"])
+    ok = np.array([(n // 2 >= p["minPairs"]) and (n % 2 == 1) and (math.floor(n / 2.0) <= p["maxHalf"])
+                   for n in ns])
+    return float(np.sum(stats.poisson.pmf(ns, p["lambda"]) * ok)), "exact-enumeration", 0.0
+
+
+def probe_gamma_sqrt(p: Params) -> Truth:
+    """sqrt(2 e) < vmax  <=>  e < vmax^2 / 2: the regularised lower incomplete gamma."""
+    return float(special.gammainc(p["shape"], p["rate"] * p["vmax"] ** 2 / 2)), "closed-form", 0.0
+
+
+def probe_beta_small(p: Params) -> Truth:
+    """The regularised incomplete beta."""
+    return float(special.betainc(p["a"], p["b"], p["thr"])), "closed-form", 0.0
+
+
+def probe_point_mass(p: Params) -> Truth:
+    """The flags and the point mass always pass; only the ordinary Gaussian check is random."""
+    return float(phi_cdf((p["thr"] - p["mu"]) / math.sqrt(p["var"]))), "closed-form", 0.0
+
+
+def probe_abs_square(p: Params) -> Truth:
+    """|e| < half and e^2 < cost  <=>  |e| < min(half, sqrt(cost))."""
+    c, sd = min(p["half"], math.sqrt(p["cost"])), math.sqrt(p["var"])
+    return float(phi_cdf((c - p["mu"]) / sd) - phi_cdf((-c - p["mu"]) / sd)), "closed-form", 0.0
+
+
+def probe_max_gauss(p: Params) -> Truth:
+    """max < limit  <=>  all below: product of Phi."""
+    mu, var = np.asarray(p["mu"], float), np.asarray(p["var"], float)
+    return float(np.prod(phi_cdf((p["limit"] - mu) / np.sqrt(var)))), "closed-form", 0.0
+
+
+def probe_skellam(p: Params) -> Truth:
+    """Sum over departures d of Pr(d) * Pr(arrivals <= d + room)."""
+    ds = poisson_support(p["outRate"])
+    return (float(np.sum(stats.poisson.pmf(ds, p["outRate"]) * stats.poisson.cdf(ds + p["room"], p["inRate"]))),
+            "exact-enumeration", 0.0)
+
+
+def probe_count_plus_gauss(p: Params) -> Truth:
+    """Sum over counts n of Pr(n) * Phi((limit - n w - mu) / sd)."""
+    ns = poisson_support(p["lambda"])
+    z = (p["limit"] - ns * p["w"] - p["mu"]) / math.sqrt(p["var"])
+    return float(np.sum(stats.poisson.pmf(ns, p["lambda"]) * phi_cdf(z))), "exact-enumeration", 0.0
+
+
+def probe_parity(p: Params) -> Truth:
+    """Pr(even number of flips) = (1 + prod(1 - 2 p_i)) / 2."""
+    return float((1 + np.prod(1 - 2 * np.asarray(p["pFlip"], float))) / 2), "closed-form", 0.0
+
+
+def probe_exp_extreme(p: Params) -> Truth:
+    """(1 - exp(-fast tFast)) * exp(-slow tSlow), the products formed in doubles as the program's inputs."""
+    return float(-math.expm1(-p["fast"] * p["tFast"]) * math.exp(-p["slow"] * p["tSlow"])), "closed-form", 0.0
+
+
 # name -> (truth function, speed category, optional independent check)
 PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Truth] | None]] = {
     "token_ring6": (token_ring6, "discrete", None),
@@ -424,6 +501,18 @@ PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Tru
     "paper_avoid_obstacle": (paper_avoid_obstacle, "other", paper_avoid_obstacle_mc),
     "paper_battery_aware_flight": (paper_battery_aware_flight, "other", paper_battery_aware_flight_mc),
     "paper_avoid_car_crash": (paper_avoid_car_crash, "other", None),
+    "probe_lognormal": (probe_lognormal, "other", None),
+    "probe_poisson_float": (probe_poisson_float, "discrete", None),
+    "probe_int_ops": (probe_int_ops, "discrete", None),
+    "probe_gamma_sqrt": (probe_gamma_sqrt, "other", None),
+    "probe_beta_small": (probe_beta_small, "other", None),
+    "probe_point_mass": (probe_point_mass, "other", None),
+    "probe_abs_square": (probe_abs_square, "other", None),
+    "probe_max_gauss": (probe_max_gauss, "other", None),
+    "probe_skellam": (probe_skellam, "discrete", None),
+    "probe_count_plus_gauss": (probe_count_plus_gauss, "other", None),
+    "probe_parity": (probe_parity, "discrete", None),
+    "probe_exp_extreme": (probe_exp_extreme, "other", None),
 }
 
 
