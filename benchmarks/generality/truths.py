@@ -470,6 +470,57 @@ def probe_exp_extreme(p: Params) -> Truth:
     return float(-math.expm1(-p["fast"] * p["tFast"]) * math.exp(-p["slow"] * p["tSlow"])), "closed-form", 0.0
 
 
+def probe_singular_cov(p: Params) -> Truth:
+    """Rank-1 covariance [[v, v], [v, v]] with equal means: w0 = w1 a.s., the difference is exactly 0,
+    so the first check always holds and the second is Pr(2 w0 < thr)."""
+    mu, S = np.asarray(p["Mu"], float), np.asarray(p["Sigma"], float)
+    assert mu[0] == mu[1] and S[0, 0] == S[0, 1] == S[1, 0] == S[1, 1]
+    return float(phi_cdf((p["thr"] / 2 - mu[0]) / math.sqrt(S[0, 0]))), "closed-form", 0.0
+
+
+def probe_nan(p: Params) -> Truth:
+    """sqrt(c < 0) is NaN; x < NaN is false (IEEE), so only y < thr is random."""
+    assert p["c"] < 0
+    return float(phi_cdf((p["thr"] - p["mu"]) / math.sqrt(p["var"]))), "closed-form", 0.0
+
+
+def probe_log_gauss(p: Params) -> Truth:
+    """log(x) < 0 iff 0 < x < 1 (NaN below 0 compares false; x = 0 has probability 0)."""
+    sd = math.sqrt(p["var"])
+    return float(phi_cdf((1 - p["mu"]) / sd) - phi_cdf(-p["mu"] / sd)), "closed-form", 0.0
+
+
+def probe_reciprocal(p: Params) -> Truth:
+    """1 / x < c (c > 0) iff x < 0 or x > 1 / c."""
+    sd, c = math.sqrt(p["var"]), float(p["c"])
+    assert c > 0
+    return float(phi_cdf(-p["mu"] / sd) + 1 - phi_cdf((1 / c - p["mu"]) / sd)), "closed-form", 0.0
+
+
+def probe_poisson_edge(p: Params) -> Truth:
+    """Pr(lo <= n <= hi); rate 0 is a point mass at 0."""
+    r, lo, hi = float(p["rate"]), int(p["lo"]), int(p["hi"])
+    if r == 0.0:
+        return float(lo <= 0 <= hi), "closed-form", 0.0
+    if hi < 50:  # small counts: sum the pmf (no cancellation in cdf differences at tiny rates)
+        return float(sum(stats.poisson.pmf(k, r) for k in range(max(lo, 0), hi + 1))), "closed-form", 0.0
+    return float(stats.poisson.cdf(hi, r) - stats.poisson.cdf(lo - 1, r)), "closed-form", 0.0
+
+
+def probe_product_sign(p: Params) -> Truth:
+    """x y > 0 iff both positive or both negative."""
+    a = float(phi_cdf(p["mx"] / math.sqrt(p["vx"])))
+    b = float(phi_cdf(p["my"] / math.sqrt(p["vy"])))
+    return a * b + (1 - a) * (1 - b), "closed-form", 0.0
+
+
+def probe_heading(p: Params) -> Truth:
+    """cos(theta) > c iff theta is within arccos(c) of a multiple of 2 pi: sum over the windows."""
+    a, sd = math.acos(p["c"]), math.sqrt(p["var"])
+    ks = np.arange(-200, 201) * 2 * math.pi
+    return float(np.sum(phi_cdf((ks + a - p["mu"]) / sd) - phi_cdf((ks - a - p["mu"]) / sd))), "closed-form", 0.0
+
+
 # name -> (truth function, speed category, optional independent check)
 PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Truth] | None]] = {
     "token_ring6": (token_ring6, "discrete", None),
@@ -513,6 +564,13 @@ PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Tru
     "probe_count_plus_gauss": (probe_count_plus_gauss, "other", None),
     "probe_parity": (probe_parity, "discrete", None),
     "probe_exp_extreme": (probe_exp_extreme, "other", None),
+    "probe_singular_cov": (probe_singular_cov, "other", None),
+    "probe_nan": (probe_nan, "other", None),
+    "probe_log_gauss": (probe_log_gauss, "other", None),
+    "probe_reciprocal": (probe_reciprocal, "other", None),
+    "probe_poisson_edge": (probe_poisson_edge, "discrete", None),
+    "probe_product_sign": (probe_product_sign, "other", None),
+    "probe_heading": (probe_heading, "other", None),
 }
 
 
