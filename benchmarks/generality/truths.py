@@ -292,13 +292,14 @@ def brake_gamma(p: Params) -> Truth:
 
 
 # ----------------------------------------------------------------------------- Monte Carlo
-def mc(seed: int, draw: Callable[[np.random.Generator, int], np.ndarray], n: int = MC_SAMPLES) -> Truth:
+def mc(seed: int, draw: Callable[[np.random.Generator, int], np.ndarray], n: int = MC_SAMPLES,
+       chunk: int = MC_CHUNK) -> Truth:
     """Monte Carlo over n runs in chunks; draw(rng, m) returns m booleans. The standard error uses
     p(1-p) floored at 1/n, so an estimate of exactly 0 or 1 still carries an honest error."""
     rng = np.random.default_rng(seed)
     hits = 0
-    for start in range(0, n, MC_CHUNK):
-        hits += int(draw(rng, min(MC_CHUNK, n - start)).sum())
+    for start in range(0, n, chunk):
+        hits += int(draw(rng, min(chunk, n - start)).sum())
     est = hits / n
     return est, "monte-carlo", math.sqrt(max(est * (1 - est), 1.0 / n) / n)
 
@@ -331,13 +332,22 @@ def paper_avoid_obstacle(p: Params) -> Truth:
     while psi2 <= psi1:
         psi2 += 2 * math.pi
 
+    cc = float(c @ c)
+
     def f(psi: float) -> float:
+        # (1/2pi) integral_0^inf r exp(-|c + r u|^2 / 2) dr
+        #   = (1/2pi) (exp(-|c|^2/2) - b sqrt(2 pi) exp(-bp^2/2) Phi(-b)),  b = c.u, bp = c x u,
+        # written so that nothing overflows when the covariance is nearly singular (|c| large)
         b = c[0] * math.cos(psi) + c[1] * math.sin(psi)
-        # integral_0^inf r exp(-|c + r u|^2 / 2) dr = exp(-|c|^2/2) (1 - b sqrt(2 pi) e^{b^2/2} Phi(-b))
-        return 1.0 - b * math.sqrt(2 * math.pi) * 0.5 * float(special.erfcx(b / math.sqrt(2)))
-    v, e = quad(f, psi1, psi2)
-    scale = math.exp(-float(c @ c) / 2) / (2 * math.pi)
-    return v * scale, "quadrature", e * scale
+        bp = -c[0] * math.sin(psi) + c[1] * math.cos(psi)
+        return (math.exp(-cc / 2) - b * math.sqrt(2 * math.pi) * math.exp(-bp * bp / 2) * float(phi_cdf(-b))) / (
+            2 * math.pi)
+    peak = math.atan2(-c[1], -c[0])  # the integrand peaks in the direction of -c
+    while peak < psi1:
+        peak += 2 * math.pi
+    pts = [peak] if psi1 < peak < psi2 else None
+    v, e = quad(f, psi1, psi2, points=pts)
+    return v, "quadrature", e
 
 
 def paper_avoid_obstacle_mc(p: Params) -> Truth:
@@ -372,9 +382,10 @@ def paper_battery_aware_flight_mc(p: Params) -> Truth:
     high = np.array([np.any(h[i:i + 3] > p["heightThresh"]) for i in range(T)])
 
     def draw(rng: np.random.Generator, n: int) -> np.ndarray:
-        b = L[:T] + rng.standard_normal((n, T)) * sd
-        return np.all(~high | (b > p["batteryThresh"]), axis=1)
-    return mc(13, draw)
+        b = L[:T][high] + rng.standard_normal((n, int(high.sum()))) * sd[high]
+        return np.all(b > p["batteryThresh"], axis=1)
+    # a check only: long trajectories get fewer samples (the truth itself is the closed form)
+    return mc(13, draw, MC_SAMPLES if T <= 20 else 400_000, max(1000, 5_000_000 // max(1, T)))
 
 
 def paper_avoid_car_crash(p: Params) -> Truth:
