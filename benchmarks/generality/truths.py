@@ -324,30 +324,7 @@ def paper_avoid_obstacle(p: Params) -> Truth:
     lo, hi = float(np.max(alpha - math.pi / 2)), float(np.min(alpha + math.pi / 2))
     if lo >= hi:
         return 0.0, "closed-form", 0.0
-    Linv = np.linalg.inv(np.linalg.cholesky(S))
-    c = -Linv @ mu  # the cone's apex in whitened coordinates z = Linv (w - mu)
-    d1, d2 = (Linv @ np.array([math.cos(t), math.sin(t)]) for t in (lo, hi))
-    psi1 = math.atan2(d1[1], d1[0])
-    psi2 = math.atan2(d2[1], d2[0])
-    while psi2 <= psi1:
-        psi2 += 2 * math.pi
-
-    cc = float(c @ c)
-
-    def f(psi: float) -> float:
-        # (1/2pi) integral_0^inf r exp(-|c + r u|^2 / 2) dr
-        #   = (1/2pi) (exp(-|c|^2/2) - b sqrt(2 pi) exp(-bp^2/2) Phi(-b)),  b = c.u, bp = c x u,
-        # written so that nothing overflows when the covariance is nearly singular (|c| large)
-        b = c[0] * math.cos(psi) + c[1] * math.sin(psi)
-        bp = -c[0] * math.sin(psi) + c[1] * math.cos(psi)
-        return (math.exp(-cc / 2) - b * math.sqrt(2 * math.pi) * math.exp(-bp * bp / 2) * float(phi_cdf(-b))) / (
-            2 * math.pi)
-    peak = math.atan2(-c[1], -c[0])  # the integrand peaks in the direction of -c
-    while peak < psi1:
-        peak += 2 * math.pi
-    pts = [peak] if psi1 < peak < psi2 else None
-    v, e = quad(f, psi1, psi2, points=pts)
-    return v, "quadrature", e
+    return wedge_prob(mu, S, lo, hi)
 
 
 def paper_avoid_obstacle_mc(p: Params) -> Truth:
@@ -532,6 +509,80 @@ def probe_heading(p: Params) -> Truth:
     return float(np.sum(phi_cdf((ks + a - p["mu"]) / sd) - phi_cdf((ks - a - p["mu"]) / sd))), "closed-form", 0.0
 
 
+def probe_tan(p: Params) -> Truth:
+    """tan(x) < c iff x lies in (k pi - pi/2, k pi + atan(c)) for some integer k."""
+    sd, a = math.sqrt(p["var"]), math.atan(p["c"])
+    ks = np.arange(-400, 401) * math.pi
+    return float(np.sum(phi_cdf((ks + a - p["mu"]) / sd) - phi_cdf((ks - math.pi / 2 - p["mu"]) / sd))), \
+        "closed-form", 0.0
+
+
+def probe_floor_ceil(p: Params) -> Truth:
+    """floor(x) == lane iff lane <= x < lane + 1; ceil(y) <= limit iff y <= limit."""
+    sx, sy = math.sqrt(p["vx"]), math.sqrt(p["vy"])
+    a = float(phi_cdf((p["lane"] + 1 - p["mx"]) / sx) - phi_cdf((p["lane"] - p["mx"]) / sx))
+    return a * float(phi_cdf((p["limit"] - p["my"]) / sy)), "closed-form", 0.0
+
+
+def wedge_prob(mu: np.ndarray, S: np.ndarray, lo: float, hi: float) -> Truth:
+    """Pr(w in the wedge {r (cos t, sin t): r > 0, lo < t < hi}) for w ~ N(mu, S), hi - lo < pi: in whitened
+    coordinates the radial integral is closed form, the angular one by quadrature."""
+    Linv = np.linalg.inv(np.linalg.cholesky(S))
+    c = -Linv @ mu  # the wedge's apex in whitened coordinates z = Linv (w - mu)
+    d1, d2 = (Linv @ np.array([math.cos(t), math.sin(t)]) for t in (lo, hi))
+    psi1 = math.atan2(d1[1], d1[0])
+    psi2 = math.atan2(d2[1], d2[0])
+    while psi2 <= psi1:
+        psi2 += 2 * math.pi
+    cc = float(c @ c)
+
+    def f(psi: float) -> float:
+        b = c[0] * math.cos(psi) + c[1] * math.sin(psi)
+        bp = -c[0] * math.sin(psi) + c[1] * math.cos(psi)
+        return (math.exp(-cc / 2) - b * math.sqrt(2 * math.pi) * math.exp(-bp * bp / 2) * float(phi_cdf(-b))) / (
+            2 * math.pi)
+    peak = math.atan2(-c[1], -c[0])
+    while peak < psi1:
+        peak += 2 * math.pi
+    v, e = quad(f, psi1, psi2, points=[peak] if psi1 < peak < psi2 else None)
+    return v, "quadrature", e
+
+
+def probe_atan2(p: Params) -> Truth:
+    """atan2(py, px) in (lo, hi) within (-pi, pi]: the wedge probability of the 2-D Gaussian."""
+    assert -math.pi < p["lo"] < p["hi"] <= math.pi and p["hi"] - p["lo"] < math.pi
+    return wedge_prob(np.array([p["mx"], p["my"]]), np.diag([p["vx"], p["vy"]]), p["lo"], p["hi"])
+
+
+def probe_pow_half(p: Params) -> Truth:
+    """pow(x, 0.5) < c (c > 0) iff 0 <= x < c^2 (NaN for x < 0 compares false)."""
+    sd = math.sqrt(p["var"])
+    return float(phi_cdf((p["c"] ** 2 - p["mu"]) / sd) - phi_cdf(-p["mu"] / sd)), "closed-form", 0.0
+
+
+def probe_measure_zero(p: Params) -> Truth:
+    """Each excluded value has probability 0."""
+    return 1.0, "closed-form", 0.0
+
+
+def probe_beta_pair(p: Params) -> Truth:
+    """E[p^2 + (1-p)^2] for p ~ Beta(a, b)."""
+    a, b = float(p["a"]), float(p["b"])
+    return (a * (a + 1) + b * (b + 1)) / ((a + b) * (a + b + 1)), "closed-form", 0.0
+
+
+def probe_gauss_scale_gauss(p: Params) -> Truth:
+    """E over s of Phi(thr / |s|) (x = |s| z)."""
+    ms, ss, thr = float(p["ms"]), math.sqrt(p["vs"]), float(p["thr"])
+
+    def f(s: float) -> float:
+        g = float(stats.norm.pdf(s, ms, ss))
+        return g * (float(phi_cdf(thr / abs(s))) if s != 0 else float(thr > 0))
+    v1, e1 = quad(f, -np.inf, 0.0)
+    v2, e2 = quad(f, 0.0, np.inf)
+    return v1 + v2, "quadrature", e1 + e2
+
+
 # name -> (truth function, speed category, optional independent check)
 PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Truth] | None]] = {
     "token_ring6": (token_ring6, "discrete", None),
@@ -582,6 +633,14 @@ PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Tru
     "probe_poisson_edge": (probe_poisson_edge, "discrete", None),
     "probe_product_sign": (probe_product_sign, "other", None),
     "probe_heading": (probe_heading, "other", None),
+    "probe_tan": (probe_tan, "other", None),
+    "probe_floor_ceil": (probe_floor_ceil, "other", None),
+    "probe_atan2": (probe_atan2, "other", None),
+    "probe_pow_half": (probe_pow_half, "other", None),
+    "probe_measure_zero": (probe_measure_zero, "other", None),
+    "probe_beta_pair": (probe_beta_pair, "hier1d", None),
+    "drift_nested": (drift_corridor, "other", None),
+    "probe_gauss_scale_gauss": (probe_gauss_scale_gauss, "hier1d", None),
 }
 
 
