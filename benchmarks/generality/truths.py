@@ -583,6 +583,22 @@ def probe_gauss_scale_gauss(p: Params) -> Truth:
     return v1 + v2, "quadrature", e1 + e2
 
 
+def probe_absorption(p: Params) -> Truth:
+    """In IEEE doubles (x + 1e16) - 1e16 = 2 round(x / 2) (the spacing of doubles at 1e16 is 2, the
+    subtraction is exact), so y < thr (0 < thr <= 2) iff round(x / 2) <= 0 iff x < 1 (ties have
+    probability 0). Checked against the literal double computation on a grid of x."""
+    assert p["big"] == 1e16 and 0 < p["thr"] <= 2
+    xs = np.linspace(-7.3, 7.3, 100_001)
+    assert np.array_equal(((xs + 1e16) - 1e16) < p["thr"], xs < 1.0)
+    return float(phi_cdf((1.0 - p["mu"]) / math.sqrt(p["var"]))), "closed-form", 0.0
+
+
+def probe_overflow(p: Params) -> Truth:
+    """x * big * big is +-inf with x's sign (|x| > 1e-240 a.s. in effect), y * tiny * tiny is 0 (|y| < 1e92)."""
+    assert p["big"] == 1e200 and p["tiny"] == 1e-200
+    return float(1 - phi_cdf(-p["mu"] / math.sqrt(p["var"]))), "closed-form", 0.0
+
+
 # name -> (truth function, speed category, optional independent check)
 PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Truth] | None]] = {
     "token_ring6": (token_ring6, "discrete", None),
@@ -641,6 +657,8 @@ PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Tru
     "probe_beta_pair": (probe_beta_pair, "hier1d", None),
     "drift_nested": (drift_corridor, "other", None),
     "probe_gauss_scale_gauss": (probe_gauss_scale_gauss, "hier1d", None),
+    "probe_absorption": (probe_absorption, "other", None),
+    "probe_overflow": (probe_overflow, "other", None),
 }
 
 
