@@ -32,6 +32,7 @@ from .limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE, MAX_SAMPLES
 from .source import NO_SPAN, SourceFile
 
 MAX_CACHED_SHAPES = 16  # plans kept per Program (least recently used dropped first)
+SCHEMA_VERSION = 1  # of QueryResult.to_json (psp_lang/query_result.schema.json); bumped on incompatible changes
 
 
 class QueryArgumentError(D.CompileError, ValueError):
@@ -114,6 +115,7 @@ class Risk:
     label: str
     context: str
     fail_upper: float
+    loop: dict[str, int] = field(default_factory=dict)  # the loop indices of the step, e.g. {"i": 14}
 
     def __str__(self) -> str:
         name = f" `{self.label}`" if self.label else ""
@@ -133,6 +135,7 @@ class Component:
     method: str
     lower_bound: float
     upper_bound: float
+    loop: dict[str, int] = field(default_factory=dict)  # the loop indices of its first conjunct
 
     def __str__(self) -> str:
         name = f" `{self.label}`" if self.label else ""
@@ -165,6 +168,7 @@ class QueryResult:
     fail_upper: float = 0.0
     disagreement: bool = False
     components: list[Component] = field(default_factory=list)  # the widest independent parts, widest first
+    program: str = ""  # the program's file name (or ``<string>``)
 
     def interval_text(self) -> str:
         """The interval for people: near 1, as 1 - (failure probability), so no digits are hidden."""
@@ -182,6 +186,7 @@ class QueryResult:
     def to_json(self) -> dict[str, Any]:
         """The result as a JSON-ready dict (the `pspc query --json` output)."""
         return {
+            "schema_version": SCHEMA_VERSION, "program": self.program,
             "lower_bound": self.lower_bound, "upper_bound": self.upper_bound, "fail_upper": self.fail_upper,
             "threshold": self.threshold, "verdict": self.verdict, "method": self.method, "notes": self.notes,
             "sampling": self.sampling.to_json() if self.sampling else
@@ -191,9 +196,9 @@ class QueryResult:
             "timings": {k: round(v, 6) for k, v in self.timings.items()},
             "components": [{"line": c.line, "col": c.col, "label": c.label, "context": c.context,
                             "conjuncts": c.conjuncts, "method": c.method, "lower_bound": c.lower_bound,
-                            "upper_bound": c.upper_bound} for c in self.components],
+                            "upper_bound": c.upper_bound, "loop": dict(c.loop)} for c in self.components],
             "risks": [{"line": r.line, "col": r.col, "label": r.label, "context": r.context,
-                       "fail_upper": r.fail_upper} for r in self.risks],
+                       "fail_upper": r.fail_upper, "loop": dict(r.loop)} for r in self.risks],
         }
 
 
@@ -294,8 +299,10 @@ class Program:
         t3 = time.perf_counter()
         sampling = qp.sample(vals, samples, seed, confidence, progress) if samples > 0 else None
         t4 = time.perf_counter()
-        return _result(qp, b, threshold, sampling, {"compile": t1 - t0, "evaluate": t2 - t1, "bound": t3 - t2,
-                                                    "sampling": t4 - t3, "total": t4 - t0}, explain)
+        r = _result(qp, b, threshold, sampling, {"compile": t1 - t0, "evaluate": t2 - t1, "bound": t3 - t2,
+                                                 "sampling": t4 - t3, "total": t4 - t0}, explain)
+        r.program = self.name
+        return r
 
     def query_batch(self, params_list: list[dict[str, Any]], *, threshold: float = 0.95,
                     budget: float = DEFAULT_BUDGET, tolerance: float = DEFAULT_TOLERANCE,
@@ -319,9 +326,13 @@ class Program:
         upper = np.zeros(n)
         methods: list[str] = [""] * n
         notes: list[list[str]] = [[] for _ in range(n)]
+        risk_rows: list[tuple[QueryPlan, np.ndarray] | None] = [None] * n
         groups: dict[int, tuple[QueryPlan, list[int]]] = {}
         for k, params in enumerate(params_list):
-            qp = self.compiled(params)
+            try:
+                qp = self.compiled(params)
+            except D.CompileError as e:
+                raise _in_candidate(e, [k]) from None
             groups.setdefault(id(qp), (qp, []))[1].append(k)
         for qp, all_idx in groups.values():
             step = qp.batch_chunk
@@ -331,14 +342,31 @@ class Program:
                     vals = qp.evaluate_batch([params_list[k] for k in idx], idx, self.source)
                 except D.CompileError as e:
                     e.source = e.source or self.source
-                    raise _in_program(e, qp.ir, self.source) from None
+                    raise _in_candidate(_in_program(e, qp.ir, self.source), idx) from None
                 left = max(deadline - time.perf_counter(), 1e-3)
                 b = qp.bound_batch(vals, Settings(left, float(tolerance), stop, float(threshold)))
                 lower[idx], upper[idx] = b.lower, b.upper
-                for k in idx:
+                for row, k in enumerate(idx):
                     methods[k] = b.method
                     notes[k] = b.notes
-        return BatchResult(lower, upper, threshold, methods, notes, time.perf_counter() - t0)
+                    risk_rows[k] = (qp, b.conjunct_fail[row])
+        return BatchResult(lower, upper, threshold, methods, notes, time.perf_counter() - t0, risk_rows, self.name)
+
+
+def _in_candidate(e: D.CompileError, idx: list[int]) -> D.CompileError:
+    """Name the batch candidate an error is about in ``str(e)`` and ``e.candidate`` (and in each
+    diagnostic's notes): the candidate whose note the error carries, else the only one it can be."""
+    notes = {D.in_candidate(k): k for k in idx}
+    found = next((notes[n] for d in e.diagnostics for n in d.notes if n in notes), None)
+    k = found if found is not None else (idx[0] if len(idx) == 1 else None)
+    if k is None:
+        return e
+    if found is None:
+        e.diagnostics = [D.Diagnostic(d.code, d.severity, d.span, d.message, d.notes + (D.in_candidate(k),),
+                                      d.help, d.file) for d in e.diagnostics]
+    e.candidate = k  # type: ignore[attr-defined]
+    e.args = (D.candidate_error(k, str(e.args[0]) if e.args else ""),)
+    return e
 
 
 def _in_program(e: D.CompileError, ir: IRProgram, source: SourceFile | None) -> D.CompileError:
@@ -361,6 +389,8 @@ class BatchResult:
     methods: list[str]
     notes: list[list[str]]
     seconds: float
+    risk_rows: list[tuple[QueryPlan, np.ndarray] | None] = field(default_factory=list, repr=False)
+    program: str = ""
 
     @property
     def verdict(self) -> np.ndarray:
@@ -377,12 +407,38 @@ class BatchResult:
         return len(self.lower_bound)
 
     def __getitem__(self, k: int) -> QueryResult:
+        """Candidate k's QueryResult, with its riskiest steps as ``query`` gives them (no sampling check)."""
+        if not _is_int(k):
+            raise _arg_problem("k", D.expect_candidate_index(len(self)), k, type_error=True)
+        k = int(k)
+        if not -len(self) <= k < len(self):
+            raise IndexError(D.candidate_out_of_range(k, len(self)))
+        k %= len(self)
         lo, hi = float(self.lower_bound[k]), float(self.upper_bound[k])
+        row = self.risk_rows[k] if k < len(self.risk_rows) else None
+        risks = _risks(row[0], row[1]) if row is not None else []
         return QueryResult(lo, hi, self.threshold, str(self.verdict[k]), self.methods[k], self.notes[k], None,
-                           {"total": self.seconds / max(1, len(self))}, [], 1.0 - lo)
+                           {"total": self.seconds / max(1, len(self))}, risks, 1.0 - lo,
+                           program=self.program)
 
     def __iter__(self):  # type: ignore[no-untyped-def]
         return (self[k] for k in range(len(self)))
+
+
+def _risks(comp: QueryPlan, conjunct_fail: np.ndarray, top: int = 10) -> list[Risk]:
+    """The ``top`` conjuncts with the highest bound on their failure probability, highest first."""
+    risks: list[Risk] = []
+    if len(comp.plan.conjuncts) == 0 or comp.plan.negated:
+        return risks
+    order = np.argsort(-np.nan_to_num(conjunct_fail, nan=-1.0))[:top]
+    for i in order:
+        q = float(conjunct_fail[i])
+        if not np.isfinite(q) or q <= 0:
+            continue
+        n = comp.ir.nodes[comp.plan.conjuncts[i][1]]
+        risks.append(Risk(n.span.line, n.span.col, n.label, comp.ir.context_text(n.ctx), q,
+                          dict(comp.ir.contexts[n.ctx])))
+    return risks
 
 
 def _result(comp: QueryPlan, b: BoundResult, threshold: float, sampling: SamplingResult | None,
@@ -393,15 +449,7 @@ def _result(comp: QueryPlan, b: BoundResult, threshold: float, sampling: Samplin
         verdict = "unsafe"
     else:
         verdict = "undecided"
-    risks: list[Risk] = []
-    if explain and len(comp.plan.conjuncts) > 0 and not comp.plan.negated:
-        order = np.argsort(-np.nan_to_num(b.conjunct_fail, nan=-1.0))[:10]
-        for i in order:
-            q = float(b.conjunct_fail[i])
-            if not np.isfinite(q) or q <= 0:
-                continue
-            n = comp.ir.nodes[comp.plan.conjuncts[i][1]]
-            risks.append(Risk(n.span.line, n.span.col, n.label, comp.ir.context_text(n.ctx), q))
+    risks = _risks(comp, b.conjunct_fail) if explain else []
     disagree = False
     notes = list(b.notes) + (sampling.notes if sampling is not None else [])
     if sampling is not None and sampling.samples > 0:
@@ -414,22 +462,34 @@ def _result(comp: QueryPlan, b: BoundResult, threshold: float, sampling: Samplin
     for pt in b.parts:
         n = comp.ir.nodes[pt.node]
         parts.append(Component(n.span.line, n.span.col, n.label, comp.ir.context_text(n.ctx), pt.conjuncts,
-                               pt.method, pt.lower, pt.upper))
+                               pt.method, pt.lower, pt.upper, dict(comp.ir.contexts[n.ctx])))
     return QueryResult(b.lower, b.upper, threshold, verdict, b.method, notes, sampling, timings, risks,
                        b.fail_upper, disagree, parts)
 
 
-def load(path_or_source: str | Path, *, entry: str | None = None, max_unroll: int = DEFAULT_MAX_UNROLL) -> Program:
-    """Load a .psp file, a compiled graph (.json from `pspc compile`), or program text."""
+def load(path_or_source: str | Path | None = None, *, source: str | None = None, entry: str | None = None,
+         max_unroll: int = DEFAULT_MAX_UNROLL) -> Program:
+    """Load a .psp file, a compiled graph (.json from `pspc compile`), or program text.
+
+    A ``Path`` is always a file. A string is a file unless it holds program text (a function has braces, so
+    a string without ``{`` is a path: a typo in a file name says the file cannot be read, not that its name
+    does not parse). ``source="..."`` passes program text explicitly."""
+    if source is not None:
+        if path_or_source is not None:
+            raise _arg_problem("path_or_source", D.load_one_of_path_or_source(), path_or_source, type_error=True)
+        if not isinstance(source, str):
+            raise _arg_problem("source", D.load_source_expected(), source, type_error=True)
+        return Program(SourceFile("<string>", source), entry=entry, max_unroll=max_unroll)
     if not isinstance(path_or_source, (str, Path)):
         raise _arg_problem("path_or_source", D.load_argument_expected(), path_or_source, type_error=True)
     text = str(path_or_source)
-    p = Path(text) if text.strip() and "\n" not in text and len(text) < 4096 else None
+    is_path = isinstance(path_or_source, Path) or ("{" not in text and "\n" not in text and len(text) < 4096)
+    p = Path(text) if is_path else None
     if p is not None and p.suffix == ".json":  # a missing file is a read error, not program text
         ir = read_graph(str(p), max_unroll)
         if entry is not None and entry != ir.entry:
             raise D.CompileError([D.graph_entry_mismatch(str(p), ir.entry, entry)], None)
         return Program(None, ir, entry=entry)
-    if p is not None and (p.exists() or p.suffix == ".psp"):
+    if p is not None:
         return Program(driver.read_source(p), entry=entry, max_unroll=max_unroll)
     return Program(SourceFile("<string>", text), entry=entry, max_unroll=max_unroll)

@@ -22,11 +22,40 @@ import click
 from . import diagnostics as D
 from . import driver
 from .driver import DEFAULT_MAX_UNROLL
+from .editor.format import LINE_LENGTH
 from .limits import CLI_BUDGET, DEFAULT_TOLERANCE, MAX_SAMPLES, MAX_UNROLL_CEILING
 from .source import SourceFile
 
 EXIT_OK, EXIT_CHANGED, EXIT_USER, EXIT_INTERNAL = 0, 1, 2, 3
 F = TypeVar("F", bound=Callable[..., Any])
+STDIN = "-"  # a FILE argument that reads standard input
+STDIN_NAME = "<stdin>"
+SKIP_DIRS = {"node_modules", "__pycache__", ".git", ".hg", ".svn", ".venv", "venv", ".tox"}
+
+
+def _read_source(file: str) -> SourceFile:
+    """A program from a file, or from standard input for ``-`` (named ``<stdin>`` in messages)."""
+    if file != STDIN:
+        return driver.read_source(file)
+    from .source import MAX_SOURCE_BYTES
+
+    return driver.source_from_bytes(STDIN_NAME, sys.stdin.buffer.read(MAX_SOURCE_BYTES + 1))
+
+
+def _expand(files: Sequence[str]) -> list[str]:
+    """FILE arguments with each directory replaced by the .psp files under it (sorted; hidden directories,
+    node_modules and virtual environments skipped). ``-`` stays ``-``; a missing path stays, to be reported."""
+    out: list[str] = []
+    for f in files:
+        if f == STDIN or not os.path.isdir(f):
+            out.append(f)
+            continue
+        found: list[str] = []
+        for root, dirs, names in os.walk(f):
+            dirs[:] = sorted(d for d in dirs if d not in SKIP_DIRS and not d.startswith("."))
+            found.extend(os.path.join(root, n) for n in names if n.endswith(".psp"))
+        out.extend(sorted(found))
+    return out
 
 
 
@@ -263,14 +292,14 @@ def common(f: F) -> F:
     return f
 
 
-@click.group(cls=_Main, context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=_Main, context_settings={"help_option_names": ["-h", "--help"]}, epilog=D.exit_status_help())
 @click.version_option(package_name="psp-lang", prog_name="pspc")
 def main() -> None:
     """pspc: compile Probabilistic Safety Programs and bound Pr(program returns True)."""
 
 
-@main.command("compile")
-@click.argument("file", type=click.Path(dir_okay=False))
+@main.command("compile", epilog=D.exit_status_help())
+@click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
 @common
 @click.option("--emit", type=click.Choice(["ast", "ir", "graph"]), default="graph", show_default=True,
               help="Which stage to print.")
@@ -280,13 +309,13 @@ def main() -> None:
 @_guard
 def compile_cmd(file: str, entry: str | None, params_file: str | None, shape: tuple[str, ...], max_unroll: int,
                 emit: str, fmt: str, output: str | None) -> None:
-    """Unroll FILE into its graphical model (JSON on stdout, or -o FILE)."""
+    """Unroll FILE into its graphical model (JSON on stdout, or -o FILE). FILE `-` reads standard input."""
     from .frontend import ast as astnodes
     from .ir import factor_graph
     from .ir.program import dump as dump_ir
 
-    _check_output(output, [file, params_file])
-    source = driver.read_source(file)
+    _check_output(output, [None if file == STDIN else file, params_file])
+    source = _read_source(file)
     params = driver.load_params(params_file) if params_file else None
     compiled = driver.compile(source, entry=entry, shapes=_shapes(shape), params=params, params_name=params_file,
                               max_unroll=max_unroll, stop_after="ast" if emit == "ast" else "ir").raise_errors()
@@ -319,28 +348,30 @@ def _check_finite_graph(compiled: driver.Compilation) -> None:
                              compiled.source)
 
 
-@main.command("check")
-@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@main.command("check", epilog=D.exit_status_help())
+@click.argument("files", nargs=-1, required=True, type=click.Path(allow_dash=True))
 @common
 @click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text", show_default=True)
 @_guard
 def check_cmd(files: tuple[str, ...], entry: str | None, params_file: str | None, shape: tuple[str, ...],
               max_unroll: int, fmt: str) -> None:
-    """Report every error in FILES; print nothing else. Unknown array lengths are assumed."""
+    """Report every error in FILES; print nothing else. Unknown array lengths are assumed.
+
+    A directory stands for the .psp files under it; `-` reads standard input."""
     params = driver.load_params(params_file) if params_file else None
     all_diags: list[tuple[D.Diagnostic, SourceFile | None, str]] = []
     failed = False
-    for file in files:
+    for file in _expand(files):
         try:
-            source = driver.read_source(file)
+            source = _read_source(file)
         except D.CompileError as e:
             failed = True
-            all_diags.extend((d, e.source, file) for d in e.diagnostics)
+            all_diags.extend((d, e.source, STDIN_NAME if file == STDIN else file) for d in e.diagnostics)
             continue
         diags = driver.check_source(source, entry=entry, shapes=_shapes(shape), params=params,
                                     max_unroll=max_unroll)
         failed = failed or bool(diags)
-        all_diags.extend((d, source, file) for d in diags)
+        all_diags.extend((d, source, source.name) for d in diags)
     if fmt == "json":
         _emit(_json_text([d.to_json(name) for d, _, name in all_diags], indent=1))
     else:
@@ -352,8 +383,8 @@ def check_cmd(files: tuple[str, ...], entry: str | None, params_file: str | None
         sys.exit(EXIT_USER)
 
 
-@main.command("query")
-@click.argument("file", type=click.Path(dir_okay=False))
+@main.command("query", epilog=D.exit_status_help(query=True))
+@click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
 @click.argument("params_file", metavar="PARAMS.json", type=click.Path(dir_okay=False))
 @click.option("--entry", metavar="NAME", help="The entry function (default: the last one in the file).")
 @click.option("--threshold", type=_FiniteRange(0, 1), default=0.95, show_default=True,
@@ -374,13 +405,15 @@ def check_cmd(files: tuple[str, ...], entry: str | None, params_file: str | None
               metavar="W", help=D.option_tolerance_text())
 @click.option("--stop", type=click.Choice(["width", "verdict"]), default="width", show_default=True,
               help=D.option_stop_text())
+@click.option("--fail-unsafe", is_flag=True, help=D.option_fail_unsafe_text())
 @click.option("-o", "--output", metavar="FILE", help="Write the result to FILE instead of stdout.")
 @_guard
 def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, samples: int, no_sampling: bool,
               seed: int, confidence: float, fmt: str, explain: bool, max_unroll: int, budget: float,
-              tolerance: float, stop: str, output: str | None) -> None:
-    """Bound Pr(FILE returns True) for the parameters in PARAMS.json. FILE is a .psp or a compiled graph."""
-    _check_output(output, [file, params_file])
+              tolerance: float, stop: str, fail_unsafe: bool, output: str | None) -> None:
+    """Bound Pr(FILE returns True) for the parameters in PARAMS.json. FILE is a .psp or a compiled graph;
+    `-` reads the program from standard input."""
+    _check_output(output, [None if file == STDIN else file, params_file])
     from .api import Program, load
 
     if file.endswith(".json"):
@@ -388,7 +421,7 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
             driver.read_source(file)  # the usual "cannot read the file" error, not the name parsed as a program
         prog = load(file, entry=entry, max_unroll=max_unroll)
     else:
-        prog = Program(driver.read_source(file), entry=entry, max_unroll=max_unroll)
+        prog = Program(_read_source(file), entry=entry, max_unroll=max_unroll)
     params = driver.load_params(params_file)
     n = 0 if no_sampling else samples
     r = prog.query(params, threshold=threshold, samples=n, seed=seed, confidence=confidence,
@@ -410,32 +443,47 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
         _write_output("\n".join(out) + "\n", output)
     if r.disagreement:
         sys.stderr.write(D.sampling_disagreement_bug())
+    if fail_unsafe and r.verdict != "safe":
+        sys.exit(EXIT_CHANGED)
 
 
-@main.command("fmt")
-@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@main.command("fmt", epilog=D.exit_status_help(fmt=True))
+@click.argument("files", nargs=-1, required=True, type=click.Path(allow_dash=True))
 @click.option("--check", is_flag=True, help="Change nothing; exit 1 if a file would be reformatted.")
+@click.option("--diff", "show_diff", is_flag=True, help=D.option_diff_text())
+@click.option("--line-length", type=click.IntRange(40, 1000), default=LINE_LENGTH, show_default=True,
+              metavar="N", help=D.option_line_length_text())
 @_guard
-def fmt_cmd(files: tuple[str, ...], check: bool) -> None:
-    """Rewrite FILES in the canonical layout (comments and meaning preserved)."""
+def fmt_cmd(files: tuple[str, ...], check: bool, show_diff: bool, line_length: int) -> None:
+    """Rewrite FILES in the canonical layout (comments and meaning preserved).
+
+    A directory stands for the .psp files under it; `-` formats standard input to standard output."""
+    import difflib
+
     from .editor.format import format_text
 
     changed = []
     failed = False
-    for file in files:
+    for file in _expand(files):
         try:
-            _check_regular(file)
-            source = driver.read_source(file)
-            text = format_text(source)
-            if text != source.text:
-                if not check:
+            if file != STDIN:
+                _check_regular(file)
+            source = _read_source(file)
+            text = format_text(source, line_length)
+            if show_diff and text != source.text:
+                _emit("".join(difflib.unified_diff(source.text.splitlines(True), text.splitlines(True),
+                                                   source.name, source.name)))
+            if file == STDIN and not check and not show_diff:
+                _emit(text)
+            elif text != source.text:
+                if not check and not show_diff:
                     _write_output(text, file)
-                changed.append(file)
+                changed.append(source.name)
         except D.CompileError as e:  # report it, and go on with the other files
             _report(e)
             failed = True
     for file in changed:
-        sys.stderr.write(f"{'would reformat' if check else 'reformatted'} {file}\n")
+        sys.stderr.write(f"{'would reformat' if check or show_diff else 'reformatted'} {file}\n")
     if failed:
         sys.exit(EXIT_USER)
     if check and changed:
@@ -452,7 +500,7 @@ def _check_regular(file: str) -> None:
         raise D.CompileError([D.fmt_not_regular(file)], None)
 
 
-@main.command("lsp")
+@main.command("lsp", epilog=D.lsp_exit_status_help())
 @click.option("--stdio", is_flag=True, help="Talk over stdin/stdout (the default; editors' clients pass it).")
 @click.option("--clientProcessId", "client_process_id", type=int, default=None, metavar="PID",
               help="The editor's process id (accepted and ignored).")

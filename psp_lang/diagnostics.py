@@ -1753,3 +1753,70 @@ _FOLD_PROBLEMS = {
 def fold_problem(code: str) -> str:
     """The words for an operators.FoldError problem code (e.g. "log_zero" -> "log of zero")."""
     return _FOLD_PROBLEMS.get(code, code)
+
+
+# --- newcomer: hover kinds, CLI texts (editor/hover.py, cli.py, api.py) ---
+
+def hover_inferred_kind(kind: str) -> str:
+    """The hover's kind line for a local whose type is inferred but not known (the program does not compile)."""
+    return f"{kind}, its type inferred from its first assignment"
+
+
+def hover_shape_from(kind: str, params_file: str) -> str:
+    """The hover's kind line for a parameter whose lengths come from a parameter file."""
+    return f"{kind}, lengths from {params_file}" if params_file else kind
+
+
+def candidate_error(k: int, message: str) -> str:
+    """``str()`` of an error in one candidate of query_batch."""
+    return f"candidate {k}: {message}"
+
+
+def expect_candidate_index(n: int) -> str:
+    """What BatchResult[k] expects."""
+    return f"an integer index below {n}"
+
+
+def candidate_out_of_range(k: int, n: int) -> str:
+    """BatchResult[k] with k out of range."""
+    return f"candidate {k} is out of range: the batch has {n} candidates"
+
+
+def load_one_of_path_or_source() -> str:
+    """What load() expects when given both a path and source=."""
+    return "omitted when source= is given (pass a path or program text, not both)"
+
+
+def load_source_expected() -> str:
+    """What load(source=...) expects."""
+    return "program text (a str)"
+
+
+def exit_status_help(query: bool = False, fmt: bool = False) -> str:
+    """The exit statuses, for the end of `pspc --help` and each command's help (click rewraps the text)."""
+    one = ("1 with --fail-unsafe when the verdict is not safe (unsafe or undecided); " if query else
+           "1 with --check when a file would be reformatted; " if fmt else
+           "1 when `query --fail-unsafe` finds a verdict that is not safe, or `fmt --check` would change a file; ")
+    return ("\b\nExit status: 0 on success; " + one + "2 for an error in the program, its inputs or the "
+            "command line (the message says where); 3 for an internal error in pspc (please report it); "
+            "130 when interrupted.")
+
+
+def lsp_exit_status_help() -> str:
+    """The exit statuses of `pspc lsp`, for its help."""
+    return "Exit status: 0 after the client's shutdown and exit; 1 when the client exits without shutdown."
+
+
+def option_fail_unsafe_text() -> str:
+    """The help of `pspc query --fail-unsafe`."""
+    return "Exit 1 when the verdict is not safe (unsafe or undecided), so a spec can gate a CI job."
+
+
+def option_diff_text() -> str:
+    """The help of `pspc fmt --diff`."""
+    return "Change nothing; print a unified diff of what would change."
+
+
+def option_line_length_text() -> str:
+    """The help of `pspc fmt --line-length`."""
+    return "Wrap lines longer than this (after the commas of a signature or call, else before && and ||)."

@@ -15,19 +15,24 @@ from ..frontend.parse import _lark
 from ..source import SourceFile
 
 INDENT = "    "
+LINE_LENGTH = 100  # the default width `pspc fmt` keeps lines under (`--line-length`)
 BINARY = {"ASSIGN_OP", "STEP_OP", "COMPOUND_OP", "EQ_OP", "REL_OP", "MUL_OP", "__ANON_0", "__ANON_1"}
 OPENERS_BEFORE_UNARY = {"LPAR", "LSQB", "COMMA", "ASSIGN_OP", "STEP_OP", "COMPOUND_OP", "EQ_OP", "REL_OP",
                         "ADD_OP", "MUL_OP", "__ANON_0", "__ANON_1", "BANG", "RETURN", "SEMICOLON", "LBRACE"}
 
 
-def format_text(source: SourceFile) -> str:
+def format_text(source: SourceFile, line_length: int = LINE_LENGTH) -> str:
     """The canonical layout; a file with syntax errors is a CompileError (nothing is rewritten)."""
     driver.compile(source, stop_after="ast").raise_errors()
-    return format_source(source)
+    return format_source(source, line_length)
 
 
-def format_source(source: SourceFile) -> str:
-    """The canonical text of a program that parses (comments and meaning preserved)."""
+def format_source(source: SourceFile, line_length: int = LINE_LENGTH) -> str:
+    """The canonical text of a program that parses (comments and meaning preserved).
+
+    A line longer than ``line_length`` is wrapped after the commas of its outermost brackets (a long
+    signature or call), else before its top-level `&&` / `||`; continuation lines are indented two levels
+    deeper. A line with no such place to break (one long name) stays as it is."""
     tokens = list(_lark().lex(source.text, dont_ignore=True))
     out: list[str] = []
     line: list[str] = []
@@ -43,7 +48,8 @@ def format_source(source: SourceFile) -> str:
         nonlocal line
         text = "".join(line).rstrip()
         if text:
-            out.append(INDENT * (depth + len(pending_single)) + text)
+            indent = INDENT * (depth + len(pending_single))
+            out.extend(_wrap(text, indent, line_length))
         line = []
 
     def blank() -> None:
@@ -176,3 +182,57 @@ def _strip(line: list[str]) -> None:
 def _close_singles(pending: list[int], depth: int) -> None:
     while pending and pending[-1] == depth:
         pending.pop()
+
+
+def _breaks(text: str) -> tuple[list[int], list[int]]:
+    """Where a line may break: after the commas of its outermost brackets, and before its `&&` / `||` outside
+    any bracket (offsets of the first character of the next piece). Nothing inside a comment."""
+    commas: list[int] = []
+    ops: list[int] = []
+    level = 0
+    outer = 1 << 30  # the shallowest bracket level that holds a comma
+    found: list[tuple[int, int]] = []
+    i = 0
+    while i < len(text):
+        c = text[i]
+        if text.startswith("//", i):
+            break
+        if text.startswith("/*", i):
+            j = text.find("*/", i + 2)
+            i = len(text) if j < 0 else j + 2
+            continue
+        if c in "([":
+            level += 1
+        elif c in ")]":
+            level -= 1
+        elif c == "," and level >= 1 and text.startswith(", ", i):
+            found.append((level, i + 2))
+            outer = min(outer, level)
+        elif level == 0 and text.startswith((" && ", " || "), i):
+            ops.append(i + 1)
+        i += 1
+    commas = [pos for lv, pos in found if lv == outer]
+    return commas, ops
+
+
+def _wrap(text: str, indent: str, width: int) -> list[str]:
+    """One logical line as one or more physical lines under ``width`` where there are places to break."""
+    if len(indent) + len(text) <= width:
+        return [indent + text]
+    commas, ops = _breaks(text)
+    points = commas or ops
+    if not points:
+        return [indent + text]
+    cont = indent + 2 * INDENT
+    lines: list[str] = []
+    start = 0
+    last = 0  # the last break point that still fits on the current line
+    prefix = indent
+    for p in points + [len(text)]:
+        if len(prefix) + len(text[start:p].rstrip()) > width and last > start:
+            lines.append(prefix + text[start:last].rstrip())
+            start = last
+            prefix = cont
+        last = p
+    lines.append(prefix + text[start:].rstrip())
+    return lines

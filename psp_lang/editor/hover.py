@@ -47,8 +47,45 @@ def randomness(ir: IRProgram) -> Randomness:
     return out
 
 
-def hover_at(index: Index, info: Randomness, offset: int) -> tuple[str, Span] | None:
-    """The hover Markdown at a character offset, and the span it covers; None where there is nothing."""
+def local_types(ir: IRProgram) -> dict[str, str]:
+    """For each variable the compiled IR assigns whole (not element by element): its type there, e.g.
+    ``double[2]`` for a vector Gaussian draw. A name compiled to two different types (two functions with a
+    local of the same name) is left out rather than guessed."""
+    out: dict[str, str] = {}
+    clash: set[str] = set()
+    for n in ir.nodes:
+        if not n.label or "[" in n.label or n.op == "param":
+            continue
+        if out.setdefault(n.label, n.type) != n.type:
+            clash.add(n.label)
+    return {k: v for k, v in out.items() if k not in clash}
+
+
+def param_shapes(fn_params: list[tuple[str, str, int]], values: dict[str, object]) -> dict[str, str]:
+    """Parameter types with the lengths of a parameter file filled in (``double[,] x`` -> ``double[300, 2]``).
+    ``fn_params`` holds (name, base type, rank); a value whose nesting does not match the rank is skipped."""
+    out: dict[str, str] = {}
+    for name, base, rank in fn_params:
+        v = values.get(name)
+        if rank == 0 or v is None:
+            continue
+        dims: list[int] = []
+        for _ in range(rank):
+            if not isinstance(v, (list, tuple)):
+                break
+            dims.append(len(v))
+            v = v[0] if v else None
+        if len(dims) == rank:
+            out[name] = f"{base}[{', '.join(map(str, dims))}]"
+    return out
+
+
+def hover_at(index: Index, info: Randomness, offset: int, types: dict[str, str] | None = None,
+             shapes: dict[str, str] | None = None, shapes_from: str = "") -> tuple[str, Span] | None:
+    """The hover Markdown at a character offset, and the span it covers; None where there is nothing.
+
+    ``types`` (from ``local_types``) gives locals declared by their first assignment their compiled type;
+    ``shapes`` (from ``param_shapes``) gives parameters the lengths of the file ``shapes_from``."""
     sym, ref = index.at(offset)
     if ref is not None and ref.is_call:
         docs = dist_docs()
@@ -59,7 +96,17 @@ def hover_at(index: Index, info: Randomness, offset: int) -> tuple[str, Span] | 
             return f"```psp\n{BUILTIN_DOCS[ref.name]}\n```\nbuilt-in", ref.span
     if sym is None:
         return None
-    lines = [f"```psp\n{sym.type if sym.kind == 'function' else sym.type + ' ' + sym.name}\n```", f"*{sym.kind}*"]
+    kind = sym.kind
+    ty = sym.type
+    if sym.inferred:
+        ty = (types or {}).get(sym.name, "")
+        if not ty:
+            kind = D.hover_inferred_kind(sym.kind)
+    elif sym.kind == "parameter" and shapes and sym.name in shapes:
+        ty = shapes[sym.name]
+        kind = D.hover_shape_from(sym.kind, shapes_from)
+    head = ty if sym.kind == "function" else (f"{ty} {sym.name}" if ty else sym.name)
+    lines = [f"```psp\n{head}\n```", f"*{kind}*"]
     if sym.kind != "function":
         rnd, deps = info.get(sym.name, (False, []))
         if rnd:
@@ -74,5 +121,7 @@ def hover_markdown(source: SourceFile, offset: int) -> str | None:
     comp = driver.compile(source, assume_unknown=True)
     if comp.ast is None:
         return None
-    got = hover_at(build_index(comp.ast), randomness(comp.ir) if comp.ir is not None else {}, offset)
+    ir = comp.ir
+    got = hover_at(build_index(comp.ast), randomness(ir) if ir is not None else {}, offset,
+                   local_types(ir) if ir is not None else {})
     return got[0] if got else None

@@ -35,7 +35,7 @@ from .. import __version__, driver
 from .. import diagnostics as D
 from ..source import SourceFile, Span
 from .format import format_text
-from .hover import BUILTIN_DOCS, KEYWORDS, dist_docs, hover_at, randomness
+from .hover import BUILTIN_DOCS, KEYWORDS, dist_docs, hover_at, local_types, param_shapes, randomness
 from .symbols import Index, build_index, query_worker
 
 LIVE_QUERY_BUDGET = 2.0  # seconds a live (code lens) query may take before it is abandoned
@@ -44,6 +44,7 @@ MAX_MESSAGE_BYTES = 64 * 2**20  # a Content-Length over this is refused before a
 LIVE_ANALYSIS_MAX_CHARS = 2**20  # larger documents are not parsed on each change
 MAX_HEADER_LINE = 8192
 MAX_HEADERS = 32
+SHAPES_MAX_BYTES = 2**20  # parameter files read for the hover's lengths (larger ones are not read per change)
 
 
 class _Doc:
@@ -57,6 +58,9 @@ class _Doc:
         self.index: Index | None = None
         self.diagnostics: list[D.Diagnostic] = []
         self.info: dict[str, tuple[bool, list[str]]] = {}
+        self.types: dict[str, str] = {}  # locals declared by first assignment -> their compiled type
+        self.shapes: dict[str, str] = {}  # parameters -> their type with the parameter file's lengths
+        self.shapes_from = ""
         self.nodes = 0
         self.query: dict[str, Any] | None = None  # {"title", "risk"} once the live query answered
         self.pending: asyncio.Future[Any] | None = None
@@ -68,6 +72,7 @@ class _Doc:
             comp = driver.compile(self.source, assume_unknown=True, stop_after="ir" if text.strip() else "ast")
             if comp.ast is not None:
                 self.index = build_index(comp.ast)
+                self._read_shapes(comp.ast)
             if not text.strip():
                 return
             self.diagnostics = comp.diagnostics
@@ -76,8 +81,27 @@ class _Doc:
                 self.nodes = len(ir.nodes)
                 if self.nodes <= 200_000:  # hover's random/deterministic facts: skipped on huge unrolls
                     self.info = randomness(ir)
+                    self.types = local_types(ir)
         except RecursionError:
             self.diagnostics = [D.lsp_nests_too_deeply()]
+
+
+    def _read_shapes(self, ast: Any) -> None:
+        """The entry parameters' lengths from the parameter file beside the program (files up to 1 MiB;
+        a file that does not parse is ignored here: the code lens reports it)."""
+        pf = _params_file(self)
+        fn = driver.entry_function(ast, None)
+        if pf is None or fn is None:
+            return
+        try:
+            if pf.stat().st_size > SHAPES_MAX_BYTES:
+                return
+            values = json.loads(pf.read_text(encoding="utf-8"))
+        except (OSError, ValueError, RecursionError):
+            return
+        if isinstance(values, dict):
+            self.shapes = param_shapes([(p.name, p.type.base, len(p.type.dims or ())) for p in fn.params], values)
+            self.shapes_from = pf.name
 
 
 def _path(uri: str) -> str | None:
@@ -172,7 +196,7 @@ def hover(ls: LanguageServer, params: T.HoverParams) -> T.Hover | None:
     doc = _doc(ls, params.text_document.uri)
     if doc is None or doc.index is None:
         return None
-    got = hover_at(doc.index, doc.info, _offset(doc, params.position))
+    got = hover_at(doc.index, doc.info, _offset(doc, params.position), doc.types, doc.shapes, doc.shapes_from)
     if got is None:
         return None
     text, span = got

@@ -20,6 +20,7 @@ class Symbol:
     span: Span  # the name at its declaration
     function: str  # the enclosing function ("" for functions)
     whole: Span  # the whole declaration
+    inferred: bool = False  # a local declared by its first assignment: its type comes from the compiled IR
 
 
 @dataclass
@@ -86,8 +87,8 @@ def build_index(program: A.Program) -> Index:
 
 
 def _declare(ix: Index, scope: dict[str, Symbol], name: str, kind: str, ty: str, span: Span, whole: Span,
-             fn: str) -> None:
-    s = Symbol(name, kind, ty, span, fn, whole)
+             fn: str, inferred: bool = False) -> None:
+    s = Symbol(name, kind, ty, span, fn, whole, inferred)
     ix.symbols.append(s)
     scope.setdefault(name, s)
 
@@ -105,7 +106,7 @@ def _walk_stmt(s: A.Stmt, fn: str, scope: dict[str, Symbol], ix: Index) -> None:
             ix.refs.append(Ref(s.target, s.target_span, fn, False, scope[s.target]))
         else:
             ty = _dist_type(s.value) or D.inferred_type()
-            _declare(ix, scope, s.target, "local", ty, s.target_span, s.span, fn)
+            _declare(ix, scope, s.target, "local", ty, s.target_span, s.span, fn, inferred=True)
     elif isinstance(s, A.For):
         for e in (s.start, s.cond, s.step):
             _walk_expr(e, fn, scope | ({} if s.var in scope else {}), ix)
