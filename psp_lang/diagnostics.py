@@ -1797,7 +1797,7 @@ def exit_status_help(query: bool = False, fmt: bool = False) -> str:
     one = ("1 with --fail-unsafe when the verdict is not safe (unsafe or undecided); " if query else
            "1 with --check when a file would be reformatted; " if fmt else
            "1 when `query --fail-unsafe` finds a verdict that is not safe, or `fmt --check` would change a file; ")
-    return ("\b\nExit status: 0 on success; " + one + "2 for an error in the program, its inputs or the "
+    return ("Exit status: 0 on success; " + one + "2 for an error in the program, its inputs or the "
             "command line (the message says where); 3 for an internal error in pspc (please report it); "
             "130 when interrupted.")
 
