@@ -32,7 +32,7 @@ from .limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE, MAX_SAMPLES
 from .source import NO_SPAN, SourceFile
 
 MAX_CACHED_SHAPES = 16  # plans kept per Program (least recently used dropped first)
-SCHEMA_VERSION = 1  # of QueryResult.to_json (psp_lang/query_result.schema.json); bumped on incompatible changes
+SCHEMA_VERSION = 1  # of QueryResult.to_json (psp_lang/ir/query_result.schema.json); bumped on incompatible changes
 
 
 class QueryArgumentError(D.CompileError, ValueError):
@@ -483,7 +483,8 @@ def load(path_or_source: str | Path | None = None, *, source: str | None = None,
     if not isinstance(path_or_source, (str, Path)):
         raise _arg_problem("path_or_source", D.load_argument_expected(), path_or_source, type_error=True)
     text = str(path_or_source)
-    is_path = isinstance(path_or_source, Path) or ("{" not in text and "\n" not in text and len(text) < 4096)
+    is_path = isinstance(path_or_source, Path) or (text.strip() != "" and "{" not in text
+                                                   and "\n" not in text and len(text) < 4096)
     p = Path(text) if is_path else None
     if p is not None and p.suffix == ".json":  # a missing file is a read error, not program text
         ir = read_graph(str(p), max_unroll)

@@ -36,6 +36,8 @@ SKIP_DIRS = {"node_modules", "__pycache__", ".git", ".hg", ".svn", ".venv", "ven
 def _read_source(file: str) -> SourceFile:
     """A program from a file, or from standard input for ``-`` (named ``<stdin>`` in messages)."""
     if file != STDIN:
+        if os.path.isdir(file):  # only a directory without .psp files under it is left by _expand
+            raise D.CompileError([D.input_error(file, D.no_psp_files())], None)
         return driver.read_source(file)
     from .source import MAX_SOURCE_BYTES
 
@@ -54,7 +56,7 @@ def _expand(files: Sequence[str]) -> list[str]:
         for root, dirs, names in os.walk(f):
             dirs[:] = sorted(d for d in dirs if d not in SKIP_DIRS and not d.startswith("."))
             found.extend(os.path.join(root, n) for n in names if n.endswith(".psp"))
-        out.extend(sorted(found))
+        out.extend(sorted(found) or [f])  # no .psp file under it: the directory itself, reported as such
     return out
 
 
@@ -496,6 +498,8 @@ def _check_regular(file: str) -> None:
         st = os.stat(file)
     except OSError:
         return  # read_source reports it
+    if stat.S_ISDIR(st.st_mode):
+        raise D.CompileError([D.input_error(file, D.no_psp_files())], None)
     if not stat.S_ISREG(st.st_mode):
         raise D.CompileError([D.fmt_not_regular(file)], None)
 

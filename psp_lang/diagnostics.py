@@ -1762,9 +1762,9 @@ def hover_inferred_kind(kind: str) -> str:
     return f"{kind}, its type inferred from its first assignment"
 
 
-def hover_shape_from(kind: str, params_file: str) -> str:
-    """The hover's kind line for a parameter whose lengths come from a parameter file."""
-    return f"{kind}, lengths from {params_file}" if params_file else kind
+def hover_shape_from(shape: str, params_file: str) -> str:
+    """The hover line giving a parameter's lengths from the parameter file beside the program."""
+    return f"`{shape}` in {params_file}"
 
 
 def candidate_error(k: int, message: str) -> str:
@@ -1820,3 +1820,8 @@ def option_diff_text() -> str:
 def option_line_length_text() -> str:
     """The help of `pspc fmt --line-length`."""
     return "Wrap lines longer than this (after the commas of a signature or call, else before && and ||)."
+
+
+def no_psp_files() -> str:
+    """The error for a directory given to `pspc check` or `pspc fmt` that holds no .psp file."""
+    return "a directory with no .psp file under it (hidden directories and node_modules are skipped)"

@@ -237,8 +237,10 @@ def test_hostile_paths_are_exit_2(prog: tuple[Path, Path], tmp_path: Path) -> No
         r = pspc(*args, preexec_fn=_limit_memory)
         assert r.returncode == 2, (args, r.stderr)
         clean(r)
+    empty = tmp_path / "empty"  # a directory stands for its .psp files (issue 13); with none it is an error
+    empty.mkdir()
     for args in (["query", str(tmp_path / "nope.psp"), str(q)], ["query", str(tmp_path / "nope.json"), str(q)],
-                 ["query", str(p), str(tmp_path)], ["check", str(tmp_path)], ["fmt", str(tmp_path)],
+                 ["query", str(p), str(tmp_path)], ["check", str(empty)], ["fmt", str(empty)],
                  ["compile", str(p), "--params", str(tmp_path / "nope.json")],
                  ["query", str(p), str(q), "--entry", "Nope", "--samples", "0"]):
         r = run(*args)

@@ -31,8 +31,8 @@ def format_source(source: SourceFile, line_length: int = LINE_LENGTH) -> str:
     """The canonical text of a program that parses (comments and meaning preserved).
 
     A line longer than ``line_length`` is wrapped after the commas of its outermost brackets (a long
-    signature or call), else before its top-level `&&` / `||`; continuation lines are indented two levels
-    deeper. A line with no such place to break (one long name) stays as it is."""
+    signature or call), else before its top-level `&&` / `||` (and, if a piece is still too long, at any
+    of those places); continuation lines are indented two levels deeper. A line with no such place to break (one long name) stays as it is."""
     tokens = list(_lark().lex(source.text, dont_ignore=True))
     out: list[str] = []
     line: list[str] = []
@@ -184,7 +184,7 @@ def _close_singles(pending: list[int], depth: int) -> None:
         pending.pop()
 
 
-def _breaks(text: str) -> tuple[list[int], list[int]]:
+def _breaks(text: str) -> tuple[list[int], list[int], list[int]]:
     """Where a line may break: after the commas of its outermost brackets, and before its `&&` / `||` outside
     any bracket (offsets of the first character of the next piece). Nothing inside a comment."""
     commas: list[int] = []
@@ -212,17 +212,25 @@ def _breaks(text: str) -> tuple[list[int], list[int]]:
             ops.append(i + 1)
         i += 1
     commas = [pos for lv, pos in found if lv == outer]
-    return commas, ops
+    return commas, ops, sorted([pos for _, pos in found] + ops)
 
 
 def _wrap(text: str, indent: str, width: int) -> list[str]:
     """One logical line as one or more physical lines under ``width`` where there are places to break."""
     if len(indent) + len(text) <= width:
         return [indent + text]
-    commas, ops = _breaks(text)
+    commas, ops, every = _breaks(text)
     points = commas or ops
     if not points:
         return [indent + text]
+    lines = _fill(text, indent, width, points)
+    if any(len(ln) > width for ln in lines) and len(every) > len(points):
+        lines = _fill(text, indent, width, every)  # a piece still too long: break inner lists too
+    return lines
+
+
+def _fill(text: str, indent: str, width: int, points: list[int]) -> list[str]:
+    """Greedy filling: each physical line takes as many pieces (between break points) as fit."""
     cont = indent + 2 * INDENT
     lines: list[str] = []
     start = 0

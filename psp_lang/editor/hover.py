@@ -102,11 +102,10 @@ def hover_at(index: Index, info: Randomness, offset: int, types: dict[str, str] 
         ty = (types or {}).get(sym.name, "")
         if not ty:
             kind = D.hover_inferred_kind(sym.kind)
-    elif sym.kind == "parameter" and shapes and sym.name in shapes:
-        ty = shapes[sym.name]
-        kind = D.hover_shape_from(sym.kind, shapes_from)
     head = ty if sym.kind == "function" else (f"{ty} {sym.name}" if ty else sym.name)
     lines = [f"```psp\n{head}\n```", f"*{kind}*"]
+    if sym.kind == "parameter" and shapes and sym.name in shapes:
+        lines.append(D.hover_shape_from(shapes[sym.name], shapes_from))
     if sym.kind != "function":
         rnd, deps = info.get(sym.name, (False, []))
         if rnd:
