@@ -4,7 +4,8 @@
     python docs/gen_errors.py --check  # exit 1 if docs/errors.md is out of date (tests/test_newcomer_docs.py)
 
 The wrong and fixed programs are tests/golden/errors/NAME.psp and NAME.fix.psp (checked by
-tests/test_golden_errors.py); the message shown is what `pspc compile` prints for the wrong one. The
+tests/test_golden_errors.py), then docs/errors/NAME.psp and NAME.fix.psp (NAME.args: options); the
+message shown is what `pspc compile` prints for the wrong one. The
 codes come from psp_lang/diagnostics.py, each with the docstring of the function that builds it.
 """
 
@@ -20,6 +21,7 @@ from click.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parent.parent
 ERRORS = ROOT / "tests" / "golden" / "errors"
+EXTRA = ROOT / "docs" / "errors"  # more wrong/fixed pairs, for codes the golden tests do not show
 OUT = ROOT / "docs" / "errors.md"
 KINDS = {"P": "syntax", "S": "names, types and the language's rules", "T": "types", "R": "loops and recursion",
          "D": "distribution arguments", "I": "inputs (parameters, files, shapes)", "C": "the command line",
@@ -42,38 +44,50 @@ def code_docs() -> dict[str, list[str]]:
 
 
 def examples() -> dict[str, list[tuple[str, str, str, str]]]:
-    """Each code -> (case name, message text, wrong program, fixed program) from the golden error tests."""
+    """Each code -> (case name, message text, wrong program, fixed program), from the golden error tests
+    (tests/golden/errors) and then docs/errors; a fix that does not compile is an error here."""
+    import os
+
     from psp_lang.cli import main
 
     out: dict[str, list[tuple[str, str, str, str]]] = {}
     runner = CliRunner()
     cwd = Path.cwd()
-    import os
-
-    os.chdir(ERRORS)
     try:
-        for wrong in sorted(ERRORS.glob("*.psp")):
-            if wrong.name.endswith(".fix.psp"):
-                continue
-            name = wrong.name[: -len(".psp")]
-            fix = ERRORS / f"{name}.fix.psp"
-            args_file = ERRORS / f"{name}.args"
-            args = shlex.split(args_file.read_text()) if args_file.exists() else []
-            check_args = [a for a in args if a != "--emit" and a not in ("ast", "ir", "graph")]
-            r = runner.invoke(main, ["check", wrong.name, "--format", "json", *check_args])
-            try:
+        for folder in (ERRORS, EXTRA):
+            os.chdir(folder)
+            for wrong in sorted(folder.glob("*.psp")):
+                if wrong.name.endswith(".fix.psp"):
+                    continue
+                name = wrong.name[: -len(".psp")]
+                fix = folder / f"{name}.fix.psp"
+                if not fix.exists():
+                    continue
+                args = _args(folder / f"{name}.args")
+                fix_args = _args(folder / f"{name}.fix.args") if (folder / f"{name}.fix.args").exists() else args
+                r = runner.invoke(main, ["check", wrong.name, "--format", "json", *args])
                 diags = json.loads(r.stdout) if r.stdout.strip() else []
-            except ValueError:
-                diags = []
-            expected = (ERRORS / f"{name}.expected").read_text(encoding="utf-8")
-            code = diags[0]["code"] if diags else None
-            if code is None or not fix.exists():
-                continue
-            text = wrong.read_bytes().decode("utf-8", errors="replace")
-            out.setdefault(code, []).append((name, expected, text, fix.read_text(encoding="utf-8")))
+                if not diags:  # an error only `compile` finds (an unknown length): shown by its golden test
+                    if folder is EXTRA:
+                        raise SystemExit(f"{folder.name}/{wrong.name} has no error")
+                    continue
+                if runner.invoke(main, ["check", fix.name, *fix_args]).exit_code != 0:
+                    raise SystemExit(f"{folder.name}/{fix.name} does not compile")
+                expected = folder / f"{name}.expected"
+                cmd = "compile" if expected.exists() else "check"  # check: unknown lengths are assumed
+                msg = (expected.read_text(encoding="utf-8") if expected.exists() else
+                       runner.invoke(main, ["check", wrong.name, *args]).stderr)
+                text = wrong.read_bytes().decode("utf-8", errors="replace")
+                shown = " ".join(["pspc", cmd, wrong.name, *args])
+                for code in dict.fromkeys(d["code"] for d in diags):
+                    out.setdefault(code, []).append((shown, msg, text, fix.read_text(encoding="utf-8")))
     finally:
         os.chdir(cwd)
     return out
+
+
+def _args(path: Path) -> list[str]:
+    return shlex.split(path.read_text()) if path.exists() else []
 
 
 def render() -> str:
@@ -84,7 +98,7 @@ def render() -> str:
              "Every diagnostic has a code: its letter says which stage found it. An error exits with status 2",
              "(`pspc check --format json` gives the code of each). Where a code has an example below, the first",
              "block is a wrong program with the exact message pspc prints, the second its smallest fix.",
-             "This page is generated by `python docs/gen_errors.py` from the golden error tests.", ""]
+             "This page is generated by `python docs/gen_errors.py` from the golden error tests and `docs/errors/`.", ""]
     lines += ["| letter | stage |", "| --- | --- |"] + [f"| `{k}` | {v} |" for k, v in KINDS.items()] + [""]
     for code in sorted(docs):
         lines.append(f"## {code}")
@@ -94,7 +108,7 @@ def render() -> str:
                 lines.append(f"- {d}")
         lines.append("")
         for name, msg, wrong, fix in ex.get(code, [])[:2]:
-            lines += [f"Wrong (`{name}.psp`):", "", "```c", wrong.rstrip("\n"), "```", "", "```text",
+            lines += [f"Wrong (`{name}`):", "", "```c", wrong.rstrip("\n"), "```", "", "```text",
                       msg.rstrip("\n"), "```", "", "Fixed:", "", "```c", fix.rstrip("\n"), "```", ""]
         if code not in ex:
             lines += ["(No example program: this error is about the command line, a file or the editor; its",

@@ -7,7 +7,6 @@ import inspect
 import re
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import pytest
@@ -102,6 +101,7 @@ def test_the_error_code_page_is_up_to_date() -> None:
 
 
 def test_the_sdist_ships_what_the_tests_read() -> None:
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
     cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())
     include = cfg["tool"]["hatch"]["build"]["targets"]["sdist"]["include"]
     for need in ("psp_lang", "grammar", "examples", "tests", "docs", "editors/vscode", "LICENSE"):
