@@ -217,7 +217,8 @@ def test_hover_shows_compiled_types_and_parameter_file_lengths(tmp_path: Path) -
         text = path.read_text()
         doc = lsp._Doc(path.as_uri(), text)
         assert doc.index is not None
-        got = hover_at(doc.index, doc.info, text.index(needle) + skip, doc.types, doc.shapes, doc.shapes_from)
+        got = hover_at(doc.index, doc.info, text.index(needle) + skip, doc.types, doc.shapes, doc.shapes_from,
+                       doc.shapes_function)
         assert got is not None
         return got[0]
 
@@ -229,3 +230,8 @@ def test_hover_shows_compiled_types_and_parameter_file_lengths(tmp_path: Path) -
     assert "double Xdistance" in xd and "inferred from" not in xd
     t = hover("avoid_car_crash", "double[] t", 9)
     assert "double[] t" in t and "`double[10]` in avoid_car_crash.params.json" in t
+    # a helper's parameter of the same name is not the entry's: no lengths for it
+    helper = "double Gap(double[] x)\n{\n    return x[0];\n}\n\n"
+    (tmp_path / "avoid_obstacle.psp").write_text(helper + (EXAMPLES / "avoid_obstacle.psp").read_text())
+    h = hover("avoid_obstacle", "double[] x", 9)
+    assert "double[] x" in h and "params.json" not in h

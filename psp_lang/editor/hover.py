@@ -81,11 +81,13 @@ def param_shapes(fn_params: list[tuple[str, str, int]], values: dict[str, object
 
 
 def hover_at(index: Index, info: Randomness, offset: int, types: dict[str, str] | None = None,
-             shapes: dict[str, str] | None = None, shapes_from: str = "") -> tuple[str, Span] | None:
+             shapes: dict[str, str] | None = None, shapes_from: str = "",
+             shapes_function: str = "") -> tuple[str, Span] | None:
     """The hover Markdown at a character offset, and the span it covers; None where there is nothing.
 
     ``types`` (from ``local_types``) gives locals declared by their first assignment their compiled type;
-    ``shapes`` (from ``param_shapes``) gives parameters the lengths of the file ``shapes_from``."""
+    ``shapes`` (from ``param_shapes``) gives the parameters of the entry function ``shapes_function`` the
+    lengths of the file ``shapes_from``."""
     sym, ref = index.at(offset)
     if ref is not None and ref.is_call:
         docs = dist_docs()
@@ -104,7 +106,7 @@ def hover_at(index: Index, info: Randomness, offset: int, types: dict[str, str] 
             kind = D.hover_inferred_kind(sym.kind)
     head = ty if sym.kind == "function" else (f"{ty} {sym.name}" if ty else sym.name)
     lines = [f"```psp\n{head}\n```", f"*{kind}*"]
-    if sym.kind == "parameter" and shapes and sym.name in shapes:
+    if sym.kind == "parameter" and shapes and sym.name in shapes and sym.function == shapes_function:
         lines.append(D.hover_shape_from(shapes[sym.name], shapes_from))
     if sym.kind != "function":
         rnd, deps = info.get(sym.name, (False, []))

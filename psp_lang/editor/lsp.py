@@ -61,6 +61,7 @@ class _Doc:
         self.types: dict[str, str] = {}  # locals declared by first assignment -> their compiled type
         self.shapes: dict[str, str] = {}  # parameters -> their type with the parameter file's lengths
         self.shapes_from = ""
+        self.shapes_function = ""
         self.nodes = 0
         self.query: dict[str, Any] | None = None  # {"title", "risk"} once the live query answered
         self.pending: asyncio.Future[Any] | None = None
@@ -87,21 +88,31 @@ class _Doc:
 
 
     def _read_shapes(self, ast: Any) -> None:
-        """The entry parameters' lengths from the parameter file beside the program (files up to 1 MiB;
-        a file that does not parse is ignored here: the code lens reports it)."""
+        """The entry parameters' lengths from the parameter file beside the program (files up to 1 MiB,
+        parsed again only when the file changes; one that does not parse is ignored here: the code lens
+        reports it)."""
         pf = _params_file(self)
         fn = driver.entry_function(ast, None)
         if pf is None or fn is None:
             return
         try:
-            if pf.stat().st_size > SHAPES_MAX_BYTES:
+            st = pf.stat()
+            if st.st_size > SHAPES_MAX_BYTES:
                 return
-            values = json.loads(pf.read_text(encoding="utf-8"))
+            key = (str(pf), st.st_mtime_ns, st.st_size)
+            if _shapes_cache.get("key") != key:
+                _shapes_cache.clear()
+                _shapes_cache.update(key=key, values=json.loads(pf.read_text(encoding="utf-8")))
+            values = _shapes_cache["values"]
         except (OSError, ValueError, RecursionError):
             return
         if isinstance(values, dict):
             self.shapes = param_shapes([(p.name, p.type.base, len(p.type.dims or ())) for p in fn.params], values)
             self.shapes_from = pf.name
+            self.shapes_function = fn.name
+
+
+_shapes_cache: dict[str, Any] = {}  # the last parameter file read for hovers: its (path, mtime, size) and values
 
 
 def _path(uri: str) -> str | None:
@@ -196,7 +207,8 @@ def hover(ls: LanguageServer, params: T.HoverParams) -> T.Hover | None:
     doc = _doc(ls, params.text_document.uri)
     if doc is None or doc.index is None:
         return None
-    got = hover_at(doc.index, doc.info, _offset(doc, params.position), doc.types, doc.shapes, doc.shapes_from)
+    got = hover_at(doc.index, doc.info, _offset(doc, params.position), doc.types, doc.shapes, doc.shapes_from,
+                   doc.shapes_function)
     if got is None:
         return None
     text, span = got
