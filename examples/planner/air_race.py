@@ -7,7 +7,8 @@ The drone starts at gate LAS#1 and must pass the gates in order. Every cycle it 
 scores every candidate edge in ONE `query_batch` call of `edge_clear.psp` (w ~ N(Mu, Sigma), all
 points of the edge classified free), keeps an edge when the certified lower bound on Pr(clear)
 exceeds the threshold, flies `--advance` metres along the shortest path to the next gate and
-re-plans. The same planner with the same seed is run again without the PSP check (the unknown
+re-plans. When no kept edge leaves the drone (it stopped close to an obstacle it now knows better),
+it backs off 10 m along the path it flew (collision-free: it was just flown) and re-plans. The same planner with the same seed is run again without the PSP check (the unknown
 obstacles are then invisible to it). DIR receives the Figure-5 panels as PNG and metrics.json.
 """
 
@@ -42,6 +43,8 @@ class Options:
     advance: float = 40.0        # metres flown per cycle before re-planning
     gate_tolerance: float = 1.0  # the gate is passed when the drone is this close to its centre (m)
     max_cycles: int = 120
+    retreat: float = 10.0        # metres backed off along the flown path when no kept edge leaves the drone
+    max_retreats: int = 4        # in a row, before the run stops
     lidar_range: float = 90.0
     n_gates: int = 6
     n_unknown: int = 2
@@ -100,6 +103,7 @@ def run(course: Course, opt: Options, program: psp_lang.api.Program | None = Non
     clf = Classifier()
     pos = course.gates[0].copy()
     flown = [pos.copy()]
+    trail = [pos.copy()]  # the forward path, without the back-offs: where a back-off goes
     gate = 1
     plan_t: list[float] = []
     query_t: list[float] = []
@@ -134,14 +138,20 @@ def run(course: Course, opt: Options, program: psp_lang.api.Program | None = Non
         parent_all = shortest_tree(nodes, edges)[1] if opt.use_psp else parent_kept
         snaps.append(Snapshot(cycle, pos.copy(), goal.copy(), nodes, edges, kept, parent_all, parent_kept, path,
                               scan.points(), _copy_classifier(clf) if opt.use_psp else None))
-        if len(path) < 2:
+        if len(path) < 2:  # no kept edge leaves the drone: back off along the flown path, re-sense
             stalled += 1
-            if stalled >= 3:
+            if stalled > opt.max_retreats:
                 break
+            back, _ = walk(np.asarray(trail[::-1]), opt.retreat)
+            flown.extend(back[1:])
+            del trail[len(trail) - len(back) + 1:]  # the trail's points passed on the way back
+            trail.append(back[-1].copy())
+            pos = back[-1].copy()
             continue
         stalled = 0
         seg, _ = walk(nodes[path], opt.advance)
         flown.extend(seg[1:])
+        trail.extend(seg[1:])
         pos = seg[-1].copy()
         if np.hypot(*(pos - goal)) <= opt.gate_tolerance:
             gate += 1
