@@ -1753,3 +1753,114 @@ _FOLD_PROBLEMS = {
 def fold_problem(code: str) -> str:
     """The words for an operators.FoldError problem code (e.g. "log_zero" -> "log of zero")."""
     return _FOLD_PROBLEMS.get(code, code)
+
+
+# --- batch (psp_lang/batch/: pspc batch, fleet-scale checking) ---
+
+def expect_positive_count() -> str:
+    """What a chunk size or worker count must be."""
+    return "a whole number of at least 1"
+
+
+def expect_rows() -> str:
+    """What the rows passed to psp_lang.batch must be."""
+    return "a JSON Lines or Parquet path, or an iterable of parameter dicts"
+
+
+def batch_expect_output() -> str:
+    """What is missing when the Dask engine is asked to yield results."""
+    return "an output path (the Dask engine writes its results to a file)"
+
+
+def batch_bad_parquet(detail: str) -> str:
+    """What is wrong with an input that is not a readable Parquet file."""
+    return f"not a readable Parquet file ({detail})"
+
+
+def batch_row() -> str:
+    """How a row of the input is named in a message about its value."""
+    return "the row"
+
+
+def batch_row_name(k: int) -> str:
+    """The location of row k (numbered from 0) in a batch input."""
+    return f"row {k}"
+
+
+def batch_row_not_object() -> str:
+    """What is wrong with a row that is not a JSON object."""
+    return "the row must be a JSON object mapping parameter names to values"
+
+
+def batch_needs_source() -> str:
+    """Why a compiled graph cannot be checked in batch."""
+    return "pspc batch needs the program's source (.psp), not a compiled graph"
+
+
+def batch_no_dask() -> str:
+    """The error when the Dask engine is asked for but dask is not installed."""
+    return "the Dask engine needs dask and distributed: pip install 'psp-lang[dask]'"
+
+
+def batch_no_pyarrow() -> str:
+    """The error when pyarrow (for Parquet and the part files) is not installed."""
+    return "pspc batch needs pyarrow: pip install 'psp-lang[batch]'"
+
+
+def batch_parts_exist(parts: str) -> str:
+    """What is wrong when an earlier run's partial results are in the way."""
+    return f"an earlier run's partial results are in {parts}"
+
+
+def batch_parts_exist_help() -> str:
+    """How to go on from an earlier run's partial results."""
+    return "pass --resume to continue that run, or remove the directory to start again"
+
+
+def batch_resume_mismatch(fields: list[str]) -> str:
+    """What is wrong when --resume is asked for with settings other than the first run's."""
+    return "cannot resume: the earlier run had different " + ", ".join(fields)
+
+
+def batch_progress(done: int, total: int | None, rate: float) -> str:
+    """The progress line of pspc batch: rows done, rate and time left."""
+    if total:
+        left = max(total - done, 0) / rate if rate > 0 else float("inf")
+        eta = f"{left:.0f} s left" if left != float("inf") else "time left unknown"
+        return f"{done:,}/{total:,} rows ({100 * done / total:.0f}%), {rate:,.0f} rows/s, {eta}"
+    return f"{done:,} rows, {rate:,.0f} rows/s"
+
+
+def batch_summary(rows: int, unsafe: int, errors: int, rate: float, seconds: float) -> str:
+    """The last line of pspc batch: rows, unsafe rows, error rows and the speed."""
+    return f"{rows:,} rows: {unsafe:,} unsafe, {errors:,} errors; {rate:,.0f} rows per second ({seconds:.1f} s)"
+
+
+def option_chunk_text() -> str:
+    """Help for pspc batch --chunk."""
+    return "Rows per chunk (one task; the unit of resuming)."
+
+
+def option_engine_text() -> str:
+    """Help for pspc batch --engine."""
+    return "Score chunks in this process (local) or as Dask tasks (dask)."
+
+
+def option_scheduler_text() -> str:
+    """Help for pspc batch --scheduler."""
+    return "The address of an existing Dask scheduler (with --engine dask)."
+
+
+def option_workers_text() -> str:
+    """Help for pspc batch --workers."""
+    return "Worker processes of the local Dask cluster (with --engine dask and no --scheduler)."
+
+
+def option_resume_text() -> str:
+    """Help for pspc batch --resume."""
+    return "Continue an interrupted run: skip the chunks already written."
+
+
+def option_batch_budget_text() -> str:
+    """Help for pspc batch --budget."""
+    return "Seconds each chunk's bounds may spend refining."
