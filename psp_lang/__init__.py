@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 __version__ = "0.1.0"
-__all__ = ["load", "Program", "QueryResult", "BatchResult", "CompileError", "__version__"]
+__all__ = ["load", "Program", "QueryResult", "BatchResult", "CompileError", "batch", "__version__"]
 
 
 def __getattr__(name: str) -> Any:
@@ -19,6 +19,10 @@ def __getattr__(name: str) -> Any:
         from . import api
 
         return getattr(api, name)
+    if name == "batch":
+        from .batch import batch
+
+        return batch
     if name == "CompileError":
         from .diagnostics import CompileError
 

@@ -22,7 +22,7 @@ import click
 from . import diagnostics as D
 from . import driver
 from .driver import DEFAULT_MAX_UNROLL
-from .limits import CLI_BUDGET, DEFAULT_TOLERANCE, MAX_SAMPLES, MAX_UNROLL_CEILING
+from .limits import CLI_BUDGET, DEFAULT_BUDGET, DEFAULT_TOLERANCE, MAX_SAMPLES, MAX_UNROLL_CEILING
 from .source import SourceFile
 
 EXIT_OK, EXIT_CHANGED, EXIT_USER, EXIT_INTERNAL = 0, 1, 2, 3
@@ -410,6 +410,54 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
         _write_output("\n".join(out) + "\n", output)
     if r.disagreement:
         sys.stderr.write(D.sampling_disagreement_bug())
+
+
+@main.command("batch")
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.argument("input_file", metavar="INPUT", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", metavar="FILE", required=True,
+              help="The results: Parquet, or JSON Lines when FILE ends in .jsonl.")
+@click.option("--entry", metavar="NAME", help="The entry function (default: the last one in the file).")
+@click.option("--threshold", type=_FiniteRange(0, 1), default=0.95, show_default=True,
+              help="Deemed safe when the certified lower bound reaches this.")
+@click.option("--samples", type=click.IntRange(0, MAX_SAMPLES), default=0, show_default=True,
+              help="Monte Carlo samples per row for the sampling check (0 skips it).")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the sampling check (row k uses seed + k).")
+@click.option("--budget", type=_FiniteRange(1e-3, 1e6), default=DEFAULT_BUDGET, show_default=True,
+              metavar="SECONDS", help=D.option_batch_budget_text())
+@click.option("--tolerance", type=_FiniteRange(0, 1), default=DEFAULT_TOLERANCE, show_default=True,
+              metavar="W", help=D.option_tolerance_text())
+@click.option("--stop", type=click.Choice(["width", "verdict"]), default="width", show_default=True,
+              help=D.option_stop_text())
+@click.option("--chunk", type=click.IntRange(min=1), default=10_000, show_default=True, metavar="N",
+              help=D.option_chunk_text())
+@click.option("--engine", type=click.Choice(["local", "dask"]), default="local", show_default=True,
+              help=D.option_engine_text())
+@click.option("--scheduler", metavar="ADDRESS", help=D.option_scheduler_text())
+@click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True, help=D.option_workers_text())
+@click.option("--resume", is_flag=True, help=D.option_resume_text())
+@click.option("--max-unroll", type=click.IntRange(min=1, max=MAX_UNROLL_CEILING), default=DEFAULT_MAX_UNROLL,
+              show_default=True, help="Stop with an error when unrolling exceeds this many operations.")
+@_guard
+def batch_cmd(file: str, input_file: str, output: str, entry: str | None, threshold: float, samples: int,
+              seed: int, budget: float, tolerance: float, stop: str, chunk: int, engine: str,
+              scheduler: str | None, workers: int, resume: bool, max_unroll: int) -> None:
+    """Bound Pr(FILE returns True) for every row of INPUT (JSON Lines or Parquet), one result row each."""
+    _check_output(output, [file, input_file])
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        raise D.CompileError([D.input_error("pspc batch", D.batch_no_pyarrow())], None) from None
+    from .api import Program
+    from .batch import batch
+
+    prog = Program(driver.read_source(file), entry=entry, max_unroll=max_unroll)
+    summary = batch(prog, input_file, output, threshold=threshold, samples=samples,
+                    seed=seed, budget=budget, tolerance=tolerance, stop=stop, chunk=chunk, engine=engine,
+                    scheduler=scheduler, workers=workers, resume=resume, entry=entry, max_unroll=max_unroll,
+                    progress=sys.stderr.isatty())
+    sys.stderr.write(f"{prog.name}: {summary}\n")
 
 
 @main.command("fmt")

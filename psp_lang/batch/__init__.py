@@ -14,6 +14,8 @@ computation as ``Program.query_batch``); this package only routes rows and write
 
 from __future__ import annotations
 
+import sys
+import types
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -159,3 +161,14 @@ def _yield(spec: Any, chunks: Iterator[R.Chunk], opts: Options, params_name: str
                     v = None
                 out[n] = v
             yield out
+
+
+class _CallableModule(types.ModuleType):
+    """This package, callable as its ``batch`` function: importing ``psp_lang.batch`` sets the attribute
+    ``psp_lang.batch`` to the package, and ``psp_lang.batch(...)`` must still run a batch."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return batch(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -160,6 +161,7 @@ def _decode_lines(c: Chunk, params: set[str], source_name: str) -> Decoded:
     errors: list[str | None] = []
     strict: list[bool] = []
     for i, raw in enumerate(c.data):
+        err: str | None
         where = f"{source_name}: {D.batch_row_name(c.first + i)}"
         try:
             r = json.loads(raw)
@@ -167,7 +169,7 @@ def _decode_lines(c: Chunk, params: set[str], source_name: str) -> Decoded:
             msg = D.params_invalid_json(e.msg) if isinstance(e, json.JSONDecodeError) else D.file_not_utf8()
             r, err = None, D.render(D.input_error(where, msg), None).rstrip()
         except RecursionError:
-            r, err = None, D.render(D.input_error(where, D.params_too_deep(D.batch_row(), 1000)), None).rstrip()
+            r, err = None, D.render(D.input_error(where, D.params_too_deep(D.batch_row(), sys.getrecursionlimit())), None).rstrip()
         else:
             err = None
             if not isinstance(r, dict):
