@@ -1863,4 +1863,4 @@ def option_resume_text() -> str:
 
 def option_batch_budget_text() -> str:
     """Help for pspc batch --budget."""
-    return "Seconds each chunk's bounds may spend refining."
+    return "Seconds each vectorised group of rows (at most one chunk) may spend refining its bounds."

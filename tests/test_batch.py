@@ -227,6 +227,16 @@ def test_cli_writes_parquet_and_summary(tmp_path: Path) -> None:
                                 else "undecided") for g in got)
 
 
+def test_sampling_columns() -> None:
+    rows = [without_id(r) for r in fig1_rows(3)]
+    res = list(psp_lang.batch(FIG1, rows, samples=2000, seed=7))
+    again = list(psp_lang.batch(FIG1, rows, samples=2000, seed=7))
+    assert res == again
+    for r in res:
+        assert 0.0 <= r["sample_low"] <= r["sample_estimate"] <= r["sample_high"] <= 1.0
+        assert r["sample_low"] <= r["upper_bound"] + 1e-9 and r["sample_high"] >= r["lower_bound"] - 1e-9
+
+
 def test_arguments_are_checked() -> None:
     with pytest.raises(ValueError):
         psp_lang.batch(FIG1, [], "x.parquet", chunk=0)

@@ -70,7 +70,7 @@ def batch(program: str | Path | Program, rows: str | Path | Iterable[dict[str, A
     With ``output`` (a .parquet or .jsonl path) the results are written there, chunk by chunk, and a
     BatchSummary is returned; ``resume=True`` continues an interrupted run. Without ``output`` the results
     are yielded, one dict per row in input order (local engine only). ``budget`` is the refinement time
-    per chunk; the other query options are as for ``Program.query``.
+    of each vectorised group of rows (at most one chunk); the other query options are as for ``Program.query``.
     """
     check_query_args(threshold, samples, seed, confidence)
     check_refine_args(budget, tolerance, stop)

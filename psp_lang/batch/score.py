@@ -12,6 +12,7 @@ computes for that row's value table; nothing here changes a bound, only where a 
 from __future__ import annotations
 
 import hashlib
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -54,6 +55,7 @@ class Options:
 
 
 _PROGRAMS: dict[ProgramSpec, Program] = {}  # per process: each worker compiles the program once per shape
+_LOCK = threading.Lock()  # a Dask worker with several threads scores one chunk at a time (plans are not shared)
 
 
 def program_for(spec: ProgramSpec) -> Program:
@@ -73,7 +75,12 @@ def param_names(prog: Program) -> set[str]:
 
 
 def score_chunk(spec: ProgramSpec | Program, chunk: Chunk, opts: Options, params_name: str | None) -> dict[str, Any]:
-    """One chunk's result columns (a dict of equal-length lists/arrays; see store.SCHEMA)."""
+    """One chunk's result columns (a dict of equal-length lists/arrays; see store.fields)."""
+    with _LOCK:
+        return _score_chunk(spec, chunk, opts, params_name)
+
+
+def _score_chunk(spec: ProgramSpec | Program, chunk: Chunk, opts: Options, params_name: str | None) -> dict[str, Any]:
     prog = spec if isinstance(spec, Program) else program_for(spec)
     dec = decode(chunk, param_names(prog), params_name or "<rows>")
     n = chunk.count
