@@ -5,7 +5,9 @@ Run by hand: python benchmarks/batch_fleet.py [--rows 100000 1000000] [--length 
 For each row count a Parquet file of Figure-1 trajectories (examples/avoid_obstacle_any.psp, T points each,
 random around the paper's path) is written; then each engine runs in its own process (so its peak memory is
 its own), and Program.query_batch is timed on the same rows, chunk by chunk, as the reference throughput.
-Peak memory: the driver process's maximum RSS, and for Dask the largest worker's.
+Peak memory: the driver process's maximum RSS, and for Dask the largest worker's. The machine may be shared, so
+beside wall-clock rates the CPU seconds are given (this process and, for Dask, its workers once closed): rows
+per CPU-second compares the engines' work independently of what else is running.
 """
 
 from __future__ import annotations
@@ -53,13 +55,19 @@ def one(engine: str, inp: str, out: str, workers: int, chunk: int) -> None:
     import psp_lang.api
     import psp_lang.batch  # noqa: F401 - imports (scipy, pyarrow) are not the engine's work
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu()
     s = psp_lang.batch(FIG1, inp, out, engine=engine, workers=workers, chunk=chunk)
-    sec = time.perf_counter() - t0
+    sec, cpu = time.perf_counter() - t0, _cpu() - c0
     me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    print(json.dumps({"rows": s.rows, "unsafe": s.unsafe, "errors": s.errors, "seconds": sec,
+    print(json.dumps({"rows": s.rows, "unsafe": s.unsafe, "errors": s.errors, "seconds": sec, "cpu": cpu,
                       "driver_mb": me, "worker_mb": kids}))
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished children (the Dask workers, once closed)."""
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
 
 
 def reference(inp: str, chunk: int, limit: int) -> dict[str, float]:
@@ -69,7 +77,7 @@ def reference(inp: str, chunk: int, limit: int) -> dict[str, float]:
     import psp_lang
 
     prog = psp_lang.load(FIG1)
-    done, sec = 0, 0.0
+    done, sec, cpu = 0, 0.0, 0.0
     for rb in pq.ParquetFile(inp).iter_batches(batch_size=chunk):
         n = rb.num_rows
         x = np.asarray(rb.column("x").flatten().flatten().to_numpy()).reshape(n, -1, 2)
@@ -77,13 +85,14 @@ def reference(inp: str, chunk: int, limit: int) -> dict[str, float]:
                  for k in range(n)]
         if done == 0:
             prog.query(cands[0])  # compile for this shape (as pspc batch does on its first row)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         prog.query_batch(cands)
         sec += time.perf_counter() - t0
+        cpu += time.process_time() - c0
         done += n
         if done >= limit:
             break
-    return {"rows": done, "seconds": sec}
+    return {"rows": done, "seconds": sec, "cpu": cpu}
 
 
 def main() -> None:
@@ -102,25 +111,27 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="batch_fleet-"))
     lines = [f"Figure-1 rows, T = {args.length}, chunk {args.chunk:,}, {os.cpu_count()} cores "
              f"(load average {os.getloadavg()[0]:.1f} at start)",
-             "| rows | engine | seconds | rows/s | vs query_batch | driver peak MB | worker peak MB |",
-             "|---:|---|---:|---:|---:|---:|---:|"]
+             "| rows | engine | wall s | rows/s (wall) | CPU s | rows per CPU-s | vs query_batch (CPU) "
+             "| driver peak MB | worker peak MB |",
+             "|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for n in args.rows:
         inp = tmp / f"fig1-{n}.parquet"
         write_input(inp, n, args.length)
         ref = reference(str(inp), args.chunk, min(n, args.reference_rows))
-        ref_rate = ref["rows"] / ref["seconds"]
-        lines.append(f"| {n:,} | query_batch (first {ref['rows']:,} rows) | {ref['seconds']:.1f} | {ref_rate:,.0f} "
-                     "| 1.00 | | |")
+        ref_cpu_rate = ref["rows"] / ref["cpu"]
+        lines.append(f"| {n:,} | query_batch (first {ref['rows']:,} rows) | {ref['seconds']:.1f} "
+                     f"| {ref['rows'] / ref['seconds']:,.0f} | {ref['cpu']:.1f} | {ref_cpu_rate:,.0f} | 1.00 | | |")
         print(lines[-1], flush=True)
         for engine in args.engines:
             out = tmp / f"out-{engine}-{n}.parquet"
             r = subprocess.run([sys.executable, __file__, "--workers", str(args.workers), "--chunk", str(args.chunk),
                                 "--one", engine, str(inp), str(out)], capture_output=True, text=True, check=True)
             m = json.loads(r.stdout.strip().splitlines()[-1])
-            rate = m["rows"] / m["seconds"]
+            cpu_rate = m["rows"] / m["cpu"]
             name = engine if engine == "local" else f"dask, {args.workers} workers"
-            lines.append(f"| {n:,} | {name} | {m['seconds']:.1f} | {rate:,.0f} | {rate / ref_rate:.2f} "
-                         f"| {m['driver_mb']:.0f} | {m['worker_mb']:.0f} |")
+            lines.append(f"| {n:,} | {name} | {m['seconds']:.1f} | {m['rows'] / m['seconds']:,.0f} | {m['cpu']:.1f} "
+                         f"| {cpu_rate:,.0f} | {cpu_rate / ref_cpu_rate:.2f} | {m['driver_mb']:.0f} "
+                         f"| {m['worker_mb']:.0f} |")
             print(lines[-1], flush=True)
             out.unlink()
         inp.unlink()
