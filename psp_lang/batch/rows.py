@@ -87,7 +87,9 @@ def path_chunks(path: str, chunk: int) -> Iterator[Chunk]:
         import pyarrow.parquet as pq
 
         first = 0
-        for k, rb in enumerate(pq.ParquetFile(path).iter_batches(batch_size=chunk)):
+        # pre_buffer=False: with pre-buffering, pyarrow keeps every row group it has read until the file is
+        # closed (measured: +40 MB per 50,000-row group of Figure-1 rows at T = 50), so memory grew with the input
+        for k, rb in enumerate(pq.ParquetFile(path, pre_buffer=False).iter_batches(batch_size=chunk)):
             yield Chunk(k, first, rb.num_rows, "arrow", rb)
             first += rb.num_rows
         return
