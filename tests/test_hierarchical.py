@@ -222,8 +222,8 @@ def test_or_of_hierarchical_readings() -> None:
 
 
 def test_not_hierarchical_is_untouched() -> None:
-    for src in ["bool S() { x = Gaussian(0.0, 1.0); y = Gaussian(0.0, 1.0); return x * y < 1.0; }",
-                "bool S() { g = Gamma(2.0, 1.0); return g < 1.0; }",
+    # (x * y < 1.0 of two Gaussians is conditioned on x now: a draw read directly by an opaque atom)
+    for src in ["bool S() { g = Gamma(2.0, 1.0); return g < 1.0; }",
                 "bool S() { x = Gaussian(0.0, 1.0); return x < 1.0; }"]:
         qp = api.load(src).compiled({})
         assert not any(isinstance(m, HierarchicalMethod) for m in qp.bounds.methods.values())

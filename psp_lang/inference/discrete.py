@@ -502,6 +502,8 @@ def build(ctx: Context, comp: Component) -> ComponentMethod | None:
         return None
     steps, slots, acc = _schedule(plan, order, pseudo, members, comp.negated)
     pseudo_list = [v for v in order if v in pseudo]
+    if any(plan.atoms[a].kind == Kind.OPAQUE for v in pseudo_list for a in atom_set(plan.node_formula[v])):
+        return None  # a pseudo-Bernoulli the built-in engine cannot bound: another method (hierarchical) may
     fb = ctx.formula_bounds([plan.node_formula[v] for v in pseudo_list]) if pseudo_list else None
     index = {v: i for i, v in enumerate(pseudo_list)}
     steps = [Step(s.kind, s.node, s.fn, s.args, s.out, s.live, s.bools, s.may_merge, index.get(s.node, -1))

@@ -195,9 +195,10 @@ class _Spec:
     size: int = 1  # formula nodes
 
 
-def _candidates(ir: IRProgram, draws: frozenset[int], keep: set[int]) -> list[int]:
+def _candidates(ir: IRProgram, draws: frozenset[int], keep: set[int], opaque: frozenset[int]) -> list[int]:
     """The component's continuous scalar draws with deterministic arguments that some other draw's
-    argument depends on (through deterministic operations on random values), in node order."""
+    argument depends on (through deterministic operations on random values), in node order; then those
+    an opaque atom reads (``opaque``: the draws of the component's opaque atoms)."""
     if any(d < 0 for d in draws):
         return []
     feeds: set[int] = set()  # draws some draw's argument reads
@@ -218,7 +219,9 @@ def _candidates(ir: IRProgram, draws: frozenset[int], keep: set[int]) -> list[in
                 continue
             stack.extend(a for a in ir.nodes[r].args if ir.nodes[a].level == RANDOM)
     out = []
-    for d in sorted(feeds & draws):
+    # then the draws an opaque atom reads directly (s * z with s ~ Gamma, v * v / decel): fixed to a cell,
+    # they leave an affine (or deterministic) comparison just as an argument's draw does
+    for d in sorted(feeds & draws) + sorted((opaque & draws) - feeds):
         node = ir.nodes[d]
         fam = family_of_op(node.op)
         if node.op not in CONTINUOUS_OUTER or fam is None or fam.cdfs is None:
@@ -238,7 +241,8 @@ def build(ctx: Context, comp: Component) -> HierarchicalMethod | None:
     draws = frozenset().union(*(plan.atoms[a].draws for a in ids))
     ir = plan.ir
     keep = _ancestors(ir, list(comp.nodes))
-    for u in _candidates(ir, draws, keep):
+    opaque = frozenset().union(*(plan.atoms[a].draws for a in ids if plan.atoms[a].kind == Kind.OPAQUE))
+    for u in _candidates(ir, draws, keep, opaque):
         spec = _try(ir, u, comp, keep)
         if spec is not None:
             return HierarchicalMethod(spec)
