@@ -99,6 +99,7 @@ from .formula import (
     nnf,
     tree_size,
 )
+from .grid import grid_vars
 from .methods import Bounds, Component, Context
 from .plan import build_plan
 
@@ -242,6 +243,8 @@ def build(ctx: Context, comp: Component) -> HierarchicalMethod | None:
     ir = plan.ir
     keep = _ancestors(ir, list(comp.nodes))
     opaque = frozenset().union(*(plan.atoms[a].draws for a in ids if plan.atoms[a].kind == Kind.OPAQUE))
+    if grid_vars(plan, comp.formula, sorted(ids)) is not None:
+        opaque = frozenset()  # at most two Gaussian dimensions: the grid refines those adaptively
     for u in _candidates(ir, draws, keep, opaque):
         spec = _try(ir, u, comp, keep)
         if spec is not None:
