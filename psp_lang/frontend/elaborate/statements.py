@@ -31,9 +31,9 @@ class Statements(Draws):
         self.cur_span = ret.span
         try:
             value = self.expr(ret.value)
-        except Abort:
+            return self.convert(value, fn.ret, ret.value.span, D.elab_return_value(fn.name))
+        except Abort:  # its diagnostic is recorded (a return value of the wrong type, say)
             return POISON
-        return self.convert(value, fn.ret, ret.value.span, D.elab_return_value(fn.name))
 
     def stmt_decl(self, s: A.VarDecl) -> None:
         """Elaborate a declaration, with or without an initial value."""
