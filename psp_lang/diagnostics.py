@@ -1996,3 +1996,11 @@ def option_resume_text() -> str:
 def option_batch_budget_text() -> str:
     """Help for pspc batch --budget."""
     return "Seconds each vectorised group of rows (at most one chunk) may spend refining its bounds."
+
+
+# --- sampling progress
+
+
+def sampling_progress(done: int, total: int, rate: float, eta: float) -> str:
+    """The progress line of a long sampling check (stderr, on a terminal only): count, rate, time left."""
+    return f"sampling {done:,}/{total:,} ({100 * done / total:.0f}%), {rate:,.0f} samples/s, {eta:.0f} s left  "

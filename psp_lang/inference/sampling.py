@@ -180,11 +180,12 @@ class Sampler:
                 done += m
                 now = time.perf_counter()
                 if progress and now - t0 > 1.0 and now - last > 0.2:
-                    sys.stderr.write(f"\rsampling {done:,}/{samples:,} ({100 * done / samples:.0f}%)")
+                    rate = done / (now - t0)
+                    sys.stderr.write("\r" + D.sampling_progress(done, samples, rate, (samples - done) / rate))
                     sys.stderr.flush()
                     last = now
             if progress and time.perf_counter() - t0 > 1.0:
-                sys.stderr.write("\r" + " " * 60 + "\r")
+                sys.stderr.write("\r" + " " * 79 + "\r")
         confidence = float(confidence)
         lo, hi = interval(k, bad, samples, confidence)
         alarm = max(ALARM_CONFIDENCE, confidence)
