@@ -188,7 +188,7 @@ def _gaussian_cdfs(args: Arrays, x: np.ndarray) -> CdfQuad:
 def _beta_cdfs(args: Arrays, x: np.ndarray) -> CdfQuad:
     a, b = args
     xc = np.clip(x, 0.0, 1.0)
-    return _continuous(special.betainc(a, b, xc), special.betainc(b, a, 1 - xc))
+    return _continuous(special.betainc(a, b, xc), special.betaincc(a, b, xc))  # not betainc(b, a, 1 - x): 1 - x rounds
 
 
 def _gamma_cdfs(args: Arrays, x: np.ndarray) -> CdfQuad:

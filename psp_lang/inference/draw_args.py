@@ -29,10 +29,10 @@ class DrawGroup:
     det: list[np.ndarray]  # per argument: whether it is deterministic
 
 
-def draw_groups(ir: IRProgram) -> list[DrawGroup]:
-    """The draws whose arguments the value table holds, grouped by op (built once per plan)."""
+def draw_groups(ir: IRProgram, zero: int) -> list[DrawGroup]:
+    """The draws whose arguments the value table holds, grouped by op (built once per plan); ``zero`` is the
+    value table's constant-0 slot (``DetEval.zero``), read in place of a random argument."""
     groups: dict[str, list[int]] = {}
-    zero = len(ir.nodes)
     for n in ir.nodes:
         if n.op in DRAW_OPS:
             det = [ir.nodes[a].level != RANDOM for a in n.args]
@@ -66,7 +66,7 @@ def check(ir: IRProgram, groups: list[DrawGroup], vals: np.ndarray, source: Sour
         nonfinite = False
         for j, pname in enumerate(fam.params):
             v = vals[g.cols[j]]
-            bad = ~np.isfinite(v)
+            bad = ~np.isfinite(v) & g.det[j]
             if np.any(bad):
                 i = int(np.argmax(bad))
                 errors.append(_arg_error(ir, int(g.cols[j][i]), ir.nodes[int(g.ids[i])],
@@ -124,8 +124,8 @@ def check_batch(ir: IRProgram, groups: list[DrawGroup], vals: np.ndarray, source
             continue
         fam = family_of_op(g.op)
         assert fam is not None, g.op
-        for c in g.cols:
-            bad_rows |= np.any(~np.isfinite(vals[:, c]), axis=1)
+        for c, d in zip(g.cols, g.det):
+            bad_rows |= np.any(~np.isfinite(vals[:, c]) & d, axis=1)
         with np.errstate(invalid="ignore"):
             for r in fam.rules:
                 bad_rows |= np.any(~r.ok(vals[:, g.cols[r.index]]) & g.det[r.index], axis=1)

@@ -84,7 +84,8 @@ def build_plan(ir: IRProgram) -> Plan:
         lin = tuple(sorted(terms.items()))
         thr = sym.op("sub", fy.offset, fx.offset)
         fams = {bases[v].family for v, _ in lin}
-        ints = ir.nodes[x].type == "int" and ir.nodes[y].type == "int"  # the engine's own arithmetic is exact
+        # the engine's own arithmetic is exact on ints (a synthetic node, -t of a split |e| < t, counts as double)
+        ints = all(v < len(ir.nodes) and ir.nodes[v].type == "int" for v in (x, y))
         exact = fx.exact and fy.exact and (ints or (
             all(sym.is_const(c, 1.0) or sym.is_const(c, -1.0) for _, c in lin)
             and (sym.is_const(fx.offset, 0.0) or sym.is_const(fy.offset, 0.0))))

@@ -46,7 +46,7 @@ class QueryPlan:
         self.plan: Plan = run_deep(lambda: build_plan(ir))
         self.bounds: BoundPlan = run_deep(lambda: build_bound_plan(self.plan))
         self.deep = formula_depth(self.plan.formula, SHALLOW_DEPTH) > SHALLOW_DEPTH  # queries recurse as deep
-        self.draws = draw_args.draw_groups(ir)
+        self.draws = draw_args.draw_groups(ir, self.plan.det.zero)
         self._sampler: Sampler | None = None
 
     @property

@@ -1,0 +1,40 @@
+"""Regressions found by review of the new methods: each was unsound or a crash."""
+
+from __future__ import annotations
+
+import pytest
+from scipy import special
+
+import psp_lang.api as api
+
+
+def _inside(r, truth: float) -> None:  # type: ignore[no-untyped-def]
+    assert r.lower_bound <= truth + 1e-12 and truth - 1e-12 <= r.upper_bound, (r.lower_bound, truth, r.upper_bound)
+
+
+@pytest.mark.parametrize("t", [1e-20, 1e-14, 1e-12, 0.3])
+def test_beta_survival_near_zero(t: float) -> None:
+    # Pr(X > t) was betainc(b, a, 1 - t): 1 - t rounds, and Beta(0.01, 5) has most of its mass below 1e-16
+    r = api.load("bool f(double a, double b, double t) { p = Beta(a, b); return p > t; }").query(
+        {"a": 0.01, "b": 5.0, "t": t})
+    _inside(r, float(special.betaincc(0.01, 5.0, t)))
+
+
+@pytest.mark.parametrize("a,b", [(0.01, 5.0), (0.01, 1.0), (0.001, 50.0)])
+def test_beta_probability_read_twice(a: float, b: float) -> None:
+    src = "bool f(double a, double b, bool d) { p = Beta(a, b); c = Bernoulli(p); e = Bernoulli(p); return (c && e) || d; }"
+    r = api.load(src).query({"a": a, "b": b, "d": False})
+    _inside(r, a * (a + 1) / ((a + b) * (a + b + 1)))  # E[p^2]
+
+
+def test_abs_of_a_count() -> None:
+    r = api.load("bool f() { n = Poisson(1.0); return abs(n) < 8.0; }").query({})
+    _inside(r, float(special.pdtr(7, 1.0)))
+
+
+def test_a_random_argument_beside_a_division_by_zero() -> None:
+    # the draw-argument check read the first synthetic node (here inf) as the constant-0 slot
+    src = "bool f() { x = Exponential(2.0); g = Gamma(1.0, x + 0.5); return x / 0.0 >= 1.0 || g < 1.0; }"
+    r = api.load(src).query({}, samples=20_000, seed=3)
+    assert 0.0 <= r.lower_bound <= r.upper_bound <= 1.0
+    assert r.sampling is not None and not r.disagreement
