@@ -2004,3 +2004,9 @@ def option_batch_budget_text() -> str:
 def sampling_progress(done: int, total: int, rate: float, eta: float) -> str:
     """The progress line of a long sampling check (stderr, on a terminal only): count, rate, time left."""
     return f"sampling {done:,}/{total:,} ({100 * done / total:.0f}%), {rate:,.0f} samples/s, {eta:.0f} s left  "
+
+
+def bound_other_rounding(mass: float) -> str:
+    """The note when a non-Gaussian comparison's rounding (or underflow) band holds material mass."""
+    return (f"the program computes a comparison of a non-Gaussian draw with rounding (or underflow to 0) "
+            f"that may decide up to {mass:.3g} of its probability either way; that mass is left undecided")

@@ -38,3 +38,13 @@ def test_a_random_argument_beside_a_division_by_zero() -> None:
     r = api.load(src).query({}, samples=20_000, seed=3)
     assert 0.0 <= r.lower_bound <= r.upper_bound <= 1.0
     assert r.sampling is not None and not r.disagreement
+
+
+@pytest.mark.parametrize("src,params,truth", [
+    # x * 1e-300 is exactly 0 below 2.47e-24: the program says False there
+    ("bool f(double r) { x = Exponential(r); return x * 1e-300 > 0.0; }", {"r": 1e24}, 0.08455),
+    ("bool f(double r) { x = Exponential(r); return x / 10.0 <= 0.3; }", {"r": 1.0}, 0.950212931632136),
+])
+def test_non_gaussian_rounding_and_underflow(src: str, params: dict[str, float], truth: float) -> None:
+    r = api.load(src).query(params)
+    assert r.lower_bound <= truth + 1e-4 and truth - 1e-4 <= r.upper_bound, (r.lower_bound, r.upper_bound)

@@ -71,7 +71,10 @@ def exact_1d(tv: TemplateValues, f: Formula, pos: list[int], dn: int) -> Bounds:
     truth = {p: _compare(tv, p, reps) for p in pos}
     val = atom_truth(tv, f, truth, reps.shape)
     lt, le, gt, ge, round_err = _cdfs(tv, dn, info, b, _break_mag(tv, pos))
-    err = np.sum(round_err, axis=1) if info.kind == Kind.GAUSS else 0.0  # rounding of the breaks
+    if info.kind == Kind.GAUSS:
+        err = np.sum(round_err, axis=1)  # rounding of the breaks
+    else:
+        err = _other_rounding(tv, dn, info, b, pos)
     # open intervals: (-inf, b0), (b0, b1), ..., (b_{k-1}, inf); points b_j
     lo_le = np.concatenate([np.zeros((n, 1)), le], axis=1)
     hi_lt = np.concatenate([lt, np.ones((n, 1))], axis=1)
@@ -87,6 +90,36 @@ def exact_1d(tv: TemplateValues, f: Formula, pos: list[int], dn: int) -> Bounds:
     p_lo = np.sum(mass * val, axis=1) - err
     q_lo = np.sum(mass * ~val, axis=1) - err
     return np.maximum(p_lo - SLACK, 0.0), np.maximum(q_lo - SLACK, 0.0)
+
+
+OTHER_GAMMA = 64 * 2.0**-53  # relative error of a comparison the program computes in a few dozen operations
+UNDERFLOW = 64 * 2.0**-1074  # ... and absolute: each operation in the subnormal range may lose up to 2^-1075
+
+
+def _other_rounding(tv: TemplateValues, dn: int, info: Direction, b: np.ndarray, pos: list[int]) -> np.ndarray | float:
+    """For a non-Gaussian variable compared by atoms the program computes inexactly (x * 2.0 / 4.0,
+    x * 1e-300 > 0.0): the mass that the program's rounding may move across a break. The program's value of
+    c X differs from the real one by at most OTHER_GAMMA (|c X| + mag) + UNDERFLOW, so a comparison at break
+    b is decided the engine's way outside [b - d, b + d], d = OTHER_GAMMA (|b| + m) / (1 - OTHER_GAMMA) +
+    UNDERFLOW / |c|; the mass inside is subtracted from both bounds. (Overflow of an intermediate is not
+    covered: the variable would have to exceed about 1e308 / the largest multiplier.)"""
+    inexact = ~tv.t.exact[:, pos]
+    if not inexact.any():
+        return 0.0
+    rows = np.tile(inexact.any(axis=1), tv.B)
+    with np.errstate(all="ignore"):
+        coef = np.abs(tv.coef[:, pos])
+        cmin = np.min(np.where(coef > 0, coef, np.inf), axis=1, keepdims=True)
+        m = _break_mag(tv, pos)
+        d = OTHER_GAMMA * (np.abs(b) + m) / (1 - OTHER_GAMMA) + UNDERFLOW / cmin
+        d = np.where(np.isfinite(d), d, np.inf)
+        lo = _cdfs(tv, dn, info, b - d)[0]  # Pr(U < b - d)
+        hi = _cdfs(tv, dn, info, b + d)[1]  # Pr(U <= b + d)
+    band = np.where(np.isfinite(d), np.maximum(hi - lo, 0.0), 1.0)
+    out = np.where(rows, np.minimum(np.sum(band, axis=1), 1.0), 0.0)
+    if np.max(out, initial=0.0) > 1e-9:
+        tv.notes.add(D.bound_other_rounding(float(np.max(out))))
+    return out
 
 
 def _cdfs(tv: TemplateValues, dn: int, info: Direction, x: np.ndarray,
