@@ -2010,3 +2010,8 @@ def bound_other_rounding(mass: float) -> str:
     """The note when a non-Gaussian comparison's rounding (or underflow) band holds material mass."""
     return (f"the program computes a comparison of a non-Gaussian draw with rounding (or underflow to 0) "
             f"that may decide up to {mass:.3g} of its probability either way; that mass is left undecided")
+
+
+def bound_count_too_large() -> str:
+    """The widening note when a count is compared at 2**52 or beyond."""
+    return "a count compared at 2**52 or beyond cannot be measured exactly in doubles"

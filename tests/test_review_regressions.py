@@ -48,3 +48,9 @@ def test_a_random_argument_beside_a_division_by_zero() -> None:
 def test_non_gaussian_rounding_and_underflow(src: str, params: dict[str, float], truth: float) -> None:
     r = api.load(src).query(params)
     assert r.lower_bound <= truth + 1e-4 and truth - 1e-4 <= r.upper_bound, (r.lower_bound, r.upper_bound)
+
+
+def test_a_count_beyond_two_to_the_52_is_not_measured_as_exact() -> None:
+    # pdtr(k, lam) evaluates at k + 1, which rounds for k >= 2**53: the old answer excluded the truth by 4e-9
+    r = api.load("bool f(double lam, double t) { n = Poisson(lam); return n <= t; }").query({"lam": 1e16, "t": 1e16})
+    assert r.lower_bound <= 0.5000000027 <= r.upper_bound and r.notes

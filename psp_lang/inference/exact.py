@@ -148,6 +148,10 @@ def _cdfs(tv: TemplateValues, dn: int, info: Direction, x: np.ndarray,
         broken, _ = fam.invalid(args)
         bad = np.asarray(np.any(broken, axis=1)) | ~np.isfinite(prm).all(axis=1)
         tv.flag(bad, D.bound_family_param_invalid(info.family), info.pos)
+    if fam.discrete:  # a count's cdf at k >= 2**52 is evaluated at k + 1, which rounds: not measured exactly
+        with np.errstate(invalid="ignore"):
+            huge = np.any(np.abs(x) >= 2.0**52, axis=tuple(range(1, x.ndim)))
+        tv.flag(np.asarray(huge), D.bound_count_too_large(), info.pos)
     with np.errstate(all="ignore"):
         lt, le, gt, ge = fam.cdfs(args, x)
     return lt, le, gt, ge, np.zeros(0)
