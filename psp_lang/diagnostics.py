@@ -2008,8 +2008,8 @@ def sampling_progress(done: int, total: int, rate: float, eta: float) -> str:
 
 def bound_other_rounding(mass: float) -> str:
     """The note when a non-Gaussian comparison's rounding (or underflow) band holds material mass."""
-    return (f"the program computes a comparison of a non-Gaussian draw with rounding (or underflow to 0) "
-            f"that may decide up to {mass:.3g} of its probability either way; that mass is left undecided")
+    return (f"a non-Gaussian draw is held as a double, and compared with rounding (or underflow to 0): "
+            f"up to {mass:.3g} of its probability may be decided either way, and is left undecided")
 
 
 def bound_count_too_large() -> str:

@@ -54,3 +54,10 @@ def test_a_count_beyond_two_to_the_52_is_not_measured_as_exact() -> None:
     # pdtr(k, lam) evaluates at k + 1, which rounds for k >= 2**53: the old answer excluded the truth by 4e-9
     r = api.load("bool f(double lam, double t) { n = Poisson(lam); return n <= t; }").query({"lam": 1e16, "t": 1e16})
     assert r.lower_bound <= 0.5000000027 <= r.upper_bound and r.notes
+
+
+def test_a_draw_that_rounds_to_zero() -> None:
+    # Gamma(1e-3, 2) is below 2^-1075 (held as 0.0) with probability gammainc(1e-3, 2 * 2^-1075) ~ 0.475
+    r = api.load("bool f() { v = Gamma(1e-3, 2.0); return v > 0.0; }").query({})
+    truth = 1.0 - float(special.gammainc(1e-3, 2.0 * 2.0**-1075))
+    assert r.lower_bound <= truth <= r.upper_bound and r.notes

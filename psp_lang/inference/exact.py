@@ -97,26 +97,31 @@ UNDERFLOW = 64 * 2.0**-1074  # ... and absolute: each operation in the subnormal
 
 
 def _other_rounding(tv: TemplateValues, dn: int, info: Direction, b: np.ndarray, pos: list[int]) -> np.ndarray | float:
-    """For a non-Gaussian variable compared by atoms the program computes inexactly (x * 2.0 / 4.0,
-    x * 1e-300 > 0.0): the mass that the program's rounding may move across a break. The program's value of
-    c X differs from the real one by at most OTHER_GAMMA (|c X| + mag) + UNDERFLOW, so a comparison at break
-    b is decided the engine's way outside [b - d, b + d], d = OTHER_GAMMA (|b| + m) / (1 - OTHER_GAMMA) +
-    UNDERFLOW / |c|; the mass inside is subtracted from both bounds. (Overflow of an intermediate is not
-    covered: the variable would have to exceed about 1e308 / the largest multiplier.)"""
+    """For a non-Gaussian variable, the mass the program's double arithmetic may move across a break.
+    (1) A continuous draw is held as a double: rounded to the nearest one, so a comparison with a break b is
+    decided as the engine decides it outside [b - u, b + u], u = spacing(|b|) + 2^-1074 (Gamma(1e-3, 2) > 0.0
+    is False for the half of the draws that round to 0). (2) Where the program computes the comparison
+    inexactly (x * 2.0 / 4.0, x * 1e-300 > 0.0), its value of c X differs from the real one by at most
+    OTHER_GAMMA (|c X| + mag) + UNDERFLOW, so the band widens by d = OTHER_GAMMA (|b| + m) / (1 - OTHER_GAMMA)
+    + UNDERFLOW / |c|. The mass inside the band is subtracted from both bounds. (Overflow of an intermediate
+    is not covered: the variable would have to exceed about 1e308 / the largest multiplier.)"""
+    fam = BY_OP[info.family]
     inexact = ~tv.t.exact[:, pos]
-    if not inexact.any():
-        return 0.0
+    if fam.discrete and not inexact.any():
+        return 0.0  # counts are exact integers, compared exactly
     rows = np.tile(inexact.any(axis=1), tv.B)
     with np.errstate(all="ignore"):
-        coef = np.abs(tv.coef[:, pos])
-        cmin = np.min(np.where(coef > 0, coef, np.inf), axis=1, keepdims=True)
-        m = _break_mag(tv, pos)
-        d = OTHER_GAMMA * (np.abs(b) + m) / (1 - OTHER_GAMMA) + UNDERFLOW / cmin
+        d = np.zeros_like(b) if fam.discrete else np.spacing(np.abs(b)) + 2.0**-1074
+        if rows.any():
+            coef = np.abs(tv.coef[:, pos])
+            cmin = np.min(np.where(coef > 0, coef, np.inf), axis=1, keepdims=True)
+            extra = OTHER_GAMMA * (np.abs(b) + _break_mag(tv, pos)) / (1 - OTHER_GAMMA) + UNDERFLOW / cmin
+            d = d + np.where(rows[:, None], extra, 0.0)
         d = np.where(np.isfinite(d), d, np.inf)
         lo = _cdfs(tv, dn, info, b - d)[0]  # Pr(U < b - d)
         hi = _cdfs(tv, dn, info, b + d)[1]  # Pr(U <= b + d)
     band = np.where(np.isfinite(d), np.maximum(hi - lo, 0.0), 1.0)
-    out = np.where(rows, np.minimum(np.sum(band, axis=1), 1.0), 0.0)
+    out = np.minimum(np.sum(band, axis=1), 1.0)
     if np.max(out, initial=0.0) > 1e-9:
         tv.notes.add(D.bound_other_rounding(float(np.max(out))))
     return out
