@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from scipy import special
 
@@ -61,3 +62,13 @@ def test_a_draw_that_rounds_to_zero() -> None:
     r = api.load("bool f() { v = Gamma(1e-3, 2.0); return v > 0.0; }").query({})
     truth = 1.0 - float(special.gammainc(1e-3, 2.0 * 2.0**-1075))
     assert r.lower_bound <= truth <= r.upper_bound and r.notes
+
+
+def test_an_intermediate_that_overflows() -> None:
+    # x * 2.0 is inf for x > 9e307, so the program says False where the real x / 2 < 5e307 holds
+    r = api.load("bool f(double r) { x = Exponential(r); return (x * 2.0) / 4.0 < 5e307; }").query({"r": 1e-308})
+    truth = 1.0 - float(np.exp(-1e-308 * 8.98846567431158e307))
+    assert r.lower_bound <= truth <= r.upper_bound and r.notes
+    # a large multiplier whose product stays finite is still tight
+    r = api.load("bool f() { x = Gamma(2.0, 1.0); return 1e300 * x < 1e301; }").query({})
+    assert r.upper_bound - r.lower_bound < 1e-9

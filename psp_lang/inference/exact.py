@@ -121,10 +121,23 @@ def _other_rounding(tv: TemplateValues, dn: int, info: Direction, b: np.ndarray,
         lo = _cdfs(tv, dn, info, b - d)[0]  # Pr(U < b - d)
         hi = _cdfs(tv, dn, info, b + d)[1]  # Pr(U <= b + d)
     band = np.where(np.isfinite(d), np.maximum(hi - lo, 0.0), 1.0)
-    out = np.minimum(np.sum(band, axis=1), 1.0)
+    out = np.minimum(np.sum(band, axis=1) + _overflow(tv, dn, info, pos), 1.0)
     if np.max(out, initial=0.0) > 1e-9:
         tv.notes.add(D.bound_other_rounding(float(np.max(out))))
     return out
+
+
+def _overflow(tv: TemplateValues, dn: int, info: Direction, pos: list[int]) -> np.ndarray:
+    """Pr(the program's arithmetic on the way to some atom overflows): an intermediate of magnitude at most
+    |offsets| + big |X| can reach the largest double only where |X| >= (max double / 4) / big (offsets
+    beyond max double / 4 are already in the rounding band as an infinite magnitude)."""
+    with np.errstate(all="ignore"):
+        big = np.max(np.abs(tv.values_at(tv.t.big[:, pos])), axis=1, keepdims=True) if pos else np.zeros((tv.n, 1))
+        lim = np.where(big > 0, (np.finfo(float).max / 4) / big, np.inf)
+        lt = _cdfs(tv, dn, info, -lim)[1]  # Pr(X <= -lim)
+        ge = _cdfs(tv, dn, info, lim)[3]  # Pr(X >= lim)
+    mass = np.where(np.isfinite(lim), lt + ge, 0.0)[:, 0]
+    return np.where(np.isnan(mass), 1.0, mass)  # type: ignore[no-any-return]
 
 
 def _cdfs(tv: TemplateValues, dn: int, info: Direction, x: np.ndarray,

@@ -89,6 +89,8 @@ class Atom:
     # whether the program computes both sides exactly (see affine.Affine.exact) and so does the engine's
     # threshold and coefficient: only then may a point mass sitting at the comparison's break be decided
     exact: bool = True
+    # det node: for a comparison of one non-Gaussian variable, Affine.big of both sides (-1: not tracked)
+    big: int = -1
 
 
 def nnf(f: Formula, neg: bool = False) -> Formula:

@@ -93,7 +93,8 @@ def build_plan(ir: IRProgram) -> Plan:
             mag = sym.op("add", fx.mag if fx.mag >= 0 else sym.const(0.0), fy.mag if fy.mag >= 0 else sym.const(0.0))
             return Atom(ref, Kind.GAUSS, op, lin, thr, supports(lin), "", mag, exact)
         if len(lin) == 1:
-            return Atom(ref, Kind.OTHER, op, lin, thr, supports(lin), "", -1, exact)
+            big = sym.op("add", *(g.big if g.big >= 0 else sym.const(1.0 if g.terms else 0.0) for g in (fx, fy)))
+            return Atom(ref, Kind.OTHER, op, lin, thr, supports(lin), "", -1, exact, big)
         return Atom(ref, Kind.OPAQUE, op, lin, thr, supports(lin), D.atom_mixed_draws())
 
     flip = {"lt": "gt", "le": "ge", "gt": "lt", "ge": "le"}
@@ -147,7 +148,7 @@ def build_plan(ir: IRProgram) -> Plan:
     top = formula(ir.output)
     if budget[0] < 0:  # some atom's draws were not traced: treat every atom as dependent on every other
         for i, a in enumerate(atoms):
-            atoms[i] = Atom(a.node, a.kind, a.op, a.lin, a.threshold, a.draws | {-1}, a.reason, a.mag, a.exact)
+            atoms[i] = Atom(a.node, a.kind, a.op, a.lin, a.threshold, a.draws | {-1}, a.reason, a.mag, a.exact, a.big)
     det = DetEval(sym.ops, sym.args, sym.levels, sym.attrs, {p.name: p.shape for p in ir.params})
     plan = Plan(ir, sym, det, bases, atoms, top)
     plan.forms = forms

@@ -74,6 +74,7 @@ class Template:
     coef: np.ndarray = field(default_factory=_ints)  # (n, positions) coefficient nodes (1 for a sum)
     mag: np.ndarray = field(default_factory=_ints)  # (n, positions) nodes bounding the program's rounding (Atom.mag)
     exact: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))  # (n, positions) Atom.exact
+    big: np.ndarray = field(default_factory=_ints)  # (n, positions) nodes of Atom.big (the zero slot: untracked)
     directions: dict[int, Direction] = field(default_factory=dict)
     parent: Template | None = None  # a subset's whole template (its pair tables are computed there)
     rows: np.ndarray | None = None  # a subset's rows in the parent
@@ -82,7 +83,7 @@ class Template:
     def subset(self, rows: np.ndarray) -> Template:
         """The same template restricted to some instances (index arrays sliced, caches shared)."""
         return Template(self.shape, self.atom_ids[rows], self.det_ids[rows], self.dir_of, self.cov,
-                        self.thr[rows], self.coef[rows], self.mag[rows], self.exact[rows],
+                        self.thr[rows], self.coef[rows], self.mag[rows], self.exact[rows], self.big[rows],
                         {d: v.subset(rows) for d, v in self.directions.items()},
                         self, rows)
 
@@ -209,6 +210,8 @@ def _prepare(plan: Plan, t: Template) -> None:
     t.mag = np.array([[atoms[a].mag if atoms[a].mag >= 0 else zero for a in row] for row in t.atom_ids],
                      dtype=np.int64).reshape(n, npos)
     t.exact = np.array([[atoms[a].exact for a in row] for row in t.atom_ids], dtype=bool).reshape(n, npos)
+    t.big = np.array([[atoms[a].big if atoms[a].big >= 0 else zero for a in row] for row in t.atom_ids],
+                     dtype=np.int64).reshape(n, npos)
     coef = np.full((n, npos), -1, dtype=np.int64)
     for i, row in enumerate(t.atom_ids):
         for p, a in enumerate(row):
