@@ -2015,3 +2015,10 @@ def bound_other_rounding(mass: float) -> str:
 def bound_count_too_large() -> str:
     """The widening note when a count is compared at 2**52 or beyond."""
     return "a count compared at 2**52 or beyond cannot be measured exactly in doubles"
+
+
+def grid_undecided(line: int) -> str:
+    """The note when the certified grid decided no cell of a part (its interval is [0, 1])."""
+    return (f"line {line}: the certified grid could not decide this comparison on any cell (an operation "
+            "without a usable interval meaning here, such as tan, atan2, pow or sin/cos over a wide range); "
+            "it contributes [0, 1]")

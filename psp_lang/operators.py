@@ -188,6 +188,30 @@ def _unit(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -
     return np.full(shape, -1.0), np.full(shape, 1.0)
 
 
+def _periodic(f: Callable[[np.ndarray], np.ndarray], peak: float) -> IntervalFn:
+    """The interval of sin (peak pi/2) or cos (peak 0) over [a, b]: the ends' values, widened to 1 where a
+    peak peak + 2 pi k may lie inside and to -1 where a trough (peak + pi + 2 pi k) may; the membership
+    tests and the ends' values are widened (1e-9 relative in the argument, 1e-15 in the value), and an
+    interval wider than 2 pi or beyond 1e15 in magnitude is [-1, 1]."""
+    def interval(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+        ((a, b),) = args
+        with np.errstate(all="ignore"):
+            fa, fb = f(a), f(b)
+            lo, hi = np.minimum(fa, fb) - 1e-15, np.maximum(fa, fb) + 1e-15
+            slack = 1e-9 * (1.0 + np.maximum(np.abs(a), np.abs(b)))
+            two_pi = 2 * np.pi
+
+            def hits(c: float) -> np.ndarray:  # may c + 2 pi k lie in [a, b]?
+                k = np.ceil((a - slack - c) / two_pi)
+                return c + two_pi * k <= b + slack  # type: ignore[no-any-return]
+
+            hi = np.where(hits(peak), 1.0, hi)
+            lo = np.where(hits(peak + np.pi), -1.0, lo)
+            wide = ~np.isfinite(a) | ~np.isfinite(b) | (b - a >= two_pi) | (np.maximum(np.abs(a), np.abs(b)) > 1e15)
+        return np.where(wide, -1.0, np.maximum(lo, -1.0)), np.where(wide, 1.0, np.minimum(hi, 1.0))
+    return interval
+
+
 def _pow(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
     (a, b), (c, d) = args
     if np.all(c == 2.0) and np.all(d == 2.0):
@@ -216,8 +240,8 @@ OPERATORS: dict[str, Operator] = {o.name: o for o in (
     Operator("sqrt", 1, "builtin", np.sqrt, _fsqrt, _sqrt),
     Operator("exp", 1, "builtin", np.exp, math.exp, _monotone(np.exp)),
     Operator("log", 1, "builtin", np.log, _flog, _log),
-    Operator("sin", 1, "builtin", np.sin, math.sin, _unit),
-    Operator("cos", 1, "builtin", np.cos, math.cos, _unit),
+    Operator("sin", 1, "builtin", np.sin, math.sin, _periodic(np.sin, np.pi / 2)),
+    Operator("cos", 1, "builtin", np.cos, math.cos, _periodic(np.cos, 0.0)),
     Operator("tan", 1, "builtin", np.tan, math.tan),
     Operator("atan2", 2, "builtin", np.arctan2, math.atan2),
     Operator("pow", 2, "builtin", np.power, _fpow, _pow),

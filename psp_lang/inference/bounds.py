@@ -335,6 +335,9 @@ def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],
         for ci, gv in bp.grids.items():
             for row in range(B):
                 comp_p[row, ci], comp_q[row, ci] = grid_bounds(plan, bp.comp_formulas[ci], gv, vals[row], notes)
+            if np.any(comp_p[:, ci] + comp_q[:, ci] < 1e-9):  # no cell decided: say which comparison
+                atom = plan.atoms[min(atom_set(bp.comp_formulas[ci]))]
+                notes.add(D.grid_undecided(plan.ir.nodes[atom.node].span.line))
         methods.add("grid")
     for ci, m in bp.methods.items():
         t0 = time.perf_counter()
