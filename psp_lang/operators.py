@@ -213,10 +213,35 @@ def _periodic(f: Callable[[np.ndarray], np.ndarray], peak: float) -> IntervalFn:
 
 
 def _pow(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    """x ** y for a known exponent y = c: 2 exactly as a square; otherwise, for a base interval within
+    x > 0, monotone in x (increasing for c > 0, decreasing for c < 0), widened by 1e-15 relative (pow is
+    correctly rounded to within an ulp or two); anything else (a base that may be <= 0, a varying
+    exponent) is unknown."""
     (a, b), (c, d) = args
     if np.all(c == 2.0) and np.all(d == 2.0):
         return square(a, b)
-    return _unknown(shape)
+    out_lo, out_hi = _unknown(shape)
+    with np.errstate(all="ignore"):
+        ok = (c == d) & np.isfinite(c) & (a > 0) & np.isfinite(b)
+        pa, pb = np.power(np.where(ok, a, 1.0), np.where(ok, c, 1.0)), np.power(np.where(ok, b, 1.0), np.where(ok, c, 1.0))
+        lo, hi = np.minimum(pa, pb), np.maximum(pa, pb)
+        lo, hi = lo - 1e-15 * np.abs(lo), hi + 1e-15 * np.abs(hi)
+        ok &= np.isfinite(lo) & np.isfinite(hi)
+    return np.where(ok, lo, out_lo), np.where(ok, hi, out_hi)
+
+
+def _tan(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    """tan over [a, b]: increasing between its poles pi/2 + k pi, so [tan a, tan b] (widened 1e-15
+    relative) where no pole may lie inside (tested with slack 1e-9 relative), else unknown."""
+    ((a, b),) = args
+    with np.errstate(all="ignore"):
+        slack = 1e-9 * (1.0 + np.maximum(np.abs(a), np.abs(b)))
+        k = np.ceil((a - slack - np.pi / 2) / np.pi)
+        pole = np.pi / 2 + np.pi * k <= b + slack
+        ta, tb = np.tan(a), np.tan(b)
+        ok = ~pole & np.isfinite(ta) & np.isfinite(tb) & (np.maximum(np.abs(a), np.abs(b)) < 1e15)
+        lo, hi = ta - 1e-15 * np.abs(ta), tb + 1e-15 * np.abs(tb)
+    return np.where(ok, lo, -np.inf), np.where(ok, hi, np.inf)
 
 
 OPERATORS: dict[str, Operator] = {o.name: o for o in (
@@ -242,7 +267,7 @@ OPERATORS: dict[str, Operator] = {o.name: o for o in (
     Operator("log", 1, "builtin", np.log, _flog, _log),
     Operator("sin", 1, "builtin", np.sin, math.sin, _periodic(np.sin, np.pi / 2)),
     Operator("cos", 1, "builtin", np.cos, math.cos, _periodic(np.cos, 0.0)),
-    Operator("tan", 1, "builtin", np.tan, math.tan),
+    Operator("tan", 1, "builtin", np.tan, math.tan, _tan),
     Operator("atan2", 2, "builtin", np.arctan2, math.atan2),
     Operator("pow", 2, "builtin", np.power, _fpow, _pow),
     Operator("min", 2, "builtin", np.minimum, min, _min),

@@ -39,3 +39,24 @@ def test_an_uncertain_heading() -> None:
     se = np.sqrt(est * (1 - est) / 2e6)
     assert r.lower_bound <= est + 5 * se and est - 5 * se <= r.upper_bound
     assert r.upper_bound - r.lower_bound < 1e-3, (r.lower_bound, r.upper_bound, r.method)
+
+
+def test_tan_and_pow_intervals_contain_their_values() -> None:
+    rng = np.random.default_rng(2)
+    a = rng.uniform(-10, 10, 2000)
+    b = a + rng.exponential(0.3, 2000)
+    lo, hi = OPERATORS["tan"].interval([(a, b)], (0,), a.shape)  # type: ignore[misc]
+    finite = np.isfinite(lo)
+    assert finite.mean() > 0.5
+    for i in np.flatnonzero(finite):
+        v = np.tan(np.linspace(a[i], b[i], 200))
+        assert lo[i] <= v.min() and v.max() <= hi[i], (a[i], b[i])
+    x0 = rng.uniform(-1, 5, 2000)
+    x1 = x0 + rng.exponential(0.5, 2000)
+    for e in (0.5, -1.5, 3.0):
+        c = np.full(2000, e)
+        lo, hi = OPERATORS["pow"].interval([(x0, x1), (c, c)], (0, 1), x0.shape)  # type: ignore[misc]
+        for i in np.flatnonzero(np.isfinite(lo)):
+            v = np.power(np.linspace(x0[i], x1[i], 200), e)
+            assert lo[i] <= v.min() and v.max() <= hi[i], (e, x0[i], x1[i])
+        assert np.all(np.isfinite(lo) == (x0 > 0))
