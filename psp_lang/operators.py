@@ -230,6 +230,20 @@ def _pow(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) ->
     return np.where(ok, lo, out_lo), np.where(ok, hi, out_hi)
 
 
+def _atan2(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
+    """atan2(y, x) over a box: the angles of a convex set that does not hold the origin form an interval
+    whose ends are reached at extreme points, so, where the box neither holds the origin nor meets the
+    branch cut (x < 0, y = 0, where the value jumps between -pi and pi), the corners' values widened by
+    1e-15; elsewhere [-pi, pi]."""
+    (y0, y1), (x0, x1) = args
+    with np.errstate(all="ignore"):
+        corners = np.stack([np.arctan2(y0, x0), np.arctan2(y0, x1), np.arctan2(y1, x0), np.arctan2(y1, x1)])
+        lo, hi = np.min(corners, axis=0) - 1e-15, np.max(corners, axis=0) + 1e-15
+        cut = (x0 <= 0) & (y0 <= 0) & (y1 >= 0)  # holds the origin, or meets the cut (or its end)
+        ok = ~cut & np.isfinite(x0) & np.isfinite(x1) & np.isfinite(y0) & np.isfinite(y1)
+    return np.where(ok, lo, -np.pi - 1e-15), np.where(ok, hi, np.pi + 1e-15)
+
+
 def _tan(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
     """tan over [a, b]: increasing between its poles pi/2 + k pi, so [tan a, tan b] (widened 1e-15
     relative) where no pole may lie inside (tested with slack 1e-9 relative), else unknown."""
@@ -268,7 +282,7 @@ OPERATORS: dict[str, Operator] = {o.name: o for o in (
     Operator("sin", 1, "builtin", np.sin, math.sin, _periodic(np.sin, np.pi / 2)),
     Operator("cos", 1, "builtin", np.cos, math.cos, _periodic(np.cos, 0.0)),
     Operator("tan", 1, "builtin", np.tan, math.tan, _tan),
-    Operator("atan2", 2, "builtin", np.arctan2, math.atan2),
+    Operator("atan2", 2, "builtin", np.arctan2, math.atan2, _atan2),
     Operator("pow", 2, "builtin", np.power, _fpow, _pow),
     Operator("min", 2, "builtin", np.minimum, min, _min),
     Operator("max", 2, "builtin", np.maximum, max, _max),

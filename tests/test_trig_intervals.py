@@ -60,3 +60,15 @@ def test_tan_and_pow_intervals_contain_their_values() -> None:
             v = np.power(np.linspace(x0[i], x1[i], 200), e)
             assert lo[i] <= v.min() and v.max() <= hi[i], (e, x0[i], x1[i])
         assert np.all(np.isfinite(lo) == (x0 > 0))
+
+
+def test_atan2_interval_contains_its_values() -> None:
+    rng = np.random.default_rng(3)
+    y0, x0 = rng.uniform(-3, 3, 1500), rng.uniform(-3, 3, 1500)
+    y1, x1 = y0 + rng.exponential(0.5, 1500), x0 + rng.exponential(0.5, 1500)
+    lo, hi = OPERATORS["atan2"].interval([(y0, y1), (x0, x1)], (0, 1), y0.shape)  # type: ignore[misc]
+    assert np.mean(hi - lo) < np.pi  # informative where the box is away from the cut
+    for i in range(1500):
+        Y, X = np.meshgrid(np.linspace(y0[i], y1[i], 25), np.linspace(x0[i], x1[i], 25))
+        v = np.arctan2(Y, X)
+        assert lo[i] <= v.min() and v.max() <= hi[i], (y0[i], y1[i], x0[i], x1[i], lo[i], hi[i])
