@@ -47,21 +47,11 @@ CLAIM_MS = 3.0
 CLAIM_FN = 0.04
 
 
-def median_seconds(f: Any, repeat: int) -> float:
-    """The median wall time of f() over `repeat` calls."""
-    ts = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        f()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
-
-
 def timings(prog: api.Program, ex: str, T: int, repeat: int) -> dict[str, float]:
     """Median milliseconds: the bound, and Monte Carlo at each sample count (its own timing)."""
     p = latency.params(ex, T, np.random.default_rng(0))
     prog.query(p, explain=False)  # compile once for this shape
-    out = {"bound_ms": 1e3 * median_seconds(lambda: prog.query(p, explain=False), repeat)}
+    out = {"bound_ms": 1e3 * latency.median_time(lambda: prog.query(p, explain=False), repeat)}
     for n in SAMPLES:
         reps = max(1, repeat // 10) if n >= 100_000 else max(1, repeat // 3)
         ts = [prog.query(p, samples=n, seed=k, explain=False).timings["sampling"] for k in range(reps)]

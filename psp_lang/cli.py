@@ -385,6 +385,24 @@ def check_cmd(files: tuple[str, ...], entry: str | None, params_file: str | None
         sys.exit(EXIT_USER)
 
 
+def _refine_options(budget: float, budget_help: str) -> Callable[[F], F]:
+    """--budget (with its default and help), --tolerance and --stop: how long and how far a bound refines."""
+    opts = [
+        click.option("--budget", type=_FiniteRange(1e-3, 1e6), default=budget, show_default=True,
+                     metavar="SECONDS", help=budget_help),
+        click.option("--tolerance", type=_FiniteRange(0, 1), default=DEFAULT_TOLERANCE, show_default=True,
+                     metavar="W", help=D.option_tolerance_text()),
+        click.option("--stop", type=click.Choice(["width", "verdict"]), default="width", show_default=True,
+                     help=D.option_stop_text()),
+    ]
+
+    def apply(f: F) -> F:
+        for o in reversed(opts):
+            f = o(f)
+        return f
+    return apply
+
+
 @main.command("query", epilog=D.exit_status_help(query=True))
 @click.argument("file", type=click.Path(dir_okay=False, allow_dash=True))
 @click.argument("params_file", metavar="PARAMS.json", type=click.Path(dir_okay=False))
@@ -401,12 +419,7 @@ def check_cmd(files: tuple[str, ...], entry: str | None, params_file: str | None
 @click.option("--explain", is_flag=True, help="List the steps that carry most of the failure probability.")
 @click.option("--max-unroll", type=click.IntRange(min=1, max=MAX_UNROLL_CEILING), default=DEFAULT_MAX_UNROLL,
               show_default=True, help="Stop with an error when unrolling exceeds this many operations.")
-@click.option("--budget", type=_FiniteRange(1e-3, 1e6), default=CLI_BUDGET, show_default=True,
-              metavar="SECONDS", help=D.option_budget_text())
-@click.option("--tolerance", type=_FiniteRange(0, 1), default=DEFAULT_TOLERANCE, show_default=True,
-              metavar="W", help=D.option_tolerance_text())
-@click.option("--stop", type=click.Choice(["width", "verdict"]), default="width", show_default=True,
-              help=D.option_stop_text())
+@_refine_options(CLI_BUDGET, D.option_budget_text())
 @click.option("--fail-unsafe", is_flag=True, help=D.option_fail_unsafe_text())
 @click.option("-o", "--output", metavar="FILE", help="Write the result to FILE instead of stdout.")
 @_guard
@@ -461,12 +474,7 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
               help="Monte Carlo samples per row for the sampling check (0 skips it).")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seed of the sampling check (row k uses seed + k).")
-@click.option("--budget", type=_FiniteRange(1e-3, 1e6), default=DEFAULT_BUDGET, show_default=True,
-              metavar="SECONDS", help=D.option_batch_budget_text())
-@click.option("--tolerance", type=_FiniteRange(0, 1), default=DEFAULT_TOLERANCE, show_default=True,
-              metavar="W", help=D.option_tolerance_text())
-@click.option("--stop", type=click.Choice(["width", "verdict"]), default="width", show_default=True,
-              help=D.option_stop_text())
+@_refine_options(DEFAULT_BUDGET, D.option_batch_budget_text())
 @click.option("--chunk", type=click.IntRange(min=1), default=10_000, show_default=True, metavar="N",
               help=D.option_chunk_text())
 @click.option("--engine", type=click.Choice(["local", "dask"]), default="local", show_default=True,

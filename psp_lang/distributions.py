@@ -175,7 +175,13 @@ def _continuous(cdf: np.ndarray, sf: np.ndarray) -> CdfQuad:
 def _gaussian_cdfs(args: Arrays, x: np.ndarray) -> CdfQuad:
     m, var = args
     with np.errstate(all="ignore"):
-        s = np.sqrt(var)
+        return normal_cdfs(m, np.sqrt(var), x)
+
+
+def normal_cdfs(m: np.ndarray, s: np.ndarray, x: np.ndarray) -> CdfQuad:
+    """Pr(U < x), Pr(U <= x), Pr(U > x), Pr(U >= x) for U ~ N(m, s^2) given its standard deviation s
+    (s = 0: a point mass at m)."""
+    with np.errstate(all="ignore"):
         h = (x - m) / s
     point = ~(s > 0)
     cdf = np.where(point, (m <= x).astype(float), special.ndtr(h))

@@ -51,7 +51,7 @@ import numpy as np
 from scipy import special
 
 from .. import diagnostics as D
-from ..distributions import BY_OP
+from ..distributions import BY_OP, normal_cdfs
 from ..ir.program import RANDOM
 from .covariance import cov_node
 from .formula import SLACK, And, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, tree_size
@@ -126,25 +126,13 @@ def _q_gauss(p: list[np.ndarray], q: np.ndarray, qc: np.ndarray) -> np.ndarray:
         return np.where(s > 0, m + s * z, m)  # type: ignore[no-any-return]
 
 
-def _gauss_cdfs(p: list[np.ndarray], x: np.ndarray) -> tuple[np.ndarray, ...]:
-    m, s = p
-    with np.errstate(all="ignore"):
-        h = (x - m) / s
-        point = ~(s > 0)
-        cdf = np.where(point, (m <= x).astype(float), special.ndtr(h))
-        sf = np.where(point, (m > x).astype(float), special.ndtr(-h))
-        lt = np.where(point, (m < x).astype(float), cdf)
-        ge = np.where(point, (m >= x).astype(float), sf)
-    return lt, cdf, sf, ge
-
-
 QUANTILES: dict[str, Quantile] = {"exponential": _q_exponential, "gamma": _q_gamma, "beta": _q_beta,
                                   "poisson": _q_poisson, GAUSS: _q_gauss}
 
 
 def _cdfs(fam: str, p: list[np.ndarray], x: np.ndarray) -> tuple[np.ndarray, ...]:
     if fam == GAUSS:
-        return _gauss_cdfs(p, x)
+        return normal_cdfs(p[0], p[1], x)
     f = BY_OP[fam]
     assert f.cdfs is not None
     with np.errstate(all="ignore"):

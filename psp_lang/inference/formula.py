@@ -7,7 +7,7 @@ The data types every stage of the bound engine reads (``Formula``, ``Atom``), th
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -150,11 +150,9 @@ def atom_set(f: Formula) -> set[int]:
     return out
 
 
-def tree_size(f: Formula, limit: int) -> tuple[int, int]:
-    """(tree, dag): the number of nodes of a formula expanded as a tree (saturating at limit + 1), and the
-    size of its DAG: each distinct and/or/not once, with one per edge to its children (so a leaf read by many
-    parents, an atom shared by many steps, counts per read, as in the tree; only shared and/or/not nodes,
-    a value read twice per step, make the tree larger). Both are counted on the DAG."""
+def _postorder(f: Formula, leaf: int, combine: Callable[[list[int]], int]) -> tuple[int, dict[int, Formula]]:
+    """A value computed bottom-up over a formula's DAG, each shared sub-formula once: ``leaf`` at atoms and
+    det refs, ``combine(children's values)`` at and/or/not. Returns f's value and the sub-formulas seen."""
     memo: dict[int, int] = {}
     seen: dict[int, Formula] = {}
     stack: list[tuple[Formula, bool]] = [(f, False)]
@@ -165,32 +163,30 @@ def tree_size(f: Formula, limit: int) -> tuple[int, int]:
         seen[id(g)] = g
         kids: tuple[Formula, ...] = (g.child,) if isinstance(g, Not) else \
             g.children if isinstance(g, (And, Or)) else ()
-        if done or not kids:
-            memo[id(g)] = min(limit + 1, 1 + sum(memo[id(c)] for c in kids))
-            continue
-        stack.append((g, True))
-        stack.extend((c, False) for c in kids if id(c) not in memo)
+        if not kids:
+            memo[id(g)] = leaf
+        elif done:
+            memo[id(g)] = combine([memo[id(c)] for c in kids])
+        else:
+            stack.append((g, True))
+            stack.extend((c, False) for c in kids if id(c) not in memo)
+    return memo[id(f)], seen
+
+
+def tree_size(f: Formula, limit: int) -> tuple[int, int]:
+    """(tree, dag): the number of nodes of a formula expanded as a tree (saturating at limit + 1), and the
+    size of its DAG: each distinct and/or/not once, with one per edge to its children (so a leaf read by many
+    parents, an atom shared by many steps, counts per read, as in the tree; only shared and/or/not nodes,
+    a value read twice per step, make the tree larger). Both are counted on the DAG."""
+    tree, seen = _postorder(f, 1, lambda kids: min(limit + 1, 1 + sum(kids)))
     dag = 1 + sum(1 + len(g.children) if isinstance(g, (And, Or)) else 2 if isinstance(g, Not) else 0
                   for g in seen.values())
-    return memo[id(f)], dag
+    return tree, dag
 
 
 def formula_depth(f: Formula, limit: int) -> int:
     """The nesting depth of a formula (each shared sub-formula visited once), saturating at limit + 1."""
-    depth: dict[int, int] = {}
-    stack: list[tuple[Formula, bool]] = [(f, False)]
-    while stack:
-        g, done = stack.pop()
-        if id(g) in depth:
-            continue
-        kids: tuple[Formula, ...] = (g.child,) if isinstance(g, Not) else \
-            g.children if isinstance(g, (And, Or)) else ()
-        if done or not kids:
-            depth[id(g)] = min(limit + 1, 1 + max((depth[id(c)] for c in kids), default=0))
-            continue
-        stack.append((g, True))
-        stack.extend((c, False) for c in kids if id(c) not in depth)
-    return depth[id(f)]
+    return _postorder(f, 1, lambda kids: min(limit + 1, 1 + max(kids)))[0]
 
 
 def independent_groups(draws: list[frozenset[int]]) -> list[list[int]]:
