@@ -2022,3 +2022,10 @@ def grid_undecided(line: int) -> str:
     return (f"line {line}: the certified grid could not decide this comparison on any cell (an operation "
             "without a usable interval meaning here, such as tan, atan2, pow or sin/cos over a wide range); "
             "it contributes [0, 1]")
+
+
+# --- overflow (the program's arithmetic overflowing where an affine form was measured)
+def bound_overflow(mass: float) -> str:
+    """The note when the program's intermediates may overflow to infinity with material probability."""
+    return (f"the program's arithmetic may overflow to infinity (a draw times a large coefficient) with "
+            f"probability up to {mass:.3g}; the bounds are widened by that much")

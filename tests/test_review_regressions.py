@@ -72,3 +72,24 @@ def test_an_intermediate_that_overflows() -> None:
     # a large multiplier whose product stays finite is still tight
     r = api.load("bool f() { x = Gamma(2.0, 1.0); return 1e300 * x < 1e301; }").query({})
     assert r.upper_bound - r.lower_bound < 1e-9
+
+
+# an intermediate overflowing to infinity: the affine form says x > -1e9 (0.54), the program computes -inf for
+# x < -1.8e8 (0.504); sums of huge Exponentials times 1e160 overflow almost surely
+@pytest.mark.parametrize("src,params,truth", [
+    ("bool f(double s) { x = Gaussian(0.0, s); return x * 1e300 / 1e300 > -1e9; }", {"s": 1e20},
+     float(special.ndtr(np.finfo(float).max / 1e300 / 1e10))),
+    ("bool f(double m, double s) { mu = Gaussian(m, s); x = Gaussian(mu, 1.0); return x * 1e300 / 1e300 > -1e9; }",
+     {"m": 0.0, "s": 1e20}, float(special.ndtr(np.finfo(float).max / 1e300 / 1e10))),
+    ("bool f(double r) { x = Exponential(r); y = Exponential(r); return (x + y) * 1e160 / 1e160 < 1e156; }",
+     {"r": 1e-155}, 0.0),
+])
+def test_intermediate_overflow_is_bounded(src: str, params: dict[str, float], truth: float) -> None:
+    r = api.load(src).query(params, samples=20_000, seed=1)
+    _inside(r, truth)
+    assert any("overflow" in n for n in r.notes)
+
+
+def test_no_overflow_note_on_ordinary_magnitudes() -> None:
+    r = api.load("bool f(double s) { x = Gaussian(0.0, s); return x * 1e10 / 1e10 > -1.0; }").query({"s": 1.0})
+    assert r.upper_bound - r.lower_bound < 1e-9 and not r.notes

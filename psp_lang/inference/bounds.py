@@ -27,6 +27,7 @@ from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, indep
 from .grid import grid_bounds, grid_vars
 from .hunter import hunter_chain, one_minus_prod_1m
 from .methods import Builder, Component, ComponentMethod, Context, PlanBounds
+from .overflow import OverflowCheck
 from .plan import Plan
 from .planar import PlanarBounds, PlanarInfo, planar_bounds, planar_info
 from .templates import Template, dir_key, formula_draws, make_templates
@@ -120,6 +121,7 @@ class BoundPlan:
     methods: dict[int, ComponentMethod]  # components taken by a method of BUILDERS
     kinds: list[str]  # per component, the name of the method that bounds it
     cut: list[int]  # components too large to template: [0, 1] with a note
+    overflow: OverflowCheck | None = None  # the chance that the program's arithmetic overflows
 
 
 def build_bound_plan(plan: Plan) -> BoundPlan:
@@ -191,7 +193,8 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     return BoundPlan(plan=plan, comp_members=members, comp_formulas=comp_formulas,
                      whole=TemplateSet.of(plan, cov, whole, whole_ids, len(members)), single_comp=single_comp,
                      single_conj=single_conj, chains=chain_plan, planar=planar_infos, grids=grids,
-                     methods=taken, kinds=[_kind_name(k, taken.get(i)) for i, k in enumerate(kinds)], cut=[i for i, k in enumerate(kinds) if k == "cut"])
+                     methods=taken, kinds=[_kind_name(k, taken.get(i)) for i, k in enumerate(kinds)], cut=[i for i, k in enumerate(kinds) if k == "cut"],
+                     overflow=OverflowCheck.of(plan))
 
 
 def _kind_name(kind: str, method: ComponentMethod | None) -> str:
@@ -289,6 +292,9 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | N
     if bp.methods:
         _refine(bp, vals, comp_p, comp_q, settings, notes, t0, spent)
     lower, upper, fail_upper = _combine(plan, comp_p, comp_q, notes)
+    if bp.overflow is not None:
+        lower, upper, fail_upper = _widen_overflow(bp.overflow, vals, lower, upper, fail_upper, comp_p, comp_q,
+                                                   notes)
     hunter = sorted(m for m in methods if m.startswith("hunter"))
     named = sorted(methods - {"exact", "partial", "grid"} - set(hunter))
     if hunter or named or "grid" in methods:
@@ -378,6 +384,23 @@ def _combine(plan: Plan, comp_p: np.ndarray, comp_q: np.ndarray, notes: set[str]
     upper = np.clip(np.maximum(upper, lower), 0.0, 1.0)
     fail_upper = np.clip(fail_upper, 0.0, 1.0)
     return lower, upper, fail_upper
+
+
+def _widen_overflow(check: OverflowCheck, vals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                    fail_upper: np.ndarray, comp_p: np.ndarray, comp_q: np.ndarray,
+                    notes: set[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Widen by the chance that the program's arithmetic overflows where the methods measured an affine
+    form (see ``overflow``); nothing changes where that chance is 0 (every ordinary program). The
+    components' own intervals (shown as parts) are widened in place by as much."""
+    mass = check.mass(vals)
+    if not mass.any():
+        return lower, upper, fail_upper
+    if np.max(mass) > 1e-12:
+        notes.add(D.bound_overflow(float(np.max(mass))))
+    comp_p[:] = np.maximum(comp_p - mass[:, None], 0.0)
+    comp_q[:] = np.maximum(comp_q - mass[:, None], 0.0)
+    return (np.maximum(lower - mass, 0.0), np.minimum(upper + mass, 1.0),
+            np.minimum(fail_upper + mass, 1.0))
 
 
 def _refine(bp: BoundPlan, vals: np.ndarray, comp_p: np.ndarray, comp_q: np.ndarray, settings: Settings,

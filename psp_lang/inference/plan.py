@@ -89,13 +89,14 @@ def build_plan(ir: IRProgram) -> Plan:
         exact = fx.exact and fy.exact and (ints or (
             all(sym.is_const(c, 1.0) or sym.is_const(c, -1.0) for _, c in lin)
             and (sym.is_const(fx.offset, 0.0) or sym.is_const(fy.offset, 0.0))))
+        # bounds on the magnitudes the arithmetic on the way passed through (see ``overflow``)
+        mag = sym.op("add", fx.mag if fx.mag >= 0 else sym.const(0.0), fy.mag if fy.mag >= 0 else sym.const(0.0))
+        big = sym.op("add", *(g.big if g.big >= 0 else sym.const(1.0 if g.terms else 0.0) for g in (fx, fy)))
         if fams <= {"gaussian"}:
-            mag = sym.op("add", fx.mag if fx.mag >= 0 else sym.const(0.0), fy.mag if fy.mag >= 0 else sym.const(0.0))
-            return Atom(ref, Kind.GAUSS, op, lin, thr, supports(lin), "", mag, exact)
+            return Atom(ref, Kind.GAUSS, op, lin, thr, supports(lin), "", mag, exact, big)
         if len(lin) == 1:
-            big = sym.op("add", *(g.big if g.big >= 0 else sym.const(1.0 if g.terms else 0.0) for g in (fx, fy)))
             return Atom(ref, Kind.OTHER, op, lin, thr, supports(lin), "", -1, exact, big)
-        return Atom(ref, Kind.OPAQUE, op, lin, thr, supports(lin), D.atom_mixed_draws())
+        return Atom(ref, Kind.OPAQUE, op, lin, thr, supports(lin), D.atom_mixed_draws(), mag, exact, big)
 
     flip = {"lt": "gt", "le": "ge", "gt": "lt", "ge": "le"}
 

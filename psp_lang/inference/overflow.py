@@ -1,0 +1,97 @@
+"""Overflow of the program's own arithmetic: a plan in, per query the probability that it may overflow.
+
+The affine methods measure each comparison as the exact affine form of its draws, ``offset + sum c_v X_v``.
+The program computes the same value in doubles through a chain of intermediates; ``Affine.big`` bounds
+sum |c| of every intermediate form on the way (``Atom.big``: both sides of the comparison), and the
+deterministic offsets on the way are bounded by ``Atom.mag``. So an intermediate's magnitude is at most
+``mag + big * max_v |X_v|``, and no intermediate overflows where every ``|X_v| < lim = (M - mag) / big``,
+M = max double (1 - 2^-40) (the margin covers the rounding of the intermediates): there the program's comparison is the one the methods measure (its
+rounding aside, which the methods widen for). Outside that event E the program and the model agree, so
+``|Pr_program - Pr_model| <= Pr(E) <= sum_v Pr(|X_v| >= lim)``: widening the lower bound down and the
+upper bound up by that sum keeps both sound. It is computed with each family's exact one-sided
+probabilities, rounded up (relative 1e-12, absolute 1e-300); a Gaussian variable whose mean is 40
+standard deviations or more inside ``lim`` contributes at most 2 Phi(-40) < 1e-300, so the sum is only
+evaluated where some variable comes within 40 standard deviations of ``lim`` (never on ordinary programs).
+Any NaN in the inputs makes the probability 1 (the other checks then say why).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..distributions import BY_OP
+from .covariance import cov_node
+from .plan import Plan
+
+SAFE_MAX = float(np.finfo(float).max) * (1 - 2.0**-40)  # below it, a rounded result is finite
+SLACK_REL = 1e-12
+OTHER_CAP = 1e300  # other families are measured beyond min(lim, this)
+SLACK_ABS = 1e-300
+
+
+@dataclass(frozen=True)
+class OverflowCheck:
+    """Index arrays (built once per plan): the atoms' ``big`` and ``mag`` nodes, and per base variable
+    its family and parameter nodes."""
+
+    big: np.ndarray  # nodes bounding sum |coef| on the way to each affine atom
+    mag: np.ndarray  # nodes bounding the deterministic magnitudes on the way (Gaussian atoms)
+    gauss_mean: np.ndarray  # Gaussian base variables: mean nodes ...
+    gauss_var: np.ndarray  # ... and variance nodes
+    others: list[tuple[str, np.ndarray]]  # other base variables: (family op, parameter nodes)
+
+    @staticmethod
+    def of(plan: Plan) -> OverflowCheck | None:
+        """The check of a plan, or None when no atom is an affine form of draws."""
+        big = sorted({a.big for a in plan.atoms if a.lin and a.big >= 0})
+        if not big:
+            return None
+        mag = sorted({a.mag for a in plan.atoms if a.lin and a.mag >= 0})
+        gauss = [b for b in plan.bases if b.family == "gaussian"]
+        others = [(b.family, np.array(b.args, dtype=np.int64)) for b in plan.bases
+                  if b.family != "gaussian" and BY_OP[b.family].cdfs is not None]
+        return OverflowCheck(np.array(big, dtype=np.int64), np.array(mag, dtype=np.int64),
+                             np.array([b.mean for b in gauss], dtype=np.int64),
+                             np.array([cov_node(plan, b.id, b.id) for b in gauss], dtype=np.int64), others)
+
+    def mass(self, vals: np.ndarray) -> np.ndarray:
+        """Per row of vals, an upper bound on Pr(some intermediate on the way to an affine atom overflows)."""
+        B = vals.shape[0]
+        with np.errstate(all="ignore"):
+            if not self.others:  # the common case, in a few operations: every Gaussian 40 sd inside lim
+                reach = np.max(np.abs(vals[:, self.gauss_mean]) + 40.0 * np.sqrt(vals[:, self.gauss_var]), axis=1,
+                               initial=0.0)
+                top = reach * np.max(np.abs(vals[:, self.big]), axis=1)
+                if len(self.mag):
+                    top = top + np.max(np.abs(vals[:, self.mag]), axis=1)
+                if np.all(top < SAFE_MAX):  # False on NaN
+                    return np.zeros(B)
+            big = np.max(np.abs(vals[:, self.big]), axis=1)
+            mag = np.max(np.abs(vals[:, self.mag]), axis=1) if len(self.mag) else np.zeros(B)
+            huge = np.isnan(big) | ~(mag < SAFE_MAX)
+            lim = np.where(big > 0, (SAFE_MAX - np.where(huge, 0.0, mag)) / big, np.inf)
+            m = vals[:, self.gauss_mean]
+            s = np.sqrt(vals[:, self.gauss_var])
+            near = np.abs(m) + 40.0 * s >= lim[:, None]
+            huge |= np.isnan(m).any(axis=1) | np.isnan(s).any(axis=1)
+            out = np.zeros(B)
+            rows = np.flatnonzero(near.any(axis=1))
+            if len(rows):
+                fam = BY_OP["gaussian"]
+                assert fam.cdfs is not None
+                L = lim[rows, None]
+                lt = fam.cdfs([m[rows], s[rows] ** 2], -L)[1]  # Pr(X <= -lim)
+                ge = fam.cdfs([m[rows], s[rows] ** 2], L)[3]  # Pr(X >= lim)
+                out[rows] = np.sum(np.where(near[rows], lt + ge, 0.0), axis=1)
+            for op, args in self.others:
+                fam = BY_OP[op]
+                assert fam.cdfs is not None
+                prm = [vals[:, a] for a in args]
+                cap = np.minimum(lim, OTHER_CAP)  # Pr(X >= cap) >= Pr(X >= lim): an over-count, and the cdfs
+                lt = fam.cdfs(prm, -cap)[1]  # of counts are NaN near the largest double
+                ge = fam.cdfs(prm, cap)[3]
+                out += np.where(np.isfinite(lim), lt + ge, 0.0)
+            out = out * (1 + SLACK_REL) + np.where(out > 0, SLACK_ABS, 0.0)
+        return np.where(huge | np.isnan(out), 1.0, np.minimum(out, 1.0))  # type: ignore[no-any-return]
