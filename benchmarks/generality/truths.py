@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import integrate, special, stats
+from scipy import integrate, optimize, special, stats
 
 HERE = Path(__file__).resolve().parent
 MC_SAMPLES = 4_000_000
@@ -366,7 +366,8 @@ def paper_battery_aware_flight_mc(p: Params) -> Truth:
 
 
 def paper_avoid_car_crash(p: Params) -> Truth:
-    """Four independent Gaussians (position, speed of the other car), by Monte Carlo."""
+    """Four independent Gaussians (position, speed of the other car), by Monte Carlo (2.4e7 samples up to 20
+    steps; beyond, sized for se <= 2e-4)."""
     x, y, t = (np.asarray(p[k], float) for k in ("x", "y", "t"))
     sd = math.sqrt(p["sigma_sq"])
     th = p["Thresh"]
@@ -378,7 +379,9 @@ def paper_avoid_car_crash(p: Params) -> Truth:
         dx = x - (xo + t * sx)
         dy = y - (yo + t * sy)
         return np.all((np.abs(dx) > th) | (np.abs(dy) > th), axis=1)
-    return mc(14, draw, 6 * MC_SAMPLES)
+    if len(t) <= 20:
+        return mc(14, draw, 6 * MC_SAMPLES)
+    return mc_se(14, draw, len(t))  # long windows: se <= 2e-4, chunks sized by the length
 
 
 # ----------------------------------------------------------------------------- probes: magnitudes, point masses, rounding
@@ -599,6 +602,726 @@ def probe_overflow(p: Params) -> Truth:
     return float(1 - phi_cdf(-p["mu"] / math.sqrt(p["var"]))), "closed-form", 0.0
 
 
+# ----------------------------------------------------------------------------- issue 10: Gauss-Markov chains
+def gl_panels(edges: list[float], width: float, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Composite Gauss-Legendre nodes and weights on [edges[0], edges[-1]]: every gap between consecutive
+    edges is cut into panels of length <= width, each with `order` nodes (integrands smooth on each gap)."""
+    x0, w0 = np.polynomial.legendre.leggauss(order)
+    xs, ws = [], []
+    for a, b in itertools.pairwise(sorted(edges)):
+        if b <= a:
+            continue
+        m = max(1, math.ceil((b - a) / width))
+        cuts = np.linspace(a, b, m + 1)
+        for c, d in itertools.pairwise(cuts):
+            xs.append((c + d) / 2 + (d - c) / 2 * x0)
+            ws.append((d - c) / 2 * w0)
+    return np.concatenate(xs), np.concatenate(ws)
+
+
+def gauss_pdf(x: np.ndarray, m: Any, var: float) -> np.ndarray:
+    """Normal density with mean m (broadcasts) and variance var."""
+    return np.exp(-0.5 * (x - m) ** 2 / var) / math.sqrt(2 * math.pi * var)
+
+
+def scalar_chain(m1: float, v1: float, a: float, b: np.ndarray, q: np.ndarray, pieces: list[list[float]],
+                 dock: list[tuple[float, float]] | None, fine: int) -> float:
+    """Nystrom recursion of x_t = a x_{t-1} + b[t] + N(0, q[t]) (x_0 ~ N(m1, v1) after the first step),
+    killed outside the pieces' hull at each step: pieces[t] are the cut points of step t's alive interval
+    [lo_t, hi_t] (the density is analytic on each gap, so composite Gauss-Legendre panels no longer than a
+    fraction of the kernel's sd converge exponentially). With dock = [(lo, hi)] per step, two densities
+    are carried (not yet docked / docked) and the mass that has docked is returned."""
+    order = 6 + 2 * fine
+    nodes = []
+    for t, e in enumerate(pieces):
+        sd = math.sqrt(q[t + 1] if t + 1 < len(q) else q[t])
+        nodes.append(gl_panels(e, 2 * sd / fine, order))
+    x, w = nodes[0]
+    f0 = gauss_pdf(x, m1, v1)
+    f1 = np.zeros_like(f0)
+    if dock is not None:
+        ind = (x > dock[0][0]) & (x < dock[0][1])
+        f1, f0 = f0 * ind, f0 * ~ind
+    for t in range(1, len(pieces)):
+        y, wy = nodes[t]
+        K = gauss_pdf(y[:, None], a * x[None, :] + b[t], q[t])
+        g0, g1 = K @ (w * f0), K @ (w * f1)
+        if dock is not None:
+            ind = (y > dock[t][0]) & (y < dock[t][1])
+            f1, f0 = g1 + g0 * ind, g0 * ~ind
+        else:
+            f0, f1 = g0, g1
+        x, w = y, wy
+    return float(np.sum(w * (f1 if dock is not None else f0)))
+
+
+def chain_truth(run: Callable[[int], float]) -> Truth:
+    """A chain recursion at two resolutions; the error estimate is their difference (floored at 1e-12)."""
+    v1, v2 = run(2), run(3)
+    return v2, "quadrature", max(abs(v2 - v1), 1e-12)
+
+
+def mc_se(seed: int, draw: Callable[[np.random.Generator, int], np.ndarray], T: int, se_target: float = 2e-4,
+          n_min: int = MC_SAMPLES, n_max: int = 25_000_000) -> Truth:
+    """Monte Carlo with a pilot run of 2e5 sizing n so that sqrt(p(1-p)/n) <= se_target (within
+    [n_min, n_max]); chunks sized by the trajectory length T so a chunk stays near 5e6 numbers."""
+    chunk = max(2000, 5_000_000 // max(1, T))
+    pilot = mc(seed + 1000, draw, 200_000, chunk)[0]
+    n = int(min(n_max, max(n_min, pilot * (1 - pilot) / se_target**2)))
+    return mc(seed, draw, n, chunk)
+
+
+def walk_corridor(p: Params) -> Truth:
+    """pos_t = pos_{t-1} + N(0, q), pos_{-1} = x0, kept in (lo[t], hi[t]) for t = 0..T-1: the density of the
+    surviving mass on composite Gauss-Legendre panels of each step's interval, propagated by the
+    Gaussian kernel (Nystrom), at two resolutions."""
+    lo, hi = np.asarray(p["lo"], float), np.asarray(p["hi"], float)
+    T, q = len(lo), float(p["q"])
+    pieces = [[lo[t], hi[t]] for t in range(T)]
+    return chain_truth(lambda f: scalar_chain(p["x0"], q, 1.0, np.zeros(T), np.full(T, q), pieces, None, f))
+
+
+def walk_corridor_mc(p: Params) -> Truth:
+    """The same random walk by plain Monte Carlo."""
+    lo, hi = np.asarray(p["lo"], float), np.asarray(p["hi"], float)
+    sd = math.sqrt(p["q"])
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        x = p["x0"] + np.cumsum(rng.standard_normal((n, len(lo))) * sd, axis=1)
+        return np.all((x > lo) & (x < hi), axis=1)
+    return mc(21, draw, 1_000_000, max(2000, 4_000_000 // len(lo)))
+
+
+def walk_ar1(p: Params) -> Truth:
+    """x_k ~ N(a x_{k-1} + b, q), x_{-1} = x0, kept in (xmin, xmax[k]): Nystrom recursion as walk_corridor
+    with the kernel's mean a x + b."""
+    xmax = np.asarray(p["xmax"], float)
+    T, q, a, b = len(xmax), float(p["q"]), float(p["a"]), float(p["b"])
+    pieces = [[p["xmin"], xmax[t]] for t in range(T)]
+    return chain_truth(lambda f: scalar_chain(a * p["x0"] + b, q, a, np.full(T, b), np.full(T, q), pieces, None, f))
+
+
+def walk_ar1_mc(p: Params) -> Truth:
+    """The same AR(1) chain by plain Monte Carlo."""
+    xmax = np.asarray(p["xmax"], float)
+    sd = math.sqrt(p["q"])
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        x = np.full(n, float(p["x0"]))
+        ok = np.ones(n, bool)
+        for k in range(len(xmax)):
+            x = p["a"] * x + p["b"] + sd * rng.standard_normal(n)
+            ok &= (x > p["xmin"]) & (x < xmax[k])
+        return ok
+    return mc(22, draw, 1_000_000)
+
+
+def walk_start(p: Params) -> Truth:
+    """p_{-1} ~ N(m0, v0); p_t = p_{t-1} + u[t] + N(0, q); |p_t - ref_t| < hw with ref_t = u[0] + ... + u[t].
+    After the first step p_0 ~ N(m0 + u[0], v0 + q); then the Nystrom recursion on (ref_t - hw, ref_t + hw)."""
+    u = np.asarray(p["u"], float)
+    T, q, hw = len(u), float(p["q"]), float(p["halfWidth"])
+    ref = np.cumsum(u)
+    pieces = [[ref[t] - hw, ref[t] + hw] for t in range(T)]
+    return chain_truth(lambda f: scalar_chain(p["m0"] + u[0], p["v0"] + q, 1.0, u, np.full(T, q), pieces, None, f))
+
+
+def walk_start_mc(p: Params) -> Truth:
+    """The same tracking chain by plain Monte Carlo."""
+    u = np.asarray(p["u"], float)
+    ref = np.cumsum(u)
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        x0 = p["m0"] + math.sqrt(p["v0"]) * rng.standard_normal((n, 1))
+        x = x0 + np.cumsum(u + math.sqrt(p["q"]) * rng.standard_normal((n, len(u))), axis=1)
+        return np.all(np.abs(x - ref) < p["halfWidth"], axis=1)
+    return mc(23, draw, 1_000_000, max(2000, 4_000_000 // len(u)))
+
+
+def walk_reach_avoid(p: Params) -> Truth:
+    """x_t = x_{t-1} + u[t] + N(0, q); True iff some x_t in (dock - r, dock + r) and every x_t in (lo, hi).
+    Two densities on the channel (not yet docked, docked; the first vanishes in the dock), cut at the dock
+    edges so each is analytic on its panels; Nystrom recursion, the docked mass at the end."""
+    u = np.asarray(p["u"], float)
+    T, q = len(u), float(p["q"])
+    d0, d1 = p["dock"] - p["r"], p["dock"] + p["r"]
+    assert p["lo"] < d0 < d1 < p["hi"]
+    pieces = [[p["lo"], d0, d1, p["hi"]]] * T
+    dock = [(d0, d1)] * T
+    return chain_truth(lambda f: scalar_chain(p["x0"] + u[0], q, 1.0, u, np.full(T, q), pieces, dock, f))
+
+
+def walk_reach_avoid_mc(p: Params) -> Truth:
+    """The same reach-avoid chain by plain Monte Carlo."""
+    u = np.asarray(p["u"], float)
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        x = p["x0"] + np.cumsum(u + math.sqrt(p["q"]) * rng.standard_normal((n, len(u))), axis=1)
+        docked = np.any((x > p["dock"] - p["r"]) & (x < p["dock"] + p["r"]), axis=1)
+        return docked & np.all((x > p["lo"]) & (x < p["hi"]), axis=1)
+    return mc(24, draw, 1_000_000, max(2000, 4_000_000 // len(u)))
+
+
+# ----------------------------------------------------------------------------- issue 10: 2-D states (Monte Carlo)
+def di_corridor(p: Params) -> Truth:
+    """a_k ~ N(acc[k], q); v += a dt; p += v dt (the new v); pmin[k] < p < pmax[k] every step: Monte Carlo."""
+    acc, lo, hi = (np.asarray(p[k], float) for k in ("acc", "pmin", "pmax"))
+    dt, sd = float(p["dt"]), math.sqrt(p["q"])
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        a = acc + sd * rng.standard_normal((n, len(acc)))
+        v = p["v0"] + np.cumsum(a * dt, axis=1)
+        x = p["p0"] + np.cumsum(v * dt, axis=1)
+        return np.all((x > lo) & (x < hi), axis=1)
+    return mc_se(31, draw, len(acc))
+
+
+def di_pd(p: Params) -> Truth:
+    """a = kp (ref[k] - p) - kd v + N(0, q); p += v dt + a dt^2 / 2 (the old v); v += a dt; |p - ref[k]| < tol
+    every step: Monte Carlo, simulated step by step."""
+    ref = np.asarray(p["ref"], float)
+    kp, kd, dt, sd, tol = p["kp"], p["kd"], p["dt"], math.sqrt(p["q"]), p["tol"]
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        x = np.zeros(n)
+        v = np.zeros(n)
+        ok = np.ones(n, bool)
+        noise = rng.standard_normal((len(ref), n)) * sd
+        for k in range(len(ref)):
+            a = kp * (ref[k] - x) - kd * v + noise[k]
+            x = x + v * dt + 0.5 * a * dt * dt
+            v = v + a * dt
+            ok &= np.abs(x - ref[k]) < tol
+        return ok
+    return mc_se(32, draw, len(ref))
+
+
+def di_reach2d(p: Params) -> Truth:
+    """Planar double integrator from (0.5, 0.5) at rest, n_k ~ N(NoiseMean, NoiseCov) added to (ax, ay)[k];
+    v += (a + n) dt; p += v dt; True iff the dock box is entered at some step and the hall is never left:
+    Monte Carlo."""
+    ax, ay = np.asarray(p["ax"], float), np.asarray(p["ay"], float)
+    mu, C = np.asarray(p["NoiseMean"], float), np.linalg.cholesky(np.asarray(p["NoiseCov"], float))
+    dt = float(p["dt"])
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        z = rng.standard_normal((n, len(ax), 2)) @ C.T + mu
+        vx = np.cumsum((ax + z[..., 0]) * dt, axis=1)
+        vy = np.cumsum((ay + z[..., 1]) * dt, axis=1)
+        px, py = 0.5 + np.cumsum(vx * dt, axis=1), 0.5 + np.cumsum(vy * dt, axis=1)
+        docked = np.any((np.abs(px - p["dockX"]) < p["dockHalf"]) & (np.abs(py - p["dockY"]) < p["dockHalf"]), axis=1)
+        inside = np.all((px > 0) & (px < p["width"]) & (py > 0) & (py < p["height"]), axis=1)
+        return docked & inside
+    return mc_se(33, draw, 2 * len(ax))
+
+
+_CLIMB_CACHE: dict[str, Truth] = {}
+
+
+def climb(p: Params) -> Truth:
+    """(d_alt, d_batt) ~ N(StepMean, StepCov) per step, summed from (alt0, batt0); alt_i > terrain[i] and
+    batt_i > reserve at every step (climb_interleaved and climb_grouped are the same model: one Monte
+    Carlo run per parameter set, cached): Monte Carlo."""
+    key = json.dumps(p, sort_keys=True)
+    if key in _CLIMB_CACHE:
+        return _CLIMB_CACHE[key]
+    ter = np.asarray(p["terrain"], float)
+    mu, C = np.asarray(p["StepMean"], float), np.linalg.cholesky(np.asarray(p["StepCov"], float))
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        z = np.cumsum(rng.standard_normal((n, len(ter), 2)) @ C.T + mu, axis=1)
+        return np.all((p["alt0"] + z[..., 0] > ter) & (p["batt0"] + z[..., 1] > p["reserve"]), axis=1)
+    _CLIMB_CACHE[key] = mc_se(34, draw, 2 * len(ter))
+    return _CLIMB_CACHE[key]
+
+
+# ----------------------------------------------------------------------------- issue 10: Gaussian polytopes
+R_CUT = 9.0  # whitened coordinates beyond +-9 carry mass below 3e-19 per coordinate
+
+
+def _whiten(mu: np.ndarray, S: np.ndarray, A: np.ndarray, b: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A w < b with w ~ N(mu, S) as G u < c with u ~ N(0, I): w = mu + L Q u, L the Cholesky factor, Q a
+    fixed random rotation (so no face is parallel to the last axis)."""
+    Q, _ = np.linalg.qr(np.random.default_rng(seed).standard_normal((len(mu), len(mu))))
+    return A @ np.linalg.cholesky(S) @ Q, b - A @ mu
+
+
+def _last_axis_mass(G: np.ndarray, c: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Pr over the last (standard normal) coordinate of G u < c given the others (rows of u): the
+    constraints cut an interval; its mass as a difference of normal CDFs (tails by the smaller side)."""
+    g = G[:, -1]
+    assert np.all(np.abs(g) > 1e-9)
+    r = (c[None, :] - u @ G[:, :-1].T) / g[None, :]
+    hi = np.min(np.where(g > 0, r, np.inf), axis=1)
+    lo = np.max(np.where(g < 0, r, -np.inf), axis=1)
+    m = np.where(lo > 0, phi_cdf(-lo) - phi_cdf(-hi), phi_cdf(hi) - phi_cdf(lo))
+    return np.maximum(m, 0.0)
+
+
+def _crossings(G2: np.ndarray, c: np.ndarray) -> list[float]:
+    """Kinks of the inner integrand along u2: where two of the lines g_j0 u2 + g_j1 u3 = c_j (u1 fixed and
+    folded into c) meet, in the u2 coordinate."""
+    out = []
+    for i, j in itertools.combinations(range(len(c)), 2):
+        M = np.array([G2[i], G2[j]])
+        if abs(np.linalg.det(M)) > 1e-12:
+            out.append(float(np.linalg.solve(M, [c[i], c[j]])[0]))
+    return out
+
+
+def polygon2(G: np.ndarray, c: np.ndarray, order: int) -> float:
+    """Pr(G u < c), u ~ N(0, I_2): u1 by composite Gauss-Legendre between the kinks (the u1 of every pair of
+    lines' crossing, plus unit panels on [-9, 9]), u2 exactly by normal CDFs."""
+    kinks = [k for k in _crossings(G, c) if -R_CUT < k < R_CUT]
+    x, w = gl_panels([-R_CUT, R_CUT, *kinks], 0.5, order)
+    return float(np.sum(w * gauss_pdf(x, 0.0, 1.0) * _last_axis_mass(G, c, x[:, None])))
+
+
+def polytope3(G: np.ndarray, c: np.ndarray, order: int) -> float:
+    """Pr(G u < c), u ~ N(0, I_3): the outer u1 by composite Gauss-Legendre between the u1 of every triple of
+    planes' meeting point (where the slice polygon changes shape), for each node the slice by polygon2 (its
+    own kinks at the pairwise crossings): piecewise analytic integrands, so the rules converge fast."""
+    kinks = []
+    for tri in itertools.combinations(range(len(c)), 3):
+        M = G[list(tri)]
+        if abs(np.linalg.det(M)) > 1e-12:
+            kinks.append(float(np.linalg.solve(M, c[list(tri)])[0]))
+    x, w = gl_panels([-R_CUT, R_CUT, *[k for k in kinks if -R_CUT < k < R_CUT]], 0.5, order)
+    return float(sum(wi * gauss_pdf(xi, 0.0, 1.0) * polygon2(G[:, 1:], c - G[:, 0] * xi, order)
+                     for xi, wi in zip(x, w)))
+
+
+def polytope_quad(mu: np.ndarray, S: np.ndarray, A: np.ndarray, b: np.ndarray) -> Truth:
+    """polytope3 / polygon2 at Gauss-Legendre orders 10 and 16; the error estimate is their difference."""
+    G, c = _whiten(mu, S, A, b, 5)
+    f = polytope3 if len(mu) == 3 else polygon2
+    v1, v2 = f(G, c, 10), f(G, c, 16)
+    return v2, "quadrature", max(abs(v2 - v1), 1e-12)
+
+
+def polytope_mc(seed: int, mu: np.ndarray, S: np.ndarray, A: np.ndarray, b: np.ndarray, n: int) -> Truth:
+    """Conditional Monte Carlo: sample all whitened coordinates but the last, integrate the last exactly."""
+    G, c = _whiten(mu, S, A, b, seed)
+    rng = np.random.default_rng(seed)
+    tot = tot2 = 0.0
+    for start in range(0, n, 250_000):
+        m = _last_axis_mass(G, c, rng.standard_normal((min(250_000, n - start), len(mu) - 1)))
+        tot += float(m.sum())
+        tot2 += float((m * m).sum())
+    est = tot / n
+    return est, "monte-carlo", math.sqrt(max(tot2 / n - est * est, 1.0 / n) / n)
+
+
+def polytope_plain_mc(seed: int, mu: np.ndarray, S: np.ndarray, A: np.ndarray, b: np.ndarray) -> Truth:
+    """Plain Monte Carlo of A w < b (a check)."""
+    Lc = np.linalg.cholesky(S)
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        return np.all((mu + rng.standard_normal((n, len(mu))) @ Lc.T) @ A.T < b, axis=1)
+    return mc(seed, draw)
+
+
+def _poly3_five(p: Params) -> tuple[np.ndarray, ...]:
+    """poly3_five.psp: w ~ N(Mu, Sigma), A[i] . w < b[i] for the five faces."""
+    return tuple(np.asarray(p[k], float) for k in ("Mu", "Sigma", "A", "b"))
+
+
+def poly3_five(p: Params) -> Truth:
+    """Five half-spaces of a 3-D Gaussian: nested Gauss-Legendre quadrature (polytope3)."""
+    return polytope_quad(*_poly3_five(p))
+
+
+def poly3_five_mc(p: Params) -> Truth:
+    """The same polytope by plain Monte Carlo."""
+    return polytope_plain_mc(41, *_poly3_five(p))
+
+
+def _poly3_ten(p: Params) -> tuple[np.ndarray, ...]:
+    """poly3_ten.psp: e = m + L z with z three independent standard normals (gust, bias, hold) and L lower
+    triangular as written, so e ~ N(m, L L^T); N[j] . e <= d[j] (<= and < differ on a null set)."""
+    L = np.tril(np.asarray(p["L"], float))
+    return (np.array([p["mx"], p["my"], p["mz"]], float), L @ L.T, np.asarray(p["N"], float),
+            np.asarray(p["d"], float))
+
+
+def poly3_ten(p: Params) -> Truth:
+    """Ten half-spaces of a 3-D Gaussian built from scalar draws: nested Gauss-Legendre quadrature."""
+    return polytope_quad(*_poly3_ten(p))
+
+
+def poly3_ten_mc(p: Params) -> Truth:
+    """The same polytope by plain Monte Carlo."""
+    return polytope_plain_mc(42, *_poly3_ten(p))
+
+
+def poly4(p: Params) -> Truth:
+    """s ~ N(Mu, Sigma) in 4-D; s0 + tau s2 < wallX and s1 + tau s3 > wallY for tau in {0, tau1, tau2},
+    |s2| < vmax: eight half-spaces, by conditional Monte Carlo (the last whitened axis exact), 1e7 samples."""
+    t1, t2 = float(p["tau1"]), float(p["tau2"])
+    A = np.array([[1, 0, 0, 0], [1, 0, t1, 0], [1, 0, t2, 0], [0, -1, 0, 0], [0, -1, 0, -t1], [0, -1, 0, -t2],
+                  [0, 0, 1, 0], [0, 0, -1, 0]], float)
+    b = np.array([p["wallX"]] * 3 + [-p["wallY"]] * 3 + [p["vmax"]] * 2, float)
+    return polytope_mc(43, np.asarray(p["Mu"], float), np.asarray(p["Sigma"], float), A, b, 10_000_000)
+
+
+def poly6(p: Params) -> Truth:
+    """e ~ N(Mu, Sigma) in 6-D; |J[k] . e| < tol[k] for k = 0..2 and |e5| < yawMax: eight half-spaces, by
+    conditional Monte Carlo (the last whitened axis exact), 1e7 samples."""
+    J, tol = np.asarray(p["J"], float), np.asarray(p["tol"], float)
+    y = np.eye(6)[5]
+    A = np.vstack([J, -J, y, -y])
+    b = np.concatenate([tol, tol, [p["yawMax"], p["yawMax"]]])
+    return polytope_mc(44, np.asarray(p["Mu"], float), np.asarray(p["Sigma"], float), A, b, 10_000_000)
+
+
+# ----------------------------------------------------------------------------- issue 10: nonlinear atoms
+def _interval_mass(m: np.ndarray, s: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Pr(lo < X < hi) for X ~ N(m, s^2), elementwise, 0 for empty intervals."""
+    a, b = (lo - m) / s, (hi - m) / s
+    return np.maximum(np.where(a > 0, phi_cdf(-a) - phi_cdf(-b), phi_cdf(b) - phi_cdf(a)), 0.0)
+
+
+def unicycle_lane(p: Params) -> Truth:
+    """th_i = th + c_i (c_i = dt (omega_0 + ... + omega_{i-1})), y_i = v dt S_i(th), S_i = sum_{s<=i} sin(th + c_s):
+    for a fixed th every lane check |v dt S_i - lane_i| < hw is an interval of v, so Pr(ok | th) is a normal-CDF
+    difference; th is integrated by Gauss-Legendre panels between the kinks (where the binding check changes
+    or the interval empties, located on a grid and refined by bisection), at two orders."""
+    om, lane = np.asarray(p["omega"], float), np.asarray(p["laneCentre"], float)
+    dt, hw = float(p["dt"]), float(p["halfWidth"])
+    c = np.concatenate([[0.0], np.cumsum(om * dt)[:-1]])
+    sth, sv = math.sqrt(p["thVar"]), math.sqrt(p["vVar"])
+
+    def bounds(th: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        S = np.cumsum(np.sin(th[:, None] + c[None, :]), axis=1) * dt
+        with np.errstate(divide="ignore"):
+            r1, r2 = (lane - hw) / S, (lane + hw) / S
+        ok0 = np.abs(lane) < hw  # S_i = 0: the check does not depend on v
+        lo = np.where(S > 0, r1, np.where(S < 0, r2, np.where(ok0, -np.inf, np.inf)))
+        hi = np.where(S > 0, r2, np.where(S < 0, r1, np.where(ok0, np.inf, -np.inf)))
+        return np.max(lo, axis=1), np.min(hi, axis=1), np.argmax(lo, axis=1), np.argmin(hi, axis=1)
+
+    def key(th: np.ndarray) -> np.ndarray:
+        lo, hi, i, j = bounds(th)
+        return (i * 10_000 + j) * 2 + (lo < hi)
+
+    a, b = p["th0"] - 10 * sth, p["th0"] + 10 * sth
+    grid = np.linspace(a, b, 20_001)
+    kg = key(grid)
+    kinks = []
+    for k in np.nonzero(kg[1:] != kg[:-1])[0]:
+        x0, x1 = grid[k], grid[k + 1]
+        k0 = kg[k]
+        for _ in range(50):
+            xm = (x0 + x1) / 2
+            if key(np.array([xm]))[0] == k0:
+                x0 = xm
+            else:
+                x1 = xm
+        kinks.append((x0 + x1) / 2)
+
+    def run(order: int) -> float:
+        x, w = gl_panels([a, b, *kinks], 0.1 * sth, order)
+        lo, hi, _, _ = bounds(x)
+        return float(np.sum(w * gauss_pdf(x, p["th0"], p["thVar"]) * _interval_mass(p["v0"], sv, lo, hi)))
+    v1, v2 = run(8), run(14)
+    return v2, "quadrature", max(abs(v2 - v1), 1e-12)
+
+
+def unicycle_lane_mc(p: Params) -> Truth:
+    """The same unicycle by plain Monte Carlo, simulated as the program does."""
+    om, lane = np.asarray(p["omega"], float), np.asarray(p["laneCentre"], float)
+    dt = float(p["dt"])
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        th = p["th0"] + math.sqrt(p["thVar"]) * rng.standard_normal(n)
+        v = p["v0"] + math.sqrt(p["vVar"]) * rng.standard_normal(n)
+        y = np.zeros(n)
+        ok = np.ones(n, bool)
+        for i in range(len(om)):
+            y = y + v * np.sin(th) * dt
+            th = th + om[i] * dt
+            ok &= np.abs(y - lane[i]) < p["halfWidth"]
+        return ok
+    return mc(51, draw, 2_000_000)
+
+
+def fov_atan2(p: Params) -> Truth:
+    """|atan2(ty - ry_i, tx - rx_i) - h_i| < f with h_i +- f inside (-pi, pi) and 2 f < pi: the bearing lies in
+    (h_i - f, h_i + f), i.e. the target is in the wedge cut by the half-planes cross(u(h_i - f), t - r_i) > 0
+    and cross(t - r_i, u(h_i + f)) > 0. All steps: a polygon of a 2-D Gaussian, by polygon2 at two orders."""
+    rx, ry, h = (np.asarray(p[k], float) for k in ("rx", "ry", "heading"))
+    f = float(p["halfFov"])
+    assert np.all(h - f > -math.pi) and np.all(h + f < math.pi) and 2 * f < math.pi
+    rows, rhs = [], []
+    for x, y, hh in zip(rx, ry, h):
+        for ang, sgn in ((hh - f, 1.0), (hh + f, -1.0)):
+            n = sgn * np.array([-math.sin(ang), math.cos(ang)])  # sgn * cross(u, t - r) > 0  <=>  -n.t < -n.r
+            rows.append(-n)
+            rhs.append(-float(n @ np.array([x, y])))
+    return polytope_quad(np.asarray(p["Mu"], float), np.asarray(p["Sigma"], float), np.array(rows), np.array(rhs))
+
+
+def fov_atan2_mc(p: Params) -> Truth:
+    """The same field-of-view check by plain Monte Carlo with numpy's atan2."""
+    rx, ry, h = (np.asarray(p[k], float) for k in ("rx", "ry", "heading"))
+    Lc = np.linalg.cholesky(np.asarray(p["Sigma"], float))
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        t = np.asarray(p["Mu"], float) + rng.standard_normal((n, 2)) @ Lc.T
+        b = np.arctan2(t[:, 1:2] - ry, t[:, 0:1] - rx) - h
+        return np.all(np.abs(b) < p["halfFov"], axis=1)
+    return mc(52, draw)
+
+
+def obstacle_centre(p: Params) -> Truth:
+    """c ~ N(Centre, Cov); unsafe iff c lies in some disc of radius r around (px_i, py_i). Given c_x the discs cut
+    intervals of c_y (half-length sqrt(r^2 - (c_x - px_i)^2)), whose union's conditional normal mass is
+    computed exactly (sorted, merged); c_x by adaptive quadrature between the breakpoints (the discs' x-ends,
+    the x of every pair of circles' crossing)."""
+    px, py = np.asarray(p["px"], float), np.asarray(p["py"], float)
+    mu, S, r = np.asarray(p["Centre"], float), np.asarray(p["Cov"], float), float(p["r"])
+    sx = math.sqrt(S[0, 0])
+    beta, sc = S[0, 1] / S[0, 0], math.sqrt(S[1, 1] - S[0, 1] ** 2 / S[0, 0])
+    order = np.argsort(py)
+    px, py = px[order], py[order]
+
+    def safe_given(x: float) -> float:
+        d2 = r * r - (x - px) ** 2
+        act = d2 > 0
+        if not act.any():
+            return 1.0
+        hl = np.sqrt(d2[act])
+        lo, hi = py[act] - hl, py[act] + hl
+        o = np.argsort(lo)
+        lo, hi = lo[o], hi[o]
+        prev = np.concatenate([[-np.inf], np.maximum.accumulate(hi)[:-1]])
+        m = mu[1] + beta * (x - mu[0])
+        return 1.0 - float(np.sum(_interval_mass(m, sc, np.maximum(lo, prev), hi)))
+
+    pts = list(px - r) + list(px + r)
+    for i, j in itertools.combinations(range(len(px)), 2):
+        d = math.hypot(px[j] - px[i], py[j] - py[i])
+        if 0 < d < 2 * r:
+            a = d / 2
+            hh = math.sqrt(r * r - a * a)
+            mx = (px[i] + px[j]) / 2
+            pts += [mx + hh * (py[j] - py[i]) / d, mx - hh * (py[j] - py[i]) / d]
+    a, b = mu[0] - 10 * sx, mu[0] + 10 * sx
+    edges = sorted({a, b, *[t for t in pts if a < t < b]})
+    tot = err = 0.0
+    for lo_, hi_ in itertools.pairwise(edges):
+        v, e = quad(lambda x: float(stats.norm.pdf(x, mu[0], sx)) * safe_given(x), lo_, hi_)
+        tot, err = tot + v, err + e
+    return tot, "quadrature", max(err, 1e-12)
+
+
+def obstacle_centre_mc(p: Params) -> Truth:
+    """The same obstacle check by plain Monte Carlo."""
+    px, py = np.asarray(p["px"], float), np.asarray(p["py"], float)
+    Lc = np.linalg.cholesky(np.asarray(p["Cov"], float))
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        c = np.asarray(p["Centre"], float) + rng.standard_normal((n, 2)) @ Lc.T
+        dx, dy = px - c[:, 0:1], py - c[:, 1:2]
+        return np.all(dx * dx + dy * dy > p["r"] ** 2, axis=1)
+    return mc(53, draw)
+
+
+def gain_product(p: Params) -> Truth:
+    """g = ks ka in (gmin, G) with G = min(gmax, ymax / u) (u > 0): given ks != 0 an interval of ka
+    (reversed for ks < 0), a normal-CDF difference; ks integrated on each side of 0."""
+    assert p["u"] > 0
+    G, gmin = min(p["gmax"], p["ymax"] / p["u"]), float(p["gmin"])
+    ss, sa = math.sqrt(p["vs"]), math.sqrt(p["va"])
+
+    def f(k: float) -> float:
+        lo, hi = (gmin / k, G / k) if k > 0 else (G / k, gmin / k)
+        return float(stats.norm.pdf(k, p["ms"], ss)) * float(_interval_mass(np.array(p["ma"]), sa, np.array(lo),
+                                                                            np.array(hi)))
+    v1, e1 = quad(f, -np.inf, 0.0)
+    v2, e2 = quad(f, 0.0, np.inf)
+    return v1 + v2, "quadrature", max(e1 + e2, 1e-12)
+
+
+def gain_product_mc(p: Params) -> Truth:
+    """The same product of gains by plain Monte Carlo."""
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        g = (p["ms"] + math.sqrt(p["vs"]) * rng.standard_normal(n)) * (p["ma"] + math.sqrt(p["va"]) * rng.standard_normal(n))
+        return (g > p["gmin"]) & (g < p["gmax"]) & (g * p["u"] < p["ymax"])
+    return mc(54, draw)
+
+
+def corridor_sampled(p: Params) -> Truth:
+    """pos_i = p0 + v t_i in (lo + cl t_i, hi + ch t_i) for all i: given v, p0 lies in
+    (max_i lo + (cl - v) t_i, min_i hi + (ch - v) t_i), a normal-CDF difference; v integrated by adaptive
+    quadrature with breakpoints at v = cl, v = ch and where the interval empties."""
+    t = np.asarray(p["t"], float)
+    sp, sv = math.sqrt(p["vp"]), math.sqrt(p["vv"])
+
+    def iv(v: float) -> tuple[float, float]:
+        return float(np.max(p["lo"] + (p["cl"] - v) * t)), float(np.min(p["hi"] + (p["ch"] - v) * t))
+
+    def f(v: float) -> float:
+        lo, hi = iv(v)
+        return float(stats.norm.pdf(v, p["mv"], sv)) * float(_interval_mass(np.array(p["mp"]), sp, np.array(lo),
+                                                                            np.array(hi)))
+    a, b = p["mv"] - 10 * sv, p["mv"] + 10 * sv
+    grid = np.linspace(a, b, 4001)
+    gap = np.array([np.subtract(*iv(v)[::-1]) for v in grid])
+    pts = [float(v) for v in (p["cl"], p["ch"]) if a < v < b]
+    for k in np.nonzero(np.sign(gap[1:]) != np.sign(gap[:-1]))[0]:
+        pts.append(float(optimize.brentq(lambda v: np.subtract(*iv(v)[::-1]), grid[k], grid[k + 1], xtol=1e-14)))
+    edges = sorted({a, b, *pts})
+    tot = err = 0.0
+    for lo_, hi_ in itertools.pairwise(edges):
+        v_, e_ = quad(f, lo_, hi_)
+        tot, err = tot + v_, err + e_
+    return tot, "quadrature", max(err, 1e-12)
+
+
+def corridor_sampled_mc(p: Params) -> Truth:
+    """The same corridor by plain Monte Carlo, with the program's comparisons at every sample time."""
+    t = np.asarray(p["t"], float)
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        p0 = p["mp"] + math.sqrt(p["vp"]) * rng.standard_normal((n, 1))
+        v = p["mv"] + math.sqrt(p["vv"]) * rng.standard_normal((n, 1))
+        pos = p0 + v * t
+        return np.all((pos > p["lo"] + p["cl"] * t) & (pos < p["hi"] + p["ch"] * t), axis=1)
+    return mc(55, draw, 1_000_000, max(2000, 4_000_000 // len(t)))
+
+
+def corridor_curved(p: Params) -> Truth:
+    """pos_i = p0 + v t_i in (lo[i], hi[i]) for all i: given v, p0 lies in (max_i lo_i - v t_i, min_i hi_i - v t_i)
+    (convex / concave piecewise-linear in v), a normal-CDF difference. v by composite Gauss-Legendre between
+    the kinks (where the binding sample changes or the interval empties: located on a grid of 20001 speeds,
+    refined by bisection), at two orders."""
+    t, lo, hi = (np.asarray(p[k], float) for k in ("t", "lo", "hi"))
+    sp, sv = math.sqrt(p["vp"]), math.sqrt(p["vv"])
+
+    def bounds(v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        a = lo[None, :] - v[:, None] * t[None, :]
+        b = hi[None, :] - v[:, None] * t[None, :]
+        ia, ib = np.argmax(a, axis=1), np.argmin(b, axis=1)
+        amax, bmin = a[np.arange(len(v)), ia], b[np.arange(len(v)), ib]
+        return amax, bmin, (ia * (len(t) + 1) + ib) * 2 + (amax < bmin)
+
+    a0, b0 = p["mv"] - 10 * sv, p["mv"] + 10 * sv
+    grid = np.linspace(a0, b0, 20_001)
+    kg = np.concatenate([bounds(g)[2] for g in np.array_split(grid, 20)])
+    kinks = []
+    for k in np.nonzero(kg[1:] != kg[:-1])[0]:
+        x0, x1 = grid[k], grid[k + 1]
+        for _ in range(50):
+            xm = (x0 + x1) / 2
+            if bounds(np.array([xm]))[2][0] == kg[k]:
+                x0 = xm
+            else:
+                x1 = xm
+        kinks.append((x0 + x1) / 2)
+
+    def run(order: int) -> float:
+        x, w = gl_panels([a0, b0, *kinks], 0.25 * sv, order)
+        tot = 0.0
+        for xs, ws in zip(np.array_split(x, 1 + len(x) // 2000), np.array_split(w, 1 + len(x) // 2000)):
+            amax, bmin, _ = bounds(xs)
+            tot += float(np.sum(ws * gauss_pdf(xs, p["mv"], p["vv"]) * _interval_mass(p["mp"], sp, amax, bmin)))
+        return tot
+    v1, v2 = run(8), run(14)
+    return v2, "quadrature", max(abs(v2 - v1), 1e-12)
+
+
+def corridor_curved_mc(p: Params) -> Truth:
+    """The same bent corridor by plain Monte Carlo (a check: 1e6 samples)."""
+    t, lo, hi = (np.asarray(p[k], float) for k in ("t", "lo", "hi"))
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        p0 = p["mp"] + math.sqrt(p["vp"]) * rng.standard_normal((n, 1))
+        v = p["mv"] + math.sqrt(p["vv"]) * rng.standard_normal((n, 1))
+        pos = p0 + v * t
+        return np.all((pos > lo) & (pos < hi), axis=1)
+    return mc(56, draw, 1_000_000, max(2000, 4_000_000 // len(t)))
+
+
+def car_crash_given_speeds(p: Params, sx: np.ndarray, sy: np.ndarray) -> np.ndarray:
+    """Pr(safe | speeds) for Figure 3: with the speeds fixed, step i is a crash iff (x_other, y_other) lies in the
+    square of half-side Thresh centred at (x_i - t_i sx, y_i - t_i sy) (closed or open: a null set). The two
+    positions are independent normals; the union of the squares is measured exactly by sweeping strips between
+    the sorted x-edges and merging the active y-intervals (sorted by start, running maximum of the ends).
+    Squares beyond 10 sd of the position's mean in x or y (mass below 1e-23 each) are dropped."""
+    x, y, t = (np.asarray(p[k], float) for k in ("x", "y", "t"))
+    s, th = math.sqrt(p["sigma_sq"]), float(p["Thresh"])
+    out = np.empty(len(sx))
+    for k, (a, b) in enumerate(zip(sx, sy)):
+        cx, cy = x - t * a, y - t * b
+        keep = (np.abs(cx - p["mu_x"]) < th + 10 * s) & (np.abs(cy - p["mu_y"]) < th + 10 * s)
+        if not keep.any():
+            out[k] = 1.0
+            continue
+        cx, cy = cx[keep], cy[keep]
+        o = np.argsort(cy)
+        cx, cy = cx[o], cy[o]
+        ex = np.unique(np.concatenate([cx - th, cx + th]))
+        mid = (ex[1:] + ex[:-1]) / 2
+        act = np.abs(mid[:, None] - cx[None, :]) < th  # strips x squares
+        lo = np.where(act, cy - th, np.inf)
+        hi = np.where(act, cy + th, -np.inf)
+        prev = np.concatenate([np.full((len(mid), 1), -np.inf), np.maximum.accumulate(hi, axis=1)[:, :-1]], axis=1)
+        ylo = np.maximum(lo, prev)
+        ymass = np.sum(_interval_mass(np.array(p["mu_y"]), s, np.where(act, ylo, 0.0), np.where(act, hi, 0.0)) * act,
+                       axis=1)
+        xmass = _interval_mass(np.array(p["mu_x"]), s, ex[:-1], ex[1:])
+        out[k] = 1.0 - float(np.sum(xmass * ymass))
+    return out
+
+
+def paper_avoid_car_crash_quad(p: Params) -> Truth:
+    """Figure 3 conditioned on the two speeds: Pr(safe | sx, sy) exactly (car_crash_given_speeds), the speeds
+    integrated by a tensor Gauss-Hermite rule; 48 and 64 nodes per axis, the error estimate their difference."""
+    s = math.sqrt(p["sigma_sq"])
+
+    def run(n: int) -> float:
+        z, w = special.roots_hermitenorm(n)
+        w = w / w.sum()
+        ZX, ZY = np.meshgrid(z, z, indexing="ij")
+        W = np.outer(w, w)
+        big = W.ravel() > 1e-18
+        vals = car_crash_given_speeds(p, p["mu_sx"] + s * ZX.ravel()[big], p["mu_sy"] + s * ZY.ravel()[big])
+        return float(np.sum(W.ravel()[big] * vals) + np.sum(W.ravel()[~big]) * 0.5)
+    v1, v2 = run(48), run(64)
+    return v2, "quadrature", max(abs(v2 - v1), 1e-12)
+
+
+_CAR_CACHE: dict[str, dict[str, Truth]] = {}
+
+
+def _car_both(p: Params) -> dict[str, Truth]:
+    """The conditioned quadrature of Figure 3 and, when it has not converged to 1e-4 (long interaction
+    windows make Pr(safe | speeds) vary on a scale of sd / t in the speeds, too sharp for a Gauss-Hermite
+    rule), the Monte Carlo run; cached per parameter set."""
+    key = json.dumps(p, sort_keys=True)
+    if key not in _CAR_CACHE:
+        q = paper_avoid_car_crash_quad(p)
+        _CAR_CACHE[key] = {"quad": q}
+        if q[2] > 1e-4:
+            _CAR_CACHE[key]["mc"] = paper_avoid_car_crash(p)
+    return _CAR_CACHE[key]
+
+
+def paper_avoid_car_crash_best(p: Params) -> Truth:
+    """Figure 3: the speed-conditioned quadrature (paper_avoid_car_crash_quad) where it converged (error
+    estimate <= 1e-4), else the Monte Carlo estimate (paper_avoid_car_crash)."""
+    r = _car_both(p)
+    return r.get("mc", r["quad"])
+
+
+def paper_avoid_car_crash_other(p: Params) -> Truth:
+    """The check of paper_avoid_car_crash_best: Monte Carlo when the quadrature is the truth, the (not
+    converged, wide error estimate) quadrature when Monte Carlo is."""
+    r = _car_both(p)
+    return r["quad"] if "mc" in r else paper_avoid_car_crash(p)
+
+
 # name -> (truth function, speed category, optional independent check)
 PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Truth] | None]] = {
     "token_ring6": (token_ring6, "discrete", None),
@@ -629,7 +1352,7 @@ PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Tru
     "drift_corridor": (drift_corridor, "other", None),
     "paper_avoid_obstacle": (paper_avoid_obstacle, "other", paper_avoid_obstacle_mc),
     "paper_battery_aware_flight": (paper_battery_aware_flight, "other", paper_battery_aware_flight_mc),
-    "paper_avoid_car_crash": (paper_avoid_car_crash, "other", None),
+    "paper_avoid_car_crash": (paper_avoid_car_crash_best, "other", paper_avoid_car_crash_other),
     "probe_lognormal": (probe_lognormal, "other", None),
     "probe_poisson_float": (probe_poisson_float, "discrete", None),
     "probe_int_ops": (probe_int_ops, "discrete", None),
@@ -659,6 +1382,25 @@ PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Tru
     "probe_gauss_scale_gauss": (probe_gauss_scale_gauss, "hier1d", None),
     "probe_absorption": (probe_absorption, "other", None),
     "probe_overflow": (probe_overflow, "other", None),
+    "walk_corridor": (walk_corridor, "other", walk_corridor_mc),
+    "walk_ar1": (walk_ar1, "other", walk_ar1_mc),
+    "walk_start": (walk_start, "other", walk_start_mc),
+    "walk_reach_avoid": (walk_reach_avoid, "other", walk_reach_avoid_mc),
+    "di_corridor": (di_corridor, "other", None),
+    "di_pd": (di_pd, "other", None),
+    "di_reach2d": (di_reach2d, "other", None),
+    "climb_interleaved": (climb, "other", None),
+    "climb_grouped": (climb, "other", None),
+    "poly3_five": (poly3_five, "other", poly3_five_mc),
+    "poly3_ten": (poly3_ten, "other", poly3_ten_mc),
+    "poly4": (poly4, "other", None),
+    "poly6": (poly6, "other", None),
+    "unicycle_lane": (unicycle_lane, "other", unicycle_lane_mc),
+    "fov_atan2": (fov_atan2, "other", fov_atan2_mc),
+    "obstacle_centre": (obstacle_centre, "other", obstacle_centre_mc),
+    "gain_product": (gain_product, "other", gain_product_mc),
+    "corridor_sampled": (corridor_sampled, "other", corridor_sampled_mc),
+    "corridor_curved": (corridor_curved, "other", corridor_curved_mc),
 }
 
 
