@@ -1275,20 +1275,46 @@ def car_crash_given_speeds(p: Params, sx: np.ndarray, sy: np.ndarray) -> np.ndar
     return out
 
 
-def paper_avoid_car_crash_quad(p: Params) -> Truth:
-    """Figure 3 conditioned on the two speeds: Pr(safe | sx, sy) exactly (car_crash_given_speeds), the speeds
-    integrated by a tensor Gauss-Hermite rule; 48 and 64 nodes per axis, the error estimate their difference."""
-    s = math.sqrt(p["sigma_sq"])
+def _car_speed_kinks(pos: np.ndarray, t: np.ndarray, th: float, lo: float, hi: float) -> list[float]:
+    """Speeds (one axis) where two squares' edges on that axis coincide: (pos_i - t_i s +- th) = (pos_j - t_j s +- th).
+    The union's combinatorics along an axis depend only on that axis' speed, so Pr(safe | speeds) is analytic
+    between these values on each axis."""
+    i, j = np.triu_indices(len(t), 1)
+    dt = t[i] - t[j]
+    ok = dt != 0
+    out = np.concatenate([(pos[i][ok] - pos[j][ok] + d) / dt[ok] for d in (-2 * th, 0.0, 2 * th)])
+    return [float(k) for k in out if lo < k < hi]
 
-    def run(n: int) -> float:
-        z, w = special.roots_hermitenorm(n)
-        w = w / w.sum()
-        ZX, ZY = np.meshgrid(z, z, indexing="ij")
-        W = np.outer(w, w)
-        big = W.ravel() > 1e-18
-        vals = car_crash_given_speeds(p, p["mu_sx"] + s * ZX.ravel()[big], p["mu_sy"] + s * ZY.ravel()[big])
-        return float(np.sum(W.ravel()[big] * vals) + np.sum(W.ravel()[~big]) * 0.5)
-    v1, v2 = run(48), run(64)
+
+def paper_avoid_car_crash_quad(p: Params) -> Truth:
+    """Figure 3 conditioned on the two speeds: Pr(safe | sx, sy) exactly (car_crash_given_speeds). Its kinks lie
+    on lines sx = const and sy = const (_car_speed_kinks), so a tensor composite Gauss-Legendre rule on the
+    panels between them (width <= sd / 2, speeds within 8 sd of their means) converges fast; orders 4 and 6,
+    the error estimate their difference. Only for up to 20 steps (the kinks grow as T^2); longer windows get
+    conditional Monte Carlo instead (2e4 speed pairs, each Pr(safe | speeds) exact), a check of the plain one."""
+    x, y, t = (np.asarray(p[k], float) for k in ("x", "y", "t"))
+    if len(t) > 20:
+        rng = np.random.default_rng(15)
+        z = rng.standard_normal((20_000, 2)) * math.sqrt(p["sigma_sq"])
+        vals = car_crash_given_speeds(p, p["mu_sx"] + z[:, 0], p["mu_sy"] + z[:, 1])
+        return float(vals.mean()), "monte-carlo", float(max(vals.std(), 1e-3) / math.sqrt(len(vals)))
+    s, th = math.sqrt(p["sigma_sq"]), float(p["Thresh"])
+    axes = []
+    for pos, m in ((x, p["mu_sx"]), (y, p["mu_sy"])):
+        lo, hi = m - 8 * s, m + 8 * s
+        axes.append((m, [lo, hi, *_car_speed_kinks(pos, t, th, lo, hi)]))
+
+    def run(order: int) -> float:
+        (mx, ex), (my, ey) = axes
+        gx, wx = gl_panels(ex, s / 2, order)
+        gy, wy = gl_panels(ey, s / 2, order)
+        wx, wy = wx * gauss_pdf(gx, mx, s * s), wy * gauss_pdf(gy, my, s * s)
+        GX, GY = np.meshgrid(gx, gy, indexing="ij")
+        W = np.outer(wx, wy).ravel()
+        big = W > 1e-20
+        vals = car_crash_given_speeds(p, GX.ravel()[big], GY.ravel()[big])
+        return float(np.sum(W[big] * vals) + np.sum(W[~big]))  # the dropped weights (< 1e-20 each) as safe
+    v1, v2 = run(4), run(6)
     return v2, "quadrature", max(abs(v2 - v1), 1e-12)
 
 
