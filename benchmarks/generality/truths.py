@@ -7,7 +7,10 @@ its kind (closed form, exact enumeration, quadrature, Monte Carlo) and standard 
 closed forms and enumerations, the integrator's error estimate for quadrature, sqrt(p(1-p)/n)
 for Monte Carlo). Each model below is re-derived by hand from the .psp text; nothing here
 imports psp_lang. Total run time: a few seconds of enumeration and quadrature plus Monte Carlo
-runs of 4e6 to 2.4e7 samples (about a minute on one core).
+runs of 4e6 to 2.5e7 samples (about a minute on one core for the original suite; the issue-10 programs
+add about 10 minutes on an idle core, most of it the 2-D-state and 300-step Monte Carlo runs and checks).
+Where a truth is a quadrature or a recursion, an independent Monte Carlo check (registered with the
+program) must agree within 5 standard errors, else truths.py stops.
 """
 
 from __future__ import annotations
