@@ -6,7 +6,9 @@ independent components (disjoint draws), whose bounds multiply. A component is b
   (``exact``), products of independent parts and Frechet bounds of dependent ones (``hunter``);
 - on a grid (``grid``) when its atoms are not affine but depend on at most two Gaussian dimensions;
 - by the angular Hunter bound (``planar``) when every conjunct is a Gaussian literal in one 2-D plane;
-- else by Hunter's second-order bound along the chain of consecutive conjuncts (``hunter``).
+- else by Hunter's second-order bound along a maximum-weight spanning forest of candidate pairs of its
+  conjuncts (chosen per query from pairs chosen here: near in source order, within and across the unrolled
+  source constraints), and second-order lower bounds on the union of failures (``hunter``).
 This module decides which (``build_bound_plan``, once per plan) and runs it (``compute_bounds_batch``).
 """
 
@@ -25,7 +27,7 @@ from .covariance import CovTables
 from .evaluate import TemplateEval
 from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, independent_groups, tree_size
 from .grid import grid_bounds, grid_vars
-from .hunter import hunter_chain, one_minus_prod_1m
+from .hunter import candidate_pairs, hunter_tree, one_minus_prod_1m, worth_extra
 from .methods import Builder, Component, ComponentMethod, Context, PlanBounds
 from .plan import Plan
 from .planar import PlanarBounds, PlanarInfo, planar_bounds, planar_info
@@ -88,14 +90,27 @@ class TemplateSet:
 
 
 @dataclass(frozen=True)
+class ChainPart:
+    """One component bounded from its single and pair failures (``hunter.hunter_tree``)."""
+
+    comp: int
+    mem: np.ndarray  # its conjuncts
+    sel: np.ndarray  # its pairs (columns of Chains.pairs)
+    la: np.ndarray  # per pair, the position in mem of its first conjunct ...
+    lb: np.ndarray  # ... and of its second
+
+
+@dataclass(frozen=True)
 class Chains:
-    """The components bounded by Hunter's bound along the chain of their consecutive conjuncts."""
+    """The components bounded by Hunter's bound over a maximum-weight forest of candidate pairs of their
+    conjuncts (planar components: the source-order chain, a fallback for singular planes)."""
 
     conjuncts: TemplateSet  # the conjuncts of chained and planar components (slots: conjunct index)
-    pairs: TemplateSet  # consecutive pairs of those conjuncts, as a OR b (q_lo: both fail)
+    pairs: TemplateSet  # candidate pairs of those conjuncts, as a OR b (q_lo: both fail; 1 - p_lo: at most)
     pair_a: np.ndarray  # first conjunct of each pair
     pair_b: np.ndarray  # second conjunct of each pair
-    members: list[tuple[int, np.ndarray, np.ndarray]]  # (component, its conjuncts, its pairs)
+    chain_edge: np.ndarray  # per pair: it joins consecutive conjuncts of its component (evaluated first)
+    members: list[ChainPart]
     any_plain: bool  # some component is chained and not planar (else the chains are planar fallbacks)
 
 
@@ -171,8 +186,8 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
                 pair_comp.append(ci)
         else:
             kinds.append("chain")
-            for a, b in zip(mem, mem[1:]):
-                pairs.append((a, b))
+            for x, y in _chain_candidates(plan, mem):
+                pairs.append((mem[x], mem[y]))
                 pair_comp.append(ci)
     whole = [comp_formulas[i] for i, k in enumerate(kinds) if k == "whole"]
     whole_ids = [i for i, k in enumerate(kinds) if k == "whole"]
@@ -181,17 +196,33 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
     single_comp, single_conj = (np.array(v, dtype=np.int64) for v in zip(*singles)) if singles else \
         (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
     pc = np.array(pair_comp, dtype=np.int64)
-    chains = [(ci, np.array(members[ci], dtype=np.int64), np.flatnonzero(pc == ci))
-              for ci, k in enumerate(kinds) if k in ("chain", "planar")]
+    pa, pb = np.array([x for x, _ in pairs], dtype=np.int64), np.array([y for _, y in pairs], dtype=np.int64)
+    chains = []
+    edge = np.zeros(len(pairs), dtype=bool)
+    for ci, k in enumerate(kinds):
+        if k in ("chain", "planar"):
+            mem_a, sel = np.array(members[ci], dtype=np.int64), np.flatnonzero(pc == ci)
+            c = ChainPart(ci, mem_a, sel, np.searchsorted(mem_a, pa[sel]), np.searchsorted(mem_a, pb[sel]))
+            edge[sel] = c.lb - c.la == 1
+            chains.append(c)
     chain_plan = Chains(
         conjuncts=TemplateSet.of(plan, cov, [conj[i] for i in chained], chained, len(conj)),
         pairs=TemplateSet.of(plan, cov, [Or((conj[a], conj[b])) for a, b in pairs]),
-        pair_a=np.array([x for x, _ in pairs], dtype=np.int64), pair_b=np.array([y for _, y in pairs], dtype=np.int64),
-        members=chains, any_plain="chain" in kinds)
+        pair_a=pa, pair_b=pb, chain_edge=edge, members=chains, any_plain="chain" in kinds)
     return BoundPlan(plan=plan, comp_members=members, comp_formulas=comp_formulas,
                      whole=TemplateSet.of(plan, cov, whole, whole_ids, len(members)), single_comp=single_comp,
                      single_conj=single_conj, chains=chain_plan, planar=planar_infos, grids=grids,
                      methods=taken, kinds=[_kind_name(k, taken.get(i)) for i, k in enumerate(kinds)], cut=[i for i, k in enumerate(kinds) if k == "cut"])
+
+
+def _chain_candidates(plan: Plan, mem: list[int]) -> np.ndarray:
+    """Candidate pairs (positions in mem) for a chain component's tree: see ``hunter.candidate_pairs``. A
+    conjunct's group is the source constraint it was unrolled from (its IR node's span); its direction class
+    the directions its atoms compare."""
+    groups = [(plan.ir.nodes[plan.conjuncts[i][1]].span.start, plan.ir.nodes[plan.conjuncts[i][1]].span.end)
+              for i in mem]
+    dirs = [frozenset(dir_key(plan.atoms[a]) for a in atom_set(plan.conjuncts[i][0])) for i in mem]
+    return candidate_pairs(groups, dirs)
 
 
 def _kind_name(kind: str, method: ComponentMethod | None) -> str:
@@ -321,14 +352,12 @@ def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],
     ch = bp.chains
     if ch.any_plain or any(bool(np.any(r.degenerate)) for r in planar.values()):
         cp, cq = ch.conjuncts.bounds(plan, vals, notes)
-        a, b = ch.pair_a, ch.pair_b
-        # a pair can only tighten the bound by Pr(both fail) <= min(q_a, q_b): skip the negligible ones
-        need = np.any(np.minimum(1.0 - cp[:, a], 1.0 - cp[:, b]) > PAIR_NEGLIGIBLE, axis=0)
-        pp, pq = ch.pairs.bounds(plan, vals, notes, need)
-    for ci, mem, sel in ch.members:
+        pp, pq = _chain_pairs(bp, vals, notes, cp)
+    for c in ch.members:
+        ci = c.comp
         if ci in planar and not np.any(planar[ci].degenerate):
             continue
-        comp_p[:, ci], comp_q[:, ci], conj_fail[:, mem] = hunter_chain((cp, cq), (pp, pq), mem, sel, a, b)
+        comp_p[:, ci], comp_q[:, ci], conj_fail[:, c.mem] = hunter_tree((cp, cq), (pp, pq), c.mem, c.sel, c.la, c.lb)
         if ci not in planar:
             methods.add("hunter-chain")
     if bp.grids:
@@ -355,6 +384,29 @@ def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],
         if len(bp.comp_members[ci]) == 1:
             conj_fail[:, bp.comp_members[ci][0]] = 1.0 - comp_p[:, ci]
     return comp_p, comp_q, conj_fail, methods
+
+
+def _chain_pairs(bp: BoundPlan, vals: np.ndarray, notes: set[str], cp: np.ndarray) -> Bounds:
+    """The candidate pairs' (p_lo, q_lo), (B, pairs); those not evaluated get (0, 0). A pair can only tighten
+    the bound by Pr(both fail) <= min(q_a, q_b): the negligible ones are skipped. The chains' own pairs
+    (consecutive conjuncts) come first; the other candidates then only where they may tighten the tree."""
+    ch, plan = bp.chains, bp.plan
+    a, b = ch.pair_a, ch.pair_b
+    nonnegligible = np.any(np.minimum(1.0 - cp[:, a], 1.0 - cp[:, b]) > PAIR_NEGLIGIBLE, axis=0)
+    first = nonnegligible & ch.chain_edge
+    pp, pq = ch.pairs.bounds(plan, vals, notes, first)
+    if not ch.chain_edge.all():
+        more = np.zeros(len(a), dtype=bool)
+        for c in ch.members:
+            extra = c.sel[~ch.chain_edge[c.sel]]
+            if len(extra) and (c.comp not in bp.planar):
+                worth = worth_extra(np.clip(1.0 - cp[:, c.mem], 0.0, 1.0), np.clip(pq[:, c.sel], 0.0, 1.0), c.la, c.lb,
+                                    PAIR_NEGLIGIBLE)
+                more[c.sel] = np.any(worth, axis=0)
+        if more.any():
+            p2, q2 = ch.pairs.bounds(plan, vals, notes, more)
+            pp, pq = np.where(more, p2, pp), np.where(more, q2, pq)
+    return pp, pq
 
 
 def _combine(plan: Plan, comp_p: np.ndarray, comp_q: np.ndarray, notes: set[str]) -> tuple[np.ndarray, np.ndarray,
