@@ -205,3 +205,13 @@ def test_sound_and_never_looser_than_the_chain(s: dict[str, object]) -> None:
     if "hunter-chain" in method:
         old_lo, old_up, _ = _query(src, params, chain=True)
         assert lo >= old_lo - 1e-9 and up <= old_up + 1e-9, (src, lo, up, old_lo, old_up)
+
+
+def test_batch_rows_match_single_queries() -> None:
+    prog = api.load(source=CLIMB.format(**INTERLEAVED))
+    ps = [dict(CLIMB_P, ceil=c, reserve=r) for c, r in ((16.0, 72.0), (14.0, 71.0), (18.0, 74.0), (30.0, 60.0))]
+    batch = prog.query_batch(ps)
+    for k, p in enumerate(ps):
+        one = prog.query(p)
+        assert abs(batch.lower_bound[k] - one.lower_bound) < 1e-9
+        assert abs(batch.upper_bound[k] - one.upper_bound) < 1e-9

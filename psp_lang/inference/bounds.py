@@ -396,16 +396,15 @@ def _chain_pairs(bp: BoundPlan, vals: np.ndarray, notes: set[str], cp: np.ndarra
     first = nonnegligible & ch.chain_edge
     pp, pq = ch.pairs.bounds(plan, vals, notes, first)
     if not ch.chain_edge.all():
-        more = np.zeros(len(a), dtype=bool)
+        worth = np.zeros(pq.shape, dtype=bool)
         for c in ch.members:
-            extra = c.sel[~ch.chain_edge[c.sel]]
-            if len(extra) and (c.comp not in bp.planar):
-                worth = worth_extra(np.clip(1.0 - cp[:, c.mem], 0.0, 1.0), np.clip(pq[:, c.sel], 0.0, 1.0), c.la, c.lb,
-                                    PAIR_NEGLIGIBLE)
-                more[c.sel] = np.any(worth, axis=0)
-        if more.any():
+            if c.comp not in bp.planar and not ch.chain_edge[c.sel].all():
+                worth[:, c.sel] = worth_extra(np.clip(1.0 - cp[:, c.mem], 0.0, 1.0), np.clip(pq[:, c.sel], 0.0, 1.0),
+                                              c.la, c.lb, PAIR_NEGLIGIBLE)
+        more = np.any(worth, axis=0)
+        if more.any():  # a row keeps only the pairs it asked for: its bounds do not depend on the batch
             p2, q2 = ch.pairs.bounds(plan, vals, notes, more)
-            pp, pq = np.where(more, p2, pp), np.where(more, q2, pq)
+            pp, pq = np.where(worth, p2, pp), np.where(worth, q2, pq)
     return pp, pq
 
 

@@ -47,6 +47,7 @@ MAX_CROSS_GROUPS = 8  # ... and, between groups (all pairs of groups up to this 
 MAX_CANDIDATES_PER_CONJUNCT = 10  # a cap on the candidates beyond the source-order ones
 EXTRA_REL = 1e-3  # an extra (non-chain) pair is evaluated only if it may gain this share of the failure bound
 UNION_SUBSET = 16  # the union's lower bound looks at this many of the largest failures
+UNION_ROWS = 2048  # ... for this many rows at a time
 EPS = float(np.finfo(float).eps)
 
 
@@ -135,17 +136,20 @@ def worth_extra(q_hi: np.ndarray, w: np.ndarray, la: np.ndarray, lb: np.ndarray,
     """Which extra pairs may tighten the tree, per row (B, m) of one component: the chain's pairs (lb = la + 1)
     are evaluated first (their weights in w, 0 where not evaluated). An extra pair (i, j) can enter the
     maximum forest only by displacing the lightest chain edge on the path from i to j, and its weight is at
-    most min(qhi_i, qhi_j): it is evaluated when that may gain more than EXTRA_REL of the failure bound
-    (and more than floor).
-    (This only decides what to compute: any choice is sound.)"""
+    most min(qhi_i, qhi_j): that difference is what it may gain. The pairs that may gain the least are left
+    out while their gains sum to at most EXTRA_REL of the failure bound (and each is above floor), so the
+    forest loses at most about that. (This only decides what to compute: any choice is sound.)"""
     B, n = q_hi.shape
     chain = lb - la == 1
     cw = np.zeros((B, max(n - 1, 1)))
     cw[:, la[chain]] = w[:, chain]
-    gain = np.minimum(q_hi[:, la], q_hi[:, lb]) - _range_min(cw, la, lb - 1)
-    u = np.sum(q_hi, axis=1) - np.sum(cw, axis=1)
-    thr = np.maximum(floor, EXTRA_REL * np.clip(u, 0.0, 1.0))
-    return (gain > thr[:, None]) & ~chain[None, :]  # type: ignore[no-any-return]
+    gain = np.where(chain[None, :], 0.0, np.minimum(q_hi[:, la], q_hi[:, lb]) - _range_min(cw, la, lb - 1))
+    u = np.clip(np.sum(q_hi, axis=1) - np.sum(cw, axis=1), 0.0, 1.0)
+    order = np.argsort(gain, axis=1)
+    r_ = np.arange(B)[:, None]
+    left_out = np.empty((B, len(la)), dtype=bool)
+    left_out[r_, order] = np.cumsum(np.maximum(gain[r_, order], 0.0), axis=1) <= EXTRA_REL * u[:, None]
+    return (gain > floor) & ~left_out & ~chain[None, :]  # type: ignore[no-any-return]
 
 
 def _range_min(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -217,6 +221,10 @@ def union_lower(q_lo: np.ndarray, q_hi: np.ndarray, w_hi: np.ndarray, la: np.nda
     are skipped where they cannot gain more than rounding: the union is already pinned within 1e-12 by
     u_fail (an upper bound on it), or the other failures sum to less than that."""
     B, n = q_lo.shape
+    if B > UNION_ROWS:  # bounded memory: (rows, UNION_SUBSET, UNION_SUBSET) tables, a chunk of rows at a time
+        return np.concatenate([union_lower(q_lo[i:i + UNION_ROWS], q_hi[i:i + UNION_ROWS], w_hi[i:i + UNION_ROWS],
+                                           la, lb, None if u_fail is None else u_fail[i:i + UNION_ROWS])
+                               for i in range(0, B, UNION_ROWS)])
     best = np.max(q_lo, axis=1)
     if len(la):
         w2 = np.minimum(w_hi, np.minimum(q_hi[:, la], q_hi[:, lb]))
@@ -259,13 +267,13 @@ def _greedy(ql: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     B, M = ql.shape
     if B == 1:  # one query: plain floats are faster than numpy on 16 numbers
         u, qv = U[0].tolist(), ql[0].tolist()
-        acc, s1, s2 = list(u[0]), qv[0], 0.0
+        over, t1, t2 = list(u[0]), qv[0], 0.0
         for m in range(1, M):
-            if qv[m] > acc[m]:
-                s1 += qv[m]
-                s2 += acc[m]
-                acc = [x + y for x, y in zip(acc, u[m])]
-        return np.array([s1]), np.array([s2])
+            if qv[m] > over[m]:
+                t1 += qv[m]
+                t2 += over[m]
+                over = [x + y for x, y in zip(over, u[m])]
+        return np.array([t1]), np.array([t2])
     acc = U[:, 0, :].copy()
     s1, s2 = ql[:, 0].copy(), np.zeros(B)
     for m in range(1, M):
