@@ -215,3 +215,12 @@ def test_batch_rows_match_single_queries() -> None:
         one = prog.query(p)
         assert abs(batch.lower_bound[k] - one.lower_bound) < 1e-9
         assert abs(batch.upper_bound[k] - one.upper_bound) < 1e-9
+
+
+def test_range_min() -> None:
+    rng = np.random.default_rng(0)
+    x = rng.uniform(size=(3, 50))
+    lo = rng.integers(0, 49, 200)
+    hi = np.minimum(lo + rng.integers(1, 40, 200), 50)
+    ref = np.array([[x[b, a:c].min() for a, c in zip(lo, hi)] for b in range(3)])
+    assert np.array_equal(H._range_min(x, lo, hi), ref)

@@ -143,7 +143,7 @@ def worth_extra(q_hi: np.ndarray, w: np.ndarray, la: np.ndarray, lb: np.ndarray,
     chain = lb - la == 1
     cw = np.zeros((B, max(n - 1, 1)))
     cw[:, la[chain]] = w[:, chain]
-    gain = np.where(chain[None, :], 0.0, np.minimum(q_hi[:, la], q_hi[:, lb]) - _range_min(cw, la, lb - 1))
+    gain = np.where(chain[None, :], 0.0, np.minimum(q_hi[:, la], q_hi[:, lb]) - _range_min(cw, la, lb))
     u = np.clip(np.sum(q_hi, axis=1) - np.sum(cw, axis=1), 0.0, 1.0)
     order = np.argsort(gain, axis=1)
     r_ = np.arange(B)[:, None]
