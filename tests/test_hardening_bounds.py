@@ -163,9 +163,13 @@ def test_property_magnitudes(ea: int, ev: int, t: float) -> None:
     lo, hi, _ = _q(_PROG_SUM2, {"a": a, "t": a * X, "v": v})
     truth = norm.sf((a * X / a - 0.5) / math.sqrt(2 * v))
     cond = (0.5 + abs(X)) / math.sqrt(2 * v)  # threshold and mean far from the sd: h is ill-conditioned
-    tol = 1e-9 + 1e-15 * cond
+    # x * a (or y * a) may overflow to +-inf where |x| >= max double / a: there the program may differ from the
+    # formula above, and the bounds are widened by (about) that probability
+    lim, sd = 1.7976931348623157e308 / a, math.sqrt(v)
+    ovf = sum(norm.sf((lim - m) / sd) + norm.cdf((-lim - m) / sd) for m in (0.3, 0.2))
+    tol = 1e-9 + 1e-15 * cond + ovf
     assert lo - tol <= truth <= hi + tol
-    assert hi - lo < 1e-9 + 1e-13 * cond  # tight, up to the (certified) rounding allowance
+    assert hi - lo < 1e-9 + 1e-13 * cond + 2.5 * ovf  # tight, up to the (certified) rounding and overflow allowances
 
 
 _PROG_SUM2 = api.load(SUM2)

@@ -93,3 +93,11 @@ def test_intermediate_overflow_is_bounded(src: str, params: dict[str, float], tr
 def test_no_overflow_note_on_ordinary_magnitudes() -> None:
     r = api.load("bool f(double s) { x = Gaussian(0.0, s); return x * 1e10 / 1e10 > -1.0; }").query({"s": 1.0})
     assert r.upper_bound - r.lower_bound < 1e-9 and not r.notes
+
+
+def test_overflow_of_the_last_operation_is_harmless() -> None:
+    # x * 1e300 rounds to +-inf beyond the largest double: monotone, so against a finite threshold it compares
+    # as its exact value does; no widening
+    prog = api.load("bool f(double s, double t) { x = Gaussian(0.0, s); return x * 1e300 > t; }")
+    r = prog.query({"s": 1e20, "t": 0.0})
+    assert abs(r.lower_bound - 0.5) < 1e-9 and abs(r.upper_bound - 0.5) < 1e-9 and not r.notes

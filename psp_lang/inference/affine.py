@@ -6,7 +6,7 @@ scalar draw); coefficients and offsets are deterministic nodes that ``SymDet`` a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -43,6 +43,9 @@ class Affine:
     # det node bounding sum |coef| of this form and of every intermediate form on the way (-1: 1, a draw):
     # the program's intermediates can overflow only where some |variable| >= (max double / 2) / big
     big: int = -1
+    # det node bounding sum |coef| of every intermediate strictly before this value (-1: none, a draw or a
+    # det value): this value's own overflow is a monotone rounding to +-inf (see ``overflow``)
+    inner: int = -1
 
     def gaussian(self, bases: list[BaseVar]) -> bool:
         """Whether every term is a Gaussian variable."""
@@ -155,14 +158,15 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
         mag = sym.op("add", sym.op("add", mag_of(a), mag_of(b)),
                      sym.op("add", sym.op("abs", a.offset), sym.op("abs", b.offset)))
         return Affine(off, tuple(sorted(terms.items())), mag, a.exact and b.exact,
-                      sym.op("add", big_of(a), big_of(b)))  # >= both chains' bounds and sum |c_a + c_b|
+                      sym.op("add", big_of(a), big_of(b)),  # >= both chains' bounds and sum |c_a + c_b|
+                      sym.op("max", big_of(a), big_of(b)))
 
     def scale(a: Affine, k: int) -> Affine:
         mag = sym.op("mul", sym.op("abs", k), sym.op("add", mag_of(a), sym.op("abs", a.offset)))
         exact = a.exact and (sym.is_const(k, 1.0) or sym.is_const(k, -1.0))
         big = sym.op("mul", big_of(a), sym.op("max", sym.const(1.0), sym.op("abs", k)))
         return Affine(sym.op("mul", a.offset, k), tuple((v, sym.op("mul", c, k)) for v, c in a.terms), mag, exact,
-                      big)
+                      big, big_of(a))
 
     mvn_blocks: dict[int, int] = {}
     for n in nodes:
@@ -208,7 +212,7 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
                 f = combine(a, b, 1 if op == "add" else -1)
                 zero_side = any(not g.terms and sym.is_const(g.offset, 0.0) for g in (a, b))
                 if n.type != "int" and not zero_side:  # a double add rounds (ints are exact)
-                    f = Affine(f.offset, f.terms, f.mag, False, f.big)
+                    f = replace(f, exact=False)
         elif op == "neg":
             a = form_of(n.args[0])
             if a is not None:
@@ -220,8 +224,7 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
             elif nodes[y].level != RANDOM and form_of(x) is not None:
                 f = scale(form_of(x), y)  # type: ignore[arg-type]
             if f is not None and n.type == "int":  # an int product is exact
-                f = Affine(f.offset, f.terms, f.mag, form_of(x).exact and form_of(y).exact,  # type: ignore[union-attr]
-                           f.big)
+                f = replace(f, exact=form_of(x).exact and form_of(y).exact)  # type: ignore[union-attr]
             else:
                 reason = D.affine_product_of_random()
         elif op == "div":

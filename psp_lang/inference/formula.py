@@ -91,6 +91,10 @@ class Atom:
     exact: bool = True
     # det node: for a comparison of one non-Gaussian variable, Affine.big of both sides (-1: not tracked)
     big: int = -1
+    # det node (see ``overflow``): with one side deterministic, a bound on sum |coef| of the intermediates
+    # before the random side's own value (whose overflow a finite threshold compares correctly); with two
+    # random sides, both sides' big (-1: not tracked)
+    inner: int = -1
 
 
 def nnf(f: Formula, neg: bool = False) -> Formula:

@@ -3,9 +3,16 @@
 The affine methods measure each comparison as the exact affine form of its draws, ``offset + sum c_v X_v``.
 The program computes the same value in doubles through a chain of intermediates; ``Affine.big`` bounds
 sum |c| of every intermediate form on the way (``Atom.big``: both sides of the comparison), and the
-deterministic offsets on the way are bounded by ``Atom.mag``. So an intermediate's magnitude is at most
-``mag + big * max_v |X_v|``, and no intermediate overflows where every ``|X_v| < lim = (M - mag) / big``,
-M = max double (1 - 2^-40) (the margin covers the rounding of the intermediates): there the program's comparison is the one the methods measure (its
+deterministic magnitudes on the way are bounded by ``Atom.mag``. So an intermediate's magnitude is at most
+``mag + big * max_v |X_v|``, and none overflows where every ``|X_v| < lim = (M - mag) / big``, M = max
+double (1 - 2^-40) (the margin covers the intermediates' rounding).
+
+When one side of the comparison is deterministic with a finite value t, the random side's own (last) value
+may overflow harmlessly: IEEE rounding is monotone, so a last operation rounded to +inf (-inf) compares
+with t as its unrounded value (beyond the largest double) does. Only the intermediates before it count,
+bounded by ``Atom.inner``, which replaces ``big`` for such an atom in rows where t is finite.
+
+Where no intermediate that counts overflows, the program's comparison is the one the methods measure (its
 rounding aside, which the methods widen for). Outside that event E the program and the model agree, so
 ``|Pr_program - Pr_model| <= Pr(E) <= sum_v Pr(|X_v| >= lim)``: widening the lower bound down and the
 upper bound up by that sum keeps both sound. It is computed with each family's exact one-sided
@@ -33,11 +40,13 @@ SLACK_ABS = 1e-300
 
 @dataclass(frozen=True)
 class OverflowCheck:
-    """Index arrays (built once per plan): the atoms' ``big`` and ``mag`` nodes, and per base variable
-    its family and parameter nodes."""
+    """Index arrays (built once per plan): per affine atom its ``big``, ``inner`` and threshold nodes; the
+    ``mag`` nodes; and per base variable its family and parameter nodes."""
 
-    big: np.ndarray  # nodes bounding sum |coef| on the way to each affine atom
-    mag: np.ndarray  # nodes bounding the deterministic magnitudes on the way (Gaussian atoms)
+    big: np.ndarray  # per atom: sum |coef| on the way, the atom's sides included
+    inner: np.ndarray  # per atom: the same before a random side's own value (Atom.inner)
+    thr: np.ndarray  # per atom: its threshold (a finite one compares an overflowed side correctly)
+    mag: np.ndarray  # nodes bounding the deterministic magnitudes on the way
     gauss_mean: np.ndarray  # Gaussian base variables: mean nodes ...
     gauss_var: np.ndarray  # ... and variance nodes
     others: list[tuple[str, np.ndarray]]  # other base variables: (family op, parameter nodes)
@@ -45,32 +54,37 @@ class OverflowCheck:
     @staticmethod
     def of(plan: Plan) -> OverflowCheck | None:
         """The check of a plan, or None when no atom is an affine form of draws."""
-        big = sorted({a.big for a in plan.atoms if a.lin and a.big >= 0})
-        if not big:
+        atoms = [a for a in plan.atoms if a.lin and a.big >= 0]
+        if not atoms:
             return None
-        mag = sorted({a.mag for a in plan.atoms if a.lin and a.mag >= 0})
+        mag = sorted({a.mag for a in atoms if a.mag >= 0})
         gauss = [b for b in plan.bases if b.family == "gaussian"]
         others = [(b.family, np.array(b.args, dtype=np.int64)) for b in plan.bases
                   if b.family != "gaussian" and BY_OP[b.family].cdfs is not None]
-        return OverflowCheck(np.array(big, dtype=np.int64), np.array(mag, dtype=np.int64),
-                             np.array([b.mean for b in gauss], dtype=np.int64),
-                             np.array([cov_node(plan, b.id, b.id) for b in gauss], dtype=np.int64), others)
+
+        def nodes(xs: list[int]) -> np.ndarray:
+            return np.array(xs, dtype=np.int64)
+
+        return OverflowCheck(nodes([a.big for a in atoms]), nodes([a.inner if a.inner >= 0 else a.big for a in atoms]),
+                             nodes([a.threshold for a in atoms]), nodes(mag), nodes([b.mean for b in gauss]),
+                             nodes([cov_node(plan, b.id, b.id) for b in gauss]), others)
 
     def mass(self, vals: np.ndarray) -> np.ndarray:
-        """Per row of vals, an upper bound on Pr(some intermediate on the way to an affine atom overflows)."""
+        """Per row of vals, an upper bound on Pr(the program's arithmetic on the way to an affine atom
+        overflows where that can change the atom's value)."""
         B = vals.shape[0]
         with np.errstate(all="ignore"):
+            big_full = np.abs(vals[:, self.big])
+            mag = np.max(np.abs(vals[:, self.mag]), axis=1) if len(self.mag) else np.zeros(B)
             if not self.others:  # the common case, in a few operations: every Gaussian 40 sd inside lim
                 reach = np.max(np.abs(vals[:, self.gauss_mean]) + 40.0 * np.sqrt(vals[:, self.gauss_var]), axis=1,
                                initial=0.0)
-                top = reach * np.max(np.abs(vals[:, self.big]), axis=1)
-                if len(self.mag):
-                    top = top + np.max(np.abs(vals[:, self.mag]), axis=1)
-                if np.all(top < SAFE_MAX):  # False on NaN
+                if np.all(reach * np.max(big_full, axis=1) + mag < SAFE_MAX):  # False on NaN
                     return np.zeros(B)
-            big = np.max(np.abs(vals[:, self.big]), axis=1)
-            mag = np.max(np.abs(vals[:, self.mag]), axis=1) if len(self.mag) else np.zeros(B)
-            huge = np.isnan(big) | ~(mag < SAFE_MAX)
+            # an atom with a finite threshold needs only its intermediates before the random side's value
+            per_atom = np.where(np.isfinite(vals[:, self.thr]), np.abs(vals[:, self.inner]), big_full)
+            big = np.max(per_atom, axis=1)
+            huge = np.isnan(big) | ~(mag < SAFE_MAX) | np.isnan(big_full).any(axis=1)
             lim = np.where(big > 0, (SAFE_MAX - np.where(huge, 0.0, mag)) / big, np.inf)
             m = vals[:, self.gauss_mean]
             s = np.sqrt(vals[:, self.gauss_var])

@@ -92,11 +92,13 @@ def build_plan(ir: IRProgram) -> Plan:
         # bounds on the magnitudes the arithmetic on the way passed through (see ``overflow``)
         mag = sym.op("add", fx.mag if fx.mag >= 0 else sym.const(0.0), fy.mag if fy.mag >= 0 else sym.const(0.0))
         big = sym.op("add", *(g.big if g.big >= 0 else sym.const(1.0 if g.terms else 0.0) for g in (fx, fy)))
+        sides = [g for g in (fx, fy) if g.terms]
+        inner = big if len(sides) != 1 else sides[0].inner if sides[0].inner >= 0 else sym.const(0.0)
         if fams <= {"gaussian"}:
-            return Atom(ref, Kind.GAUSS, op, lin, thr, supports(lin), "", mag, exact, big)
+            return Atom(ref, Kind.GAUSS, op, lin, thr, supports(lin), "", mag, exact, big, inner)
         if len(lin) == 1:
-            return Atom(ref, Kind.OTHER, op, lin, thr, supports(lin), "", -1, exact, big)
-        return Atom(ref, Kind.OPAQUE, op, lin, thr, supports(lin), D.atom_mixed_draws(), mag, exact, big)
+            return Atom(ref, Kind.OTHER, op, lin, thr, supports(lin), "", -1, exact, big, inner)
+        return Atom(ref, Kind.OPAQUE, op, lin, thr, supports(lin), D.atom_mixed_draws(), mag, exact, big, inner)
 
     flip = {"lt": "gt", "le": "ge", "gt": "lt", "ge": "le"}
 
@@ -149,7 +151,8 @@ def build_plan(ir: IRProgram) -> Plan:
     top = formula(ir.output)
     if budget[0] < 0:  # some atom's draws were not traced: treat every atom as dependent on every other
         for i, a in enumerate(atoms):
-            atoms[i] = Atom(a.node, a.kind, a.op, a.lin, a.threshold, a.draws | {-1}, a.reason, a.mag, a.exact, a.big)
+            atoms[i] = Atom(a.node, a.kind, a.op, a.lin, a.threshold, a.draws | {-1}, a.reason, a.mag, a.exact, a.big,
+                            a.inner)
     det = DetEval(sym.ops, sym.args, sym.levels, sym.attrs, {p.name: p.shape for p in ir.params})
     plan = Plan(ir, sym, det, bases, atoms, top)
     plan.forms = forms
