@@ -6,6 +6,7 @@ scalar draw); coefficients and offsets are deterministic nodes that ``SymDet`` a
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,6 +105,9 @@ class SymDet:
             return args[1]
         if all(self.ops[a] == "const" for a in args):
             vals = [float(self.attrs[a]) for a in args]  # type: ignore[arg-type]
+            quick = _PY_FOLD.get(op)
+            if quick is not None:  # IEEE double arithmetic, as numpy's (overflow gives inf, no exception)
+                return self.const(quick(*vals))
             with np.errstate(all="ignore"):
                 return self.const(float(VEC[op](*vals)))
         key = (op, args)
@@ -114,6 +118,12 @@ class SymDet:
             self.cse[key] = ref
         return ref
 
+
+#: constant folds done in Python floats: the same IEEE double results as VEC's (no NaN ordering, no division)
+_PY_FOLD: dict[str, Callable[..., float]] = {
+    "add": lambda a, b: a + b, "sub": lambda a, b: a - b, "mul": lambda a, b: a * b,
+    "neg": lambda a: -a, "abs": abs,
+}
 
 MAX_AFFINE_TERMS = 1_000_000  # terms of all affine forms together (a sum of T draws per step costs T^2 / 2)
 

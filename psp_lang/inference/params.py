@@ -44,10 +44,50 @@ def bind_values(ir: IRProgram, values: dict[str, Any], file: str | None = None) 
 
 
 def _convert(p: ParamInfo, v: Any) -> tuple[str | None, np.ndarray | None]:
-    fast = _convert_array(p, v) if isinstance(v, np.ndarray) else None
+    fast = _convert_array(p, v) if isinstance(v, np.ndarray) else _convert_json(p, v)
     if fast is not None:
         return None, fast
     return _convert_checked(p, v)
+
+
+_NUMBERS = frozenset((float, int))
+_BOOLS = frozenset((bool,))
+_FLOAT_INT_LIMIT = float(_INT_LIMIT)
+
+
+def _convert_json(p: ParamInfo, v: Any) -> np.ndarray | None:
+    """The JSON fast path: plain Python numbers (or bools) in nested lists of the right shape, converted
+    with np.asarray and checked with whole-array operations. None when anything is off (or merely unusual):
+    the element-by-element checks then find the problem and word it."""
+    if p.shape:
+        if not isinstance(v, (list, tuple)):
+            return None
+        try:
+            obj = np.asarray(v, dtype=object)
+        except ValueError:
+            return None
+        if obj.shape != p.shape:
+            return None
+        types = set(map(type, obj.ravel().tolist()))
+    else:
+        obj, types = v, {type(v)}
+    if p.base == "bool":
+        return np.asarray(obj, dtype=bool) if types <= _BOOLS else None
+    if not types <= _NUMBERS:
+        return None
+    try:
+        arr = np.asarray(obj, dtype=np.float64)
+    except OverflowError:  # an integer beyond the doubles
+        return None
+    if not np.isfinite(arr).all():
+        return None
+    if int in types and not (np.abs(arr) < _FLOAT_INT_LIMIT).all():
+        return None  # near or beyond the integer limit: checked exactly, one by one
+    if p.base == "int" and not np.array_equal(arr, np.floor(arr)):
+        return None
+    if p.value is not None and int(arr) != p.value:
+        return None
+    return arr
 
 
 def _convert_array(p: ParamInfo, v: np.ndarray) -> np.ndarray | None:
@@ -121,12 +161,13 @@ def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]],
     ok = all(isinstance(c, dict) and len(c) == len(names) and all(n in c for n in names) for c in candidates)
     if ok:
         for p in ir.params:
+            column = [c[p.name] for c in candidates]
             try:
-                arr = np.asarray([c[p.name] for c in candidates])
+                arr = np.asarray(column)
             except (ValueError, TypeError):
                 ok = False
                 break
-            ok_dtype = arr.dtype.kind in ("b" if p.base == "bool" else "fiu")
+            ok_dtype = arr.dtype.kind in ("b" if p.base == "bool" else "fiu") and _same_kinds(p, column)
             probe = _convert_array(p, arr[0]) if ok_dtype and arr.ndim == len(p.shape) + 1 and len(arr) else None
             if probe is None or arr.shape[1:] != p.shape:
                 ok = False
@@ -158,6 +199,25 @@ def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]],
                              for d in e.diagnostics]
             raise
     raise D.CompileError([D.batch_not_stackable()], None)
+
+
+def _same_kinds(p: ParamInfo, column: list[Any]) -> bool:
+    """Whether every candidate's value holds elements of the parameter's kind (np.asarray alone would turn a
+    bool among numbers into 1.0, or a bool array stacked with number arrays into numbers)."""
+    want = "b" if p.base == "bool" else "fiu"
+    types = set(map(type, column))
+    if types <= {np.ndarray}:
+        return all(v.dtype.kind in want for v in column)
+    plain = _BOOLS if p.base == "bool" else _NUMBERS
+    if not p.shape:
+        return types <= plain
+    if not types <= {list, tuple}:
+        return False
+    try:
+        obj = np.asarray(column, dtype=object)
+    except ValueError:
+        return False
+    return set(map(type, obj.ravel().tolist())) <= plain
 
 
 _NAMED = re.compile(r"^(?:unknown )?parameter '(.*?)'(?=[ :]|$)")

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from .._deep import run_deep
+from .._gc import paused
 from ..ir.program import IRProgram
 from ..source import SourceFile
 from . import draw_args
@@ -43,10 +44,13 @@ class QueryPlan:
     def __init__(self, ir: IRProgram) -> None:
         self.ir = ir
         # the plan and its formulas are built by recursion as deep as the program's nesting after unrolling
-        self.plan: Plan = run_deep(lambda: build_plan(ir))
-        self.bounds: BoundPlan = run_deep(lambda: build_bound_plan(self.plan))
-        self.deep = formula_depth(self.plan.formula, SHALLOW_DEPTH) > SHALLOW_DEPTH  # queries recurse as deep
-        self.draws = draw_args.draw_groups(ir, self.plan.det.zero)
+        # (the plan allocates a few small acyclic objects per node: the cyclic collector would rescan them
+        # again and again, about doubling the plan time at T = 10,000)
+        with paused():
+            self.plan: Plan = run_deep(lambda: build_plan(ir))
+            self.bounds: BoundPlan = run_deep(lambda: build_bound_plan(self.plan))
+            self.deep = formula_depth(self.plan.formula, SHALLOW_DEPTH) > SHALLOW_DEPTH  # queries recurse as deep
+            self.draws = draw_args.draw_groups(ir, self.plan.det.zero)
         self._sampler: Sampler | None = None
 
     @property
