@@ -13,9 +13,10 @@ from __future__ import annotations
 import math
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Generic, TypeVar, overload
 
 import numpy as np
 
@@ -31,6 +32,7 @@ from .ir.program import IRProgram
 from .limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE, MAX_SAMPLES
 from .source import NO_SPAN, SourceFile
 
+_T = TypeVar("_T")
 MAX_CACHED_SHAPES = 16  # plans kept per Program (least recently used dropped first)
 SCHEMA_VERSION = 1  # of QueryResult.to_json (psp_lang/ir/query_result.schema.json); bumped on incompatible changes
 
@@ -152,6 +154,30 @@ def prob_text(p: float) -> str:
     return f"{p:.6g}"
 
 
+class _Lazy(Generic[_T]):
+    """A dataclass field computed on first read: set it to a function of no arguments (or to its value)."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.slot = "_lazy_" + name
+
+    @overload
+    def __get__(self, obj: None, owner: type | None = None) -> tuple[()]: ...
+
+    @overload
+    def __get__(self, obj: object, owner: type | None = None) -> list[_T]: ...
+
+    def __get__(self, obj: object | None, owner: type | None = None) -> list[_T] | tuple[()]:
+        if obj is None:
+            return ()  # the field's default (empty)
+        v = obj.__dict__[self.slot]
+        if callable(v):
+            v = obj.__dict__[self.slot] = v()
+        return v  # type: ignore[no-any-return]
+
+    def __set__(self, obj: object, value: list[_T] | tuple[()] | Callable[[], list[_T]]) -> None:
+        obj.__dict__[self.slot] = list(value) if isinstance(value, tuple) else value
+
+
 @dataclass
 class QueryResult:
     """The answer to one query: the certified interval, its verdict, the sampling check, notes and timings."""
@@ -164,10 +190,10 @@ class QueryResult:
     notes: list[str]
     sampling: SamplingResult | None
     timings: dict[str, float]
-    risks: list[Risk] = field(default_factory=list)
+    risks: _Lazy[Risk] = _Lazy()  # the riskiest conjuncts (built on first read)
     fail_upper: float = 0.0
     disagreement: bool = False
-    components: list[Component] = field(default_factory=list)  # the widest independent parts, widest first
+    components: _Lazy[Component] = _Lazy()  # the widest independent parts, widest first (built on first read)
     program: str = ""  # the program's file name (or ``<string>``)
 
     def interval_text(self) -> str:
@@ -448,7 +474,7 @@ def _result(comp: QueryPlan, b: BoundResult, threshold: float, sampling: Samplin
         verdict = "unsafe"
     else:
         verdict = "undecided"
-    risks = _risks(comp, b.conjunct_fail) if explain else []
+    risks: list[Risk] | Callable[[], list[Risk]] = (lambda: _risks(comp, b.conjunct_fail)) if explain else []
     disagree = False
     notes = list(b.notes) + (sampling.notes if sampling is not None else [])
     if sampling is not None and sampling.samples > 0:
@@ -457,13 +483,18 @@ def _result(comp: QueryPlan, b: BoundResult, threshold: float, sampling: Samplin
         disagree = sampling.alarm_high < b.lower - 1e-9 or sampling.alarm_low > b.upper + 1e-9
         if disagree:
             notes.append(D.sampling_disagreement(sampling.alarm_confidence))
+    return QueryResult(b.lower, b.upper, threshold, verdict, b.method, notes, sampling, timings, risks,
+                       b.fail_upper, disagree, lambda: _components(comp, b))
+
+
+def _components(comp: QueryPlan, b: BoundResult) -> list[Component]:
+    """The widest independent parts of one query's answer, widest first."""
     parts = []
-    for pt in b.parts:
+    for pt in b.widest():
         n = comp.ir.nodes[pt.node]
         parts.append(Component(n.span.line, n.span.col, n.label, comp.ir.context_text(n.ctx), pt.conjuncts,
                                pt.method, pt.lower, pt.upper, dict(comp.ir.contexts[n.ctx])))
-    return QueryResult(b.lower, b.upper, threshold, verdict, b.method, notes, sampling, timings, risks,
-                       b.fail_upper, disagree, parts)
+    return parts
 
 
 def load(path_or_source: str | Path | None = None, *, source: str | None = None, entry: str | None = None,

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,10 +23,10 @@ from .. import diagnostics as D
 from ..limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE
 from . import condition, convolve, discrete, hierarchical
 from .covariance import CovTables
-from .evaluate import TemplateEval
+from .evaluate import GuardedLiteral, TemplateEval
 from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, independent_groups, tree_size
 from .grid import grid_bounds, grid_vars
-from .hunter import hunter_chain, one_minus_prod_1m
+from .hunter import hunter_chain
 from .methods import Builder, Component, ComponentMethod, Context, PlanBounds
 from .plan import Plan
 from .planar import PlanarBounds, PlanarInfo, planar_bounds, planar_info
@@ -51,6 +52,7 @@ class TemplateSet:
     templates: list[Template]
     parts: list[tuple[int, np.ndarray, np.ndarray]]  # (template, its rows, their slots)
     size: int  # the number of slots
+    lean: list[GuardedLiteral | None] = field(default_factory=list)  # per template: its lean form, if any
 
     @staticmethod
     def of(plan: Plan, cov: CovTables, formulas: list[Formula], slots: list[int] | None = None,
@@ -63,7 +65,8 @@ class TemplateSet:
             by_t[ti][1].append(slots[k] if slots is not None else k)
         parts = [(ti, np.array(rows, dtype=np.int64), np.array(dest, dtype=np.int64))
                  for ti, (rows, dest) in sorted(by_t.items())]
-        return TemplateSet(templates, parts, size if size is not None else len(where))
+        return TemplateSet(templates, parts, size if size is not None else len(where),
+                           [GuardedLiteral.of(plan, t) for t in templates])
 
     def bounds(self, plan: Plan, vals: np.ndarray, notes: set[str],
                need: np.ndarray | None = None) -> Bounds:
@@ -74,14 +77,22 @@ class TemplateSet:
         q = np.zeros((B, self.size))
         for ti, rows, dest in self.parts:
             t = self.templates[ti]
+            lean = self.lean[ti] if self.lean else None
             if need is not None:
                 sel = need[dest]
                 if not sel.any():
                     continue
                 if not sel.all():
-                    t = t.subset(rows[sel])
+                    t, lean = t.subset(rows[sel]), None
                     rows, dest = np.arange(int(sel.sum())), dest[sel]
-            pr, qr = TemplateEval(plan, t, vals, notes).run()
+            if lean is not None:  # one vector expression; the instances it leaves go the general way
+                pr, qr, rest = lean.run(vals)
+                if len(rest):
+                    ps, qs = TemplateEval(plan, t.subset(rest), vals, notes).run()
+                    pr, qr = pr.reshape(B, -1), qr.reshape(B, -1)
+                    pr[:, rest], qr[:, rest] = ps.reshape(B, -1), qs.reshape(B, -1)
+            else:
+                pr, qr = TemplateEval(plan, t, vals, notes).run()
             p[:, dest] = pr.reshape(B, -1)[:, rows]
             q[:, dest] = qr.reshape(B, -1)[:, rows]
         return p, q
@@ -233,7 +244,12 @@ class BoundResult:
     method: str
     notes: list[str]
     conjunct_fail: np.ndarray  # per conjunct: an upper bound on Pr(that conjunct fails)
-    parts: list[Part] = field(default_factory=list)  # the components, widest first (at most MAX_PARTS)
+    parts: list[Part] = field(default_factory=list)  # the components, widest first (at most MAX_PARTS) ...
+    parts_of: Callable[[], list[Part]] | None = field(default=None, repr=False)  # ... or how to list them
+
+    def widest(self) -> list[Part]:
+        """The components, widest first (at most MAX_PARTS)."""
+        return self.parts_of() if self.parts_of is not None and not self.parts else self.parts
 
 
 @dataclass
@@ -264,18 +280,27 @@ class Settings:
 
 
 def compute_bounds(bp: BoundPlan, vals: np.ndarray, settings: Settings | None = None) -> BoundResult:
-    """Bounds for one value table (1-d)."""
+    """Bounds for one value table (1-d). The widest components (``parts``) are listed on first use
+    (``BoundResult.widest``), not here: most queries never read them."""
     b = compute_bounds_batch(bp, vals[None, :], settings)
-    parts = []
-    if b.comp_p is not None and b.comp_q is not None:
-        p, q = (b.comp_q[0], b.comp_p[0]) if bp.plan.negated else (b.comp_p[0], b.comp_q[0])  # of the disjuncts
-        for ci in np.lexsort((p, np.round(p + q, 12)))[:MAX_PARTS]:  # widest first, then the least safe
-            if p[ci] + q[ci] < 1.0 or len(p) > 1:
-                mem = bp.comp_members[ci]
-                parts.append(Part(bp.kinds[ci], float(p[ci]), float(1.0 - q[ci]), bp.plan.conjuncts[mem[0]][1],
-                                  len(mem)))
+    comp_p, comp_q = b.comp_p, b.comp_q
     return BoundResult(float(b.lower[0]), float(b.upper[0]), float(b.fail_upper[0]), b.method, b.notes,
-                       b.conjunct_fail[0], parts)
+                       b.conjunct_fail[0], [],
+                       (lambda: _widest(bp, comp_p[0], comp_q[0])) if comp_p is not None and comp_q is not None
+                       else None)
+
+
+def _widest(bp: BoundPlan, p: np.ndarray, q: np.ndarray) -> list[Part]:
+    """The components of one query, widest first, then the least safe (at most MAX_PARTS)."""
+    parts = []
+    if bp.plan.negated:
+        p, q = q, p  # of the disjuncts
+    for ci in np.lexsort((p, np.round(p + q, 12)))[:MAX_PARTS]:
+        if p[ci] + q[ci] < 1.0 or len(p) > 1:
+            mem = bp.comp_members[ci]
+            parts.append(Part(bp.kinds[ci], float(p[ci]), float(1.0 - q[ci]), bp.plan.conjuncts[mem[0]][1],
+                              len(mem)))
+    return parts
 
 
 def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | None = None) -> BatchBounds:
@@ -359,24 +384,27 @@ def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],
 
 def _combine(plan: Plan, comp_p: np.ndarray, comp_q: np.ndarray, notes: set[str]) -> tuple[np.ndarray, np.ndarray,
                                                                                         np.ndarray]:
-    """Independent components multiply: (lower, upper, fail_upper) over the batch, checked and clipped."""
-    lower = np.prod(comp_p, axis=1)
-    fail_lo = one_minus_prod_1m(comp_q)
+    """Independent components multiply: (lower, upper, fail_upper) over the batch, checked and clipped.
+    (1 - prod(1 - q) is computed as -expm1(sum log1p(-q)), accurate when the q are tiny, as
+    hunter.one_minus_prod_1m; written out here with the ufuncs' own reduce, the query's fixed cost.)"""
+    lower = np.multiply.reduce(comp_p, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fail_lo = -np.expm1(np.add.reduce(np.log1p(-np.minimum(comp_q, 1.0)), axis=1))
+        fail_upper = -np.expm1(np.add.reduce(np.log1p(-np.minimum(1.0 - comp_p, 1.0)), axis=1))
     upper = 1.0 - fail_lo
-    fail_upper = one_minus_prod_1m(1.0 - comp_p)
     if plan.negated:  # the program is an OR: the conjuncts were its negated disjuncts
         lower, upper = 1.0 - upper, 1.0 - lower
         fail_upper = 1.0 - lower
     # last line of defence (every input was range-checked above): never NaN, never outside [0, 1]
-    with np.errstate(invalid="ignore"):
+    if np.isnan(np.add.reduce(lower + upper + fail_upper)):  # (a NaN anywhere makes the sum NaN)
         nan_lo, nan_hi = np.isnan(lower), np.isnan(upper) | np.isnan(fail_upper)
-    if nan_lo.any() or nan_hi.any():
-        notes.add(D.bound_arith_nan())
+        if nan_lo.any() or nan_hi.any():
+            notes.add(D.bound_arith_nan())
         lower, upper = np.where(nan_lo, 0.0, lower), np.where(nan_hi, 1.0, upper)
         fail_upper = np.where(nan_lo | np.isnan(fail_upper), 1.0 - lower, fail_upper)
-    lower = np.clip(lower, 0.0, 1.0)
-    upper = np.clip(np.maximum(upper, lower), 0.0, 1.0)
-    fail_upper = np.clip(fail_upper, 0.0, 1.0)
+    lower = np.minimum(np.maximum(lower, 0.0), 1.0)
+    upper = np.minimum(np.maximum(np.maximum(upper, lower), 0.0), 1.0)
+    fail_upper = np.minimum(np.maximum(fail_upper, 0.0), 1.0)
     return lower, upper, fail_upper
 
 

@@ -32,6 +32,8 @@ from .formula import (
 )
 from .hunter import frechet, independent
 from .moments import TemplateValues
+from .plan import Plan
+from .templates import Template
 
 Bounds = tuple[np.ndarray, np.ndarray]
 
@@ -178,3 +180,163 @@ class TemplateEval(TemplateValues):
         self.notes.add(D.bound_frechet_directions())
         return frechet(isinstance(f, And), parts)
 
+
+
+class GuardedLiteral:
+    """The lean form of a template whose per-instance formula is one Gaussian literal on one variable
+    (``c Z op t``), alone or under an and/or with deterministic guards (Figure 2: ``!flyHigh || good``).
+
+    Built once per template (``of``, None when the shape is anything else); a query evaluates it as one
+    vector expression: gather c, t, the mean and variance, one ``ndtr`` per side, the guards' product.
+    It computes exactly what ``TemplateEval`` computes on these rows (the moderate-magnitude branch of
+    ``moments`` and ``standard_err`` with one term and no point mass, then ``closed_form`` and
+    ``independent``), so results are identical; ``run`` returns, besides (p_lo, q_lo), the instances it
+    does not take (a magnitude outside [1e-100, 1e100], a non-finite value, the program's own rounding, a
+    point mass near its threshold or compared inexactly): those are bounded by ``TemplateEval`` on a
+    subset of the template, as before. Soundness is therefore that of ``closed_form``: Phi of the
+    standardised threshold, minus the certified rounding allowance of the standardisation and SLACK; a
+    point mass (variance 0) the program compares exactly (Atom.exact, no rounding magnitude) sits at
+    c m, and where |c m - t| exceeds 1e-12 (|c m| + |t|), far above the rounding of c m, its side of t
+    is certain: (1 - SLACK, 0) or (0, 1 - SLACK), the bounds exact_1d gives it."""
+
+    def __init__(self, t: Template, pos: int, below: bool, conj: bool | None,
+                 leaves: list[tuple[int, bool]], order: list[int]) -> None:
+        self.t, self.pos, self.below, self.conj, self.leaves = t, pos, below, conj, leaves
+        self.order = order  # per child of the and/or, in group order: -1 the literal, else its guard
+        info = t.directions[t.dir_of[pos]]
+        # one gather: coefficient, threshold, magnitude, mean, variance (5, n), each row contiguous
+        self.idx = np.ascontiguousarray(np.stack([t.coef[:, pos], t.thr[:, pos], t.mag[:, pos], info.cmv[:, 1],
+                                                  info.cmv[:, 2]]))
+        self.dets = np.ascontiguousarray(t.det_ids[:, [d for d, _ in leaves]].T) if leaves else None
+        self.exact = t.exact[:, pos].copy()
+        self.n = t.atom_ids.shape[0]
+
+    @staticmethod
+    def of(plan: Plan, t: Template) -> GuardedLiteral | None:
+        """The lean form of a template, or None when its shape is not a guarded literal."""
+        shape = t.shape
+        conj: bool | None = None
+        children: tuple[Formula, ...] = (shape,)
+        if isinstance(shape, (And, Or)):
+            if any(len(g) != 1 for g in shape.groups) or len(shape.groups) != len(shape.children):
+                return None
+            conj, children = isinstance(shape, And), tuple(shape.children[g[0]] for g in shape.groups)
+        lit: tuple[int, bool] | None = None
+        leaves: list[tuple[int, bool]] = []
+        order: list[int] = []  # per child in group order: -1 the literal, else its guard's index
+        for c in children:
+            neg = isinstance(c, Not)
+            leaf = c.child if isinstance(c, Not) else c
+            if isinstance(leaf, DetRef):
+                order.append(len(leaves))
+                leaves.append((leaf.node, neg))
+            elif isinstance(leaf, AtomRef) and lit is None:
+                lit = (leaf.id, neg)
+                order.append(-1)
+            else:
+                return None
+        if lit is None:
+            return None
+        pos, neg = lit
+        a = plan.atoms[t.atom_ids[0, pos]]
+        info = t.directions.get(t.dir_of[pos])
+        if a.kind != Kind.GAUSS or a.op not in ORDER_OPS or info is None or info.vars.shape[1] != 1 \
+                or any(len(plan.atoms[i].lin) != 1 for i in t.atom_ids[:, pos]):
+            return None
+        below = (a.op in ("lt", "le")) != neg
+        return GuardedLiteral(t, pos, below, conj, leaves, order)
+
+    def run(self, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(p_lo, q_lo) per (candidate, instance) row, flattened, and the instances left to TemplateEval."""
+        B, size = vals.shape
+        if B == 1:
+            g = vals[0].take(self.idx)
+            dv = vals[0].take(self.dets) if self.dets is not None else None
+        else:  # rows: candidate-major, as TemplateEval's
+            flat = vals.reshape(-1)
+            off = (np.arange(B) * size)[None, :, None]
+            g = flat.take(self.idx[:, None, :] + off).reshape(5, B * self.n)
+            dv = flat.take(self.dets[:, None, :] + off).reshape(len(self.leaves), B * self.n) \
+                if self.dets is not None else None
+        c, t, mag, m, var = g
+        with np.errstate(all="ignore"):
+            cmv = np.abs(g[_CMV])
+            # every row in moments' moderate branch: |c|, |m|, var in [1e-100, 1e100] or 0; var > 0, c != 0;
+            # no rounding magnitude; a threshold that is not NaN (checked per row only when this fails)
+            live = var > 0
+            point = not live.all()  # some variance is 0 (Figure 2's first step): decided below, if it can be
+            easy = cmv.max() < 1e100 and np.where(cmv == 0, 1.0, cmv).min() > 1e-100 and var.min() >= 0 \
+                and c.all() and not mag.any() and not np.isnan(t).any()
+            sd = np.sqrt(np.where(live, var, 1.0) if point else var)
+            u = c * sd
+            mean = u * (m / sd)
+            absmean = np.abs(mean)
+            sdd = np.sqrt(np.maximum(u * u, 0.0))
+            a = t / c
+            h = (a - mean) / sdd
+            dc = _GAMMA1 * (np.abs(a) + absmean) / sdd
+            easy = easy and bool(np.isfinite(h).all())
+            if easy:  # (there dc is finite and sdd > 0)
+                fine = live if point else None
+                err = 0.41 * dc + 0.5 * _GAMMA1
+                top = np.max(np.where(live, err, 0.0)) if point else err.max()
+            else:
+                fine = (cmv.max(axis=0) < 1e100) & (np.where(cmv == 0, 1.0, cmv).min(axis=0) > 1e-100) \
+                    & (var > 0) & (c != 0) & (mag == 0) & ~np.isnan(t) & np.isfinite(h)
+                err = np.where(np.isfinite(dc) & (sdd > 0), 0.41 * dc + 0.5 * _GAMMA1, 0.0)
+                top = np.max(np.where(fine, err, 0.0), initial=0.0)
+            if top > SLACK:
+                ah = np.abs(h)
+                delta = dc + _GAMMA1 * ah
+                tight = delta * np.exp(-0.5 * np.maximum(ah - delta, 0.0) ** 2) * 0.3989422804014327
+                err = np.where(np.isfinite(tight), np.minimum(err, tight), err)
+            z = h * (np.sign(c) * (1.0 if self.below else -1.0))
+            e = err + SLACK
+            p = np.maximum(special.ndtr(z) - e, 0.0)
+            q = np.maximum(special.ndtr(-z) - e, 0.0)
+            if fine is not None:
+                # a point mass (variance 0) the program compares exactly, clearly on one side of the
+                # threshold: decided, as exact_1d decides it (probability 1, less SLACK)
+                d = c * m - t
+                ex = self.exact if B == 1 else np.tile(self.exact, B)
+                pm = ~fine & (var == 0) & ex & (mag == 0) & (c != 0) & np.isfinite(d) \
+                    & (np.abs(d) > 1e-12 * (np.abs(c * m) + np.abs(t)))
+                if pm.any():
+                    true = (d < 0) if self.below else (d > 0)
+                    p = np.where(pm, np.where(true, 1.0 - SLACK, 0.0), p)
+                    q = np.where(pm, np.where(true, 0.0, 1.0 - SLACK), q)
+                    fine |= pm
+            if self.conj is not None:
+                p, q = self._guards(p, q, dv)
+        p, q = np.minimum(np.maximum(p, 0.0), 1.0), np.minimum(np.maximum(q, 0.0), 1.0)
+        if fine is None or fine.all():
+            return p, q, _NONE
+        return p, q, np.flatnonzero(~fine.reshape(B, self.n).all(axis=0))
+
+
+    def _guards(self, p: np.ndarray, q: np.ndarray, dv: np.ndarray | None) -> Bounds:
+        """hunter.independent of the literal and the guards, operation for operation (a product and a
+        sum of log1p taken left to right over the parts, as numpy reduces a stacked axis 0)."""
+        prod: np.ndarray | None = None
+        logs: np.ndarray | None = None
+        for k in self.order:
+            if k < 0:
+                pk, qk = p, q
+            else:
+                v = dv[k] != 0  # type: ignore[index]
+                pk, qk = v.astype(float), (~v).astype(float)
+                if self.leaves[k][1]:
+                    pk, qk = qk, pk
+            if not self.conj:
+                pk, qk = qk, pk
+            lk = np.log1p(-np.minimum(qk, 1.0))
+            prod = pk if prod is None else prod * pk
+            logs = lk if logs is None else logs + lk
+        assert prod is not None and logs is not None
+        q_lo = np.clip(-np.expm1(logs), 0.0, 1.0)
+        return (prod, q_lo) if self.conj else (q_lo, prod)
+
+
+_CMV = [0, 3, 4]  # GuardedLiteral's gathered columns that moments checks for magnitude: c, mean, variance
+_GAMMA1 = 5 * 2.3e-16  # moments.Moments.gamma for one term
+_NONE = np.zeros(0, dtype=np.int64)
