@@ -189,16 +189,20 @@ def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]],
                 break
     if ok:
         return out
+    bound = []
     for k, c in enumerate(candidates):
         try:
-            bind_values(ir, c)
+            bound.append(bind_values(ir, c))
         except D.CompileError as e:
             e.diagnostics = [D.Diagnostic(d.code, d.severity, d.span, d.message,
                                           d.notes + (D.in_candidate(numbers[k] if numbers else k),), d.help,
                                           d.file)
                              for d in e.diagnostics]
             raise
-    raise D.CompileError([D.batch_not_stackable()], None)
+    try:  # each candidate is fine on its own (mixed lists and arrays, say): stack the checked arrays
+        return {p.name: np.stack([b[p.name] for b in bound]) for p in ir.params} if bound else out
+    except ValueError:
+        raise D.CompileError([D.batch_not_stackable()], None) from None
 
 
 def _same_kinds(p: ParamInfo, column: list[Any]) -> bool:
