@@ -102,8 +102,8 @@ def median_time(f, repeat: int) -> float:  # type: ignore[no-untyped-def]
 
 
 def fixed_cost(repeat: int = 2000) -> float:
-    """Seconds per warm query of a one-comparison program (everything but the bound's own work)."""
-    prog = api.load(source="bool F(double a) { return a > 0.0; }")
+    """Seconds per warm query of a one-comparison program (one Gaussian draw) (everything but the bound's own work)."""
+    prog = api.load(source="bool F(double a) { z = Gaussian(a, 1.0); return z > 0.0; }")
     p = {"a": 1.0}
     prog.query(p)
     return median_time(lambda: prog.query(p), repeat)
@@ -139,7 +139,7 @@ def main() -> None:
             ratio = f"{tm[1] / tj:>10.1f}" if tm[1] is not None else f"{'-':>10}"
             print(f"{name:7} {T:>6} {tj * 1e3:>8.3f} {tn * 1e3:>9.3f} {' '.join(cells)} {ratio}"
                   f"  [{r.lower_bound:.5f}, {r.upper_bound:.5f}] / {est:.5f}")
-    print(f"fixed cost per query (one comparison, JSON parameters): {fixed_cost() * 1e3:.4f} ms")
+    print(f"fixed cost per query (one Gaussian comparison, JSON parameters): {fixed_cost() * 1e3:.4f} ms")
 
 
 if __name__ == "__main__":

@@ -261,12 +261,11 @@ class GuardedLiteral:
         c, t, mag, m, var = g
         with np.errstate(all="ignore"):
             cmv = np.abs(g[_CMV])
-            # every row in moments' moderate branch: |c|, |m|, var in [1e-100, 1e100] or 0; var > 0, c != 0;
-            # no rounding magnitude; a threshold that is not NaN (checked per row only when this fails)
+            # every row in moments' moderate branch: |c|, |m|, var in [1e-100, 1e100] or 0, and no rounding
+            # magnitude; below, h finite everywhere (so c != 0, var >= 0, t finite); per row only when this fails
             live = var > 0
             point = not live.all()  # some variance is 0 (Figure 2's first step): decided below, if it can be
-            easy = cmv.max() < 1e100 and np.where(cmv == 0, 1.0, cmv).min() > 1e-100 and var.min() >= 0 \
-                and c.all() and not mag.any() and not np.isnan(t).any()
+            easy = cmv.max() < 1e100 and np.where(cmv == 0, 1.0, cmv).min() > 1e-100 and not mag.any()
             sd = np.sqrt(np.where(live, var, 1.0) if point else var)
             u = c * sd
             mean = u * (m / sd)
@@ -308,7 +307,7 @@ class GuardedLiteral:
                     fine |= pm
             if self.conj is not None:
                 p, q = self._guards(p, q, dv)
-        p, q = np.minimum(np.maximum(p, 0.0), 1.0), np.minimum(np.maximum(q, 0.0), 1.0)
+        # (p, q are within [0, 1] on every row taken: TemplateEval's final clip would change nothing)
         if fine is None or fine.all():
             return p, q, _NONE
         return p, q, np.flatnonzero(~fine.reshape(B, self.n).all(axis=0))

@@ -108,8 +108,17 @@ def dir_key(a: Atom) -> DirKey:
     return ("atom", a.node)
 
 
+_NO_DRAWS: frozenset[int] = frozenset()
+
+
 def formula_draws(plan: Plan, f: Formula) -> frozenset[int]:
     """The draws a formula depends on."""
+    while isinstance(f, Not):
+        f = f.child
+    if isinstance(f, AtomRef):  # (the common case, per child of every and/or of every template instance)
+        return plan.atoms[f.id].draws
+    if isinstance(f, DetRef):
+        return _NO_DRAWS
     return frozenset().union(*(plan.atoms[a].draws for a in atom_set(f)))
 
 
