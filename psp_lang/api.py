@@ -196,6 +196,11 @@ class QueryResult:
     components: _Lazy[Component] = _Lazy()  # the widest independent parts, widest first (built on first read)
     program: str = ""  # the program's file name (or ``<string>``)
 
+    def __getstate__(self) -> dict[str, Any]:
+        """For pickling and copying: the lazy fields built first (a closure does not pickle)."""
+        _ = self.risks, self.components
+        return self.__dict__
+
     def interval_text(self) -> str:
         """The interval for people: near 1, as 1 - (failure probability), so no digits are hidden."""
         return f"[{prob_text(self.lower_bound)}, {prob_text(self.upper_bound)}]"

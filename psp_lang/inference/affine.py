@@ -91,6 +91,13 @@ class SymDet:
 
     def op(self, op: str, *args: int) -> int:
         """The node of op(args): folded when the args are constants, shared when it exists already."""
+        key = (op, args)
+        ref = self.cse.get(key)
+        if ref is None:  # (a given op and args always give the same node: folds are remembered too)
+            ref = self.cse[key] = self._op(op, args)
+        return ref
+
+    def _op(self, op: str, args: tuple[int, ...]) -> int:
         if op == "mul":
             a, b = args
             if self.is_const(a, 1.0):
@@ -110,13 +117,7 @@ class SymDet:
                 return self.const(quick(*vals))
             with np.errstate(all="ignore"):
                 return self.const(float(VEC[op](*vals)))
-        key = (op, args)
-        ref = self.cse.get(key)
-        if ref is None:
-            level = max(self.levels[a] for a in args)
-            ref = self._add(op, args, level)
-            self.cse[key] = ref
-        return ref
+        return self._add(op, args, max(self.levels[a] for a in args))
 
 
 #: constant folds done in Python floats: the same IEEE double results as VEC's (no NaN ordering, no division)
