@@ -52,8 +52,15 @@ class DetEval:
             self.steps.append((VEC[op], np.array(ids), cols))
 
     def run(self, values: dict[str, np.ndarray]) -> np.ndarray:
-        """The value table for one set of parameter values."""
-        return self.run_batch({k: np.asarray(v, dtype=np.float64)[None] for k, v in values.items()})[0]
+        """The value table for one set of parameter values (run_batch's steps on one 1-d table: the same
+        operations on the same numbers, with less indexing per step)."""
+        vals = self.base.copy()
+        for name, (ids, flat) in self.params.items():
+            vals[ids] = np.asarray(values[name], dtype=np.float64).reshape(-1)[flat]
+        with np.errstate(all="ignore"):
+            for f, ids, cols in self.steps:
+                vals[ids] = f(*[vals[c] for c in cols])
+        return vals
 
     def run_batch(self, values: dict[str, np.ndarray]) -> np.ndarray:
         """Values for B candidates at once: each parameter has a leading batch axis; (B, size) out."""
