@@ -6,6 +6,7 @@ scalar draw); coefficients and offsets are deterministic nodes that ``SymDet`` a
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -93,6 +94,13 @@ class SymDet:
 
     def op(self, op: str, *args: int) -> int:
         """The node of op(args): folded when the args are constants, shared when it exists already."""
+        key = (op, args)
+        ref = self.cse.get(key)
+        if ref is None:  # (a given op and args always give the same node: folds are remembered too)
+            ref = self.cse[key] = self._op(op, args)
+        return ref
+
+    def _op(self, op: str, args: tuple[int, ...]) -> int:
         if op == "mul":
             a, b = args
             if self.is_const(a, 1.0):
@@ -107,16 +115,19 @@ class SymDet:
             return args[1]
         if all(self.ops[a] == "const" for a in args):
             vals = [float(self.attrs[a]) for a in args]  # type: ignore[arg-type]
+            quick = _PY_FOLD.get(op)
+            if quick is not None:  # IEEE double arithmetic, as numpy's (overflow gives inf, no exception)
+                return self.const(quick(*vals))
             with np.errstate(all="ignore"):
                 return self.const(float(VEC[op](*vals)))
-        key = (op, args)
-        ref = self.cse.get(key)
-        if ref is None:
-            level = max(self.levels[a] for a in args)
-            ref = self._add(op, args, level)
-            self.cse[key] = ref
-        return ref
+        return self._add(op, args, max(self.levels[a] for a in args))
 
+
+#: constant folds done in Python floats: the same IEEE double results as VEC's (no NaN ordering, no division)
+_PY_FOLD: dict[str, Callable[..., float]] = {
+    "add": lambda a, b: a + b, "sub": lambda a, b: a - b, "mul": lambda a, b: a * b,
+    "neg": lambda a: -a, "abs": abs,
+}
 
 MAX_AFFINE_TERMS = 1_000_000  # terms of all affine forms together (a sum of T draws per step costs T^2 / 2)
 
