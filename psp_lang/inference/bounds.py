@@ -5,7 +5,8 @@ independent components (disjoint draws), whose bounds multiply. A component is b
 - whole (``templates`` + ``evaluate``): exact on one scalar variable or two Gaussian directions
   (``exact``), products of independent parts and Frechet bounds of dependent ones (``hunter``);
 - on a grid (``grid``) when its atoms are not affine but depend on at most two Gaussian dimensions;
-- by the angular Hunter bound (``planar``) when every conjunct is a Gaussian literal in one 2-D plane;
+- exactly as a convex polygon (``planar``, ``polygon``; the angular Hunter bound where that cannot certify) when
+  every conjunct is a Gaussian literal, or a conjunction of them, in one 2-D plane;
 - else by Hunter's second-order bound along the chain of consecutive conjuncts (``hunter``).
 This module decides which (``build_bound_plan``, once per plan) and runs it (``compute_bounds_batch``).
 """
@@ -197,7 +198,7 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
 def _kind_name(kind: str, method: ComponentMethod | None) -> str:
     if method is not None:
         return method.name
-    return {"whole": "exact", "chain": "hunter-chain", "planar": "hunter-angular", "cut": "none"}.get(kind, kind)
+    return {"whole": "exact", "chain": "hunter-chain", "planar": "exact-polygon", "cut": "none"}.get(kind, kind)
 
 
 @dataclass(frozen=True)
@@ -316,8 +317,10 @@ def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],
         methods.add("exact" if not notes else "partial")
     planar: dict[int, PlanarBounds] = {}
     for ci, info in bp.planar.items():
-        planar[ci] = planar_bounds(info, vals)
-        methods.add("hunter-angular")
+        planar[ci] = pb = planar_bounds(info, vals)
+        methods.add("exact-polygon")
+        if not np.all(pb.exact | pb.degenerate):
+            methods.add("hunter-angular")
     ch = bp.chains
     if ch.any_plain or any(bool(np.any(r.degenerate)) for r in planar.values()):
         cp, cq = ch.conjuncts.bounds(plan, vals, notes)
@@ -346,7 +349,7 @@ def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],
         methods.add(m.name)
     if bp.cut:
         notes.add(D.bound_formula_too_large(MAX_SHARED_TREE))
-    for ci, (pl, ql, qs, degenerate) in planar.items():
+    for ci, (pl, ql, qs, degenerate, _) in planar.items():
         mem = np.array(bp.comp_members[ci], dtype=np.int64)
         comp_p[:, ci] = np.where(degenerate, comp_p[:, ci], pl)
         comp_q[:, ci] = np.where(degenerate, comp_q[:, ci], ql)

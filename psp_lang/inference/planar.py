@@ -1,8 +1,12 @@
-"""The angular Hunter bound: a conjunction of Gaussian literals in one 2-D Gaussian space in, bounds out.
+"""A conjunction of Gaussian literals in one 2-D Gaussian space in, bounds out: exact, or the angular Hunter bound.
 
-Every conjunct is a half-plane in the whitened plane of two Gaussian variables; sorted by angle, neighbours
-are the most correlated, and Hunter's bound along the cycle of angular neighbours minus its weakest edge
-(a spanning tree) is nearly the best one for half-planes.
+Every literal is a half-plane in the whitened plane of two Gaussian variables (a conjunct may be a
+conjunction of several, as a corridor ``lo < x_t && x_t < hi``), so the conjunction is a convex polygon,
+measured exactly by ``polygon`` (one normal and one bivariate normal term per edge of the polygon; a cone
+like Figure 1's has two edges). Where the polygon code cannot certify a row, Hunter's bound along the
+literals sorted by angle (the cycle of angular neighbours minus its weakest edge, a spanning tree, nearly
+the best one for half-planes) serves instead; both are sound (see ``polygon`` and ``hunter``), and the
+rounding of the whitening is one allowance ``gerr`` per literal on its standardised threshold.
 """
 
 from __future__ import annotations
@@ -15,9 +19,10 @@ from scipy import special
 
 from .bvn import bvn_bracket
 from .covariance import cov_node
-from .formula import ORDER_OPS, SLACK, AtomRef, Formula, Kind, Not, nnf
+from .formula import ORDER_OPS, SLACK, And, Atom, AtomRef, Formula, Kind, Not, nnf
 from .moments import scaled_ratio
 from .plan import Plan
+from .polygon import polygon_measure
 
 
 @dataclass(frozen=True)
@@ -31,6 +36,7 @@ class PlanarInfo:
     mean: np.ndarray  # (2,) mean nodes
     cov: np.ndarray  # (2, 2) covariance nodes
     mag: np.ndarray  # (n,) nodes bounding the program's rounding of each comparison (Atom.mag)
+    starts: np.ndarray  # (conjuncts,) the first literal of each conjunct (its literals are consecutive)
 
 
 class PlanarBounds(NamedTuple):
@@ -40,23 +46,29 @@ class PlanarBounds(NamedTuple):
     q_lo: np.ndarray
     conj_fail: np.ndarray  # (B, conjuncts) upper bounds on each conjunct's failure
     degenerate: np.ndarray  # (B,) where the plane is singular (the caller falls back to the chain)
+    exact: np.ndarray  # (B,) where the polygon was measured exactly (else the angular Hunter bound)
 
 
 def planar_info(plan: Plan, formulas: list[Formula]) -> PlanarInfo | None:
-    """Index arrays when every conjunct is one Gaussian literal over the same two Gaussian variables."""
-    atoms, negs = [], []
+    """Index arrays when every conjunct is a Gaussian literal, or a conjunction of them, over the same two
+    Gaussian variables."""
+    atoms: list[Atom] = []
+    negs: list[bool] = []
+    starts: list[int] = []
     for f in formulas:
         g = nnf(f)
-        neg = isinstance(g, Not)
-        if isinstance(g, Not):
-            g = g.child
-        if not isinstance(g, AtomRef):
-            return None
-        a = plan.atoms[g.id]
-        if a.kind != Kind.GAUSS or a.op not in ORDER_OPS:
-            return None
-        atoms.append(a)
-        negs.append(neg)
+        starts.append(len(atoms))
+        for lit in (g.children if isinstance(g, And) else (g,)):
+            neg = isinstance(lit, Not)
+            if isinstance(lit, Not):
+                lit = lit.child
+            if not isinstance(lit, AtomRef):
+                return None
+            a = plan.atoms[lit.id]
+            if a.kind != Kind.GAUSS or a.op not in ORDER_OPS:
+                return None
+            atoms.append(a)
+            negs.append(neg)
     vars_ = sorted({v for a in atoms for v, _ in a.lin})
     if len(vars_) != 2:
         return None
@@ -66,7 +78,8 @@ def planar_info(plan: Plan, formulas: list[Formula]) -> PlanarInfo | None:
     return PlanarInfo(coef, np.array([a.threshold for a in atoms], dtype=np.int64), np.where(below, 1.0, -1.0),
                       np.array([plan.bases[v].mean for v in vars_], dtype=np.int64),
                       np.array([[cov_node(plan, v1, v2) for v2 in vars_] for v1 in vars_], dtype=np.int64),
-                      np.array([a.mag if a.mag >= 0 else zero for a in atoms], dtype=np.int64))
+                      np.array([a.mag if a.mag >= 0 else zero for a in atoms], dtype=np.int64),
+                      np.array(starts, dtype=np.int64))
 
 
 def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
@@ -122,8 +135,24 @@ def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
         mag = np.abs(vals[:, info.mag])
         M = mag if moderate else np.abs(scaled_ratio(mag, 1.0, E))
         gerr = (0.41 * gamma) * (np.abs(A) + M + np.sum(np.abs(uz), axis=2)) / sd + 0.5 * gamma
-        gerr = 3.0 * np.sum(np.where(good[:, None], np.where(np.isfinite(gerr), gerr, 1.0), 0.0), axis=1)  # q_i, pairs move
+        gerr = np.where(good[:, None], np.where(np.isfinite(gerr), gerr, 1.0), 0.0)  # per literal
     q = special.ndtr(-g)
+    poly = polygon_measure(v, g, gerr)
+    exact = poly.ok & good
+    p_lo, q_lo = poly.p_lo, poly.q_lo
+    if not exact[good].all():  # the angular Hunter bound where the polygon is not certified
+        hp, hq = _angular_hunter(v, g, q, 3.0 * np.sum(gerr, axis=1))  # q_i and the pairs move
+        p_lo, q_lo = np.where(exact, p_lo, hp), np.where(exact, q_lo, hq)
+    lit_fail = np.minimum(q + gerr, 1.0)
+    conj_fail = lit_fail if len(info.starts) == len(info.thr) else \
+        np.minimum(np.add.reduceat(lit_fail, info.starts, axis=1), 1.0)
+    return PlanarBounds(p_lo, q_lo, conj_fail, ~good, exact)
+
+
+def _angular_hunter(v: np.ndarray, g: np.ndarray, q: np.ndarray, gerr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hunter's bound along the literals sorted by angle (and, above, the best single or neighbouring pair):
+    (p_lo, q_lo) per row; gerr bounds how far the rounding of the whitening moves them."""
+    B = q.shape[0]
     order = np.argsort(np.arctan2(v[..., 1], v[..., 0]), axis=1)
     vs = np.take_along_axis(v, order[..., None], axis=1)
     gs = np.take_along_axis(g, order, axis=1)
@@ -140,5 +169,4 @@ def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
         l_fail = np.maximum(l_fail, np.max(qs + qb - hi, axis=1))
     p_lo = np.maximum(0.0, 1.0 - u_fail - gerr - SLACK)
     q_lo = np.maximum(0.0, l_fail - gerr - SLACK)
-    return PlanarBounds(p_lo, q_lo, np.minimum(q + gerr[:, None], 1.0), ~good)
-
+    return p_lo, q_lo

@@ -1,0 +1,252 @@
+"""The exact Gaussian measure of a convex polygon: half-planes of a standard 2-D normal in, an interval out.
+
+Input, per row of a batch: unit outward normals ``v_i`` and offsets ``g_i`` of half-planes
+``H_i = {xi : v_i . xi < g_i}`` of a standard bivariate normal ``xi`` (the whitened plane of ``planar``).
+Output: lower and upper bounds on ``Pr(xi in P)``, ``P = intersection of the H_i`` (bounded or not, a
+wedge, a strip, empty or the whole plane), and a mask of the rows where they are certified.
+
+Method. The polygon is clipped to the box ``|xi_1|, |xi_2| <= R_BOX = 10`` (four more half-planes), which moves
+the measure by at most ``Pr(outside the box) <= 4 Phi(-10) < 3.1e-23``; so ``Q = P intersect box`` is a
+bounded convex polygon. Its edges, in counter-clockwise order, are found by cutting planes on a few
+candidate constraints ``K`` (seeded with the two ends of the widest angular gap between the normals --
+for a cone, such as Figure 1's, the two binding constraints -- and the deepest cut): on each line of
+``K + box`` a 1-D linear programme (vectorised over rows and lines, O(|K|^2)) gives the segment the
+other lines leave; lines with a segment of positive length are the edges, and the line that ends an
+edge's segment is its successor. Every constraint is then checked at the vertices (O(T |K|)); the most
+violated one joins ``K`` and the round repeats (at most ``MAX_ROUNDS``; rows that do not settle are not
+certified and the caller falls back to the angular Hunter bound).
+
+Measure. For a convex polygon with edges ``e_1 .. e_m`` in cyclic order, a point outside violates exactly
+a contiguous run of ``k >= 1`` edges (the edges visible from it; not all of them, since ``Q`` is not
+empty), so it is counted ``k - (k - 1) = 1`` times by ``sum_i Pr(fail_i) - sum_i Pr(fail_i and
+fail_{i+1})``. Hence the identity ``Pr(Q) = 1 - sum_i Phi(-g_i) + sum_i BVN(fail_i, fail_{i+1};
+rho = v_i . v_{i+1})``: one normal and one bivariate normal term per edge. Box edges' terms are below
+``Phi(-10)`` each and are dropped (with the mass outside the box: ``BOX_MASS``).
+
+Soundness (with rounding). (a) Upper bound: ``P`` is a subset of ``Q_A`` for any subset ``A`` of the
+constraints, so ``Pr(Q_A) + Pr(outside box)`` bounds ``Pr(P)`` above, whichever edges were selected, as
+long as the identity is evaluated on a true edge cycle of ``Q_A``. The cycle is verified per row: the
+successor map turns counter-clockwise by less than pi at every vertex and the turns add up to exactly one
+full turn (one closed convex polygon), else the row is not certified. (b) Lower bound: let ``delta`` bound,
+over every constraint ``j`` and every vertex ``x`` of ``Q_A``, ``v_j . x - g_j`` (computed, plus the
+rounding of the vertex and of the product). Every point of ``Q_A`` that violates some ``j`` then lies
+within ``delta`` of ``Q_A``'s boundary, i.e. in ``Q_A`` minus ``Q_A`` with every offset lowered by
+``delta``, whose measure is at most ``|A| phi(0) delta``; so ``Pr(P) >= Pr(Q_A) - 0.4 |A| delta -
+Pr(outside box)``. Near-ties in the selection (several lines through one vertex, as all of Figure 1's do)
+therefore cost only ``0.4 |A|`` times the rounding of one vertex, never a sum over all T constraints.
+(c) Each normal term is within ``TERM_ERR`` (scipy's ``ndtr``), each bivariate term is bracketed by
+``bvn_bracket`` (sound as ``|rho| -> 1``) and within ``TERM_ERR`` (see ``bvn``), ``rho``'s own rounding
+moves it by at most ``4 eps phi_2`` (the density bounds the derivative in ``rho``), and the caller's
+per-constraint allowance ``gerr`` on ``g_i`` moves each of the three terms an edge is in by at most
+``0.4 gerr_i``. All of these are added to the width, so the interval is certified; it is ~1e-14 wide and
+does not grow with the number of constraints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import ndtr
+
+from .bvn import bvn_bracket
+
+R_BOX = 10.0  # the box clipping the plane (standard units): Pr(outside) <= 4 Phi(-10) < 3.1e-23
+BOX_MASS = 1e-22  # bounds the mass outside the box plus the dropped box edges' terms (8 Phi(-10))
+MAX_ROUNDS = 12  # cutting-plane rounds before a row is left to the fallback
+TERM_ERR = 5e-15  # absolute error allowed for each normal / bivariate normal term
+EPS = 2.0 ** -52
+LENGTH_TOL = 1e-12  # segments shorter than this are not edges (the vertex check measures the difference)
+CUT_TOL = 1e-9  # a constraint violated by more than this at a vertex joins the candidates
+_BOX_V = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+
+
+@dataclass(frozen=True)
+class PolygonMeasure:
+    """Per row: bounds on Pr(P) and on Pr(not P), and where they are certified (``ok``)."""
+
+    p_lo: np.ndarray
+    q_lo: np.ndarray
+    ok: np.ndarray
+    edges: np.ndarray  # (B,) how many constraints are edges of the polygon (for tests and diagnostics)
+
+
+@dataclass(frozen=True)
+class _Cycle:
+    """The edge cycle of the polygon of some candidate lines (see ``_cycle``)."""
+
+    active: np.ndarray  # (B, m) the line is an edge
+    succ: np.ndarray  # (B, m) its successor (counter-clockwise)
+    x: np.ndarray  # (B, m, 2) the vertex where it meets its successor
+    xerr: np.ndarray  # (B, m) a bound on that vertex's rounding
+    valid: np.ndarray  # (B,) the successor map is one counter-clockwise turn
+    empty: np.ndarray  # (B,) every line's segment is clearly empty
+
+
+def _cycle(V: np.ndarray, G: np.ndarray, alive: np.ndarray) -> _Cycle:
+    """Edges of the polygon {V_i . x < G_i} (lines that are not alive are ignored), per row."""
+    B, m, _ = V.shape
+    d = np.stack([-V[..., 1], V[..., 0]], axis=2)  # the counter-clockwise tangent of each line
+    p = G[..., None] * V  # each line's point nearest the origin
+    a = np.einsum("bik,bjk->bij", d, V)  # line i's parameter s meets line j's constraint: a s <= b
+    vp = np.einsum("bjk,bik->bij", V, p)
+    b = G[:, None, :] - vp
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        s = b / a
+    live_j = alive[:, None, :]
+    eye = np.eye(m, dtype=bool)[None]
+    pos, neg = (a > 0) & live_j, (a < 0) & live_j
+    s_hi = np.min(np.where(pos, s, np.inf), axis=2)
+    s_lo = np.max(np.where(neg, s, -np.inf), axis=2)
+    # parallel lines: a tighter one (or a coincident one of lower index) empties the line
+    par = (a == 0) & live_j & ~eye
+    same = np.einsum("bik,bjk->bij", V, V) > 0
+    lower_idx = np.arange(m)[None, None, :] < np.arange(m)[None, :, None]
+    killed = np.any(par & ((b < 0) | (same & (b == 0) & lower_idx)), axis=2)
+    length = s_hi - s_lo
+    active = alive & ~killed & (length > LENGTH_TOL)
+    empty = np.all(~alive | killed | (length < -LENGTH_TOL), axis=1)
+    cand = pos & active[:, None, :]
+    sc = np.where(cand, s, np.inf)
+    succ = np.argmin(sc, axis=2)
+    rows = np.arange(B)[:, None]
+    ss = np.take_along_axis(sc, succ[..., None], axis=2)[..., 0]
+    ss = np.where(np.isfinite(ss), ss, 0.0)
+    x = p + ss[..., None] * d
+    # rounding of the vertex: b and a are sums of two products, s their ratio, x = p + s d
+    aa = np.take_along_axis(np.abs(a), succ[..., None], axis=2)[..., 0]
+    ag = np.abs(G[rows, succ]) + np.abs(G)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        serr = 4 * EPS * (ag + np.abs(ss) * (1.0 + aa)) / np.where(aa > 0, aa, 1.0) + 2 * EPS * np.abs(ss)
+    xerr = np.where(active, serr + 4 * EPS * (np.abs(G) + np.abs(ss)), 0.0)
+    # one counter-clockwise turn: every turn in (0, pi), and they add up to 2 pi
+    vs = V[rows, succ]
+    turn = np.arctan2(V[..., 0] * vs[..., 1] - V[..., 1] * vs[..., 0], np.sum(V * vs, axis=2))
+    total = np.sum(np.where(active, turn, 0.0), axis=1)
+    turns_ok = np.all(~active | ((turn > 0) & active[rows, succ]), axis=1)
+    counts = np.zeros((B, m + 1), dtype=np.int64)
+    np.add.at(counts, (np.broadcast_to(rows, succ.shape), np.where(active, succ, m)), 1)
+    perm = np.all(counts[:, :m] == active, axis=1)
+    valid = turns_ok & perm & (np.abs(total - 2 * np.pi) < 1e-6) & np.all(np.isfinite(x), axis=(1, 2))
+    return _Cycle(active, succ, x, xerr, valid, empty)
+
+
+def _seeds(v: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """(B, 3) candidate constraints: the two ends of the widest angular gap between the normals (for a cone,
+    its two binding constraints) and the deepest cut (the smallest offset)."""
+    B, n, _ = v.shape
+    rows = np.arange(B)
+    th = np.arctan2(v[..., 1], v[..., 0])
+    order = np.argsort(th, axis=1)
+    ths = np.take_along_axis(th, order, axis=1)
+    gap = np.empty_like(ths)
+    gap[:, :-1] = ths[:, 1:] - ths[:, :-1]
+    gap[:, -1] = ths[:, 0] + 2 * np.pi - ths[:, -1]
+    j = np.argmax(gap, axis=1)
+    return np.stack([order[rows, j], order[rows, (j + 1) % n], np.argmin(g, axis=1)], axis=1)
+
+
+def polygon_measure(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMeasure:
+    """Bounds on Pr(v_i . xi < g_i for all i) for a standard bivariate normal xi (see the module docstring).
+
+    v: (B, n, 2) unit normals; g: (B, n) offsets (finite or +-inf); gerr: (B, n) allowances on g.
+    """
+    B, n, _ = v.shape
+    rows = np.arange(B)[:, None]
+    g = np.clip(g, -2 * R_BOX, 2 * R_BOX)  # changes no constraint within the box (|xi| <= R_BOX sqrt 2)
+    K = _seeds(v, g)
+    boxV = np.broadcast_to(_BOX_V, (B, 4, 2))
+    boxG = np.full((B, 4), R_BOX)
+    done = np.zeros(B, dtype=bool)
+    empty_rows = np.zeros(B, dtype=bool)
+    delta = np.zeros(B)
+    fields = ("active", "succ", "x", "xerr", "valid", "empty")
+    result: _Cycle | None = None
+    Kf = K
+    for _ in range(MAX_ROUNDS):
+        k = K.shape[1]
+        alive = np.ones((B, k + 4), dtype=bool)  # the box lines first, then the candidates (duplicates dead)
+        alive[:, 4:] = ~np.any((K[:, :, None] == K[:, None, :]) & np.tri(k, k, -1, dtype=bool)[None], axis=2)
+        V = np.concatenate([boxV, v[rows, K]], axis=1)
+        G = np.concatenate([boxG, g[rows, K]], axis=1)
+        cyc = _cycle(V, G, alive)
+        # every constraint at every vertex
+        viol = np.einsum("bjk,bik->bji", v, cyc.x) - g[:, :, None]  # (B, n, m)
+        worst = np.max(np.where(cyc.active[:, None, :], viol, -np.inf), axis=2)  # (B, n)
+        jw = np.argmax(worst, axis=1)
+        wmax = worst[rows[:, 0], jw]
+        settled = cyc.empty | (cyc.valid & (wmax <= CUT_TOL))
+        new = settled & ~done
+        if result is None or new.all():
+            result, Kf = cyc, K
+        elif new.any():  # keep each row's settling round (earlier rounds padded with dead lines)
+            result = _Cycle(*(np.where(_expand(new, getattr(cyc, f)), getattr(cyc, f), _pad(getattr(result, f), k + 4))
+                              for f in fields))
+            Kf = np.where(new[:, None], K, _pad(Kf, k))
+        if np.any(new):
+            ax = np.max(np.where(cyc.active[..., None], np.abs(cyc.x), 0.0), axis=(1, 2))
+            xe = np.max(cyc.xerr, axis=1)
+            err = 4 * EPS * (ax[:, None] + np.abs(g)) + xe[:, None]
+            dl = np.max(worst + err, axis=1)
+            delta = np.where(new, np.maximum(dl, 0.0), delta)
+            empty_rows |= new & cyc.empty
+        done |= settled
+        if done.all():
+            break
+        K = np.concatenate([K, jw[:, None]], axis=1)
+    assert result is not None
+    ok = done & result.valid & ~empty_rows
+    return _measure(result, Kf, v, g, gerr, ok, empty_rows, delta)
+
+
+def _expand(mask: np.ndarray, like: np.ndarray) -> np.ndarray:
+    return mask.reshape(mask.shape + (1,) * (like.ndim - 1))
+
+
+def _pad(old: np.ndarray, width: int) -> np.ndarray:
+    """old (B,) or (B, w, ...) padded with zeros (dead lines) along axis 1 to width."""
+    if old.ndim == 1 or old.shape[1] == width:
+        return old
+    fill = np.zeros((old.shape[0], width - old.shape[1]) + old.shape[2:], dtype=old.dtype)
+    return np.concatenate([old, fill], axis=1)
+
+
+def _measure(cyc: _Cycle, K: np.ndarray, v: np.ndarray, g: np.ndarray, gerr: np.ndarray, ok: np.ndarray,
+             empty: np.ndarray, delta: np.ndarray) -> PolygonMeasure:
+    """The identity on each certified row's edge cycle (module docstring), with its allowances."""
+    B = v.shape[0]
+    rows = np.arange(B)[:, None]
+    act = cyc.active[:, 4:]  # edges that are constraints (not box lines)
+    gi = g[rows, K]
+    q = np.where(act, ndtr(-gi), 0.0)
+    sj = cyc.succ[:, 4:]
+    pair = act & (sj >= 4) & np.take_along_axis(cyc.active, sj, axis=1)
+    sjk = np.where(pair, sj - 4, 0)
+    kj = np.take_along_axis(K, sjk, axis=1)
+    vi, vj = v[rows, K], v[rows, kj]
+    r = np.clip(np.sum(vi * vj, axis=2), -1.0, 1.0)
+    gj = g[rows, kj]
+    sel = np.flatnonzero(pair.ravel())
+    plo = np.zeros(pair.size)
+    phi = np.zeros(pair.size)
+    if len(sel):
+        lo, hi = bvn_bracket(-gi.ravel()[sel], -gj.ravel()[sel], r.ravel()[sel])
+        plo[sel], phi[sel] = lo, hi
+    plo, phi = plo.reshape(pair.shape), phi.reshape(pair.shape)
+    fail_mid = np.sum(q, axis=1)
+    f_lo = fail_mid - np.sum(phi, axis=1)
+    f_hi = fail_mid - np.sum(plo, axis=1)
+    nact = np.sum(act, axis=1)
+    npair = np.sum(pair, axis=1)
+    dens = 1.0 / (2 * np.pi * np.sqrt(np.maximum(1.0 - r * r, 1e-18)))
+    rerr = np.sum(np.where(pair, 4 * EPS * dens, 0.0), axis=1)
+    ge = np.where(act, gerr[rows, K], 0.0)
+    allow = (TERM_ERR * (nact + npair) + 4 * EPS * (1.0 + fail_mid) * (nact + npair) + rerr
+             + 1.2 * np.sum(ge, axis=1) + 0.4 * nact * delta + BOX_MASS)
+    p_lo = np.clip(1.0 - f_hi - allow, 0.0, 1.0)
+    q_lo = np.clip(f_lo - allow, 0.0, 1.0)
+    # an empty polygon (every candidate line's segment clearly empty): Pr(P) <= Pr(outside the box)
+    p_lo = np.where(empty, 0.0, p_lo)
+    q_lo = np.where(empty, 1.0 - BOX_MASS, q_lo)
+    good = (ok | empty) & np.isfinite(p_lo) & np.isfinite(q_lo)
+    return PolygonMeasure(np.where(good, p_lo, 0.0), np.where(good, q_lo, 0.0), good, np.where(good, nact, 0))
