@@ -8,12 +8,13 @@ wedge, a strip, empty or the whole plane), and a mask of the rows where they are
 Method. The polygon is clipped to the box ``|xi_1|, |xi_2| <= R_BOX = 10`` (four more half-planes), which moves
 the measure by at most ``Pr(outside the box) <= 4 Phi(-10) < 3.1e-23``; so ``Q = P intersect box`` is a
 bounded convex polygon. Its edges, in counter-clockwise order, are found by cutting planes on a few
-candidate constraints ``K`` (seeded with the two ends of the widest angular gap between the normals --
-for a cone, such as Figure 1's, the two binding constraints -- and the deepest cut): on each line of
+candidate constraints ``K`` (seeded with the deepest cut and the normals turned furthest either way
+from it -- for a cone, such as Figure 1's, the two binding constraints -- in O(T), no sort): on each line of
 ``K + box`` a 1-D linear programme (vectorised over rows and lines, O(|K|^2)) gives the segment the
 other lines leave; lines with a segment of positive length are the edges, and the line that ends an
 edge's segment is its successor. Every constraint is then checked at the vertices (O(T |K|)); the most
-violated one joins ``K`` and the round repeats (at most ``MAX_ROUNDS``; rows that do not settle are not
+violated one at each vertex joins ``K`` and the round repeats (at most ``MAX_ROUNDS``
+and ``MAX_CANDIDATES``; rows that do not settle are not
 certified and the caller falls back to the angular Hunter bound).
 
 Measure. For a convex polygon with edges ``e_1 .. e_m`` in cyclic order, a point outside violates exactly
@@ -53,7 +54,8 @@ from .bvn import bvn_bracket
 
 R_BOX = 10.0  # the box clipping the plane (standard units): Pr(outside) <= 4 Phi(-10) < 3.1e-23
 BOX_MASS = 1e-22  # bounds the mass outside the box plus the dropped box edges' terms (8 Phi(-10))
-MAX_ROUNDS = 12  # cutting-plane rounds before a row is left to the fallback
+MAX_ROUNDS = 12  # cutting-plane rounds before a row is left to the fallback ...
+MAX_CANDIDATES = 64  # ... or candidate constraints
 TERM_ERR = 5e-15  # absolute error allowed for each normal / bivariate normal term
 EPS = 2.0 ** -52
 LENGTH_TOL = 1e-12  # segments shorter than this are not edges (the vertex check measures the difference)
@@ -86,64 +88,57 @@ class _Cycle:
 def _cycle(V: np.ndarray, G: np.ndarray, alive: np.ndarray) -> _Cycle:
     """Edges of the polygon {V_i . x < G_i} (lines that are not alive are ignored), per row."""
     B, m, _ = V.shape
-    d = np.stack([-V[..., 1], V[..., 0]], axis=2)  # the counter-clockwise tangent of each line
-    p = G[..., None] * V  # each line's point nearest the origin
-    a = np.einsum("bik,bjk->bij", d, V)  # line i's parameter s meets line j's constraint: a s <= b
-    vp = np.einsum("bjk,bik->bij", V, p)
-    b = G[:, None, :] - vp
+    V0, V1 = V[..., 0], V[..., 1]
+    # line i is p_i + s d_i with p_i = G_i V_i and d_i = (-V1_i, V0_i) (counter-clockwise); line j's
+    # constraint reads a_ij s <= b_ij with a_ij = d_i . V_j (the cross product) and b_ij = G_j - G_i V_i . V_j
+    a = V0[:, :, None] * V1[:, None, :] - V1[:, :, None] * V0[:, None, :]
+    c = V0[:, :, None] * V0[:, None, :] + V1[:, :, None] * V1[:, None, :]
+    b = G[:, None, :] - G[:, :, None] * c
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         s = b / a
     live_j = alive[:, None, :]
-    eye = np.eye(m, dtype=bool)[None]
-    pos, neg = (a > 0) & live_j, (a < 0) & live_j
+    pos = (a > 0) & live_j
     s_hi = np.min(np.where(pos, s, np.inf), axis=2)
-    s_lo = np.max(np.where(neg, s, -np.inf), axis=2)
+    s_lo = np.max(np.where((a < 0) & live_j, s, -np.inf), axis=2)
     # parallel lines: a tighter one (or a coincident one of lower index) empties the line
-    par = (a == 0) & live_j & ~eye
-    same = np.einsum("bik,bjk->bij", V, V) > 0
-    lower_idx = np.arange(m)[None, None, :] < np.arange(m)[None, :, None]
-    killed = np.any(par & ((b < 0) | (same & (b == 0) & lower_idx)), axis=2)
+    tie = (c > 0) & (b == 0) & (np.arange(m)[None, None, :] < np.arange(m)[None, :, None])
+    killed = np.any((a == 0) & live_j & ((b < 0) | tie) & ~np.eye(m, dtype=bool)[None], axis=2)
     length = s_hi - s_lo
     active = alive & ~killed & (length > LENGTH_TOL)
     empty = np.all(~alive | killed | (length < -LENGTH_TOL), axis=1)
-    cand = pos & active[:, None, :]
-    sc = np.where(cand, s, np.inf)
+    sc = np.where(pos & active[:, None, :], s, np.inf)
     succ = np.argmin(sc, axis=2)
-    rows = np.arange(B)[:, None]
-    ss = np.take_along_axis(sc, succ[..., None], axis=2)[..., 0]
-    ss = np.where(np.isfinite(ss), ss, 0.0)
-    x = p + ss[..., None] * d
+    ss = np.min(sc, axis=2)
+    found = np.isfinite(ss)
+    ss = np.where(found, ss, 0.0)
+    x = np.stack([G * V0 - ss * V1, G * V1 + ss * V0], axis=2)
     # rounding of the vertex: b and a are sums of two products, s their ratio, x = p + s d
-    aa = np.take_along_axis(np.abs(a), succ[..., None], axis=2)[..., 0]
-    ag = np.abs(G[rows, succ]) + np.abs(G)
+    at = succ[..., None]
+    aa = np.take_along_axis(a, at, axis=2)[..., 0]  # sin of the turn at the vertex (> 0 by choice)
+    cc = np.take_along_axis(c, at, axis=2)[..., 0]  # its cos
+    ag = np.abs(np.take_along_axis(G, succ, axis=1)) + np.abs(G)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         serr = 4 * EPS * (ag + np.abs(ss) * (1.0 + aa)) / np.where(aa > 0, aa, 1.0) + 2 * EPS * np.abs(ss)
     xerr = np.where(active, serr + 4 * EPS * (np.abs(G) + np.abs(ss)), 0.0)
-    # one counter-clockwise turn: every turn in (0, pi), and they add up to 2 pi
-    vs = V[rows, succ]
-    turn = np.arctan2(V[..., 0] * vs[..., 1] - V[..., 1] * vs[..., 0], np.sum(V * vs, axis=2))
-    total = np.sum(np.where(active, turn, 0.0), axis=1)
-    turns_ok = np.all(~active | ((turn > 0) & active[rows, succ]), axis=1)
-    counts = np.zeros((B, m + 1), dtype=np.int64)
-    np.add.at(counts, (np.broadcast_to(rows, succ.shape), np.where(active, succ, m)), 1)
-    perm = np.all(counts[:, :m] == active, axis=1)
-    valid = turns_ok & perm & (np.abs(total - 2 * np.pi) < 1e-6) & np.all(np.isfinite(x), axis=(1, 2))
+    # one counter-clockwise turn: every edge has an edge as successor, each once, turns adding up to 2 pi
+    total = np.sum(np.where(active, np.arctan2(aa, cc), 0.0), axis=1)
+    hits = np.sum((succ[:, :, None] == np.arange(m)[None, None, :]) & active[:, :, None], axis=1)
+    valid = np.all(~active | found, axis=1) & np.all(hits == active, axis=1) \
+        & (np.abs(total - 2 * np.pi) < 1e-6) & np.all(np.isfinite(x), axis=(1, 2))
     return _Cycle(active, succ, x, xerr, valid, empty)
 
 
 def _seeds(v: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """(B, 3) candidate constraints: the two ends of the widest angular gap between the normals (for a cone,
-    its two binding constraints) and the deepest cut (the smallest offset)."""
-    B, n, _ = v.shape
+    """(B, 3) candidate constraints, in O(T) without a sort: the deepest cut (the smallest offset) and the
+    normals turned furthest either way from it (for a cone, such as Figure 1's, its two binding
+    constraints: their normals are the ends of the arc the normals lie in)."""
+    B = v.shape[0]
     rows = np.arange(B)
-    th = np.arctan2(v[..., 1], v[..., 0])
-    order = np.argsort(th, axis=1)
-    ths = np.take_along_axis(th, order, axis=1)
-    gap = np.empty_like(ths)
-    gap[:, :-1] = ths[:, 1:] - ths[:, :-1]
-    gap[:, -1] = ths[:, 0] + 2 * np.pi - ths[:, -1]
-    j = np.argmax(gap, axis=1)
-    return np.stack([order[rows, j], order[rows, (j + 1) % n], np.argmin(g, axis=1)], axis=1)
+    deep = np.argmin(g, axis=1)
+    vd = v[rows, deep]
+    turn = np.arctan2(vd[:, None, 0] * v[..., 1] - vd[:, None, 1] * v[..., 0],
+                      vd[:, None, 0] * v[..., 0] + vd[:, None, 1] * v[..., 1])
+    return np.stack([np.argmin(turn, axis=1), np.argmax(turn, axis=1), deep], axis=1)
 
 
 def polygon_measure(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMeasure:
@@ -171,10 +166,11 @@ def polygon_measure(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMe
         G = np.concatenate([boxG, g[rows, K]], axis=1)
         cyc = _cycle(V, G, alive)
         # every constraint at every vertex
-        viol = np.einsum("bjk,bik->bji", v, cyc.x) - g[:, :, None]  # (B, n, m)
-        worst = np.max(np.where(cyc.active[:, None, :], viol, -np.inf), axis=2)  # (B, n)
-        jw = np.argmax(worst, axis=1)
-        wmax = worst[rows[:, 0], jw]
+        # (B, n, m): constraint j at vertex i (the vertices of lines that are not edges: a copy of one that is)
+        first = np.argmax(cyc.active, axis=1)
+        xv = np.where(cyc.active[..., None], cyc.x, cyc.x[rows[:, 0], first][:, None, :])
+        viol = v[:, :, 0, None] * xv[:, None, :, 0] + v[:, :, 1, None] * xv[:, None, :, 1] - g[:, :, None]
+        wmax = np.max(viol, axis=(1, 2))
         settled = cyc.empty | (cyc.valid & (wmax <= CUT_TOL))
         new = settled & ~done
         if result is None or new.all():
@@ -186,14 +182,19 @@ def polygon_measure(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMe
         if np.any(new):
             ax = np.max(np.where(cyc.active[..., None], np.abs(cyc.x), 0.0), axis=(1, 2))
             xe = np.max(cyc.xerr, axis=1)
-            err = 4 * EPS * (ax[:, None] + np.abs(g)) + xe[:, None]
-            dl = np.max(worst + err, axis=1)
+            dl = wmax + 4 * EPS * (ax + np.max(np.abs(g), axis=1)) + xe  # bounds max_j (worst_j + its rounding)
             delta = np.where(new, np.maximum(dl, 0.0), delta)
             empty_rows |= new & cyc.empty
         done |= settled
-        if done.all():
+        if done.all() or K.shape[1] >= MAX_CANDIDATES:
             break
-        K = np.concatenate([K, jw[:, None]], axis=1)
+        # the most violated constraint at each vertex joins (columns no open row needs are dropped)
+        jv = np.argmax(viol, axis=1)  # (B, m)
+        cut = ~done[:, None] & cyc.active & (np.take_along_axis(viol, jv[:, None, :], axis=1)[:, 0] > CUT_TOL)
+        cols = np.flatnonzero(np.any(cut, axis=0))
+        if not len(cols):
+            break
+        K = np.concatenate([K, np.where(cut[:, cols], jv[:, cols], K[:, :1])], axis=1)
     assert result is not None
     ok = done & result.valid & ~empty_rows
     return _measure(result, Kf, v, g, gerr, ok, empty_rows, delta)
