@@ -18,7 +18,7 @@ from scipy.special import ndtr
 import psp_lang.api as api
 from psp_lang.inference.bvn import bvn_lower
 from psp_lang.inference.planar import _angular_hunter
-from psp_lang.inference.polygon import polygon_measure
+from psp_lang.inference.polygon import cone_measure, polygon_measure
 
 EX = Path(__file__).resolve().parent.parent / "examples"
 
@@ -199,3 +199,19 @@ def test_bivariate_normal_small_probabilities_absolute_error() -> None:
             ref = _bvn_reference(h, k, r)
             got = float(bvn_lower(np.array([h]), np.array([k]), np.array([r]))[0])
             assert abs(got - ref) <= 1e-16 + 1e-12 * ref, (h, k, r, got, ref)
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.05, 3.0))
+def test_cone_path_agrees_with_the_polygon_path(seed: int, arc: float) -> None:
+    """Lines through one point (Figure 1's shape): the O(T) cone path and the general path agree."""
+    rng = np.random.default_rng(seed)
+    n = 40
+    th = rng.uniform(0, 2 * np.pi) + np.sort(rng.uniform(0, arc, n))
+    v = np.stack([np.cos(th), np.sin(th)], axis=1)[None]
+    apex = rng.normal(size=2) * 1.5
+    g = (v[0] @ apex)[None]
+    c, p = cone_measure(v, g, np.zeros((1, n))), polygon_measure(v, g, np.zeros((1, n)))
+    assert c.ok[0] and p.ok[0]
+    assert c.p_lo[0] <= 1 - p.q_lo[0] and p.p_lo[0] <= 1 - c.q_lo[0]
+    assert 1 - c.q_lo[0] - c.p_lo[0] < 1e-12

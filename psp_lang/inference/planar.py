@@ -22,7 +22,7 @@ from .covariance import cov_node
 from .formula import ORDER_OPS, SLACK, And, Atom, AtomRef, Formula, Kind, Not, nnf
 from .moments import scaled_ratio
 from .plan import Plan
-from .polygon import polygon_measure
+from .polygon import cone_measure, polygon_measure
 
 
 @dataclass(frozen=True)
@@ -100,10 +100,11 @@ def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
     # For moderate magnitudes (all in [1e-100, 1e100] or 0; the common case) E = 0 and u = c s directly.
     with np.errstate(all="ignore"):
         ab = np.abs(np.concatenate([c.reshape(B, -1), S.reshape(B, -1), mu, t], axis=1))
-        moderate = bool(np.all((ab < 1e100) & ((ab > 1e-100) | (ab == 0))))
-        good = np.all(np.isfinite(S.reshape(B, -1)), axis=1) & np.all(np.isfinite(mu), axis=1) \
-            & np.all(np.isfinite(c.reshape(B, -1)), axis=1) & ~np.any(np.isnan(t), axis=1)
-        good &= (S[:, 0, 0] > 0) & (S[:, 1, 1] > 0)
+        moderate = bool(np.all((ab < 1e100) & ((ab > 1e-100) | (ab == 0))))  # (then all are finite too)
+        good = (S[:, 0, 0] > 0) & (S[:, 1, 1] > 0)
+        if not moderate:
+            good &= np.all(np.isfinite(S.reshape(B, -1)), axis=1) & np.all(np.isfinite(mu), axis=1) \
+                & np.all(np.isfinite(c.reshape(B, -1)), axis=1) & ~np.any(np.isnan(t), axis=1)
         s = np.sqrt(np.where(good[:, None], np.stack([S[:, 0, 0], S[:, 1, 1]], axis=1), 1.0))
         rho = S[:, 0, 1] / s[:, 0] / s[:, 1]
         good &= np.abs(rho) < 1.0 - 1e-10
@@ -137,9 +138,17 @@ def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
         gerr = (0.41 * gamma) * (np.abs(A) + M + np.sum(np.abs(uz), axis=2)) / sd + 0.5 * gamma
         gerr = np.where(good[:, None], np.where(np.isfinite(gerr), gerr, 1.0), 0.0)  # per literal
     q = special.ndtr(-g)
-    poly = polygon_measure(v, g, gerr)
-    exact = poly.ok & good
-    p_lo, q_lo = poly.p_lo, poly.q_lo
+    # every line through one point (all thresholds 0, as Figure 1's w . x_i > 0): a cone, two edges
+    cone = cone_measure(v, g, gerr) if bool(np.all(t == 0)) else None
+    if cone is not None and bool(np.all(cone.ok | ~good)):
+        exact, p_lo, q_lo = cone.ok & good, cone.p_lo, cone.q_lo
+    else:
+        poly = polygon_measure(v, g, gerr)
+        exact = poly.ok & good
+        p_lo, q_lo = poly.p_lo, poly.q_lo
+        if cone is not None:  # rows the cone path certified keep its (equally exact) answer
+            exact, p_lo, q_lo = exact | (cone.ok & good), np.where(cone.ok, cone.p_lo, p_lo), \
+                np.where(cone.ok, cone.q_lo, q_lo)
     if not exact[good].all():  # the angular Hunter bound where the polygon is not certified
         hp, hq = _angular_hunter(v, g, q, 3.0 * np.sum(gerr, axis=1))  # q_i and the pairs move
         p_lo, q_lo = np.where(exact, p_lo, hp), np.where(exact, q_lo, hq)

@@ -182,7 +182,8 @@ def polygon_measure(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMe
         if np.any(new):
             ax = np.max(np.where(cyc.active[..., None], np.abs(cyc.x), 0.0), axis=(1, 2))
             xe = np.max(cyc.xerr, axis=1)
-            dl = wmax + 4 * EPS * (ax + np.max(np.abs(g), axis=1)) + xe  # bounds max_j (worst_j + its rounding)
+            # bounds max_j (worst_j + its rounding + gerr_j: the program's own line may sit gerr_j further in)
+            dl = wmax + 4 * EPS * (ax + np.max(np.abs(g), axis=1)) + xe + np.max(gerr, axis=1)
             delta = np.where(new, np.maximum(dl, 0.0), delta)
             empty_rows |= new & cyc.empty
         done |= settled
@@ -198,6 +199,47 @@ def polygon_measure(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMe
     assert result is not None
     ok = done & result.valid & ~empty_rows
     return _measure(result, Kf, v, g, gerr, ok, empty_rows, delta)
+
+
+CONE_MARGIN = 1e-8  # a cone's normals must span an arc in (CONE_MARGIN, pi - CONE_MARGIN) for cone_measure
+ANGLE_ERR = 16 * EPS  # bounds the rounding of a normal's computed turn (the whitening's and arctan2's)
+
+
+def cone_measure(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMeasure:
+    """The polygon's measure for rows whose lines all pass through one point (a cone, as Figure 1's
+    w . x_i > 0), in O(T): two constraints and one bivariate normal per row. Rows whose normals do not
+    clearly span an arc in (0, pi) are not certified here (``ok`` False; use ``polygon_measure``).
+
+    Sound: in exact arithmetic every normal is a nonnegative combination of the two at the ends of the
+    arc (which is shorter than pi), so the cone is the wedge of those two. Rounding: a normal may lie
+    outside the computed arc by at most ANGLE_ERR, so the cone differs from the wedge by at most two
+    wedges of that angle at the apex a, each of measure <= ANGLE_ERR (1/pi + |a| / sqrt(2 pi)) (in polar
+    coordinates about a, the radial integral of the density is at most that per radian); a line shifted
+    by its gerr_j (the program's own rounding) cuts off only points within 2 gerr_j of one of the wedge's
+    edges (a normal in the arc has a coefficient >= 1/2 on one end), of measure <= 2 * 0.4 * 2 gerr_j.
+    """
+    B = v.shape[0]
+    rows = np.arange(B)
+    a0, a1 = v[:, :1, 0], v[:, :1, 1]
+    turn = np.arctan2(a0 * v[..., 1] - a1 * v[..., 0], a0 * v[..., 0] + a1 * v[..., 1])  # from the first normal
+    ia, ib = np.argmin(turn, axis=1), np.argmax(turn, axis=1)
+    alpha = turn[rows, ib] - turn[rows, ia]
+    va, vb, ga, gb = v[rows, ia], v[rows, ib], g[rows, ia], g[rows, ib]
+    r = np.clip(va[:, 0] * vb[:, 0] + va[:, 1] * vb[:, 1], -1.0, 1.0)
+    det = va[:, 0] * vb[:, 1] - va[:, 1] * vb[:, 0]  # sin(alpha) > 0
+    ok = (alpha > CONE_MARGIN) & (alpha < np.pi - CONE_MARGIN) & np.isfinite(ga) & np.isfinite(gb)
+    with np.errstate(all="ignore"):
+        apex = np.hypot(ga * vb[:, 1] - gb * va[:, 1], gb * va[:, 0] - ga * vb[:, 0]) / np.where(ok, det, 1.0)
+        plo, phi = bvn_bracket(-ga, -gb, r)  # Pr(both fail)
+        qa, qb = ndtr(-ga), ndtr(-gb)
+        dens = 1.0 / (2 * np.pi * np.sqrt(np.maximum(1.0 - r * r, 1e-18)))
+        allow = (3 * TERM_ERR + 8 * EPS * (1 + qa + qb) + 4 * EPS * dens + 1.2 * (gerr[rows, ia] + gerr[rows, ib])
+                 + 1.6 * np.max(gerr, axis=1) + 2 * ANGLE_ERR * (1 / np.pi + 0.4 * apex))
+        p_lo = 1.0 - (qa + qb - plo) - allow
+        q_lo = qa + qb - phi - allow
+    ok &= np.isfinite(p_lo) & np.isfinite(q_lo)
+    return PolygonMeasure(np.where(ok, np.clip(p_lo, 0.0, 1.0), 0.0), np.where(ok, np.clip(q_lo, 0.0, 1.0), 0.0),
+                          ok, np.where(ok, 2, 0))
 
 
 def _expand(mask: np.ndarray, like: np.ndarray) -> np.ndarray:
