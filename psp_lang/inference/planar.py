@@ -100,7 +100,8 @@ def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
     # For moderate magnitudes (all in [1e-100, 1e100] or 0; the common case) E = 0 and u = c s directly.
     with np.errstate(all="ignore"):
         ab = np.abs(np.concatenate([c.reshape(B, -1), S.reshape(B, -1), mu, t], axis=1))
-        moderate = bool(np.all((ab < 1e100) & ((ab > 1e-100) | (ab == 0))))  # (then all are finite too)
+        # (a NaN fails the first test; then all are finite too)
+        moderate = bool(np.max(ab) < 1e100) and bool(np.all(ab[ab <= 1e-100] == 0))
         good = (S[:, 0, 0] > 0) & (S[:, 1, 1] > 0)
         if not moderate:
             good &= np.all(np.isfinite(S.reshape(B, -1)), axis=1) & np.all(np.isfinite(mu), axis=1) \
@@ -120,14 +121,15 @@ def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
             E = np.where(nz.any(axis=2), np.max(np.where(nz, ue, -(1 << 30)), axis=2), 0)  # (B, n)
             u = np.ldexp(um, np.maximum(ue - E[..., None], -2200))
         zm = np.where(good[:, None], mu / s, 0.0)  # standardised means
-        w = np.stack([u[..., 0] + rho[:, None] * u[..., 1], np.sqrt(1 - rho * rho)[:, None] * u[..., 1]], axis=2)
-        sd = np.sqrt(np.sum(w * w, axis=2))
+        u0, u1 = u[..., 0], u[..., 1]
+        w0, w1 = u0 + rho[:, None] * u1, np.sqrt(1 - rho * rho)[:, None] * u1
+        sd = np.sqrt(w0 * w0 + w1 * w1)
         good &= np.all(sd > 0, axis=1)
-        sd = np.where(sd > 0, sd, 1.0)
-        eps = info.eps[None, :]
-        v = eps[..., None] * w / sd[..., None]
-        A, uz = (t if moderate else scaled_ratio(t, 1.0, E)), u * zm[:, None, :]
-        g = eps * (A - np.sum(uz, axis=2)) / sd  # success: v . xi < g
+        f = info.eps[None, :] / np.where(sd > 0, sd, 1.0)  # the literal's sign over its sd
+        v = np.stack([w0 * f, w1 * f], axis=2)
+        A = t if moderate else scaled_ratio(t, 1.0, E)
+        uz0, uz1 = u0 * zm[:, :1], u1 * zm[:, 1:]
+        g = (A - (uz0 + uz1)) * f  # success: v . xi < g
         good &= ~np.any(np.isnan(g), axis=1)
         g = np.where(good[:, None], g, 0.0)
         # rounding of g when the threshold or the mean is far from the sd's scale (see TemplateValues.standard_err)
@@ -135,8 +137,8 @@ def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
         # and the program's own rounding: its double arithmetic passed through magnitudes up to mag (Atom.mag)
         mag = np.abs(vals[:, info.mag])
         M = mag if moderate else np.abs(scaled_ratio(mag, 1.0, E))
-        gerr = (0.41 * gamma) * (np.abs(A) + M + np.sum(np.abs(uz), axis=2)) / sd + 0.5 * gamma
-        gerr = np.where(good[:, None], np.where(np.isfinite(gerr), gerr, 1.0), 0.0)  # per literal
+        gerr = (0.41 * gamma) * (np.abs(A) + M + np.abs(uz0) + np.abs(uz1)) * np.abs(f) + 0.5 * gamma
+        gerr = np.where(good[:, None] & np.isfinite(gerr), gerr, np.where(good[:, None], 1.0, 0.0))  # per literal
     q = special.ndtr(-g)
     # every line through one point (all thresholds 0, as Figure 1's w . x_i > 0): a cone, two edges
     cone = cone_measure(v, g, gerr) if bool(np.all(t == 0)) else None
