@@ -105,8 +105,9 @@ class BoundPlan:
     """What a query reads: independent components of conjuncts and how each is bounded.
 
     A component is evaluated whole (templates, exact where possible), on a grid (non-affine atoms over at most
-    two Gaussian dimensions), by the angular Hunter bound (planar), or by Hunter's bound along the chain of
-    consecutive conjuncts (also the fallback for a planar component whose plane is singular).
+    two Gaussian dimensions), as an exact polygon (planar; the angular Hunter bound where that cannot
+    certify), or by Hunter's bound along the chain of consecutive conjuncts (also the fallback for a planar
+    component whose plane is singular).
     """
 
     plan: Plan
@@ -116,7 +117,7 @@ class BoundPlan:
     single_comp: np.ndarray  # one-conjunct whole components ...
     single_conj: np.ndarray  # ... and their conjunct (for --explain)
     chains: Chains
-    planar: dict[int, PlanarInfo]  # planar components: their index arrays
+    planar: dict[int, PlanarInfo]  # planar components (polygons): their index arrays
     grids: dict[int, list[int]]  # grid components: their Gaussian variables
     methods: dict[int, ComponentMethod]  # components taken by a method of BUILDERS
     kinds: list[str]  # per component, the name of the method that bounds it

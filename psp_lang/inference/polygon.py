@@ -5,6 +5,10 @@ Input, per row of a batch: unit outward normals ``v_i`` and offsets ``g_i`` of h
 Output: lower and upper bounds on ``Pr(xi in P)``, ``P = intersection of the H_i`` (bounded or not, a
 wedge, a strip, empty or the whole plane), and a mask of the rows where they are certified.
 
+Two paths. ``cone_measure``: when every line passes through one point (all thresholds 0, as Figure 1's
+``w . x_i > 0``) the polygon is the wedge of the two normals at the ends of their arc, found in O(T)
+(see its docstring for its proof). ``polygon_measure``, for any half-planes, below.
+
 Method. The polygon is clipped to the box ``|xi_1|, |xi_2| <= R_BOX = 10`` (four more half-planes), which moves
 the measure by at most ``Pr(outside the box) <= 4 Phi(-10) < 3.1e-23``; so ``Q = P intersect box`` is a
 bounded convex polygon. Its edges, in counter-clockwise order, are found by cutting planes on a few
@@ -30,7 +34,8 @@ long as the identity is evaluated on a true edge cycle of ``Q_A``. The cycle is 
 successor map turns counter-clockwise by less than pi at every vertex and the turns add up to exactly one
 full turn (one closed convex polygon), else the row is not certified. (b) Lower bound: let ``delta`` bound,
 over every constraint ``j`` and every vertex ``x`` of ``Q_A``, ``v_j . x - g_j`` (computed, plus the
-rounding of the vertex and of the product). Every point of ``Q_A`` that violates some ``j`` then lies
+rounding of the vertex and of the product, plus ``gerr_j``: the program's own line may lie that much
+further in). Every point of ``Q_A`` that violates some ``j`` then lies
 within ``delta`` of ``Q_A``'s boundary, i.e. in ``Q_A`` minus ``Q_A`` with every offset lowered by
 ``delta``, whose measure is at most ``|A| phi(0) delta``; so ``Pr(P) >= Pr(Q_A) - 0.4 |A| delta -
 Pr(outside box)``. Near-ties in the selection (several lines through one vertex, as all of Figure 1's do)
@@ -39,8 +44,9 @@ therefore cost only ``0.4 |A|`` times the rounding of one vertex, never a sum ov
 ``bvn_bracket`` (sound as ``|rho| -> 1``) and within ``TERM_ERR`` (see ``bvn``), ``rho``'s own rounding
 moves it by at most ``4 eps phi_2`` (the density bounds the derivative in ``rho``), and the caller's
 per-constraint allowance ``gerr`` on ``g_i`` moves each of the three terms an edge is in by at most
-``0.4 gerr_i``. All of these are added to the width, so the interval is certified; it is ~1e-14 wide and
-does not grow with the number of constraints.
+``0.4 gerr_i``. All of these are added to the width, so the interval is certified; it is ~1e-13 wide and
+does not grow with the number of constraints. Edges meeting at nearly 0 or pi (``|rho|`` within 1e-9 of
+1) get ``bvn_bracket``'s wider interval: sound, but not 1e-13.
 """
 
 from __future__ import annotations
