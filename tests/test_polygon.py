@@ -57,7 +57,7 @@ def test_strip_half_plane_empty_and_whole_plane() -> None:
     lo, hi, ok = _measure([[1, 0], [-1, 0]], [-1.0, 0.5])  # x < -1 and x > 0.5
     assert ok and lo == 0.0 and hi <= 1e-15
     lo, hi, ok = _measure([[1, 0], [0, 1]], [1e300, np.inf])
-    assert ok and hi == 1.0 and lo >= 1 - 1e-13
+    assert ok and hi == 1.0 and 1 - 1e-13 <= lo < 1.0
     lo, hi, ok = _measure([[1, 0], [1, 0]], [0.25, 0.25])  # the same constraint twice
     _contains(lo, hi, float(ndtr(0.25)))
 
@@ -215,3 +215,17 @@ def test_cone_path_agrees_with_the_polygon_path(seed: int, arc: float) -> None:
     assert c.ok[0] and p.ok[0]
     assert c.p_lo[0] <= 1 - p.q_lo[0] and p.p_lo[0] <= 1 - c.q_lo[0]
     assert 1 - c.q_lo[0] - c.p_lo[0] < 1e-12
+
+
+def test_figure1_batch_mixes_cones_and_empty_cones() -> None:
+    """A batch where one candidate's points surround the origin (the cone is a single point: neither exact
+    path certifies it, the angular Hunter bound does) and the others are ordinary cones (the cone path);
+    each row as if queried alone."""
+    prog = api.load(EX / "avoid_obstacle_any.psp")
+    p = _fig1(30)
+    around = {**p, "x": np.concatenate([p["x"][:27], -p["x"][:3]], axis=0)}
+    r = prog.query_batch([p, around, p])
+    assert r.lower_bound[1] == 0.0 and r.upper_bound[1] < 1e-6
+    one = prog.query(p, samples=0)
+    assert r.lower_bound[0] == one.lower_bound and r.upper_bound[2] == one.upper_bound
+    assert r.upper_bound[0] - r.lower_bound[0] < 1e-12

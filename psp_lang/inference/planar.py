@@ -142,15 +142,15 @@ def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
     q = special.ndtr(-g)
     # every line through one point (all thresholds 0, as Figure 1's w . x_i > 0): a cone, two edges
     cone = cone_measure(v, g, gerr) if bool(np.all(t == 0)) else None
-    if cone is not None and bool(np.all(cone.ok | ~good)):
-        exact, p_lo, q_lo = cone.ok & good, cone.p_lo, cone.q_lo
-    else:
+    if cone is None:
         poly = polygon_measure(v, g, gerr)
-        exact = poly.ok & good
-        p_lo, q_lo = poly.p_lo, poly.q_lo
-        if cone is not None:  # rows the cone path certified keep its (equally exact) answer
-            exact, p_lo, q_lo = exact | (cone.ok & good), np.where(cone.ok, cone.p_lo, p_lo), \
-                np.where(cone.ok, cone.q_lo, q_lo)
+        exact, p_lo, q_lo = poly.ok & good, poly.p_lo, poly.q_lo
+    else:
+        exact, p_lo, q_lo = cone.ok & good, cone.p_lo, cone.q_lo
+        rest = np.flatnonzero(~cone.ok & good)  # rows the cone path does not certify: the general path
+        if len(rest):
+            poly = polygon_measure(v[rest], g[rest], gerr[rest])
+            exact[rest], p_lo[rest], q_lo[rest] = poly.ok, poly.p_lo, poly.q_lo
     if not exact[good].all():  # the angular Hunter bound where the polygon is not certified
         hp, hq = _angular_hunter(v, g, q, 3.0 * np.sum(gerr, axis=1))  # q_i and the pairs move
         p_lo, q_lo = np.where(exact, p_lo, hp), np.where(exact, q_lo, hq)

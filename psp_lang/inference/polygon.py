@@ -64,6 +64,7 @@ MAX_ROUNDS = 12  # cutting-plane rounds before a row is left to the fallback ...
 MAX_CANDIDATES = 64  # ... or candidate constraints
 TERM_ERR = 5e-15  # absolute error allowed for each normal / bivariate normal term
 EPS = 2.0 ** -52
+FLOOR = 8 * EPS  # added to every allowance: no bound rounds to 0 or 1 when the truth is only near it
 LENGTH_TOL = 1e-12  # segments shorter than this are not edges (the vertex check measures the difference)
 CUT_TOL = 1e-9  # a constraint violated by more than this at a vertex joins the candidates
 _BOX_V = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
@@ -239,7 +240,7 @@ def cone_measure(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMeasu
         plo, phi = bvn_bracket(-ga, -gb, r)  # Pr(both fail)
         qa, qb = ndtr(-ga), ndtr(-gb)
         dens = 1.0 / (2 * np.pi * np.sqrt(np.maximum(1.0 - r * r, 1e-18)))
-        allow = (3 * TERM_ERR + 8 * EPS * (1 + qa + qb) + 4 * EPS * dens + 1.2 * (gerr[rows, ia] + gerr[rows, ib])
+        allow = (3 * TERM_ERR + FLOOR + 8 * EPS * (1 + qa + qb) + 4 * EPS * dens + 1.2 * (gerr[rows, ia] + gerr[rows, ib])
                  + 1.6 * np.max(gerr, axis=1) + 2 * ANGLE_ERR * (1 / np.pi + 0.4 * apex))
         p_lo = 1.0 - (qa + qb - plo) - allow
         q_lo = qa + qb - phi - allow
@@ -291,11 +292,12 @@ def _measure(cyc: _Cycle, K: np.ndarray, v: np.ndarray, g: np.ndarray, gerr: np.
     rerr = np.sum(np.where(pair, 4 * EPS * dens, 0.0), axis=1)
     ge = np.where(act, gerr[rows, K], 0.0)
     allow = (TERM_ERR * (nact + npair) + 4 * EPS * (1.0 + fail_mid) * (nact + npair) + rerr
-             + 1.2 * np.sum(ge, axis=1) + 0.4 * nact * delta + BOX_MASS)
+             + 1.2 * np.sum(ge, axis=1) + 0.4 * nact * delta + BOX_MASS + FLOOR)
     p_lo = np.clip(1.0 - f_hi - allow, 0.0, 1.0)
     q_lo = np.clip(f_lo - allow, 0.0, 1.0)
-    # an empty polygon (every candidate line's segment clearly empty): Pr(P) <= Pr(outside the box)
+    # an empty polygon (every candidate line's segment clearly empty): Pr(P) <= Pr(outside the box) < 1.1e-16,
+    # the largest failure lower bound below 1 (1 - BOX_MASS would round to 1)
     p_lo = np.where(empty, 0.0, p_lo)
-    q_lo = np.where(empty, 1.0 - BOX_MASS, q_lo)
+    q_lo = np.where(empty, np.nextafter(1.0, 0.0), q_lo)
     good = (ok | empty) & np.isfinite(p_lo) & np.isfinite(q_lo)
     return PolygonMeasure(np.where(good, p_lo, 0.0), np.where(good, q_lo, 0.0), good, np.where(good, nact, 0))
