@@ -45,7 +45,7 @@ def _upper_mid(h: np.ndarray, k: np.ndarray, r: np.ndarray, w: np.ndarray, x: np
     with np.errstate(over="ignore", invalid="ignore"):
         # clamped: exp of very negative arguments yields subnormals, which are slow and below 1e-300
         terms = np.exp(np.maximum((sn * hk[:, None] - hs[:, None]) / (1 - sn * sn), -700.0))
-    bvn = terms @ w
+    bvn = np.sum(terms * w, axis=1)  # not a matrix product: its summation order depends on the row count
     return bvn * asr / (2 * np.pi) + ndtr(-h) * ndtr(-k)
 
 
