@@ -5,7 +5,8 @@ independent components (disjoint draws), whose bounds multiply. A component is b
 - whole (``templates`` + ``evaluate``): exact on one scalar variable or two Gaussian directions
   (``exact``), products of independent parts and Frechet bounds of dependent ones (``hunter``);
 - on a grid (``grid``) when its atoms are not affine but depend on at most two Gaussian dimensions;
-- by the angular Hunter bound (``planar``) when every conjunct is a Gaussian literal in one 2-D plane;
+- exactly as a convex polygon (``planar``, ``polygon``; the angular Hunter bound where that cannot certify) when
+  every conjunct is a Gaussian literal, or a conjunction of them, in one 2-D plane;
 - else by Hunter's second-order bound along a maximum-weight spanning forest of candidate pairs of its
   conjuncts (chosen per query from pairs chosen here: near in source order, within and across the unrolled
   source constraints), and second-order lower bounds on the union of failures (``hunter``).
@@ -131,8 +132,9 @@ class BoundPlan:
     """What a query reads: independent components of conjuncts and how each is bounded.
 
     A component is evaluated whole (templates, exact where possible), on a grid (non-affine atoms over at most
-    two Gaussian dimensions), by the angular Hunter bound (planar), or by Hunter's bound along the chain of
-    consecutive conjuncts (also the fallback for a planar component whose plane is singular).
+    two Gaussian dimensions), as an exact polygon (planar; the angular Hunter bound where that cannot
+    certify), or by Hunter's bound along the chain of consecutive conjuncts (also the fallback for a planar
+    component whose plane is singular).
     """
 
     plan: Plan
@@ -142,7 +144,7 @@ class BoundPlan:
     single_comp: np.ndarray  # one-conjunct whole components ...
     single_conj: np.ndarray  # ... and their conjunct (for --explain)
     chains: Chains
-    planar: dict[int, PlanarInfo]  # planar components: their index arrays
+    planar: dict[int, PlanarInfo]  # planar components (polygons): their index arrays
     grids: dict[int, list[int]]  # grid components: their Gaussian variables
     methods: dict[int, ComponentMethod]  # components taken by a method of BUILDERS
     kinds: list[str]  # per component, the name of the method that bounds it
@@ -242,7 +244,7 @@ def _chain_candidates(plan: Plan, mem: list[int]) -> np.ndarray:
 def _kind_name(kind: str, method: ComponentMethod | None) -> str:
     if method is not None:
         return method.name
-    return {"whole": "exact", "chain": "hunter-chain", "planar": "hunter-angular", "cut": "none"}.get(kind, kind)
+    return {"whole": "exact", "chain": "hunter-chain", "planar": "exact-polygon", "cut": "none"}.get(kind, kind)
 
 
 @dataclass(frozen=True)
@@ -378,8 +380,10 @@ def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],
         methods.add("exact" if not notes else "partial")
     planar: dict[int, PlanarBounds] = {}
     for ci, info in bp.planar.items():
-        planar[ci] = planar_bounds(info, vals)
-        methods.add("hunter-angular")
+        planar[ci] = pb = planar_bounds(info, vals)
+        methods.add("exact-polygon")
+        if not np.all(pb.exact | pb.degenerate):
+            methods.add("hunter-angular")
     ch = bp.chains
     if ch.any_plain or any(bool(np.any(r.degenerate)) for r in planar.values()):
         cp, cq = ch.conjuncts.bounds(plan, vals, notes)
@@ -406,7 +410,7 @@ def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],
         methods.add(m.name)
     if bp.cut:
         notes.add(D.bound_formula_too_large(MAX_SHARED_TREE))
-    for ci, (pl, ql, qs, degenerate) in planar.items():
+    for ci, (pl, ql, qs, degenerate, _) in planar.items():
         mem = np.array(bp.comp_members[ci], dtype=np.int64)
         comp_p[:, ci] = np.where(degenerate, comp_p[:, ci], pl)
         comp_q[:, ci] = np.where(degenerate, comp_q[:, ci], ql)
