@@ -2022,3 +2022,18 @@ def grid_undecided(line: int) -> str:
     return (f"line {line}: the certified grid could not decide this comparison on any cell (an operation "
             "without a usable interval meaning here, such as tan, atan2, pow or sin/cos over a wide range); "
             "it contributes [0, 1]")
+
+
+# --- inference/markov.py
+
+
+def markov_too_costly(level: int, work: float) -> str:
+    """The note when a level of the Gauss-Markov recursion would cost too much to run."""
+    return (f"the Gauss-Markov recursion's level {level} would evaluate {work:.3g} kernel entries; "
+            "that level was skipped (the coarser level's bound stands)")
+
+
+def markov_row_unbounded() -> str:
+    """The note when some parameter values are outside what the Gauss-Markov recursion certifies."""
+    return ("the Gauss-Markov recursion cannot certify these parameter values (a zero or non-finite noise "
+            "variance, or magnitudes beyond 1e80 or below 1e-80): that part is bounded by [0, 1]")

@@ -1,0 +1,525 @@
+"""Gauss-Markov chains along a loop: a component whose comparisons read a scalar state carried step to step
+with fresh Gaussian noise (random walk, AR(1), scalar linear dynamics with drift, an uncertain Gaussian start,
+time-varying corridors) in; certified bounds on Pr(every step's predicate holds) out, by a recursion of
+sub-densities on Gauss-Legendre nodes with a proven remainder.
+
+Structure (found once per plan, from the affine forms). Every atom of the component is a Gaussian comparison
+lambda_j Y_t op thr_j, where Y_1, ..., Y_T are linear forms over scalar Gaussian draws (no MVN component) whose
+supports are strictly nested, S_1 < S_2 < ... < S_T, and Y_t restricted to S_{t-1} is kappa_t Y_{t-1}. Both
+lambda_j and kappa_t are recognised symbolically: a coefficient node is read as a sign times a product of
+deterministic leaf nodes (``mul`` / ``neg`` / constants +-1), and a ratio of two coefficients is accepted only
+when the leaves of one are a sub-multiset of the other's, the same for every variable. Then, in the real
+arithmetic the program describes, Y_t = kappa_t Y_{t-1} + W_t with W_t = sum over F_t = S_t - S_{t-1} of c_s Z_s,
+a Gaussian N(mu_t, sigma_t^2) independent of Y_1..Y_{t-1} (the Z_s of F_t are fresh independent draws): a
+Gauss-Markov chain. Each conjunct must read one step only (it becomes part of that step's "safe" predicate
+A_t), except at most one conjunct that is an OR of per-step formulas (the "eventually" part of reach-avoid,
+goal sets G_t). The per-step predicates are boolean formulas of the step's atoms and deterministic bools, so
+their truth sets are unions of the open intervals between the atoms' break points thr_j / lambda_j.
+
+Recursion. f_1 = A_1 phi(. ; mu_1, sigma_1) and f_t(y) = A_t(y) int f_{t-1}(x) phi_t(y - kappa_t x - mu_t) dx;
+Pr(component) = int f_T. (Reach-avoid: two sub-densities, not yet reached N and reached R:
+R_t = A_t (conv R_{t-1} + G_t conv N_{t-1}), N_t = A_t (1 - G_t) conv N_{t-1}, answer int R_T.) Each step's
+true set is cut into elementary intervals (between breaks), clipped to the window m_t +- K s_t (m_t, s_t:
+the exact unconditional mean and sd of Y_t), and each piece into equal panels with a 6-node Gauss-Legendre
+rule. The recursion carries, at every node, a lower and an upper bound on the sub-density there.
+
+Soundness.
+(1) Quadrature remainder. On each elementary interval, f_{t-1} equals a convolution int nu(dz) phi_{sigma}(x -
+a(z)) of a measure nu of mass <= 1 (for t - 1 = 1, nu is a unit point mass), so the integrand
+g(x) = f_{t-1}(x) phi_{sigma'}(y - kappa x - mu) is a mixture of products of two Gaussian factors in x; such a
+product equals C exp(-tau (x - x0)^2 / 2) with tau = 1/sigma^2 + kappa^2/sigma'^2 and C <= 1/(2 pi sigma
+sigma'). Hence |g^(n)| <= tau^(n/2) e_n / (2 pi sigma sigma') with e_n = sup |He_n(v)| exp(-v^2/2) <=
+1.086435 sqrt(n!) (Cramer's inequality for Hermite functions, using exp(-v^2/2) <= exp(-v^2/4)). The final
+mass int f_T uses the same bound with one factor: |f_T^(n)| <= e_n / (sqrt(2 pi) sigma^(n+1)). The m-point
+Gauss-Legendre error on a panel of width H is at most H^(2m+1) (m!)^4 / ((2m+1) ((2m)!)^3) sup |g^(2m)|; the
+weights are positive, so replacing f_{t-1} at the nodes by lower (upper) bounds and subtracting (adding) the
+summed remainder E gives lower (upper) bounds of f_t at every node of step t (lower ones clipped at 0). The
+two-density recursion only adds and masks (0/1 on an elementary interval) nonnegative functions: monotone.
+(2) Windows. Pr(all A_t) <= Pr(all A_t and Y_t in W_t) + sum_t Pr(Y_t not in W_t), and the last terms are
+2 Phi(-K') for the exact Gaussian marginal of Y_t (K' shrinks K by the rounding of m_t and s_t). The lower
+recursion drops mass outside the windows (it is >= 0).
+(3) Break points. The computed breaks b = thr / lambda and the program's own rounding of its comparison
+(Atom.mag, and a few eps per step of the magnitudes the state reaches) place each true break within delta of
+b. Using the nominal sets changes the probability by at most sum_t Pr(Y_t within delta of some break) <=
+sum 2 delta / (s_t sqrt(2 pi)) (the marginal density is at most 1/(s_t sqrt(2 pi))): subtracted from the
+lower and added to the upper bound. Representative points between breaks decide the predicates exactly
+away from these bands.
+(4) Floating point. Each kernel value exp(-z^2/2) / (sigma sqrt(2 pi)) is computed with relative error at most
+rho_t = 320 eps R_t + 20 eps, R_t the largest |y| + |kappa x| + |mu| over sigma at that step (|z| <= 40 where
+the value matters; below that it underflows and the missed mass is added to E); each sum of N_t nonnegative
+terms adds N_t eps relatively, node positions move by 4 eps (|a| + |b|) (covered by the first derivative
+bound times the interval length). By induction the computed lower bounds are at most prod (1 + rho_t) times
+the exact recursion's, the computed upper bounds at least prod (1 + rho_t)^-1 times it, so the final lower
+bound is multiplied by 1 - 2 sum rho and the upper by 1 + 2 sum rho (rows where that sum exceeds 1e-3, or whose
+magnitudes leave [1e-80, 1e80], are not bounded here: (0, 0) with a note). ``formula.SLACK`` is subtracted
+at the end. kappa_t is the exact product of its leaves' values (the rounding of that product is inside
+rho_t's |z| allowance through R_t); coefficients are the values of their deterministic nodes, as in every
+other method of the engine.
+
+Levels refine the panels (panel width times sqrt(tau) = 2.5, 1.6, 1.0, 0.6): the remainder falls by about
+the 13th power of that ratio. Work per level is estimated before allocating; the kernel is built one step at
+a time, in row chunks of bounded size.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import special
+
+from .. import diagnostics as D
+from ..ir.program import RANDOM
+from ..operators import VEC
+from .formula import SLACK, And, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, junction, nnf, tree_size
+from .methods import Bounds, Component, Context
+from .plan import Plan
+
+EPS = 2.0**-53
+GL_M = 6  # Gauss-Legendre nodes per panel
+_XI, _OMEGA = np.polynomial.legendre.leggauss(GL_M)
+GL_C = math.factorial(GL_M) ** 4 / ((2 * GL_M + 1) * math.factorial(2 * GL_M) ** 3)
+CRAMER = 1.086435  # sup |He_n(v)| exp(-v^2/4) <= CRAMER sqrt(n!)
+E_2M = CRAMER * math.sqrt(math.factorial(2 * GL_M)) * (1 + 1e-9)
+E_1 = CRAMER * (1 + 1e-9)
+RATIOS = (2.5, 1.6, 1.0, 0.6)  # panel width times sqrt(tau), per level
+K_WINDOW = 8.5  # windows are m_t +- K s_t
+MAX_PANELS = 400  # panels of one elementary interval at one step
+MAX_WORK = 150_000_000  # kernel entries one query's rows may cost at one level (about 2 s)
+CHUNK_DOUBLES = 4_000_000  # kernel entries held at once (32 MB)
+MAX_TREE = 200_000  # formula nodes (as a tree) of a component looked into
+MIN_CONJUNCTS = 3  # with two conjuncts Hunter's bound is exact
+MODERATE = 1e80  # magnitudes outside [1/MODERATE, MODERATE] are not bounded here
+MAX_RHO = 1e-3
+SQ2PI = math.sqrt(2 * math.pi)
+
+
+@dataclass(frozen=True)
+class Ratio:
+    """sign * prod(vals[leaves]): a symbolic ratio of two coefficient nodes."""
+
+    sign: float
+    leaves: tuple[int, ...]
+
+
+@dataclass
+class StepGroup:
+    """Steps whose predicates share one shape: their indices, atom and det nodes by position."""
+
+    steps: np.ndarray  # (Tg,)
+    atoms: np.ndarray  # (Tg, na) atom ids (into the method's atom arrays)
+    dets: np.ndarray  # (Tg, nd) det node ids
+    ops: tuple[str, ...]  # per atom position
+    safe: Formula | None  # shape with AtomRef(pos) / DetRef(pos) leaves; None: true
+    goal: Formula | None  # None: false (or no goal part at all)
+
+
+@dataclass
+class MarkovChain:
+    """A component bounded by the Gauss-Markov recursion (see the module docstring)."""
+
+    plan: Plan
+    T: int
+    reach: bool  # a goal part: the two-density recursion
+    thr: np.ndarray  # (A,) threshold nodes of the atoms
+    mag: np.ndarray  # (A,) Atom.mag nodes (-1: none)
+    lam_sign: np.ndarray  # (A,)
+    lam_leaves: np.ndarray  # (A, L) leaf nodes, -1 padded
+    atom_step: np.ndarray  # (A,)
+    kap_sign: np.ndarray  # (T,)
+    kap_leaves: np.ndarray  # (T, L) -1 padded (row 0 unused)
+    fc: np.ndarray  # (T, F) innovation coefficient nodes, -1 padded
+    fm: np.ndarray  # (T, F) their means
+    fv: np.ndarray  # (T, F) their variances
+    groups: list[StepGroup]
+    name: str = "markov"
+    levels: int = len(RATIOS)
+
+    def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
+        """Lower bounds on Pr(component true) and Pr(component false), one per row of vals."""
+        with np.errstate(all="ignore"):
+            return self._bounds(vals, notes, level)
+
+    def _bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
+        B = vals.shape[0]
+        T = self.T
+        lam = self.lam_sign[None, :] * _prod(vals, self.lam_leaves)
+        thr = vals[:, self.thr]
+        mag = np.where(self.mag[None, :] >= 0, np.abs(vals[:, np.maximum(self.mag, 0)]), 0.0)
+        kap = self.kap_sign[None, :] * _prod(vals, self.kap_leaves)
+        kap[:, 0] = 0.0
+        live = self.fc >= 0
+        c = np.where(live, vals[:, np.maximum(self.fc, 0)], 0.0)
+        mu = np.sum(c * np.where(live, vals[:, np.maximum(self.fm, 0)], 0.0), axis=2)
+        var_raw = np.where(live, vals[:, np.maximum(self.fv, 0)], 0.0)
+        bad = ~np.isfinite(lam).all(axis=1) | np.isnan(thr).any(axis=1) | ~np.isfinite(kap).all(axis=1) \
+            | ~np.isfinite(mu).all(axis=1) | ~(var_raw >= 0).all(axis=(1, 2)) | ~np.isfinite(var_raw).all(axis=(1, 2))
+        var = np.sum(c * c * np.where(np.isfinite(var_raw), var_raw, 0.0), axis=2)
+        sig = np.sqrt(var)
+        bad |= ~(sig > 0).all(axis=1)
+        # unconditional moments of Y_t, and a bound on the magnitudes they were computed from
+        M = np.zeros((B, T))
+        V = np.zeros((B, T))
+        A = np.zeros((B, T))
+        M[:, 0], V[:, 0], A[:, 0] = mu[:, 0], var[:, 0], np.abs(mu[:, 0])
+        for t in range(1, T):
+            M[:, t] = kap[:, t] * M[:, t - 1] + mu[:, t]
+            V[:, t] = kap[:, t] ** 2 * V[:, t - 1] + var[:, t]
+            A[:, t] = np.abs(kap[:, t]) * A[:, t - 1] + np.abs(mu[:, t])
+        S = np.sqrt(V)
+        big = np.concatenate([np.abs(M) + K_WINDOW * S, sig, np.abs(kap), np.abs(mu)], axis=1)
+        nz = np.where(big == 0, 1.0, big)
+        bad |= ~np.isfinite(big).all(axis=1) | (nz.max(axis=1) > MODERATE) | (nz.min(axis=1) < 1.0 / MODERATE)
+        sd_ok = np.where(bad[:, None], 1.0, sig)
+        S = np.where(bad[:, None], 1.0, S)
+        M = np.where(bad[:, None], 0.0, M)
+        A = np.where(bad[:, None], 0.0, A)
+        kap = np.where(bad[:, None], 0.0, kap)
+        mu = np.where(bad[:, None], 0.0, mu)
+        steps = np.arange(T)
+        rel = 8.0 * (steps[None, :] + 2) * EPS
+        e_m = rel * (A + np.abs(M))
+        k_eff = (K_WINDOW * S * (1 - rel) - e_m) / (S * (1 + rel))
+        escapes = np.sum(2.0 * special.ndtr(-k_eff), axis=1)
+        w_lo, w_hi = M - K_WINDOW * S, M + K_WINDOW * S
+        # breaks and their rounding bands
+        lam_safe = np.where(lam == 0, 1.0, lam)
+        b = np.where(lam == 0, M[:, self.atom_step], thr / lam_safe)
+        b = np.where(np.isfinite(b), b, M[:, self.atom_step])
+        st = self.atom_step
+        delta = (64 + 4 * st[None, :]) * EPS * (np.abs(b) + mag / np.abs(lam_safe) + np.abs(M[:, st])
+                                               + K_WINDOW * S[:, st])
+        delta = np.where(lam == 0, 0.0, delta)
+        bands = np.sum(2.0 * delta / (S[:, st] * SQ2PI), axis=1)
+        bad |= ~np.isfinite(bands)
+        # tau and the remainder constant of integrating over the nodes of each step
+        nxt = np.minimum(steps + 1, T - 1)
+        last = steps == T - 1
+        tau = np.where(last[None, :], 1.0 / sd_ok**2, 1.0 / sd_ok**2 + kap[:, nxt] ** 2 / sd_ok[:, nxt] ** 2)
+        c0 = np.where(last[None, :], 1.0 / (SQ2PI * sd_ok), 1.0 / (2 * math.pi * sd_ok * sd_ok[:, nxt]))
+        rt = np.sqrt(tau)
+        # each step's elementary intervals, clipped to its window: (B, T, J), zero-length padding
+        parts = [(g, self._intervals(g, vals, lam, thr, b, w_lo, w_hi)) for g in self.groups]
+        Jm = max(x[0].shape[2] for _, x in parts)
+        L, Rr, G = np.zeros((B, T, Jm)), np.zeros((B, T, Jm)), np.zeros((B, T, Jm))
+        for g, (lg, rg, gg) in parts:
+            j = lg.shape[2]
+            L[:, g.steps, :j], Rr[:, g.steps, :j], G[:, g.steps, :j] = lg, rg, gg
+        L = np.where(bad[:, None, None], 0.0, L)
+        Rr = np.where(bad[:, None, None], 0.0, Rr)
+        ratio = RATIOS[min(level, len(RATIOS) - 1)]
+        need = np.ceil(np.max((Rr - L) * rt[:, :, None], initial=0.0) / ratio)
+        n = int(min(max(need, 1.0), MAX_PANELS))  # panels per interval, the same at every step
+        N = Jm * n * GL_M
+        # quadrature remainder per step (per row): panels * GL_C * (H sqrt(tau))^13 * E_2M * c0 / sqrt(tau),
+        # node placement (first derivative bound times the length), underflowed kernel values
+        H = (Rr - L) / n
+        r13 = np.sum((H * rt[:, :, None]) ** (2 * GL_M + 1), axis=2) * n
+        length = np.sum(Rr - L, axis=2)
+        pos = np.max(np.abs(L) + np.abs(Rr), axis=2, initial=0.0)
+        E = (GL_C * r13 * E_2M / rt + length * rt * E_1 * 4 * EPS * pos) * c0 * (1 + 1e-9) \
+            + 1e-300 * length / sd_ok[:, nxt]
+        # floating-point allowance
+        wmax = np.maximum(np.abs(w_lo), np.abs(w_hi))
+        prev = np.concatenate([np.zeros((B, 1)), wmax[:, :-1]], axis=1)
+        R = (wmax + np.abs(kap) * prev + np.abs(mu)) / sd_ok
+        rho = 2.0 * np.sum(320 * EPS * R + (N + 20) * EPS, axis=1)
+        bad |= ~(rho <= MAX_RHO)
+        bad |= ~np.isfinite(E).all(axis=1)
+        E = np.where(bad[:, None], 0.0, E)
+        y = (L[:, :, :, None, None] + H[:, :, :, None, None] * (np.arange(n)[:, None] + (_XI + 1) / 2)[None, None, None]
+             ).reshape(B, T, N)
+        w = np.broadcast_to((H / 2)[:, :, :, None, None] * _OMEGA, (B, T, Jm, n, GL_M)).reshape(B, T, N)
+        gf = np.broadcast_to(G[:, :, :, None, None], (B, T, Jm, n, GL_M)).reshape(B, T, N)
+        # a step whose nodes, source nodes and transition equal the previous step's reuses its kernel
+        same = np.zeros(T, dtype=bool)
+        if T > 2:
+            eq = np.all(y[:, 1:] == y[:, :-1], axis=(0, 2))
+            par = np.all((kap[:, 2:] == kap[:, 1:-1]) & (mu[:, 2:] == mu[:, 1:-1]) & (sd_ok[:, 2:] == sd_ok[:, 1:-1]),
+                         axis=0)
+            same[2:] = eq[1:] & eq[:-1] & par
+        work = B * (T - 1 - int(np.sum(same))) * N * N
+        if work > MAX_WORK:
+            notes.add(D.markov_too_costly(level + 1, work))
+            return np.zeros(B), np.zeros(B)
+        lo_mass = np.zeros(B)
+        hi_mass = np.ones(B)
+        step = max(1, CHUNK_DOUBLES // max(1, N * N))
+        for s0 in range(0, B, step):
+            rows = slice(s0, s0 + step)
+            lo_mass[rows], hi_mass[rows] = self._run(y[rows], w[rows], gf[rows], same, kap[rows], mu[rows],
+                                                     sd_ok[rows], E[rows])
+        lower = lo_mass * (1 - rho) - bands - SLACK
+        upper = hi_mass * (1 + rho) + bands + escapes + SLACK
+        if bad.any():
+            notes.add(D.markov_row_unbounded())
+        p_lo = np.where(bad, 0.0, np.clip(lower, 0.0, 1.0))
+        q_lo = np.where(bad | ~np.isfinite(upper), 0.0, np.clip(1.0 - upper, 0.0, 1.0))
+        return p_lo, q_lo
+
+    def _intervals(self, g: StepGroup, vals: np.ndarray, lam: np.ndarray, thr: np.ndarray, b: np.ndarray,
+                   w_lo: np.ndarray, w_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per row and step of a group, its true elementary intervals (clipped to the window), compacted to the
+        most any row has, and whether the goal holds on each: (B, Tg, J) arrays."""
+        B = vals.shape[0]
+        bg = np.sort(b[:, g.atoms], axis=2)  # (B, Tg, na)
+        span = np.abs(bg).max(axis=2, keepdims=True) + 1.0
+        reps = np.concatenate([bg[:, :, :1] - span, (bg[:, :, :-1] + bg[:, :, 1:]) / 2, bg[:, :, -1:] + span],
+                              axis=2)
+        truth = [VEC[op](lam[:, g.atoms[:, p]][:, :, None] * reps, thr[:, g.atoms[:, p]][:, :, None])
+                 for p, op in enumerate(g.ops)]
+        dets = [np.broadcast_to((vals[:, g.dets[:, p]] != 0)[:, :, None], reps.shape) for p in range(g.dets.shape[1])]
+        safe = _eval(g.safe, truth, dets, reps.shape, True)
+        goal = _eval(g.goal, truth, dets, reps.shape, False)
+        inf = np.full(bg[:, :, :1].shape, np.inf)
+        left = np.maximum(np.concatenate([-inf, bg], axis=2), w_lo[:, g.steps][:, :, None])
+        right = np.minimum(np.concatenate([bg, inf], axis=2), w_hi[:, g.steps][:, :, None])
+        keep = safe & (right > left)
+        Jg = int(np.max(np.sum(keep, axis=2), initial=0))
+        order = np.argsort(~keep, axis=2, kind="stable")[:, :, :Jg]
+        left = np.take_along_axis(left, order, axis=2)
+        right = np.take_along_axis(right, order, axis=2)
+        kept = np.take_along_axis(keep, order, axis=2)
+        right = np.where(kept, right, left)
+        left = np.where(np.isfinite(left), left, 0.0)
+        right = np.where(np.isfinite(right), right, left)
+        gl = np.take_along_axis(goal, order, axis=2).astype(float)
+        return left, right, gl if B else gl
+
+    def _run(self, y: np.ndarray, w: np.ndarray, gf: np.ndarray, same: np.ndarray, kap: np.ndarray, mu: np.ndarray,
+             sd: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The recursion for some rows, on nodes y with weights w (B, T, N): (lower, upper) on the final mass.
+        The columns carried are (lower, upper), or (lower N, upper N, lower R, upper R) for reach-avoid."""
+        dens = np.exp(-0.5 * ((y[:, 0] - mu[:, :1]) / sd[:, :1]) ** 2) / (sd[:, :1] * SQ2PI)
+        if self.reach:
+            g0 = gf[:, 0, :, None]
+            d = dens[:, :, None]
+            vec = np.concatenate([(1 - g0) * d, (1 - g0) * d, g0 * d, g0 * d], axis=2)
+        else:
+            vec = np.repeat(dens[:, :, None], 2, axis=2)
+        K = None
+        for t in range(1, self.T):
+            if K is None or not same[t]:
+                z = (y[:, t, :, None] - kap[:, t, None, None] * y[:, t - 1, None, :] - mu[:, t, None, None]) \
+                    / sd[:, t, None, None]
+                K = np.exp(-0.5 * z * z) / (sd[:, t, None, None] * SQ2PI)
+            pre = np.matmul(K, vec * w[:, t - 1, :, None])
+            e = E[:, t - 1, None, None]
+            pre[:, :, 0::2] = np.maximum(pre[:, :, 0::2] - e, 0.0)
+            pre[:, :, 1::2] += e
+            if self.reach:
+                gg = gf[:, t, :, None]
+                vec = np.concatenate([(1 - gg) * pre[:, :, :2], pre[:, :, 2:] + gg * pre[:, :, :2]], axis=2)
+            else:
+                vec = pre
+        mass = np.sum(vec * w[:, self.T - 1, :, None], axis=1)
+        e = E[:, self.T - 1]
+        lo, hi = (mass[:, 2], mass[:, 3]) if self.reach else (mass[:, 0], mass[:, 1])
+        return np.maximum(lo - e, 0.0), hi + e
+
+
+def _prod(vals: np.ndarray, leaves: np.ndarray) -> np.ndarray:
+    """Per row, the product of the leaf values of each row of ``leaves`` (-1: none)."""
+    if leaves.shape[1] == 0:
+        return np.ones((vals.shape[0], leaves.shape[0]))
+    v = np.where(leaves[None] >= 0, vals[:, np.maximum(leaves, 0)], 1.0)
+    return np.prod(v, axis=2)  # type: ignore[no-any-return]
+
+
+def _eval(f: Formula | None, atoms: list[np.ndarray], dets: list[np.ndarray], shape: tuple[int, ...],
+          empty: bool) -> np.ndarray:
+    """A shape formula's truth from its positions' truth arrays (None: ``empty`` everywhere)."""
+    if f is None:
+        return np.full(shape, empty)
+    match f:
+        case AtomRef(p):
+            return atoms[p]
+        case DetRef(p):
+            return dets[p]
+        case Not(child):
+            return ~_eval(child, atoms, dets, shape, empty)
+        case And(children) | Or(children):
+            vs = [_eval(c, atoms, dets, shape, empty) for c in children]
+            return np.logical_and.reduce(vs) if isinstance(f, And) else np.logical_or.reduce(vs)
+    raise AssertionError(f)
+
+
+# --- structure (plan time)
+
+
+def _sig(plan: Plan, node: int, memo: dict[int, tuple[float, Counter[int]] | None]) -> tuple[float, Counter[int]]:
+    """A coefficient node as sign * prod(leaves)."""
+    got = memo.get(node)
+    if got is not None:
+        return got
+    sym = plan.sym
+    op = sym.ops[node]
+    if op == "const" and sym.attrs[node] in (1.0, -1.0):
+        out: tuple[float, Counter[int]] = (float(sym.attrs[node]), Counter())  # type: ignore[arg-type]
+    elif op == "neg":
+        s, c = _sig(plan, sym.args[node][0], memo)
+        out = (-s, c)
+    elif op == "mul" and all(sym.levels[a] != RANDOM for a in sym.args[node]):
+        s1, c1 = _sig(plan, sym.args[node][0], memo)
+        s2, c2 = _sig(plan, sym.args[node][1], memo)
+        out = (s1 * s2, c1 + c2)
+    else:
+        out = (1.0, Counter([node]))
+    memo[node] = out
+    return out
+
+
+def _ratio(plan: Plan, w: dict[int, int], u: dict[int, int], memo: dict[int, tuple[float, Counter[int]] | None]
+           ) -> Ratio | None:
+    """The symbolic ratio w / u over u's variables (one for all of them), or None."""
+    got: Ratio | None = None
+    for v, cu in u.items():
+        cw = w.get(v)
+        if cw is None:
+            return None
+        su, lu = _sig(plan, cu, memo)
+        sw, lw = _sig(plan, cw, memo)
+        if any(lw[k] < n for k, n in lu.items()):
+            return None
+        r = Ratio(su * sw, tuple(sorted((lw - lu).elements())))
+        if got is None:
+            got = r
+        elif r != got:
+            return None
+    return got
+
+
+def _padded(rows: list[tuple[int, ...]]) -> np.ndarray:
+    width = max((len(r) for r in rows), default=0)
+    out = np.full((len(rows), width), -1, dtype=np.int64)
+    for i, r in enumerate(rows):
+        out[i, :len(r)] = r
+    return out
+
+
+def _relabel(f: Formula, atom_pos: dict[int, int], det_pos: dict[int, int], memo: dict[int, Formula]) -> Formula:
+    """f with atoms and det refs renumbered by first appearance (the step's shape)."""
+    got = memo.get(id(f))
+    if got is not None:
+        return got
+    match f:
+        case AtomRef(i):
+            out: Formula = AtomRef(atom_pos.setdefault(i, len(atom_pos)))
+        case DetRef(n):
+            out = DetRef(det_pos.setdefault(n, len(det_pos)))
+        case Not(child):
+            out = Not(_relabel(child, atom_pos, det_pos, memo))
+        case And(children) | Or(children):
+            out = junction(isinstance(f, And), [_relabel(c, atom_pos, det_pos, memo) for c in children])
+    memo[id(f)] = out
+    return out
+
+
+def build(ctx: Context, comp: Component) -> MarkovChain | None:
+    """A MarkovChain method for a component whose comparisons read a scalar Gauss-Markov state, else None."""
+    plan = ctx.plan
+    if plan.formula_only or len(comp.members) < MIN_CONJUNCTS:
+        return None
+    atoms = sorted(atom_set(comp.formula))
+    if len(atoms) < 2 or any(plan.atoms[a].kind != Kind.GAUSS for a in atoms):
+        return None
+    bases, nodes, sym = plan.bases, plan.ir.nodes, plan.sym
+    lins: dict[int, dict[int, int]] = {}
+    for a in atoms:
+        lin = {v: c for v, c in plan.atoms[a].lin if not sym.is_const(c, 0.0)}
+        if not lin or any(bases[v].family != "gaussian" or nodes[bases[v].draw].op != "gaussian" for v in lin):
+            return None
+        lins[a] = lin
+    supports = sorted({frozenset(lin) for lin in lins.values()}, key=len)
+    if len(supports) < 2 or any(len(p) >= len(q) or not p < q for p, q in zip(supports, supports[1:])):
+        return None
+    T = len(supports)
+    step_of_support = {s: t for t, s in enumerate(supports)}
+    tree, dag = tree_size(comp.formula, MAX_TREE)
+    if tree > MAX_TREE:
+        return None
+    memo: dict[int, tuple[float, Counter[int]] | None] = {}
+    base: list[dict[int, int]] = [{}] * T
+    for a in atoms:  # the first atom (by id) of each step gives its direction
+        t = step_of_support[frozenset(lins[a])]
+        if not base[t]:
+            base[t] = lins[a]
+    lam: dict[int, Ratio] = {}
+    for a in atoms:
+        t = step_of_support[frozenset(lins[a])]
+        r = _ratio(plan, lins[a], base[t], memo)
+        if r is None:
+            return None
+        lam[a] = r
+    kap: list[Ratio] = [Ratio(1.0, ())]
+    for t in range(1, T):
+        r = _ratio(plan, base[t], base[t - 1], memo)
+        if r is None:
+            return None
+        kap.append(r)
+    # the conjuncts: per-step safe parts, and at most one OR of per-step goal parts
+    step_of_atom = {a: step_of_support[frozenset(lins[a])] for a in atoms}
+    safe: list[list[Formula]] = [[] for _ in range(T)]
+    goal: list[list[Formula]] = [[] for _ in range(T)]
+    reach = False
+    for i in comp.members:
+        f = plan.conjuncts[i][0]
+        steps = {step_of_atom[a] for a in atom_set(f)}
+        if len(steps) == 1:
+            safe[steps.pop()].append(f)
+            continue
+        g = nnf(f)
+        if reach or not isinstance(g, Or):
+            return None
+        reach = True
+        for child in g.children:
+            cs = {step_of_atom[a] for a in atom_set(child)}
+            if len(cs) != 1:
+                return None
+            goal[cs.pop()].append(child)
+    # step shapes, grouped
+    keys: dict[object, int] = {}
+    members: list[tuple[list[int], list[list[int]], list[list[int]]]] = []
+    shapes: list[tuple[Formula | None, Formula | None, tuple[str, ...]]] = []
+    for t in range(T):
+        atom_pos: dict[int, int] = {}
+        det_pos: dict[int, int] = {}
+        rl: dict[int, Formula] = {}
+        sf = None if not safe[t] else _relabel(safe[t][0] if len(safe[t]) == 1 else And(tuple(safe[t])),
+                                               atom_pos, det_pos, rl)
+        gf = None if not goal[t] else _relabel(goal[t][0] if len(goal[t]) == 1 else Or(tuple(goal[t])),
+                                               atom_pos, det_pos, rl)
+        order = sorted(atom_pos, key=atom_pos.__getitem__)
+        ops = tuple(plan.atoms[a].op for a in order)
+        key = (sf, gf, ops)
+        if key not in keys:
+            keys[key] = len(members)
+            members.append(([], [], []))
+            shapes.append((sf, gf, ops))
+        m = members[keys[key]]
+        m[0].append(t)
+        m[1].append(order)
+        m[2].append(sorted(det_pos, key=det_pos.__getitem__))
+    index = {a: k for k, a in enumerate(atoms)}
+    groups = []
+    for (ts, ats, dts), (sf, gf, ops) in zip(members, shapes):
+        groups.append(StepGroup(np.array(ts, dtype=np.int64),
+                                np.array([[index[a] for a in row] for row in ats], dtype=np.int64).reshape(len(ts), -1),
+                                np.array(dts, dtype=np.int64).reshape(len(ts), -1), ops, sf, gf))
+    fresh: list[list[int]] = [sorted(supports[0])] + [sorted(supports[t] - supports[t - 1]) for t in range(1, T)]
+    fc = _padded([tuple(base[t][v] for v in fresh[t]) for t in range(T)])
+    fm = _padded([tuple(bases[v].mean for v in fresh[t]) for t in range(T)])
+    fv = _padded([tuple(bases[v].args[0] for v in fresh[t]) for t in range(T)])
+    pa = [plan.atoms[a] for a in atoms]
+    return MarkovChain(
+        plan, T, reach,
+        thr=np.array([a.threshold for a in pa], dtype=np.int64),
+        mag=np.array([a.mag for a in pa], dtype=np.int64),
+        lam_sign=np.array([lam[a].sign for a in atoms]),
+        lam_leaves=_padded([lam[a].leaves for a in atoms]),
+        atom_step=np.array([step_of_atom[a] for a in atoms], dtype=np.int64),
+        kap_sign=np.array([k.sign for k in kap]),
+        kap_leaves=_padded([k.leaves for k in kap]),
+        fc=fc, fm=fm, fv=fv, groups=groups)
