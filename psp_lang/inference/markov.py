@@ -56,7 +56,7 @@ at the end. kappa_t is the exact product of its leaves' values (the rounding of 
 rho_t's |z| allowance through R_t); coefficients are the values of their deterministic nodes, as in every
 other method of the engine.
 
-Levels refine the panels (panel width times sqrt(tau) = 2.5, 1.6, 1.0, 0.6): the remainder falls by about
+Levels refine the panels (panel width times sqrt(tau) = 2.0, 1.4, 0.95, 0.6): the remainder falls by about
 the 13th power of that ratio. Work per level is estimated before allocating; the kernel is built one step at
 a time, in row chunks of bounded size.
 """
@@ -84,7 +84,7 @@ GL_C = math.factorial(GL_M) ** 4 / ((2 * GL_M + 1) * math.factorial(2 * GL_M) **
 CRAMER = 1.086435  # sup |He_n(v)| exp(-v^2/4) <= CRAMER sqrt(n!)
 E_2M = CRAMER * math.sqrt(math.factorial(2 * GL_M)) * (1 + 1e-9)
 E_1 = CRAMER * (1 + 1e-9)
-RATIOS = (2.5, 1.6, 1.0, 0.6)  # panel width times sqrt(tau), per level
+RATIOS = (2.0, 1.4, 0.95, 0.6)  # panel width times sqrt(tau), per level
 K_WINDOW = 8.5  # windows are m_t +- K s_t
 MAX_PANELS = 400  # panels of one elementary interval at one step
 MAX_WORK = 150_000_000  # kernel entries one query's rows may cost at one level (about 2 s)
@@ -229,34 +229,25 @@ class MarkovChain:
         bad |= ~(rho <= MAX_RHO)
         bad |= ~np.isfinite(E).all(axis=1)
         E = np.where(bad[:, None], 0.0, E)
-        y = (L[:, :, :, None, None] + H[:, :, :, None, None] * (np.arange(n)[:, None] + (_XI + 1) / 2)[None, None, None]
-             ).reshape(B, T, N)
-        w = np.broadcast_to((H / 2)[:, :, :, None, None] * _OMEGA, (B, T, Jm, n, GL_M)).reshape(B, T, N)
-        gf = np.broadcast_to(G[:, :, :, None, None], (B, T, Jm, n, GL_M)).reshape(B, T, N)
-        # a step whose nodes, source nodes and transition equal the previous step's reuses its kernel
-        same = np.zeros(T, dtype=bool)
-        if T > 2:
-            eq = np.all(y[:, 1:] == y[:, :-1], axis=(0, 2))
-            par = np.all((kap[:, 2:] == kap[:, 1:-1]) & (mu[:, 2:] == mu[:, 1:-1]) & (sd_ok[:, 2:] == sd_ok[:, 1:-1]),
-                         axis=0)
-            same[2:] = eq[1:] & eq[:-1] & par
-        work = B * (T - 1 - int(np.sum(same))) * N * N
-        if work > MAX_WORK:
-            notes.add(D.markov_too_costly(level + 1, work))
-            return np.zeros(B), np.zeros(B)
         lo_mass = np.zeros(B)
         hi_mass = np.ones(B)
-        step = max(1, CHUNK_DOUBLES // max(1, N * N))
+        step = max(1, CHUNK_DOUBLES // max(1, 3 * T * N, N * N))  # rows per chunk: nodes and one kernel
+        work = 0
         for s0 in range(0, B, step):
             rows = slice(s0, s0 + step)
-            lo_mass[rows], hi_mass[rows] = self._run(y[rows], w[rows], gf[rows], same, kap[rows], mu[rows],
-                                                     sd_ok[rows], E[rows])
+            y, w, gf = _nodes(L[rows], H[rows], G[rows], n)
+            same = _same(y, kap[rows], mu[rows], sd_ok[rows])
+            work += y.shape[0] * (T - 1 - int(np.sum(same))) * N * N  # kernel entries, before any is made
+            if work > MAX_WORK:
+                notes.add(D.markov_too_costly(level + 1, work))
+                return np.zeros(B), np.zeros(B)
+            lo_mass[rows], hi_mass[rows] = self._run(y, w, gf, same, kap[rows], mu[rows], sd_ok[rows], E[rows])
         lower = lo_mass * (1 - rho) - bands - SLACK
         upper = hi_mass * (1 + rho) + bands + escapes + SLACK
         if bad.any():
             notes.add(D.markov_row_unbounded())
-        p_lo = np.where(bad, 0.0, np.clip(lower, 0.0, 1.0))
-        q_lo = np.where(bad | ~np.isfinite(upper), 0.0, np.clip(1.0 - upper, 0.0, 1.0))
+        p_lo = np.where(bad, 0.0, np.minimum(np.maximum(lower, 0.0), 1.0))
+        q_lo = np.where(bad | ~np.isfinite(upper), 0.0, np.minimum(np.maximum(1.0 - upper, 0.0), 1.0))
         return p_lo, q_lo
 
     def _intervals(self, g: StepGroup, vals: np.ndarray, lam: np.ndarray, thr: np.ndarray, b: np.ndarray,
@@ -291,33 +282,56 @@ class MarkovChain:
     def _run(self, y: np.ndarray, w: np.ndarray, gf: np.ndarray, same: np.ndarray, kap: np.ndarray, mu: np.ndarray,
              sd: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The recursion for some rows, on nodes y with weights w (B, T, N): (lower, upper) on the final mass.
-        The columns carried are (lower, upper), or (lower N, upper N, lower R, upper R) for reach-avoid."""
+        The columns carried are the lower bounds, then the upper ones: (lower, upper), or for reach-avoid
+        (lower N, lower R, upper N, upper R)."""
+        h = 2 if self.reach else 1
+        sgn = np.repeat([-1.0, 1.0], h)
         dens = np.exp(-0.5 * ((y[:, 0] - mu[:, :1]) / sd[:, :1]) ** 2) / (sd[:, :1] * SQ2PI)
+        vec = np.repeat(dens[:, :, None], 2 * h, axis=2)
         if self.reach:
-            g0 = gf[:, 0, :, None]
-            d = dens[:, :, None]
-            vec = np.concatenate([(1 - g0) * d, (1 - g0) * d, g0 * d, g0 * d], axis=2)
-        else:
-            vec = np.repeat(dens[:, :, None], 2, axis=2)
-        K = None
+            g = gf[:, 0, :, None]
+            vec[:, :, [0, 2]] *= 1 - g
+            vec[:, :, [1, 3]] *= g
+        A = None
         for t in range(1, self.T):
-            if K is None or not same[t]:
+            if A is None or not same[t]:
                 z = (y[:, t, :, None] - kap[:, t, None, None] * y[:, t - 1, None, :] - mu[:, t, None, None]) \
                     / sd[:, t, None, None]
-                K = np.exp(-0.5 * z * z) / (sd[:, t, None, None] * SQ2PI)
-            pre = np.matmul(K, vec * w[:, t - 1, :, None])
-            e = E[:, t - 1, None, None]
-            pre[:, :, 0::2] = np.maximum(pre[:, :, 0::2] - e, 0.0)
-            pre[:, :, 1::2] += e
+                A = np.exp(-0.5 * z * z) * (w[:, t - 1, None, :] / (sd[:, t, None, None] * SQ2PI))
+            vec = np.matmul(A, vec)
+            vec += E[:, t - 1, None, None] * sgn
+            np.maximum(vec[:, :, :h], 0.0, out=vec[:, :, :h])
             if self.reach:
-                gg = gf[:, t, :, None]
-                vec = np.concatenate([(1 - gg) * pre[:, :, :2], pre[:, :, 2:] + gg * pre[:, :, :2]], axis=2)
-            else:
-                vec = pre
+                moved = gf[:, t, :, None] * vec[:, :, [0, 2]]
+                vec[:, :, [0, 2]] -= moved
+                vec[:, :, [1, 3]] += moved
         mass = np.sum(vec * w[:, self.T - 1, :, None], axis=1)
         e = E[:, self.T - 1]
-        lo, hi = (mass[:, 2], mass[:, 3]) if self.reach else (mass[:, 0], mass[:, 1])
+        lo, hi = (mass[:, 1], mass[:, 3]) if self.reach else (mass[:, 0], mass[:, 1])
         return np.maximum(lo - e, 0.0), hi + e
+
+
+def _nodes(L: np.ndarray, H: np.ndarray, G: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on n panels of width H from each left end L (B, T, J), and the goal
+    flag of each node: (B, T, J n m) arrays."""
+    B, T, J = L.shape
+    shape = (B, T, J, n, GL_M)
+    y = L[:, :, :, None, None] + H[:, :, :, None, None] * (np.arange(n)[:, None] + (_XI + 1) / 2)
+    w = np.broadcast_to((H / 2)[:, :, :, None, None] * _OMEGA, shape)
+    g = np.broadcast_to(G[:, :, :, None, None], shape)
+    return y.reshape(B, T, -1), w.reshape(B, T, -1), g.reshape(B, T, -1)
+
+
+def _same(y: np.ndarray, kap: np.ndarray, mu: np.ndarray, sd: np.ndarray) -> np.ndarray:
+    """Per step, whether its nodes, its source nodes and its transition equal the previous step's (in every
+    row): then its kernel is the previous one."""
+    T = y.shape[1]
+    same = np.zeros(T, dtype=bool)
+    if T > 2:
+        eq = np.all(y[:, 1:] == y[:, :-1], axis=(0, 2))
+        par = np.all((kap[:, 2:] == kap[:, 1:-1]) & (mu[:, 2:] == mu[:, 1:-1]) & (sd[:, 2:] == sd[:, 1:-1]), axis=0)
+        same[2:] = eq[1:] & eq[:-1] & par
+    return same
 
 
 def _prod(vals: np.ndarray, leaves: np.ndarray) -> np.ndarray:
