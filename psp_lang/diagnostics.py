@@ -2037,3 +2037,15 @@ def markov_row_unbounded() -> str:
     """The note when some parameter values are outside what the Gauss-Markov recursion certifies."""
     return ("the Gauss-Markov recursion cannot certify these parameter values (a zero or non-finite noise "
             "variance, or magnitudes beyond 1e80 or below 1e-80): that part is bounded by [0, 1]")
+
+
+def markov_panels_capped(panels: int) -> str:
+    """The note when the Gauss-Markov recursion needed more panels than its cap (tiny noise, wide window)."""
+    return (f"the per-step noise is very small against the region the state can reach: the Gauss-Markov "
+            f"recursion used its cap of {panels} panels per interval, and its interval is wider for it")
+
+
+def markov_rounding_band(mass: float) -> str:
+    """The note when the rounding bands around the corridor edges hold material probability."""
+    return (f"the state's values are large against its noise, so the program's rounding decides up to "
+            f"{mass:.3g} of probability near the comparisons' edges either way; it is left undecided")

@@ -192,7 +192,15 @@ class MarkovChain:
         delta = (64 + 4 * st[None, :]) * EPS * (np.abs(b) + mag / np.abs(lam_safe) + np.abs(M[:, st])
                                                + K_WINDOW * S[:, st])
         delta = np.where(lam == 0, 0.0, delta)
-        bands = np.sum(2.0 * delta / (S[:, st] * SQ2PI), axis=1)
+        # Pr(Y_t within delta of b): the density bound, or the exact marginal's mass there (its ends pushed out
+        # by the rounding of m_t, s_t and of the standardisation)
+        Ms, Ss = M[:, st], S[:, st]
+        zh, zl = (b + delta - Ms) / Ss, (b - delta - Ms) / Ss
+        eps_z = (8 * EPS * (np.abs(b) + delta + np.abs(Ms)) + e_m[:, st]) / Ss + rel[:, st] * (np.abs(zh) + np.abs(zl)) \
+            + 1e-15
+        exact = np.maximum(special.ndtr(zh + eps_z) - special.ndtr(zl - eps_z), 0.0) + 4 * EPS
+        band = np.where(delta > 0, np.minimum(2.0 * delta / (Ss * SQ2PI), exact), 0.0)
+        bands = np.sum(band, axis=1)
         bad |= ~np.isfinite(bands)
         # tau and the remainder constant of integrating over the nodes of each step
         nxt = np.minimum(steps + 1, T - 1)
@@ -212,6 +220,8 @@ class MarkovChain:
         ratio = RATIOS[min(level, len(RATIOS) - 1)]
         need = np.ceil(np.max((Rr - L) * rt[:, :, None], initial=0.0) / ratio)
         n = int(min(max(need, 1.0), MAX_PANELS))  # panels per interval, the same at every step
+        if need > MAX_PANELS:
+            notes.add(D.markov_panels_capped(MAX_PANELS))
         N = Jm * n * GL_M
         # quadrature remainder per step (per row): panels * GL_C * (H sqrt(tau))^13 * E_2M * c0 / sqrt(tau),
         # node placement (first derivative bound times the length), underflowed kernel values
@@ -246,6 +256,8 @@ class MarkovChain:
         upper = hi_mass * (1 + rho) + bands + escapes + SLACK
         if bad.any():
             notes.add(D.markov_row_unbounded())
+        if np.max(np.where(bad, 0.0, bands), initial=0.0) > 1e-6:
+            notes.add(D.markov_rounding_band(min(1.0, float(np.max(np.where(bad, 0.0, bands))))))
         p_lo = np.where(bad, 0.0, np.minimum(np.maximum(lower, 0.0), 1.0))
         q_lo = np.where(bad | ~np.isfinite(upper), 0.0, np.minimum(np.maximum(1.0 - upper, 0.0), 1.0))
         return p_lo, q_lo
@@ -385,24 +397,35 @@ def _sig(plan: Plan, node: int, memo: dict[int, tuple[float, Counter[int]] | Non
     return out
 
 
-def _ratio(plan: Plan, w: dict[int, int], u: dict[int, int], memo: dict[int, tuple[float, Counter[int]] | None]
-           ) -> Ratio | None:
+def _ratio(plan: Plan, w: dict[int, int], u: dict[int, int], memo: dict[int, tuple[float, Counter[int]] | None],
+           cache: dict[tuple[int, int], Ratio | None]) -> Ratio | None:
     """The symbolic ratio w / u over u's variables (one for all of them), or None."""
     got: Ratio | None = None
     for v, cu in u.items():
         cw = w.get(v)
         if cw is None:
             return None
-        su, lu = _sig(plan, cu, memo)
-        sw, lw = _sig(plan, cw, memo)
-        if any(lw[k] < n for k, n in lu.items()):
+        r = cache.get((cw, cu), _MISSING) if cw != cu else _ONE
+        if r is _MISSING:
+            r = _node_ratio(plan, cw, cu, memo)
+            cache[(cw, cu)] = r
+        if r is None or (got is not None and r != got):
             return None
-        r = Ratio(su * sw, tuple(sorted((lw - lu).elements())))
-        if got is None:
-            got = r
-        elif r != got:
-            return None
+        got = r
     return got
+
+
+def _node_ratio(plan: Plan, cw: int, cu: int, memo: dict[int, tuple[float, Counter[int]] | None]) -> Ratio | None:
+    """cw / cu as sign * prod(leaves), or None when cu's leaves are not among cw's."""
+    su, lu = _sig(plan, cu, memo)
+    sw, lw = _sig(plan, cw, memo)
+    if any(lw[k] < n for k, n in lu.items()):
+        return None
+    return Ratio(su * sw, tuple(sorted((lw - lu).elements())))
+
+
+_ONE = Ratio(1.0, ())
+_MISSING = Ratio(0.0, (-1,))
 
 
 def _padded(rows: list[tuple[int, ...]]) -> np.ndarray:
@@ -440,41 +463,48 @@ def build(ctx: Context, comp: Component) -> MarkovChain | None:
     if len(atoms) < 2 or any(plan.atoms[a].kind != Kind.GAUSS for a in atoms):
         return None
     bases, nodes, sym = plan.bases, plan.ir.nodes, plan.sym
+    zeros = {i for i, op in enumerate(sym.ops) if op == "const" and sym.attrs[i] == 0.0}
     lins: dict[int, dict[int, int]] = {}
+    supp: dict[int, frozenset[int]] = {}
     for a in atoms:
-        lin = {v: c for v, c in plan.atoms[a].lin if not sym.is_const(c, 0.0)}
-        if not lin or any(bases[v].family != "gaussian" or nodes[bases[v].draw].op != "gaussian" for v in lin):
+        lin = dict(plan.atoms[a].lin)
+        if not zeros.isdisjoint(lin.values()):
+            lin = {v: c for v, c in lin.items() if c not in zeros}
+        if not lin:
             return None
         lins[a] = lin
-    supports = sorted({frozenset(lin) for lin in lins.values()}, key=len)
+        supp[a] = frozenset(lin)
+    supports = sorted(set(supp.values()), key=len)
     if len(supports) < 2 or any(len(p) >= len(q) or not p < q for p, q in zip(supports, supports[1:])):
         return None
+    if any(bases[v].family != "gaussian" or nodes[bases[v].draw].op != "gaussian" for v in supports[-1]):
+        return None  # (nested: the last support holds every variable)
     T = len(supports)
     step_of_support = {s: t for t, s in enumerate(supports)}
+    step_of_atom = {a: step_of_support[supp[a]] for a in atoms}
     tree, dag = tree_size(comp.formula, MAX_TREE)
     if tree > MAX_TREE:
         return None
     memo: dict[int, tuple[float, Counter[int]] | None] = {}
+    cache: dict[tuple[int, int], Ratio | None] = {}
     base: list[dict[int, int]] = [{}] * T
     for a in atoms:  # the first atom (by id) of each step gives its direction
-        t = step_of_support[frozenset(lins[a])]
-        if not base[t]:
-            base[t] = lins[a]
+        if not base[step_of_atom[a]]:
+            base[step_of_atom[a]] = lins[a]
     lam: dict[int, Ratio] = {}
     for a in atoms:
-        t = step_of_support[frozenset(lins[a])]
-        r = _ratio(plan, lins[a], base[t], memo)
+        u = base[step_of_atom[a]]
+        r = _ONE if lins[a] is u or lins[a] == u else _ratio(plan, lins[a], u, memo, cache)
         if r is None:
             return None
         lam[a] = r
-    kap: list[Ratio] = [Ratio(1.0, ())]
+    kap: list[Ratio] = [_ONE]
     for t in range(1, T):
-        r = _ratio(plan, base[t], base[t - 1], memo)
+        r = _ONE if base[t - 1].items() <= base[t].items() else _ratio(plan, base[t], base[t - 1], memo, cache)
         if r is None:
             return None
         kap.append(r)
     # the conjuncts: per-step safe parts, and at most one OR of per-step goal parts
-    step_of_atom = {a: step_of_support[frozenset(lins[a])] for a in atoms}
     safe: list[list[Formula]] = [[] for _ in range(T)]
     goal: list[list[Formula]] = [[] for _ in range(T)]
     reach = False
