@@ -39,8 +39,8 @@ two-density recursion only adds and masks (0/1 on an elementary interval) nonneg
 2 Phi(-K') for the exact Gaussian marginal of Y_t (K' shrinks K by the rounding of m_t and s_t). The lower
 recursion drops mass outside the windows (it is >= 0).
 (3) Break points. The computed breaks b = thr / lambda and the program's own rounding of its comparison
-(Atom.mag, and a few eps per step of the magnitudes the state reaches) place each true break within delta of
-b. Using the nominal sets changes the probability by at most sum_t Pr(Y_t within delta of some break) <=
+(Atom.mag) and of its state (a few operations per step, each off by eps times the magnitudes in the window
+and the offsets, the earlier error carried by |kappa_t|) place each true break within delta of b. Using the nominal sets changes the probability by at most sum_t Pr(Y_t within delta of some break) <=
 sum 2 delta / (s_t sqrt(2 pi)) (the marginal density is at most 1/(s_t sqrt(2 pi))): subtracted from the
 lower and added to the upper bound. Representative points between breaks decide the predicates exactly
 away from these bands.
@@ -189,8 +189,19 @@ class MarkovChain:
         b = np.where(lam == 0, M[:, self.atom_step], thr / lam_safe)
         b = np.where(np.isfinite(b), b, M[:, self.atom_step])
         st = self.atom_step
-        delta = (64 + 4 * st[None, :]) * EPS * (np.abs(b) + mag / np.abs(lam_safe) + np.abs(M[:, st])
-                                               + K_WINDOW * S[:, st])
+        # the program's own rounding of its state, in Y's units, while the path stays in the windows: a few
+        # operations per step, each off by eps times the magnitudes involved (the window's, the offsets' that
+        # Atom.mag bounds), and the earlier error carried by kappa
+        off = np.zeros((T, B))
+        np.maximum.at(off, st, np.where(lam == 0, 0.0, mag / np.abs(lam_safe)).T)
+        off = np.where(np.isfinite(off), off, np.inf).T
+        X = np.abs(M) + K_WINDOW * S
+        prog_err = np.zeros((B, T))
+        prog_err[:, 0] = 16 * EPS * (X[:, 0] + np.abs(mu[:, 0]) + off[:, 0])
+        for t in range(1, T):
+            prog_err[:, t] = np.abs(kap[:, t]) * prog_err[:, t - 1] \
+                + 16 * EPS * (np.abs(kap[:, t]) * X[:, t - 1] + np.abs(mu[:, t]) + X[:, t] + off[:, t])
+        delta = 64 * EPS * (np.abs(b) + mag / np.abs(lam_safe)) + prog_err[:, st] * (1 + 1e-9)
         delta = np.where(lam == 0, 0.0, delta)
         # Pr(Y_t within delta of b): the density bound, or the exact marginal's mass there (its ends pushed out
         # by the rounding of m_t, s_t and of the standardisation)
