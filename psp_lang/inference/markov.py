@@ -87,7 +87,8 @@ E_1 = CRAMER * (1 + 1e-9)
 RATIOS = (2.0, 1.4, 0.95, 0.6)  # panel width times sqrt(tau), per level
 K_WINDOW = 8.5  # windows are m_t +- K s_t
 MAX_PANELS = 400  # panels of one elementary interval at one step
-MAX_WORK = 150_000_000  # kernel entries one query's rows may cost at one level (about 2 s)
+MAX_WORK = 60_000_000  # kernel entries made (plus 1/8 per entry reused) at one level, all rows (about 0.5 s)
+LEVEL0_WORK = 15_000_000  # ... at the first level, which always runs: coarser panels above this
 CHUNK_DOUBLES = 4_000_000  # kernel entries held at once (32 MB)
 MAX_TREE = 200_000  # formula nodes (as a tree) of a component looked into
 MIN_CONJUNCTS = 3  # with two conjuncts Hunter's bound is exact
@@ -233,7 +234,16 @@ class MarkovChain:
         n = int(min(max(need, 1.0), MAX_PANELS))  # panels per interval, the same at every step
         if need > MAX_PANELS:
             notes.add(D.markov_panels_capped(MAX_PANELS))
+        # kernel entries made, and reused (at 1/8 the cost), before any is made: a step whose intervals and
+        # transition equal the previous step's reuses its kernel
+        same = _same(L, Rr, kap, mu, sd_ok)
+        made = B * (T - 1 - int(np.sum(same)) + (T - 1) / 8)
+        if level == 0 and made * (Jm * n * GL_M) ** 2 > LEVEL0_WORK:  # the first level always fits, coarser
+            n = max(1, min(n, int(math.sqrt(LEVEL0_WORK / made) / (max(Jm, 1) * GL_M))))
         N = Jm * n * GL_M
+        if made * N * N > MAX_WORK or max(3 * T * N, N * N) > 4 * CHUNK_DOUBLES:
+            notes.add(D.markov_too_costly(level + 1, made * N * N))
+            return np.zeros(B), np.zeros(B)
         # quadrature remainder per step (per row): panels * GL_C * (H sqrt(tau))^13 * E_2M * c0 / sqrt(tau),
         # node placement (first derivative bound times the length), underflowed kernel values
         H = (Rr - L) / n
@@ -253,15 +263,9 @@ class MarkovChain:
         lo_mass = np.zeros(B)
         hi_mass = np.ones(B)
         step = max(1, CHUNK_DOUBLES // max(1, 3 * T * N, N * N))  # rows per chunk: nodes and one kernel
-        work = 0
         for s0 in range(0, B, step):
             rows = slice(s0, s0 + step)
             y, w, gf = _nodes(L[rows], H[rows], G[rows], n)
-            same = _same(y, kap[rows], mu[rows], sd_ok[rows])
-            work += y.shape[0] * (T - 1 - int(np.sum(same))) * N * N  # kernel entries, before any is made
-            if work > MAX_WORK:
-                notes.add(D.markov_too_costly(level + 1, work))
-                return np.zeros(B), np.zeros(B)
             lo_mass[rows], hi_mass[rows] = self._run(y, w, gf, same, kap[rows], mu[rows], sd_ok[rows], E[rows])
         lower = lo_mass * (1 - rho) - bands - SLACK
         upper = hi_mass * (1 + rho) + bands + escapes + SLACK
@@ -345,13 +349,13 @@ def _nodes(L: np.ndarray, H: np.ndarray, G: np.ndarray, n: int) -> tuple[np.ndar
     return y.reshape(B, T, -1), w.reshape(B, T, -1), g.reshape(B, T, -1)
 
 
-def _same(y: np.ndarray, kap: np.ndarray, mu: np.ndarray, sd: np.ndarray) -> np.ndarray:
-    """Per step, whether its nodes, its source nodes and its transition equal the previous step's (in every
-    row): then its kernel is the previous one."""
-    T = y.shape[1]
+def _same(L: np.ndarray, R: np.ndarray, kap: np.ndarray, mu: np.ndarray, sd: np.ndarray) -> np.ndarray:
+    """Per step, whether its intervals (so its nodes), its source intervals and its transition equal the
+    previous step's in every row: then its kernel is the previous one."""
+    T = L.shape[1]
     same = np.zeros(T, dtype=bool)
     if T > 2:
-        eq = np.all(y[:, 1:] == y[:, :-1], axis=(0, 2))
+        eq = np.all((L[:, 1:] == L[:, :-1]) & (R[:, 1:] == R[:, :-1]), axis=(0, 2))
         par = np.all((kap[:, 2:] == kap[:, 1:-1]) & (mu[:, 2:] == mu[:, 1:-1]) & (sd[:, 2:] == sd[:, 1:-1]), axis=0)
         same[2:] = eq[1:] & eq[:-1] & par
     return same
