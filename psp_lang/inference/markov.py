@@ -56,6 +56,9 @@ at the end. kappa_t is the exact product of its leaves' values (the rounding of 
 rho_t's |z| allowance through R_t); coefficients are the values of their deterministic nodes, as in every
 other method of the engine.
 
+(5) Fallback. At the first level, rows left wider than FALLBACK_WIDTH also get the engine's built-in bound of the
+same conjuncts (a sub-plan no method of BUILDERS takes): both are pairs of lower bounds, so their maxima are.
+
 Levels refine the panels (panel width times sqrt(tau) = 2.0, 1.4, 0.95, 0.6): the remainder falls by about
 the 13th power of that ratio. Work per level is estimated before allocating; the kernel is built one step at
 a time, in row chunks of bounded size.
@@ -65,7 +68,8 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import special
@@ -74,7 +78,7 @@ from .. import diagnostics as D
 from ..ir.program import RANDOM
 from ..operators import VEC
 from .formula import SLACK, And, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, junction, nnf, tree_size
-from .methods import Bounds, Component, Context
+from .methods import Bounds, Component, Context, PlanBounds
 from .plan import Plan
 
 EPS = 2.0**-53
@@ -94,6 +98,7 @@ MAX_TREE = 200_000  # formula nodes (as a tree) of a component looked into
 MIN_CONJUNCTS = 3  # with two conjuncts Hunter's bound is exact
 MODERATE = 1e80  # magnitudes outside [1/MODERATE, MODERATE] are not bounded here
 MAX_RHO = 1e-3
+FALLBACK_WIDTH = 0.05  # rows wider than this at the first level also get the built-in bound
 SQ2PI = math.sqrt(2 * math.pi)
 
 
@@ -135,13 +140,26 @@ class MarkovChain:
     fm: np.ndarray  # (T, F) their means
     fv: np.ndarray  # (T, F) their variances
     groups: list[StepGroup]
+    make_fallback: Callable[[], PlanBounds]  # the built-in kinds on the same conjuncts (built on first use)
     name: str = "markov"
     levels: int = len(RATIOS)
+    fallback: PlanBounds | None = None
 
     def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
-        """Lower bounds on Pr(component true) and Pr(component false), one per row of vals."""
+        """Lower bounds on Pr(component true) and Pr(component false), one per row of vals. At the first level,
+        rows the recursion leaves wide (a window far wider than the noise, a level that had to coarsen) also
+        get the built-in bound of the same conjuncts, and the better of the two lower bounds on each side."""
         with np.errstate(all="ignore"):
-            return self._bounds(vals, notes, level)
+            p, q = self._bounds(vals, notes, level)
+        wide = (1.0 - p - q) > FALLBACK_WIDTH
+        if level == 0 and wide.any():
+            if self.fallback is None:
+                self.fallback = self.make_fallback()
+            lo, hi, sub_notes = self.fallback(vals[wide])
+            p[wide] = np.maximum(p[wide], np.where(np.isfinite(lo), np.clip(lo, 0.0, 1.0), 0.0))
+            q[wide] = np.maximum(q[wide], np.where(np.isfinite(hi), np.clip(1.0 - hi, 0.0, 1.0), 0.0))
+            notes.update(sub_notes)
+        return p, q
 
     def _bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
         B = vals.shape[0]
@@ -572,6 +590,12 @@ def build(ctx: Context, comp: Component) -> MarkovChain | None:
     fm = _padded([tuple(bases[v].mean for v in fresh[t]) for t in range(T)])
     fv = _padded([tuple(bases[v].args[0] for v in fresh[t]) for t in range(T)])
     pa = [plan.atoms[a] for a in atoms]
+
+    def make_fallback() -> PlanBounds:
+        conj = [plan.conjuncts[i] for i in comp.members]
+        sub = replace(plan, formula=And(tuple(f for f, _ in conj)), conjuncts=conj, negated=False, formula_only=True)
+        return ctx.plan_bounds(sub)
+
     return MarkovChain(
         plan, T, reach,
         thr=np.array([a.threshold for a in pa], dtype=np.int64),
@@ -581,4 +605,4 @@ def build(ctx: Context, comp: Component) -> MarkovChain | None:
         atom_step=np.array([step_of_atom[a] for a in atoms], dtype=np.int64),
         kap_sign=np.array([k.sign for k in kap]),
         kap_leaves=_padded([k.leaves for k in kap]),
-        fc=fc, fm=fm, fv=fv, groups=groups)
+        fc=fc, fm=fm, fv=fv, groups=groups, make_fallback=make_fallback)
