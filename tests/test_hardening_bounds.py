@@ -240,6 +240,8 @@ def test_affine_term_limit_cuts_soundly(monkeypatch: pytest.MonkeyPatch) -> None
 
 
 def test_cov_entry_limit_cuts_soundly(monkeypatch: pytest.MonkeyPatch) -> None:
+    # the walk would go to the Gauss-Markov recursion, which reads no covariance table: test Hunter's path
+    monkeypatch.setattr(B, "BUILDERS", [b for b in B.BUILDERS if getattr(b, "__module__", "") != "psp_lang.inference.markov"])
     monkeypatch.setattr(CV, "MAX_COV_ENTRIES", 5)
     lo, hi, notes = _q(api.load(WALK), {"T": 10, "q": 1.0, "c": 2.0})
     assert lo <= hi and any("covariance entries" in n for n in notes), notes
