@@ -40,12 +40,15 @@ two-density recursion only adds and masks (0/1 on an elementary interval) nonneg
 recursion drops mass outside the windows (it is >= 0).
 (3) Break points. The computed breaks b = thr / lambda and the program's own rounding of its comparison
 (Atom.mag) and of its state (a few operations per step, each off by eps times the magnitudes in the window
-and the offsets, the earlier error carried by |kappa_t|) place each true break within delta of b. Using the nominal sets changes the probability by at most sum_t Pr(Y_t within delta of some break) <=
-sum 2 delta / (s_t sqrt(2 pi)) (the marginal density is at most 1/(s_t sqrt(2 pi))): subtracted from the
-lower and added to the upper bound. Representative points between breaks decide the predicates exactly
-away from these bands.
+and the offsets, the earlier error carried by |kappa_t|) place each true break within delta of b. Using the
+nominal sets changes the probability by at most sum_t Pr(Y_t within delta of some break), each term at most
+2 delta / (s_t sqrt(2 pi)) (the marginal density's maximum) and at most the exact N(m_t, s_t^2) mass of
+[b - delta, b + delta] (ends pushed out by the rounding of m_t, s_t and of the standardisation): subtracted
+from the lower and added to the upper bound. Representative points between breaks decide the predicates
+exactly away from these bands.
 (4) Floating point. Each kernel value exp(-z^2/2) / (sigma sqrt(2 pi)) is computed with relative error at most
-rho_t = 320 eps R_t + 20 eps, R_t the largest |y| + |kappa x| + |mu| over sigma at that step (|z| <= 40 where
+rho_t = (320 + 40 L) eps R_t + 20 eps, R_t the largest |y| + |kappa x| + |mu| over sigma at that step (L: the
+leaves of kappa_t's product, whose rounding moves z by at most L eps R_t) (|z| <= 40 where
 the value matters; below that it underflows and the missed mass is added to E); each sum of N_t nonnegative
 terms adds N_t eps relatively, node positions move by 4 eps (|a| + |b|) (covered by the first derivative
 bound times the interval length). By induction the computed lower bounds are at most prod (1 + rho_t) times
@@ -274,7 +277,7 @@ class MarkovChain:
         wmax = np.maximum(np.abs(w_lo), np.abs(w_hi))
         prev = np.concatenate([np.zeros((B, 1)), wmax[:, :-1]], axis=1)
         R = (wmax + np.abs(kap) * prev + np.abs(mu)) / sd_ok
-        rho = 2.0 * np.sum(320 * EPS * R + (N + 20) * EPS, axis=1)
+        rho = 2.0 * np.sum((320 + 40 * self.kap_leaves.shape[1]) * EPS * R + (N + 20) * EPS, axis=1)
         bad |= ~(rho <= MAX_RHO)
         bad |= ~np.isfinite(E).all(axis=1)
         E = np.where(bad[:, None], 0.0, E)
