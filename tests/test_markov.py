@@ -199,3 +199,35 @@ def test_shared_draw_is_declined() -> None:
       for (int i = 0; i < t.Length; i++) { ok = ok && v * t[i] < 1.0 && v * t[i] > -1.0; } return ok; }"""
     kinds = api.load(source=src).compiled({"t": [1.0, 2.0, 3.0]}).bounds.kinds
     assert "markov" not in kinds
+
+
+UNTIL = """bool Until(double[] c, double goal, double q) {
+  double pos = 0.0;  bool reached = False;  bool stayed = True;
+  for (int i = 0; i < c.GetLength(0); i++) {
+    double d = Gaussian(0.1, q);
+    pos = pos + d;
+    stayed = stayed && (reached || abs(pos) < c[i]);
+    reached = reached || pos > goal;
+  }
+  return reached && stayed;
+}"""
+
+
+@pytest.mark.parametrize("goal", [0.8, 1.1])
+def test_until_against_monte_carlo(goal: float) -> None:
+    # the corridor binds only until the goal is reached
+    T, q = 20, 0.05
+    c = np.full(T, 1.2)
+    r = _query(UNTIL, {"c": c.tolist(), "goal": goal, "q": q})
+    rng = np.random.default_rng(7)
+    n = 200_000
+    pos = np.zeros(n)
+    stayed = np.ones(n, dtype=bool)
+    reached = np.zeros(n, dtype=bool)
+    for i in range(T):
+        pos = pos + 0.1 + np.sqrt(q) * rng.standard_normal(n)
+        stayed &= reached | (np.abs(pos) < c[i])
+        reached |= pos > goal
+    p = float((reached & stayed).mean())
+    _contains(r, p, max(np.sqrt(p * (1 - p) / n), 1.0 / n))
+    assert r.upper_bound - r.lower_bound <= 1e-3

@@ -12,13 +12,14 @@ when the leaves of one are a sub-multiset of the other's, the same for every var
 arithmetic the program describes, Y_t = kappa_t Y_{t-1} + W_t with W_t = sum over F_t = S_t - S_{t-1} of c_s Z_s,
 a Gaussian N(mu_t, sigma_t^2) independent of Y_1..Y_{t-1} (the Z_s of F_t are fresh independent draws): a
 Gauss-Markov chain. Each conjunct must read one step only (it becomes part of that step's "safe" predicate
-A_t), except at most one conjunct that is an OR of per-step formulas (the "eventually" part of reach-avoid,
-goal sets G_t). The per-step predicates are boolean formulas of the step's atoms and deterministic bools, so
+A_t), except one conjunct that is an OR of per-step formulas (the "eventually" part of reach-avoid, goal sets
+G_t) and "until" conjuncts (an OR of the goal parts of every earlier step and a part U_t of a later step t:
+U_t is required only of paths that have not reached the goal before t). The per-step predicates are boolean formulas of the step's atoms and deterministic bools, so
 their truth sets are unions of the open intervals between the atoms' break points thr_j / lambda_j.
 
 Recursion. f_1 = A_1 phi(. ; mu_1, sigma_1) and f_t(y) = A_t(y) int f_{t-1}(x) phi_t(y - kappa_t x - mu_t) dx;
 Pr(component) = int f_T. (Reach-avoid: two sub-densities, not yet reached N and reached R:
-R_t = A_t (conv R_{t-1} + G_t conv N_{t-1}), N_t = A_t (1 - G_t) conv N_{t-1}, answer int R_T.) Each step's
+R_t = A_t (conv R_{t-1} + U_t G_t conv N_{t-1}), N_t = A_t U_t (1 - G_t) conv N_{t-1}, answer int R_T.) Each step's
 true set is cut into elementary intervals (between breaks), clipped to the window m_t +- K s_t (m_t, s_t:
 the exact unconditional mean and sd of Y_t), and each piece into equal panels with a 6-node Gauss-Legendre
 rule. The recursion carries, at every node, a lower and an upper bound on the sub-density there.
@@ -123,6 +124,7 @@ class StepGroup:
     ops: tuple[str, ...]  # per atom position
     safe: Formula | None  # shape with AtomRef(pos) / DetRef(pos) leaves; None: true
     goal: Formula | None  # None: false (or no goal part at all)
+    until: Formula | None = None  # required only before the goal is reached (None: true)
 
 
 @dataclass
@@ -301,8 +303,7 @@ class MarkovChain:
     def _intervals(self, g: StepGroup, vals: np.ndarray, lam: np.ndarray, thr: np.ndarray, b: np.ndarray,
                    w_lo: np.ndarray, w_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per row and step of a group, its true elementary intervals (clipped to the window), compacted to the
-        most any row has, and whether the goal holds on each: (B, Tg, J) arrays."""
-        B = vals.shape[0]
+        most any row has, and a code on each (goal + 2 where the until part fails): (B, Tg, J) arrays."""
         bg = np.sort(b[:, g.atoms], axis=2)  # (B, Tg, na)
         span = np.abs(bg).max(axis=2, keepdims=True) + 1.0
         reps = np.concatenate([bg[:, :, :1] - span, (bg[:, :, :-1] + bg[:, :, 1:]) / 2, bg[:, :, -1:] + span],
@@ -312,6 +313,7 @@ class MarkovChain:
         dets = [np.broadcast_to((vals[:, g.dets[:, p]] != 0)[:, :, None], reps.shape) for p in range(g.dets.shape[1])]
         safe = _eval(g.safe, truth, dets, reps.shape, True)
         goal = _eval(g.goal, truth, dets, reps.shape, False)
+        until = _eval(g.until, truth, dets, reps.shape, True)
         inf = np.full(bg[:, :, :1].shape, np.inf)
         left = np.maximum(np.concatenate([-inf, bg], axis=2), w_lo[:, g.steps][:, :, None])
         right = np.minimum(np.concatenate([bg, inf], axis=2), w_hi[:, g.steps][:, :, None])
@@ -324,8 +326,9 @@ class MarkovChain:
         right = np.where(kept, right, left)
         left = np.where(np.isfinite(left), left, 0.0)
         right = np.where(np.isfinite(right), right, left)
-        gl = np.take_along_axis(goal, order, axis=2).astype(float)
-        return left, right, gl if B else gl
+        # per interval one code: 1 where the goal holds, + 2 where the until part fails
+        code = goal.astype(float) + 2.0 * ~until
+        return left, right, np.take_along_axis(code, order, axis=2)
 
     def _run(self, y: np.ndarray, w: np.ndarray, gf: np.ndarray, same: np.ndarray, kap: np.ndarray, mu: np.ndarray,
              sd: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -336,10 +339,11 @@ class MarkovChain:
         sgn = np.repeat([-1.0, 1.0], h)
         dens = np.exp(-0.5 * ((y[:, 0] - mu[:, :1]) / sd[:, :1]) ** 2) / (sd[:, :1] * SQ2PI)
         vec = np.repeat(dens[:, :, None], 2 * h, axis=2)
-        if self.reach:
-            g = gf[:, 0, :, None]
-            vec[:, :, [0, 2]] *= 1 - g
-            vec[:, :, [1, 3]] *= g
+        if self.reach:  # node codes: goal + 2 (until fails); not yet reached (N) needs the until part
+            u = (gf < 2).astype(float)
+            move = u * (gf % 2)
+            vec[:, :, [0, 2]] *= (u[:, 0] - move[:, 0])[:, :, None]
+            vec[:, :, [1, 3]] *= move[:, 0, :, None]
         A = None
         for t in range(1, self.T):
             if A is None or not same[t]:
@@ -350,7 +354,8 @@ class MarkovChain:
             vec += E[:, t - 1, None, None] * sgn
             np.maximum(vec[:, :, :h], 0.0, out=vec[:, :, :h])
             if self.reach:
-                moved = gf[:, t, :, None] * vec[:, :, [0, 2]]
+                moved = move[:, t, :, None] * vec[:, :, [0, 2]]
+                vec[:, :, [0, 2]] *= u[:, t, :, None]
                 vec[:, :, [0, 2]] -= moved
                 vec[:, :, [1, 3]] += moved
         mass = np.sum(vec * w[:, self.T - 1, :, None], axis=1)
@@ -464,6 +469,16 @@ _ONE = Ratio(1.0, ())
 _MISSING = Ratio(0.0, (-1,))
 
 
+def _is_until(m: dict[int, list[Formula]], goal: dict[int, list[Formula]]) -> bool:
+    """Whether an OR (children by step) is "the goal was reached before step t, or a part of step t": its
+    children at every step before its last are exactly the goal's children there, and the goal has none at a
+    step before its last that it lacks."""
+    last = max(m)
+    if any(s >= last for s in m if s != last):
+        return False
+    return all(set(m.get(s, [])) == set(goal[s]) for s in goal if s < last) and all(s in goal for s in m if s < last)
+
+
 def _padded(rows: list[tuple[int, ...]]) -> np.ndarray:
     width = max((len(r) for r in rows), default=0)
     out = np.full((len(rows), width), -1, dtype=np.int64)
@@ -540,10 +555,12 @@ def build(ctx: Context, comp: Component) -> MarkovChain | None:
         if r is None:
             return None
         kap.append(r)
-    # the conjuncts: per-step safe parts, and at most one OR of per-step goal parts
+    # the conjuncts: per-step safe parts; at most one OR of per-step goal parts; "until" parts (an OR of the
+    # goal parts of every earlier step and a part of one later step: required until the goal is reached)
     safe: list[list[Formula]] = [[] for _ in range(T)]
     goal: list[list[Formula]] = [[] for _ in range(T)]
-    reach = False
+    until: list[list[Formula]] = [[] for _ in range(T)]
+    multi: list[dict[int, list[Formula]]] = []
     for i in comp.members:
         f = plan.conjuncts[i][0]
         steps = {step_of_atom[a] for a in atom_set(f)}
@@ -551,18 +568,31 @@ def build(ctx: Context, comp: Component) -> MarkovChain | None:
             safe[steps.pop()].append(f)
             continue
         g = nnf(f)
-        if reach or not isinstance(g, Or):
+        if not isinstance(g, Or):
             return None
-        reach = True
+        by_step: dict[int, list[Formula]] = {}
         for child in g.children:
             cs = {step_of_atom[a] for a in atom_set(child)}
             if len(cs) != 1:
                 return None
-            goal[cs.pop()].append(child)
+            by_step.setdefault(cs.pop(), []).append(child)
+        multi.append(by_step)
+    reach = bool(multi)
+    if multi:
+        found = next((k for k in range(len(multi)) if all(_is_until(m, multi[k]) for j, m in enumerate(multi)
+                                                          if j != k)), None)
+        if found is None:
+            return None
+        for t, children in multi[found].items():
+            goal[t] = children
+        for j, m in enumerate(multi):
+            if j != found:
+                last = max(m)
+                until[last].append(m[last][0] if len(m[last]) == 1 else Or(tuple(m[last])))
     # step shapes, grouped
     keys: dict[object, int] = {}
     members: list[tuple[list[int], list[list[int]], list[list[int]]]] = []
-    shapes: list[tuple[Formula | None, Formula | None, tuple[str, ...]]] = []
+    shapes: list[tuple[Formula | None, Formula | None, Formula | None, tuple[str, ...]]] = []
     for t in range(T):
         atom_pos: dict[int, int] = {}
         det_pos: dict[int, int] = {}
@@ -571,23 +601,25 @@ def build(ctx: Context, comp: Component) -> MarkovChain | None:
                                                atom_pos, det_pos, rl)
         gf = None if not goal[t] else _relabel(goal[t][0] if len(goal[t]) == 1 else Or(tuple(goal[t])),
                                                atom_pos, det_pos, rl)
+        uf = None if not until[t] else _relabel(until[t][0] if len(until[t]) == 1 else And(tuple(until[t])),
+                                                atom_pos, det_pos, rl)
         order = sorted(atom_pos, key=atom_pos.__getitem__)
         ops = tuple(plan.atoms[a].op for a in order)
-        key = (sf, gf, ops)
+        key = (sf, gf, uf, ops)
         if key not in keys:
             keys[key] = len(members)
             members.append(([], [], []))
-            shapes.append((sf, gf, ops))
-        m = members[keys[key]]
-        m[0].append(t)
-        m[1].append(order)
-        m[2].append(sorted(det_pos, key=det_pos.__getitem__))
+            shapes.append((sf, gf, uf, ops))
+        mem = members[keys[key]]
+        mem[0].append(t)
+        mem[1].append(order)
+        mem[2].append(sorted(det_pos, key=det_pos.__getitem__))
     index = {a: k for k, a in enumerate(atoms)}
     groups = []
-    for (ts, ats, dts), (sf, gf, ops) in zip(members, shapes):
+    for (ts, ats, dts), (sf, gf, uf, ops) in zip(members, shapes):
         groups.append(StepGroup(np.array(ts, dtype=np.int64),
                                 np.array([[index[a] for a in row] for row in ats], dtype=np.int64).reshape(len(ts), -1),
-                                np.array(dts, dtype=np.int64).reshape(len(ts), -1), ops, sf, gf))
+                                np.array(dts, dtype=np.int64).reshape(len(ts), -1), ops, sf, gf, uf))
     fresh: list[list[int]] = [sorted(supports[0])] + [sorted(supports[t] - supports[t - 1]) for t in range(1, T)]
     fc = _padded([tuple(base[t][v] for v in fresh[t]) for t in range(T)])
     fm = _padded([tuple(bases[v].mean for v in fresh[t]) for t in range(T)])
