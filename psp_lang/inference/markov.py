@@ -253,25 +253,29 @@ class MarkovChain:
         L = np.where(bad[:, None, None], 0.0, L)
         Rr = np.where(bad[:, None, None], 0.0, Rr)
         ratio = RATIOS[min(level, len(RATIOS) - 1)]
-        need = np.ceil(np.max((Rr - L) * rt[:, :, None], initial=0.0) / ratio)
-        n = int(min(max(need, 1.0), MAX_PANELS))  # panels per interval, the same at every step
-        if need > MAX_PANELS:
+        ln = Rr - L
+        scaled = ln * rt[:, :, None]  # each interval's length in units of 1/sqrt(tau)
+        if np.max(np.ceil(scaled / ratio), initial=0.0) > MAX_PANELS:
             notes.add(D.markov_panels_capped(MAX_PANELS))
         # kernel entries made, and reused (at 1/8 the cost), before any is made: a step whose intervals and
         # transition equal the previous step's reuses its kernel
-        same = _same(L, Rr, kap, mu, sd_ok)
-        made = B * (T - 1 - int(np.sum(same)) + (T - 1) / 8)
-        if level == 0 and made * (Jm * n * GL_M) ** 2 > LEVEL0_WORK:  # the first level always fits, coarser
-            n = max(1, min(n, int(math.sqrt(LEVEL0_WORK / made) / (max(Jm, 1) * GL_M))))
-        N = Jm * n * GL_M
+        for _ in range(8):  # the first level always fits: coarser panels until it does
+            nj = np.where(ln > 0, np.clip(np.ceil(scaled / ratio), 1.0, MAX_PANELS), 0.0)  # panels per interval
+            P = int(np.max(np.sum(nj, axis=2), initial=1.0))  # panels per step, the most any row and step needs
+            same = _same(L, Rr, nj, kap, mu, sd_ok)
+            made = B * (T - 1 - int(np.sum(same)) + (T - 1) / 8)
+            if level > 0 or made * (P * GL_M) ** 2 <= LEVEL0_WORK:
+                break
+            ratio *= 1.25 * math.sqrt(made * (P * GL_M) ** 2 / LEVEL0_WORK)
+        N = P * GL_M
         if made * N * N > MAX_WORK or max(3 * T * N, N * N) > 4 * CHUNK_DOUBLES:
             notes.add(D.markov_too_costly(level + 1, made * N * N))
             return np.zeros(B), np.zeros(B)
         # quadrature remainder per step (per row): panels * GL_C * (H sqrt(tau))^13 * E_2M * c0 / sqrt(tau),
         # node placement (first derivative bound times the length), underflowed kernel values
-        H = (Rr - L) / n
-        r13 = np.sum((H * rt[:, :, None]) ** (2 * GL_M + 1), axis=2) * n
-        length = np.sum(Rr - L, axis=2)
+        H = np.where(nj > 0, ln / np.maximum(nj, 1.0), 0.0)
+        r13 = np.sum(nj * (H * rt[:, :, None]) ** (2 * GL_M + 1), axis=2)
+        length = np.sum(ln, axis=2)
         pos = np.max(np.abs(L) + np.abs(Rr), axis=2, initial=0.0)
         E = (GL_C * r13 * E_2M / rt + length * rt * E_1 * 4 * EPS * pos) * c0 * (1 + 1e-9) \
             + 1e-300 * length / sd_ok[:, nxt]
@@ -288,8 +292,11 @@ class MarkovChain:
         step = max(1, CHUNK_DOUBLES // max(1, 3 * T * N, N * N))  # rows per chunk: nodes and one kernel
         for s0 in range(0, B, step):
             rows = slice(s0, s0 + step)
-            y, w, gf = _nodes(L[rows], H[rows], G[rows], n)
-            lo_mass[rows], hi_mass[rows] = self._run(y, w, gf, same, kap[rows], mu[rows], sd_ok[rows], E[rows])
+            y, w, gf = _nodes(L[rows], H[rows], nj[rows], G[rows], P)
+            # the kernel is reused only where the nodes and weights themselves are equal (the estimate above
+            # read the intervals)
+            reuse = same & _same(y, y, w, kap[rows], mu[rows], sd_ok[rows])
+            lo_mass[rows], hi_mass[rows] = self._run(y, w, gf, reuse, kap[rows], mu[rows], sd_ok[rows], E[rows])
         lower = lo_mass * (1 - rho) - bands - SLACK
         upper = hi_mass * (1 + rho) + bands + escapes + SLACK
         if bad.any():
@@ -364,24 +371,34 @@ class MarkovChain:
         return np.maximum(lo - e, 0.0), hi + e
 
 
-def _nodes(L: np.ndarray, H: np.ndarray, G: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Gauss-Legendre nodes and weights on n panels of width H from each left end L (B, T, J), and the goal
-    flag of each node: (B, T, J n m) arrays."""
+def _nodes(L: np.ndarray, H: np.ndarray, nj: np.ndarray, G: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray,
+                                                                                      np.ndarray]:
+    """Gauss-Legendre nodes and weights on nj panels of width H from each interval's left end L (B, T, J), P
+    panels per step (the unused ones of zero width), and each node's interval code: (B, T, P m) arrays."""
     B, T, J = L.shape
-    shape = (B, T, J, n, GL_M)
-    y = L[:, :, :, None, None] + H[:, :, :, None, None] * (np.arange(n)[:, None] + (_XI + 1) / 2)
-    w = np.broadcast_to((H / 2)[:, :, :, None, None] * _OMEGA, shape)
-    g = np.broadcast_to(G[:, :, :, None, None], shape)
+    start = np.cumsum(nj, axis=2) - nj  # each interval's first panel
+    k = np.arange(P, dtype=float)
+    j = np.sum(k[None, None, :, None] >= start[:, :, None, :], axis=3) - 1 if J else np.zeros((B, T, P), dtype=int)
+    j = np.clip(j, 0, max(J - 1, 0))
+    if J == 0:
+        zero = np.zeros((B, T, P * GL_M))
+        return zero, zero, zero
+    left = np.take_along_axis(L, j, axis=2) + (k - np.take_along_axis(start, j, axis=2)) * np.take_along_axis(H, j, axis=2)
+    width = np.where(k < np.sum(nj, axis=2, keepdims=True), np.take_along_axis(H, j, axis=2), 0.0)
+    y = left[:, :, :, None] + width[:, :, :, None] * (_XI + 1) / 2
+    w = width[:, :, :, None] / 2 * _OMEGA
+    g = np.broadcast_to(np.take_along_axis(G, j, axis=2)[:, :, :, None], y.shape)
     return y.reshape(B, T, -1), w.reshape(B, T, -1), g.reshape(B, T, -1)
 
 
-def _same(L: np.ndarray, R: np.ndarray, kap: np.ndarray, mu: np.ndarray, sd: np.ndarray) -> np.ndarray:
-    """Per step, whether its intervals (so its nodes), its source intervals and its transition equal the
-    previous step's in every row: then its kernel is the previous one."""
+def _same(L: np.ndarray, R: np.ndarray, nj: np.ndarray, kap: np.ndarray, mu: np.ndarray, sd: np.ndarray
+          ) -> np.ndarray:
+    """Per step, whether its intervals and their panel counts (so its nodes and weights), its source step's and
+    its transition equal the previous step's in every row: then its kernel is the previous one."""
     T = L.shape[1]
     same = np.zeros(T, dtype=bool)
     if T > 2:
-        eq = np.all((L[:, 1:] == L[:, :-1]) & (R[:, 1:] == R[:, :-1]), axis=(0, 2))
+        eq = np.all((L[:, 1:] == L[:, :-1]) & (R[:, 1:] == R[:, :-1]) & (nj[:, 1:] == nj[:, :-1]), axis=(0, 2))
         par = np.all((kap[:, 2:] == kap[:, 1:-1]) & (mu[:, 2:] == mu[:, 1:-1]) & (sd[:, 2:] == sd[:, 1:-1]), axis=0)
         same[2:] = eq[1:] & eq[:-1] & par
     return same
