@@ -2022,3 +2022,18 @@ def grid_undecided(line: int) -> str:
     return (f"line {line}: the certified grid could not decide this comparison on any cell (an operation "
             "without a usable interval meaning here, such as tan, atan2, pow or sin/cos over a wide range); "
             "it contributes [0, 1]")
+
+
+# --- inference/polytope.py
+
+
+def polytope_high_dim(k: int) -> str:
+    """The note when a conjunction of Gaussian half-spaces spans more dimensions than the polytope method takes."""
+    return (f"the half-spaces of a Gaussian polytope span {k} dimensions (the certified face-lattice method "
+            "takes 3 or 4): bounded by Hunter's chain instead")
+
+
+def polytope_degenerate() -> str:
+    """The note when a Gaussian polytope is too degenerate for its certified face lattice on some query."""
+    return ("a Gaussian polytope is degenerate here (a singular or ill-conditioned covariance, a vanishing "
+            "direction, or faces meeting within rounding): bounded by Hunter's chain instead")

@@ -1,0 +1,455 @@
+"""Gaussian polytopes: a component that is a conjunction of Gaussian half-spaces spanning 3 or 4 dimensions in,
+certified bounds out (the face-lattice identity of Naiman and Wynn's abstract tubes in 3-D; cells along one
+direction with that identity inside in 4-D).
+
+Model. The component is AND_i (c_i . X < t_i) (each literal a GAUSS atom, turned to "below" form), X a Gaussian
+vector over m base variables with covariance S. With D = diag(sqrt(S_jj)), R = D^-1 S D^-1 = L L^T (Cholesky)
+and xi standard, c_i . X = c_i . mu + u_i . xi with u_i = L^T D c_i. An SVD of the rows u_i gives an
+orthonormal basis V_k of their span (k = the singular values above SV_RANK of the largest), Z = V_k^T xi is
+standard in R^k, and u_i . xi = A_i . Z + r_i . xi with r_i the part of u_i outside the span.
+
+Soundness, step by step.
+1. Rounding of the model. The computed factor differs from an exact Cholesky factor by at most
+   (4 m^2 kappa + 4 m) eps |L| (Cholesky's backward error, magnified at most kappa(R) times; rows with
+   kappa > MAX_KAPPA are not taken), the products and the SVD add O(m eps |u_i|): every deviation of the computed
+   direction from the exact one, and the residual r_i, is a Gaussian term N_i = d_i . xi of standard deviation at
+   most sigma_i (an explicit bound, ``_front``). On the event |N_i| <= R_W sigma_i (probability of its failure
+   <= 2 Phibar(R_W) each, added to both sides), literal i holds when A_i . Z < t_i - c_i . mu - R_W sigma_i and
+   fails when A_i . Z >= ... + R_W sigma_i. The thresholds' own rounding (the program's, through Atom.mag,
+   and ours) adds an explicit absolute allowance. Dividing by |A_i| gives unit normals a_i and thresholds g_i
+   with a widening e_i: the true polytope lies between P(g - e) and P(g + e), and
+   Pr(P(g + e)) - Pr(P(g - e)) <= 2 sum_i e_i phi(0) (each threshold moves a density <= phi(0)).
+2. Clipping g to [-GC, GC] moves Pr by at most n Phibar(GC). Constraints with (nearly) equal normals are merged
+   into the one with the smallest threshold, with widening R_W |a_j - a_i| (the same Gaussian-term argument).
+3. 3-D identity. With the box B = [-RB, RB]^3 added (6 more half-spaces; Pr(Z not in B) <= 6 Phibar(RB)),
+   P_B = P cap B is a bounded polyhedron. Each triple of its constraints is classified with explicit error
+   margins (Cramer's rule: |v - v_exact| <= 64 eps (|g| + |v|) / |det|, near-singular triples by the line of their
+   best-conditioned pair) as a vertex (the three tight, every other constraint slack by more than the margin),
+   not a vertex, or undecided; a row with an undecided triple is not bounded here (the Hunter chain bounds it).
+   With every triple decided, P_B is simple, its facets, edges and vertices are the constraints, pairs and
+   triples of the accepted vertices, and for Z outside P_B the facets violated by Z (those visible from Z) cover a
+   contractible set whose nerve is exactly the faces all of whose facets Z violates; so by the nerve theorem
+   (Euler characteristic 1), 1[Z not in P_B] = sum_facets 1[viol i] - sum_edges 1[viol i, j] + sum_vertices
+   1[viol i, j, k] (0 = 0 inside). Taking expectations gives an exact identity in 1-, 2- and 3-variate normal
+   orthants; the faces involving a box side are each in [0, Phibar(RB)]. No vertex at all (every triple
+   decided) means P_B is empty. Univariate terms are ndtr, bivariate bvn_upper (absolute error ~1e-15,
+   BVN_ERR per term), trivariate tvn.tvn_upper (a certified bracket, see tvn).
+4. 4-D: Z = (z, Y) with z one coordinate, Y standard in 3-D and independent. On a cell z in [z0, z1] the slice
+   {Y: b_i . Y < (g_i - alpha_i z) / nu_i} lies between the slices with the thresholds' minimum and maximum over
+   the cell's ends (affine in z), each a 3-D polytope bounded by 3.; Pr(P) lies between sum_cells Pr(cell) times
+   the inner lower bound and sum_cells Pr(cell) times the outer upper bound plus the mass beyond the outer cells.
+Refinement levels make the trivariate quadrature finer (3-D) or the cells finer (4-D): each level is sound on its
+own; the orchestrator keeps the best of all levels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from itertools import combinations
+
+import numpy as np
+from scipy.special import ndtr
+
+from .. import diagnostics as D
+from .bvn import bvn_upper
+from .covariance import cov_node
+from .formula import ORDER_OPS, SLACK, And, AtomRef, Formula, Kind, Not, Or, nnf, tree_size
+from .hunter import hunter_chain
+from .methods import Bounds, Component, Context, FormulaBounds
+from .plan import Plan
+from .templates import dir_key
+from .tvn import tvn_upper
+
+MAX_LITERALS = 24  # half-spaces of one component (its triples are enumerated: C(30, 3) = 4060 with the box)
+MAX_VARS = 32  # base variables of one component
+MAX_KAPPA = 1e10  # condition number of the variables' correlation matrix
+SV_RANK = 1e-9  # singular values of the directions below this (relative) are taken as rounding
+EPS = 2.0**-53
+R_W = 10.0  # Gaussian rounding terms are bounded by R_W standard deviations (2 Phibar(10) = 1.5e-23 each)
+TAIL_W = 2 * float(ndtr(-R_W)) * (1 + 1e-9)
+GC = 9.0  # thresholds are clipped to [-GC, GC] (moves Pr by at most Phibar(9) = 1.1e-19 each)
+CLIP = float(ndtr(-GC)) * (1 + 1e-9)
+RB = 10.0  # the box [-RB, RB]^3 that makes the polytope bounded
+BOX = float(ndtr(-RB)) * (1 + 1e-9)
+GDROP = 3 * RB  # a merged constraint is moved to this threshold: outside the box, never a face
+DUP = 1e-7  # normals closer than this are merged
+DMIN = 1e-12  # triples with |det| below this are decided by the line of their best pair
+PAIR_MIN = 1e-6  # ... whose cross product must be at least this
+PHI0 = 0.3989422804014327 * (1 + 1e-12)
+TVN_TARGET = 2e-4  # total trivariate quadrature error of one 3-D query at level 0 (4x smaller per level)
+LEVELS_3D = 3
+CELLS_4D = 16  # cells of the 4-D method at level 0 (doubled per level)
+LEVELS_4D = 5
+TVN_TARGET_4D = 1e-3  # per slice
+XM = 8.5  # 4-D cells cover [-XM, XM]
+MAX_WORK = 3_000_000  # doubles of the triple-slack table processed at once
+
+
+@dataclass(frozen=True)
+class PolyInfo:
+    """Index arrays of a polytope component: per literal its coefficients (over the component's variables),
+    threshold, side and rounding magnitude; the variables' means and covariance nodes."""
+
+    coef: np.ndarray  # (n, m) coefficient nodes (the zero node where a literal does not read a variable)
+    thr: np.ndarray  # (n,) threshold nodes
+    sign: np.ndarray  # (n,) +1 where the literal holds below its threshold, -1 above
+    mag: np.ndarray  # (n,) Atom.mag nodes
+    mean: np.ndarray  # (m,) mean nodes
+    cov: np.ndarray  # (m, m) covariance nodes
+
+
+@lru_cache(maxsize=64)
+def _lattice(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Shape-only tables for n literals plus the 6 box sides: the triples (T, 3), whether each triple is all
+    literals, the membership mask (T, n + 6), the pairs of literals (P, 2), and the incidences of triples on
+    literals (T, n) and on pairs of literals (T, P)."""
+    N = n + 6
+    tri = np.array(list(combinations(range(N), 3)), dtype=np.int64).reshape(-1, 3)
+    real = np.all(tri < n, axis=1)
+    own = np.zeros((len(tri), N), dtype=bool)
+    own[np.arange(len(tri))[:, None], tri] = True
+    pairs = np.array(list(combinations(range(n), 2)), dtype=np.int64).reshape(-1, 2)
+    pid = {tuple(p): k for k, p in enumerate(pairs.tolist())}
+    inc_f = own[:, :n].astype(float)
+    inc_e = np.zeros((len(tri), len(pairs)))
+    for t, (x, y, z) in enumerate(tri.tolist()):
+        for p in ((x, y), (x, z), (y, z)):
+            if p in pid:
+                inc_e[t, pid[p]] = 1.0
+    return tri, real, own, pairs, inc_f, inc_e
+
+
+def _merge(A: np.ndarray, g: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Constraints with nearly equal normals merged into the one with the smallest threshold (step 2): the others
+    move to GDROP, the kept one is widened. Returns g, e and the number merged per row."""
+    B, n, _ = A.shape
+    dist = np.linalg.norm(A[:, :, None, :] - A[:, None, :, :], axis=3)  # (B, n, n)
+    near = dist <= DUP
+    if not np.any(near.sum(axis=2) > 1):
+        return g, e, np.zeros(B)
+    rep = np.argmin(np.where(near, g[:, None, :], np.inf), axis=2)  # the smallest threshold (first on ties)
+    for _ in range(n):
+        nxt = np.take_along_axis(rep, rep, axis=1)
+        if np.array_equal(nxt, rep):
+            break
+        rep = nxt
+    idx = np.arange(n)[None, :]
+    dropped = rep != idx
+    d = np.linalg.norm(A - np.take_along_axis(A, rep[:, :, None], axis=1), axis=2) * R_W * (1 + 1e-12)
+    w = np.zeros((B, n))
+    rows = np.repeat(np.arange(B), n)
+    np.maximum.at(w, (rows, rep.ravel()), np.where(dropped, d, 0.0).ravel())
+    return np.where(dropped, GDROP, g), np.where(dropped, 0.0, e + w), dropped.sum(axis=1).astype(float)
+
+
+def poly3_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, target: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Bounds on Pr(Z not in P) for the polytopes P = {z: a_i . z < g_i} (widened by e_i, step 1) in R^3, Z
+    standard: A (B, n, 3) unit normals, g, e (B, n), target (B,) the trivariate terms' total error. Returns
+    fail_lo, fail_hi and whether each row was decided (steps 2-3 of the module docstring)."""
+    B, n, _ = A.shape
+    g = np.clip(g, -GC, GC)
+    g, e, merged = _merge(A, g, e)
+    tri, real, own, pairs, inc_f, inc_e = _lattice(n)
+    box = np.concatenate([np.eye(3), -np.eye(3)])
+    AN = np.concatenate([A, np.broadcast_to(box, (B, 6, 3))], axis=1)  # (B, N, 3)
+    gN = np.concatenate([g, np.full((B, 6), RB)], axis=1)
+    N = n + 6
+    T = len(tri)
+    vert = np.zeros((B, T), dtype=bool)
+    amb = np.zeros(B, dtype=bool)
+    step = max(1, MAX_WORK // max(1, T * N))
+    for s0 in range(0, B, step):
+        sl = slice(s0, min(B, s0 + step))
+        v_, a_ = _vertices(AN[sl], gN[sl], tri, own)
+        vert[sl], amb[sl] = v_, a_
+    ok = ~amb
+    V = vert & real[None, :]
+    facet = (vert.astype(float) @ inc_f) > 0  # (B, n)
+    edge = (vert.astype(float) @ inc_e) > 0  # (B, P)
+    F1 = np.sum(np.where(facet, ndtr(-g), 0.0), axis=1)
+    F2 = np.zeros(B)
+    rb, pb = np.nonzero(edge)
+    if len(rb):
+        i, j = pairs[pb, 0], pairs[pb, 1]
+        r = np.sum(A[rb, i] * A[rb, j], axis=1)
+        F2 = np.bincount(rb, weights=bvn_upper(g[rb, i], g[rb, j], r), minlength=B)
+    F3lo, F3hi = np.zeros(B), np.zeros(B)
+    rt, tt = np.nonzero(V)
+    if len(rt):
+        nv = np.maximum(V.sum(axis=1), 1)
+        x, y, z = tri[tt, 0], tri[tt, 1], tri[tt, 2]
+        h = np.stack([g[rt, x], g[rt, y], g[rt, z]], axis=1)
+        rr = np.stack([np.sum(A[rt, x] * A[rt, y], axis=1), np.sum(A[rt, x] * A[rt, z], axis=1),
+                       np.sum(A[rt, y] * A[rt, z], axis=1)], axis=1)
+        lo3, hi3 = tvn_upper(h, rr, target[rt] / nv[rt])
+        F3lo = np.bincount(rt, weights=lo3, minlength=B)
+        F3hi = np.bincount(rt, weights=hi3, minlength=B)
+    nbox = 7 * np.sum(vert & ~real[None, :], axis=1) + 6
+    err = (facet.sum(axis=1) + edge.sum(axis=1)) * 2e-15 + nbox * BOX + 1e-15
+    none = ~np.any(vert, axis=1)
+    lo = np.where(none, 1.0, F1 - F2 + F3lo - err) - 6 * BOX
+    hi = np.where(none, 1.0, F1 - F2 + F3hi + err)
+    widen = 2 * PHI0 * np.sum(e, axis=1) + n * CLIP + merged * TAIL_W
+    lo = np.clip(lo - widen - SLACK, 0.0, 1.0)
+    hi = np.clip(hi + widen + SLACK, 0.0, 1.0)
+    return np.where(ok, lo, 0.0), np.where(ok, hi, 1.0), ok
+
+
+def _vertices(AN: np.ndarray, gN: np.ndarray, tri: np.ndarray, own: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row and triple: whether it is a vertex of P_B (decided with margins), and per row whether some
+    triple is undecided (step 3)."""
+    a, b, c = AN[:, tri[:, 0]], AN[:, tri[:, 1]], AN[:, tri[:, 2]]  # (B, T, 3)
+    ga, gb, gc = gN[:, tri[:, 0]], gN[:, tri[:, 1]], gN[:, tri[:, 2]]
+    bc, ca, ab = np.cross(b, c), np.cross(c, a), np.cross(a, b)
+    det = np.sum(a * bc, axis=2)
+    gmax = np.maximum(np.maximum(np.abs(ga), np.abs(gb)), np.abs(gc))
+    big = np.abs(det) >= DMIN
+    with np.errstate(all="ignore"):
+        v = (ga[..., None] * bc + gb[..., None] * ca + gc[..., None] * ab) / np.where(big, det, 1.0)[..., None]
+    v = np.where(big[..., None], v, 0.0)
+    vn = np.linalg.norm(v, axis=2)
+    errv = 64 * EPS * (gmax + vn) / np.where(big, np.abs(det), 1.0)
+    s = gN[:, None, :] - np.einsum("btk,bnk->btn", v, AN)
+    delta = 2 * errv[..., None] + 16 * EPS * (np.abs(gN)[:, None, :] + vn[..., None]) + 1e-14
+    other = ~own[None, :, :]
+    accept = big & np.all(~other | (s > delta), axis=2)
+    reject = big & np.any(other & (s < -delta), axis=2)
+    # near-singular triples: the line where the best-conditioned pair is tight, against the third plane
+    sing = ~big
+    decided = np.zeros_like(sing)
+    if np.any(sing):
+        decided = _line_test(a, b, c, ga, gb, gc, bc, ca, ab, det, sing)
+    undecided = (big & ~accept & ~reject) | (sing & ~decided)
+    return accept, np.any(undecided, axis=1)
+
+
+def _line_test(a: np.ndarray, b: np.ndarray, c: np.ndarray, ga: np.ndarray, gb: np.ndarray, gc: np.ndarray,
+               bc: np.ndarray, ca: np.ndarray, ab: np.ndarray, det: np.ndarray, sing: np.ndarray) -> np.ndarray:
+    """Near-singular triples with no point of the box on all three planes (so not a vertex), decided with
+    margins: along the line of the pair with the largest cross product, the third plane's offset exceeds its
+    slope times the box's radius sqrt(3) RB."""
+    crosses = np.stack([np.linalg.norm(bc, axis=2), np.linalg.norm(ca, axis=2), np.linalg.norm(ab, axis=2)])
+    best = np.argmax(crosses, axis=0)  # 0: pair (b, c), third a; 1: (c, a), third b; 2: (a, b), third c
+    P = [(b, c, a, gb, gc, ga, bc), (c, a, b, gc, ga, gb, ca), (a, b, c, ga, gb, gc, ab)]
+    out = np.zeros_like(sing)
+    for k, (p, q, o, gp, gq, go, nrm) in enumerate(P):
+        m = sing & (best == k)
+        if not np.any(m):
+            continue
+        nu = crosses[k]
+        with np.errstate(all="ignore"):
+            nu2 = np.where(nu > 0, nu * nu, 1.0)
+            p0 = (gp[..., None] * np.cross(q, nrm) + gq[..., None] * np.cross(nrm, p)) / nu2[..., None]
+            off = np.sum(o * p0, axis=2) - go
+            slope = np.abs(det) / np.where(nu > 0, nu, 1.0)
+            marg = 64 * EPS * (np.abs(gp) + np.abs(gq) + np.abs(go) + np.linalg.norm(p0, axis=2)) / nu2 + 1e-12
+        out |= m & (nu >= PAIR_MIN) & (np.abs(off) > slope * np.sqrt(3.0) * RB * (1 + 1e-9) + marg)
+    return out
+
+
+def poly4_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, cells: int, target: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Bounds on Pr(Z not in P) in R^4 (step 4): cells along the coordinate that leaves every normal the
+    largest part in the other three, each cell's inner and outer slices bounded by ``poly3_fail``."""
+    B, n, _ = A.shape
+    nu_all = np.sqrt(np.maximum(1.0 - A * A, 0.0))  # (B, n, 4): per coordinate, the part left in the others
+    coord = np.argmax(np.min(nu_all, axis=1), axis=1)  # (B,)
+    alpha = np.take_along_axis(A, coord[:, None, None], axis=2)[..., 0]  # (B, n)
+    keep = np.array([[j for j in range(4) if j != c] for c in range(4)])[coord]  # (B, 3)
+    Y = np.take_along_axis(A, keep[:, None, :], axis=2)  # (B, n, 3)
+    nu = np.linalg.norm(Y, axis=2)
+    ok = np.min(nu, axis=1) >= 1e-3
+    nus = np.where(nu > 0, nu, 1.0)
+    bY = Y / nus[..., None]
+    edges = np.concatenate([[-XM], -np.flip(_ndtri_grid(cells)), [XM]]) if cells > 1 else np.array([-XM, XM])
+    edges = np.sort(edges)
+    z0, z1 = edges[:-1], edges[1:]
+    mass = np.where(z0 > 0, ndtr(-z0) - ndtr(-z1), ndtr(z1) - ndtr(z0)) * (1 - 4 * EPS)  # (M,)
+    M = len(z0)
+    t0 = (g[:, None, :] - alpha[:, None, :] * z0[None, :, None]) / nus[:, None, :]  # (B, M, n)
+    t1 = (g[:, None, :] - alpha[:, None, :] * z1[None, :, None]) / nus[:, None, :]
+    rnd = 8 * EPS * (np.abs(g)[:, None, :] + np.abs(alpha)[:, None, :] * XM) / nus[:, None, :]
+    ee = (e / nus)[:, None, :] * (1 + 1e-12) + rnd + 8 * EPS * XM
+    inner, outer = np.minimum(t0, t1), np.maximum(t0, t1)
+    normals = np.broadcast_to(bY[:, None], (B, M, n, 3)).reshape(B * M, n, 3)
+    both_g = np.concatenate([inner.reshape(B * M, n), outer.reshape(B * M, n)])
+    both_e = np.concatenate([np.broadcast_to(ee, (B, M, n)).reshape(B * M, n)] * 2)
+    flo, fhi, dec = poly3_fail(np.concatenate([normals, normals]), both_g, both_e, np.full(2 * B * M, target))
+    in_hi, out_lo = fhi[:B * M].reshape(B, M), flo[B * M:].reshape(B, M)
+    dec2 = dec[:B * M].reshape(B, M) & dec[B * M:].reshape(B, M)
+    p_lo = np.sum(mass[None, :] * (1.0 - in_hi), axis=1)
+    p_hi = np.sum(mass[None, :] * (1.0 - out_lo), axis=1) + 2 * float(ndtr(-XM)) * (1 + 1e-9) + M * 4 * EPS
+    ok &= np.all(dec2, axis=1)
+    fail_lo = np.clip(1.0 - p_hi, 0.0, 1.0)
+    fail_hi = np.clip(1.0 - p_lo + M * 4 * EPS, 0.0, 1.0)
+    return np.where(ok, fail_lo, 0.0), np.where(ok, fail_hi, 1.0), ok
+
+
+def _ndtri_grid(cells: int) -> np.ndarray:
+    """The cell edges of equal normal mass, inner ones only (ascending)."""
+    from scipy.special import ndtri
+    return np.asarray(ndtri(np.arange(1, cells) / cells), dtype=float)
+
+
+@dataclass
+class Polytope:
+    """A component bounded as a Gaussian polytope (see the module docstring)."""
+
+    plan: Plan
+    info: PolyInfo
+    conj: FormulaBounds  # the members, for the fallback chain
+    pairs: FormulaBounds  # consecutive pairs of members (as a OR b)
+    n_members: int
+    name: str = "polytope"
+    levels: int = LEVELS_4D
+
+    def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
+        """Lower bounds on Pr(component true) and on Pr(component false), one per row of vals."""
+        B = vals.shape[0]
+        A, g, e, tail, k, good = _front(self.info, vals)
+        fail_lo, fail_hi = np.zeros(B), np.ones(B)
+        done = np.zeros(B, dtype=bool)
+        three = good & (k <= 3)
+        if np.any(three) and level < LEVELS_3D:
+            r = np.flatnonzero(three)
+            lo, hi, ok = poly3_fail(A[r, :, :3], g[r], e[r], np.full(len(r), TVN_TARGET * 4.0**-level))
+            fail_lo[r], fail_hi[r], done[r] = lo, hi, ok
+        four = good & (k == 4)
+        if np.any(four):
+            r = np.flatnonzero(four)
+            lo, hi, ok = poly4_fail(A[r, :, :4], g[r], e[r], CELLS_4D * 2**level, TVN_TARGET_4D * 2.0**-level)
+            fail_lo[r], fail_hi[r], done[r] = lo, hi, ok
+        fail_lo = np.maximum(fail_lo - tail, 0.0)
+        fail_hi = np.minimum(fail_hi + tail, 1.0)
+        p_lo, q_lo = np.where(done, 1.0 - fail_hi, 0.0), np.where(done, fail_lo, 0.0)
+        rest = np.flatnonzero(~done & ((k > 4) | ~good | (k <= 3) | (level == 0)))
+        if len(rest) and level == 0:  # a finer level keeps level 0's answer for these (the orchestrator's max)
+            if np.any(good[rest] & (k[rest] > 4)):
+                notes.add(D.polytope_high_dim(int(np.max(k[rest]))))
+            if np.any(~good[rest] | (k[rest] <= 4)):
+                notes.add(D.polytope_degenerate())
+            pl, ql = self._chain(vals[rest], notes)
+            p_lo[rest], q_lo[rest] = pl, ql
+        return np.clip(p_lo, 0.0, 1.0), np.clip(q_lo, 0.0, 1.0)
+
+    def _chain(self, vals: np.ndarray, notes: set[str]) -> Bounds:
+        """Hunter's bound along the members in source order (what the engine gives without this method)."""
+        cp, cq = self.conj.bounds(self.plan, vals, notes)
+        n = self.n_members
+        mem = np.arange(n)
+        if n > 1:
+            pp, pq = self.pairs.bounds(self.plan, vals, notes)
+        else:
+            pp = pq = np.zeros((vals.shape[0], 0))
+        p, q, _ = hunter_chain((cp, cq), (pp, pq), mem, np.arange(n - 1), mem[:-1], mem[1:])
+        return p, q
+
+
+def _front(info: PolyInfo, vals: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Step 1 of the module docstring: unit normals A (B, n, 4) in the span's coordinates (zero-padded),
+    thresholds g, widenings e, the rounding terms' tail, the span's dimension k and the rows modelled."""
+    B = vals.shape[0]
+    n, m = info.coef.shape
+    c = vals[:, info.coef] * info.sign[None, :, None]  # (B, n, m)
+    t = vals[:, info.thr] * info.sign[None, :]
+    mu = vals[:, info.mean]
+    S = vals[:, info.cov]
+    mag = np.abs(vals[:, info.mag])
+    with np.errstate(all="ignore"):
+        good = np.all(np.isfinite(c.reshape(B, -1)), axis=1) & np.all(np.isfinite(t), axis=1) \
+            & np.all(np.isfinite(mu), axis=1) & np.all(np.isfinite(S.reshape(B, -1)), axis=1) \
+            & np.all(np.isfinite(mag), axis=1)
+        ab = np.abs(np.concatenate([c.reshape(B, -1), t, mu, S.reshape(B, -1)], axis=1))
+        good &= np.all(ab < 1e150, axis=1) & np.all((ab > 1e-150) | (ab == 0), axis=1)
+        dS = np.diagonal(S, axis1=1, axis2=2)
+        good &= np.all(dS > 0, axis=1)
+        sd = np.sqrt(np.where(good[:, None], dS, 1.0))
+        Rm = np.where(good[:, None, None], S / sd[:, :, None] / sd[:, None, :], np.eye(m)[None])
+        Rm = 0.5 * (Rm + np.swapaxes(Rm, 1, 2))
+        lam = np.linalg.eigvalsh(Rm)
+        kappa = lam[:, -1] / np.where(lam[:, 0] > 0, lam[:, 0], 1e-300)
+        good &= (lam[:, 0] > 0) & (kappa < MAX_KAPPA)
+        Rm = np.where(good[:, None, None], Rm, np.eye(m)[None])
+        L = np.linalg.cholesky(Rm)
+        Cs = c * sd[:, None, :]
+        U = np.einsum("bnm,bmk->bnk", Cs, L)  # rows u_i = L^T D c_i
+        cn = np.linalg.norm(Cs, axis=2)
+        Lnorm = np.sqrt(lam[:, -1])
+        eta = ((4 * m * m * kappa + 4 * m) * EPS * Lnorm)[:, None] * cn * 2  # step 1: the factor's rounding
+        _, sv, Vt = np.linalg.svd(U, full_matrices=False)
+        k = np.sum(sv > SV_RANK * sv[:, :1], axis=1)
+        kk = min(4, Vt.shape[1])
+        Vk = Vt[:, :kk, :]  # (B, kk, m)
+        Ak = np.einsum("bnm,bkm->bnk", U, Vk)
+        if kk < 4:
+            Ak = np.concatenate([Ak, np.zeros((B, n, 4 - kk))], axis=2)
+        # the part outside the first min(k, 3) or 4 coordinates is a rounding term (step 1)
+        use = np.where(k <= 3, 3, 4)
+        Ause = np.where((np.arange(4)[None, None, :] < use[:, None, None]), Ak, 0.0)
+        un = np.linalg.norm(U, axis=2)
+        res = np.linalg.norm(U - np.einsum("bnk,bkm->bnm", Ause[:, :, :kk], Vk), axis=2)
+        sig = eta + res + 32 * m * EPS * un
+        an = np.linalg.norm(Ause, axis=2)
+        good &= np.all(an > 0, axis=1) & np.all(an > 1e3 * sig, axis=1)
+        an = np.where(an > 0, an, 1.0)
+        A = Ause / an[..., None]
+        num = t - np.sum(c * mu[:, None, :], axis=2)
+        numerr = 16 * (m + 2) * EPS * (np.abs(t) + mag + np.sum(np.abs(c * mu[:, None, :]), axis=2)
+                                       + R_W * np.sum(np.abs(Cs), axis=2))
+        g = num / an
+        e = (numerr + R_W * sig) / an * (1 + 1e-9) + 8 * EPS * np.abs(g)
+        good &= np.all(np.isfinite(g), axis=1) & np.all(np.isfinite(e), axis=1)
+    g = np.where(good[:, None], g, 0.0)
+    e = np.where(good[:, None], e, 0.0)
+    tail = (n + m) * TAIL_W * np.ones(B)
+    return A, g, e, tail, np.where(good, k, 0), good
+
+
+def poly_info(plan: Plan, f: Formula) -> PolyInfo | None:
+    """The index arrays of a conjunction of at least three Gaussian literals over at least three variables in
+    three or more distinct directions, else None."""
+    g = nnf(f)
+    lits = list(g.children) if isinstance(g, And) else [g]
+    if len(lits) < 3 or len(lits) > MAX_LITERALS:
+        return None
+    atoms, negs = [], []
+    for x in lits:
+        neg = isinstance(x, Not)
+        y = x.child if isinstance(x, Not) else x
+        if not isinstance(y, AtomRef):
+            return None
+        a = plan.atoms[y.id]
+        if a.kind != Kind.GAUSS or a.op not in ORDER_OPS:
+            return None
+        atoms.append(a)
+        negs.append(neg)
+    vars_ = sorted({v for a in atoms for v, _ in a.lin})
+    if len(vars_) < 3 or len(vars_) > MAX_VARS or len({dir_key(a) for a in atoms}) < 3:
+        return None
+    zero = plan.det.zero
+    coef = np.array([[dict(a.lin).get(v, zero) for v in vars_] for a in atoms], dtype=np.int64)
+    below = np.array([(a.op in ("lt", "le")) != neg for a, neg in zip(atoms, negs)])
+    return PolyInfo(coef, np.array([a.threshold for a in atoms], dtype=np.int64), np.where(below, 1.0, -1.0),
+                    np.array([a.mag if a.mag >= 0 else zero for a in atoms], dtype=np.int64),
+                    np.array([plan.bases[v].mean for v in vars_], dtype=np.int64),
+                    np.array([[cov_node(plan, v1, v2) for v2 in vars_] for v1 in vars_], dtype=np.int64))
+
+
+def build(ctx: Context, comp: Component) -> Polytope | None:
+    """A Polytope method for a conjunction of 3 to MAX_LITERALS Gaussian half-spaces over at least three
+    variables, else None (quickly: the members are counted before anything is built)."""
+    plan = ctx.plan
+    if plan.formula_only or len(comp.members) > MAX_LITERALS:
+        return None
+    tree, _ = tree_size(comp.formula, 8 * MAX_LITERALS)
+    if tree > 8 * MAX_LITERALS:
+        return None
+    info = poly_info(plan, comp.formula)
+    if info is None:
+        return None
+    members = [plan.conjuncts[i][0] for i in comp.members]
+    conj = ctx.formula_bounds(members)
+    pairs = ctx.formula_bounds([Or((x, y)) for x, y in zip(members, members[1:])])
+    return Polytope(plan, info, conj, pairs, len(members))
