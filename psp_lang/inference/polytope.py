@@ -99,6 +99,9 @@ class PolyInfo:
     cov: np.ndarray  # (m, m) covariance nodes
 
 
+_BOX_NORMALS = np.concatenate([np.eye(3), -np.eye(3)])
+
+
 @lru_cache(maxsize=64)
 def _lattice(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Shape-only tables for n literals plus the 6 box sides: the triples (T, 3), whether each triple is all
@@ -152,7 +155,7 @@ def poly3_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, target: np.ndarray
     g = np.clip(g, -GC, GC)
     g, e, merged = _merge(A, g, e)
     tri, real, own, pairs, inc_f, inc_e = _lattice(n)
-    box = np.concatenate([np.eye(3), -np.eye(3)])
+    box = _BOX_NORMALS
     AN = np.concatenate([A, np.broadcast_to(box, (B, 6, 3))], axis=1)  # (B, N, 3)
     gN = np.concatenate([g, np.full((B, 6), RB)], axis=1)
     N = n + 6
@@ -169,13 +172,14 @@ def poly3_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, target: np.ndarray
     facet = (vert.astype(float) @ inc_f) > 0  # (B, n)
     edge = (vert.astype(float) @ inc_e) > 0  # (B, P)
     F1 = np.sum(np.where(facet, ndtr(-g), 0.0), axis=1)
-    F2 = np.zeros(B)
+    F2: np.ndarray = np.zeros(B)
     rb, pb = np.nonzero(edge)
     if len(rb):
         i, j = pairs[pb, 0], pairs[pb, 1]
         r = np.sum(A[rb, i] * A[rb, j], axis=1)
         F2 = np.bincount(rb, weights=bvn_upper(g[rb, i], g[rb, j], r), minlength=B)
-    F3lo, F3hi = np.zeros(B), np.zeros(B)
+    F3lo: np.ndarray = np.zeros(B)
+    F3hi: np.ndarray = np.zeros(B)
     rt, tt = np.nonzero(V)
     if len(rt):
         nv = np.maximum(V.sum(axis=1), 1)
@@ -219,34 +223,44 @@ def _vertices(AN: np.ndarray, gN: np.ndarray, tri: np.ndarray, own: np.ndarray) 
     # near-singular triples: the line where the best-conditioned pair is tight, against the third plane
     sing = ~big
     decided = np.zeros_like(sing)
-    if np.any(sing):
-        decided = _line_test(a, b, c, ga, gb, gc, bc, ca, ab, det, sing)
+    rs, ts = np.nonzero(sing)
+    if len(rs):
+        sub = [x[rs, ts] for x in (a, b, c, ga, gb, gc, bc, ca, ab, det)]
+        decided[rs, ts] = _line_test(*sub)
     undecided = (big & ~accept & ~reject) | (sing & ~decided)
     return accept, np.any(undecided, axis=1)
 
 
 def _line_test(a: np.ndarray, b: np.ndarray, c: np.ndarray, ga: np.ndarray, gb: np.ndarray, gc: np.ndarray,
-               bc: np.ndarray, ca: np.ndarray, ab: np.ndarray, det: np.ndarray, sing: np.ndarray) -> np.ndarray:
-    """Near-singular triples with no point of the box on all three planes (so not a vertex), decided with
-    margins: along the line of the pair with the largest cross product, the third plane's offset exceeds its
-    slope times the box's radius sqrt(3) RB."""
-    crosses = np.stack([np.linalg.norm(bc, axis=2), np.linalg.norm(ca, axis=2), np.linalg.norm(ab, axis=2)])
+               bc: np.ndarray, ca: np.ndarray, ab: np.ndarray, det: np.ndarray) -> np.ndarray:
+    """Near-singular triples (arrays over them) with no point of the box on all three planes (so not a vertex),
+    decided with margins: along the line of the pair with the largest cross product, the third plane's offset
+    exceeds its slope times the box's radius sqrt(3) RB."""
+    crosses = np.stack([np.linalg.norm(bc, axis=-1), np.linalg.norm(ca, axis=-1), np.linalg.norm(ab, axis=-1)])
     best = np.argmax(crosses, axis=0)  # 0: pair (b, c), third a; 1: (c, a), third b; 2: (a, b), third c
-    P = [(b, c, a, gb, gc, ga, bc), (c, a, b, gc, ga, gb, ca), (a, b, c, ga, gb, gc, ab)]
-    out = np.zeros_like(sing)
-    for k, (p, q, o, gp, gq, go, nrm) in enumerate(P):
-        m = sing & (best == k)
-        if not np.any(m):
-            continue
-        nu = crosses[k]
-        with np.errstate(all="ignore"):
-            nu2 = np.where(nu > 0, nu * nu, 1.0)
-            p0 = (gp[..., None] * np.cross(q, nrm) + gq[..., None] * np.cross(nrm, p)) / nu2[..., None]
-            off = np.sum(o * p0, axis=2) - go
-            slope = np.abs(det) / np.where(nu > 0, nu, 1.0)
-            marg = 64 * EPS * (np.abs(gp) + np.abs(gq) + np.abs(go) + np.linalg.norm(p0, axis=2)) / nu2 + 1e-12
-        out |= m & (nu >= PAIR_MIN) & (np.abs(off) > slope * np.sqrt(3.0) * RB * (1 + 1e-9) + marg)
-    return out
+    k3 = np.arange(len(best))
+    V = np.stack([a, b, c])  # (3, S, 3)
+    Gs = np.stack([ga, gb, gc])
+    NR = np.stack([bc, ca, ab])
+    ip, iq, io = (best + 1) % 3, (best + 2) % 3, best
+    p, q, o = V[ip, k3], V[iq, k3], V[io, k3]
+    gp, gq, go = Gs[ip, k3], Gs[iq, k3], Gs[io, k3]
+    nrm = NR[best, k3]
+    nu = crosses[best, k3]
+    with np.errstate(all="ignore"):
+        nu2 = np.where(nu > 0, nu * nu, 1.0)
+        p0 = (gp[:, None] * np.cross(q, nrm) + gq[:, None] * np.cross(nrm, p)) / nu2[:, None]
+        off = np.sum(o * p0, axis=1) - go
+        slope = np.abs(det) / np.where(nu > 0, nu, 1.0)
+        marg = 64 * EPS * (np.abs(gp) + np.abs(gq) + np.abs(go) + np.linalg.norm(p0, axis=1)) / nu2 + 1e-12
+    out = (nu >= PAIR_MIN) & (np.abs(off) > slope * np.sqrt(3.0) * RB * (1 + 1e-9) + marg)
+    # (nearly) parallel normals q ~ s p: a common point z of the box has g_q - s g_p = (q - s p) . z
+    for x, y, gx, gy in ((a, b, ga, gb), (a, c, ga, gc), (b, c, gb, gc)):
+        sgn = np.where(np.sum(x * y, axis=1) >= 0, 1.0, -1.0)
+        dev = np.linalg.norm(y - sgn[:, None] * x, axis=1)
+        gap = np.abs(gy - sgn * gx)
+        out |= gap > dev * np.sqrt(3.0) * RB * (1 + 1e-9) + 16 * EPS * (np.abs(gx) + np.abs(gy)) + 1e-12
+    return out  # type: ignore[no-any-return]
 
 
 def poly4_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, cells: int, target: float

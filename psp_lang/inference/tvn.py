@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import ndtr
 
-from .bvn import bvn_upper
+from .bvn import H_MAX, owen_lower
 
 XM = 8.5  # cells cover [-XM, XM]: Phibar(8.5) < 1e-17 of mass beyond each end
 MAX_CELLS = 20_000  # per triple
@@ -37,6 +37,8 @@ EPS = 2.0**-53
 TAIL = float(ndtr(-XM)) * (1 + 1e-9)
 BVN_ERR = 2e-15  # absolute error of one bvn_upper value (Genz's BVNU: about 1e-15)
 INV_2PI = 1.0 / (2.0 * np.pi) * (1 + 1e-12)
+INV_SQRT_2PI = 1.0 / np.sqrt(2.0 * np.pi) * (1 + 1e-12)
+PANELS = 16  # first pass: panels per triple, each with its own curvature bound
 
 # the three ways of picking the conditioning variable c and the other two (j, k); r is (r12, r13, r23)
 _PERM = np.array([[0, 1, 2], [1, 0, 2], [2, 0, 1]])
@@ -57,6 +59,37 @@ def _curvature(rcj: np.ndarray, rck: np.ndarray, rjk: np.ndarray) -> tuple[np.nd
         K = K * (1 + 1e-10) + 1e-300
         bad = ~np.isfinite(K) | (sj < 1e-7) | (sk < 1e-7) | (sig < 1e-7)
     return sj, sk, rho, np.where(bad, np.inf, K)
+
+
+def _mass(x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
+    """Phi(x1) - Phi(x0), from the side where it keeps its digits."""
+    return np.where(x0 > 0, ndtr(-x0) - ndtr(-x1), ndtr(x1) - ndtr(x0))  # type: ignore[no-any-return]
+
+
+def _range_max(c0: np.ndarray, c1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """max phi(a) and max |a| phi(a) over a between c0 and c1 (|a| phi(a) peaks at |a| = 1)."""
+    lo, hi = np.minimum(c0, c1), np.maximum(c0, c1)
+    near = np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
+    pmax = np.exp(-0.5 * near * near) * INV_SQRT_2PI
+    apex = ((lo <= 1) & (hi >= 1)) | ((lo <= -1) & (hi >= -1))
+    ends = np.maximum(np.abs(lo) * np.exp(-0.5 * lo * lo), np.abs(hi) * np.exp(-0.5 * hi * hi)) * INV_SQRT_2PI
+    return pmax, np.where(apex, PHI1, ends)
+
+
+def _local_k(pe: np.ndarray, hj: np.ndarray, hk: np.ndarray, rj: np.ndarray, rk: np.ndarray, sj: np.ndarray,
+             sk: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """Per panel (between consecutive columns of pe): a bound on |G''| from the bounds of the module docstring
+    with phi and |a| phi taken at their largest over the panel's range of c_j and c_k."""
+    cj = (hj[:, None] - rj[:, None] * pe) / sj[:, None]
+    ck = (hk[:, None] - rk[:, None] * pe) / sk[:, None]
+    pj, aj = _range_max(cj[:, :-1], cj[:, 1:])
+    pk, ak = _range_max(ck[:, :-1], ck[:, 1:])
+    sig = np.sqrt(np.maximum(1.0 - rho * rho, 0.0))
+    cr = (np.abs(rho) * INV_SQRT_2PI / sig)[:, None]
+    c1 = (INV_SQRT_2PI / sig)[:, None]
+    bj, bk = (rj / sj)[:, None], (rk / sk)[:, None]
+    K = bj * bj * (aj + cr * pj) + bk * bk * (ak + cr * pk) + 2 * np.abs(bj * bk) * c1 * np.minimum(pj, pk)
+    return K * (1 + 1e-9) * 1.0001 + 1e-300  # type: ignore[no-any-return]
 
 
 def tvn_upper(h: np.ndarray, r: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -91,30 +124,43 @@ def tvn_upper(h: np.ndarray, r: np.ndarray, target: np.ndarray) -> tuple[np.ndar
     if len(live) == 0:
         return lo_out, hi_out
     c = choice[live]
-    n = np.clip(np.ceil(ncell[live]), 1, MAX_CELLS).astype(np.int64)
     perm = _PERM[c]
     hl = h[live]
     hc, hj, hk = hl[np.arange(len(live)), perm[:, 0]], hl[np.arange(len(live)), perm[:, 1]], \
         hl[np.arange(len(live)), perm[:, 2]]
     al, bl = a[live, c], b[live, c]
     rj, rk, rh = rcj[live, c], rck[live, c], rho[live, c]
-    sjl, skl, Kl = sj[live, c], sk[live, c], K[live, c]
-    D = (bl - al) / n
-    # nodes: per triple n + 1 points a + D i
+    sjl, skl = sj[live, c], sk[live, c]
+    # pass 1: PANELS equal panels per triple, each with its own bound on |G''| (``_local_k``)
+    nl = len(live)
+    P = PANELS
+    Dp = (bl - al) / P
+    pe = al[:, None] + Dp[:, None] * np.arange(P + 1)[None, :]
+    pe[:, -1] = bl
+    pk = _local_k(pe, hj, hk, rj, rk, sjl, skl, rh)  # (nl, P)
+    pm = _mass(pe[:, :-1], pe[:, 1:])
+    with np.errstate(all="ignore"):
+        want = Dp[:, None] * np.sqrt(pk * pm * P / (8.0 * np.maximum(target[live], 1e-300)[:, None]))
+    n = np.clip(np.ceil(np.where(np.isfinite(want), want, MAX_CELLS)), 1, MAX_CELLS // P).astype(np.int64).ravel()
+    # pass 2: each panel cut into n equal cells; nodes a + (panel width / n) i
+    x0p, x1p = pe[:, :-1].ravel(), pe[:, 1:].ravel()
+    D = (x1p - x0p) / n
     tot = int(np.sum(n + 1))
-    owner = np.repeat(np.arange(len(live)), n + 1)
+    owner = np.repeat(np.arange(nl * P), n + 1)
     start = np.cumsum(n + 1) - (n + 1)
     i = np.arange(tot) - start[owner]
-    x = al[owner] + D[owner] * i
-    x = np.where(i == n[owner], bl[owner], x)
-    G = bvn_upper((hj[owner] - rj[owner] * x) / sjl[owner], (hk[owner] - rk[owner] * x) / skl[owner], rh[owner])
-    # cells: consecutive nodes of one triple
+    x = x0p[owner] + D[owner] * i
+    x = np.where(i == n[owner], x1p[owner], x)
+    t_of = owner // P
+    # U(a, b; rho) = Pr(Y_j > a, Y_k > b) by Owen's T (|rho| < 1 here); limits clipped to +-H_MAX (see bvn)
+    ca = np.clip((hj[t_of] - rj[t_of] * x) / sjl[t_of], -H_MAX, H_MAX)
+    cb = np.clip((hk[t_of] - rk[t_of] * x) / skl[t_of], -H_MAX, H_MAX)
+    G = np.clip(owen_lower(-ca, -cb, rh[t_of]), 0.0, 1.0)
     left = np.flatnonzero(i < n[owner])
     x0, x1 = x[left], x[left + 1]
     G0, G1 = G[left], G[left + 1]
-    cown = owner[left]
-    pos = x0 > 0
-    m0 = np.where(pos, ndtr(-x0) - ndtr(-x1), ndtr(x1) - ndtr(x0))
+    cown = t_of[left]
+    m0 = _mass(x0, x1)
     p0, p1 = np.exp(-0.5 * x0 * x0) / np.sqrt(2 * np.pi), np.exp(-0.5 * x1 * x1) / np.sqrt(2 * np.pi)
     dx = x1 - x0
     m1 = p0 - p1 - x0 * m0  # int phi(x) (x - x0) dx over the cell
@@ -122,10 +168,10 @@ def tvn_upper(h: np.ndarray, r: np.ndarray, target: np.ndarray) -> tuple[np.ndar
     w0 = m0 - w1
     cell = G0 * w0 + G1 * w1
     rnd = 16 * EPS * ((p0 + p1 + np.abs(x0) * m0) / dx + 1.0)  # the weights' rounding, per unit of G
-    S = np.bincount(cown, weights=cell, minlength=len(live))
-    R = np.bincount(cown, weights=rnd, minlength=len(live)) + (n + 4) * EPS
-    Mass = np.bincount(cown, weights=m0, minlength=len(live))
-    quad = Kl * D * D / 8.0 * Mass * (1 + 1e-10)
+    S = np.bincount(cown, weights=cell, minlength=nl)
+    R = np.bincount(cown, weights=rnd, minlength=nl) + (np.bincount(t_of[left], minlength=nl) + 4) * EPS
+    Mass = np.sum(pm, axis=1)
+    quad = np.bincount(np.arange(nl * P) // P, weights=pk.ravel() * D * D / 8.0 * pm.ravel() * (1 + 1e-10), minlength=nl)
     err = quad + R + BVN_ERR * (Mass + 1e-3) + 1e-16
     tails = TAIL * (hc < -XM) + ndtr(-bl) * (1 + 1e-12)
     lo_out[live] = np.maximum(S - err, 0.0)
