@@ -2030,7 +2030,7 @@ def grid_undecided(line: int) -> str:
 def polytope_high_dim(k: int) -> str:
     """The note when a conjunction of Gaussian half-spaces spans more dimensions than the polytope method takes."""
     return (f"the half-spaces of a Gaussian polytope span {k} dimensions (the certified face-lattice method "
-            "takes 3 or 4): bounded by Hunter's chain instead")
+            "takes 3 or 4): bounded by a third-order (t-cherry tree) bound instead, which is wider")
 
 
 def polytope_degenerate() -> str:

@@ -185,3 +185,14 @@ def test_paper_examples_keep_their_method(name: str, monkeypatch: pytest.MonkeyP
     assert "polytope" not in with_it.method
     assert (with_it.lower_bound, with_it.upper_bound, with_it.method) == \
         (without.lower_bound, without.upper_bound, without.method)
+
+
+@settings(max_examples=3, deadline=None, suppress_health_check=list(HealthCheck))
+@given(st.integers(5, 9), st.integers(0, 10**6))
+def test_six_dimensions_by_the_cherry_tree(n: int, seed: int) -> None:
+    params = random_case(6, n, seed)
+    r = api.load(poly_src(6)).query(params)
+    p, se = mc(params, 400_000, seed)
+    assert r.method.startswith("polytope"), r.method
+    assert r.lower_bound - 5 * se <= p <= r.upper_bound + 5 * se, (r.lower_bound, p, r.upper_bound)
+    assert any("t-cherry" in x for x in r.notes)

@@ -1,6 +1,6 @@
-"""Gaussian polytopes: a component that is a conjunction of Gaussian half-spaces spanning 3 or 4 dimensions in,
+"""Gaussian polytopes: a component that is a conjunction of Gaussian half-spaces spanning 3 or more dimensions in,
 certified bounds out (the face-lattice identity of Naiman and Wynn's abstract tubes in 3-D; cells along one
-direction with that identity inside in 4-D).
+direction with that identity inside in 4-D, beside a t-cherry tree bound; the t-cherry bound alone above 4-D).
 
 Model. The component is AND_i (c_i . X < t_i) (each literal a GAUSS atom, turned to "below" form), X a Gaussian
 vector over m base variables with covariance S. With D = diag(sqrt(S_jj)), R = D^-1 S D^-1 = L L^T (Cholesky)
@@ -38,6 +38,16 @@ Soundness, step by step.
    {Y: b_i . Y < (g_i - alpha_i z) / nu_i} lies between the slices with the thresholds' minimum and maximum over
    the cell's ends (affine in z), each a 3-D polytope bounded by 3.; Pr(P) lies between sum_cells Pr(cell) times
    the inner lower bound and sum_cells Pr(cell) times the outer upper bound plus the mass beyond the outer cells.
+5. Any dimension (rows of more than 4 dimensions, 4-D rows, rows the face lattice left undecided): with the
+   unit directions u_i / |u_i| in the whitened variables (step 1 without the projection), the t-cherry tree
+   bound. A 2-tree over the half-spaces (an edge, then each new vertex joined to both ends of an existing
+   edge) has as its triangles exactly the cherries, so for the set S of half-spaces a point violates, the
+   induced complex is the clique complex of a chordal graph: each component contractible, Euler characteristic
+   = components >= 1 when S is nonempty. Hence 1[some violated] <= sum_i 1[viol i] - sum_edges 1[viol i, j] +
+   sum_cherries 1[viol i, j, k] pointwise, and Pr(P) >= 1 - (S1 - sum_edges p_ij + sum_cherries p_ijk), computed
+   at the thresholds g - e (Hunter's bound on the 2-tree's spanning tree also holds; the smaller is used).
+   Above, Pr(not P) >= the best single, cherry-triple union (inclusion-exclusion, exact up to the trivariate
+   bracket) and Dawson-Sankoff's 2 S1 / (k + 1) - 2 S2 / (k (k + 1)) (valid for every integer k), at g + e.
 Refinement levels make the trivariate quadrature finer (3-D) or the cells finer (4-D): each level is sound on its
 own; the orchestrator keeps the best of all levels.
 """
@@ -268,8 +278,22 @@ def poly4_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, cells: int, target: 
     """Bounds on Pr(Z not in P) in R^4 (step 4): cells along the coordinate that leaves every normal the
     largest part in the other three, each cell's inner and outer slices bounded by ``poly3_fail``."""
     B, n, _ = A.shape
+    # rotate so that the first coordinate is orthogonal to the three most likely violated half-spaces (they
+    # then do not move with the cells); the rotation's rounding is a direction error of at most 64 eps
+    top = np.argsort(g, axis=1)[:, :3] if n >= 3 else np.zeros((B, 0), dtype=np.int64)
+    if top.shape[1] == 3:
+        T3 = np.take_along_axis(A, top[:, :, None], axis=1)  # (B, 3, 4)
+        Q = np.linalg.svd(np.concatenate([T3, np.zeros((B, 1, 4))], axis=1))[2]  # rows: an orthonormal basis
+        Q = np.concatenate([Q[:, 3:], Q[:, :3]], axis=1)  # the null direction first
+        Ar = np.einsum("bnk,bjk->bnj", A, Q)
+        Ar = Ar / np.linalg.norm(Ar, axis=2)[..., None]
+        rot_ok = np.min(np.sqrt(np.maximum(1.0 - Ar[:, :, 0] ** 2, 0.0)), axis=1) >= 1e-2
+        A = np.where(rot_ok[:, None, None], Ar, A)
+        e = e + np.where(rot_ok[:, None], R_W * 64 * EPS, 0.0)
+    else:
+        rot_ok = np.zeros(B, dtype=bool)
     nu_all = np.sqrt(np.maximum(1.0 - A * A, 0.0))  # (B, n, 4): per coordinate, the part left in the others
-    coord = np.argmax(np.min(nu_all, axis=1), axis=1)  # (B,)
+    coord = np.where(rot_ok, 0, np.argmax(np.min(nu_all, axis=1), axis=1))  # (B,)
     alpha = np.take_along_axis(A, coord[:, None, None], axis=2)[..., 0]  # (B, n)
     keep = np.array([[j for j in range(4) if j != c] for c in range(4)])[coord]  # (B, 3)
     Y = np.take_along_axis(A, keep[:, None, :], axis=2)  # (B, n, 3)
@@ -296,6 +320,8 @@ def poly4_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, cells: int, target: 
     p_lo = np.sum(mass[None, :] * (1.0 - in_hi), axis=1)
     p_hi = np.sum(mass[None, :] * (1.0 - out_lo), axis=1) + 2 * float(ndtr(-XM)) * (1 + 1e-9) + M * 4 * EPS
     ok &= np.all(dec2, axis=1)
+    p_hi = p_hi + n * TAIL_W
+    p_lo = p_lo - n * TAIL_W
     fail_lo = np.clip(1.0 - p_hi, 0.0, 1.0)
     fail_hi = np.clip(1.0 - p_lo + M * 4 * EPS, 0.0, 1.0)
     return np.where(ok, fail_lo, 0.0), np.where(ok, fail_hi, 1.0), ok
@@ -305,6 +331,63 @@ def _ndtri_grid(cells: int) -> np.ndarray:
     """The cell edges of equal normal mass, inner ones only (ascending)."""
     from scipy.special import ndtri
     return np.asarray(ndtri(np.arange(1, cells) / cells), dtype=float)
+
+
+def cherry_union(A: np.ndarray, g: np.ndarray, target: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on Pr(some a_i . Z >= g_i) for unit normals A (B, n, d), any d, Z standard (step 5 of the
+    module docstring): above, the t-cherry tree bound S1 - sum_edges p_ij + sum_cherries p_ijk (and Hunter's on
+    its spanning tree); below, the best single, cherry triple (inclusion-exclusion) and Dawson-Sankoff."""
+    B, n, _ = A.shape
+    q = ndtr(-g)
+    Rm = np.einsum("bid,bjd->bij", A, A)
+    iu, ju = np.triu_indices(n, 1)
+    p2 = np.zeros((B, n, n))
+    vals2 = bvn_upper(g[:, iu], g[:, ju], np.clip(Rm[:, iu, ju], -1.0, 1.0))
+    p2[:, iu, ju] = vals2
+    p2[:, ju, iu] = vals2
+    rows = np.arange(B)
+    first = np.argmax(vals2, axis=1)
+    eu, ew = [iu[first]], [ju[first]]
+    inside = np.zeros((B, n), dtype=bool)
+    inside[rows, iu[first]] = True
+    inside[rows, ju[first]] = True
+    cher: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    tree_w = vals2[rows, first].copy()
+    for _ in range(n - 2):  # add the vertex and tree edge whose two new edges weigh most
+        U_, W_ = np.stack(eu, axis=1), np.stack(ew, axis=1)  # (B, E)
+        score = np.take_along_axis(p2, U_[:, None, :].repeat(n, 1), axis=2) \
+            + np.take_along_axis(p2, W_[:, None, :].repeat(n, 1), axis=2)  # (B, n, E)
+        score = np.where(inside[:, :, None], -np.inf, score)
+        best = np.argmax(score.reshape(B, -1), axis=1)
+        v, ed = best // U_.shape[1], best % U_.shape[1]
+        u, w = U_[rows, ed], W_[rows, ed]
+        cher.append((v, u, w))
+        eu += [v, v]
+        ew += [u, w]
+        inside[rows, v] = True
+        tree_w += np.maximum(p2[rows, v, u], p2[rows, v, w])
+    E_sum = np.sum(p2[rows[:, None], np.stack(eu, 1), np.stack(ew, 1)], axis=1)
+    S1 = np.sum(q, axis=1)
+    c_hi = np.zeros(B)
+    best_tri = np.zeros(B)
+    if cher:
+        V, Uc, Wc = (np.stack(x, axis=1) for x in zip(*cher))  # (B, C)
+        C = V.shape[1]
+        rr = rows[:, None]
+        h = np.stack([g[rr, V], g[rr, Uc], g[rr, Wc]], axis=2).reshape(-1, 3)
+        r3 = np.stack([Rm[rr, V, Uc], Rm[rr, V, Wc], Rm[rr, Uc, Wc]], axis=2).reshape(-1, 3)
+        lo3, hi3 = tvn_upper(h, r3, np.full(len(h), target / max(C, 1)))
+        lo3, hi3 = lo3.reshape(B, C), hi3.reshape(B, C)
+        c_hi = hi3.sum(axis=1)
+        tri = q[rr, V] + q[rr, Uc] + q[rr, Wc] - p2[rr, V, Uc] - p2[rr, V, Wc] - p2[rr, Uc, Wc] + lo3
+        best_tri = np.max(tri, axis=1)
+    err = (n * n) * 2e-15 + 1e-15
+    upper = np.minimum(np.minimum(S1 - E_sum + c_hi, S1 - tree_w) + err, 1.0)
+    S2 = np.sum(vals2, axis=1)
+    kds = 1.0 + np.floor(2 * S2 / np.maximum(S1, 1e-300))
+    ds = 2 * S1 / (kds + 1) - 2 * S2 / (kds * (kds + 1))
+    lower = np.maximum(np.maximum(np.max(q, axis=1), best_tri), ds) - err
+    return np.clip(lower, 0.0, 1.0), np.clip(np.maximum(upper, lower), 0.0, 1.0)
 
 
 @dataclass
@@ -322,7 +405,8 @@ class Polytope:
     def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
         """Lower bounds on Pr(component true) and on Pr(component false), one per row of vals."""
         B = vals.shape[0]
-        A, g, e, tail, k, good = _front(self.info, vals)
+        md = _front(self.info, vals)
+        A, g, e, tail, k, good = md.A, md.g, md.e, md.tail, md.k, md.good
         fail_lo, fail_hi = np.zeros(B), np.ones(B)
         done = np.zeros(B, dtype=bool)
         three = good & (k <= 3)
@@ -335,15 +419,28 @@ class Polytope:
             r = np.flatnonzero(four)
             lo, hi, ok = poly4_fail(A[r, :, :4], g[r], e[r], CELLS_4D * 2**level, TVN_TARGET_4D * 2.0**-level)
             fail_lo[r], fail_hi[r], done[r] = lo, hi, ok
+        # the cherry-tree bound: rows of more than 4 dimensions, 4-D rows (the better of the two), and rows the
+        # face lattice left undecided; level 0 only (it does not refine)
+        ch = md.goodf & ((md.kf >= 4) | ~done) if level == 0 else np.zeros(B, dtype=bool)
+        if np.any(ch):
+            r = np.flatnonzero(ch)
+            R = len(r)
+            gg = np.concatenate([md.gf[r] - md.ef[r], md.gf[r] + md.ef[r]])
+            ul, uh = cherry_union(np.concatenate([md.Af[r]] * 2), gg, TVN_TARGET)
+            widen = md.tail[r]
+            c_hi, c_lo = np.minimum(uh[:R] + widen, 1.0), np.maximum(ul[R:] - widen, 0.0)
+            was = done[r]
+            fail_lo[r] = np.where(was, np.maximum(fail_lo[r], c_lo), c_lo)
+            fail_hi[r] = np.where(was, np.minimum(fail_hi[r], c_hi), c_hi)
+            done[r] = True
+            if np.any(md.kf[r] > 4):
+                notes.add(D.polytope_high_dim(int(np.max(md.kf[r]))))
         fail_lo = np.maximum(fail_lo - tail, 0.0)
         fail_hi = np.minimum(fail_hi + tail, 1.0)
         p_lo, q_lo = np.where(done, 1.0 - fail_hi, 0.0), np.where(done, fail_lo, 0.0)
-        rest = np.flatnonzero(~done & ((k > 4) | ~good | (k <= 3) | (level == 0)))
+        rest = np.flatnonzero(~done)
         if len(rest) and level == 0:  # a finer level keeps level 0's answer for these (the orchestrator's max)
-            if np.any(good[rest] & (k[rest] > 4)):
-                notes.add(D.polytope_high_dim(int(np.max(k[rest]))))
-            if np.any(~good[rest] | (k[rest] <= 4)):
-                notes.add(D.polytope_degenerate())
+            notes.add(D.polytope_degenerate())
             pl, ql = self._chain(vals[rest], notes)
             p_lo[rest], q_lo[rest] = pl, ql
         return np.clip(p_lo, 0.0, 1.0), np.clip(q_lo, 0.0, 1.0)
@@ -361,9 +458,26 @@ class Polytope:
         return p, q
 
 
-def _front(info: PolyInfo, vals: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Step 1 of the module docstring: unit normals A (B, n, 4) in the span's coordinates (zero-padded),
-    thresholds g, widenings e, the rounding terms' tail, the span's dimension k and the rows modelled."""
+@dataclass(frozen=True)
+class Model:
+    """Step 1 of the module docstring, per row: the standardised half-spaces in the span's first 3 or 4
+    coordinates, and (for the cherry-tree bound, any dimension) in the variables' whitened space."""
+
+    A: np.ndarray  # (B, n, 4) unit normals in the span's coordinates (zero-padded)
+    g: np.ndarray  # (B, n) thresholds
+    e: np.ndarray  # (B, n) widenings
+    tail: np.ndarray  # (B,) the rounding terms' tail
+    k: np.ndarray  # (B,) the span's dimension (0 where not modelled)
+    good: np.ndarray  # (B,) rows this model holds for
+    Af: np.ndarray  # (B, n, m) unit normals in the whitened variables
+    gf: np.ndarray
+    ef: np.ndarray
+    goodf: np.ndarray
+    kf: np.ndarray
+
+
+def _front(info: PolyInfo, vals: np.ndarray) -> Model:
+    """Step 1 of the module docstring: the models of the component on each row (see Model)."""
     B = vals.shape[0]
     n, m = info.coef.shape
     c = vals[:, info.coef] * info.sign[None, :, None]  # (B, n, m)
@@ -405,20 +519,29 @@ def _front(info: PolyInfo, vals: np.ndarray) -> tuple[np.ndarray, ...]:
         un = np.linalg.norm(U, axis=2)
         res = np.linalg.norm(U - np.einsum("bnk,bkm->bnm", Ause[:, :, :kk], Vk), axis=2)
         sig = eta + res + 32 * m * EPS * un
-        an = np.linalg.norm(Ause, axis=2)
-        good &= np.all(an > 0, axis=1) & np.all(an > 1e3 * sig, axis=1)
-        an = np.where(an > 0, an, 1.0)
-        A = Ause / an[..., None]
         num = t - np.sum(c * mu[:, None, :], axis=2)
         numerr = 16 * (m + 2) * EPS * (np.abs(t) + mag + np.sum(np.abs(c * mu[:, None, :]), axis=2)
                                        + R_W * np.sum(np.abs(Cs), axis=2))
+        # the full model (any k): unit directions u_i / |u_i| in R^m, for the cherry-tree bound
+        sigf = eta + 32 * m * EPS * un
+        goodf = good & np.all(un > 0, axis=1) & np.all(un > 1e3 * sigf, axis=1)
+        uns = np.where(un > 0, un, 1.0)
+        gf = num / uns
+        ef = (numerr + R_W * sigf) / uns * (1 + 1e-9) + 8 * EPS * np.abs(gf)
+        goodf &= np.all(np.isfinite(gf), axis=1) & np.all(np.isfinite(ef), axis=1)
+        Uf = U / uns[..., None]
+        an = np.linalg.norm(Ause, axis=2)
+        good = goodf & np.all(an > 0, axis=1) & np.all(an > 1e3 * sig, axis=1)
+        an = np.where(an > 0, an, 1.0)
+        A = Ause / an[..., None]
         g = num / an
         e = (numerr + R_W * sig) / an * (1 + 1e-9) + 8 * EPS * np.abs(g)
         good &= np.all(np.isfinite(g), axis=1) & np.all(np.isfinite(e), axis=1)
-    g = np.where(good[:, None], g, 0.0)
-    e = np.where(good[:, None], e, 0.0)
     tail = (n + m) * TAIL_W * np.ones(B)
-    return A, g, e, tail, np.where(good, k, 0), good
+    z = np.zeros_like(g)
+    return Model(A, np.where(good[:, None], g, 0.0), np.where(good[:, None], e, z), tail,
+                 np.where(good, k, 0), good, np.where(goodf[:, None, None], Uf, 0.0),
+                 np.where(goodf[:, None], gf, 0.0), np.where(goodf[:, None], ef, z), goodf, np.where(goodf, k, 0))
 
 
 def poly_info(plan: Plan, f: Formula) -> PolyInfo | None:
