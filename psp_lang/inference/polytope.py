@@ -20,7 +20,8 @@ Soundness, step by step.
    with a widening e_i: the true polytope lies between P(g - e) and P(g + e), and
    Pr(P(g + e)) - Pr(P(g - e)) <= 2 sum_i e_i phi(0) (each threshold moves a density <= phi(0)).
 2. Clipping g to [-GC, GC] moves Pr by at most n Phibar(GC). Constraints with (nearly) equal normals are merged
-   into the one with the smallest threshold, with widening R_W |a_j - a_i| (the same Gaussian-term argument).
+   into the one with the smallest threshold, widened by e_j + R_W |a_j - a_i| (the same Gaussian-term argument:
+   on its event, a_j . Z < g_j - e_j holds where a_i . Z < g_i - e_j - R_W |a_j - a_i|, as g_i <= g_j).
 3. 3-D identity. With the box B = [-RB, RB]^3 added (6 more half-spaces; Pr(Z not in B) <= 6 Phibar(RB)),
    P_B = P cap B is a bounded polyhedron. Each triple of its constraints is classified with explicit error
    margins (Cramer's rule: |v - v_exact| <= 64 eps (|g| + |v|) / |det|, near-singular triples by the line of their
@@ -152,7 +153,7 @@ def _merge(A: np.ndarray, g: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.
     d = np.linalg.norm(A - np.take_along_axis(A, rep[:, :, None], axis=1), axis=2) * R_W * (1 + 1e-12)
     w = np.zeros((B, n))
     rows = np.repeat(np.arange(B), n)
-    np.maximum.at(w, (rows, rep.ravel()), np.where(dropped, d, 0.0).ravel())
+    np.maximum.at(w, (rows, rep.ravel()), np.where(dropped, d + e, 0.0).ravel())  # a merged one's own widening too
     return np.where(dropped, GDROP, g), np.where(dropped, 0.0, e + w), dropped.sum(axis=1).astype(float)
 
 
@@ -438,11 +439,14 @@ class Polytope:
         fail_lo = np.maximum(fail_lo - tail, 0.0)
         fail_hi = np.minimum(fail_hi + tail, 1.0)
         p_lo, q_lo = np.where(done, 1.0 - fail_hi, 0.0), np.where(done, fail_lo, 0.0)
-        rest = np.flatnonzero(~done)
-        if len(rest) and level == 0:  # a finer level keeps level 0's answer for these (the orchestrator's max)
+        if np.any(~done):
             notes.add(D.polytope_degenerate())
+        # rows the face lattice does not decide also get Hunter's chain (the engine's answer without this
+        # method), and keep the better of the two bounds on each side: both are sound
+        rest = np.flatnonzero(~done | ((md.kf > 4) & md.goodf)) if level == 0 else np.zeros(0, dtype=np.int64)
+        if len(rest):  # a finer level keeps level 0's answer for these (the orchestrator's max)
             pl, ql = self._chain(vals[rest], notes)
-            p_lo[rest], q_lo[rest] = pl, ql
+            p_lo[rest], q_lo[rest] = np.maximum(p_lo[rest], pl), np.maximum(q_lo[rest], ql)
         return np.clip(p_lo, 0.0, 1.0), np.clip(q_lo, 0.0, 1.0)
 
     def _chain(self, vals: np.ndarray, notes: set[str]) -> Bounds:
@@ -489,8 +493,6 @@ def _front(info: PolyInfo, vals: np.ndarray) -> Model:
         good = np.all(np.isfinite(c.reshape(B, -1)), axis=1) & np.all(np.isfinite(t), axis=1) \
             & np.all(np.isfinite(mu), axis=1) & np.all(np.isfinite(S.reshape(B, -1)), axis=1) \
             & np.all(np.isfinite(mag), axis=1)
-        ab = np.abs(np.concatenate([c.reshape(B, -1), t, mu, S.reshape(B, -1)], axis=1))
-        good &= np.all(ab < 1e150, axis=1) & np.all((ab > 1e-150) | (ab == 0), axis=1)
         dS = np.diagonal(S, axis1=1, axis2=2)
         good &= np.all(dS > 0, axis=1)
         sd = np.sqrt(np.where(good[:, None], dS, 1.0))
@@ -501,7 +503,18 @@ def _front(info: PolyInfo, vals: np.ndarray) -> Model:
         good &= (lam[:, 0] > 0) & (kappa < MAX_KAPPA)
         Rm = np.where(good[:, None, None], Rm, np.eye(m)[None])
         L = np.linalg.cholesky(Rm)
-        Cs = c * sd[:, None, :]
+        # each literal scaled by a power of two (exact) so that its largest |c_ij sd_j| is in [1/4, 1): any
+        # magnitude of coefficients, means and variances; the products are formed from mantissas and exponents
+        mc_, ec_ = np.frexp(np.where(good[:, None, None], c, 0.0))
+        ms_, es_ = np.frexp(sd)
+        ecs = ec_ + es_[:, None, :]
+        nz = mc_ != 0
+        E = np.where(nz.any(axis=2), np.max(np.where(nz, ecs, -(1 << 30)), axis=2), 0)  # (B, n)
+        Cs = np.ldexp(mc_ * ms_[:, None, :], np.maximum(ecs - E[..., None], -2200))
+        mm_, em_ = np.frexp(np.where(good[:, None], mu, 0.0))
+        cmu = np.ldexp(mc_ * mm_[:, None, :], np.clip(ec_ + em_[:, None, :] - E[..., None], -2200, 2200))
+        t = np.ldexp(t, np.clip(-E, -2200, 2200))
+        mag = np.ldexp(mag, np.clip(-E, -2200, 2200))
         U = np.einsum("bnm,bmk->bnk", Cs, L)  # rows u_i = L^T D c_i
         cn = np.linalg.norm(Cs, axis=2)
         Lnorm = np.sqrt(lam[:, -1])
@@ -519,9 +532,9 @@ def _front(info: PolyInfo, vals: np.ndarray) -> Model:
         un = np.linalg.norm(U, axis=2)
         res = np.linalg.norm(U - np.einsum("bnk,bkm->bnm", Ause[:, :, :kk], Vk), axis=2)
         sig = eta + res + 32 * m * EPS * un
-        num = t - np.sum(c * mu[:, None, :], axis=2)
-        numerr = 16 * (m + 2) * EPS * (np.abs(t) + mag + np.sum(np.abs(c * mu[:, None, :]), axis=2)
-                                       + R_W * np.sum(np.abs(Cs), axis=2))
+        num = t - np.sum(cmu, axis=2)
+        numerr = 16 * (m + 2) * EPS * (np.abs(t) + mag + np.sum(np.abs(cmu), axis=2)
+                                       + R_W * np.sum(np.abs(Cs), axis=2)) + 1e-300
         # the full model (any k): unit directions u_i / |u_i| in R^m, for the cherry-tree bound
         sigf = eta + 32 * m * EPS * un
         goodf = good & np.all(un > 0, axis=1) & np.all(un > 1e3 * sigf, axis=1)
