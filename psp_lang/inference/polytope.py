@@ -17,7 +17,8 @@ Soundness, step by step.
    <= 2 Phibar(R_W) each, added to both sides), literal i holds when A_i . Z < t_i - c_i . mu - R_W sigma_i and
    fails when A_i . Z >= ... + R_W sigma_i. The thresholds' own rounding (the program's, through Atom.mag,
    and ours) adds an explicit absolute allowance. Dividing by |A_i| gives unit normals a_i and thresholds g_i
-   with a widening e_i: the true polytope lies between P(g - e) and P(g + e), and
+   with a widening e_i (each literal is first scaled by a power of two, exactly, so that any magnitude works):
+   the true polytope lies between P(g - e) and P(g + e), and
    Pr(P(g + e)) - Pr(P(g - e)) <= 2 sum_i e_i phi(0) (each threshold moves a density <= phi(0)).
 2. Clipping g to [-GC, GC] moves Pr by at most n Phibar(GC). Constraints with (nearly) equal normals are merged
    into the one with the smallest threshold, widened by e_j + R_W |a_j - a_i| (the same Gaussian-term argument:
@@ -26,7 +27,7 @@ Soundness, step by step.
    P_B = P cap B is a bounded polyhedron. Each triple of its constraints is classified with explicit error
    margins (Cramer's rule: |v - v_exact| <= 64 eps (|g| + |v|) / |det|, near-singular triples by the line of their
    best-conditioned pair) as a vertex (the three tight, every other constraint slack by more than the margin),
-   not a vertex, or undecided; a row with an undecided triple is not bounded here (the Hunter chain bounds it).
+   not a vertex, or undecided; a row with an undecided triple gets 5. and Hunter's chain instead.
    With every triple decided, P_B is simple, its facets, edges and vertices are the constraints, pairs and
    triples of the accepted vertices, and for Z outside P_B the facets violated by Z (those visible from Z) cover a
    contractible set whose nerve is exactly the faces all of whose facets Z violates; so by the nerve theorem
@@ -39,6 +40,8 @@ Soundness, step by step.
    {Y: b_i . Y < (g_i - alpha_i z) / nu_i} lies between the slices with the thresholds' minimum and maximum over
    the cell's ends (affine in z), each a 3-D polytope bounded by 3.; Pr(P) lies between sum_cells Pr(cell) times
    the inner lower bound and sum_cells Pr(cell) times the outer upper bound plus the mass beyond the outer cells.
+   z is the direction orthogonal to the three likeliest violated half-spaces (an orthogonal change of basis
+   from an SVD: its rounding is a direction error of at most 64 eps, widened as in 1.).
 5. Any dimension (rows of more than 4 dimensions, 4-D rows, rows the face lattice left undecided): with the
    unit directions u_i / |u_i| in the whitened variables (step 1 without the projection), the t-cherry tree
    bound. A 2-tree over the half-spaces (an edge, then each new vertex joined to both ends of an existing
@@ -108,6 +111,15 @@ class PolyInfo:
     mag: np.ndarray  # (n,) Atom.mag nodes
     mean: np.ndarray  # (m,) mean nodes
     cov: np.ndarray  # (m, m) covariance nodes
+
+
+def _cross(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The cross product along the last axis (of size 3), without numpy's axis bookkeeping."""
+    out = np.empty(np.broadcast_shapes(x.shape, y.shape))
+    out[..., 0] = x[..., 1] * y[..., 2] - x[..., 2] * y[..., 1]
+    out[..., 1] = x[..., 2] * y[..., 0] - x[..., 0] * y[..., 2]
+    out[..., 2] = x[..., 0] * y[..., 1] - x[..., 1] * y[..., 0]
+    return out
 
 
 _BOX_NORMALS = np.concatenate([np.eye(3), -np.eye(3)])
@@ -217,7 +229,7 @@ def _vertices(AN: np.ndarray, gN: np.ndarray, tri: np.ndarray, own: np.ndarray) 
     triple is undecided (step 3)."""
     a, b, c = AN[:, tri[:, 0]], AN[:, tri[:, 1]], AN[:, tri[:, 2]]  # (B, T, 3)
     ga, gb, gc = gN[:, tri[:, 0]], gN[:, tri[:, 1]], gN[:, tri[:, 2]]
-    bc, ca, ab = np.cross(b, c), np.cross(c, a), np.cross(a, b)
+    bc, ca, ab = _cross(b, c), _cross(c, a), _cross(a, b)
     det = np.sum(a * bc, axis=2)
     gmax = np.maximum(np.maximum(np.abs(ga), np.abs(gb)), np.abs(gc))
     big = np.abs(det) >= DMIN
@@ -260,7 +272,7 @@ def _line_test(a: np.ndarray, b: np.ndarray, c: np.ndarray, ga: np.ndarray, gb: 
     nu = crosses[best, k3]
     with np.errstate(all="ignore"):
         nu2 = np.where(nu > 0, nu * nu, 1.0)
-        p0 = (gp[:, None] * np.cross(q, nrm) + gq[:, None] * np.cross(nrm, p)) / nu2[:, None]
+        p0 = (gp[:, None] * _cross(q, nrm) + gq[:, None] * _cross(nrm, p)) / nu2[:, None]
         off = np.sum(o * p0, axis=1) - go
         slope = np.abs(det) / np.where(nu > 0, nu, 1.0)
         marg = 64 * EPS * (np.abs(gp) + np.abs(gq) + np.abs(go) + np.linalg.norm(p0, axis=1)) / nu2 + 1e-12

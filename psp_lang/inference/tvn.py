@@ -5,20 +5,25 @@ correlations r = (r12, r13, r23), elementwise over N triples, each to about its 
 
 Method and proof. Condition on one variable, X_c = x (c chosen per triple, below; j, k the others):
 T = int_{h_c}^inf phi(x) G(x) dx with G(x) = U(c_j(x), c_k(x); rho), U(a, b; rho) = Pr(Y_j > a, Y_k > b) the
-bivariate upper orthant (``bvn.bvn_upper``), c_j(x) = (h_j - r_cj x) / s_j, s_j = sqrt(1 - r_cj^2), and rho the
-partial correlation (r_jk - r_cj r_ck) / (s_j s_k). The c_j are affine in x, so G'' = sum_{j,k} c_j' c_k'
-d^2U/dc_j dc_k, and with dU/da = -phi(a) Phibar((b - rho a) / sigma), sigma = sqrt(1 - rho^2):
+bivariate upper orthant (Owen's T, ``bvn.owen_lower``; its limits clipped to +-H_MAX, which moves it by
+< Phibar(40)), c_j(x) = (h_j - r_cj x) / s_j, s_j = sqrt(1 - r_cj^2), and rho the partial correlation
+(r_jk - r_cj r_ck) / (s_j s_k). The c_j are affine in x, so G'' = sum_{j,k} c_j' c_k' d^2U/dc_j dc_k,
+and with dU/da = -phi(a) Phibar((b - rho a) / sigma), sigma = sqrt(1 - rho^2) (the conditioning
+variable c is chosen per triple to need the fewest cells):
 |d^2U/da^2| = |a phi(a) Phibar(w) - rho phi(a) phi(w) / sigma| <= phi(1) + |rho| / (2 pi sigma) (the same in b)
 and |d^2U/da db| = phi2(a, b; rho) <= 1 / (2 pi sigma). Hence |G''| <= K = (c_j'^2 + c_k'^2) (0.2420 + |rho| /
-(2 pi sigma)) + 2 |c_j' c_k'| / (2 pi sigma) everywhere. On [lo, hi] = [max(h_c, -XM), max(lo, XM)] split into N
-equal cells of width D, the chord L of G through the cell ends satisfies |G - L| <= K D^2 / 8 (interpolation
+(2 pi sigma)) + 2 |c_j' c_k'| / (2 pi sigma) everywhere. On [lo, hi] = [max(h_c, -XM), max(lo, XM)] split into
+cells of width D, the chord L of G through the cell ends satisfies |G - L| <= K D^2 / 8 (interpolation
 error), and int phi L over a cell is exact in closed form (int phi = Phi(b) - Phi(a), int x phi = phi(a) - phi(b)).
 So |T - S| <= K D^2 / 8 Pr(lo < X_c < hi) + tails, where S is the sum over cells, and the tails are
 Pr(X_c < -XM) (when h_c < -XM) and Pr(X_c > hi), each in [0, Phibar(XM)] and added to the upper side only.
-N is chosen from target (N ~ (hi - lo) sqrt(K Pr / (8 target))), capped at MAX_CELLS: the bound is computed from
-the N actually used, so a cap only widens it. Rounding: U's values carry about 1e-15 absolute error (BVNU);
+In practice [lo, hi] is first cut into PANELS panels, each with its own bound K_p (the same bound with phi(a) and
+|a| phi(a) taken at their largest over the panel's range of c_j and c_k, which are monotone in x), and each
+panel into n_p cells chosen from target (n_p ~ D_p sqrt(K_p Pr_p PANELS / (8 target))), capped at MAX_CELLS in
+all: the bound sum_p K_p (D_p / n_p)^2 / 8 Pr_p is computed from the cells actually used, so a cap only widens
+it. Rounding: U's values carry about 1e-16 absolute error (Owen's T; BVN_ERR allows 2e-15);
 each cell's closed-form weights carry at most 16 eps (phi(a) + phi(b) + |a| int phi) / D + 16 eps absolute
-error (the x phi weight cancels), and the sum adds N eps: all are added to both sides (``_rounding``). The
+error (the x phi weight cancels), and the sum adds N eps: all are added to both sides. The
 result is clipped to [0, min(Phibar(h_i))], which holds T. A triple whose three conditioning choices all
 have s_j = 0 or sigma = 0 (a singular correlation matrix) gets [0, min(Phibar(h_i))].
 """
@@ -171,7 +176,8 @@ def tvn_upper(h: np.ndarray, r: np.ndarray, target: np.ndarray) -> tuple[np.ndar
     S = np.bincount(cown, weights=cell, minlength=nl)
     R = np.bincount(cown, weights=rnd, minlength=nl) + (np.bincount(t_of[left], minlength=nl) + 4) * EPS
     Mass = np.sum(pm, axis=1)
-    quad = np.bincount(np.arange(nl * P) // P, weights=pk.ravel() * D * D / 8.0 * pm.ravel() * (1 + 1e-10), minlength=nl)
+    quad = np.bincount(np.arange(nl * P) // P, weights=pk.ravel() * D * D / 8.0 * pm.ravel() * (1 + 1e-10),
+                       minlength=nl)
     err = quad + R + BVN_ERR * (Mass + 1e-3) + 1e-16
     tails = TAIL * (hc < -XM) + ndtr(-bl) * (1 + 1e-12)
     lo_out[live] = np.maximum(S - err, 0.0)
