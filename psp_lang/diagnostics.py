@@ -2055,3 +2055,17 @@ def markov_rounding_band(mass: float) -> str:
     """The note when the rounding bands around the corridor edges hold material probability."""
     return (f"the state's values are large against its noise, so the program's rounding decides up to "
             f"{mass:.3g} of probability near the comparisons' edges either way; it is left undecided")
+
+# --- inference/polytope.py
+
+
+def polytope_high_dim(k: int) -> str:
+    """The note when a conjunction of Gaussian half-spaces spans more dimensions than the polytope method takes."""
+    return (f"the half-spaces of a Gaussian polytope span {k} dimensions (the certified face-lattice method "
+            "takes 3 or 4): bounded by a third-order (t-cherry tree) bound instead, which is wider")
+
+
+def polytope_degenerate() -> str:
+    """The note when a Gaussian polytope is too degenerate for its certified face lattice on some query."""
+    return ("a Gaussian polytope is degenerate here (a singular or ill-conditioned covariance, a vanishing "
+            "direction, or faces meeting within rounding): bounded by Hunter's chain instead")
