@@ -2022,3 +2022,26 @@ def grid_undecided(line: int) -> str:
     return (f"line {line}: the certified grid could not decide this comparison on any cell (an operation "
             "without a usable interval meaning here, such as tan, atan2, pow or sin/cos over a wide range); "
             "it contributes [0, 1]")
+
+
+# --- inference/branch.py (branch and bound over cells of a few draws)
+
+
+def branch_undecided(line: int, ops: list[str]) -> str:
+    """The note when branch and bound decided no cell of a part: interval arithmetic was too wide."""
+    what = ", ".join(ops) if ops else "its operations"
+    return (f"line {line}: branch and bound could not decide this comparison on any cell (interval arithmetic "
+            f"of {what} stays undecided on every cell at this refinement); it contributes [0, 1]")
+
+
+def branch_undecided_nan(line: int, op: str) -> str:
+    """The note when branch and bound decided no cell because a value may be NaN or unbounded."""
+    return (f"line {line}: branch and bound could not decide this comparison on any cell: `{op}` may give NaN "
+            "or an unbounded value there (e.g. sqrt or log of a possibly negative value, division by a value "
+            "that may be 0); it contributes [0, 1]")
+
+
+def branch_whitening_loose(line: int) -> str:
+    """The note when a Gaussian vector's covariance is too close to singular for the cells to measure it."""
+    return (f"line {line}: this Gaussian vector's covariance is too close to singular for branch and bound to "
+            "whiten it accurately; the bound there is widened to [0, 1]")
