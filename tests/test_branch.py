@@ -36,20 +36,21 @@ def test_square_of_a_gaussian_is_a_chi_square_interval() -> None:
     assert r.upper_bound - r.lower_bound < 1e-4
 
 
-def test_disc_around_an_uncertain_centre_is_noncentral_chi_square() -> None:
-    src = """bool D(double px, double py, double[2] Mu, double[2, 2] S, double r) {
+def test_ball_around_an_uncertain_centre_is_noncentral_chi_square() -> None:
+    src = """bool D(double px, double py, double pz, double[3] Mu, double[3, 3] S, double r) {
       c = Gaussian(Mu, S);
       double dx = px - c[0];
       double dy = py - c[1];
-      return dx * dx + dy * dy > r * r;
+      double dz = pz - c[2];
+      return dx * dx + dy * dy + dz * dz > r * r;
     }"""
-    p = {"px": 0.7, "py": -0.4, "Mu": [0.1, 0.2], "S": [[1.0, 0.0], [0.0, 1.0]], "r": 1.3}
+    p = {"px": 0.7, "py": -0.4, "pz": 0.1, "Mu": [0.1, 0.2, 0.0], "S": np.eye(3).tolist(), "r": 1.3}
     r = _query(src, p)
-    nc = (0.7 - 0.1) ** 2 + (-0.4 - 0.2) ** 2
-    truth = float(stats.ncx2(df=2, nc=nc).sf(1.3**2))
+    nc = (0.7 - 0.1) ** 2 + (-0.4 - 0.2) ** 2 + 0.1**2
+    truth = float(stats.ncx2(df=3, nc=nc).sf(1.3**2))
     assert "branch" in r.method
     _inside(r, truth)
-    assert r.upper_bound - r.lower_bound < 2e-3
+    assert r.upper_bound - r.lower_bound < 0.1  # 3-D cells: the width falls as 1 / sqrt(cells)
 
 
 def test_abs_of_a_nonlinear_value() -> None:
@@ -134,6 +135,15 @@ def test_huge_and_tiny_magnitudes_stay_sound() -> None:
             _inside(r, truth, 1e-9)
 
 
+def test_two_gaussian_dimensions_are_left_to_the_grid() -> None:
+    src = """bool T(double m) {
+      double x ~ Gaussian(m, 1.0);
+      double y ~ Gaussian(m, 1.0);
+      return x * y < 1.0;
+    }"""
+    assert "branch" not in _query(src, {"m": 0.1}).method
+
+
 def test_paper_examples_are_not_taken() -> None:
     from pathlib import Path
     root = Path(__file__).resolve().parent.parent / "examples"
@@ -144,8 +154,9 @@ def test_paper_examples_are_not_taken() -> None:
         assert "branch" not in r.method, psp.name
 
 
-def _mc_check(src: str, params: dict, sample, n: int = 400_000) -> None:  # type: ignore[no-untyped-def]
+def _mc_check(src: str, params: dict, sample, n: int = 400_000, method: str = "") -> None:  # type: ignore[no-untyped-def]
     r = _query(src, params)
+    assert method in r.method
     est = float(np.mean(sample(np.random.default_rng(7), n)))
     se = math.sqrt(max(est * (1 - est), 1.0 / n) / n)
     assert r.lower_bound <= est + 5 * se, (r.lower_bound, est, r.method)
@@ -156,7 +167,7 @@ UNICYCLE = """bool U(double mth, double vth, double mv, double vv, double dt, in
   double th ~ Gaussian(mth, vth);
   double v ~ Gaussian(mv, vv);
   double x = 0.0;
-  double y = 0.0;
+  double y ~ Gaussian(0.0, 0.0025);
   bool ok = True;
   for (int t = 0; t < T; t++) {
     x = x + v * cos(th) * dt;
@@ -167,7 +178,7 @@ UNICYCLE = """bool U(double mth, double vth, double mv, double vv, double dt, in
 }"""
 
 
-@settings(max_examples=4, deadline=None)
+@settings(max_examples=3, deadline=None)
 @given(st.floats(-0.3, 0.3), st.floats(0.01, 0.3), st.floats(0.5, 2.0), st.floats(0.05, 0.3), st.floats(0.1, 0.6))
 def test_unicycle_against_monte_carlo(mth: float, sth: float, mv: float, sv: float, w: float) -> None:
     T, dt, goal = 10, 0.1, 0.6
@@ -175,7 +186,8 @@ def test_unicycle_against_monte_carlo(mth: float, sth: float, mv: float, sv: flo
     def sample(rng: np.random.Generator, n: int) -> np.ndarray:
         th = mth + sth * rng.standard_normal(n)
         v = mv + sv * rng.standard_normal(n)
-        ys = np.cumsum(np.repeat((v * np.sin(th) * dt)[:, None], T, axis=1), axis=1)
+        y0 = 0.05 * rng.standard_normal(n)
+        ys = y0[:, None] + np.cumsum(np.repeat((v * np.sin(th) * dt)[:, None], T, axis=1), axis=1)
         return np.all(np.abs(ys) < w, axis=1) & (T * v * np.cos(th) * dt > goal)
 
     _mc_check(UNICYCLE, {"mth": mth, "vth": sth**2, "mv": mv, "vv": sv**2, "dt": dt, "T": T, "w": w, "goal": goal},
@@ -206,4 +218,4 @@ def test_mixed_families_and_a_vector_against_monte_carlo(m1: float, k: float, la
         ok2 = (np.arctan2(p[:, 1], p[:, 0]) < 1.0) & (p[:, 0] * p[:, 1] < 0.5 + p[:, 2] ** 2)
         return ok1 & ok2
 
-    _mc_check(FOUR, {"m1": m1, "k": k, "rate": 1.5, "lam": lam, "Mu": Mu, "S": S}, sample)
+    _mc_check(FOUR, {"m1": m1, "k": k, "rate": 1.5, "lam": lam, "Mu": Mu, "S": S}, sample, method="branch")

@@ -2,7 +2,8 @@
 
 Takes a component with at least one OPAQUE atom (a product of draws, abs, sqrt, sin/cos of an uncertain
 heading, atan2, exp, min/max, a squared distance to an uncertain centre...) whose atoms depend on 1 to
-MAX_DIMS continuous dimensions: scalar Gaussians, the components of Gaussian vectors, Beta, Gamma and
+MAX_DIMS continuous dimensions (except exactly two Gaussian ones, which ``grid`` bounds as tightly in less
+time): scalar Gaussians, the components of Gaussian vectors, Beta, Gamma and
 Exponential draws. Each dimension has its own coordinate t: a Gaussian block (a scalar Gaussian, or all
 read components of one vector draw) is whitened, its value is X = mu + A z with z ~ N(0, I) and A =
 diag(sd) chol(correlation), and t = z; any other family's coordinate is its value. A cell is a box of
@@ -25,7 +26,10 @@ SLACK is subtracted from each total. (2) Values: a draw's value over a side is e
 whitening is monotone); an affine node offset + sum c_v X_v over the box is centre +- sum |w_k| (b_k -
 a_k)/2, widened by gam (|offset| + mag + sum |c_v| |mu_v| + |centre| + sum |w_k| max|t_k| + big
 max|X|), gam = 64 eps (terms + 4) (the program's own rounding on the way: Affine.mag and Affine.big, as
-in ``convolve``); every other node's interval (``operators.interval``, the real range over the argument
+in ``convolve``); a node linear in other evaluated nodes (add, sub, neg, scaling by a known value) is
+offset + sum c_j [term j], widened by adet + abig max|term j| (accumulated per operation as 4 eps times
+the magnitudes it passes through: the program rounds each operation once, and so do we) and by (terms +
+2) 4 eps times its magnitude; every other node's interval (``operators.interval``, the real range over the argument
 intervals) is widened by 32 eps relative plus 1e-300 absolute, which covers both the program's rounding
 of the op (a few ulps, libm included) and ours. A value is trusted only where its interval and all its
 arguments' are finite (so a NaN- or inf-producing operation anywhere leaves the cell undecided); a
@@ -46,15 +50,17 @@ from scipy import special
 
 from .. import diagnostics as D
 from ..distributions import DRAW_OPS, FAMILIES
-from ..ir.program import RANDOM
+from ..ir.program import RANDOM, Node
 from ..operators import OPERATORS
 from ..operators import interval as op_interval
 from .covariance import cov_node
+from .grid import grid_vars
 from .formula import COMPARE_OPS, SLACK, And, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, nnf, tree_size
 from .methods import Bounds, Component, Context
 from .plan import Plan
 
 MAX_DIMS = 4  # continuous dimensions a component may depend on
+MAX_LIN_TERMS = 200_000  # terms of the linear nodes' forms over materialised nodes, in all
 MAX_CONE = 20_000  # IR nodes between the draws and the atoms this method evaluates per cell
 MAX_TREE = 200_000  # formula nodes (as a tree) of a component this method looks into
 BASE_WORK = 512  # cells evaluated per row at level 0
@@ -68,14 +74,14 @@ TAIL = 8.0  # the first cut of a Gaussian coordinate: (-ZMAX, -TAIL], equal-prob
 TOP_SF = 1e-300  # Gamma/Exponential values beyond the one with this survival probability are in no cell
 EPS = 2.0**-53
 REL_OP = 32 * EPS  # widening of every interval-arithmetic result, relative ...
-ABS_OP = 1e-300  # ... and absolute (underflow)
+ABS_OP = 1e-321  # ... and absolute (underflow: a subnormal result rounds by at most 2^-1075 = 2.5e-324)
 REL_CDF = {"gaussian": 1e-14}  # relative accuracy assumed of a cdf value (others: REL_CDF_OTHER)
 REL_CDF_OTHER = 1e-10
 MAX_TV = 1e-6  # a Gaussian vector whose whitening is further than this (total variation) is not bounded
 DONE_MASS = 1e-6  # a row whose undecided mass is below this (times 10^-level) stops splitting
 STALL_ROUNDS = 3  # ... and one whose last rounds decided (almost) nothing (a NaN region, say)
 PENALTY = 0.125  # the priority of the pieces of a cell none of which was decided is cut by this
-MAX_PIECES = 64  # a cell is cut into at most this many pieces at once
+MAX_PIECES = 64  # a cell of one dimension is cut into at most this many pieces at once (of more: in two)
 EXACT_OPS = ("abs", "neg", "min", "max", "floor", "ceil")  # their results are exact: no widening
 FAMILY_OPS = ("gaussian", "beta", "gamma", "exponential")
 
@@ -128,8 +134,16 @@ class Branch:
     atoms: list[int]  # atom ids of the formula
     atom_step: dict[int, int]  # atom id -> the step after which its arguments are known
     det_nodes: np.ndarray  # the det nodes read per cell (DetRefs, det arguments of ops and comparisons)
+    lin_nodes: list[int]  # nodes linear in materialised nodes (add, sub, neg, scaling), in topological order
+    lin_terms: dict[int, tuple[int, ...]]  # each one's terms: the materialised nodes it combines
     name: str = "branch"
     levels: int = LEVELS
+
+    def __post_init__(self) -> None:
+        self.det_col = {int(r): j for j, r in enumerate(self.det_nodes)}
+        self.atoms_after: dict[int, list[int]] = {}
+        for a, st in self.atom_step.items():
+            self.atoms_after.setdefault(st, []).append(a)
 
     def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
         """Lower bounds on Pr(component true) and Pr(component false), one per row of vals."""
@@ -240,6 +254,7 @@ class Branch:
         B = vals.shape[0]
         M, G, tv, good = self._setup(vals, notes)
         lin = self._leaf_tables(vals, M, G)
+        pforms = self._pforms(vals)
         dets = vals[:, self.det_nodes]
         args = self._family_args(vals)
         lo, hi, row = self._initial(vals)
@@ -254,7 +269,7 @@ class Branch:
         r = 0
         stop_mass = DONE_MASS * 10.0 ** -level
         while True:
-            t, f = self._evaluate(lo, hi, row, M, G, lin, dets, stats)
+            t, f = self._evaluate(lo, hi, row, M, G, lin, dets, pforms, stats)
             dec = t | f
             mass = np.prod(m1, axis=0) * (1.0 - 4 * self.d * EPS)
             gain_t, gain_f = np.bincount(row[t], mass[t], B), np.bincount(row[f], mass[f], B)
@@ -281,7 +296,7 @@ class Branch:
             # this round: at most as many new cells as so far (adaptive), within the level's work
             avail = np.minimum(work - done, np.maximum(done, BASE_WORK))
             n_pick = np.where(active, np.clip(avail // 2, 1, n_und), 0)
-            r = int(np.clip(np.min((avail // np.maximum(n_pick, 1))[active]), 2, MAX_PIECES))
+            r = int(np.clip(np.min((avail // np.maximum(n_pick, 1))[active]), 2, MAX_PIECES if self.d == 1 else 2))
             n_pick = np.minimum(n_pick, max(1, MAX_ROUND_CELLS * 4 // r))
             pick = _top_per_row(prow, pmass * ppen, n_pick, B)
             rest = np.ones(len(prow), dtype=bool)
@@ -349,9 +364,60 @@ class Branch:
 
     # --- interval evaluation -----------------------------------------------------------------------
 
+    def _pforms(self, vals: np.ndarray) -> dict[int, _PForm]:
+        """Per row, each linear node as offset + sum c_j (term j), with the program's rounding on the way
+        bounded by adet + abig max_j |term j| (see the module docstring)."""
+        B = vals.shape[0]
+        levels = self.plan.sym.levels
+        nodes = self.plan.ir.nodes
+        e = 4 * EPS
+        zero = np.zeros(B)
+        tab: dict[int, tuple[np.ndarray, dict[int, np.ndarray], np.ndarray, np.ndarray]] = {}
+        out: dict[int, _PForm] = {}
+
+        def form(x: int) -> tuple[np.ndarray, dict[int, np.ndarray], np.ndarray, np.ndarray]:
+            if levels[x] != RANDOM:
+                return vals[:, x], {}, zero, zero
+            got = tab.get(x)
+            return got if got is not None else (zero, {x: np.ones(B)}, zero, zero)
+
+        def total(c: dict[int, np.ndarray]) -> np.ndarray:
+            return sum((np.abs(v) for v in c.values()), zero)
+
+        with np.errstate(all="ignore"):
+            for r in self.lin_nodes:
+                n = nodes[r]
+                if n.op in ("add", "sub"):
+                    (oa, ca, da, ba), (ob, cb, db, bb) = form(n.args[0]), form(n.args[1])
+                    sign = 1.0 if n.op == "add" else -1.0
+                    c = dict(ca)
+                    for t, v in cb.items():
+                        c[t] = c[t] + sign * v if t in c else sign * v
+                    f = (oa + sign * ob, c, da + db + e * (np.abs(oa) + np.abs(ob)), ba + bb + e * (total(ca) + total(cb)))
+                elif n.op == "neg":
+                    oa, ca, da, ba = form(n.args[0])
+                    f = (-oa, {t: -v for t, v in ca.items()}, da, ba)
+                else:
+                    x, y = n.args
+                    if n.op == "div":
+                        k, a = 1.0 / vals[:, y], x
+                    else:
+                        k, a = (vals[:, x], y) if levels[x] != RANDOM else (vals[:, y], x)
+                    oa, ca, da, ba = form(a)
+                    ak = np.abs(k)
+                    f = (k * oa, {t: k * v for t, v in ca.items()}, ak * (da + e * np.abs(oa)) * (1 + e),
+                         ak * (ba + e * total(ca)) * (1 + e))
+                tab[r] = f
+                terms = self.lin_terms.get(r)
+                if terms is not None:
+                    off, c, ad, ab = f
+                    cs = np.stack([c.get(t, zero) for t in terms], axis=1) if terms else np.zeros((B, 0))
+                    out[r] = _PForm(off, cs, ad, ab)
+        return out
+
     def _leaf_tables(self, vals: np.ndarray, M: np.ndarray, G: np.ndarray) -> list[tuple[np.ndarray, ...]]:
         """Per leaf, per row: the coordinate weights w (B, d), the centre C, the magnitude E0 and big."""
-        out = []
+        out: list[tuple[np.ndarray, ...]] = []
         B = vals.shape[0]
         with np.errstate(all="ignore"):
             for lf in self.leaves:
@@ -368,25 +434,34 @@ class Branch:
         return out
 
     def _evaluate(self, lo: np.ndarray, hi: np.ndarray, row: np.ndarray, M: np.ndarray, G: np.ndarray,
-                  lin: list[tuple[np.ndarray, ...]], dets: np.ndarray, stats: _Stats) -> tuple[np.ndarray, np.ndarray]:
+                  lin: list[tuple[np.ndarray, ...]], dets: np.ndarray, pforms: dict[int, _PForm],
+                  stats: _Stats) -> tuple[np.ndarray, np.ndarray]:
         """(surely true, surely false) of the formula on each cell, in chunks of MAX_ROUND_CELLS."""
         N = lo.shape[1]
         ts, fs = np.zeros(N, dtype=bool), np.zeros(N, dtype=bool)
         for s in range(0, N, MAX_ROUND_CELLS):
             e = slice(s, s + MAX_ROUND_CELLS)
-            ts[e], fs[e] = self._evaluate_part(lo[:, e], hi[:, e], row[e], M, G, lin, dets, stats)
+            ts[e], fs[e] = self._evaluate_part(lo[:, e], hi[:, e], row[e], M, G, lin, dets, pforms, stats)
         return ts, fs
 
     def _evaluate_part(self, lo: np.ndarray, hi: np.ndarray, row: np.ndarray, M: np.ndarray, G: np.ndarray,
-                       lin: list[tuple[np.ndarray, ...]], dets: np.ndarray,
+                       lin: list[tuple[np.ndarray, ...]], dets: np.ndarray, pforms: dict[int, _PForm],
                        stats: _Stats) -> tuple[np.ndarray, np.ndarray]:
         N = lo.shape[1]
         shape = (N,)
-        det_col = {int(r): j for j, r in enumerate(self.det_nodes)}
-        V = dets[row]  # (N, n_det)
+        det_col = self.det_col
+        one = dets.shape[0] == 1  # one row: per-row values are scalars (no gathering per cell)
+
+        def per(a: np.ndarray) -> np.ndarray:  # (B, ...) -> per cell (N, ...), or (...) for one row
+            return a[0] if one else a[row]  # type: ignore[no-any-return]
+
+        V = per(dets)
         tmax = np.maximum(np.abs(lo), np.abs(hi))  # (d, N)
         with np.errstate(all="ignore"):
-            xmax = np.max(np.abs(M[row]) + np.einsum("nik,kn->ni", np.abs(G[row]), tmax), axis=1)
+            if one:
+                xmax = np.max(np.abs(M[0])[:, None] + np.abs(G[0]) @ tmax, axis=0)
+            else:
+                xmax = np.max(np.abs(M[row]) + np.einsum("nik,kn->ni", np.abs(G[row]), tmax), axis=1)
         vals_iv: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         truth: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         nodes = self.plan.ir.nodes
@@ -394,30 +469,28 @@ class Branch:
 
         def get(ref: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             if levels[ref] != RANDOM:
-                v = V[:, det_col[ref]]
+                v = V[..., det_col[ref]]
                 return v, v, np.isfinite(v)
             return vals_iv[ref]
 
-        atoms_after: dict[int, list[int]] = {}
-        for a, st in self.atom_step.items():
-            atoms_after.setdefault(st, []).append(a)
         with np.errstate(all="ignore"):
-            for a in atoms_after.get(-1, []):
+            for a in self.atoms_after.get(-1, []):
                 truth[a] = self._atom_truth(a, get, stats)
             for i, (kind, ref) in enumerate(self.steps):
                 if kind == 0:
-                    w, C, e0, gb, _ = (x[row] for x in lin[ref])
+                    w, C, e0, gb = (per(x) for x in lin[ref][:4])
                     lf = self.leaves[ref]
-                    wl, wh = w.T * lo, w.T * hi  # (d, N)
+                    wt = w[:, None] if one else w.T
+                    wl, wh = wt * lo, wt * hi  # (d, N)
                     xl = C + np.sum(np.minimum(wl, wh), axis=0)
                     xh = C + np.sum(np.maximum(wl, wh), axis=0)
-                    err = e0 + lf.gam * np.sum(np.abs(w.T) * tmax, axis=0) + gb * xmax + ABS_OP
-                    xl, xh = xl - err, xh + err
-                    vals_iv[lf.ref] = (xl, xh, np.isfinite(xl) & np.isfinite(xh))
-                else:
+                    err = e0 + lf.gam * np.sum(np.abs(wt) * tmax, axis=0) + gb * xmax + ABS_OP
+                    vals_iv[lf.ref] = (xl - err, xh + err, np.isfinite(xl - err) & np.isfinite(xh + err))
+                elif kind == 1:
                     n = nodes[ref]
                     parts = [get(r) for r in n.args]
-                    xl, xh = op_interval(n.op, [(p[0], p[1]) for p in parts], n.args, shape)
+                    xl, xh = op_interval(n.op, [(np.broadcast_to(p[0], shape), np.broadcast_to(p[1], shape))
+                                                for p in parts], n.args, shape)
                     if n.op not in EXACT_OPS:
                         xl = xl - REL_OP * np.abs(xl) - ABS_OP
                         xh = xh + REL_OP * np.abs(xh) + ABS_OP
@@ -427,7 +500,28 @@ class Branch:
                     vals_iv[ref] = (xl, xh, okv)
                     if not okv.all():
                         stats.not_finite.add(ref)
-                for a in atoms_after.get(i, []):
+                else:  # a linear combination of materialised nodes
+                    pf = pforms[ref]
+                    off, cs, adet, abig = per(pf.off), per(pf.coefs), per(pf.adet), per(pf.abig)
+                    xl = np.broadcast_to(off, shape).copy()
+                    xh = xl.copy()
+                    mag = np.abs(xl)
+                    tm = np.zeros(shape)
+                    okv = np.ones(shape, dtype=bool)
+                    for j, t in enumerate(self.lin_terms[ref]):
+                        c = cs[..., j]
+                        tl, th, to = vals_iv[t]
+                        a, b = c * tl, c * th
+                        xl = xl + np.minimum(a, b)
+                        xh = xh + np.maximum(a, b)
+                        am = np.maximum(np.abs(tl), np.abs(th))
+                        mag = mag + np.abs(c) * am
+                        tm = np.maximum(tm, am)
+                        okv &= to
+                    err = adet + abig * tm + (len(self.lin_terms[ref]) + 2) * 4 * EPS * mag + ABS_OP
+                    xl, xh = xl - err, xh + err
+                    vals_iv[ref] = (xl, xh, okv & np.isfinite(xl) & np.isfinite(xh))
+                for a in self.atoms_after.get(i, []):
                     truth[a] = self._atom_truth(a, get, stats)
                 for r in self.free_after[i]:
                     vals_iv.pop(r, None)
@@ -438,15 +532,25 @@ class Branch:
         xl, xh, xo = get(n.args[0])
         yl, yh, yo = get(n.args[1])
         ok = xo & yo
-        rules = {"lt": (xh < yl, xl >= yh), "le": (xh <= yl, xl > yh), "gt": (xl > yh, xh <= yl),
-                 "ge": (xl >= yh, xh < yl), "eq": ((xl == xh) & (yl == yh) & (xl == yl), (xh < yl) | (xl > yh)),
-                 "ne": ((xh < yl) | (xl > yh), (xl == xh) & (yl == yh) & (xl == yl))}
-        t, f = rules[n.op]
+        op = n.op
+        if op == "lt":
+            t, f = xh < yl, xl >= yh
+        elif op == "le":
+            t, f = xh <= yl, xl > yh
+        elif op == "gt":
+            t, f = xl > yh, xh <= yl
+        elif op == "ge":
+            t, f = xl >= yh, xh < yl
+        else:
+            same = (xl == xh) & (yl == yh) & (xl == yl)
+            apart = (xh < yl) | (xl > yh)
+            t, f = (same, apart) if op == "eq" else (apart, same)
         t, f = t & ok, f & ok
-        if ok.any():
-            stats.finite_atoms.add(a)
-        if (t | f).any():
-            stats.decided_atoms.add(a)
+        if not ok.all() or ok.any():
+            if ok.any():
+                stats.finite_atoms.add(a)
+            if (t | f).any():
+                stats.decided_atoms.add(a)
         return t, f
 
     def _why_undecided(self, stats: _Stats) -> str:
@@ -480,6 +584,16 @@ class Branch:
 
 
 @dataclass
+class _PForm:
+    """Per row, a linear node's offset (B,), coefficients (B, terms) and rounding allowances (B,)."""
+
+    off: np.ndarray
+    coefs: np.ndarray
+    adet: np.ndarray
+    abig: np.ndarray
+
+
+@dataclass
 class _Stats:
     """What the evaluation saw, for the note of a component no cell decided."""
 
@@ -503,7 +617,7 @@ def _formula_truth(f: Formula, truth: dict[int, tuple[np.ndarray, np.ndarray]], 
         if isinstance(g, AtomRef):
             out = truth[g.id]
         elif isinstance(g, DetRef):
-            v = V[:, det_col[g.node]]
+            v = np.broadcast_to(V[..., det_col[g.node]], shape)
             out = (v != 0) & ~np.isnan(v), v == 0
         elif isinstance(g, Not):
             t, fl = go(g.child)
@@ -675,6 +789,9 @@ def build(ctx: Context, comp: Component) -> Branch | None:
     d = len(dim_of)
     if not 1 <= d <= MAX_DIMS:
         return None
+    gv = grid_vars(plan, comp.formula, ids)
+    if gv is not None and len(gv) == 2:
+        return None  # two Gaussian dimensions: the grid is as tight for less time there
     gblocks: list[GBlock] = []
     odims: list[ODim] = []
     by_draw: dict[int, list[int]] = {}
@@ -689,24 +806,49 @@ def build(ctx: Context, comp: Component) -> Branch | None:
                                   tuple(tuple(cov_node(plan, v1, v2) for v2 in vs) for v1 in vs), line))
         else:
             odims.append(ODim(ks[0], b0.family, b0.args, line))
+    def is_lin(n: Node) -> bool:
+        if n.op in ("add", "sub", "neg"):
+            return True
+        if n.op == "mul":
+            return (levels[n.args[0]] == RANDOM) != (levels[n.args[1]] == RANDOM)
+        return n.op == "div" and levels[n.args[1]] != RANDOM
+
+    order = sorted(need)
+    lin_set = {r for r in order if r not in forms and is_lin(nodes[r])}
+    terms_of: dict[int, tuple[int, ...]] = {}
+    total_terms = 0
+    for r in order:
+        if r in lin_set:
+            ts: set[int] = set()
+            for x in nodes[r].args:
+                if levels[x] == RANDOM:
+                    ts.update(terms_of[x] if x in lin_set else (x,))
+            terms_of[r] = tuple(sorted(ts))
+            total_terms += len(ts)
+    if total_terms > MAX_LIN_TERMS:
+        lin_set, terms_of = set(), {}
+    shown = {x for r in order if r not in forms and r not in lin_set for x in nodes[r].args if levels[x] == RANDOM}
+    shown |= {x for a in atoms for x in nodes[a.node].args if levels[x] == RANDOM}
     leaves: list[Leaf] = []
     steps: list[tuple[int, int]] = []
-    for r in sorted(need):
+    for r in order:
         if r in forms:
             f = forms[r]
             gam = 64 * EPS * (len(f.terms) + 4)
             leaves.append(Leaf(r, f.offset, f.mag, f.big, tuple(c for _, c in f.terms),
                                tuple(base_dim[v] for v, _ in f.terms), gam))
             steps.append((0, len(leaves) - 1))
-        else:
+        elif r not in lin_set:
             steps.append((1, r))
-    pos = {(r if k == 1 else leaves[r].ref): i for i, (k, r) in enumerate(steps)}
+        elif r in shown:
+            steps.append((2, r))
+    pos = {(r if k else leaves[r].ref): i for i, (k, r) in enumerate(steps)}
     last: dict[int, int] = {}
     for i, (k, r) in enumerate(steps):
-        if k == 1:
-            for x in nodes[r].args:
-                if x in pos:
-                    last[x] = max(last.get(x, -1), i)
+        uses = nodes[r].args if k == 1 else terms_of[r] if k == 2 else ()
+        for x in uses:
+            if x in pos:
+                last[x] = max(last.get(x, -1), i)
     atom_step: dict[int, int] = {}
     for a in ids:
         args = [x for x in nodes[plan.atoms[a].node].args if x in pos]
@@ -720,11 +862,14 @@ def build(ctx: Context, comp: Component) -> Branch | None:
     for k, r in steps:
         if k == 1:
             dets.update(x for x in nodes[r].args if levels[x] != RANDOM)
+    for r in lin_set:
+        dets.update(x for x in nodes[r].args if levels[x] != RANDOM)
     for a in ids:
         dets.update(x for x in nodes[plan.atoms[a].node].args if levels[x] != RANDOM)
     dets.update(_det_refs(comp.formula))
     return Branch(plan, nnf(comp.formula), d, gblocks, odims, leaves, steps, free_after, ids, atom_step,
-                  np.array(sorted(dets), dtype=np.int64))
+                  np.array(sorted(dets), dtype=np.int64), [r for r in order if r in lin_set],
+                  {r: terms_of[r] for k, r in steps if k == 2})
 
 
 def _det_refs(f: Formula) -> set[int]:
