@@ -54,8 +54,8 @@ from ..ir.program import RANDOM, Node
 from ..operators import OPERATORS
 from ..operators import interval as op_interval
 from .covariance import cov_node
-from .grid import grid_vars
 from .formula import COMPARE_OPS, SLACK, And, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, nnf, tree_size
+from .grid import grid_vars
 from .methods import Bounds, Component, Context
 from .plan import Plan
 
