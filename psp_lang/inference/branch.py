@@ -12,8 +12,9 @@ differences, the family's ``cdfs``), since the coordinates are independent. On e
 between the draws and the atoms is bounded by interval arithmetic in topological order (affine nodes
 from their affine form over the box, the others by ``operators.interval``), and each atom, then the
 formula (three-valued), is surely true, surely false or undecided there. Rounds split the undecided
-cells of largest mass in two (at the probability midpoint of the side of largest 1-D mass); a level is
-a work budget of about BASE_WORK * 4^level cells per row. The space beyond +-ZMAX standard deviations of
+cells of largest mass (a cell none of whose pieces was decided last time has its priority cut) at
+probability midpoints: in one dimension into up to MAX_PIECES pieces; in several into two, along the side
+whose collapse to its midpoint narrows the comparisons' intervals most; a level is a work budget of about BASE_WORK * 4^level cells per row. The space beyond +-ZMAX standard deviations of
 a Gaussian, and beyond the value whose survival probability is 1e-300 for Gamma/Exponential, is not in
 any cell: its mass is simply never counted.
 
@@ -302,7 +303,8 @@ class Branch:
             rest = np.ones(len(prow), dtype=bool)
             rest[pick] = False
             pool = (plo[:, rest], phi[:, rest], prow[rest], pm1[:, rest], pmass[rest], ppen[rest])
-            lo, hi, row, m1 = self._split(plo[:, pick], phi[:, pick], prow[pick], pm1[:, pick], args, r)
+            axis = self._axes(plo[:, pick], phi[:, pick], prow[pick], pm1[:, pick], M, G, lin, dets, pforms)
+            lo, hi, row, m1 = self._split(plo[:, pick], phi[:, pick], prow[pick], pm1[:, pick], args, r, axis)
             pen = np.repeat(ppen[pick], r)
         shrink = 1.0 - (n_sum + 4) * EPS
         with np.errstate(all="ignore"):
@@ -327,11 +329,12 @@ class Branch:
         return next(od.family for od in self.odims if od.dim == k)
 
     def _split(self, lo: np.ndarray, hi: np.ndarray, row: np.ndarray, m1: np.ndarray,
-               args: dict[int, list[np.ndarray]], r: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+               args: dict[int, list[np.ndarray]], r: int,
+               axis: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Each cell cut into r pieces of (about) equal probability along its side of largest 1-D probability.
         The cut points are made non-decreasing and clipped into the side, so the pieces partition it."""
         n = lo.shape[1]
-        k = np.argmax(m1, axis=0)
+        k = axis
         cols = np.arange(n)
         a, b = lo[k, cols], hi[k, cols]
         frac = np.arange(1, r) / r
@@ -361,6 +364,34 @@ class Branch:
                 fam = "gaussian" if j not in args else self._family_of(j)
                 m2[j, sel] = _mass_1d(fam, [x[row2[sel]] for x in args.get(j, [])], lo2[j, sel], hi2[j, sel])
         return lo2, hi2, row2, m2
+
+    def _axes(self, lo: np.ndarray, hi: np.ndarray, row: np.ndarray, m1: np.ndarray, M: np.ndarray, G: np.ndarray,
+              lin: list[tuple[np.ndarray, ...]], dets: np.ndarray, pforms: dict[int, _PForm]) -> np.ndarray:
+        """Per cell, the side to cut: the one whose collapse to its midpoint narrows the comparisons' intervals
+        most (in several dimensions, for few enough cells), else the side of largest 1-D probability. Only a
+        heuristic: any choice is sound."""
+        k = np.argmax(m1, axis=0)
+        n = lo.shape[1]
+        if self.d == 1 or n * (self.d + 1) > MAX_ROUND_CELLS or n == 0:
+            return k
+        boxes_lo = [lo] + [lo.copy() for _ in range(self.d)]
+        boxes_hi = [hi] + [hi.copy() for _ in range(self.d)]
+        for j in range(self.d):
+            mid = (lo[j] + hi[j]) / 2
+            boxes_lo[j + 1][j] = mid
+            boxes_hi[j + 1][j] = mid
+        w: list[np.ndarray] = []
+        self._evaluate_part(np.concatenate(boxes_lo, axis=1), np.concatenate(boxes_hi, axis=1),
+                            np.tile(row, self.d + 1), M, G, lin, dets, pforms, _Stats(set(), set(), set()), w)
+        if not w:
+            return k
+        with np.errstate(all="ignore"):
+            W = np.stack(w).reshape(len(w), self.d + 1, n)  # (atoms, 1 + d, cells)
+            ratio = np.where(np.isfinite(W[:, 1:]) & (W[:, :1] > 0) & np.isfinite(W[:, :1]), W[:, 1:] / W[:, :1], 1.0)
+            score = np.sum(ratio, axis=0)  # (d, cells): lower is better
+        best = np.argmin(score, axis=0)
+        flat = np.all(score == score[:1], axis=0)  # no information: fall back to the probability
+        return np.where(flat, k, best)
 
     # --- interval evaluation -----------------------------------------------------------------------
 
@@ -446,7 +477,7 @@ class Branch:
 
     def _evaluate_part(self, lo: np.ndarray, hi: np.ndarray, row: np.ndarray, M: np.ndarray, G: np.ndarray,
                        lin: list[tuple[np.ndarray, ...]], dets: np.ndarray, pforms: dict[int, _PForm],
-                       stats: _Stats) -> tuple[np.ndarray, np.ndarray]:
+                       stats: _Stats, widths: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
         N = lo.shape[1]
         shape = (N,)
         det_col = self.det_col
@@ -523,6 +554,10 @@ class Branch:
                     vals_iv[ref] = (xl, xh, okv & np.isfinite(xl) & np.isfinite(xh))
                 for a in self.atoms_after.get(i, []):
                     truth[a] = self._atom_truth(a, get, stats)
+                    if widths is not None:
+                        n = nodes[self.plan.atoms[a].node]
+                        (xl, xh, _), (yl, yh, _) = get(n.args[0]), get(n.args[1])
+                        widths.append(np.broadcast_to((xh - xl) + (yh - yl), shape))
                 for r in self.free_after[i]:
                     vals_iv.pop(r, None)
             return _formula_truth(self.formula, truth, V, det_col, shape)
