@@ -80,8 +80,12 @@ REL_CDF = {"gaussian": 1e-14}  # relative accuracy assumed of a cdf value (other
 REL_CDF_OTHER = 1e-10
 MAX_TV = 1e-6  # a Gaussian vector whose whitening is further than this (total variation) is not bounded
 DONE_MASS = 1e-6  # a row whose undecided mass is below this (times 10^-level) stops splitting
-STALL_ROUNDS = 3  # ... and one whose last rounds decided (almost) nothing (a NaN region, say)
+STALL_ROUNDS = 3  # ... and one whose last rounds decided less than STALL_GAIN of its undecided mass
+STALL_GAIN = 1e-3  # (a region no refinement decides: where a value may be NaN, say)
 PENALTY = 0.125  # the priority of the pieces of a cell none of which was decided is cut by this
+PENALTY_1D = 1 / 4096  # (in one dimension, where a boundary cell's pieces are almost always decided)
+NAN_FACTOR = 1 / 8  # ... and that of a cell where some compared value may be NaN or unbounded, by this
+PICK_FRACTION = 1e-4  # a round splits only cells of priority at least this times the row's highest
 MAX_PIECES = 64  # a cell of one dimension is cut into at most this many pieces at once (of more: in two)
 EXACT_OPS = ("abs", "neg", "min", "max", "floor", "ceil")  # their results are exact: no widening
 FAMILY_OPS = ("gaussian", "beta", "gamma", "exponential")
@@ -149,6 +153,8 @@ class Branch:
     def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
         """Lower bounds on Pr(component true) and Pr(component false), one per row of vals."""
         B = vals.shape[0]
+        if level == 0:
+            self.levels = LEVELS  # a new query: every level may help again
         p, q = np.zeros(B), np.zeros(B)
         work = BASE_WORK * GROWTH ** min(level, self.levels - 1)
         step = max(1, MAX_POOL_CELLS // work)
@@ -270,7 +276,7 @@ class Branch:
         r = 0
         stop_mass = DONE_MASS * 10.0 ** -level
         while True:
-            t, f = self._evaluate(lo, hi, row, M, G, lin, dets, pforms, stats)
+            t, f, okc = self._evaluate(lo, hi, row, M, G, lin, dets, pforms, stats)
             dec = t | f
             mass = np.prod(m1, axis=0) * (1.0 - 4 * self.d * EPS)
             gain_t, gain_f = np.bincount(row[t], mass[t], B), np.bincount(row[f], mass[f], B)
@@ -281,31 +287,49 @@ class Branch:
             done += np.bincount(row, None, B).astype(np.int64)
             if r:  # pieces of a cell none of which was decided: that region is put back (a NaN region, say)
                 sib = np.repeat(dec.reshape(-1, r).any(axis=1), r)
-                pen = np.where(sib, pen, pen * PENALTY)
+                pen = np.where(sib, pen, pen * (PENALTY_1D if self.d == 1 else PENALTY))
             und = ~dec
-            new = (lo[:, und], hi[:, und], row[und], m1[:, und], mass[und], pen[und])
+            new = (lo[:, und], hi[:, und], row[und], m1[:, und], mass[und], pen[und], okc[und])
             pool = new if pool is None else tuple(np.concatenate([a, b], axis=-1) for a, b in zip(pool, new))
-            plo, phi, prow, pm1, pmass, ppen = pool
+            plo, phi, prow, pm1, pmass, ppen, pok = pool
             left = np.bincount(prow, pmass, B)
             n_und = np.bincount(prow, None, B).astype(np.int64)
             # a row stops when its work is spent, its undecided mass is small, or splitting stopped deciding
-            stalled = np.sum(gains[-STALL_ROUNDS:], axis=0) < stop_mass * 1e-3 if len(gains) > STALL_ROUNDS \
+            stalled = np.sum(gains[-STALL_ROUNDS:], axis=0) < np.minimum(STALL_GAIN * left, stop_mass) \
+                if len(gains) > STALL_ROUNDS \
                 else np.zeros(B, dtype=bool)
-            active = (done < work) & (left > stop_mass) & ~stalled & (n_und > 0)
+            if self.d == 1:  # the mass of cells not yet given up on (a region never decided gets a penalty)
+                live = np.bincount(prow, np.where(ppen == 1.0, pmass, 0.0), B)
+                active = (done < work) & (live > stop_mass) & (n_und > 0)
+                stalled = live <= 0
+            else:
+                active = (done < work) & (left > stop_mass) & ~stalled & (n_und > 0)
             if not active.any():
+                futile = bool(np.all(stalled | ~good))
                 break
             # this round: at most as many new cells as so far (adaptive), within the level's work
             avail = np.minimum(work - done, np.maximum(done, BASE_WORK))
-            n_pick = np.where(active, np.clip(avail // 2, 1, n_und), 0)
+            pri = pmass * ppen * np.where(pok, 1.0, NAN_FACTOR)  # a value may be NaN or unbounded: later
+            top = np.zeros(B)
+            np.maximum.at(top, prow, pri)
+            eligible = pri >= PICK_FRACTION * top[prow]  # not the cells whose splits keep deciding nothing
+            if self.d == 1:
+                eligible &= ppen == 1.0
+            n_elig = np.bincount(prow[eligible], None, B).astype(np.int64)
+            pri = np.where(eligible, pri, -1.0)
+            per = MAX_PIECES if self.d == 1 else 2  # one dimension: few cells, many pieces each
+            n_pick = np.where(active, np.clip(avail // per, 1, np.maximum(n_elig, 1)), 0)
             r = int(np.clip(np.min((avail // np.maximum(n_pick, 1))[active]), 2, MAX_PIECES if self.d == 1 else 2))
             n_pick = np.minimum(n_pick, max(1, MAX_ROUND_CELLS * 4 // r))
-            pick = _top_per_row(prow, pmass * ppen, n_pick, B)
+            pick = _top_per_row(prow, pri, n_pick, B)
             rest = np.ones(len(prow), dtype=bool)
             rest[pick] = False
-            pool = (plo[:, rest], phi[:, rest], prow[rest], pm1[:, rest], pmass[rest], ppen[rest])
+            pool = (plo[:, rest], phi[:, rest], prow[rest], pm1[:, rest], pmass[rest], ppen[rest], pok[rest])
             axis = self._axes(plo[:, pick], phi[:, pick], prow[pick], pm1[:, pick], M, G, lin, dets, pforms)
             lo, hi, row, m1 = self._split(plo[:, pick], phi[:, pick], prow[pick], pm1[:, pick], args, r, axis)
             pen = np.repeat(ppen[pick], r)
+        if futile and level + 1 < self.levels:
+            self.levels = level + 1  # every row stalled: finer levels would not narrow it (reset at level 0)
         shrink = 1.0 - (n_sum + 4) * EPS
         with np.errstate(all="ignore"):
             p = np.where(good, np.maximum(p_sum * shrink - SLACK - tv, 0.0), 0.0)
@@ -466,18 +490,18 @@ class Branch:
 
     def _evaluate(self, lo: np.ndarray, hi: np.ndarray, row: np.ndarray, M: np.ndarray, G: np.ndarray,
                   lin: list[tuple[np.ndarray, ...]], dets: np.ndarray, pforms: dict[int, _PForm],
-                  stats: _Stats) -> tuple[np.ndarray, np.ndarray]:
-        """(surely true, surely false) of the formula on each cell, in chunks of MAX_ROUND_CELLS."""
+                  stats: _Stats) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(surely true, surely false, every comparison's sides finite) on each cell, in chunks."""
         N = lo.shape[1]
-        ts, fs = np.zeros(N, dtype=bool), np.zeros(N, dtype=bool)
+        ts, fs, oks = np.zeros(N, dtype=bool), np.zeros(N, dtype=bool), np.zeros(N, dtype=bool)
         for s in range(0, N, MAX_ROUND_CELLS):
             e = slice(s, s + MAX_ROUND_CELLS)
-            ts[e], fs[e] = self._evaluate_part(lo[:, e], hi[:, e], row[e], M, G, lin, dets, pforms, stats)
-        return ts, fs
+            ts[e], fs[e], oks[e] = self._evaluate_part(lo[:, e], hi[:, e], row[e], M, G, lin, dets, pforms, stats)
+        return ts, fs, oks
 
     def _evaluate_part(self, lo: np.ndarray, hi: np.ndarray, row: np.ndarray, M: np.ndarray, G: np.ndarray,
                        lin: list[tuple[np.ndarray, ...]], dets: np.ndarray, pforms: dict[int, _PForm],
-                       stats: _Stats, widths: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                       stats: _Stats, widths: list[np.ndarray] | None = None) -> tuple[np.ndarray, ...]:
         N = lo.shape[1]
         shape = (N,)
         det_col = self.det_col
@@ -497,6 +521,7 @@ class Branch:
         truth: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         nodes = self.plan.ir.nodes
         levels = self.plan.sym.levels
+        okall = np.ones(shape, dtype=bool)
 
         def get(ref: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             if levels[ref] != RANDOM:
@@ -506,7 +531,7 @@ class Branch:
 
         with np.errstate(all="ignore"):
             for a in self.atoms_after.get(-1, []):
-                truth[a] = self._atom_truth(a, get, stats)
+                truth[a] = self._atom_truth(a, get, stats, okall)
             for i, (kind, ref) in enumerate(self.steps):
                 if kind == 0:
                     w, C, e0, gb = (per(x) for x in lin[ref][:4])
@@ -553,16 +578,18 @@ class Branch:
                     xl, xh = xl - err, xh + err
                     vals_iv[ref] = (xl, xh, okv & np.isfinite(xl) & np.isfinite(xh))
                 for a in self.atoms_after.get(i, []):
-                    truth[a] = self._atom_truth(a, get, stats)
+                    truth[a] = self._atom_truth(a, get, stats, okall)
                     if widths is not None:
                         n = nodes[self.plan.atoms[a].node]
                         (xl, xh, _), (yl, yh, _) = get(n.args[0]), get(n.args[1])
                         widths.append(np.broadcast_to((xh - xl) + (yh - yl), shape))
                 for r in self.free_after[i]:
                     vals_iv.pop(r, None)
-            return _formula_truth(self.formula, truth, V, det_col, shape)
+            sure_t, sure_f = _formula_truth(self.formula, truth, V, det_col, shape)
+            return sure_t, sure_f, okall
 
-    def _atom_truth(self, a: int, get, stats: _Stats) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+    def _atom_truth(self, a: int, get, stats: _Stats,  # type: ignore[no-untyped-def]
+                    okall: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = self.plan.ir.nodes[self.plan.atoms[a].node]
         xl, xh, xo = get(n.args[0])
         yl, yh, yo = get(n.args[1])
@@ -581,6 +608,7 @@ class Branch:
             apart = (xh < yl) | (xl > yh)
             t, f = (same, apart) if op == "eq" else (apart, same)
         t, f = t & ok, f & ok
+        okall &= ok
         if not ok.all() or ok.any():
             if ok.any():
                 stats.finite_atoms.add(a)
