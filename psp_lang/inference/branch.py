@@ -2,26 +2,30 @@
 
 Takes a component with at least one OPAQUE atom (a product of draws, abs, sqrt, sin/cos of an uncertain
 heading, atan2, exp, min/max, a squared distance to an uncertain centre...) whose atoms depend on 1 to
-MAX_DIMS continuous dimensions (except exactly two Gaussian ones, which ``grid`` bounds as tightly in less
-time): scalar Gaussians, the components of Gaussian vectors, Beta, Gamma and
-Exponential draws. Each dimension has its own coordinate t: a Gaussian block (a scalar Gaussian, or all
-read components of one vector draw) is whitened, its value is X = mu + A z with z ~ N(0, I) and A =
-diag(sd) chol(correlation), and t = z; any other family's coordinate is its value. A cell is a box of
-half-open sides (a, b] in these coordinates; its mass is a product of 1-D probabilities (normal cdf
-differences, the family's ``cdfs``), since the coordinates are independent. On each cell every IR node
-between the draws and the atoms is bounded by interval arithmetic in topological order (affine nodes
-from their affine form over the box, the others by ``operators.interval``), and each atom, then the
-formula (three-valued), is surely true, surely false or undecided there. Rounds split the undecided
-cells of largest mass (a cell none of whose pieces was decided last time has its priority cut) at
-probability midpoints: in one dimension into up to MAX_PIECES pieces; in several into two, along the side
-whose collapse to its midpoint narrows the comparisons' intervals most; a level is a work budget of about BASE_WORK * 4^level cells per row. The space beyond +-ZMAX standard deviations of
-a Gaussian, and beyond the value whose survival probability is 1e-300 for Gamma/Exponential, is not in
-any cell: its mass is simply never counted.
+MAX_DIMS continuous dimensions (except exactly two Gaussian ones, which ``grid`` bounds as tightly in
+less time): scalar Gaussians, the components of Gaussian vectors, Beta, Gamma and Exponential draws.
+Each dimension has its own coordinate t: a Gaussian block (a scalar Gaussian, or all read components of
+one vector draw) is whitened, its value is X = mu + A z with z ~ N(0, I) and A = diag(sd)
+chol(correlation), and t = z; any other family's coordinate is its value. A cell is a box of half-open
+sides (a, b] in these coordinates; its mass is a product of 1-D probabilities (normal cdf differences,
+the family's ``cdfs``), since the coordinates are independent. On each cell every IR node between the
+draws and the atoms is bounded by interval arithmetic in topological order (affine nodes from their
+affine form over the box, the others by ``operators.interval``), and each atom, then the formula
+(three-valued), is surely true, surely false or undecided there. Rounds split the undecided cells of
+largest mass at probability midpoints: in one dimension into up to MAX_PIECES pieces; in several into
+two, along the side whose collapse to its midpoint narrows the comparisons' intervals most. A level is a
+work budget of about BASE_WORK * 4^level cells per row. Which cells are split, and when a row stops, are
+heuristics that do not bear on soundness: a cell whose pieces were all left undecided has its priority
+cut (in one dimension it is given up); a cell where a compared value may be NaN or unbounded goes later;
+when every row of a call stopped that way, ``levels`` shrinks for the rest of the query. The space
+beyond +-ZMAX standard deviations of a Gaussian, and beyond the value whose survival probability is
+1e-300 for Gamma/Exponential, is in no cell: its mass is never counted.
 
 Soundness. The cells are disjoint (half-open sides, every split point clipped into its side), so the
 mass of the cells where the formula is surely true is at most Pr(formula) (likewise false). (1) Masses:
 each 1-D probability is computed as a cdf difference on the side of the smaller tail and lowered by
-REL_CDF (1e-14 Gaussian, 1e-10 other families) times the sum of the two cdf values plus 1e-300; the
+REL_CDF (1e-14 Gaussian, 1e-10 other families: assumed accuracies of scipy's ndtr and incomplete
+beta/gamma functions) times the sum of the two cdf values plus 1e-300; the
 product of d of them is lowered by 4 d eps; the sum of n cell masses by (n + 4) eps relative; and
 SLACK is subtracted from each total. (2) Values: a draw's value over a side is enclosed exactly (the
 whitening is monotone); an affine node offset + sum c_v X_v over the box is centre +- sum |w_k| (b_k -
@@ -30,9 +34,10 @@ max|X|), gam = 64 eps (terms + 4) (the program's own rounding on the way: Affine
 in ``convolve``); a node linear in other evaluated nodes (add, sub, neg, scaling by a known value) is
 offset + sum c_j [term j], widened by adet + abig max|term j| (accumulated per operation as 4 eps times
 the magnitudes it passes through: the program rounds each operation once, and so do we) and by (terms +
-2) 4 eps times its magnitude; every other node's interval (``operators.interval``, the real range over the argument
-intervals) is widened by 32 eps relative plus 1e-300 absolute, which covers both the program's rounding
-of the op (a few ulps, libm included) and ours. A value is trusted only where its interval and all its
+2) 4 eps times its magnitude; every other node's interval (``operators.interval``, the real range over
+the argument intervals) is widened by 32 eps relative plus 1e-321 absolute (subnormal rounding), which
+covers both the program's rounding of the op (a few ulps, libm included) and ours; abs, neg, min, max,
+floor and ceil are exact and not widened. A value is trusted only where its interval and all its
 arguments' are finite (so a NaN- or inf-producing operation anywhere leaves the cell undecided); a
 comparison is decided by comparing interval endpoints directly (no subtraction to round). (3) The
 whitening of a Gaussian vector uses a computed Cholesky factor L of the correlation R; the cells then
