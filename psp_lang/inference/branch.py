@@ -90,6 +90,7 @@ STALL_GAIN = 1e-3  # (a region no refinement decides: where a value may be NaN, 
 PENALTY = 0.125  # the priority of the pieces of a cell none of which was decided is cut by this
 PENALTY_1D = 1 / 4096  # (in one dimension, where a boundary cell's pieces are almost always decided)
 NAN_FACTOR = 1 / 8  # ... and that of a cell where some compared value may be NaN or unbounded, by this
+UNDECIDED = 1e-9  # a row whose bounds decide less than this gets the note saying why
 PICK_FRACTION = 1e-4  # a round splits only cells of priority at least this times the row's highest
 MAX_PIECES = 64  # a cell of one dimension is cut into at most this many pieces at once (of more: in two)
 EXACT_OPS = ("abs", "neg", "min", "max", "floor", "ceil")  # their results are exact: no widening
@@ -166,7 +167,7 @@ class Branch:
         stats = _Stats(set(), set(), set())
         for s in range(0, B, step):
             p[s:s + step], q[s:s + step] = self._chunk(vals[s:s + step], notes, work, stats, level)
-        if np.any(p + q <= 0):
+        if stats.undecided_rows:
             notes.add(self._why_undecided(stats))
         return p, q
 
@@ -340,6 +341,8 @@ class Branch:
             p = np.where(good, np.maximum(p_sum * shrink - SLACK - tv, 0.0), 0.0)
             q = np.where(good, np.maximum(q_sum * shrink - SLACK - tv, 0.0), 0.0)
         bad = ~(np.isfinite(p) & np.isfinite(q))
+        if np.any(good & ~bad & (p + q < UNDECIDED)):
+            stats.undecided_rows = True
         return np.where(bad, 0.0, np.minimum(p, 1.0)), np.where(bad, 0.0, np.minimum(q, 1.0))
 
     def _family_args(self, vals: np.ndarray) -> dict[int, list[np.ndarray]]:
@@ -668,6 +671,7 @@ class _Stats:
     decided_atoms: set[int]
     finite_atoms: set[int]
     not_finite: set[int]
+    undecided_rows: bool = False  # some row with valid parameters got (about) [0, 1]
 
 
 FAMILIES_BY_OP = {f.op: f for f in FAMILIES.values()}
