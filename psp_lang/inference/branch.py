@@ -90,6 +90,7 @@ STALL_GAIN = 1e-3  # (a region no refinement decides: where a value may be NaN, 
 PENALTY = 0.125  # the priority of the pieces of a cell none of which was decided is cut by this
 PENALTY_1D = 1 / 4096  # (in one dimension, where a boundary cell's pieces are almost always decided)
 NAN_FACTOR = 1 / 8  # ... and that of a cell where some compared value may be NaN or unbounded, by this
+MAX_ROUNDS = 48  # rounds of splitting per call, at most
 UNDECIDED = 1e-9  # a row whose bounds decide less than this gets the note saying why
 PICK_FRACTION = 1e-4  # a round splits only cells of priority at least this times the row's highest
 MAX_PIECES = 64  # a cell of one dimension is cut into at most this many pieces at once (of more: in two)
@@ -310,7 +311,7 @@ class Branch:
                 stalled = live <= 0
             else:
                 active = (done < work) & (left > stop_mass) & ~stalled & (n_und > 0)
-            if not active.any():
+            if not active.any() or len(gains) > MAX_ROUNDS:  # (rounds: below the rounding band, cells stay open)
                 futile = bool(np.all(stalled | ~good))
                 break
             # this round: at most as many new cells as so far (adaptive), within the level's work
