@@ -2069,3 +2069,32 @@ def polytope_degenerate() -> str:
     """The note when a Gaussian polytope is too degenerate for its certified face lattice on some query."""
     return ("a Gaussian polytope is degenerate here (a singular or ill-conditioned covariance, a vanishing "
             "direction, or faces meeting within rounding): bounded by Hunter's chain instead")
+
+# --- inference/branch.py (branch and bound over cells of a few draws)
+
+
+def branch_undecided(line: int, ops: list[str]) -> str:
+    """The note when branch and bound decided no cell of a part: interval arithmetic was too wide."""
+    what = ", ".join(ops) if ops else "its operations"
+    return (f"line {line}: branch and bound could not decide this comparison on any cell (interval arithmetic "
+            f"of {what} stays undecided on every cell at this refinement); it contributes [0, 1]")
+
+
+def branch_undecided_nan(line: int, op: str) -> str:
+    """The note when branch and bound decided no cell because a value may be NaN or unbounded."""
+    return (f"line {line}: branch and bound could not decide this comparison on any cell: `{op}` may give NaN "
+            "or an unbounded value there (e.g. sqrt or log of a possibly negative value, division by a value "
+            "that may be 0); it contributes [0, 1]")
+
+
+def branch_whitening_loose(line: int) -> str:
+    """The note when a Gaussian vector's covariance is too close to singular for the cells to measure it."""
+    return (f"line {line}: this Gaussian vector's covariance is too close to singular for branch and bound to "
+            "whiten it accurately; the bound there is widened to [0, 1]")
+
+
+# --- bounds (a part left [0, 1])
+def part_unbounded(line: int, method: str) -> str:
+    """The note when a part of the program got no bound at all and no other note names its line."""
+    return (f"line {line}: this part could not be bounded by the {method} method (no outcome was certain "
+            f"on any piece it tried); it contributes [0, 1]")

@@ -24,7 +24,7 @@ import numpy as np
 
 from .. import diagnostics as D
 from ..limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE
-from . import condition, convolve, discrete, hierarchical, markov, polytope
+from . import branch, condition, convolve, discrete, hierarchical, markov, polytope
 from .covariance import CovTables
 from .evaluate import GuardedLiteral, TemplateEval
 from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, independent_groups, tree_size
@@ -37,8 +37,8 @@ from .planar import PlanarBounds, PlanarInfo, planar_bounds, planar_info
 from .templates import Template, dir_key, formula_draws, make_templates
 
 #: the certified methods tried, in order, on each component before the built-in kinds (see ``methods``)
-BUILDERS: list[Builder] = [markov.build, discrete.build, convolve.build, hierarchical.build, condition.build,
-                           polytope.build]
+BUILDERS: list[Builder] = [markov.build, discrete.build, convolve.build, hierarchical.build, branch.build,
+                           condition.build, polytope.build]
 
 PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
 MAX_FORMULA_TREE = 2_000_000  # a component whose formula, expanded as a tree, is larger is not templated ...
@@ -350,6 +350,11 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | N
     comp_p, comp_q, conj_fail, methods = _components(bp, vals, notes, spent)
     if bp.methods:
         _refine(bp, vals, comp_p, comp_q, settings, notes, t0, spent)
+    blank = np.flatnonzero(np.any(comp_p + comp_q < 1e-12, axis=0))
+    for ci in blank[:MAX_PARTS]:  # a part left [0, 1] always says where, when no note names its line yet
+        line = plan.ir.nodes[plan.conjuncts[bp.comp_members[ci][0]][1]].span.line
+        if not any(f"line {line}" in n for n in notes):
+            notes.add(D.part_unbounded(line, bp.kinds[ci]))
     lower, upper, fail_upper = _combine(plan, comp_p, comp_q, notes)
     if bp.overflow is not None:
         lower, upper, fail_upper = _widen_overflow(bp.overflow, vals, lower, upper, fail_upper, comp_p, comp_q,
