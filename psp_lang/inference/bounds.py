@@ -20,7 +20,7 @@ import numpy as np
 
 from .. import diagnostics as D
 from ..limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE
-from . import condition, convolve, discrete, hierarchical
+from . import blocks, condition, convolve, discrete, hierarchical
 from .covariance import CovTables
 from .evaluate import TemplateEval
 from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, independent_groups, tree_size
@@ -32,7 +32,7 @@ from .planar import PlanarBounds, PlanarInfo, planar_bounds, planar_info
 from .templates import Template, dir_key, formula_draws, make_templates
 
 #: the certified methods tried, in order, on each component before the built-in kinds (see ``methods``)
-BUILDERS: list[Builder] = [discrete.build, convolve.build, hierarchical.build, condition.build]
+BUILDERS: list[Builder] = [discrete.build, convolve.build, hierarchical.build, condition.build, blocks.build]
 
 PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
 MAX_FORMULA_TREE = 2_000_000  # a component whose formula, expanded as a tree, is larger is not templated ...
