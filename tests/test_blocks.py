@@ -23,18 +23,21 @@ def car() -> api.Program:
 
 def _scene(rng: np.random.Generator, T: int, long_window: bool) -> dict[str, object]:
     t = np.round(0.1 * np.arange(T), 6)
-    if long_window:  # the ego car drives beside the other car for much of the window
+    sigma_sq = rng.uniform(0.02, 0.1)
+    mu_y = rng.uniform(0.5, 3.2)
+    if long_window:  # the ego car drives beside the other car (a lane apart) for much of the window
+        sigma_sq = rng.uniform(0.002, 0.01)
         sx = rng.uniform(1.5, 3.0)
         x = sx * t + rng.uniform(-1.0, 1.0) + 0.2 * np.sin(t)
-        y = rng.uniform(1.2, 2.2) + 0.3 * np.sin(0.7 * t)
-        mu_x, mu_sx = 0.0, sx + rng.uniform(-0.2, 0.2)
+        y = mu_y + rng.choice([-1.0, 1.0]) * rng.uniform(2.2, 3.0) + 0.2 * np.sin(0.7 * t)
+        mu_x, mu_sx = 0.0, sx + rng.uniform(-0.05, 0.05)
     else:
         x = 3.0 * t
         y = 0.3 * np.sin(t)
         mu_x, mu_sx = rng.uniform(1.0, 6.0), rng.uniform(1.5, 3.5)
     return {"x": [float(v) for v in x], "y": [float(v) for v in y], "t": [float(v) for v in t],
-            "mu_x": float(mu_x), "mu_y": float(rng.uniform(0.5, 3.2)), "mu_sx": float(mu_sx),
-            "mu_sy": float(rng.uniform(-0.3, 0.3)), "sigma_sq": float(rng.uniform(0.02, 0.1)), "Thresh": 1.5}
+            "mu_x": float(mu_x), "mu_y": float(mu_y), "mu_sx": float(mu_sx),
+            "mu_sy": float(rng.uniform(-0.05, 0.05)), "sigma_sq": float(sigma_sq), "Thresh": 1.5}
 
 
 def _monte_carlo(p: dict[str, object], n: int, rng: np.random.Generator) -> tuple[float, float]:
