@@ -34,13 +34,16 @@ coefficients times the Cholesky factor) and each event becomes  v.xi in [alpha, 
 
 One level only: conditioning on cells of one block (levels 1+) is not built here; a product grid of the
 two blocks' whitened planes was tried and was too weak for its cost (T = 300: upper 0.810 -> 0.787 in
-166 ms, no gain on the lower bound), so the orchestrator does not refine this method.
+166 ms, no gain on the lower bound), and so was conditioning on cells of one block with Hunter's bound on
+the other block's union (lower 0.709 at 32 x 32 cells against level 0's 0.725), so the orchestrator does
+not refine this method.
 
 Floating point. (1) The program computes each L in doubles: its comparison may differ from the exact one
 only where the exact L is within a rounding band of the threshold. As in ``planar``, the standardised
 threshold is known to within delta, and the probability mass of the band is at most
 gerr = 0.41 gamma (|thr| + |mag| + sum |c_i mu_i|) / sd + 0.5 gamma (gamma = 3e-15, ``Atom.mag`` the
-program's deterministic magnitudes). The program's failure event and the exact one differ only inside the
+program's deterministic magnitudes), or, where smaller, 2 delta phi(|h| - delta) with delta = dc + gamma |h|
+(the band's width times the density's bound on it: a threshold deep in a tail moves no mass). The program's failure event and the exact one differ only inside the
 union of the bands of all literals, so their probabilities (and those of every intersection and union of
 them) differ by at most E = 3 sum of gerr over all literals: E is subtracted from both lower bounds.
 (2) The engine's own evaluation: Phi is trusted to 1e-15 absolute per interval and the corner terms of
@@ -297,7 +300,14 @@ def _standardise(st: BlockStructure, vals: np.ndarray) -> tuple[list[_Std | None
         cm = np.abs(c[..., 0] * mu[:, None, :, 0]) + np.abs(c[..., 1] * mu[:, None, :, 1])
         thr = np.concatenate([np.where(st.lo_on, np.abs(lo), 0.0), np.where(st.hi_on, np.abs(hi), 0.0)], axis=3)
         on = np.concatenate([st.lo_on, st.hi_on], axis=2)
-        ge = (0.41 * GAMMA) * (thr + np.abs(mag) + cm[..., None]) / sd[..., None] + 0.5 * GAMMA
+        dc = GAMMA * (thr + np.abs(mag) + cm[..., None]) / sd[..., None]
+        ge = 0.41 * dc + 0.5 * GAMMA
+        # a band deep in a tail holds almost no mass: at most 2 delta phi(|h| - delta), delta = dc + gamma |h|
+        lim = np.concatenate([np.where(st.lo_on, lo, 0.0), np.where(st.hi_on, hi, 0.0)], axis=3)
+        h = np.abs((lim - m[..., None]) / sd[..., None])
+        delta = dc + GAMMA * h
+        tight = 2.0 * delta * np.exp(-0.5 * np.maximum(h - delta, 0.0) ** 2) * 0.3989422804014327
+        ge = np.where(np.isfinite(tight), np.minimum(ge, tight), ge)
         E = 3.0 * np.sum(np.where(on, ge, 0.0), axis=(1, 2, 3))
         good &= np.isfinite(E) & ~np.any(np.isnan(a) | np.isnan(b), axis=(1, 2))
         P = _interval(a, b)
