@@ -124,3 +124,52 @@ def test_other_examples_decline() -> None:
             continue
         r = api.load(str(src)).query(json.loads(params.read_text()), explain=False)
         assert "blocks" not in r.method, src.name
+
+
+MVN_CAR = """
+bool MvnCar(double[] x, double[] y, double[] t, double[] MuX, double[,] SX, double[] MuY, double[,] SY,
+  double Thresh)
+{
+  ox = Gaussian(MuX, SX);
+  oy = Gaussian(MuY, SY);
+  bool crash = False;
+  for (int i = 0; i < x.GetLength(0); i++)
+  {
+    dx = x[i] - (ox[0] + t[i]*ox[1]);
+    dy = y[i] - (oy[0] + t[i]*oy[1]);
+    crash = crash || (abs(dx) <= Thresh && abs(dy) <= Thresh);
+  }
+  return !crash;
+}
+"""
+
+
+@pytest.mark.parametrize("T,seed", [(60, 0), (150, 1)])
+def test_correlated_vector_blocks_negated_or(T: int, seed: int) -> None:
+    # vector Gaussians (correlated position and speed), the crash written as an OR and negated
+    prog = api.load(source=MVN_CAR)
+    t = np.round(0.1 * np.arange(T), 6)
+    p = {"x": list(2.0 * t + 0.3), "y": list(2.0 + 0.1 * np.sin(t)), "t": list(t), "MuX": [0.0, 2.0],
+         "SX": [[0.05, 0.02], [0.02, 0.03]], "MuY": [0.5, 0.0], "SY": [[0.04, -0.01], [-0.01, 0.02]], "Thresh": 1.0}
+    r = prog.query(p, explain=False, tolerance=1.0)
+    assert r.method.startswith("blocks")
+    rng = np.random.default_rng(seed)
+    n = 100_000
+    X = rng.multivariate_normal(p["MuX"], p["SX"], n)  # type: ignore[arg-type]
+    Y = rng.multivariate_normal(p["MuY"], p["SY"], n)  # type: ignore[arg-type]
+    dx = np.array(p["x"])[None] - (X[:, :1] + t[None] * X[:, 1:])
+    dy = np.array(p["y"])[None] - (Y[:, :1] + t[None] * Y[:, 1:])
+    est = 1 - float(np.any((np.abs(dx) <= 1.0) & (np.abs(dy) <= 1.0), axis=1).mean())
+    se = np.sqrt(est * (1 - est) / n)
+    assert r.lower_bound <= est + 5 * se and r.upper_bound >= est - 5 * se
+    assert r.upper_bound - r.lower_bound < 0.12
+
+
+def test_batch_rows_match_single_queries(car: api.Program) -> None:
+    rng = np.random.default_rng(9)
+    ps = [_scene(rng, 80, True) for _ in range(3)]
+    ps[1]["sigma_sq"] = 0.0  # a singular row in the batch: the fallback answers it alone
+    b = car.query_batch(ps, tolerance=1.0)
+    for k, p in enumerate(ps):
+        r = car.query(p, explain=False, tolerance=1.0)
+        assert abs(b.lower_bound[k] - r.lower_bound) < 1e-12 and abs(b.upper_bound[k] - r.upper_bound) < 1e-12

@@ -1,7 +1,9 @@
 """Independent 2-D Gaussian blocks: a component whose conjuncts each fail on a product of per-block interval
 events (Figure 3: fail_t = A_t and B_t, A_t on the other car's x block, B_t on its y block) in, bounds out.
 
-Structure (plan time). Every atom is a Gaussian order comparison. The component's base variables fall into
+Structure (plan time). The conjuncts are the component's members, each read through negation normal form
+(a member that is an AND, such as a negated OR of crashes, gives its children). Every atom is a Gaussian
+order comparison. The component's base variables fall into
 groups ("blocks"): variables of one MVN draw always share a group, and two groups are joined when an atom
 reads both; each group must hold at most two base variables, and there must be at least two groups (one
 2-D block alone is the planar/exact methods' case). Each conjunct's failure (its negation in negation
@@ -142,11 +144,17 @@ class BlocksMethod:
 def build(ctx: Context, comp: Component) -> BlocksMethod | None:
     """A BlocksMethod when the component has the block structure of the module docstring, else None."""
     plan = ctx.plan
-    if plan.formula_only or len(comp.members) < MIN_CONJUNCTS:
+    if plan.formula_only:
+        return None
+    conjuncts: list[Formula] = []  # the component's conjuncts, a negated OR (!crash) read through
+    for i in comp.members:
+        top = nnf(plan.conjuncts[i][0])
+        conjuncts.extend(top.children if isinstance(top, And) else (top,))
+    if len(conjuncts) < MIN_CONJUNCTS:
         return None
     fails: list[list[tuple[int, bool]]] = []  # per conjunct: (atom, holds below its threshold) of its failure
-    for i in comp.members:
-        lits = _failure_literals(plan, plan.conjuncts[i][0])
+    for f in conjuncts:
+        lits = _failure_literals(plan, f)
         if lits is None:
             return None
         fails.append(lits)
@@ -361,32 +369,28 @@ def _rect(s: _Std, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray
     """Lower and upper bounds on Pr(F_i and F_j) = prod over blocks of the rectangle probabilities
     Pr(v_i.xi in [a_i, b_i], v_j.xi in [a_j, b_j]): four corners of the bivariate normal with r = v_i.v_j
     (limits clipped to +-40, which moves each by less than 1e-300). For |r| < 1 - bvn.NEAR_ONE the
-    corners are Owen's formula (error about 1e-16 per T); nearer +-1, ``bvn_bracket``'s sound ends."""
-    K = s.a.shape[1]
-    lo = np.ones(len(i))
-    hi = np.ones(len(i))
-    n = len(i)
-    for g in range(K):
-        ai, bi = np.clip(s.a[i, g], -40.0, 40.0), np.clip(s.b[i, g], -40.0, 40.0)
-        aj, bj = np.clip(s.a[j, g], -40.0, 40.0), np.clip(s.b[j, g], -40.0, 40.0)
-        vi, vj = s.v[i, g], s.v[j, g]
-        r = np.clip(vi[:, 0] * vj[:, 0] + vi[:, 1] * vj[:, 1], -1.0, 1.0)
-        x = np.concatenate([bi, ai, bi, ai])
-        y = np.concatenate([bj, bj, aj, aj])
-        rr = np.concatenate([r, r, r, r])
-        near = np.abs(r) > 1.0 - NEAR_ONE
-        if not near.any():
-            rl = np.sum(_SIGN * _owen_part(x, y, rr).reshape(4, n), axis=0)
-            rh = rl
-        else:
-            cl, ch = bvn_bracket(x, y, rr)
-            cl, ch = cl.reshape(4, n), ch.reshape(4, n)
-            rl = np.sum(np.where(_SIGN > 0, cl, -ch), axis=0)
-            rh = np.sum(np.where(_SIGN > 0, ch, -cl), axis=0)
-        cap = np.minimum(s.P[i, g], s.P[j, g]) + STEP_TOL
-        lo *= np.clip(rl - PAIR_TOL, 0.0, 1.0)
-        hi *= np.clip(np.minimum(rh + PAIR_TOL, cap), 0.0, 1.0)
-    return lo, hi
+    corners are Owen's formula (error about 1e-16 per T); nearer +-1, ``bvn_bracket``'s sound ends.
+    All blocks and pairs in one vectorised pass."""
+    n = len(i) * s.a.shape[1]
+    ai, bi = np.clip(s.a[i], -40.0, 40.0).ravel(), np.clip(s.b[i], -40.0, 40.0).ravel()  # (pairs * K,)
+    aj, bj = np.clip(s.a[j], -40.0, 40.0).ravel(), np.clip(s.b[j], -40.0, 40.0).ravel()
+    vi, vj = s.v[i].reshape(-1, 2), s.v[j].reshape(-1, 2)
+    r = np.clip(vi[:, 0] * vj[:, 0] + vi[:, 1] * vj[:, 1], -1.0, 1.0)
+    x = np.concatenate([bi, ai, bi, ai])
+    y = np.concatenate([bj, bj, aj, aj])
+    rr = np.concatenate([r, r, r, r])
+    if not np.any(np.abs(r) > 1.0 - NEAR_ONE):
+        rl = np.sum(_SIGN * _owen_part(x, y, rr).reshape(4, n), axis=0)
+        rh = rl
+    else:
+        cl, ch = bvn_bracket(x, y, rr)
+        cl, ch = cl.reshape(4, n), ch.reshape(4, n)
+        rl = np.sum(np.where(_SIGN > 0, cl, -ch), axis=0)
+        rh = np.sum(np.where(_SIGN > 0, ch, -cl), axis=0)
+    cap = np.minimum(s.P[i], s.P[j]).ravel() + STEP_TOL
+    lo = np.clip(rl - PAIR_TOL, 0.0, 1.0).reshape(len(i), -1)
+    hi = np.clip(np.minimum(rh + PAIR_TOL, cap), 0.0, 1.0).reshape(len(i), -1)
+    return np.prod(lo, axis=1), np.prod(hi, axis=1)
 
 
 def _level0(s: _Std) -> tuple[float, float]:
@@ -409,8 +413,8 @@ def _level0(s: _Std) -> tuple[float, float]:
         key = np.unique(np.minimum(ii, jj) * n + np.maximum(ii, jj))
         ii, jj = key // n, key % n
         # the subset J: SUBSET steps spread along the first order (the largest q_t among them included)
-        J = orders[0][np.unique(np.linspace(0, m - 1, min(SUBSET, m)).round().astype(np.int64))]
-        J = np.unique(np.append(J, keep[np.argmax(q_lo[keep])]))
+        spread = orders[0][np.linspace(0, m - 1, min(SUBSET, m)).round().astype(np.int64)].tolist()
+        J = np.array(sorted(set(spread) | {int(keep[np.argmax(q_lo[keep])])}), dtype=np.int64)
         ja, jb = np.triu_indices(len(J), 1)
         plo, phi = _rect(s, np.concatenate([ii, J[ja]]), np.concatenate([jj, J[jb]]))
         child = np.where(pos[ii] > pos[jj], ii, jj)  # the later step in the first block's order
@@ -431,13 +435,15 @@ def _subset_lower(J: np.ndarray, a: np.ndarray, b: np.ndarray, phi: np.ndarray, 
     M[a, b] = phi
     M += M.T
     q = q_lo[J]
+    rows, ql = M.tolist(), q.tolist()
     # Kounias: add steps in decreasing q while each adds more than its overlap with those chosen
     chosen: list[int] = []
     total = 0.0
-    for i in np.argsort(-q):
-        gain = q[i] - float(np.sum(M[i, chosen])) if chosen else q[i]
+    for i in sorted(range(k), key=lambda x: -ql[x]):
+        row = rows[i]
+        gain = ql[i] - sum(row[c] for c in chosen)
         if gain > 0:
-            chosen.append(int(i))
+            chosen.append(i)
             total += gain
     S1, S2 = float(np.sum(q)), float(np.sum(phi))
     best = total
