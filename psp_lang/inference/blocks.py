@@ -51,7 +51,13 @@ them) differ by at most E = 3 sum of gerr over all literals: E is subtracted fro
 (2) The engine's own evaluation: Phi is trusted to 1e-15 absolute per interval and the corner terms of
 the bivariate normal to 1e-15 each (``bvn`` claims about 1e-15), sums of n terms to n ulps: each step
 and pair probability carries an absolute allowance (STEP_TOL, PAIR_TOL per block) taken on the pessimistic
-side, and ``formula.SLACK`` is subtracted at the end.
+side, and ``formula.SLACK`` is subtracted at the end. The correlation of two directions is a rounded dot
+product (error <= R_TOL): a rectangle moves with r by at most 4 R_TOL max phi_2 = 4 R_TOL / (2 pi
+sqrt(1 - r^2)), added to that pair's allowance (large only for nearly parallel directions, and nothing
+where the two unit vectors are the same doubles: the rotated events are then one family). The directions'
+own rounding (a few ulps of rotation) and the standardised limits' rounding move each event by less than
+the band allowance of (1), and the same computed numbers are used for every term, so the bounds hold for
+one perturbed family of events whose probabilities are within E of the program's.
 Rows whose values are non-finite, out of range for the
 scale-free arithmetic (magnitudes outside [1e-100, 1e100]), or whose blocks are singular go to the
 built-in bound of the same component (a sub-plan without this method), so nothing is ever assumed there.
@@ -80,6 +86,7 @@ SUBSET = 8  # steps of the lower bound's subset J (all their pairs computed)
 GAMMA = 3e-15  # relative rounding of one standardisation (as planar)
 STEP_TOL = 1e-15  # absolute error allowed per interval probability
 PAIR_TOL = 4e-15  # absolute error allowed per rectangle probability (four corner terms)
+R_TOL = 2e-15  # absolute rounding error of a correlation v_s.v_t (unit vectors, a few ulps each)
 
 
 @dataclass(frozen=True)
@@ -388,8 +395,13 @@ def _rect(s: _Std, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray
         rl = np.sum(np.where(_SIGN > 0, cl, -ch), axis=0)
         rh = np.sum(np.where(_SIGN > 0, ch, -cl), axis=0)
     cap = np.minimum(s.P[i], s.P[j]).ravel() + STEP_TOL
-    lo = np.clip(rl - PAIR_TOL, 0.0, 1.0).reshape(len(i), -1)
-    hi = np.clip(np.minimum(rh + PAIR_TOL, cap), 0.0, 1.0).reshape(len(i), -1)
+    # r is a rounded dot product (|error| <= R_TOL); each corner moves by at most R_TOL phi_2 <=
+    # R_TOL / (2 pi sqrt(1 - r^2)) with it (none where the two directions are the same doubles)
+    same = np.all(vi == vj, axis=1)
+    with np.errstate(divide="ignore"):
+        tol = PAIR_TOL + np.where(same, 0.0, 4.0 * R_TOL / (2.0 * np.pi * np.sqrt(np.maximum(1.0 - r * r, 0.0))))
+    lo = np.clip(rl - tol, 0.0, 1.0).reshape(len(i), -1)
+    hi = np.clip(np.minimum(rh + tol, cap), 0.0, 1.0).reshape(len(i), -1)
     return np.prod(lo, axis=1), np.prod(hi, axis=1)
 
 
