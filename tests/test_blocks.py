@@ -173,3 +173,16 @@ def test_batch_rows_match_single_queries(car: api.Program) -> None:
     for k, p in enumerate(ps):
         r = car.query(p, explain=False, tolerance=1.0)
         assert abs(b.lower_bound[k] - r.lower_bound) < 1e-12 and abs(b.upper_bound[k] - r.upper_bound) < 1e-12
+
+
+@pytest.mark.parametrize("offset", [1e10, 1e13, 1e16])
+def test_program_rounding_at_large_offsets(car: api.Program, offset: float) -> None:
+    # both cars far from the origin: the program's distances lose digits; the bound must hold for what the
+    # program computes (Monte Carlo in doubles), and say that it allowed for the rounding
+    t = np.round(0.1 * np.arange(20), 6)
+    p = {"x": list(offset + 0.5 * t), "y": list(0.2 * np.sin(t)), "t": list(t), "mu_x": offset, "mu_y": 0.5,
+         "mu_sx": 0.4, "mu_sy": 0.0, "sigma_sq": 0.3, "Thresh": 1.5}
+    r = car.query(p, explain=False)
+    est, se = _monte_carlo(p, 100_000, np.random.default_rng(3))
+    assert r.lower_bound <= est + 5 * se and r.upper_bound >= est - 5 * se
+    assert any("magnitudes" in n for n in r.notes)

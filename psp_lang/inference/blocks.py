@@ -45,9 +45,12 @@ only where the exact L is within a rounding band of the threshold. As in ``plana
 threshold is known to within delta, and the probability mass of the band is at most
 gerr = 0.41 gamma (|thr| + |mag| + sum |c_i mu_i|) / sd + 0.5 gamma (gamma = 3e-15, ``Atom.mag`` the
 program's deterministic magnitudes), or, where smaller, 2 delta phi(|h| - delta) with delta = dc + gamma |h|
-(the band's width times the density's bound on it: a threshold deep in a tail moves no mass). The program's failure event and the exact one differ only inside the
-union of the bands of all literals, so their probabilities (and those of every intersection and union of
-them) differ by at most E = 3 sum of gerr over all literals: E is subtracted from both lower bounds.
+(the band's width times the density's bound on it: a threshold deep in a tail moves no mass). The program's failure event of step t and the exact one
+differ only inside the union of the bands of that step's literals, of mass at most e_t = 1.5 sum of their
+gerr. So Pr(program's F_t) is within e_t of q_t, Pr(program's F_s and F_t) within e_s + e_t of the exact
+pair, and every bound above is applied to the program's events with those widened terms (q_t + e_t and
+pairs minus e_s + e_t in Hunter's bound, q_t - e_t and pairs plus e_s + e_t in the lower bounds); a step
+whose widened q_t is negligible is dropped as before.
 (2) The engine's own evaluation: Phi is trusted to 1e-15 absolute per interval and the corner terms of
 the bivariate normal to 1e-15 each (``bvn`` claims about 1e-15), sums of n terms to n ulps: each step
 and pair probability carries an absolute allowance (STEP_TOL, PAIR_TOL per block) taken on the pessimistic
@@ -71,6 +74,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import special
 
+from .. import diagnostics as D
 from .bvn import NEAR_ONE, bvn_bracket
 from .covariance import cov_node
 from .formula import ORDER_OPS, SLACK, And, AtomRef, Formula, Kind, Not, nnf
@@ -84,6 +88,7 @@ MIN_CONJUNCTS = 2
 WINDOW = 1  # candidate pairs: each step and its next WINDOW neighbours in each block's angle order
 SUBSET = 8  # steps of the lower bound's subset J (all their pairs computed)
 GAMMA = 3e-15  # relative rounding of one standardisation (as planar)
+BAND_FACTOR = 1.5  # margin on the bands' mass (as planar's factor on its own)
 STEP_TOL = 1e-15  # absolute error allowed per interval probability
 PAIR_TOL = 4e-15  # absolute error allowed per rectangle probability (four corner terms)
 R_TOL = 2e-15  # absolute rounding error of a correlation v_s.v_t (unit vectors, a few ulps each)
@@ -113,7 +118,8 @@ class _Std:
     b: np.ndarray  # (n, K)
     v: np.ndarray  # (n, K, 2)
     P: np.ndarray  # (n, K) interval probabilities
-    err: float  # the program's rounding allowance E
+    e: np.ndarray  # (n,) the mass of each step's rounding bands (see the module docstring, (1))
+    mag: float  # the largest Atom.mag of the row (for the note)
 
 
 @dataclass
@@ -138,6 +144,8 @@ class BlocksMethod:
             if s is None:
                 continue
             p[row], q[row] = _level0(s)
+            if np.max(s.e, initial=0.0) > 1e-9:
+                notes.add(D.bound_program_rounding(s.mag))
         bad = np.flatnonzero(~good)
         if len(bad):
             if self._fallback is None:
@@ -323,10 +331,12 @@ def _standardise(st: BlockStructure, vals: np.ndarray) -> tuple[list[_Std | None
         delta = dc + GAMMA * h
         tight = 2.0 * delta * np.exp(-0.5 * np.maximum(h - delta, 0.0) ** 2) * 0.3989422804014327
         ge = np.where(np.isfinite(tight), np.minimum(ge, tight), ge)
-        E = 3.0 * np.sum(np.where(on, ge, 0.0), axis=(1, 2, 3))
-        good &= np.isfinite(E) & ~np.any(np.isnan(a) | np.isnan(b), axis=(1, 2))
+        e = BAND_FACTOR * np.sum(np.where(on, ge, 0.0), axis=(2, 3))  # (B, n): each step's bands
+        good &= np.all(np.isfinite(e), axis=1) & ~np.any(np.isnan(a) | np.isnan(b), axis=(1, 2))
         P = _interval(a, b)
-    out: list[_Std | None] = [(_Std(a[r], b[r], v[r], P[r], float(E[r])) if good[r] else None) for r in range(B)]
+        magmax = np.max(np.abs(np.where(on, mag, 0.0)).reshape(B, -1), axis=1, initial=0.0)
+    out: list[_Std | None] = [(_Std(a[r], b[r], v[r], P[r], e[r], float(magmax[r])) if good[r] else None)
+                              for r in range(B)]
     return out, good
 
 
@@ -408,8 +418,9 @@ def _rect(s: _Std, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray
 def _level0(s: _Std) -> tuple[float, float]:
     """(p_lo, q_lo) of one row at level 0 (see the module docstring)."""
     n, K = s.a.shape
-    q_lo = np.prod(np.maximum(s.P - STEP_TOL, 0.0), axis=1)
-    q_hi = np.prod(np.minimum(s.P + STEP_TOL, 1.0), axis=1)
+    # bounds on the program's own failure probabilities: the exact events' widened by their bands
+    q_lo = np.maximum(np.prod(np.maximum(s.P - STEP_TOL, 0.0), axis=1) - s.e, 0.0)
+    q_hi = np.minimum(np.prod(np.minimum(s.P + STEP_TOL, 1.0), axis=1) + s.e, 1.0)
     kept = q_hi > NEGLIGIBLE
     keep = np.flatnonzero(kept)
     dropped = float(np.sum(q_hi[~kept]))
@@ -428,15 +439,17 @@ def _level0(s: _Std) -> tuple[float, float]:
         spread = orders[0][np.linspace(0, m - 1, min(SUBSET, m)).round().astype(np.int64)].tolist()
         J = np.array(sorted(set(spread) | {int(keep[np.argmax(q_lo[keep])])}), dtype=np.int64)
         ja, jb = np.triu_indices(len(J), 1)
-        plo, phi = _rect(s, np.concatenate([ii, J[ja]]), np.concatenate([jj, J[jb]]))
+        ia, ib = np.concatenate([ii, J[ja]]), np.concatenate([jj, J[jb]])
+        plo, phi = _rect(s, ia, ib)
+        plo = np.maximum(plo - s.e[ia] - s.e[ib], 0.0)  # the program's pairs: F_s F_t minus both bands ...
+        phi = np.minimum(phi + s.e[ia] + s.e[ib], 1.0)  # ... or plus them
         child = np.where(pos[ii] > pos[jj], ii, jj)  # the later step in the first block's order
         best = np.zeros(n)
         np.maximum.at(best, child, plo[:len(ii)])
         u_fail = max(float(np.max(q_hi)), u_fail - float(np.sum(best)) * (1 - m * 2.0**-52))
         if len(J) >= 2:
             l_fail = max(l_fail, _subset_lower(J, ja, jb, phi[len(ii):], q_lo))
-    err = s.err + SLACK
-    return max(0.0, 1.0 - min(1.0, u_fail) - err), max(0.0, l_fail - err)
+    return max(0.0, 1.0 - min(1.0, u_fail) - SLACK), max(0.0, l_fail - SLACK)
 
 
 def _subset_lower(J: np.ndarray, a: np.ndarray, b: np.ndarray, phi: np.ndarray, q_lo: np.ndarray) -> float:
