@@ -45,9 +45,9 @@ only where the exact L is within a rounding band of the threshold. As in ``plana
 threshold is known to within delta, and the probability mass of the band is at most
 gerr = 0.41 gamma (|thr| + |mag| + sum |c_i mu_i|) / sd + 0.5 gamma (gamma = 3e-15, ``Atom.mag`` the
 program's deterministic magnitudes), or, where smaller, 2 delta phi(|h| - delta) with delta = dc + gamma |h|
-(the band's width times the density's bound on it: a threshold deep in a tail moves no mass). The program's failure event of step t and the exact one
-differ only inside the union of the bands of that step's literals, of mass at most e_t = 1.5 sum of their
-gerr. So Pr(program's F_t) is within e_t of q_t, Pr(program's F_s and F_t) within e_s + e_t of the exact
+(the band's width times the density's bound on it: a threshold deep in a tail moves no mass). The
+program's failure event of step t and the exact one differ only inside the union of the bands of that
+step's literals, of mass at most e_t = 1.5 sum of their gerr. So Pr(program's F_t) is within e_t of q_t, Pr(program's F_s and F_t) within e_s + e_t of the exact
 pair, and every bound above is applied to the program's events with those widened terms (q_t + e_t and
 pairs minus e_s + e_t in Hunter's bound, q_t - e_t and pairs plus e_s + e_t in the lower bounds); a step
 whose widened q_t is negligible is dropped as before.
@@ -60,10 +60,10 @@ sqrt(1 - r^2)), added to that pair's allowance (large only for nearly parallel d
 where the two unit vectors are the same doubles: the rotated events are then one family). The directions'
 own rounding (a few ulps of rotation) and the standardised limits' rounding move each event by less than
 the band allowance of (1), and the same computed numbers are used for every term, so the bounds hold for
-one perturbed family of events whose probabilities are within E of the program's.
-Rows whose values are non-finite, out of range for the
-scale-free arithmetic (magnitudes outside [1e-100, 1e100]), or whose blocks are singular go to the
-built-in bound of the same component (a sub-plan without this method), so nothing is ever assumed there.
+one perturbed family of events, each within its band (1) of the program's event.
+Rows whose values are non-finite, out of range for the scale-free arithmetic (magnitudes outside
+[1e-100, 1e100]), or whose blocks are singular go to the built-in bound of the same component (a sub-plan
+without this method), so nothing is ever assumed there.
 """
 
 from __future__ import annotations
