@@ -77,7 +77,7 @@ from scipy import special
 from .. import diagnostics as D
 from .bvn import NEAR_ONE, bvn_bracket
 from .covariance import cov_node
-from .formula import ORDER_OPS, SLACK, And, AtomRef, Formula, Kind, Not, nnf
+from .formula import ORDER_OPS, SLACK, And, AtomRef, Formula, Kind, Not, nnf, tree_size
 from .methods import Bounds, Component, Context, PlanBounds
 from .plan import Plan
 
@@ -85,6 +85,7 @@ NEGLIGIBLE = 1e-13  # steps whose failure probability is at most this are droppe
 MAX_BLOCKS = 4  # independent blocks a component may have
 MAX_LITERALS = 8  # literals of one block in one conjunct's failure
 MIN_CONJUNCTS = 2
+MAX_TREE = 2_000_000  # formula nodes (expanded as a tree) of a component this method looks into
 WINDOW = 1  # candidate pairs: each step and its next WINDOW neighbours in each block's angle order
 SUBSET = 8  # steps of the lower bound's subset J (all their pairs computed)
 GAMMA = 3e-15  # relative rounding of one standardisation (as planar)
@@ -161,6 +162,9 @@ def build(ctx: Context, comp: Component) -> BlocksMethod | None:
     plan = ctx.plan
     if plan.formula_only:
         return None
+    tree, dag = tree_size(comp.formula, MAX_TREE)
+    if tree > MAX_TREE or tree > 2 * dag:
+        return None  # a formula that only expands as a tree (a value read twice per step): not looked into
     conjuncts: list[Formula] = []  # the component's conjuncts, a negated OR (!crash) read through
     for i in comp.members:
         top = nnf(plan.conjuncts[i][0])
