@@ -75,11 +75,12 @@ class OverflowCheck:
         B = vals.shape[0]
         with np.errstate(all="ignore"):
             big_full = np.abs(vals[:, self.big])
-            mag = np.max(np.abs(vals[:, self.mag]), axis=1) if len(self.mag) else np.zeros(B)
-            if not self.others:  # the common case, in a few operations: every Gaussian 40 sd inside lim
-                reach = np.max(np.abs(vals[:, self.gauss_mean]) + 40.0 * np.sqrt(vals[:, self.gauss_var]), axis=1,
-                               initial=0.0)
-                if np.all(reach * np.max(big_full, axis=1) + mag < SAFE_MAX):  # False on NaN
+            mag = np.maximum.reduce(np.abs(vals[:, self.mag]), axis=1) if len(self.mag) else np.zeros(B)
+            if not self.others and len(self.gauss_mean):  # the common case, in a few operations: every
+                # Gaussian 40 sd inside lim (ufunc reductions: this runs on every query)
+                reach = np.maximum.reduce(np.abs(vals[:, self.gauss_mean]) + 40.0 * np.sqrt(vals[:, self.gauss_var]),
+                                          axis=1)
+                if (reach * np.maximum.reduce(big_full, axis=1) + mag < SAFE_MAX).all():  # False on NaN
                     return np.zeros(B)
             # an atom with a finite threshold needs only its intermediates before the random side's value
             per_atom = np.where(np.isfinite(vals[:, self.thr]), np.abs(vals[:, self.inner]), big_full)
