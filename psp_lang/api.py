@@ -479,7 +479,7 @@ def _result(comp: QueryPlan, b: BoundResult, threshold: float, sampling: Samplin
         verdict = "unsafe"
     else:
         verdict = "undecided"
-    risks: list[Risk] | Callable[[], list[Risk]] = (lambda: _risks(comp, b.conjunct_fail)) if explain else []
+    risks: list[Risk] | Callable[[], list[Risk]] = (lambda: _risks(comp, b.risk_fail())) if explain else []
     disagree = False
     notes = list(b.notes) + (sampling.notes if sampling is not None else [])
     if sampling is not None and sampling.samples > 0:

@@ -186,3 +186,12 @@ def test_program_rounding_at_large_offsets(car: api.Program, offset: float) -> N
     est, se = _monte_carlo(p, 100_000, np.random.default_rng(3))
     assert r.lower_bound <= est + 5 * se and r.upper_bound >= est - 5 * se
     assert any("magnitudes" in n for n in r.notes)
+
+
+def test_explain_still_lists_the_riskiest_steps() -> None:
+    # the method bounds the whole component; --explain's per-step failure bounds come from the templates
+    root = Path(__file__).resolve().parent.parent / "examples"
+    prog = api.load(root / "avoid_car_crash.psp")
+    r = prog.query(json.loads((root / "avoid_car_crash.T300.json").read_text()), samples=0, explain=True)
+    assert "blocks" in r.method
+    assert r.risks and r.risks[0].line == 24 and 0.05 < r.risks[0].fail_upper < 0.2

@@ -101,3 +101,15 @@ def test_overflow_of_the_last_operation_is_harmless() -> None:
     prog = api.load("bool f(double s, double t) { x = Gaussian(0.0, s); return x * 1e300 > t; }")
     r = prog.query({"s": 1e20, "t": 0.0})
     assert abs(r.lower_bound - 0.5) < 1e-9 and abs(r.upper_bound - 0.5) < 1e-9 and not r.notes
+
+
+def test_polygon_whitening_near_a_singular_plane() -> None:
+    # rho = -(1 - 1.05e-10): sqrt(1 - rho^2) from a rounded rho has a relative error ~1e-6, once outside every
+    # allowance (the exact polygon was 2.6e-8 above the truth with a 1e-13 wide interval)
+    from pathlib import Path
+    prog = api.load(Path(__file__).resolve().parent.parent / "examples" / "avoid_obstacle.psp")
+    x = [[1.2662954035760425, 0.5734395457408138], [-1.266367567019851, -0.5734844316235646]] * 5
+    r = prog.query({"x": x, "Mu": [-1.4506170874306673e-05, 2.371922807599949e-06],
+                    "Sigma": [[0.6235645279841197, -1.3769548926202302], [-1.3769548926202302, 3.040591136314984]]},
+                   samples=0)
+    _inside(r, 0.178529766971100)  # 50-digit mpmath, two ways (review)

@@ -307,7 +307,7 @@ def _standardise(st: BlockStructure, vals: np.ndarray) -> tuple[list[_Std | None
         s1 = np.where(st.dim2, np.sqrt(S[:, :, 1, 1]), 1.0)
         good &= np.all((S[:, :, 0, 0] > 0) & np.where(st.dim2, S[:, :, 1, 1] > 0, True), axis=1)
         rho = np.where(st.dim2, S[:, :, 0, 1] / (s0 * s1), 0.0)
-        good &= np.all(np.abs(rho) < 1.0 - 1e-10, axis=1)
+        good &= np.all(np.abs(rho) < 1.0 - 1e-6, axis=1)  # nearer 1, sqrt(1 - rho^2) loses digits
         rho = np.where(good[:, None], rho, 0.0)
         u0, u1 = c[..., 0] * s0[:, None, :], c[..., 1] * s1[:, None, :]  # (B, n, K)
         w0, w1 = u0 + rho[:, None, :] * u1, np.sqrt(1.0 - rho * rho)[:, None, :] * u1

@@ -151,6 +151,7 @@ class BoundPlan:
     kinds: list[str]  # per component, the name of the method that bounds it
     cut: list[int]  # components too large to template: [0, 1] with a note
     overflow: OverflowCheck | None = None  # the chance that the program's arithmetic overflows
+    explain_cache: dict[str, TemplateSet] = field(default_factory=dict)  # built on first use (--explain)
 
 
 def build_bound_plan(plan: Plan) -> BoundPlan:
@@ -284,9 +285,18 @@ class BoundResult:
     parts: list[Part] = field(default_factory=list)  # the components, widest first (at most MAX_PARTS) ...
     parts_of: Callable[[], list[Part]] | None = field(default=None, repr=False)  # ... or how to list them
 
+    #: the failure bounds of conjuncts the methods did not give one for (NaN in conjunct_fail), on demand
+    fail_of: Callable[[], np.ndarray] | None = field(default=None, repr=False)
+
     def widest(self) -> list[Part]:
         """The components, widest first (at most MAX_PARTS)."""
         return self.parts_of() if self.parts_of is not None and not self.parts else self.parts
+
+    def risk_fail(self) -> np.ndarray:
+        """Per conjunct, an upper bound on Pr(it fails), for --explain (NaN: none known)."""
+        if self.fail_of is None:
+            return self.conjunct_fail
+        return np.where(np.isnan(self.conjunct_fail), self.fail_of(), self.conjunct_fail)
 
 
 @dataclass
@@ -324,7 +334,33 @@ def compute_bounds(bp: BoundPlan, vals: np.ndarray, settings: Settings | None = 
     return BoundResult(float(b.lower[0]), float(b.upper[0]), float(b.fail_upper[0]), b.method, b.notes,
                        b.conjunct_fail[0], [],
                        (lambda: _widest(bp, comp_p[0], comp_q[0])) if comp_p is not None and comp_q is not None
-                       else None)
+                       else None, (lambda: _method_conjunct_fail(bp, vals)) if bp.methods else None)
+
+
+def _method_conjunct_fail(bp: BoundPlan, vals: np.ndarray) -> np.ndarray:
+    """Per conjunct of the components a method took, an upper bound on Pr(it fails) from the template
+    evaluator (1 - its p_lo; NaN elsewhere), for --explain: the methods bound whole components only.
+    The templates are built on first use and kept with the plan."""
+    plan = bp.plan
+    out = np.full(len(plan.conjuncts), np.nan)
+    if plan.negated:  # the conjuncts are negated disjuncts: --explain lists no risks
+        return out
+    ts = bp.explain_cache.get("conjuncts")
+    if ts is None:
+        cols = [i for ci in bp.methods if len(bp.comp_members[ci]) > 1 for i in bp.comp_members[ci]]
+        small = []  # only conjuncts cheap to template (a state machine's step reads its whole history)
+        for i in cols:
+            tree, dag = tree_size(plan.conjuncts[i][0], MAX_SHARED_TREE)
+            if tree <= MAX_SHARED_TREE and tree <= 2 * dag:
+                small.append(i)
+        ts = TemplateSet.of(plan, CovTables.of(plan), [plan.conjuncts[i][0] for i in small], small, len(plan.conjuncts))
+        bp.explain_cache["conjuncts"] = ts
+    cols = [int(c) for _, _, dest in ts.parts for c in dest]
+    if not cols:
+        return out
+    p, _ = ts.bounds(plan, vals[None, :], set())
+    out[cols] = np.clip(1.0 - p[0, cols], 0.0, 1.0)
+    return out
 
 
 def _widest(bp: BoundPlan, p: np.ndarray, q: np.ndarray) -> list[Part]:

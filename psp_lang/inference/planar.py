@@ -22,6 +22,9 @@ from .covariance import cov_node
 from .formula import ORDER_OPS, SLACK, And, Atom, AtomRef, Formula, Kind, Not, nnf
 from .moments import scaled_ratio
 from .plan import Plan
+
+RHO_MARGIN = 1e-10  # planes with |correlation| closer to 1 are degenerate here (the chain bounds them)
+EPS = float(np.finfo(float).eps)
 from .polygon import cone_measure, polygon_measure
 
 
@@ -108,7 +111,7 @@ def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
                 & np.all(np.isfinite(c.reshape(B, -1)), axis=1) & ~np.any(np.isnan(t), axis=1)
         s = np.sqrt(np.where(good[:, None], np.stack([S[:, 0, 0], S[:, 1, 1]], axis=1), 1.0))
         rho = S[:, 0, 1] / s[:, 0] / s[:, 1]
-        good &= np.abs(rho) < 1.0 - 1e-10
+        good &= np.abs(rho) < 1.0 - RHO_MARGIN
         rho = np.where(good, rho, 0.0)
         if moderate:
             E = np.zeros(t.shape, dtype=np.int64)
@@ -138,6 +141,10 @@ def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
         mag = np.abs(vals[:, info.mag])
         M = mag if moderate else np.abs(scaled_ratio(mag, 1.0, E))
         gerr = (0.41 * gamma) * (np.abs(A) + M + np.abs(uz0) + np.abs(uz1)) * np.abs(f) + 0.5 * gamma
+        # sqrt(1 - rho^2) from a rounded rho: relative error <= 4 eps / (1 - |rho|) + 4 eps in w1, so v . xi
+        # moves by at most that times |xi| (<= 10 inside the polygon code's box) plus the apex's offsets
+        dw = (4 * EPS / (1.0 - np.abs(rho)) + 4 * EPS)[:, None]
+        gerr = gerr + dw * (10.0 + (np.abs(A) + np.abs(uz0) + np.abs(uz1)) * np.abs(f))
         gerr = np.where(good[:, None] & np.isfinite(gerr), gerr, np.where(good[:, None], 1.0, 0.0))  # per literal
     q = special.ndtr(-g)
     # every line through one point (all thresholds 0, as Figure 1's w . x_i > 0): a cone, two edges
