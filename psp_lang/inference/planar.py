@@ -22,10 +22,10 @@ from .covariance import cov_node
 from .formula import ORDER_OPS, SLACK, And, Atom, AtomRef, Formula, Kind, Not, nnf
 from .moments import scaled_ratio
 from .plan import Plan
+from .polygon import cone_measure, polygon_measure
 
 RHO_MARGIN = 1e-10  # planes with |correlation| closer to 1 are degenerate here (the chain bounds them)
 EPS = float(np.finfo(float).eps)
-from .polygon import cone_measure, polygon_measure
 
 
 @dataclass(frozen=True)
