@@ -2096,5 +2096,6 @@ def branch_whitening_loose(line: int) -> str:
 # --- bounds (a part left [0, 1])
 def part_unbounded(line: int, method: str) -> str:
     """The note when a part of the program got no bound at all and no other note names its line."""
-    return (f"line {line}: this part could not be bounded by the {method} method (no outcome was certain "
-            f"on any piece it tried); it contributes [0, 1]")
+    return (f"line {line}: the {method} method could not bound this part for these values (an outcome "
+            f"decided by the program's rounding or underflow, or one no piece of the method could certify); "
+            f"it contributes [0, 1]")
