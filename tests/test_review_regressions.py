@@ -113,3 +113,14 @@ def test_polygon_whitening_near_a_singular_plane() -> None:
                     "Sigma": [[0.6235645279841197, -1.3769548926202302], [-1.3769548926202302, 3.040591136314984]]},
                    samples=0)
     _inside(r, 0.178529766971100)  # 50-digit mpmath, two ways (review)
+
+
+@pytest.mark.parametrize("op", ["<", ">"])
+def test_hierarchical_coefficient_whose_square_overflows(op: str) -> None:
+    # exp(x) * y with x ~ Exponential(0.01): exp(x)^2 overflows for x > 354.9 (mass 0.029), where the cells read
+    # an infinite variance as Phi(0) = 1/2 ([0.985, 0.986] for a true 1 - 2.9e-7); now those cells are [0, 1]
+    src = f"bool f(double l, double c) {{ x = Exponential(l); y = Gaussian(-5.0, 1.0); return exp(x) * y {op} c; }}"
+    r = api.load(src).query({"l": 0.01, "c": 0.0})
+    # Pr(exp(x) * y >= 0) = Pr(y >= 0) = Phi(-5), whatever x is
+    below = 1.0 - float(special.ndtr(-5.0))
+    _inside(r, below if op == "<" else 1.0 - below)

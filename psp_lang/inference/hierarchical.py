@@ -743,7 +743,8 @@ class HierarchicalMethod:
                         gamma * (np.maximum(np.abs(Tl), np.abs(Th)) + np.maximum(np.abs(Ml), np.abs(Mh)) + mag), 0.0)
         finite = np.isfinite(cl).all(axis=2) & np.isfinite(ch).all(axis=2) & np.isfinite(ml).all(axis=2) \
             & np.isfinite(mh).all(axis=2) & np.isfinite(vh).all(axis=2) & np.isfinite(Tl) & np.isfinite(Th) \
-            & np.isfinite(band)
+            & np.isfinite(band) & np.isfinite(Vh) & np.isfinite(Ml) & np.isfinite(Mh) & np.isfinite(Dl) \
+            & np.isfinite(Dh)  # the squared or scaled coefficients may overflow though each input is finite
         bad[:, g["pos"], :] |= ~finite | ~(vl >= 0).all(axis=2)
         below = g["below"][None, :, None]
         # lower: Pr(Z < x_lo) (the inner event), upper: Pr(Z <= x_hi) (the outer one), Z ~ N(0, V); an
