@@ -60,7 +60,7 @@ from ..ir.program import RANDOM, Node
 from ..operators import OPERATORS
 from ..operators import interval as op_interval
 from .covariance import cov_node
-from .formula import COMPARE_OPS, SLACK, And, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, nnf, tree_size
+from .formula import COMPARE_OPS, SLACK, And, AtomRef, DetRef, Formula, Kind, Not, atom_set, det_set, nnf, tree_size
 from .grid import grid_vars
 from .methods import Bounds, Component, Context
 from .plan import Plan
@@ -939,25 +939,7 @@ def build(ctx: Context, comp: Component) -> Branch | None:
         dets.update(x for x in nodes[r].args if levels[x] != RANDOM)
     for a in ids:
         dets.update(x for x in nodes[plan.atoms[a].node].args if levels[x] != RANDOM)
-    dets.update(_det_refs(comp.formula))
+    dets.update(det_set(comp.formula))
     return Branch(plan, nnf(comp.formula), d, gblocks, odims, leaves, steps, free_after, ids, atom_step,
                   np.array(sorted(dets), dtype=np.int64), [r for r in order if r in lin_set],
                   {r: terms_of[r] for k, r in steps if k == 2})
-
-
-def _det_refs(f: Formula) -> set[int]:
-    out: set[int] = set()
-    seen: set[int] = set()
-    stack = [f]
-    while stack:
-        g = stack.pop()
-        if id(g) in seen:
-            continue
-        seen.add(id(g))
-        if isinstance(g, DetRef):
-            out.add(g.node)
-        elif isinstance(g, Not):
-            stack.append(g.child)
-        elif isinstance(g, (And, Or)):
-            stack.extend(g.children)
-    return out

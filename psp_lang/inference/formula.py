@@ -136,7 +136,17 @@ def formula_atoms(f: Formula, out: list[int] | None = None) -> list[int]:
 def atom_set(f: Formula) -> set[int]:
     """The atom ids of a formula, each once; shared sub-formulas are visited once (a formula built from a
     value read twice per step is a DAG whose tree is exponentially larger)."""
-    out: set[int] = set()
+    return _leaf_ids(f)[0]
+
+
+def det_set(f: Formula) -> set[int]:
+    """The deterministic bool nodes a formula reads (DetRef), each once (shared sub-formulas visited once)."""
+    return _leaf_ids(f)[1]
+
+
+def _leaf_ids(f: Formula) -> tuple[set[int], set[int]]:
+    atoms: set[int] = set()
+    dets: set[int] = set()
     seen: set[int] = set()
     stack = [f]
     while stack:
@@ -146,12 +156,14 @@ def atom_set(f: Formula) -> set[int]:
         seen.add(id(g))
         match g:
             case AtomRef(i):
-                out.add(i)
+                atoms.add(i)
+            case DetRef(n):
+                dets.add(n)
             case Not(child):
                 stack.append(child)
             case And(children) | Or(children):
                 stack.extend(children)
-    return out
+    return atoms, dets
 
 
 def _postorder(f: Formula, leaf: int, combine: Callable[[list[int]], int]) -> tuple[int, dict[int, Formula]]:

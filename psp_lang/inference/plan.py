@@ -16,7 +16,7 @@ from ..distributions import DRAW_OPS
 from ..ir.program import RANDOM, IRProgram, Node
 from .affine import Affine, BaseVar, SymDet, affine_forms
 from .det_eval import DetEval
-from .formula import And, Atom, AtomRef, DetRef, Formula, Kind, Not, Or, junction
+from .formula import ORDER_OPS, And, Atom, AtomRef, DetRef, Formula, Kind, Not, Or, junction, nnf
 
 MAX_DRAW_VISITS = 300_000  # IR nodes visited to find the draws of non-affine atoms, in all
 
@@ -39,6 +39,25 @@ class Plan:
     # IR no longer says what the formula computes, so only the formula-level methods may bound it
     formula_only: bool = False
     node_formula: dict[int, Formula] = field(default_factory=dict)  # the formula of each random bool node seen
+
+
+def gauss_literals(plan: Plan, f: Formula) -> tuple[list[Atom], list[bool]] | None:
+    """The literals of f (after nnf: an AND of them, or one) when each is a Gaussian order comparison, with
+    whether it is negated; None otherwise."""
+    g = nnf(f)
+    atoms: list[Atom] = []
+    negs: list[bool] = []
+    for lit in (g.children if isinstance(g, And) else (g,)):
+        neg = isinstance(lit, Not)
+        x = lit.child if isinstance(lit, Not) else lit
+        if not isinstance(x, AtomRef):
+            return None
+        a = plan.atoms[x.id]
+        if a.kind != Kind.GAUSS or a.op not in ORDER_OPS:
+            return None
+        atoms.append(a)
+        negs.append(neg)
+    return atoms, negs
 
 
 def build_plan(ir: IRProgram) -> Plan:

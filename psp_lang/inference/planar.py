@@ -19,9 +19,9 @@ from scipy import special
 
 from .bvn import bvn_bracket
 from .covariance import cov_node
-from .formula import ORDER_OPS, SLACK, And, Atom, AtomRef, Formula, Kind, Not, nnf
+from .formula import SLACK, Atom, Formula
 from .moments import scaled_ratio
-from .plan import Plan
+from .plan import Plan, gauss_literals
 from .polygon import cone_measure, polygon_measure
 
 RHO_MARGIN = 1e-10  # planes with |correlation| closer to 1 are degenerate here (the chain bounds them)
@@ -59,19 +59,12 @@ def planar_info(plan: Plan, formulas: list[Formula]) -> PlanarInfo | None:
     negs: list[bool] = []
     starts: list[int] = []
     for f in formulas:
-        g = nnf(f)
         starts.append(len(atoms))
-        for lit in (g.children if isinstance(g, And) else (g,)):
-            neg = isinstance(lit, Not)
-            if isinstance(lit, Not):
-                lit = lit.child
-            if not isinstance(lit, AtomRef):
-                return None
-            a = plan.atoms[lit.id]
-            if a.kind != Kind.GAUSS or a.op not in ORDER_OPS:
-                return None
-            atoms.append(a)
-            negs.append(neg)
+        got = gauss_literals(plan, f)
+        if got is None:
+            return None
+        atoms += got[0]
+        negs += got[1]
     vars_ = sorted({v for a in atoms for v, _ in a.lin})
     if len(vars_) != 2:
         return None

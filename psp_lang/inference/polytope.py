@@ -68,10 +68,10 @@ from scipy.special import ndtr
 from .. import diagnostics as D
 from .bvn import bvn_upper
 from .covariance import cov_node
-from .formula import ORDER_OPS, SLACK, And, AtomRef, Formula, Kind, Not, Or, nnf, tree_size
+from .formula import SLACK, And, Formula, Or, nnf, tree_size
 from .hunter import hunter_tree
 from .methods import Bounds, Component, Context, FormulaBounds
-from .plan import Plan
+from .plan import Plan, gauss_literals
 from .templates import dir_key
 from .tvn import tvn_upper
 
@@ -573,20 +573,13 @@ def poly_info(plan: Plan, f: Formula) -> PolyInfo | None:
     """The index arrays of a conjunction of at least three Gaussian literals over at least three variables in
     three or more distinct directions, else None."""
     g = nnf(f)
-    lits = list(g.children) if isinstance(g, And) else [g]
-    if len(lits) < 3 or len(lits) > MAX_LITERALS:
+    n_lits = len(g.children) if isinstance(g, And) else 1
+    if n_lits < 3 or n_lits > MAX_LITERALS:
         return None
-    atoms, negs = [], []
-    for x in lits:
-        neg = isinstance(x, Not)
-        y = x.child if isinstance(x, Not) else x
-        if not isinstance(y, AtomRef):
-            return None
-        a = plan.atoms[y.id]
-        if a.kind != Kind.GAUSS or a.op not in ORDER_OPS:
-            return None
-        atoms.append(a)
-        negs.append(neg)
+    got = gauss_literals(plan, g)
+    if got is None:
+        return None
+    atoms, negs = got
     vars_ = sorted({v for a in atoms for v, _ in a.lin})
     if len(vars_) < 3 or len(vars_) > MAX_VARS or len({dir_key(a) for a in atoms}) < 3:
         return None
