@@ -10,7 +10,9 @@ once per input shape and cached; later queries with that shape only evaluate.
 
 from __future__ import annotations
 
+import itertools
 import math
+import operator
 import time
 from collections import OrderedDict
 from collections.abc import Callable
@@ -269,8 +271,24 @@ class Program:
             if p.type.dims is None:
                 key.append((p.name, v if p.type.base == "int" else None))
             else:
-                key.append((p.name, np.shape(v) if v is not None else None))
+                key.append((p.name, _quick_shape(v) if v is not None else None))
         return tuple(key)
+
+    def _batch_keys(self, params_list: list[dict[str, Any]] | tuple[dict[str, Any], ...]) -> list[Any]:
+        """Per candidate, a key that is equal exactly where ``_shape_key`` is (the grouping of query_batch),
+        computed a parameter at a time: an attribute read per candidate, not a Python call."""
+        if self._fixed is not None or self._fn is None:
+            return [()] * len(params_list)
+        cols = []
+        for p in self._fn.params:
+            column = [c.get(p.name) for c in params_list]
+            if p.type.dims is None:
+                cols.append(column if p.type.base == "int" else [None] * len(column))
+            elif set(map(type, column)) <= {np.ndarray}:
+                cols.append(list(map(_SHAPE, column)))
+            else:
+                cols.append([_quick_shape(v) if v is not None else None for v in column])
+        return list(zip(*cols)) if cols else [()] * len(params_list)
 
     def compiled(self, params: dict[str, Any], params_name: str | None = None) -> QueryPlan:
         """The query plan for the shape of ``params`` (compiled on first use, then cached)."""
@@ -350,8 +368,10 @@ class Program:
         deadline = t0 + float(budget)
         if not isinstance(params_list, (list, tuple)):
             raise _arg_problem("params_list", D.expect_params_list(), params_list, type_error=True)
-        for k, params in enumerate(params_list):
-            _check_params_arg(params, f"candidate {k}")
+        if not (set(map(type, params_list)) <= {dict}
+                and set(map(type, itertools.chain.from_iterable(params_list))) <= {str}):
+            for k, params in enumerate(params_list):  # something is off: find the first and say what
+                _check_params_arg(params, f"candidate {k}")
         n = len(params_list)
         lower = np.zeros(n)
         upper = np.zeros(n)
@@ -359,12 +379,21 @@ class Program:
         notes: list[list[str]] = [[] for _ in range(n)]
         risk_rows: list[tuple[QueryPlan, np.ndarray] | None] = [None] * n
         groups: dict[int, tuple[QueryPlan, list[int]]] = {}
-        for k, params in enumerate(params_list):
+        by_key: dict[Any, list[int]] = {}  # candidates of one shape key share a plan: compiled once per key
+        for k, key in enumerate(self._batch_keys(params_list)):
             try:
-                qp = self.compiled(params)
+                hash(key)
+            except (TypeError, ValueError):
+                key = ("candidate", k)  # unhashable: on its own
+            by_key.setdefault(key, []).append(k)
+        for idx in by_key.values():
+            try:
+                qp = self.compiled(params_list[idx[0]])
             except D.CompileError as e:
-                raise _in_candidate(e, [k]) from None
-            groups.setdefault(id(qp), (qp, []))[1].append(k)
+                raise _in_candidate(e, [idx[0]]) from None
+            groups.setdefault(id(qp), (qp, []))[1].extend(idx)
+        for _, grouped in groups.values():
+            grouped.sort()
         for qp, all_idx in groups.values():
             step = qp.batch_chunk
             for start in range(0, len(all_idx), step):
@@ -376,11 +405,29 @@ class Program:
                     raise _in_candidate(_in_program(e, qp.ir, self.source), idx) from None
                 b = qp.bound_batch(vals, Settings(float(budget), float(tolerance), stop, float(threshold), deadline))
                 lower[idx], upper[idx] = b.lower, b.upper
+                fail = b.conjunct_fail
                 for row, k in enumerate(idx):
                     methods[k] = b.method
                     notes[k] = b.notes
-                    risk_rows[k] = (qp, b.conjunct_fail[row])
+                    risk_rows[k] = (qp, fail[row])
         return BatchResult(lower, upper, threshold, methods, notes, time.perf_counter() - t0, risk_rows, self.name)
+
+
+_SHAPE = operator.attrgetter("shape")
+
+
+def _quick_shape(v: object) -> tuple[int, ...]:
+    """The shape a cache key needs, read along the first elements only (np.shape would convert a JSON list
+    whole): a ragged list gets a key too, and binding its values then says it is ragged."""
+    if isinstance(v, np.ndarray):
+        return v.shape
+    shape = []
+    while isinstance(v, (list, tuple)):
+        shape.append(len(v))
+        if not v:
+            break
+        v = v[0]
+    return tuple(shape)
 
 
 def _in_candidate(e: D.CompileError, idx: list[int]) -> D.CompileError:

@@ -79,6 +79,8 @@ VALUES: list[Any] = [
     [-(2**63), 0], [-(2**63) - 1, 0], [10**400, 1], [1e308, -1e308], [np.float64(1.0), 2.0], (0.5, 1.5),
     [[1.0], [2.0]], [[1.0, 2.0], [3.0]], [], [True, False], [np.bool_(True), False], 1.0, "x", None,
     [1.0, [2.0]], [1e-320, 0.0],
+    [[1.0, 2.0], [3.0, 4.0]], [[1, 2], (3.0, 4.0)], [[True, 1.0], [2.0, 3.0]], [[1.0, 2.0], [3.0, [4.0]]],
+    [[1.0, 2.0], [3.0, None]], [[1.0, 2.0], "ab"], [[1.0, 2.0], [3.0, 4.0, 5.0]], [[2**63, 1], [0, 0]],
 ]
 
 
@@ -87,7 +89,7 @@ VALUES: list[Any] = [
 def test_fast_checks_equal_element_checks(base: str, v: Any) -> None:
     """The vectorised conversion accepts exactly what the element-by-element checks accept, with the same
     values, and leaves every refusal (and its message) to them."""
-    for shape in ((2,), (1, 2), ()):
+    for shape in ((2,), (1, 2), (2, 2), (0, 2), ()):
         p = _info(base, shape)
         fast, slow = _convert(p, v), _convert_checked(p, v)
         assert fast[0] == slow[0]

@@ -7,6 +7,7 @@ parameters, and the bound engine does not measure such draws exactly.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +49,66 @@ def draw_groups(ir: IRProgram, zero: int) -> list[DrawGroup]:
         cols = [np.where(d, [ir.nodes[i].args[j] for i in ids], zero) for j, d in enumerate(dets)]
         out.append(DrawGroup(op, np.array(ids), cols, dets))
     return out
+
+
+@dataclass(frozen=True)
+class QuickCheck:
+    """Every draw argument check of a plan as a few whole-array operations (built once per plan): ``ok``
+    says True when every argument is valid; when it says False, ``check`` finds and words the problem.
+    It accepts only what ``check`` accepts: finite arguments inside the families' rules, and covariances
+    that are symmetric, finite and (by a 1x1 or 2x2 test, or Cholesky) positive definite."""
+
+    finite: np.ndarray  # every deterministic argument of a non-mvn draw
+    rules: list[tuple[Callable[[np.ndarray], np.ndarray], np.ndarray]]  # a rule's test and its arguments
+    mvn: list[tuple[np.ndarray, np.ndarray]]  # per mvn draw: its mean nodes and its (k, k) covariance nodes
+
+    @staticmethod
+    def of(ir: IRProgram, groups: list[DrawGroup]) -> QuickCheck:
+        """The quick check of a plan's draw groups."""
+        finite: list[np.ndarray] = []
+        rules: list[tuple[Callable[[np.ndarray], np.ndarray], np.ndarray]] = []
+        mvn: list[tuple[np.ndarray, np.ndarray]] = []
+        for g in groups:
+            if g.op == "mvn":
+                for i in g.ids:
+                    n = ir.nodes[int(i)]
+                    k = n.dim
+                    mvn.append((np.array(n.args[:k], dtype=np.int64),
+                                np.array(n.args[k:], dtype=np.int64).reshape(k, k)))
+                continue
+            fam = family_of_op(g.op)
+            assert fam is not None, g.op
+            finite += [c[d] for c, d in zip(g.cols, g.det)]
+            rules += [(r.ok, g.cols[r.index][g.det[r.index]]) for r in fam.rules]
+        cat = np.concatenate(finite).astype(np.int64) if finite else np.zeros(0, dtype=np.int64)
+        return QuickCheck(cat, [(ok, c.astype(np.int64)) for ok, c in rules if len(c)], mvn)
+
+    def ok(self, v: np.ndarray) -> bool:
+        """Whether every draw argument in the value table v (1-d) is valid (False: ask ``check`` why)."""
+        with np.errstate(all="ignore"):
+            if len(self.finite) and not np.isfinite(v.take(self.finite)).all():
+                return False
+            for test, cols in self.rules:
+                if not test(v.take(cols)).all():
+                    return False
+            for mean, cov in self.mvn:
+                S = v.take(cov)
+                if not (np.isfinite(v.take(mean)).all() and np.isfinite(S).all() and np.array_equal(S, S.T)):
+                    return False
+                k = len(mean)
+                if k == 1:
+                    good = S[0, 0] > 0
+                elif k == 2:
+                    good = S[0, 0] > 0 and S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0] > 0
+                else:
+                    try:
+                        np.linalg.cholesky(S)
+                        good = True
+                    except np.linalg.LinAlgError:
+                        good = False
+                if not good:
+                    return False
+        return True
 
 
 def _arg_words(name: str) -> str:

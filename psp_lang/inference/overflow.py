@@ -50,6 +50,7 @@ class OverflowCheck:
     gauss_mean: np.ndarray  # Gaussian base variables: mean nodes ...
     gauss_var: np.ndarray  # ... and variance nodes
     others: list[tuple[str, np.ndarray]]  # other base variables: (family op, parameter nodes)
+    quick: np.ndarray  # gauss_mean, gauss_var, big and mag in one array: the common case's one gather
 
     @staticmethod
     def of(plan: Plan) -> OverflowCheck | None:
@@ -65,23 +66,28 @@ class OverflowCheck:
         def nodes(xs: list[int]) -> np.ndarray:
             return np.array(xs, dtype=np.int64)
 
-        return OverflowCheck(nodes([a.big for a in atoms]), nodes([a.inner if a.inner >= 0 else a.big for a in atoms]),
-                             nodes([a.threshold for a in atoms]), nodes(mag), nodes([b.mean for b in gauss]),
-                             nodes([cov_node(plan, b.id, b.id) for b in gauss]), others)
+        big, means, var = nodes([a.big for a in atoms]), nodes([b.mean for b in gauss]), \
+            nodes([cov_node(plan, b.id, b.id) for b in gauss])
+        return OverflowCheck(big, nodes([a.inner if a.inner >= 0 else a.big for a in atoms]),
+                             nodes([a.threshold for a in atoms]), nodes(mag), means, var, others,
+                             np.concatenate([means, var, big, nodes(mag)]))
 
     def mass(self, vals: np.ndarray) -> np.ndarray:
         """Per row of vals, an upper bound on Pr(the program's arithmetic on the way to an affine atom
         overflows where that can change the atom's value)."""
         B = vals.shape[0]
         with np.errstate(all="ignore"):
+            if not self.others and len(self.gauss_mean):  # the common case, in one gather and a few ufuncs:
+                # every Gaussian 40 sd inside lim (a variance is >= 0, so |var| is var; NaN fails the test)
+                g, nb = len(self.gauss_mean), len(self.big)
+                a = np.abs(vals[0].take(self.quick) if B == 1 else vals[:, self.quick])
+                reach = np.maximum.reduce(a[..., :g] + 40.0 * np.sqrt(a[..., g:2 * g]), axis=-1)
+                top = np.maximum.reduce(a[..., 2 * g:2 * g + nb], axis=-1)
+                mag0 = np.maximum.reduce(a[..., 2 * g + nb:], axis=-1) if len(self.mag) else 0.0
+                if np.logical_and.reduce(reach * top + mag0 < SAFE_MAX, axis=None):
+                    return np.zeros(B)
             big_full = np.abs(vals[:, self.big])
             mag = np.maximum.reduce(np.abs(vals[:, self.mag]), axis=1) if len(self.mag) else np.zeros(B)
-            if not self.others and len(self.gauss_mean):  # the common case, in a few operations: every
-                # Gaussian 40 sd inside lim (ufunc reductions: this runs on every query)
-                reach = np.maximum.reduce(np.abs(vals[:, self.gauss_mean]) + 40.0 * np.sqrt(vals[:, self.gauss_var]),
-                                          axis=1)
-                if (reach * np.maximum.reduce(big_full, axis=1) + mag < SAFE_MAX).all():  # False on NaN
-                    return np.zeros(B)
             # an atom with a finite threshold needs only its intermediates before the random side's value
             per_atom = np.where(np.isfinite(vals[:, self.thr]), np.abs(vals[:, self.inner]), big_full)
             big = np.max(per_atom, axis=1)

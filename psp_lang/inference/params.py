@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
 import math
+import operator
 import re
 from typing import Any
 
@@ -53,30 +55,43 @@ def _convert(p: ParamInfo, v: Any) -> tuple[str | None, np.ndarray | None]:
 _NUMBERS = frozenset((float, int))
 _BOOLS = frozenset((bool,))
 _FLOAT_INT_LIMIT = float(_INT_LIMIT)
+_LISTS = frozenset((list, tuple))
+_chain = itertools.chain.from_iterable
+_KIND = operator.attrgetter("dtype.kind")
 
 
 def _convert_json(p: ParamInfo, v: Any) -> np.ndarray | None:
     """The JSON fast path: plain Python numbers (or bools) in nested lists of the right shape, converted
     with np.asarray and checked with whole-array operations. None when anything is off (or merely unusual):
     the element-by-element checks then find the problem and word it."""
+    obj: Any
     if p.shape:
-        if not isinstance(v, (list, tuple)):
+        if not isinstance(v, (list, tuple)) or len(v) != p.shape[0]:
             return None
-        try:
-            obj = np.asarray(v, dtype=object)
-        except ValueError:
-            return None
-        if obj.shape != p.shape:
-            return None
-        types = set(map(type, obj.ravel().tolist()))
+        if len(p.shape) == 1 or (len(p.shape) == 2 and v):  # a list (of rows): flattened in Python, whose loops over lists are the cheapest
+            if len(p.shape) == 2:
+                if not set(map(type, v)) <= _LISTS or set(map(len, v)) - {p.shape[1]}:
+                    return None
+                obj = list(_chain(v))
+            else:
+                obj = v
+            types = set(map(type, obj))
+        else:
+            try:
+                arr = np.asarray(v, dtype=object)
+            except ValueError:
+                return None
+            if arr.shape != p.shape:
+                return None
+            obj, types = arr, set(map(type, arr.ravel().tolist()))
     else:
         obj, types = v, {type(v)}
     if p.base == "bool":
-        return np.asarray(obj, dtype=bool) if types <= _BOOLS else None
+        return np.asarray(obj, dtype=bool).reshape(p.shape) if types <= _BOOLS else None
     if not types <= _NUMBERS:
         return None
     try:
-        arr = np.asarray(obj, dtype=np.float64)
+        arr = np.asarray(obj, dtype=np.float64).reshape(p.shape)
     except OverflowError:  # an integer beyond the doubles
         return None
     if not np.isfinite(arr).all():
@@ -158,7 +173,10 @@ def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]],
     """
     names = {p.name for p in ir.params}
     out: dict[str, np.ndarray] = {}
-    ok = all(isinstance(c, dict) and len(c) == len(names) and all(n in c for n in names) for c in candidates)
+    if set(map(type, candidates)) <= {dict}:  # plain dicts: checked without a Python call per candidate
+        ok = set(map(len, candidates)) <= {len(names)} and all(map(names.issubset, candidates))
+    else:
+        ok = all(isinstance(c, dict) and len(c) == len(names) and all(n in c for n in names) for c in candidates)
     if ok:
         for p in ir.params:
             column = [c[p.name] for c in candidates]
@@ -211,7 +229,7 @@ def _same_kinds(p: ParamInfo, column: list[Any]) -> bool:
     want = "b" if p.base == "bool" else "fiu"
     types = set(map(type, column))
     if types <= {np.ndarray}:
-        return all(v.dtype.kind in want for v in column)
+        return set(map(_KIND, column)) <= set(want)
     plain = _BOOLS if p.base == "bool" else _NUMBERS
     if not p.shape:
         return types <= plain

@@ -51,6 +51,7 @@ class QueryPlan:
             self.bounds: BoundPlan = run_deep(lambda: build_bound_plan(self.plan))
             self.deep = formula_depth(self.plan.formula, SHALLOW_DEPTH) > SHALLOW_DEPTH  # queries recurse as deep
             self.draws = draw_args.draw_groups(ir, self.plan.det.zero)
+            self.draw_quick = draw_args.QuickCheck.of(ir, self.draws)
         self._sampler: Sampler | None = None
 
     @property
@@ -72,7 +73,8 @@ class QueryPlan:
         """The value table for one candidate: parameters checked and bound, deterministic nodes evaluated,
         the draws' arguments checked (a CompileError for anything invalid)."""
         vals = self.plan.det.run(bind_values(self.ir, params, params_name))
-        draw_args.check(self.ir, self.draws, vals, source)
+        if not self.draw_quick.ok(vals):
+            draw_args.check(self.ir, self.draws, vals, source)
         return vals
 
     def evaluate_batch(self, candidates: Sequence[dict[str, Any]], numbers: list[int],
