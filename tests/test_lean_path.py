@@ -195,3 +195,20 @@ def test_lean_form_declines_other_shapes() -> None:
     prog = psp_lang.load(EXAMPLES / FILES["fig3"])
     qp = prog.compiled(params("fig3", 20))
     assert all(GuardedLiteral.of(qp.plan, t) is None for t in qp.bounds.chains.pairs.templates)
+
+
+@pytest.mark.parametrize(("expr", "truth"), [
+    ("-x > 1.0", 0.06680720126885807),  # Pr(x < -1), x ~ N(0.5, 1): Phi(-1.5)
+    ("x * 2.0 > 1.0", 0.5),  # Pr(x > 0.5)
+    ("x * -3.0 < 1.5", 0.8413447460685429),  # Pr(x > -0.5): Phi(1)
+    ("x / 4.0 > 0.25", 0.3085375387259869),  # Pr(x > 1): Phi(-0.5)
+])
+def test_guarded_literal_scaled_coefficients(expr: str, truth: float) -> None:
+    """The lean path standardises the direction (coefficient 1), and the atom's coefficient divides the
+    threshold: a negated or scaled draw is measured at its own threshold (review: -x > 1 was 0.3085)."""
+    prog = psp_lang.load(source=f"bool F(double m) {{ double x ~ Gaussian(m, 1.0); return {expr}; }}")
+    r = prog.query({"m": 0.5})
+    assert r.lower_bound <= truth <= r.upper_bound and r.upper_bound - r.lower_bound < 1e-9
+    g = prog.query({"m": 0.5}, explain=False)  # and through a guard (Figure 2's shape)
+    guarded = psp_lang.load(source=f"bool F(double m, bool g) {{ double x ~ Gaussian(m, 1.0); return g || {expr}; }}")
+    assert abs(guarded.query({"m": 0.5, "g": False}).lower_bound - g.lower_bound) < 1e-15
