@@ -2099,3 +2099,11 @@ def part_unbounded(line: int, method: str) -> str:
     return (f"line {line}: the {method} method could not bound this part for these values (an outcome "
             f"decided by the program's rounding or underflow, or one no piece of the method could certify); "
             f"it contributes [0, 1]")
+
+# --- inference/markov.py (speed and budget)
+
+
+def markov_work_stopped(level: int) -> str:
+    """The note when a level of the Gauss-Markov recursion made more kernel entries than its estimate allowed."""
+    return (f"the Gauss-Markov recursion's level {level} needed far more kernel entries than estimated and "
+            "stopped; that part is left at the coarser bound")

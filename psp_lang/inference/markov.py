@@ -86,23 +86,30 @@ from .methods import Bounds, Component, Context, PlanBounds
 from .plan import Plan
 
 EPS = 2.0**-53
-GL_M = 6  # Gauss-Legendre nodes per panel
+GL_M = 10  # Gauss-Legendre nodes per panel
 _XI, _OMEGA = np.polynomial.legendre.leggauss(GL_M)
 GL_C = math.factorial(GL_M) ** 4 / ((2 * GL_M + 1) * math.factorial(2 * GL_M) ** 3)
 CRAMER = 1.086435  # sup |He_n(v)| exp(-v^2/4) <= CRAMER sqrt(n!)
 E_2M = CRAMER * math.sqrt(math.factorial(2 * GL_M)) * (1 + 1e-9)
 E_1 = CRAMER * (1 + 1e-9)
-RATIOS = (2.0, 1.4, 0.95, 0.6)  # panel width times sqrt(tau), per level
+RATIOS = (3.55, 2.8, 2.1, 1.5)  # panel width times sqrt(tau), per level
 K_WINDOW = 8.5  # windows are m_t +- K s_t
+Z_BAND = 8.0  # kernel entries with |y - kappa x - mu| > Z_BAND sigma are not made ...
+Z_TAIL = 7.95  # ... and each is at most exp(-Z_TAIL^2 / 2) / (sigma sqrt(2 pi)) (margin for rounding)
+TAIL = math.exp(-Z_TAIL**2 / 2) / math.sqrt(2 * math.pi) * (1 + 1e-9)
+BLOCK = 16  # output nodes sharing one band of source nodes
 MAX_PANELS = 400  # panels of one elementary interval at one step
-MAX_WORK = 60_000_000  # kernel entries made (plus 1/8 per entry reused) at one level, all rows (about 0.5 s)
-LEVEL0_WORK = 15_000_000  # ... at the first level, which always runs: coarser panels above this
+STEP_COST = 3000  # one step's fixed cost (numpy calls), in kernel entries
+MAX_WORK = 40_000_000  # kernel entries made (plus 1/8 per entry reused, plus STEP_COST per step) at one level
+LEVEL0_WORK = 12_000_000  # ... at the first level, which always runs (about 0.1 s): coarser panels above this
 CHUNK_DOUBLES = 4_000_000  # kernel entries held at once (32 MB)
+SEGMENT = 262_144  # kernel entries made at once (2 MB: they stay in cache while they are made)
 MAX_TREE = 200_000  # formula nodes (as a tree) of a component looked into
 MIN_CONJUNCTS = 3  # with two conjuncts Hunter's bound is exact
 MODERATE = 1e80  # magnitudes outside [1/MODERATE, MODERATE] are not bounded here
 MAX_RHO = 1e-3
-FALLBACK_WIDTH = 0.05  # rows wider than this at the first level also get the built-in bound
+FALLBACK_WIDTH = 0.05  # rows wider than this at the first level also get the built-in bound ...
+FALLBACK_STEPS = 64  # ... when the chain has at most this many steps (its cost grows fast with them)
 SQ2PI = math.sqrt(2 * math.pi)
 
 
@@ -157,7 +164,7 @@ class MarkovChain:
         with np.errstate(all="ignore"):
             p, q = self._bounds(vals, notes, level)
         wide = (1.0 - p - q) > FALLBACK_WIDTH
-        if level == 0 and wide.any():
+        if level == 0 and wide.any() and self.T <= FALLBACK_STEPS:
             if self.fallback is None:
                 self.fallback = self.make_fallback()
             lo, hi, sub_notes = self.fallback(vals[wide])
@@ -258,18 +265,19 @@ class MarkovChain:
         if np.max(np.ceil(scaled / ratio), initial=0.0) > MAX_PANELS:
             notes.add(D.markov_panels_capped(MAX_PANELS))
         # kernel entries made, and reused (at 1/8 the cost), before any is made: a step whose intervals and
-        # transition equal the previous step's reuses its kernel
+        # transition equal the previous step's reuses its kernel; each output node reads a band of source nodes
         for _ in range(8):  # the first level always fits: coarser panels until it does
             nj = np.where(ln > 0, np.clip(np.ceil(scaled / ratio), 1.0, MAX_PANELS), 0.0)  # panels per interval
             P = int(np.max(np.sum(nj, axis=2), initial=1.0))  # panels per step, the most any row and step needs
             same = _same(L, Rr, nj, kap, mu, sd_ok)
-            made = B * (T - 1 - int(np.sum(same)) + (T - 1) / 8)
-            if level > 0 or made * (P * GL_M) ** 2 <= LEVEL0_WORK:
+            work = _work(ln, nj, kap, sd_ok, same, P)
+            if level > 0 or work <= LEVEL0_WORK:
                 break
-            ratio *= 1.25 * math.sqrt(made * (P * GL_M) ** 2 / LEVEL0_WORK)
+            ratio *= 1.25 * math.sqrt(work / LEVEL0_WORK)
         N = P * GL_M
-        if made * N * N > MAX_WORK or max(3 * T * N, N * N) > 4 * CHUNK_DOUBLES:
-            notes.add(D.markov_too_costly(level + 1, made * N * N))
+        cap = MAX_WORK if level > 0 else LEVEL0_WORK
+        if work > cap or max(3 * T * N, N * N) > 4 * CHUNK_DOUBLES:
+            notes.add(D.markov_too_costly(level + 1, work))
             return np.zeros(B), np.zeros(B)
         # quadrature remainder per step (per row): panels * GL_C * (H sqrt(tau))^13 * E_2M * c0 / sqrt(tau),
         # node placement (first derivative bound times the length), underflowed kernel values
@@ -283,20 +291,24 @@ class MarkovChain:
         wmax = np.maximum(np.abs(w_lo), np.abs(w_hi))
         prev = np.concatenate([np.zeros((B, 1)), wmax[:, :-1]], axis=1)
         R = (wmax + np.abs(kap) * prev + np.abs(mu)) / sd_ok
-        rho = 2.0 * np.sum((320 + 40 * self.kap_leaves.shape[1]) * EPS * R + (N + 20) * EPS, axis=1)
+        rho = 2.0 * np.sum((480 + 40 * self.kap_leaves.shape[1]) * EPS * R + (N + 20) * EPS, axis=1)
         bad |= ~(rho <= MAX_RHO)
         bad |= ~np.isfinite(E).all(axis=1)
         E = np.where(bad[:, None], 0.0, E)
         lo_mass = np.zeros(B)
         hi_mass = np.ones(B)
         step = max(1, CHUNK_DOUBLES // max(1, 3 * T * N, N * N))  # rows per chunk: nodes and one kernel
+        budget = [2.0 * cap]  # kernel entries the runs may make (the estimate above is not a bound): then stop
         for s0 in range(0, B, step):
             rows = slice(s0, s0 + step)
             y, w, gf = _nodes(L[rows], H[rows], nj[rows], G[rows], P)
             # the kernel is reused only where the nodes and weights themselves are equal (the estimate above
             # read the intervals)
             reuse = same & _same(y, y, w, kap[rows], mu[rows], sd_ok[rows])
-            lo_mass[rows], hi_mass[rows] = self._run(y, w, gf, reuse, kap[rows], mu[rows], sd_ok[rows], E[rows])
+            lo_mass[rows], hi_mass[rows] = self._run(y, w, gf, reuse, kap[rows], mu[rows], sd_ok[rows], E[rows],
+                                                     budget)
+        if budget[0] < 0:
+            notes.add(D.markov_work_stopped(level + 1))
         lower = lo_mass * (1 - rho) - bands - SLACK
         upper = hi_mass * (1 + rho) + bands + escapes + SLACK
         if bad.any():
@@ -338,11 +350,13 @@ class MarkovChain:
         return left, right, np.take_along_axis(code, order, axis=2)
 
     def _run(self, y: np.ndarray, w: np.ndarray, gf: np.ndarray, same: np.ndarray, kap: np.ndarray, mu: np.ndarray,
-             sd: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+             sd: np.ndarray, E: np.ndarray, budget: list[float]) -> tuple[np.ndarray, np.ndarray]:
         """The recursion for some rows, on nodes y with weights w (B, T, N): (lower, upper) on the final mass.
         The columns carried are the lower bounds, then the upper ones: (lower, upper), or for reach-avoid
-        (lower N, lower R, upper N, upper R)."""
+        (lower N, lower R, upper N, upper R). Each kernel made or reused is charged to budget[0]; once it is
+        spent the rows get the trivial (0, 1)."""
         h = 2 if self.reach else 1
+        B = y.shape[0]
         sgn = np.repeat([-1.0, 1.0], h)
         dens = np.exp(-0.5 * ((y[:, 0] - mu[:, :1]) / sd[:, :1]) ** 2) / (sd[:, :1] * SQ2PI)
         vec = np.repeat(dens[:, :, None], 2 * h, axis=2)
@@ -351,13 +365,32 @@ class MarkovChain:
             move = u * (gf % 2)
             vec[:, :, [0, 2]] *= (u[:, 0] - move[:, 0])[:, :, None]
             vec[:, :, [1, 3]] *= move[:, 0, :, None]
-        A = None
+        mono = bool(np.all(y[:, :, 1:] >= y[:, :, :-1]))  # nodes ascend along each step: bands are contiguous
+        made = np.array([t for t in range(1, self.T) if t == 1 or not same[t]], dtype=np.int64)
+        kp = _KernelPlan.of(y, w, kap, mu, sd, made, mono)
+        N = y.shape[2]
+        bi = np.arange(B)[:, None, None]
+        seg: _Kernels | None = None
+        i = -1  # the made step in use, and its place in seg
+        k = 0
         for t in range(1, self.T):
-            if A is None or not same[t]:
-                z = (y[:, t, :, None] - kap[:, t, None, None] * y[:, t - 1, None, :] - mu[:, t, None, None]) \
-                    / sd[:, t, None, None]
-                A = np.exp(-0.5 * z * z) * (w[:, t - 1, None, :] / (sd[:, t, None, None] * SQ2PI))
-            vec = np.matmul(A, vec)
+            if seg is None or not same[t]:
+                i += 1
+                k += 1
+                if seg is None or k >= seg.K.shape[1]:
+                    seg = kp.segment(i)
+                    budget[0] -= seg.entries
+                    k = 0
+            budget[0] -= STEP_COST + seg.entries / seg.K.shape[1] / 8
+            if budget[0] < 0:
+                return np.zeros(B), np.ones(B)
+            if seg.cols is None:
+                nxt = np.matmul(seg.K[:, k], vec)
+            else:
+                cols = seg.cols[:, k]
+                nxt = np.matmul(seg.K[:, k], vec[bi, cols]).reshape(B, -1, 2 * h)[:, :N]
+                nxt[:, :, h:] += (seg.tail[:, k, None] * np.einsum("bn,bnc->bc", w[:, t - 1], vec[:, :, h:]))[:, None]
+            vec = nxt
             vec += E[:, t - 1, None, None] * sgn
             np.maximum(vec[:, :, :h], 0.0, out=vec[:, :, :h])
             if self.reach:
@@ -369,6 +402,126 @@ class MarkovChain:
         e = E[:, self.T - 1]
         lo, hi = (mass[:, 1], mass[:, 3]) if self.reach else (mass[:, 0], mass[:, 1])
         return np.maximum(lo - e, 0.0), hi + e
+
+
+@dataclass
+class _Kernels:
+    """Some steps' transitions on the nodes, weights included: dense (B, S, N, N), or banded (B, S, blocks,
+    BLOCK, W) where each block of BLOCK output nodes reads the W source nodes cols (B, S, blocks, W); then
+    ``tail`` (B, S) times the source's weighted upper mass bounds the entries not made, at every output node."""
+
+    K: np.ndarray
+    cols: np.ndarray | None
+    tail: np.ndarray
+    entries: int
+
+
+@dataclass
+class _KernelPlan:
+    """The kernels of the steps that make one (``made``), built a segment at a time: the entries
+    w_j phi((y_i - kappa x_j - mu) / sd) / sd (y: the nodes of step t, x and w: of t - 1). In units of
+    sd sqrt(2) the exponent is -(ys_i - xs_j)^2. When the nodes ascend, a block of BLOCK output nodes reads only
+    the source nodes whose xs is within Z_BAND / sqrt(2) of one of its ys (xs is monotone in j, so they are a
+    contiguous run, found by counting the ones below and above): an entry left out has |z| > Z_BAND less
+    rounding. A segment is a run of steps of about the same band width (dense steps apart), within SEGMENT
+    entries (or one step)."""
+
+    ys: np.ndarray  # (B, S, N)
+    xs: np.ndarray
+    wc: np.ndarray
+    sd: np.ndarray  # (B, S)
+    first: np.ndarray | None  # (B, S, blocks): each block's first source node (None: all dense)
+    width: np.ndarray  # (S,) band width, the widest row's (N: dense)
+
+    @staticmethod
+    def of(y: np.ndarray, w: np.ndarray, kap: np.ndarray, mu: np.ndarray, sd: np.ndarray, made: np.ndarray,
+           mono: bool) -> _KernelPlan:
+        """The scaled nodes of the made steps and their bands."""
+        B, _, N = y.shape
+        sd_t = sd[:, made]
+        s = 1.0 / (sd_t * math.sqrt(2.0))
+        ys = (y[:, made] - mu[:, made, None]) * s[:, :, None]
+        xs = (kap[:, made, None] * y[:, made - 1]) * s[:, :, None]
+        wc = w[:, made - 1] / (sd_t[:, :, None] * SQ2PI)
+        S = len(made)
+        nb = -(-N // BLOCK)
+        width = np.full(S, N, dtype=np.int64)
+        if not (mono and nb > 2):
+            return _KernelPlan(ys, xs, wc, sd_t, None, width)
+        zc = Z_BAND / math.sqrt(2.0)
+        first = np.zeros((B, S, nb), dtype=np.int64)
+        asc = (kap[:, made] >= 0)[:, :, None]
+        step = max(1, CHUNK_DOUBLES // max(1, B * nb * N))
+        for a in range(0, S, step):
+            z = slice(a, a + step)
+            ysb = _blocks(ys[:, z], nb)
+            lo, hi = ysb[:, :, :, 0] - zc, ysb[:, :, :, -1] + zc
+            below = np.sum(xs[:, z, None, :] < lo[:, :, :, None], axis=3)
+            above = np.sum(xs[:, z, None, :] > hi[:, :, :, None], axis=3)
+            first[:, z] = np.where(asc[:, z], below, above)
+            end = N - np.where(asc[:, z], above, below)
+            width[z] = np.maximum(np.max(end - first[:, z], axis=(0, 2)), 1)
+        width = np.where(width * nb * BLOCK < 0.7 * N * N, width, N)
+        return _KernelPlan(ys, xs, wc, sd_t, first, width)
+
+    def segment(self, i: int) -> _Kernels:
+        """The kernels of made steps i, i + 1, ... (a segment)."""
+        B, S, N = self.ys.shape
+        nb = -(-N // BLOCK)
+        dense = self.first is None or self.width[i] >= N
+        rows = N if dense else nb * BLOCK
+        j, lo, hi = i + 1, self.width[i], self.width[i]
+        while j < S and (self.width[j] >= N) == dense and (j - i + 1) * B * rows * max(hi, self.width[j]) \
+                <= SEGMENT and (dense or (max(hi, self.width[j]) <= 1.25 * min(lo, self.width[j]))):
+            lo, hi = min(lo, self.width[j]), max(hi, self.width[j])
+            j += 1
+        z = slice(i, j)
+        if dense or self.first is None:
+            d = self.ys[:, z, :, None] - self.xs[:, z, None, :]
+            np.square(d, out=d)
+            np.negative(d, out=d)
+            np.exp(d, out=d)
+            d *= self.wc[:, z, None, :]
+            return _Kernels(d, None, np.zeros((B, j - i)), d.size)
+        W = int(hi)
+        cols = np.clip(self.first[:, z], 0, N - W)[:, :, :, None] + np.arange(W)  # (B, S', nb, W)
+        flat = cols.reshape(B, j - i, nb * W)
+        xg = np.take_along_axis(self.xs[:, z], flat, axis=2).reshape(B, j - i, nb, 1, W)
+        d = _blocks(self.ys[:, z], nb)[:, :, :, :, None] - xg
+        np.square(d, out=d)
+        np.negative(d, out=d)
+        np.exp(d, out=d)
+        d *= np.take_along_axis(self.wc[:, z], flat, axis=2).reshape(B, j - i, nb, 1, W)
+        return _Kernels(d, cols, TAIL / self.sd[:, z], d.size)
+
+
+def _blocks(ys: np.ndarray, nb: int) -> np.ndarray:
+    """(B, S, N) nodes as (B, S, nb, BLOCK) blocks, the last padded with its last node."""
+    B, S, N = ys.shape
+    pad = np.repeat(ys[:, :, -1:], nb * BLOCK - N, axis=2)
+    return np.concatenate([ys, pad], axis=2).reshape(B, S, nb, BLOCK)
+
+
+def _work(ln: np.ndarray, nj: np.ndarray, kap: np.ndarray, sd: np.ndarray, same: np.ndarray, P: int) -> float:
+    """An estimate of the kernel entries a level makes (all rows; a reused kernel at 1/8), plus STEP_COST a
+    step: each step's band is the source nodes within Z_BAND sd (and a block's span) of an output node."""
+    B, T, _ = ln.shape
+    N = P * GL_M
+    Np = -(-N // BLOCK) * BLOCK
+    if T < 2:
+        return 0.0
+    with np.errstate(all="ignore"):
+        H = np.where(nj > 0, ln / np.maximum(nj, 1.0), 0.0)
+        span = np.max(H, axis=2) * (BLOCK / GL_M + 1)  # (B, T): the y-extent of a block of output nodes
+        reach = (2 * Z_BAND * sd[:, 1:] + span[:, 1:]) / np.abs(kap[:, 1:])  # (B, T - 1), in source units
+        per = np.where(nj[:, :-1] > 0, np.minimum(nj[:, :-1], reach[:, :, None] / np.where(H[:, :-1] > 0, H[:, :-1],
+                                                                                            1.0) + 2), 0.0)
+        W = np.minimum(N, GL_M * np.sum(per, axis=2))
+        W = np.where(np.isfinite(W), W, N)
+    Wt = np.max(W, axis=0)  # (T - 1,): the widest row's band
+    Wt = np.where(Wt * Np < 0.7 * N * N, Wt, N)
+    made = np.where(same[1:], 1.0 / 8, 1.0)
+    return float(B * Np * np.sum(made * Wt) + STEP_COST * (T - 1))
 
 
 def _nodes(L: np.ndarray, H: np.ndarray, nj: np.ndarray, G: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray,
@@ -388,7 +541,11 @@ def _nodes(L: np.ndarray, H: np.ndarray, nj: np.ndarray, G: np.ndarray, P: int) 
     y = left[:, :, :, None] + width[:, :, :, None] * (_XI + 1) / 2
     w = width[:, :, :, None] / 2 * _OMEGA
     g = np.broadcast_to(np.take_along_axis(G, j, axis=2)[:, :, :, None], y.shape)
-    return y.reshape(B, T, -1), w.reshape(B, T, -1), g.reshape(B, T, -1)
+    # the unused panels' nodes (weight 0) sit at the step's last node, so the nodes ascend along each step
+    y = np.where((width > 0)[:, :, :, None], y, -np.inf).reshape(B, T, -1)
+    y = np.maximum.accumulate(y, axis=2)
+    y = np.where(np.isfinite(y), y, 0.0)
+    return y, w.reshape(B, T, -1), g.reshape(B, T, -1)
 
 
 def _same(L: np.ndarray, R: np.ndarray, nj: np.ndarray, kap: np.ndarray, mu: np.ndarray, sd: np.ndarray
