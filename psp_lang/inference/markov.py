@@ -21,8 +21,9 @@ Recursion. f_1 = A_1 phi(. ; mu_1, sigma_1) and f_t(y) = A_t(y) int f_{t-1}(x) p
 Pr(component) = int f_T. (Reach-avoid: two sub-densities, not yet reached N and reached R:
 R_t = A_t (conv R_{t-1} + U_t G_t conv N_{t-1}), N_t = A_t U_t (1 - G_t) conv N_{t-1}, answer int R_T.) Each step's
 true set is cut into elementary intervals (between breaks), clipped to the window m_t +- K s_t (m_t, s_t:
-the exact unconditional mean and sd of Y_t), and each piece into equal panels with a 6-node Gauss-Legendre
-rule. The recursion carries, at every node, a lower and an upper bound on the sub-density there.
+the exact unconditional mean and sd of Y_t), and each piece into equal panels with a 10-node Gauss-Legendre
+rule. The recursion carries, at every node, a lower and an upper bound on the sub-density there. The kernel of
+a step is banded: a block of BLOCK output nodes reads only the source nodes within Z_BAND sd of one of them.
 
 Soundness.
 (1) Quadrature remainder. On each elementary interval, f_{t-1} equals a convolution int nu(dz) phi_{sigma}(x -
@@ -36,6 +37,13 @@ Gauss-Legendre error on a panel of width H is at most H^(2m+1) (m!)^4 / ((2m+1) 
 weights are positive, so replacing f_{t-1} at the nodes by lower (upper) bounds and subtracting (adding) the
 summed remainder E gives lower (upper) bounds of f_t at every node of step t (lower ones clipped at 0). The
 two-density recursion only adds and masks (0/1 on an elementary interval) nonnegative functions: monotone.
+(1b) Bands. A kernel entry left out of a block's band has, in the computed scaled coordinates,
+|ys_i - xs_j| > Z_BAND / sqrt(2) (the source coordinates xs are monotone in j, a rounded product of ascending
+nodes by one number, so the ones kept are a contiguous run found by counting those below and above); the
+rounding of those coordinates is below 1e-5 here (rho <= 1e-3), so the exact |z| exceeds Z_TAIL and the exact
+entry w_j phi(z) / sd is at most w_j exp(-Z_TAIL^2 / 2) / (sd sqrt(2 pi)). Leaving the entries out lowers the
+lower columns (sound); the upper columns get TAIL / sd times sum_j w_j (upper value at j) added at every
+output node, which is at least the sum of the entries left out, as every upper value is nonnegative.
 (2) Windows. Pr(all A_t) <= Pr(all A_t and Y_t in W_t) + sum_t Pr(Y_t not in W_t), and the last terms are
 2 Phi(-K') for the exact Gaussian marginal of Y_t (K' shrinks K by the rounding of m_t and s_t). The lower
 recursion drops mass outside the windows (it is >= 0).
@@ -47,9 +55,11 @@ nominal sets changes the probability by at most sum_t Pr(Y_t within delta of som
 [b - delta, b + delta] (ends pushed out by the rounding of m_t, s_t and of the standardisation): subtracted
 from the lower and added to the upper bound. Representative points between breaks decide the predicates
 exactly away from these bands.
-(4) Floating point. Each kernel value exp(-z^2/2) / (sigma sqrt(2 pi)) is computed with relative error at most
-rho_t = (320 + 40 L) eps R_t + 20 eps, R_t the largest |y| + |kappa x| + |mu| over sigma at that step (L: the
-leaves of kappa_t's product, whose rounding moves z by at most L eps R_t) (|z| <= 40 where
+(4) Floating point. Each kernel value, computed as exp(-(ys - xs)^2) w / (sigma sqrt(2 pi)) with
+ys = (y - mu) s, xs = (kappa x) s, s = 1 / (sigma sqrt 2), has relative error at most
+rho_t = (480 + 40 L) eps R_t + 20 eps, R_t the largest |y| + |kappa x| + |mu| over sigma at that step (L: the
+leaves of kappa_t's product, whose rounding moves z by at most L eps R_t; the rounding of s, 3 eps relative,
+moves the exponent by 6 eps z^2 / 2 <= 120 eps R_t) (|z| <= 40 where
 the value matters; below that it underflows and the missed mass is added to E); each sum of N_t nonnegative
 terms adds N_t eps relatively, node positions move by 4 eps (|a| + |b|) (covered by the first derivative
 bound times the interval length). By induction the computed lower bounds are at most prod (1 + rho_t) times
@@ -61,11 +71,18 @@ rho_t's |z| allowance through R_t); coefficients are the values of their determi
 other method of the engine.
 
 (5) Fallback. At the first level, rows left wider than FALLBACK_WIDTH also get the engine's built-in bound of the
-same conjuncts (a sub-plan no method of BUILDERS takes): both are pairs of lower bounds, so their maxima are.
+same conjuncts (a sub-plan no method of BUILDERS takes) when the chain has at most FALLBACK_STEPS steps (its
+cost grows fast with them): both are pairs of lower bounds, so their maxima are.
+(6) Work. A level whose run makes more kernel entries than twice its cap stops and returns the trivial
+(lower 0, upper 1) on the mass, which is sound.
 
-Levels refine the panels (panel width times sqrt(tau) = 2.0, 1.4, 0.95, 0.6): the remainder falls by about
-the 13th power of that ratio. Work per level is estimated before allocating; the kernel is built one step at
-a time, in row chunks of bounded size.
+Levels refine the panels (panel width times sqrt(tau) = 3.55, 2.8, 2.1, 1.5): the remainder falls by about
+the 21st power of that ratio. Work per level (kernel entries, a reused kernel at 1/8, STEP_COST per step) is
+estimated before allocating: the first level coarsens its panels (up to MAX_RATIO) until it fits LEVEL0_WORK
+(about 0.15 s), a finer level may cost GROWTH times what the level before it did (so the orchestrator's
+forecast of the next level's time, bounds.REFINE_GROWTH times the last, holds), else it is skipped with a note;
+the work done is also counted as it is done (above). Kernels are made for runs of steps at once, a few MB at a
+time, in row chunks of bounded size.
 """
 
 from __future__ import annotations
@@ -73,7 +90,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import special
@@ -101,7 +118,9 @@ BLOCK = 16  # output nodes sharing one band of source nodes
 MAX_PANELS = 400  # panels of one elementary interval at one step
 STEP_COST = 3000  # one step's fixed cost (numpy calls), in kernel entries
 MAX_WORK = 40_000_000  # kernel entries made (plus 1/8 per entry reused, plus STEP_COST per step) at one level
-LEVEL0_WORK = 12_000_000  # ... at the first level, which always runs (about 0.1 s): coarser panels above this
+LEVEL0_WORK = 25_000_000  # ... at the first level, which always runs (about 0.15 s): coarser panels above this
+GROWTH = 3.0  # a finer level may cost this many times the level before it (bounds.REFINE_GROWTH is 4)
+MAX_RATIO = 5.0  # the coarsest panels (wider ones leave the remainder useless)
 CHUNK_DOUBLES = 4_000_000  # kernel entries held at once (32 MB)
 SEGMENT = 262_144  # kernel entries made at once (2 MB: they stay in cache while they are made)
 MAX_TREE = 200_000  # formula nodes (as a tree) of a component looked into
@@ -156,6 +175,7 @@ class MarkovChain:
     name: str = "markov"
     levels: int = len(RATIOS)
     fallback: PlanBounds | None = None
+    _spent: dict[int, tuple[float, float]] = field(default_factory=dict)  # per level: (work per row, ratio) last run
 
     def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
         """Lower bounds on Pr(component true) and Pr(component false), one per row of vals. At the first level,
@@ -264,22 +284,26 @@ class MarkovChain:
         scaled = ln * rt[:, :, None]  # each interval's length in units of 1/sqrt(tau)
         if np.max(np.ceil(scaled / ratio), initial=0.0) > MAX_PANELS:
             notes.add(D.markov_panels_capped(MAX_PANELS))
+        # the work cap: the first level's is fixed; a finer level may cost GROWTH times what the level before it
+        # did (per row), so the orchestrator's forecast (REFINE_GROWTH times the last level's time) holds
+        before = self._spent.get(level - 1) if level > 0 else None
+        cap = LEVEL0_WORK if level == 0 else MAX_WORK if before is None else min(MAX_WORK, GROWTH * before[0] * B)
         # kernel entries made, and reused (at 1/8 the cost), before any is made: a step whose intervals and
         # transition equal the previous step's reuses its kernel; each output node reads a band of source nodes
-        for _ in range(8):  # the first level always fits: coarser panels until it does
+        for _ in range(24):  # coarser panels until the level fits its cap (up to MAX_RATIO)
             nj = np.where(ln > 0, np.clip(np.ceil(scaled / ratio), 1.0, MAX_PANELS), 0.0)  # panels per interval
             P = int(np.max(np.sum(nj, axis=2), initial=1.0))  # panels per step, the most any row and step needs
             same = _same(L, Rr, nj, kap, mu, sd_ok)
             work = _work(ln, nj, kap, sd_ok, same, P)
-            if level > 0 or work <= LEVEL0_WORK:
+            if work <= cap or ratio > MAX_RATIO or cap <= 0:
                 break
-            ratio *= 1.25 * math.sqrt(work / LEVEL0_WORK)
+            ratio *= min(1.5, max(1.05, math.sqrt(work / cap)))
         N = P * GL_M
-        cap = MAX_WORK if level > 0 else LEVEL0_WORK
-        if work > cap or max(3 * T * N, N * N) > 4 * CHUNK_DOUBLES:
+        self._spent[level] = (0.0, ratio)
+        if work > cap or max(3 * T * N, N * N) > 4 * CHUNK_DOUBLES or (before is not None and ratio > 0.98 * before[1]):
             notes.add(D.markov_too_costly(level + 1, work))
             return np.zeros(B), np.zeros(B)
-        # quadrature remainder per step (per row): panels * GL_C * (H sqrt(tau))^13 * E_2M * c0 / sqrt(tau),
+        # quadrature remainder per step (per row): panels * GL_C * (H sqrt(tau))^(2m+1) * E_2M * c0 / sqrt(tau),
         # node placement (first derivative bound times the length), underflowed kernel values
         H = np.where(nj > 0, ln / np.maximum(nj, 1.0), 0.0)
         r13 = np.sum(nj * (H * rt[:, :, None]) ** (2 * GL_M + 1), axis=2)
@@ -307,6 +331,7 @@ class MarkovChain:
             reuse = same & _same(y, y, w, kap[rows], mu[rows], sd_ok[rows])
             lo_mass[rows], hi_mass[rows] = self._run(y, w, gf, reuse, kap[rows], mu[rows], sd_ok[rows], E[rows],
                                                      budget)
+        self._spent[level] = ((2.0 * cap - budget[0]) / B, ratio)
         if budget[0] < 0:
             notes.add(D.markov_work_stopped(level + 1))
         lower = lo_mass * (1 - rho) - bands - SLACK
@@ -441,16 +466,21 @@ class _KernelPlan:
         sd_t = sd[:, made]
         s = 1.0 / (sd_t * math.sqrt(2.0))
         ys = (y[:, made] - mu[:, made, None]) * s[:, :, None]
-        xs = (kap[:, made, None] * y[:, made - 1]) * s[:, :, None]
+        # a source node of weight 0 (an unused panel's) sits at infinity: out of every band, its entries 0
+        src = np.where(w[:, made - 1] > 0, y[:, made - 1], np.inf)
+        xs = np.where(kap[:, made, None] == 0, 0.0, (kap[:, made, None] * src) * s[:, :, None])
         wc = w[:, made - 1] / (sd_t[:, :, None] * SQ2PI)
         S = len(made)
         nb = -(-N // BLOCK)
         width = np.full(S, N, dtype=np.int64)
+        asc = (kap[:, made] >= 0)[:, :, None]
+        if mono:  # the output nodes ascend, and the source coordinates ascend (kappa >= 0) or descend
+            mono = bool(np.all(np.where(asc, xs[:, :, 1:] >= xs[:, :, :-1], xs[:, :, 1:] <= xs[:, :, :-1]))) \
+                and bool(np.all(ys[:, :, 1:] >= ys[:, :, :-1]))
         if not (mono and nb > 2):
             return _KernelPlan(ys, xs, wc, sd_t, None, width)
         zc = Z_BAND / math.sqrt(2.0)
         first = np.zeros((B, S, nb), dtype=np.int64)
-        asc = (kap[:, made] >= 0)[:, :, None]
         step = max(1, CHUNK_DOUBLES // max(1, B * nb * N))
         for a in range(0, S, step):
             z = slice(a, a + step)
