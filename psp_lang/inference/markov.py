@@ -114,7 +114,8 @@ K_WINDOW = 8.5  # windows are m_t +- K s_t
 Z_BAND = 8.0  # kernel entries with |y - kappa x - mu| > Z_BAND sigma are not made ...
 Z_TAIL = 7.95  # ... and each is at most exp(-Z_TAIL^2 / 2) / (sigma sqrt(2 pi)) (margin for rounding)
 TAIL = math.exp(-Z_TAIL**2 / 2) / math.sqrt(2 * math.pi) * (1 + 1e-9)
-BLOCK = 16  # output nodes sharing one band of source nodes
+BLOCK = GL_M  # output nodes sharing one band of source nodes (a panel's: N is a multiple)
+HALF_MAX = 4.0  # blocks at most this wide (half, in sd sqrt 2) have their entries factored (fewer operations)
 MAX_PANELS = 400  # panels of one elementary interval at one step
 STEP_COST = 3000  # one step's fixed cost (numpy calls), in kernel entries
 MAX_WORK = 40_000_000  # kernel entries made (plus 1/8 per entry reused, plus STEP_COST per step) at one level
@@ -315,7 +316,7 @@ class MarkovChain:
         wmax = np.maximum(np.abs(w_lo), np.abs(w_hi))
         prev = np.concatenate([np.zeros((B, 1)), wmax[:, :-1]], axis=1)
         R = (wmax + np.abs(kap) * prev + np.abs(mu)) / sd_ok
-        rho = 2.0 * np.sum((480 + 40 * self.kap_leaves.shape[1]) * EPS * R + (N + 20) * EPS, axis=1)
+        rho = 2.0 * np.sum((640 + 40 * self.kap_leaves.shape[1]) * EPS * R + (N + 1020) * EPS, axis=1)
         bad |= ~(rho <= MAX_RHO)
         bad |= ~np.isfinite(E).all(axis=1)
         E = np.where(bad[:, None], 0.0, E)
@@ -394,10 +395,10 @@ class MarkovChain:
         made = np.array([t for t in range(1, self.T) if t == 1 or not same[t]], dtype=np.int64)
         kp = _KernelPlan.of(y, w, kap, mu, sd, made, mono)
         N = y.shape[2]
-        bi = np.arange(B)[:, None, None]
         seg: _Kernels | None = None
         i = -1  # the made step in use, and its place in seg
         k = 0
+        c = 2 * h
         for t in range(1, self.T):
             if seg is None or not same[t]:
                 i += 1
@@ -411,10 +412,14 @@ class MarkovChain:
                 return np.zeros(B), np.ones(B)
             if seg.cols is None:
                 nxt = np.matmul(seg.K[:, k], vec)
-            else:
-                cols = seg.cols[:, k]
-                nxt = np.matmul(seg.K[:, k], vec[bi, cols]).reshape(B, -1, 2 * h)[:, :N]
-                nxt[:, :, h:] += (seg.tail[:, k, None] * np.einsum("bn,bnc->bc", w[:, t - 1], vec[:, :, h:]))[:, None]
+            else:  # the band's source columns (flat over the rows), each block's product, the tail
+                vg = np.take(vec.reshape(B * N, c), seg.cols[:, k], axis=0)
+                if seg.col is not None and seg.row is not None:
+                    vg *= seg.col[:, k, :, :, None]
+                    nxt = (np.matmul(seg.K[:, k], vg) * seg.row[:, k, :, :, None]).reshape(B, N, c)
+                else:
+                    nxt = np.matmul(seg.K[:, k], vg).reshape(B, N, c)
+                nxt[:, :, h:] += seg.tail[:, k, None, None] * np.matmul(w[:, t - 1, None, :], vec[:, :, h:])
             vec = nxt
             vec += E[:, t - 1, None, None] * sgn
             np.maximum(vec[:, :, :h], 0.0, out=vec[:, :, :h])
@@ -432,13 +437,16 @@ class MarkovChain:
 @dataclass
 class _Kernels:
     """Some steps' transitions on the nodes, weights included: dense (B, S, N, N), or banded (B, S, blocks,
-    BLOCK, W) where each block of BLOCK output nodes reads the W source nodes cols (B, S, blocks, W); then
+    BLOCK, W) where each block of BLOCK output nodes reads the W source nodes cols (B, S, blocks, W; numbered
+    over all rows, row b's node n as b N + n); then
     ``tail`` (B, S) times the source's weighted upper mass bounds the entries not made, at every output node."""
 
     K: np.ndarray
     cols: np.ndarray | None
     tail: np.ndarray
     entries: int
+    row: np.ndarray | None = None  # factored entries: K times row (B, S, blocks, BLOCK) and col (B, S, blocks, W)
+    col: np.ndarray | None = None
 
 
 @dataclass
@@ -457,6 +465,7 @@ class _KernelPlan:
     sd: np.ndarray  # (B, S)
     first: np.ndarray | None  # (B, S, blocks): each block's first source node (None: all dense)
     width: np.ndarray  # (S,) band width, the widest row's (N: dense)
+    work: np.ndarray | None = None  # memory for the banded kernels of one segment
 
     @staticmethod
     def of(y: np.ndarray, w: np.ndarray, kap: np.ndarray, mu: np.ndarray, sd: np.ndarray, made: np.ndarray,
@@ -514,15 +523,44 @@ class _KernelPlan:
             d *= self.wc[:, z, None, :]
             return _Kernels(d, None, np.zeros((B, j - i)), d.size)
         W = int(hi)
+        Sz = j - i
         cols = np.clip(self.first[:, z], 0, N - W)[:, :, :, None] + np.arange(W)  # (B, S', nb, W)
-        flat = cols.reshape(B, j - i, nb * W)
-        xg = np.take_along_axis(self.xs[:, z], flat, axis=2).reshape(B, j - i, nb, 1, W)
-        d = _blocks(self.ys[:, z], nb)[:, :, :, :, None] - xg
+        at = cols + ((np.arange(B)[:, None] * S + np.arange(i, j)) * N)[:, :, None, None]  # into (B S N)
+        xg = np.take(self.xs, at)
+        wg = np.take(self.wc, at)
+        rows_cols = cols + (np.arange(B) * N)[:, None, None, None]  # into (B N) rows
+        ysb = _blocks(self.ys[:, z], nb)
+        d = self._buffer((B, Sz, nb, BLOCK, W))
+        # about each block's centre m: exp(-(a - b)^2) = exp(-a^2) exp(2 a b) exp(-b^2), a = ys - m, b = xs - m;
+        # a column farther than B0 from the centre (out of the band by more than 1: the tail covers it) gets 0
+        m = 0.5 * (ysb[:, :, :, 0] + ysb[:, :, :, -1])
+        half = float(np.max(0.5 * (ysb[:, :, :, -1] - ysb[:, :, :, 0]), initial=0.0))
+        if half <= HALF_MAX:
+            a = ysb - m[:, :, :, None]
+            b = xg - m[:, :, :, None]
+            b0 = Z_BAND / math.sqrt(2.0) + half + 1.0
+            far = np.abs(b) > b0
+            b[far] = 0.0
+            col = np.exp(-b * b)
+            col *= wg
+            col[far] = 0.0
+            np.multiply((2.0 * a)[:, :, :, :, None], b[:, :, :, None, :], out=d)
+            np.exp(d, out=d)
+            return _Kernels(d, rows_cols, TAIL / self.sd[:, z], d.size, np.exp(-a * a), col)
+        np.subtract(ysb[:, :, :, :, None], xg[:, :, :, None, :], out=d)
         np.square(d, out=d)
         np.negative(d, out=d)
         np.exp(d, out=d)
-        d *= np.take_along_axis(self.wc[:, z], flat, axis=2).reshape(B, j - i, nb, 1, W)
-        return _Kernels(d, cols, TAIL / self.sd[:, z], d.size)
+        d *= wg[:, :, :, None, :]
+        return _Kernels(d, rows_cols, TAIL / self.sd[:, z], d.size)
+
+    def _buffer(self, shape: tuple[int, ...]) -> np.ndarray:
+        """A work array of that shape, its memory reused from segment to segment (a segment's kernels are done
+        with before the next is made): no fresh pages to fault in each time."""
+        size = math.prod(shape)
+        if self.work is None or self.work.size < size:
+            self.work = np.empty(max(size, SEGMENT))
+        return self.work[:size].reshape(shape)
 
 
 def _blocks(ys: np.ndarray, nb: int) -> np.ndarray:
