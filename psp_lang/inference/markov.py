@@ -57,10 +57,17 @@ from the lower and added to the upper bound. Representative points between break
 exactly away from these bands.
 (4) Floating point. Each kernel value, computed as exp(-(ys - xs)^2) w / (sigma sqrt(2 pi)) with
 ys = (y - mu) s, xs = (kappa x) s, s = 1 / (sigma sqrt 2), has relative error at most
-rho_t = (480 + 40 L) eps R_t + 20 eps, R_t the largest |y| + |kappa x| + |mu| over sigma at that step (L: the
+rho_t = (640 + 40 L) eps R_t + 1020 eps, R_t the largest |y| + |kappa x| + |mu| over sigma at that step (L: the
 leaves of kappa_t's product, whose rounding moves z by at most L eps R_t; the rounding of s, 3 eps relative,
 moves the exponent by 6 eps z^2 / 2 <= 120 eps R_t) (|z| <= 40 where
-the value matters; below that it underflows and the missed mass is added to E); each sum of N_t nonnegative
+the value matters; below that it underflows and the missed mass is added to E). In a band whose blocks are
+narrow (half-width a <= HALF_MAX) the value is computed factored about the block's centre m,
+exp(-a^2) exp(2 a b) exp(-b^2) w with a = ys - m, b = xs - m, |b| <= B0 = Z_BAND / sqrt 2 + HALF_MAX + 1
+(farther columns are out of the band and set to 0, covered by the tail): the three exponents are at most 16,
+2 * 4 * 10.7 and 10.7^2 in size, so their rounding and the exps' add at most 1000 eps relative, and the two
+extra subtractions of m move a - b by 2 eps R_t, the exponent by 2 |a - b| 2 eps R_t <= 160 eps R_t;
+no factor overflows; an entry that underflows (a weight below 1e-250) moves a mass by less than N T 1e-300,
+far below SLACK, which is subtracted from the lower and added to the upper bound. Each sum of N_t nonnegative
 terms adds N_t eps relatively, node positions move by 4 eps (|a| + |b|) (covered by the first derivative
 bound times the interval length). By induction the computed lower bounds are at most prod (1 + rho_t) times
 the exact recursion's, the computed upper bounds at least prod (1 + rho_t)^-1 times it, so the final lower
