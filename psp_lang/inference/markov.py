@@ -66,8 +66,9 @@ exp(-a^2) exp(2 a b) exp(-b^2) w with a = ys - m, b = xs - m, |b| <= B0 = Z_BAND
 (farther columns are out of the band and set to 0, covered by the tail): the three exponents are at most 16,
 2 * 4 * 10.7 and 10.7^2 in size, so their rounding and the exps' add at most 1000 eps relative, and the two
 extra subtractions of m move a - b by 2 eps R_t, the exponent by 2 |a - b| 2 eps R_t <= 160 eps R_t;
-no factor overflows; an entry that underflows (a weight below 1e-250) moves a mass by less than N T 1e-300,
-far below SLACK, which is subtracted from the lower and added to the upper bound. Each sum of N_t nonnegative
+no factor overflows; exp(-b^2) w underflows only when w / (sigma sqrt(2 pi)) < 1e-258, and such a node carries
+a mass below that (f <= 1 / (sigma sqrt(2 pi))): with the products' own underflows (each below 1e-307), far
+below SLACK, which is subtracted from the lower and added to the upper bound. Each sum of N_t nonnegative
 terms adds N_t eps relatively, node positions move by 4 eps (|a| + |b|) (covered by the first derivative
 bound times the interval length). By induction the computed lower bounds are at most prod (1 + rho_t) times
 the exact recursion's, the computed upper bounds at least prod (1 + rho_t)^-1 times it, so the final lower
