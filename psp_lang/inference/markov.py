@@ -80,7 +80,8 @@ other method of the engine.
 
 (5) Fallback. At the first level, rows left wider than FALLBACK_WIDTH also get the engine's built-in bound of the
 same conjuncts (a sub-plan no method of BUILDERS takes) when the chain has at most FALLBACK_STEPS steps (its
-cost grows fast with them): both are pairs of lower bounds, so their maxima are.
+cost grows fast with them) or the recursion could not run at all: both are pairs of lower bounds, so their
+maxima are.
 (6) Work. A level whose run makes more kernel entries than twice its cap stops and returns the trivial
 (lower 0, upper 1) on the mass, which is sound.
 
@@ -137,7 +138,8 @@ MIN_CONJUNCTS = 3  # with two conjuncts Hunter's bound is exact
 MODERATE = 1e80  # magnitudes outside [1/MODERATE, MODERATE] are not bounded here
 MAX_RHO = 1e-3
 FALLBACK_WIDTH = 0.05  # rows wider than this at the first level also get the built-in bound ...
-FALLBACK_STEPS = 64  # ... when the chain has at most this many steps (its cost grows fast with them)
+FALLBACK_STEPS = 64  # ... when the chain has at most this many steps (its cost grows fast with them) or the
+# first level could not run at all (then its cost is what the engine would spend without this method)
 SQ2PI = math.sqrt(2 * math.pi)
 
 
@@ -193,7 +195,7 @@ class MarkovChain:
         with np.errstate(all="ignore"):
             p, q = self._bounds(vals, notes, level)
         wide = (1.0 - p - q) > FALLBACK_WIDTH
-        if level == 0 and wide.any() and self.T <= FALLBACK_STEPS:
+        if level == 0 and wide.any() and (self.T <= FALLBACK_STEPS or self._spent.get(0, (0.0, 0.0))[0] == 0.0):
             if self.fallback is None:
                 self.fallback = self.make_fallback()
             lo, hi, sub_notes = self.fallback(vals[wide])
@@ -340,8 +342,8 @@ class MarkovChain:
             reuse = same & _same(y, y, w, kap[rows], mu[rows], sd_ok[rows])
             lo_mass[rows], hi_mass[rows] = self._run(y, w, gf, reuse, kap[rows], mu[rows], sd_ok[rows], E[rows],
                                                      budget)
-        self._spent[level] = ((2.0 * cap - budget[0]) / B, ratio)
-        if budget[0] < 0:
+        self._spent[level] = ((2.0 * cap - budget[0]) / B if budget[0] >= 0 else 0.0, ratio)
+        if budget[0] < 0:  # (the estimate was far off: no finer level runs after this one)
             notes.add(D.markov_work_stopped(level + 1))
         lower = lo_mass * (1 - rho) - bands - SLACK
         upper = hi_mass * (1 + rho) + bands + escapes + SLACK
