@@ -191,7 +191,8 @@ def test_a_run_over_its_budget_stops_with_the_trivial_bound(monkeypatch: pytest.
     monkeypatch.setattr(markov, "_work", lambda *args: 0.0)  # the estimate says free: the run's count stops it
     monkeypatch.setattr(markov, "LEVEL0_WORK", 50_000)
     monkeypatch.setattr(markov, "MAX_WORK", 50_000)
-    T = 80  # (above FALLBACK_STEPS: no built-in bound beside it)
+    monkeypatch.setattr(markov, "FALLBACK_WIDTH", 2.0)  # no built-in bound beside it
+    T = 80
     r = api.load(source=WALK).query({"lo": [-1.0] * T, "hi": [1.0] * T, "q": 0.0025, "y0": 0.1})
     assert D.markov_work_stopped(1) in r.notes, r.notes
     assert r.lower_bound == 0.0 and r.upper_bound == 1.0
