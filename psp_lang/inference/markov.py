@@ -426,9 +426,14 @@ class MarkovChain:
                 vg = np.take(vec.reshape(B * N, c), seg.cols[:, k], axis=0)
                 if seg.col is not None and seg.row is not None:
                     vg *= seg.col[:, k, :, :, None]
-                    nxt = (np.matmul(seg.K[:, k], vg) * seg.row[:, k, :, :, None]).reshape(B, N, c)
+                    part = (np.matmul(seg.K[:, k], vg) * seg.row[:, k, :, :, None]).reshape(B, -1, c)
                 else:
-                    nxt = np.matmul(seg.K[:, k], vg).reshape(B, N, c)
+                    part = np.matmul(seg.K[:, k], vg).reshape(B, -1, c)
+                if part.shape[1] < N:  # (nodes of weight 0 after these: their values are never read)
+                    nxt = np.zeros((B, N, c))
+                    nxt[:, :part.shape[1]] = part
+                else:
+                    nxt = part
                 nxt[:, :, h:] += seg.tail[:, k, None, None] * np.matmul(w[:, t - 1, None, :], vec[:, :, h:])
             vec = nxt
             vec += E[:, t - 1, None, None] * sgn
@@ -475,6 +480,7 @@ class _KernelPlan:
     sd: np.ndarray  # (B, S)
     first: np.ndarray | None  # (B, S, blocks): each block's first source node (None: all dense)
     width: np.ndarray  # (S,) band width, the widest row's (N: dense)
+    used: np.ndarray  # (S,) blocks up to the last output node of positive weight, in the row with most
     work: np.ndarray | None = None  # memory for the banded kernels of one segment
 
     @staticmethod
@@ -497,7 +503,7 @@ class _KernelPlan:
             mono = bool(np.all(np.where(asc, xs[:, :, 1:] >= xs[:, :, :-1], xs[:, :, 1:] <= xs[:, :, :-1]))) \
                 and bool(np.all(ys[:, :, 1:] >= ys[:, :, :-1]))
         if not (mono and nb > 2):
-            return _KernelPlan(ys, xs, wc, sd_t, None, width)
+            return _KernelPlan(ys, xs, wc, sd_t, None, width, np.full(S, nb))
         zc = Z_BAND / math.sqrt(2.0)
         first = np.zeros((B, S, nb), dtype=np.int64)
         step = max(1, CHUNK_DOUBLES // max(1, B * nb * N))
@@ -511,7 +517,11 @@ class _KernelPlan:
             end = N - np.where(asc[:, z], above, below)
             width[z] = np.maximum(np.max(end - first[:, z], axis=(0, 2)), 1)
         width = np.where(width * nb * BLOCK < 0.7 * N * N, width, N)
-        return _KernelPlan(ys, xs, wc, sd_t, first, width)
+        # the output nodes after the last of positive weight (unused panels') are not computed (left 0)
+        pos = w[:, made] > 0
+        last = np.where(pos.any(axis=2), N - np.argmax(pos[:, :, ::-1], axis=2), 1)
+        used = np.minimum(-(-np.max(last, axis=0) // BLOCK), nb)
+        return _KernelPlan(ys, xs, wc, sd_t, first, width, used)
 
     def segment(self, i: int) -> _Kernels:
         """The kernels of made steps i, i + 1, ... (a segment)."""
@@ -534,12 +544,13 @@ class _KernelPlan:
             return _Kernels(d, None, np.zeros((B, j - i)), d.size)
         W = int(hi)
         Sz = j - i
-        cols = np.clip(self.first[:, z], 0, N - W)[:, :, :, None] + np.arange(W)  # (B, S', nb, W)
+        nb = int(np.max(self.used[z]))  # (the blocks after these hold no output node of positive weight)
+        cols = np.clip(self.first[:, z, :nb], 0, N - W)[:, :, :, None] + np.arange(W)  # (B, S', nb, W)
         at = cols + ((np.arange(B)[:, None] * S + np.arange(i, j)) * N)[:, :, None, None]  # into (B S N)
         xg = np.take(self.xs, at)
         wg = np.take(self.wc, at)
         rows_cols = cols + (np.arange(B) * N)[:, None, None, None]  # into (B N) rows
-        ysb = _blocks(self.ys[:, z], nb)
+        ysb = _blocks(self.ys[:, z], -(-N // BLOCK))[:, :, :nb]
         d = self._buffer((B, Sz, nb, BLOCK, W))
         # about each block's centre m: exp(-(a - b)^2) = exp(-a^2) exp(2 a b) exp(-b^2), a = ys - m, b = xs - m;
         # a column farther than B0 from the centre (out of the band by more than 1: the tail covers it) gets 0
@@ -597,9 +608,10 @@ def _work(ln: np.ndarray, nj: np.ndarray, kap: np.ndarray, sd: np.ndarray, same:
         W = np.minimum(N, GL_M * np.sum(per, axis=2))
         W = np.where(np.isfinite(W), W, N)
     Wt = np.max(W, axis=0)  # (T - 1,): the widest row's band
-    Wt = np.where(Wt * Np < 0.7 * N * N, Wt, N)
+    dense = Wt * Np >= 0.7 * N * N
+    rows = np.where(dense, N, np.max(np.sum(nj[:, 1:], axis=2), axis=0) * GL_M)  # output nodes made, per step
     made = np.where(same[1:], 1.0 / 8, 1.0)
-    return float(B * Np * np.sum(made * Wt) + STEP_COST * (T - 1))
+    return float(B * np.sum(made * rows * np.where(dense, N, Wt)) + STEP_COST * (T - 1))
 
 
 def _nodes(L: np.ndarray, H: np.ndarray, nj: np.ndarray, G: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray,
