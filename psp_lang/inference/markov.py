@@ -44,6 +44,8 @@ rounding of those coordinates is below 1e-5 here (rho <= 1e-3), so the exact |z|
 entry w_j phi(z) / sd is at most w_j exp(-Z_TAIL^2 / 2) / (sd sqrt(2 pi)). Leaving the entries out lowers the
 lower columns (sound); the upper columns get TAIL / sd times sum_j w_j (upper value at j) added at every
 output node, which is at least the sum of the entries left out, as every upper value is nonnegative.
+Unused panels (padding, weight 0) are read nowhere: as sources they sit at infinity (entries 0), as outputs
+after a step's last node of positive weight they are not computed (0).
 (2) Windows. Pr(all A_t) <= Pr(all A_t and Y_t in W_t) + sum_t Pr(Y_t not in W_t), and the last terms are
 2 Phi(-K') for the exact Gaussian marginal of Y_t (K' shrinks K by the rounding of m_t and s_t). The lower
 recursion drops mass outside the windows (it is >= 0).
