@@ -21,8 +21,9 @@ Recursion. f_1 = A_1 phi(. ; mu_1, sigma_1) and f_t(y) = A_t(y) int f_{t-1}(x) p
 Pr(component) = int f_T. (Reach-avoid: two sub-densities, not yet reached N and reached R:
 R_t = A_t (conv R_{t-1} + U_t G_t conv N_{t-1}), N_t = A_t U_t (1 - G_t) conv N_{t-1}, answer int R_T.) Each step's
 true set is cut into elementary intervals (between breaks), clipped to the window m_t +- K s_t (m_t, s_t:
-the exact unconditional mean and sd of Y_t), and each piece into equal panels with a 6-node Gauss-Legendre
-rule. The recursion carries, at every node, a lower and an upper bound on the sub-density there.
+the exact unconditional mean and sd of Y_t), and each piece into equal panels with a 10-node Gauss-Legendre
+rule. The recursion carries, at every node, a lower and an upper bound on the sub-density there. The kernel of
+a step is banded: a block of BLOCK output nodes reads only the source nodes within Z_BAND sd of one of them.
 
 Soundness.
 (1) Quadrature remainder. On each elementary interval, f_{t-1} equals a convolution int nu(dz) phi_{sigma}(x -
@@ -36,6 +37,15 @@ Gauss-Legendre error on a panel of width H is at most H^(2m+1) (m!)^4 / ((2m+1) 
 weights are positive, so replacing f_{t-1} at the nodes by lower (upper) bounds and subtracting (adding) the
 summed remainder E gives lower (upper) bounds of f_t at every node of step t (lower ones clipped at 0). The
 two-density recursion only adds and masks (0/1 on an elementary interval) nonnegative functions: monotone.
+(1b) Bands. A kernel entry left out of a block's band has, in the computed scaled coordinates,
+|ys_i - xs_j| > Z_BAND / sqrt(2) (the source coordinates xs are monotone in j, a rounded product of ascending
+nodes by one number, so the ones kept are a contiguous run found by counting those below and above); the
+rounding of those coordinates is below 1e-5 here (rho <= 1e-3), so the exact |z| exceeds Z_TAIL and the exact
+entry w_j phi(z) / sd is at most w_j exp(-Z_TAIL^2 / 2) / (sd sqrt(2 pi)). Leaving the entries out lowers the
+lower columns (sound); the upper columns get TAIL / sd times sum_j w_j (upper value at j) added at every
+output node, which is at least the sum of the entries left out, as every upper value is nonnegative.
+Unused panels (padding, weight 0) are read nowhere: as sources they sit at infinity (entries 0), as outputs
+after a step's last node of positive weight they are not computed (0).
 (2) Windows. Pr(all A_t) <= Pr(all A_t and Y_t in W_t) + sum_t Pr(Y_t not in W_t), and the last terms are
 2 Phi(-K') for the exact Gaussian marginal of Y_t (K' shrinks K by the rounding of m_t and s_t). The lower
 recursion drops mass outside the windows (it is >= 0).
@@ -47,10 +57,20 @@ nominal sets changes the probability by at most sum_t Pr(Y_t within delta of som
 [b - delta, b + delta] (ends pushed out by the rounding of m_t, s_t and of the standardisation): subtracted
 from the lower and added to the upper bound. Representative points between breaks decide the predicates
 exactly away from these bands.
-(4) Floating point. Each kernel value exp(-z^2/2) / (sigma sqrt(2 pi)) is computed with relative error at most
-rho_t = (320 + 40 L) eps R_t + 20 eps, R_t the largest |y| + |kappa x| + |mu| over sigma at that step (L: the
-leaves of kappa_t's product, whose rounding moves z by at most L eps R_t) (|z| <= 40 where
-the value matters; below that it underflows and the missed mass is added to E); each sum of N_t nonnegative
+(4) Floating point. Each kernel value, computed as exp(-(ys - xs)^2) w / (sigma sqrt(2 pi)) with
+ys = (y - mu) s, xs = (kappa x) s, s = 1 / (sigma sqrt 2), has relative error at most
+rho_t = (640 + 40 L) eps R_t + 1020 eps, R_t the largest |y| + |kappa x| + |mu| over sigma at that step (L: the
+leaves of kappa_t's product, whose rounding moves z by at most L eps R_t; the rounding of s, 3 eps relative,
+moves the exponent by 6 eps z^2 / 2 <= 120 eps R_t) (|z| <= 40 where
+the value matters; below that it underflows and the missed mass is added to E). In a band whose blocks are
+narrow (half-width a <= HALF_MAX) the value is computed factored about the block's centre m,
+exp(-a^2) exp(2 a b) exp(-b^2) w with a = ys - m, b = xs - m, |b| <= B0 = Z_BAND / sqrt 2 + HALF_MAX + 1
+(farther columns are out of the band and set to 0, covered by the tail): the three exponents are at most 16,
+2 * 4 * 10.7 and 10.7^2 in size, so their rounding and the exps' add at most 1000 eps relative, and the two
+extra subtractions of m move a - b by 2 eps R_t, the exponent by 2 |a - b| 2 eps R_t <= 160 eps R_t;
+no factor overflows; exp(-b^2) w underflows only when w / (sigma sqrt(2 pi)) < 1e-258, and such a node carries
+a mass below that (f <= 1 / (sigma sqrt(2 pi))): with the products' own underflows (each below 1e-307), far
+below SLACK, which is subtracted from the lower and added to the upper bound. Each sum of N_t nonnegative
 terms adds N_t eps relatively, node positions move by 4 eps (|a| + |b|) (covered by the first derivative
 bound times the interval length). By induction the computed lower bounds are at most prod (1 + rho_t) times
 the exact recursion's, the computed upper bounds at least prod (1 + rho_t)^-1 times it, so the final lower
@@ -61,11 +81,19 @@ rho_t's |z| allowance through R_t); coefficients are the values of their determi
 other method of the engine.
 
 (5) Fallback. At the first level, rows left wider than FALLBACK_WIDTH also get the engine's built-in bound of the
-same conjuncts (a sub-plan no method of BUILDERS takes): both are pairs of lower bounds, so their maxima are.
+same conjuncts (a sub-plan no method of BUILDERS takes) when the chain has at most FALLBACK_STEPS steps (its
+cost grows fast with them) or the recursion could not run at all: both are pairs of lower bounds, so their
+maxima are.
+(6) Work. A level whose run makes more kernel entries than twice its cap stops and returns the trivial
+(lower 0, upper 1) on the mass, which is sound.
 
-Levels refine the panels (panel width times sqrt(tau) = 2.0, 1.4, 0.95, 0.6): the remainder falls by about
-the 13th power of that ratio. Work per level is estimated before allocating; the kernel is built one step at
-a time, in row chunks of bounded size.
+Levels refine the panels (panel width times sqrt(tau) = 3.55, 2.8, 2.1, 1.5): the remainder falls by about
+the 21st power of that ratio. Work per level (kernel entries, a reused kernel at 1/8, STEP_COST per step) is
+estimated before allocating: the first level coarsens its panels (up to MAX_RATIO) until it fits LEVEL0_WORK
+(about 0.15 s), a finer level may cost GROWTH times what the level before it did (so the orchestrator's
+forecast of the next level's time, bounds.REFINE_GROWTH times the last, holds), else it is skipped with a note;
+the work done is also counted as it is done (above). Kernels are made for runs of steps at once, a few MB at a
+time, in row chunks of bounded size.
 """
 
 from __future__ import annotations
@@ -73,7 +101,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import special
@@ -86,23 +114,34 @@ from .methods import Bounds, Component, Context, PlanBounds
 from .plan import Plan
 
 EPS = 2.0**-53
-GL_M = 6  # Gauss-Legendre nodes per panel
+GL_M = 10  # Gauss-Legendre nodes per panel
 _XI, _OMEGA = np.polynomial.legendre.leggauss(GL_M)
 GL_C = math.factorial(GL_M) ** 4 / ((2 * GL_M + 1) * math.factorial(2 * GL_M) ** 3)
 CRAMER = 1.086435  # sup |He_n(v)| exp(-v^2/4) <= CRAMER sqrt(n!)
 E_2M = CRAMER * math.sqrt(math.factorial(2 * GL_M)) * (1 + 1e-9)
 E_1 = CRAMER * (1 + 1e-9)
-RATIOS = (2.0, 1.4, 0.95, 0.6)  # panel width times sqrt(tau), per level
+RATIOS = (3.55, 2.8, 2.1, 1.5)  # panel width times sqrt(tau), per level
 K_WINDOW = 8.5  # windows are m_t +- K s_t
+Z_BAND = 8.0  # kernel entries with |y - kappa x - mu| > Z_BAND sigma are not made ...
+Z_TAIL = 7.95  # ... and each is at most exp(-Z_TAIL^2 / 2) / (sigma sqrt(2 pi)) (margin for rounding)
+TAIL = math.exp(-Z_TAIL**2 / 2) / math.sqrt(2 * math.pi) * (1 + 1e-9)
+BLOCK = GL_M  # output nodes sharing one band of source nodes (a panel's: N is a multiple)
+HALF_MAX = 4.0  # blocks at most this wide (half, in sd sqrt 2) have their entries factored (fewer operations)
 MAX_PANELS = 400  # panels of one elementary interval at one step
-MAX_WORK = 60_000_000  # kernel entries made (plus 1/8 per entry reused) at one level, all rows (about 0.5 s)
-LEVEL0_WORK = 15_000_000  # ... at the first level, which always runs: coarser panels above this
+STEP_COST = 3000  # one step's fixed cost (numpy calls), in kernel entries
+MAX_WORK = 40_000_000  # kernel entries made (plus 1/8 per entry reused, plus STEP_COST per step) at one level
+LEVEL0_WORK = 25_000_000  # ... at the first level, which always runs (about 0.15 s): coarser panels above this
+GROWTH = 3.0  # a finer level may cost this many times the level before it (bounds.REFINE_GROWTH is 4)
+MAX_RATIO = 5.0  # the coarsest panels (wider ones leave the remainder useless)
 CHUNK_DOUBLES = 4_000_000  # kernel entries held at once (32 MB)
+SEGMENT = 262_144  # kernel entries made at once (2 MB: they stay in cache while they are made)
 MAX_TREE = 200_000  # formula nodes (as a tree) of a component looked into
 MIN_CONJUNCTS = 3  # with two conjuncts Hunter's bound is exact
 MODERATE = 1e80  # magnitudes outside [1/MODERATE, MODERATE] are not bounded here
 MAX_RHO = 1e-3
-FALLBACK_WIDTH = 0.05  # rows wider than this at the first level also get the built-in bound
+FALLBACK_WIDTH = 0.05  # rows wider than this at the first level also get the built-in bound ...
+FALLBACK_STEPS = 64  # ... when the chain has at most this many steps (its cost grows fast with them) or the
+# first level could not run at all (then its cost is what the engine would spend without this method)
 SQ2PI = math.sqrt(2 * math.pi)
 
 
@@ -149,6 +188,7 @@ class MarkovChain:
     name: str = "markov"
     levels: int = len(RATIOS)
     fallback: PlanBounds | None = None
+    _spent: dict[int, tuple[float, float]] = field(default_factory=dict)  # per level: (work per row, ratio) last run
 
     def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
         """Lower bounds on Pr(component true) and Pr(component false), one per row of vals. At the first level,
@@ -157,7 +197,7 @@ class MarkovChain:
         with np.errstate(all="ignore"):
             p, q = self._bounds(vals, notes, level)
         wide = (1.0 - p - q) > FALLBACK_WIDTH
-        if level == 0 and wide.any():
+        if level == 0 and wide.any() and (self.T <= FALLBACK_STEPS or self._spent.get(0, (0.0, 0.0))[0] == 0.0):
             if self.fallback is None:
                 self.fallback = self.make_fallback()
             lo, hi, sub_notes = self.fallback(vals[wide])
@@ -257,21 +297,26 @@ class MarkovChain:
         scaled = ln * rt[:, :, None]  # each interval's length in units of 1/sqrt(tau)
         if np.max(np.ceil(scaled / ratio), initial=0.0) > MAX_PANELS:
             notes.add(D.markov_panels_capped(MAX_PANELS))
+        # the work cap: the first level's is fixed; a finer level may cost GROWTH times what the level before it
+        # did (per row), so the orchestrator's forecast (REFINE_GROWTH times the last level's time) holds
+        before = self._spent.get(level - 1) if level > 0 else None
+        cap = LEVEL0_WORK if level == 0 else MAX_WORK if before is None else min(MAX_WORK, GROWTH * before[0] * B)
         # kernel entries made, and reused (at 1/8 the cost), before any is made: a step whose intervals and
-        # transition equal the previous step's reuses its kernel
-        for _ in range(8):  # the first level always fits: coarser panels until it does
+        # transition equal the previous step's reuses its kernel; each output node reads a band of source nodes
+        for _ in range(24):  # coarser panels until the level fits its cap (up to MAX_RATIO)
             nj = np.where(ln > 0, np.clip(np.ceil(scaled / ratio), 1.0, MAX_PANELS), 0.0)  # panels per interval
             P = int(np.max(np.sum(nj, axis=2), initial=1.0))  # panels per step, the most any row and step needs
             same = _same(L, Rr, nj, kap, mu, sd_ok)
-            made = B * (T - 1 - int(np.sum(same)) + (T - 1) / 8)
-            if level > 0 or made * (P * GL_M) ** 2 <= LEVEL0_WORK:
+            work = _work(ln, nj, kap, sd_ok, same, P)
+            if work <= cap or ratio > MAX_RATIO or cap <= 0:
                 break
-            ratio *= 1.25 * math.sqrt(made * (P * GL_M) ** 2 / LEVEL0_WORK)
+            ratio *= min(1.5, max(1.05, math.sqrt(work / cap)))
         N = P * GL_M
-        if made * N * N > MAX_WORK or max(3 * T * N, N * N) > 4 * CHUNK_DOUBLES:
-            notes.add(D.markov_too_costly(level + 1, made * N * N))
+        self._spent[level] = (0.0, ratio)
+        if work > cap or max(3 * T * N, N * N) > 4 * CHUNK_DOUBLES or (before is not None and ratio > 0.98 * before[1]):
+            notes.add(D.markov_too_costly(level + 1, work))
             return np.zeros(B), np.zeros(B)
-        # quadrature remainder per step (per row): panels * GL_C * (H sqrt(tau))^13 * E_2M * c0 / sqrt(tau),
+        # quadrature remainder per step (per row): panels * GL_C * (H sqrt(tau))^(2m+1) * E_2M * c0 / sqrt(tau),
         # node placement (first derivative bound times the length), underflowed kernel values
         H = np.where(nj > 0, ln / np.maximum(nj, 1.0), 0.0)
         r13 = np.sum(nj * (H * rt[:, :, None]) ** (2 * GL_M + 1), axis=2)
@@ -283,20 +328,25 @@ class MarkovChain:
         wmax = np.maximum(np.abs(w_lo), np.abs(w_hi))
         prev = np.concatenate([np.zeros((B, 1)), wmax[:, :-1]], axis=1)
         R = (wmax + np.abs(kap) * prev + np.abs(mu)) / sd_ok
-        rho = 2.0 * np.sum((320 + 40 * self.kap_leaves.shape[1]) * EPS * R + (N + 20) * EPS, axis=1)
+        rho = 2.0 * np.sum((640 + 40 * self.kap_leaves.shape[1]) * EPS * R + (N + 1020) * EPS, axis=1)
         bad |= ~(rho <= MAX_RHO)
         bad |= ~np.isfinite(E).all(axis=1)
         E = np.where(bad[:, None], 0.0, E)
         lo_mass = np.zeros(B)
         hi_mass = np.ones(B)
         step = max(1, CHUNK_DOUBLES // max(1, 3 * T * N, N * N))  # rows per chunk: nodes and one kernel
+        budget = [2.0 * cap]  # kernel entries the runs may make (the estimate above is not a bound): then stop
         for s0 in range(0, B, step):
             rows = slice(s0, s0 + step)
             y, w, gf = _nodes(L[rows], H[rows], nj[rows], G[rows], P)
             # the kernel is reused only where the nodes and weights themselves are equal (the estimate above
             # read the intervals)
             reuse = same & _same(y, y, w, kap[rows], mu[rows], sd_ok[rows])
-            lo_mass[rows], hi_mass[rows] = self._run(y, w, gf, reuse, kap[rows], mu[rows], sd_ok[rows], E[rows])
+            lo_mass[rows], hi_mass[rows] = self._run(y, w, gf, reuse, kap[rows], mu[rows], sd_ok[rows], E[rows],
+                                                     budget)
+        self._spent[level] = ((2.0 * cap - budget[0]) / B if budget[0] >= 0 else 0.0, ratio)
+        if budget[0] < 0:  # (the estimate was far off: no finer level runs after this one)
+            notes.add(D.markov_work_stopped(level + 1))
         lower = lo_mass * (1 - rho) - bands - SLACK
         upper = hi_mass * (1 + rho) + bands + escapes + SLACK
         if bad.any():
@@ -338,11 +388,13 @@ class MarkovChain:
         return left, right, np.take_along_axis(code, order, axis=2)
 
     def _run(self, y: np.ndarray, w: np.ndarray, gf: np.ndarray, same: np.ndarray, kap: np.ndarray, mu: np.ndarray,
-             sd: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+             sd: np.ndarray, E: np.ndarray, budget: list[float]) -> tuple[np.ndarray, np.ndarray]:
         """The recursion for some rows, on nodes y with weights w (B, T, N): (lower, upper) on the final mass.
         The columns carried are the lower bounds, then the upper ones: (lower, upper), or for reach-avoid
-        (lower N, lower R, upper N, upper R)."""
+        (lower N, lower R, upper N, upper R). Each kernel made or reused is charged to budget[0]; once it is
+        spent the rows get the trivial (0, 1)."""
         h = 2 if self.reach else 1
+        B = y.shape[0]
         sgn = np.repeat([-1.0, 1.0], h)
         dens = np.exp(-0.5 * ((y[:, 0] - mu[:, :1]) / sd[:, :1]) ** 2) / (sd[:, :1] * SQ2PI)
         vec = np.repeat(dens[:, :, None], 2 * h, axis=2)
@@ -351,13 +403,41 @@ class MarkovChain:
             move = u * (gf % 2)
             vec[:, :, [0, 2]] *= (u[:, 0] - move[:, 0])[:, :, None]
             vec[:, :, [1, 3]] *= move[:, 0, :, None]
-        A = None
+        mono = bool(np.all(y[:, :, 1:] >= y[:, :, :-1]))  # nodes ascend along each step: bands are contiguous
+        made = np.array([t for t in range(1, self.T) if t == 1 or not same[t]], dtype=np.int64)
+        kp = _KernelPlan.of(y, w, kap, mu, sd, made, mono)
+        N = y.shape[2]
+        seg: _Kernels | None = None
+        i = -1  # the made step in use, and its place in seg
+        k = 0
+        c = 2 * h
         for t in range(1, self.T):
-            if A is None or not same[t]:
-                z = (y[:, t, :, None] - kap[:, t, None, None] * y[:, t - 1, None, :] - mu[:, t, None, None]) \
-                    / sd[:, t, None, None]
-                A = np.exp(-0.5 * z * z) * (w[:, t - 1, None, :] / (sd[:, t, None, None] * SQ2PI))
-            vec = np.matmul(A, vec)
+            if seg is None or not same[t]:
+                i += 1
+                k += 1
+                if seg is None or k >= seg.K.shape[1]:
+                    seg = kp.segment(i)
+                    budget[0] -= seg.entries
+                    k = 0
+            budget[0] -= STEP_COST + seg.entries / seg.K.shape[1] / 8
+            if budget[0] < 0:
+                return np.zeros(B), np.ones(B)
+            if seg.cols is None:
+                nxt = np.matmul(seg.K[:, k], vec)
+            else:  # the band's source columns (flat over the rows), each block's product, the tail
+                vg = np.take(vec.reshape(B * N, c), seg.cols[:, k], axis=0)
+                if seg.col is not None and seg.row is not None:
+                    vg *= seg.col[:, k, :, :, None]
+                    part = (np.matmul(seg.K[:, k], vg) * seg.row[:, k, :, :, None]).reshape(B, -1, c)
+                else:
+                    part = np.matmul(seg.K[:, k], vg).reshape(B, -1, c)
+                if part.shape[1] < N:  # (nodes of weight 0 after these: their values are never read)
+                    nxt = np.zeros((B, N, c))
+                    nxt[:, :part.shape[1]] = part
+                else:
+                    nxt = part
+                nxt[:, :, h:] += seg.tail[:, k, None, None] * np.matmul(w[:, t - 1, None, :], vec[:, :, h:])
+            vec = nxt
             vec += E[:, t - 1, None, None] * sgn
             np.maximum(vec[:, :, :h], 0.0, out=vec[:, :, :h])
             if self.reach:
@@ -369,6 +449,171 @@ class MarkovChain:
         e = E[:, self.T - 1]
         lo, hi = (mass[:, 1], mass[:, 3]) if self.reach else (mass[:, 0], mass[:, 1])
         return np.maximum(lo - e, 0.0), hi + e
+
+
+@dataclass
+class _Kernels:
+    """Some steps' transitions on the nodes, weights included: dense (B, S, N, N), or banded (B, S, blocks,
+    BLOCK, W) where each block of BLOCK output nodes reads the W source nodes cols (B, S, blocks, W; numbered
+    over all rows, row b's node n as b N + n); then
+    ``tail`` (B, S) times the source's weighted upper mass bounds the entries not made, at every output node."""
+
+    K: np.ndarray
+    cols: np.ndarray | None
+    tail: np.ndarray
+    entries: int
+    row: np.ndarray | None = None  # factored entries: K times row (B, S, blocks, BLOCK) and col (B, S, blocks, W)
+    col: np.ndarray | None = None
+
+
+@dataclass
+class _KernelPlan:
+    """The kernels of the steps that make one (``made``), built a segment at a time: the entries
+    w_j phi((y_i - kappa x_j - mu) / sd) / sd (y: the nodes of step t, x and w: of t - 1). In units of
+    sd sqrt(2) the exponent is -(ys_i - xs_j)^2. When the nodes ascend, a block of BLOCK output nodes reads only
+    the source nodes whose xs is within Z_BAND / sqrt(2) of one of its ys (xs is monotone in j, so they are a
+    contiguous run, found by counting the ones below and above): an entry left out has |z| > Z_BAND less
+    rounding. A segment is a run of steps of about the same band width (dense steps apart), within SEGMENT
+    entries (or one step)."""
+
+    ys: np.ndarray  # (B, S, N)
+    xs: np.ndarray
+    wc: np.ndarray
+    sd: np.ndarray  # (B, S)
+    first: np.ndarray | None  # (B, S, blocks): each block's first source node (None: all dense)
+    width: np.ndarray  # (S,) band width, the widest row's (N: dense)
+    used: np.ndarray  # (S,) blocks up to the last output node of positive weight, in the row with most
+    work: np.ndarray | None = None  # memory for the banded kernels of one segment
+
+    @staticmethod
+    def of(y: np.ndarray, w: np.ndarray, kap: np.ndarray, mu: np.ndarray, sd: np.ndarray, made: np.ndarray,
+           mono: bool) -> _KernelPlan:
+        """The scaled nodes of the made steps and their bands."""
+        B, _, N = y.shape
+        sd_t = sd[:, made]
+        s = 1.0 / (sd_t * math.sqrt(2.0))
+        ys = (y[:, made] - mu[:, made, None]) * s[:, :, None]
+        # a source node of weight 0 (an unused panel's) sits at infinity: out of every band, its entries 0
+        src = np.where(w[:, made - 1] > 0, y[:, made - 1], np.inf)
+        xs = np.where(kap[:, made, None] == 0, 0.0, (kap[:, made, None] * src) * s[:, :, None])
+        wc = w[:, made - 1] / (sd_t[:, :, None] * SQ2PI)
+        S = len(made)
+        nb = -(-N // BLOCK)
+        width = np.full(S, N, dtype=np.int64)
+        asc = (kap[:, made] >= 0)[:, :, None]
+        if mono:  # the output nodes ascend, and the source coordinates ascend (kappa >= 0) or descend
+            mono = bool(np.all(np.where(asc, xs[:, :, 1:] >= xs[:, :, :-1], xs[:, :, 1:] <= xs[:, :, :-1]))) \
+                and bool(np.all(ys[:, :, 1:] >= ys[:, :, :-1]))
+        if not (mono and nb > 2):
+            return _KernelPlan(ys, xs, wc, sd_t, None, width, np.full(S, nb))
+        zc = Z_BAND / math.sqrt(2.0)
+        first = np.zeros((B, S, nb), dtype=np.int64)
+        step = max(1, CHUNK_DOUBLES // max(1, B * nb * N))
+        for a in range(0, S, step):
+            z = slice(a, a + step)
+            ysb = _blocks(ys[:, z], nb)
+            lo, hi = ysb[:, :, :, 0] - zc, ysb[:, :, :, -1] + zc
+            below = np.sum(xs[:, z, None, :] < lo[:, :, :, None], axis=3)
+            above = np.sum(xs[:, z, None, :] > hi[:, :, :, None], axis=3)
+            first[:, z] = np.where(asc[:, z], below, above)
+            end = N - np.where(asc[:, z], above, below)
+            width[z] = np.maximum(np.max(end - first[:, z], axis=(0, 2)), 1)
+        width = np.where(width * nb * BLOCK < 0.7 * N * N, width, N)
+        # the output nodes after the last of positive weight (unused panels') are not computed (left 0)
+        pos = w[:, made] > 0
+        last = np.where(pos.any(axis=2), N - np.argmax(pos[:, :, ::-1], axis=2), 1)
+        used = np.minimum(-(-np.max(last, axis=0) // BLOCK), nb)
+        return _KernelPlan(ys, xs, wc, sd_t, first, width, used)
+
+    def segment(self, i: int) -> _Kernels:
+        """The kernels of made steps i, i + 1, ... (a segment)."""
+        B, S, N = self.ys.shape
+        nb = -(-N // BLOCK)
+        dense = self.first is None or self.width[i] >= N
+        rows = N if dense else nb * BLOCK
+        j, lo, hi = i + 1, self.width[i], self.width[i]
+        while j < S and (self.width[j] >= N) == dense and (j - i + 1) * B * rows * max(hi, self.width[j]) \
+                <= SEGMENT and (dense or (max(hi, self.width[j]) <= 1.25 * min(lo, self.width[j]))):
+            lo, hi = min(lo, self.width[j]), max(hi, self.width[j])
+            j += 1
+        z = slice(i, j)
+        if dense or self.first is None:
+            d = self.ys[:, z, :, None] - self.xs[:, z, None, :]
+            np.square(d, out=d)
+            np.negative(d, out=d)
+            np.exp(d, out=d)
+            d *= self.wc[:, z, None, :]
+            return _Kernels(d, None, np.zeros((B, j - i)), d.size)
+        W = int(hi)
+        Sz = j - i
+        nb = int(np.max(self.used[z]))  # (the blocks after these hold no output node of positive weight)
+        cols = np.clip(self.first[:, z, :nb], 0, N - W)[:, :, :, None] + np.arange(W)  # (B, S', nb, W)
+        at = cols + ((np.arange(B)[:, None] * S + np.arange(i, j)) * N)[:, :, None, None]  # into (B S N)
+        xg = np.take(self.xs, at)
+        wg = np.take(self.wc, at)
+        rows_cols = cols + (np.arange(B) * N)[:, None, None, None]  # into (B N) rows
+        ysb = _blocks(self.ys[:, z], -(-N // BLOCK))[:, :, :nb]
+        d = self._buffer((B, Sz, nb, BLOCK, W))
+        # about each block's centre m: exp(-(a - b)^2) = exp(-a^2) exp(2 a b) exp(-b^2), a = ys - m, b = xs - m;
+        # a column farther than B0 from the centre (out of the band by more than 1: the tail covers it) gets 0
+        m = 0.5 * (ysb[:, :, :, 0] + ysb[:, :, :, -1])
+        half = float(np.max(0.5 * (ysb[:, :, :, -1] - ysb[:, :, :, 0]), initial=0.0))
+        if half <= HALF_MAX:
+            a = ysb - m[:, :, :, None]
+            b = xg - m[:, :, :, None]
+            b0 = Z_BAND / math.sqrt(2.0) + half + 1.0
+            far = np.abs(b) > b0
+            b[far] = 0.0
+            col = np.exp(-b * b)
+            col *= wg
+            col[far] = 0.0
+            np.multiply((2.0 * a)[:, :, :, :, None], b[:, :, :, None, :], out=d)
+            np.exp(d, out=d)
+            return _Kernels(d, rows_cols, TAIL / self.sd[:, z], d.size, np.exp(-a * a), col)
+        np.subtract(ysb[:, :, :, :, None], xg[:, :, :, None, :], out=d)
+        np.square(d, out=d)
+        np.negative(d, out=d)
+        np.exp(d, out=d)
+        d *= wg[:, :, :, None, :]
+        return _Kernels(d, rows_cols, TAIL / self.sd[:, z], d.size)
+
+    def _buffer(self, shape: tuple[int, ...]) -> np.ndarray:
+        """A work array of that shape, its memory reused from segment to segment (a segment's kernels are done
+        with before the next is made): no fresh pages to fault in each time."""
+        size = math.prod(shape)
+        if self.work is None or self.work.size < size:
+            self.work = np.empty(max(size, SEGMENT))
+        return self.work[:size].reshape(shape)
+
+
+def _blocks(ys: np.ndarray, nb: int) -> np.ndarray:
+    """(B, S, N) nodes as (B, S, nb, BLOCK) blocks, the last padded with its last node."""
+    B, S, N = ys.shape
+    pad = np.repeat(ys[:, :, -1:], nb * BLOCK - N, axis=2)
+    return np.concatenate([ys, pad], axis=2).reshape(B, S, nb, BLOCK)
+
+
+def _work(ln: np.ndarray, nj: np.ndarray, kap: np.ndarray, sd: np.ndarray, same: np.ndarray, P: int) -> float:
+    """An estimate of the kernel entries a level makes (all rows; a reused kernel at 1/8), plus STEP_COST a
+    step: each step's band is the source nodes within Z_BAND sd (and a block's span) of an output node."""
+    B, T, _ = ln.shape
+    N = P * GL_M
+    Np = -(-N // BLOCK) * BLOCK
+    if T < 2:
+        return 0.0
+    with np.errstate(all="ignore"):
+        H = np.where(nj > 0, ln / np.maximum(nj, 1.0), 0.0)
+        span = np.max(H, axis=2) * (BLOCK / GL_M + 1)  # (B, T): the y-extent of a block of output nodes
+        reach = (2 * Z_BAND * sd[:, 1:] + span[:, 1:]) / np.abs(kap[:, 1:])  # (B, T - 1), in source units
+        per = np.where(nj[:, :-1] > 0, np.minimum(nj[:, :-1], reach[:, :, None] / np.where(H[:, :-1] > 0, H[:, :-1],
+                                                                                            1.0) + 2), 0.0)
+        W = np.minimum(N, GL_M * np.sum(per, axis=2))
+        W = np.where(np.isfinite(W), W, N)
+    Wt = np.max(W, axis=0)  # (T - 1,): the widest row's band
+    dense = Wt * Np >= 0.7 * N * N
+    rows = np.where(dense, N, np.max(np.sum(nj[:, 1:], axis=2), axis=0) * GL_M)  # output nodes made, per step
+    made = np.where(same[1:], 1.0 / 8, 1.0)
+    return float(B * np.sum(made * rows * np.where(dense, N, Wt)) + STEP_COST * (T - 1))
 
 
 def _nodes(L: np.ndarray, H: np.ndarray, nj: np.ndarray, G: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray,
@@ -388,7 +633,11 @@ def _nodes(L: np.ndarray, H: np.ndarray, nj: np.ndarray, G: np.ndarray, P: int) 
     y = left[:, :, :, None] + width[:, :, :, None] * (_XI + 1) / 2
     w = width[:, :, :, None] / 2 * _OMEGA
     g = np.broadcast_to(np.take_along_axis(G, j, axis=2)[:, :, :, None], y.shape)
-    return y.reshape(B, T, -1), w.reshape(B, T, -1), g.reshape(B, T, -1)
+    # the unused panels' nodes (weight 0) sit at the step's last node, so the nodes ascend along each step
+    y = np.where((width > 0)[:, :, :, None], y, -np.inf).reshape(B, T, -1)
+    y = np.maximum.accumulate(y, axis=2)
+    y = np.where(np.isfinite(y), y, 0.0)
+    return y, w.reshape(B, T, -1), g.reshape(B, T, -1)
 
 
 def _same(L: np.ndarray, R: np.ndarray, nj: np.ndarray, kap: np.ndarray, mu: np.ndarray, sd: np.ndarray
