@@ -96,7 +96,7 @@ STEP_TOL = 1e-15  # absolute error allowed per interval probability
 PAIR_TOL = 4e-15  # absolute error allowed per rectangle probability (four corner terms)
 R_TOL = 2e-15  # absolute rounding error of a correlation v_s.v_t (unit vectors, a few ulps each)
 COND_MIN_STEPS = 40  # levels 1+ (conditioning) only for components with at least this many kept steps ...
-COND_LEVELS = ((16, 8), (64, 8), (256, 16))  # ... per level: about this many cells, runs of this many boxes
+COND_LEVELS = ((16, (16, 8)), (64, (16, 8)), (144, (32, 8)))  # ... per level: about this many cells, the outer and inner runs
 
 
 @dataclass(frozen=True)
@@ -468,7 +468,7 @@ def _level0(s: _Std) -> tuple[float, float]:
     return max(0.0, 1.0 - min(1.0, u_fail) - SLACK), max(0.0, l_fail - SLACK)
 
 
-def _conditioned(s: _Std, cells: int, group: int) -> tuple[float, float]:
+def _conditioned(s: _Std, cells: int, group: tuple[int, int]) -> tuple[float, float]:
     """(p_lo, q_lo) of one row by conditioning (``condition_blocks``); (0, 0) for a short window."""
     q_hi = np.minimum(np.prod(np.minimum(s.P + STEP_TOL, 1.0), axis=1) + s.e, 1.0)
     keep = np.flatnonzero(q_hi > NEGLIGIBLE)

@@ -17,14 +17,19 @@ U = u (a box in (W_0, W_1)), box_out the hull of the slices over the cell (ends 
 since they are linear in u) and box_in their intersection. Hence, W being independent of U,
   Pr(C) m(union box_in) <= Pr(union F_t and U in C) <= Pr(C) m(union box_out)
 with m the standard normal measure on the (W_0, W_1) plane: after the map W -> (Phi(W_0), Phi(W_1)) it is
-the area of a union of rectangles in the unit square, computed exactly by a sweep (strips between the
-sorted x-edges, the y-intervals of the boxes spanning a strip merged by the running maximum of their ends
-in order of their starts). Summed over the cells; the mass outside the cells (|U_b| > R) counts as
-failure in the upper bound and as nothing in the lower. A step whose failure bound is negligible
-(``blocks.NEGLIGIBLE``) is left out of the boxes: its failure bound is added to the upper bound, and a
-box of negligible area (``AREA_DROP``) is left out of one cell's outer union likewise (its area added).
-Refinement: each level splits the cells of a block into twice as many (uniform in U on [-R, R]) and,
-above a first pass, only the cells whose width mass * (out - in) is large are split further.
+the area of a union of rectangles in the unit square. The exact area of a union (``union_area``: strips
+between the sorted x-edges, in each the y-intervals of the rectangles spanning it merged by the running
+maximum of their ends in order of their starts) costs (2m)^2 for m rectangles, so the steps are taken
+in a value-determined order (``blocks._order``: by direction, which is time for Figure 3) and cut into
+runs of r consecutive ones, U_g the union of a run: the outer union's area is at most area(U_0) + sum_g
+[area(U_g or U_{g-1}) - area(U_{g-1})] (a set adds no more to a larger set: ``group_upper``), the inner
+union's at least sum_g max(0, area(U_g) - area(U_g and H_g)), H_g the bounding box of the earlier runs
+(which holds their union: ``group_lower``); both are exact for a single run. Summed over the cells;
+the mass outside the cells (|U_b| > R) counts as failure in the upper bound and as nothing in the lower.
+A step whose failure bound is negligible (``blocks.NEGLIGIBLE``) is left out of the boxes: its failure
+bound is added to the upper bound. Cells: equal-mass cells of each U_b, then one pass bisecting the
+cells of each axis with the largest share of the width sum mass * (out - in); a finer level has more
+cells and longer runs (``blocks.COND_LEVELS``).
 
 Floating point. (1) The program's own rounding: Pr(program's union) is within sum_t e_t of the exact
 union (``blocks``' bands, per step), subtracted from the lower and added to the upper bound. (2) The
@@ -32,13 +37,18 @@ rotation: u_b = (-f1, f0) exactly, so u_b.f_b = 0 exactly and |f_b|^2 = 1 + d wi
 are independent N(0, 1 + d), and alpha, beta carry a few ulps; the computed box ends are within
 TOL_W (1 + |a| + |b| + |beta| R) / |alpha| (1 + 1 / |alpha|) of the exact ones (a few ulps of every
 term, the 1 / alpha of a perturbed alpha), so the outer boxes are widened and the inner ones narrowed by
-that much (limits are first clipped to +-40, which moves each event by a mass below 1e-300). An alpha of
+that much (limits are first clipped to +-40: the clipped event lies in the exact one, which it misses by a
+mass below 2 Phi(-40) < 1e-300, added per step as CLIP_MASS to the upper bound). An alpha of
 exactly 0 (the event reads U_b only) is decided per cell: the whole line where the cell's [beta u0,
 beta u1] lies in [a, b] (inner and outer), empty where it misses it, else outer the line and inner empty.
-(3) Phi is trusted to 1e-15 absolute, so a cell's mass and a box's Phi-ends carry that; the union's area
-moves by at most the moves of its rectangles' edges (each edge move d changes the area by at most d): a
-cell's area gets AREA_TOL per box on the pessimistic side, its mass MASS_TOL, and the sums over cells their
-count in ulps; ``formula.SLACK`` is subtracted at the end. Bounds are clipped to [0, 1].
+(3) Phi is trusted to 1e-15 absolute, so a cell's mass (a product of two differences) is within MASS_TOL
+and a box's Phi-ends within 1e-15; a union's area moves by at most the moves of its rectangles' edges (an
+edge moved by d changes it by at most d), and each box enters at most three of the unions of
+``group_upper`` / ``group_lower`` (the hulls and clips are exact min / max): 12e-15 per box, and the
+rounding of the sweeps' sums (a few ulps of each union's area, at most 2m / r unions of area <= 1) stays
+below another 1e-14 per box: a cell's area gets AREA_TOL per step on the pessimistic side, its mass
+MASS_TOL, and the sums over cells their count in ulps; ``formula.SLACK`` is subtracted by the caller.
+Bounds are clipped to [0, 1].
 """
 
 from __future__ import annotations
@@ -48,14 +58,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
-from .formula import SLACK
-
 R = 8.3  # conditioning cells cover |U| <= R (the mass beyond, 2 Phi(-8.3) = 1e-16, counts as failure)
 TOL_W = 1e-13  # relative allowance of a box end (see the module docstring, (2))
-AREA_TOL = 4e-15  # absolute allowance per box of a union's area (four Phi-ends)
-MASS_TOL = 1e-15  # absolute allowance of one cell's mass (two Phi values)
-AREA_DROP = 1e-16  # a box of at most this area is left out of a cell's union (its area is added above)
-CLIP = 40.0  # limits are clipped here (each event moves by a mass below 1e-300)
+AREA_TOL = 3e-14  # absolute allowance per step of a cell's union area (see the module docstring, (3))
+MASS_TOL = 5e-15  # absolute allowance of one cell's mass (four Phi values)
+CLIP = 40.0  # limits are clipped here (each event loses a mass below CLIP_MASS) ...
+CLIP_MASS = 1e-300  # ... added per step to the upper bound
 EPS = 2.0**-52
 MAX_ELEMENTS = 4_000_000  # cells x strips x boxes of one sweep pass (32 MB of doubles)
 
@@ -111,6 +119,9 @@ def cell_boxes(fr: Frame, u0: np.ndarray, u1: np.ndarray) -> tuple[np.ndarray, n
         hi_out = np.where(zero, np.where(miss, 0.0, np.inf), hi_out)
         lo_in = np.where(zero, np.where(inside, -np.inf, 0.0), lo_in)
         hi_in = np.where(zero, np.where(inside, np.inf, 0.0), hi_in)
+        bad = np.isnan(lo_out) | np.isnan(hi_out) | np.isnan(lo_in) | np.isnan(hi_in)  # never assumed: the line
+        lo_out, hi_out = np.where(bad, -np.inf, lo_out), np.where(bad, np.inf, hi_out)
+        lo_in, hi_in = np.where(bad, 0.0, lo_in), np.where(bad, 0.0, hi_in)
         empty = a >= b  # an empty event (blocks sets a = b = 0 there)
         lo_out, hi_out = np.where(empty, 0.0, lo_out), np.where(empty, 0.0, hi_out)
         lo_in, hi_in = np.where(empty, 0.0, lo_in), np.where(empty, 0.0, hi_in)
@@ -136,12 +147,12 @@ def union_area(X0: np.ndarray, X1: np.ndarray, Y0: np.ndarray, Y1: np.ndarray) -
     step = max(1, MAX_ELEMENTS // max(1, lo.shape[1] * n))
     for s in range(0, c, step):
         e = slice(s, s + step)
-        act = (X0[e, None, :] <= lo[e, :, None]) & (X1[e, None, :] >= hi[e, :, None]) & ok[e, None, :]
-        top = np.where(act, Y1[e, None, :], -1.0)
+        act = (X0[e, None, :] <= lo[e, :, None]) & (X1[e, None, :] >= hi[e, :, None])
+        top = np.where(act, Y1[e, None, :], -1.0)  # an inactive rectangle: an interval ending below 0
         run = np.maximum.accumulate(top, axis=2)
-        prev = np.concatenate([np.full(run.shape[:2] + (1,), -1.0), run[:, :, :-1]], axis=2)
-        seg = np.where(act, np.maximum(Y1[e, None, :] - np.maximum(Y0[e, None, :], prev), 0.0), 0.0)
-        out[e] = np.sum((hi[e] - lo[e]) * np.sum(seg, axis=2), axis=1)
+        seg = np.maximum(top[:, :, 1:] - np.maximum(Y0[e, None, 1:], run[:, :, :-1]), 0.0)
+        seg = np.sum(seg, axis=2) + np.maximum(top[:, :, 0] - Y0[e, None, 0], 0.0)
+        out[e] = np.sum((hi[e] - lo[e]) * seg, axis=1)
     return out
 
 
@@ -160,21 +171,22 @@ def initial_edges(fr: Frame, k: int) -> np.ndarray:
 
 
 def conditioned_fail(v: np.ndarray, a: np.ndarray, b: np.ndarray, q_hi: np.ndarray, e: np.ndarray,
-                     order: np.ndarray, cells: int, group: int, rounds: int = 3) -> tuple[float, float]:
+                     order: np.ndarray, cells: int, group: tuple[int, int], rounds: int = 2) -> tuple[float, float]:
     """Lower and upper bounds on Pr(union of the failures) of one row (two blocks) with about ``cells``
     product cells (see the module docstring). v (n, 2, 2), a, b (n, 2), q_hi (n,) the steps' failure
     upper bounds, e (n,) their bands; ``order`` the steps measured, in a value-determined order (the
-    others' q_hi are added to the upper bound); runs of ``group`` consecutive ones share one outer box."""
+    others' q_hi are added to the upper bound); ``group`` the run lengths of the outer and the inner unions."""
     rest = np.ones(len(q_hi), dtype=bool)
     rest[order] = False
     dropped = float(np.sum(q_hi[rest]))
     band = float(np.sum(e))
     if len(order) == 0:
         return 0.0, min(1.0, dropped + band)
-    frames = [frame(v[order, g], a[order, g], b[order, g], q_hi[order]) for g in range(2)]
+    frames = [frame(v[order, g], a[order, g], b[order, g],
+                    q_hi[order] * (np.isfinite(a[order, g]) | np.isfinite(b[order, g]))) for g in range(2)]
     n_cond = sum(fr.conditioned for fr in frames)
     per_axis = max(2, int(round(cells ** (1.0 / max(n_cond, 1)))))
-    k0 = max(2, per_axis // 2 ** (rounds - 1))
+    k0 = max(2, per_axis // 2)
     edges = [initial_edges(fr, k0) for fr in frames]
     lo = hi = 0.0
     for rnd in range(rounds):
@@ -182,10 +194,12 @@ def conditioned_fail(v: np.ndarray, a: np.ndarray, b: np.ndarray, q_hi: np.ndarr
         if rnd == rounds - 1:
             break
         edges = [_split(ed, wd, fr.conditioned, per_axis) for ed, wd, fr in zip(edges, (wx, wy), frames)]
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return 0.0, 1.0
     n_cells = (len(edges[0]) - 1) * (len(edges[1]) - 1)
     # the sums over cells: n_cells ulps relative
     lo = lo * (1.0 - 4 * n_cells * EPS) - band
-    hi = hi * (1.0 + 4 * n_cells * EPS) + dropped + band
+    hi = hi * (1.0 + 4 * n_cells * EPS) + dropped + band + CLIP_MASS * len(q_hi)
     return max(0.0, lo), min(1.0, hi)
 
 
@@ -199,24 +213,28 @@ def _split(edges: np.ndarray, width: np.ndarray, conditioned: bool, most: int) -
     return np.sort(np.concatenate([edges, 0.5 * (edges[pick] + edges[pick + 1])]))  # type: ignore[no-any-return]
 
 
-def _sum_cells(frames: list[Frame], edges: list[np.ndarray], group: int
+def _sum_cells(frames: list[Frame], edges: list[np.ndarray], group: tuple[int, int]
                ) -> tuple[float, float, np.ndarray, np.ndarray]:
     """The sums over the product cells of mass * area in and mass * area out (plus the tails), and each
     axis cell's share of the width."""
     per = []
     for fr, ed in zip(frames, edges):
         u0, u1 = ed[:-1], ed[1:]
-        lo_out, hi_out, lo_in, hi_in = cell_boxes(fr, u0, u1)
-        mass = np.where(np.isinf(u0) & np.isinf(u1), 1.0, _phi(u1) - _phi(u0))
+        if fr.conditioned:
+            lo_out, hi_out, lo_in, hi_in = cell_boxes(fr, u0, u1)
+            mass = _phi(u1) - _phi(u0)
+        else:  # every beta is 0: the events do not read U (one cell, the whole line, read at U = 0)
+            lo_out, hi_out, lo_in, hi_in = cell_boxes(fr, np.zeros(1), np.zeros(1))
+            mass = np.ones(1)
         tail = 0.0 if not fr.conditioned else float(_phi(np.array(-R)) * 2.0 + 2 * MASS_TOL)
         per.append((_phi(lo_out), _phi(hi_out), _phi(lo_in), _phi(hi_in), mass, tail))
     (xo0, xo1, xi0, xi1, mx, tx), (yo0, yo1, yi0, yi1, my, ty) = per
     cx, cy = len(mx), len(my)
     m = xo0.shape[1]
     out = group_upper(np.repeat(xo0, cy, axis=0), np.repeat(xo1, cy, axis=0), np.tile(yo0, (cx, 1)),
-                      np.tile(yo1, (cx, 1)), group)
+                      np.tile(yo1, (cx, 1)), group[0])
     inn = group_lower(np.repeat(xi0, cy, axis=0), np.repeat(xi1, cy, axis=0), np.tile(yi0, (cx, 1)),
-                      np.tile(yi1, (cx, 1)), group)
+                      np.tile(yi1, (cx, 1)), group[1])
     out = np.minimum(out + AREA_TOL * m, 1.0)
     inn = np.maximum(inn - AREA_TOL * m, 0.0)
     mass = np.repeat(mx, cy) * np.tile(my, cx)
