@@ -206,3 +206,66 @@ def test_one_dimensional_block(car: api.Program) -> None:
     est = float(np.mean(np.all((np.abs(dx) > 1.5) | (np.abs(dy) > 1.5), axis=1)))
     se = np.sqrt(max(est * (1 - est), 1.0 / n) / n)
     assert r.lower_bound <= est + 5 * se + 1e-9 and r.upper_bound >= est - 5 * se - 1e-9
+
+
+MVN_CAR = """
+bool MvnCar(double[] x, double[] y, double[] t, double[] MuX, double[,] SX, double[] MuY, double[,] SY,
+  double Thresh)
+{
+  ox = Gaussian(MuX, SX);
+  oy = Gaussian(MuY, SY);
+  bool crash = False;
+  for (int i = 0; i < x.GetLength(0); i++)
+  {
+    dx = x[i] - (ox[0] + t[i]*ox[1]);
+    dy = y[i] - (oy[0] + t[i]*oy[1]);
+    crash = crash || (abs(dx) <= Thresh && abs(dy) <= Thresh);
+  }
+  return !crash;
+}
+"""
+
+
+@pytest.mark.parametrize("T,seed", [(60, 0), (150, 1)])
+def test_correlated_blocks_levels(T: int, seed: int) -> None:
+    # correlated position and speed in each block, the crash written as an OR and negated
+    prog = api.load(source=MVN_CAR)
+    t = np.round(0.1 * np.arange(T), 6)
+    p = {"x": list(2.0 * t + 0.3), "y": list(2.0 + 0.1 * np.sin(t)), "t": list(t), "MuX": [0.0, 2.0],
+         "SX": [[0.05, 0.02], [0.02, 0.03]], "MuY": [0.5, 0.0], "SY": [[0.04, -0.01], [-0.01, 0.02]], "Thresh": 1.0}
+    r0 = prog.query(p, explain=False, tolerance=1.0)
+    r = prog.query(p, explain=False, budget=30.0, tolerance=1e-6)
+    rng = np.random.default_rng(seed)
+    n = 100_000
+    X = rng.multivariate_normal(p["MuX"], p["SX"], n)  # type: ignore[arg-type]
+    Y = rng.multivariate_normal(p["MuY"], p["SY"], n)  # type: ignore[arg-type]
+    dx = np.array(p["x"])[None] - (X[:, :1] + t[None] * X[:, 1:])
+    dy = np.array(p["y"])[None] - (Y[:, :1] + t[None] * Y[:, 1:])
+    est = 1 - float(np.any((np.abs(dx) <= 1.0) & (np.abs(dy) <= 1.0), axis=1).mean())
+    se = np.sqrt(max(est * (1 - est), 1.0 / n) / n)
+    assert r.lower_bound <= est + 5 * se and r.upper_bound >= est - 5 * se
+    assert r.upper_bound - r.lower_bound <= r0.upper_bound - r0.lower_bound + 1e-12
+
+
+def test_program_rounding_at_large_offsets_levels(car: api.Program) -> None:
+    # both cars far from the origin: the bands of the program's rounding enter every level
+    offset = 1e13
+    t = np.round(0.1 * np.arange(60), 6)
+    p = {"x": list(offset + 0.5 * t), "y": list(0.2 * np.sin(t)), "t": list(t), "mu_x": offset, "mu_y": 0.5,
+         "mu_sx": 0.4, "mu_sy": 0.0, "sigma_sq": 0.3, "Thresh": 1.5}
+    r = car.query(p, explain=False, budget=30.0, tolerance=1e-6)
+    est, se = _monte_carlo(p, 100_000, np.random.default_rng(3))
+    assert r.lower_bound <= est + 5 * se and r.upper_bound >= est - 5 * se
+
+
+def test_batch_with_a_singular_row(car: api.Program) -> None:
+    rng = np.random.default_rng(9)
+    ps = [_scene(rng, 80) for _ in range(3)]
+    ps[1]["sigma_sq"] = 0.0  # point masses: the fallback answers that row at level 0, the levels skip it
+    b = car.query_batch(ps, budget=30.0, tolerance=1e-6)
+    for k, p in enumerate(ps):
+        r = car.query(p, explain=False, budget=30.0, tolerance=1e-6)
+        assert abs(b.lower_bound[k] - r.lower_bound) < 1e-12 and abs(b.upper_bound[k] - r.upper_bound) < 1e-12
+        if k != 1:
+            est, se = _monte_carlo(p, 50_000, rng)
+            assert r.lower_bound <= est + 5 * se and r.upper_bound >= est - 5 * se
