@@ -96,7 +96,7 @@ STEP_TOL = 1e-15  # absolute error allowed per interval probability
 PAIR_TOL = 4e-15  # absolute error allowed per rectangle probability (four corner terms)
 R_TOL = 2e-15  # absolute rounding error of a correlation v_s.v_t (unit vectors, a few ulps each)
 COND_MIN_STEPS = 40  # levels 1+ (conditioning) only for components with at least this many kept steps ...
-COND_LEVELS = ((16, (16, 8)), (64, (16, 8)), (144, (32, 8)))  # ... per level: about this many cells, the outer and inner runs
+COND_LEVELS = ((64, (1, 8)), (256, (1, 8)), (144, (32, 8)))  # ... per level: about this many cells, the outer and inner runs
 
 
 @dataclass(frozen=True)

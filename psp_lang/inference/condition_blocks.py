@@ -144,14 +144,16 @@ def union_area(X0: np.ndarray, X1: np.ndarray, Y0: np.ndarray, Y1: np.ndarray) -
     xs = np.sort(np.concatenate([X0, X1], axis=1), axis=1)
     lo, hi = xs[:, :-1], xs[:, 1:]
     out = np.zeros(c)
+    # boxes on the first axis: the running maximum is then elementwise over contiguous (rows, strips) slabs
+    X0, X1, Y0, Y1 = X0.T[:, :, None], X1.T[:, :, None], Y0.T[:, :, None], Y1.T[:, :, None]
     step = max(1, MAX_ELEMENTS // max(1, lo.shape[1] * n))
     for s in range(0, c, step):
         e = slice(s, s + step)
-        act = (X0[e, None, :] <= lo[e, :, None]) & (X1[e, None, :] >= hi[e, :, None])
-        top = np.where(act, Y1[e, None, :], -1.0)  # an inactive rectangle: an interval ending below 0
-        run = np.maximum.accumulate(top, axis=2)
-        seg = np.maximum(top[:, :, 1:] - np.maximum(Y0[e, None, 1:], run[:, :, :-1]), 0.0)
-        seg = np.sum(seg, axis=2) + np.maximum(top[:, :, 0] - Y0[e, None, 0], 0.0)
+        act = (X0[:, e] <= lo[None, e]) & (X1[:, e] >= hi[None, e])
+        top = np.where(act, Y1[:, e], -1.0)  # an inactive rectangle: an interval ending below 0
+        run = np.maximum.accumulate(top, axis=0)
+        seg = np.maximum(top[1:] - np.maximum(Y0[1:, e], run[:-1]), 0.0).sum(axis=0)
+        seg += np.maximum(top[0] - Y0[0, e], 0.0)
         out[e] = np.sum((hi[e] - lo[e]) * seg, axis=1)
     return out
 
