@@ -34,12 +34,15 @@ coefficients times the Cholesky factor) and each event becomes  v.xi in [alpha, 
   Pr(F_s F_t) over the greedy subset of J and the Dawson-Sankoff bound 2 S1/(k+1) - 2 S2/(k(k+1)) (every
   k >= 1 is valid; upper bounds of the pairs are used in S2).
 
-Levels 1+ (``condition_blocks``, two blocks, long windows only: at least COND_MIN_STEPS kept steps):
-cells of one direction per block, the failures' union measured given the cell as a union of boxes in
-the two free directions, summed over the cells; finer cells per level (COND_LEVELS). They tighten the
-upper bound most (the level-0 one is only the best subset's Kounias / Dawson-Sankoff bound). Earlier
-tries kept for the record: a product grid of the two whitened planes (T = 300: upper 0.810 -> 0.787 in
-166 ms) and cells of one block with Hunter's bound on the other block's union (lower 0.709).
+Levels 1+ (``condition_blocks``; two blocks and long windows only: at least COND_MIN_STEPS kept steps,
+else ``levels`` is 1): cells of one direction per block, the failures' union given the cell measured as a
+union of boxes in the two free directions (between an inner and an outer box per step), summed over the
+cells; finer cells and longer exact runs per level (COND_LEVELS). Level 1 tightens the upper bound
+(level 0's is only the best subset's Kounias / Dawson-Sankoff bound); the lower bound gains from level 2
+on. A level's rows that level 0 sent to the fallback get (0, 0) (their level-0 answer stands), and so do
+rows with fewer kept steps. Tried before and dropped: a product grid of the two whitened planes (T = 300:
+upper 0.810 -> 0.787 in 166 ms) and cells of one block with Hunter's bound on the other block's union
+(lower 0.709).
 
 Floating point. (1) The program computes each L in doubles: its comparison may differ from the exact one
 only where the exact L is within a rounding band of the threshold. As in ``planar``, the standardised
@@ -95,8 +98,10 @@ BAND_FACTOR = 1.5  # margin on the bands' mass (as planar's factor on its own)
 STEP_TOL = 1e-15  # absolute error allowed per interval probability
 PAIR_TOL = 4e-15  # absolute error allowed per rectangle probability (four corner terms)
 R_TOL = 2e-15  # absolute rounding error of a correlation v_s.v_t (unit vectors, a few ulps each)
-COND_MIN_STEPS = 40  # levels 1+ (conditioning) only for components with at least this many kept steps ...
-COND_LEVELS = ((64, (1, 8)), (256, (1, 8)), (144, (32, 8)))  # ... per level: about this many cells, the outer and inner runs
+COND_MIN_STEPS = 40  # levels 1+ (conditioning) only for components with at least this many kept steps
+#: per conditioning level: about this many product cells, and the runs of the outer and inner unions
+#: (``condition_blocks``; an outer run of 1 is Hunter's chain over the boxes, cheap and only an upper bound)
+COND_LEVELS = ((64, (1, 8)), (100, (24, 8)), (256, (32, 8)))
 
 
 @dataclass(frozen=True)

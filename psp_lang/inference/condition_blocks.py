@@ -65,7 +65,7 @@ MASS_TOL = 5e-15  # absolute allowance of one cell's mass (four Phi values)
 CLIP = 40.0  # limits are clipped here (each event loses a mass below CLIP_MASS) ...
 CLIP_MASS = 1e-300  # ... added per step to the upper bound
 EPS = 2.0**-52
-MAX_ELEMENTS = 4_000_000  # cells x strips x boxes of one sweep pass (32 MB of doubles)
+MAX_ELEMENTS = 1_000_000  # rows x strips x boxes of one sweep pass (8 MB per array, a few arrays at once)
 
 
 @dataclass(frozen=True)
