@@ -38,9 +38,9 @@ Levels 1+ (``condition_blocks``; two blocks and long windows only: at least COND
 else ``levels`` is 1): cells of one direction per block, the failures' union given the cell measured as a
 union of boxes in the two free directions (between an inner and an outer box per step), summed over the
 cells; finer cells and longer exact runs per level (COND_LEVELS). Level 1 tightens the upper bound
-(level 0's is only the best subset's Kounias / Dawson-Sankoff bound); the lower bound gains from level 2
-on. A level's rows that level 0 sent to the fallback get (0, 0) (their level-0 answer stands), and so do
-rows with fewer kept steps. Tried before and dropped: a product grid of the two whitened planes (T = 300:
+(level 0's is only the best subset's Kounias / Dawson-Sankoff bound); the lower bound gains from level 3
+on (exact runs of the outer boxes). A level's rows that level 0 sent to the fallback get (0, 0) (their
+level-0 answer stands), and so do rows with fewer kept steps. Tried before and dropped: a product grid of the two whitened planes (T = 300:
 upper 0.810 -> 0.787 in 166 ms) and cells of one block with Hunter's bound on the other block's union
 (lower 0.709).
 
@@ -101,7 +101,7 @@ R_TOL = 2e-15  # absolute rounding error of a correlation v_s.v_t (unit vectors,
 COND_MIN_STEPS = 40  # levels 1+ (conditioning) only for components with at least this many kept steps
 #: per conditioning level: about this many product cells, and the runs of the outer and inner unions
 #: (``condition_blocks``; an outer run of 1 is Hunter's chain over the boxes, cheap and only an upper bound)
-COND_LEVELS = ((64, (1, 8)), (100, (24, 8)), (256, (32, 8)))
+COND_LEVELS = ((16, (1, 8)), (64, (1, 8)), (64, (16, 8)), (144, (32, 8)))  # each about 2-5x the one before
 
 
 @dataclass(frozen=True)
