@@ -40,9 +40,9 @@ union of boxes in the two free directions (between an inner and an outer box per
 cells; finer cells and longer exact runs per level (COND_LEVELS). Level 1 tightens the upper bound
 (level 0's is only the best subset's Kounias / Dawson-Sankoff bound); the lower bound gains from level 3
 on (exact runs of the outer boxes). A level's rows that level 0 sent to the fallback get (0, 0) (their
-level-0 answer stands), and so do rows with fewer kept steps. Tried before and dropped: a product grid of the two whitened planes (T = 300:
-upper 0.810 -> 0.787 in 166 ms) and cells of one block with Hunter's bound on the other block's union
-(lower 0.709).
+level-0 answer stands), and so do rows with fewer kept steps. Tried before and dropped: a product grid of
+the two whitened planes (T = 300: upper 0.810 -> 0.787 in 166 ms) and cells of one block with Hunter's
+bound on the other block's union (lower 0.709).
 
 Floating point. (1) The program computes each L in doubles: its comparison may differ from the exact one
 only where the exact L is within a rounding band of the threshold. As in ``planar``, the standardised
