@@ -41,6 +41,8 @@ that much (limits are first clipped to +-40: the clipped event lies in the exact
 mass below 2 Phi(-40) < 1e-300, added per step as CLIP_MASS to the upper bound). An alpha of
 exactly 0 (the event reads U_b only) is decided per cell: the whole line where the cell's [beta u0,
 beta u1] lies in [a, b] (inner and outer), empty where it misses it, else outer the line and inner empty.
+A box end that comes out NaN is never assumed: outer the line, inner empty (and a block with one cell is
+read at U = 0, its betas being 0, never at the cell's infinite ends); a non-finite sum gives [0, 1].
 (3) Phi is trusted to 1e-15 absolute, so a cell's mass (a product of two differences) is within MASS_TOL
 and a box's Phi-ends within 1e-15; a union's area moves by at most the moves of its rectangles' edges (an
 edge moved by d changes it by at most d), and each box enters at most three of the unions of
