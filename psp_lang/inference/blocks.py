@@ -102,6 +102,7 @@ COND_MIN_STEPS = 40  # levels 1+ (conditioning) only for components with at leas
 #: per conditioning level: about this many product cells, and the runs of the outer and inner unions
 #: (``condition_blocks``; an outer run of 1 is Hunter's chain over the boxes, cheap and only an upper bound)
 COND_LEVELS = ((16, (1, 8)), (64, (1, 8)), (64, (16, 8)), (144, (32, 8)))  # each about 2-5x the one before
+COND_MAX_WORK = 4_000_000  # cells x kept steps of one row's level at most (the level's arrays hold a few times that)
 
 
 @dataclass(frozen=True)
@@ -477,8 +478,8 @@ def _conditioned(s: _Std, cells: int, group: tuple[int, int]) -> tuple[float, fl
     """(p_lo, q_lo) of one row by conditioning (``condition_blocks``); (0, 0) for a short window."""
     q_hi = np.minimum(np.prod(np.minimum(s.P + STEP_TOL, 1.0), axis=1) + s.e, 1.0)
     keep = np.flatnonzero(q_hi > NEGLIGIBLE)
-    if len(keep) < COND_MIN_STEPS or s.a.shape[1] != 2:
-        return 0.0, 0.0
+    if len(keep) < COND_MIN_STEPS or s.a.shape[1] != 2 or cells * len(keep) > COND_MAX_WORK:
+        return 0.0, 0.0  # (0, 0): the level adds nothing, the level-0 bound stands
     lo, hi = conditioned_fail(s.v, s.a, s.b, q_hi, s.e, _order(s, keep, 0), cells, group)
     return max(0.0, 1.0 - hi - SLACK), max(0.0, lo - SLACK)
 
