@@ -2099,3 +2099,18 @@ def part_unbounded(line: int, method: str) -> str:
     return (f"line {line}: the {method} method could not bound this part for these values (an outcome "
             f"decided by the program's rounding or underflow, or one no piece of the method could certify); "
             f"it contributes [0, 1]")
+
+# --- inference/markov2.py (order-2 Gauss-Markov chains)
+
+
+def markov2_not_a_chain() -> str:
+    """The note when a component shaped like an order-2 chain is not one for some parameter values."""
+    return ("for these values the steps' comparisons do not follow an order-2 Gauss-Markov chain (a state of two "
+            "coupled values with fresh noise each step, read along one direction); the built-in bound is used")
+
+
+def markov2_too_costly(level: int, work: float) -> str:
+    """The note when a level of the order-2 Gauss-Markov recursion would cost too much to run."""
+    return (f"the order-2 Gauss-Markov recursion's level {level} would evaluate {work:.3g} kernel values (the "
+            "per-step noise is small against the corridor, so the grid must be fine); that level was skipped "
+            "and the built-in bound stands")

@@ -24,7 +24,7 @@ import numpy as np
 
 from .. import diagnostics as D
 from ..limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE
-from . import blocks, branch, condition, convolve, discrete, hierarchical, markov, polytope
+from . import blocks, branch, condition, convolve, discrete, hierarchical, markov, markov2, polytope
 from .covariance import CovTables
 from .evaluate import GuardedLiteral, TemplateEval
 from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, independent_groups, tree_size
@@ -37,7 +37,7 @@ from .planar import PlanarBounds, PlanarInfo, planar_bounds, planar_info
 from .templates import Template, dir_key, formula_draws, make_templates
 
 #: the certified methods tried, in order, on each component before the built-in kinds (see ``methods``)
-BUILDERS: list[Builder] = [markov.build, discrete.build, convolve.build, hierarchical.build, branch.build,
+BUILDERS: list[Builder] = [markov.build, markov2.build, discrete.build, convolve.build, hierarchical.build, branch.build,
                            condition.build, polytope.build, blocks.build]
 
 PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
