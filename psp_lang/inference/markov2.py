@@ -89,6 +89,7 @@ K_WINDOW = 8.5
 K_MISMATCH = 30.0  # |E_j - mean| <= 30 sd outside a probability 2 Phi(-30) < 1e-196
 MISMATCH_TAIL = 1e-196
 MAX_MISMATCH = 1e-7  # rows whose largest break move exceeds this (in marginal sds) are not chains
+MAX_RESIDUAL = 1e-6  # ... or whose largest transition residual exceeds this (in innovation sds)
 MAX_PANELS = 400
 MAX_WORK = 40_000_000  # kernel values at one level, all rows
 LEVEL0_WORK = 12_000_000
@@ -162,7 +163,7 @@ class Chain2:
             notes.update(sub_notes)
         return p, q
 
-    # --- the model chain, per row
+    # --- the chain's coefficients, per row
     def _model(self, vals: np.ndarray) -> dict[str, np.ndarray]:
         B, T, V, A = vals.shape[0], self.T, self.V, len(self.atom_step)
         var = vals[:, self.variances]
@@ -175,79 +176,71 @@ class Chain2:
         bad |= ~np.isfinite(C).all(axis=(1, 2))
         C = np.where(bad[:, None, None], 0.0, C)
         cs = self.col_start
-        cstar = np.zeros((B, T, V))
-        mags = np.zeros((B, T, V))
+        d = C[:, self.base_atom]  # (B, T, V): Y_t = d_t . Z
         a = np.zeros((B, T))
         b = np.zeros((B, T))
-        for t in range(T):
-            d = C[:, self.base_atom[t]]
-            lo, hi = cs[t], cs[t + 1]
-            fresh = np.zeros((B, V))
-            fresh[:, lo:hi] = d[:, lo:hi]
-            old = d.copy()
-            old[:, lo:] = 0.0
-            if t == 0:
-                cstar[:, 0] = fresh
-            elif t == 1:
-                u = cstar[:, 0]
-                uu = np.sum(u * u * var, axis=1)
-                a[:, 1] = np.where(uu > 0, np.sum(old * u * var, axis=1) / np.where(uu > 0, uu, 1.0), 0.0)
-                cstar[:, 1] = a[:, 1, None] * u + fresh
-            else:
-                u, w = cstar[:, t - 1], cstar[:, t - 2]
-                uu = np.sum(u * u * var, axis=1)
-                ww = np.sum(w * w * var, axis=1)
-                uw = np.sum(u * w * var, axis=1)
-                du = np.sum(old * u * var, axis=1)
-                dw = np.sum(old * w * var, axis=1)
-                det = uu * ww - uw * uw
-                ok = det > 1e-12 * uu * ww
-                sdet = np.where(ok, det, 1.0)
-                a2 = np.where(ok, (du * ww - dw * uw) / sdet, np.where(uu > 0, du / np.where(uu > 0, uu, 1.0), 0.0))
-                b2 = np.where(ok, (dw * uu - du * uw) / sdet, 0.0)
-                a[:, t], b[:, t] = a2, b2
-                cstar[:, t] = a2[:, None] * u + b2[:, None] * w + fresh
-            if t == 0:
-                mags[:, 0] = np.abs(fresh)
-            else:
-                mags[:, t] = np.abs(a[:, t, None]) * mags[:, t - 1] + np.abs(fresh) \
-                    + (np.abs(b[:, t, None]) * mags[:, t - 2] if t >= 2 else 0.0)
+        rr = np.zeros((B, T, V))  # |R_t|'s coefficients, rounding included
+        for t in range(1, T):
+            old = d[:, t].copy()
+            old[:, cs[t]:] = 0.0
+            u = d[:, t - 1]
+            uu = np.sum(u * u * var, axis=1)
+            du = np.sum(old * u * var, axis=1)
+            a1 = np.where(uu > 0, du / np.where(uu > 0, uu, 1.0), 0.0)
+            if t == 1:
+                a[:, 1] = a1
+                r = old - a1[:, None] * u
+                rr[:, 1] = np.abs(r) + 4 * EPS * (np.abs(old) + np.abs(a1[:, None] * u))
+                continue
+            w = d[:, t - 2]
+            ww = np.sum(w * w * var, axis=1)
+            uw = np.sum(u * w * var, axis=1)
+            dw = np.sum(old * w * var, axis=1)
+            det = uu * ww - uw * uw
+            ok = det > 1e-12 * uu * ww
+            sdet = np.where(ok, det, 1.0)
+            a[:, t] = np.where(ok, (du * ww - dw * uw) / sdet, a1)
+            b[:, t] = np.where(ok, (dw * uu - du * uw) / sdet, 0.0)
+            au, bw = a[:, t, None] * u, b[:, t, None] * w
+            rr[:, t] = np.abs(old - au - bw) + 4 * EPS * (np.abs(old) + np.abs(au) + np.abs(bw))
+        grow = 1 + (V + 4) * EPS
+        sig_r = np.sqrt(np.sum(rr * rr * var[:, None, :], axis=2)) * grow
+        rho_r = (np.sum(rr * np.abs(mean[:, None, :]), axis=2) * grow + K_MISMATCH * sig_r) * (1 + 1e-9)
+        # innovations: each step's fresh part (copied exactly)
         steps = np.arange(T)
-        alpha = 4.0 * (steps[None, :, None] + 2) * EPS * mags  # |c* exact - c* computed| elementwise
-        # innovations
         colstep = np.repeat(steps, np.diff(cs))
-        fresh_mask = colstep[None, :] == steps[:, None]  # (T, V)
-        fc = np.where(fresh_mask[None], cstar, 0.0)  # fresh parts are copied exactly
+        fc = np.where((colstep[None, :] == steps[:, None])[None], d, 0.0)
         mu = np.sum(fc * mean[:, None, :], axis=2)
         mu_abs = np.sum(np.abs(fc * mean[:, None, :]), axis=2) * (V + 2)
-        s2 = np.sum(fc * fc * var[:, None, :], axis=2)
-        sig = np.sqrt(s2)
+        sig = np.sqrt(np.sum(fc * fc * var[:, None, :], axis=2))
         bad |= ~(sig > 0).all(axis=1) | ~np.isfinite(a).all(axis=1) | ~np.isfinite(b).all(axis=1)
-        # exact marginals of Y*_t from the model vectors (sums of nonnegative terms), with the rounding allowance
-        M = np.sum(cstar * mean[:, None, :], axis=2)
-        dM = np.sum((alpha + 4 * (V + 2) * EPS * np.abs(cstar)) * np.abs(mean[:, None, :]), axis=2)
-        S_mid = np.sqrt(np.sum(cstar * cstar * var[:, None, :], axis=2))
-        S_hi = np.sqrt(np.sum((np.abs(cstar) + alpha) ** 2 * var[:, None, :], axis=2)) * (1 + (V + 4) * EPS)
-        S_lo = np.sqrt(np.sum(np.maximum(np.abs(cstar) - alpha, 0.0) ** 2 * var[:, None, :], axis=2)) \
-            * (1 - (V + 4) * EPS)
+        # exact marginals of Y_t, with their rounding
+        M = np.sum(d * mean[:, None, :], axis=2)
+        dM = np.sum(np.abs(d * mean[:, None, :]), axis=2) * (V + 2) * EPS
+        S_mid = np.sqrt(np.sum(d * d * var[:, None, :], axis=2))
+        S_hi, S_lo = S_mid * grow, S_mid * (1 - (V + 4) * EPS)
         bad |= ~(S_lo > 0).all(axis=1)
         # atoms: lam_j and the mismatch's break move
         st = self.atom_step
-        cj = cstar[:, st]  # (B, A, V)
+        cj = d[:, st]  # (B, A, V)
         num = np.sum(C * cj * var[:, None, :], axis=2)
         den = np.sum(cj * cj * var[:, None, :], axis=2)
         lam = num / np.where(den > 0, den, 1.0)
         bad |= ~np.isfinite(lam).all(axis=1) | (lam == 0).any(axis=1)
         lam_safe = np.where(lam == 0, 1.0, lam)
-        e = np.abs(C - lam[:, :, None] * cj) + np.abs(lam[:, :, None]) * alpha[:, st] \
-            + 4 * EPS * (np.abs(C) + np.abs(lam[:, :, None] * cj))
-        e_sd = np.sqrt(np.sum(e * e * var[:, None, :], axis=2)) * (1 + (V + 4) * EPS)
-        e_mean = np.sum(e * np.abs(mean[:, None, :]), axis=2) * (1 + (V + 4) * EPS)
+        e = np.abs(C - lam[:, :, None] * cj) + 4 * EPS * (np.abs(C) + np.abs(lam[:, :, None] * cj))
+        e_sd = np.sqrt(np.sum(e * e * var[:, None, :], axis=2)) * grow
+        e_mean = np.sum(e * np.abs(mean[:, None, :]), axis=2) * grow
         move = (e_mean + K_MISMATCH * e_sd) / np.abs(lam_safe)
         S_at = np.where(S_lo[:, st] > 0, S_lo[:, st], 1.0)
-        chain = np.max(move / S_at, axis=1, initial=0.0) <= MAX_MISMATCH
-        return dict(bad=bad, chain=chain, mu_abs=mu_abs, a=a, b=b, mu=mu, sig=sig, M=M, dM=dM, S_mid=S_mid, S_hi=S_hi, S_lo=S_lo,
-                    lam=lam, move=move)
+        sg = np.where(sig > 0, sig, 1.0)
+        chain = (np.max(move / S_at, axis=1, initial=0.0) <= MAX_MISMATCH) \
+            & (np.max(rho_r / sg, axis=1, initial=0.0) <= MAX_RESIDUAL)
+        # |a_t| widened by the residual's dependence on the previous step's noise (see the docstring)
+        sg_prev = np.concatenate([np.ones((B, 1)), sg[:, :-1]], axis=1)
+        a_eff = np.abs(a) + sig_r / sg_prev
+        return dict(bad=bad, chain=chain, mu_abs=mu_abs, a=a, b=b, a_eff=a_eff, rho_r=rho_r, mu=mu, sig=sig, M=M,
+                    dM=dM, S_mid=S_mid, S_hi=S_hi, S_lo=S_lo, lam=lam, move=move)
 
     def _bounds(self, vals: np.ndarray, notes: set[str], level: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(p_lo, q_lo, too costly) for some rows."""
@@ -293,7 +286,7 @@ class Chain2:
         delta = m["move"] + 64 * EPS * (np.abs(b) + (mag + np.abs(thr)) / np.abs(lam)) + prog[:, st]
         delta = np.where(bad[:, None], 0.0, delta) * (1 + 1e-9)
         band = np.minimum(2.0 * delta / (S_lo[:, st] * SQ2PI), 1.0)
-        bands = np.sum(band, axis=1) + len(st) * MISMATCH_TAIL
+        bands = np.sum(band, axis=1) + (len(st) + T) * MISMATCH_TAIL
         bad |= ~np.isfinite(bands)
         # intervals per step: (B, T, J)
         parts = [(g, _intervals(g, vals, lam, thr, b, w_lo, w_hi)) for g in self.groups]
@@ -306,7 +299,8 @@ class Chain2:
         R = np.where(bad[:, None, None], 0.0, R)
         # tau per step (the integration over step t's nodes happens at step t + 2; the last two steps' at the end)
         prec = 1.0 / sd**2
-        a_next = np.concatenate([a[:, 1:], np.zeros((B, 1))], axis=1)
+        a_eff = np.where(bad[:, None], 0.0, m["a_eff"])
+        a_next = np.concatenate([a_eff[:, 1:], np.zeros((B, 1))], axis=1)
         b_next2 = np.concatenate([bb[:, 2:], np.zeros((B, 2))], axis=1)
         p_next = np.concatenate([prec[:, 1:], np.zeros((B, 1))], axis=1)
         p_next2 = np.concatenate([prec[:, 2:], np.zeros((B, 2))], axis=1)
@@ -315,7 +309,7 @@ class Chain2:
         tau = prec + a_next**2 * p_next + b_next2**2 * p_next2
         c0 = 1.0 / ((2 * math.pi) ** 1.5 * sd * sd_next * sd_next2)
         # the last two steps: T-2 (two factors) and T-1 (one factor)
-        tau[:, T - 2] = prec[:, T - 2] + a[:, T - 1] ** 2 * prec[:, T - 1]
+        tau[:, T - 2] = prec[:, T - 2] + a_eff[:, T - 1] ** 2 * prec[:, T - 1]
         c0[:, T - 2] = 1.0 / (2 * math.pi * sd[:, T - 2] * sd[:, T - 1])
         tau[:, T - 1] = prec[:, T - 1]
         c0[:, T - 1] = 1.0 / (SQ2PI * sd[:, T - 1])
@@ -349,12 +343,18 @@ class Chain2:
         rho = 2.0 * np.sum(400 * EPS * Rm + (1600 * (self.fresh_max + 2) + N + 30) * EPS, axis=1)
         bad |= ~(rho <= MAX_RHO) | ~np.isfinite(E).all(axis=1)
         E = np.where(bad[:, None], 0.0, E)
+        # the residual R_t moves each step's kernel by at most rho_r: times sup |phi_t'| and the density of Y_{t-1}
+        sd_prev = np.concatenate([np.ones((B, 1)), sd[:, :-1]], axis=1)
+        Es = m["rho_r"] * math.exp(-0.5) / (2 * math.pi * sd * sd * sd_prev) * (1 + 1e-9)
+        Es[:, 0] = 0.0
+        Es = np.where(bad[:, None], 0.0, Es)
+        bad |= ~np.isfinite(Es).all(axis=1)
         lo_mass, hi_mass = np.zeros(B), np.ones(B)
         rows_per = max(1, CHUNK_DOUBLES // max(1, N**3))
         for s0 in range(0, B, rows_per):
             rows = slice(s0, s0 + rows_per)
             y, w = _nodes(L[rows], H[rows], nj[rows], P)
-            lo_mass[rows], hi_mass[rows] = _run(y, w, a[rows], bb[rows], mu[rows], sd[rows], E[rows])
+            lo_mass[rows], hi_mass[rows] = _run(y, w, a[rows], bb[rows], mu[rows], sd[rows], E[rows], Es[rows])
         lower = lo_mass * (1 - rho) - bands - SLACK
         upper = hi_mass * (1 + rho) + bands + escapes + SLACK
         if bad.any():
@@ -377,7 +377,7 @@ def _same_step(y: np.ndarray, w: np.ndarray, a: np.ndarray, b: np.ndarray, mu: n
 
 
 def _run(y: np.ndarray, w: np.ndarray, a: np.ndarray, b: np.ndarray, mu: np.ndarray, sd: np.ndarray,
-         E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+         E: np.ndarray, Es: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The recursion on nodes y, weights w (B, T, N): (lower, upper) on the final mass. F is (B, j, i, 2): the node
     of the current step, of the previous one, then (lower, upper)."""
     B, T, N = y.shape
@@ -387,6 +387,8 @@ def _run(y: np.ndarray, w: np.ndarray, a: np.ndarray, b: np.ndarray, mu: np.ndar
     z1 = (y[:, 1, :, None] - a[:, 1, None, None] * y[:, 0, None, :] - mu[:, 1, None, None]) / sd[:, 1, None, None]
     F = np.exp(-0.5 * z1 * z1) / (sd[:, 1, None, None] * SQ2PI) * f0[:, None, :]  # (B, j, i)
     F = np.repeat(F[..., None], 2, axis=3)
+    F += Es[:, 1, None, None, None] * sgn
+    np.maximum(F[..., 0], 0.0, out=F[..., 0])
     K = None
     for t in range(2, T):
         if K is None or not _same_step(y, w, a, b, mu, sd, t):
@@ -397,7 +399,7 @@ def _run(y: np.ndarray, w: np.ndarray, a: np.ndarray, b: np.ndarray, mu: np.ndar
             K *= (w[:, t - 2, None, None, :] / (sd[:, t, None, None, None] * SQ2PI))
         G = np.matmul(K, F)  # (B, i, j, 2) = sum_k K[b, i, j, k] F[b, i, k, :]
         F = np.ascontiguousarray(np.swapaxes(G, 1, 2))  # (B, j, i, 2)
-        F += E[:, t - 2, None, None, None] * sgn
+        F += (E[:, t - 2] + Es[:, t])[:, None, None, None] * sgn
         np.maximum(F[..., 0], 0.0, out=F[..., 0])
     inner = np.einsum("bjic,bi->bjc", F, w[:, T - 2])
     inner += E[:, T - 2, None, None] * sgn
