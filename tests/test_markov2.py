@@ -94,7 +94,7 @@ def test_wide_corridors_give_the_one_step_interval() -> None:
     sd = np.sqrt((0.8**2 + 1) * 0.5)
     truth = stats.norm.cdf(1.1 / sd) - stats.norm.cdf(-0.7 / sd)
     assert r.lower_bound <= truth + 1e-12 and r.upper_bound >= truth - 1e-12, (r.lower_bound, truth, r.upper_bound)
-    assert r.upper_bound - r.lower_bound < 1e-6
+    assert r.upper_bound - r.lower_bound < 1e-5
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])

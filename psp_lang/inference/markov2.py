@@ -12,19 +12,20 @@ tensor-product panels between the breaks integrate smooth functions only (the sa
 discontinuities p - dt v = c at a slant).
 
 Structure. Plan time: every atom of the component is a Gaussian comparison whose linear part lives on one of
-T >= 3 strictly nested supports S_1 < ... < S_T of scalar Gaussian draws; each conjunct reads one step. Query
-time, per row, from the coefficient values: d_t, the first atom's coefficient vector of step t, defines the
-model chain c*_1 = d_1, c*_2 = a_2 c*_1 + d_2|F_2, c*_t = a_t c*_{t-1} + b_t c*_{t-2} + d_t|F_t (F_t = S_t -
-S_{t-1}, a_t, b_t a least-squares fit in the draws' variance metric): Y*_t = c*_t . Z is exactly an order-2
-Gauss-Markov chain with innovations W_t = d_t|F_t . Z ~ N(mu_t, s_t^2), independent as the F_t are disjoint.
-Atom j of step t reads lam_j Y*_t + E_j with lam_j = <c_j, c*_t> / <c*_t, c*_t> and E_j = (c_j - lam_j c*_t) . Z:
-a Gaussian term (zero where the program is such a chain, a rounding-sized one where its coefficients were
-rounded, large where it is not a chain: those rows go to the built-in bound).
+T >= 3 strictly nested supports S_0 < ... < S_{T-1} of scalar Gaussian draws; each conjunct reads one step. Query
+time, per row, from the coefficient values: Y_t = d_t . Z (d_t the first atom's coefficient vector of step t) and
+a_t, b_t the least-squares fit (variance metric) of d_t's part on S_{t-1} by d_{t-1}, d_{t-2}. Then, exactly,
+Y_t = a_t Y_{t-1} + b_t Y_{t-2} + W_t + R_t with W_t = d_t|F_t . Z ~ N(mu_t, s_t^2) (F_t = S_t - S_{t-1}: fresh
+draws, independent of everything before) and a residual R_t = r_t . Z over S_{t-1} (zero for an order-2 chain;
+rounding-sized where the program's coefficients were rounded; large where it is not a chain, e.g. a PD loop's
+moving-average term: those rows get the fallback). Atom j of step t reads lam_j Y_t + E_j, lam_j =
+<c_j, d_t> / <d_t, d_t>, E_j = (c_j - lam_j d_t) . Z. Every coefficient used is a given value (no recomputed
+chain vector, whose rounding bound would compound |a| + |b| per step).
 
 Recursion (0-based steps). F_1(y, x) = A_1(y) A_0(x) phi(x; mu_0, s_0) phi(y - a_1 x - mu_1; s_1) and
 F_t(y, x) = A_t(y) A_{t-1}(x) int F_{t-1}(x, z) phi(y - a_t x - b_t z - mu_t; s_t) dz; Pr = int int F_{T-1}.
 Each step's true set is cut into elementary intervals between the breaks, clipped to the window m_t +- K s_t of
-Y*_t's exact marginal, each cut into equal panels with a 6-node Gauss-Legendre rule; the recursion carries a
+Y_t's exact marginal, each cut into equal panels with a 6-node Gauss-Legendre rule; the recursion carries a
 lower and an upper bound of F_t at every node pair.
 
 Soundness.
@@ -38,24 +39,32 @@ of width H is at most H^(2m+1) (m!)^4 / ((2m+1) ((2m)!)^3) sup |g^(2m)|. The fin
 x = y_{T-2} (two factors: tau = 1/s_{T-2}^2 + a_{T-1}^2/s_{T-1}^2, C = 1/(2 pi s_{T-2} s_{T-1})), outer in y (one
 factor, tau = 1/s_{T-1}^2). The weights and the kernel are positive, so lower (upper) bounds at the nodes minus
 (plus) the summed remainder are lower (upper) bounds at the next step's nodes (lower ones clipped at 0).
-(2) Windows. Pr(all A_t) <= Pr(all A_t, Y*_t in W_t) + sum_t Pr(Y*_t not in W_t) (exact Gaussian tails, with the
-window shrunk by the rounding of the computed mean and sd; the model vector's own rounding is bounded by a
-magnitude recursion); the lower recursion drops the mass outside the windows (>= 0).
-(3) Model mismatch and the program's rounding. With probability >= 1 - 2 Phi(-30) per atom,
-|E_j| <= |e_j . mean| + 30 sd(E_j) (both bounded above with the rounding of c*_t and of the subtraction), so
-each break b_j = thr_j / lam_j moves by at most delta_j in Y* units; delta_j also holds the program's rounding of
+(2) Windows. Pr(all A_t) <= Pr(all A_t, Y_t in W_t) + sum_t Pr(Y_t not in W_t) (exact Gaussian tails of
+N(d_t . mean, |d_t|^2), with the window shrunk by the rounding of these sums and of its ends); the lower recursion
+drops the mass outside the windows (>= 0).
+(3) Residuals, model mismatch and the program's rounding. With probability >= 1 - 2 Phi(-30) per step,
+|R_t| <= rho_t = |r_t . mean| + 30 sd(R_t) (r_t bounded above with its rounding). On that event the true
+transition density phi_t(y - a x - b z - mu - R_t) lies within rho_t sup |phi_t'| of the nominal one at every point,
+and the sub-density of Y_{t-1} is at most 1 / (s_{t-1} sqrt(2 pi)) (W_{t-1} is independent of S_{t-2}), so each
+node's bounds widen by rho_t e^-1/2 / (2 pi s_t^2 s_{t-1}); the events' failures add at most 2 Phi(-30) each to both
+sides. R_{t-1}'s dependence on W_{t-2} (regression slope <= sd(R_{t-1}) / s_{t-2}) tilts the middle factor of (1):
+|a_{t-1}| is replaced by |a_{t-1}| + sd(R_{t-1}) / s_{t-2} in tau. With probability >= 1 - 2 Phi(-30) per atom,
+|E_j| <= |e_j . mean| + 30 sd(E_j) (both bounded above with the rounding of the subtraction), so
+each break b_j = thr_j / lam_j moves by at most delta_j in Y's units; delta_j also holds the program's rounding of
 its comparison (Atom.mag, 64 eps relative, as markov.py) and of its state (16 eps (t+2)^2 times the largest
 window magnitude so far: an order-2 chain carries an early error along its impulse response, linear in t for a
-double integrator). Pr(Y*_t within delta_j of b_j) <= 2 delta_j / (sd sqrt(2 pi)) is subtracted from the lower and
+double integrator). Pr(Y_t within delta_j of b_j) <= 2 delta_j / (sd sqrt(2 pi)) is subtracted from the lower and
 added to the upper bound; away from these bands a representative point decides the step's predicate exactly.
 (4) Floating point. Each kernel value exp(-z^2/2) / (s sqrt(2 pi)) is computed with relative error at most
-rho_t = 400 eps R_t + (N + 30) eps (R_t: the largest |y| + |a x| + |b z| + |mu| over s at that step; N nodes
-summed per value), so the lower bound is multiplied by 1 - 2 sum rho and the upper by 1 + 2 sum rho (rows
+g_t = 400 eps R_t + (1600 (n_t + 2) + N + 30) eps (R_t: the largest |y| + |a x| + |b z| + |mu| over s at that
+step; n_t fresh draws summed into mu_t and s_t, N nodes summed per value), so the lower bound is multiplied by
+1 - 2 sum g and the upper by 1 + 2 sum g (rows
 where the sum exceeds 1e-3 or whose magnitudes leave [1e-80, 1e80] go to the built-in bound, with a note).
 Node positions move by 4 eps (|left| + |right|): the first-derivative bound times the length is added to the
 remainder; underflowed kernel values are below 1e-300 each. ``formula.SLACK`` is subtracted at the end.
-(5) Fallback. At the first level, rows left wider than FALLBACK_WIDTH also get the engine's built-in bound of
-the same conjuncts; both are pairs of lower bounds, so their maxima are.
+(5) Fallback. At the first level, rows left wider than FALLBACK_WIDTH also get the orchestrator's bound of the
+same conjuncts (a sub-plan this builder declines: the other methods and the built-in kinds, first level); both
+are pairs of lower bounds, so their maxima are.
 
 Work. A step costs N_t N_{t-1} N_{t-2} kernel values; the work is estimated before allocating and capped
 (coarser panels at the first level, then the built-in bound with a note when even those cost too much: the
@@ -102,6 +111,7 @@ MODERATE = 1e80
 MAX_RHO = 1e-3
 FALLBACK_WIDTH = 0.05
 SQ2PI = math.sqrt(2 * math.pi)
+_DECLINE = "_markov2_declines"  # set on the fallback's sub-plan: this builder does not take its component
 
 
 @dataclass
@@ -491,7 +501,7 @@ def build(ctx: Context, comp: Component) -> Chain2 | None:
     """A Chain2 method for a component whose comparisons read one direction per step of nested supports of
     scalar Gaussian draws (an order-2 chain is checked per row at query time), else None."""
     plan = ctx.plan
-    if plan.formula_only or len(comp.members) < MIN_CONJUNCTS:
+    if plan.formula_only or len(comp.members) < MIN_CONJUNCTS or getattr(plan, _DECLINE, False):
         return None
     atoms = sorted(atom_set(comp.formula))
     if len(atoms) < 2 or any(plan.atoms[a].kind != Kind.GAUSS for a in atoms):
@@ -568,8 +578,10 @@ def build(ctx: Context, comp: Component) -> Chain2 | None:
     pa = [plan.atoms[a] for a in atoms]
 
     def make_fallback() -> PlanBounds:
+        # the same conjuncts through the whole orchestrator (the later methods of BUILDERS too), this one declining
         conj = [plan.conjuncts[i] for i in comp.members]
-        sub = replace(plan, formula=And(tuple(f for f, _ in conj)), conjuncts=conj, negated=False, formula_only=True)
+        sub = replace(plan, formula=And(tuple(f for f, _ in conj)), conjuncts=conj, negated=False)
+        setattr(sub, _DECLINE, True)
         return ctx.plan_bounds(sub)
 
     return Chain2(
