@@ -42,12 +42,13 @@ factor, tau = 1/s_{T-1}^2). The weights and the kernel are positive, so lower (u
 (2) Windows. Pr(all A_t) <= Pr(all A_t, Y_t in W_t) + sum_t Pr(Y_t not in W_t) (exact Gaussian tails of
 N(d_t . mean, |d_t|^2), with the window shrunk by the rounding of these sums and of its ends); the lower recursion
 drops the mass outside the windows (>= 0).
-(3) Residuals, model mismatch and the program's rounding. With probability >= 1 - 2 Phi(-30) per step,
-|R_t| <= rho_t = |r_t . mean| + 30 sd(R_t) (r_t bounded above with its rounding). On that event the true
-transition density phi_t(y - a x - b z - mu - R_t) lies within rho_t sup |phi_t'| of the nominal one at every point,
-and the sub-density of Y_{t-1} is at most 1 / (s_{t-1} sqrt(2 pi)) (W_{t-1} is independent of S_{t-2}), so each
-node's bounds widen by rho_t e^-1/2 / (2 pi s_t^2 s_{t-1}); the events' failures add at most 2 Phi(-30) each to both
-sides. R_{t-1}'s dependence on W_{t-2} (regression slope <= sd(R_{t-1}) / s_{t-2}) tilts the middle factor of (1):
+(3) Residuals, model mismatch and the program's rounding. The true transition density of Y_t given the past is
+phi_t(y - a x - b z - mu - R_t), so the true F_t is the nominal recursion's image of the true F_{t-1} plus
+Delta_t(y, x) with |Delta_t| <= sup |phi_t'| p_{t-1}(x) E[|R_t| | Y_{t-1} = x]. (Y_{t-1}, R_t) is jointly Gaussian,
+so inside the window (|x - m| <= K sd) that conditional mean is at most |E R_t| + (K + 1) sd(R_t) <= rho_t =
+|r_t . mean| + 30 sd(R_t) (r_t bounded above with its rounding), and p_{t-1} <= 1 / (s_{t-1} sqrt(2 pi)) (W_{t-1}
+is independent of S_{t-2}): each node's bounds widen by rho_t e^-1/2 / (2 pi s_t^2 s_{t-1}). R_{t-1}'s dependence
+on W_{t-2} (regression slope <= sd(R_{t-1}) / s_{t-2}, the rest independent) tilts the middle factor of (1):
 |a_{t-1}| is replaced by |a_{t-1}| + sd(R_{t-1}) / s_{t-2} in tau. With probability >= 1 - 2 Phi(-30) per atom,
 |E_j| <= |e_j . mean| + 30 sd(E_j) (both bounded above with the rounding of the subtraction), so
 each break b_j = thr_j / lam_j moves by at most delta_j in Y's units; delta_j also holds the program's rounding of
@@ -82,6 +83,7 @@ from scipy import special
 
 from .. import diagnostics as D
 from ..operators import VEC
+from . import markov
 from .formula import SLACK, And, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, junction, tree_size
 from .methods import Bounds, Component, Context, PlanBounds
 
@@ -523,8 +525,8 @@ def build(ctx: Context, comp: Component) -> Chain2 | None:
     if any(bases[v].family != "gaussian" or nodes[bases[v].draw].op != "gaussian" for v in supports[-1]):
         return None
     tree, _ = tree_size(comp.formula, MAX_TREE)
-    if tree > MAX_TREE:
-        return None
+    if tree > MAX_TREE or markov.build(ctx, comp) is not None:
+        return None  # (a scalar chain is markov's, also where BUILDERS leaves it out)
     step_of_support = {s: t for t, s in enumerate(supports)}
     step_of_atom = {a: step_of_support[supp[a]] for a in atoms}
     safe: list[list[Formula]] = [[] for _ in range(T)]
