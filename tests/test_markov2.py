@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy import stats
@@ -77,8 +78,8 @@ def _mc_di(acc: np.ndarray, lo: np.ndarray, hi: np.ndarray, p0: float, v0: float
     return pr, max(np.sqrt(pr * (1 - pr) / n), 1.0 / n)
 
 
-def test_ar2_is_tight_and_contains_the_truth() -> None:
-    T = 20
+@pytest.mark.parametrize("T", [20, 50])
+def test_ar2_is_tight_and_contains_the_truth(T: int) -> None:
     r = _prog(AR2).query({"lo": [-3.0] * T, "hi": [3.0] * T, "a": 1.2, "b": -0.5, "q": 1.0, "m": 0.0})
     assert r.method.startswith("markov2"), (r.method, r.notes)
     assert r.upper_bound - r.lower_bound < 1e-4

@@ -105,7 +105,7 @@ MAX_PANELS = 400
 MAX_WORK = 40_000_000  # kernel values at one level, all rows
 LEVEL0_WORK = 12_000_000
 CHUNK_DOUBLES = 6_000_000
-MAX_DENSE = 20_000_000  # coefficient-matrix entries (rows x atoms x draws) built at once
+MAX_DENSE = 4_000_000  # coefficient-matrix entries (rows x atoms x draws) built at once (atoms x draws: at most)
 MAX_TREE = 200_000
 MIN_CONJUNCTS = 3
 MIN_STEPS = 3
@@ -543,6 +543,8 @@ def build(ctx: Context, comp: Component) -> Chain2 | None:
         fresh = sorted(supports[t] - (supports[t - 1] if t else frozenset()))
         cols.extend(fresh)
         col_start.append(len(cols))
+    if len(atoms) * len(cols) > MAX_DENSE:
+        return None
     col_of = {v: k for k, v in enumerate(cols)}
     index = {a: k for k, a in enumerate(atoms)}
     base_atom = [-1] * T
