@@ -189,32 +189,31 @@ class Chain2:
         C = np.where(bad[:, None, None], 0.0, C)
         cs = self.col_start
         d = C[:, self.base_atom]  # (B, T, V): Y_t = d_t . Z
+        # old parts (on S_{t-1}) regressed on d_{t-1} (t = 1) or on d_{t-1}, d_{t-2} (t >= 2), all steps at once
+        old = d * (np.arange(V)[None, :] < cs[:T, None])[None]  # cs[0] = 0: step 0 has no old part
+        vw = var[:, None, :]
+        u, w = d[:, :-1], d[:, :-2]
+        uu = np.sum(u * u * vw, axis=2)  # (B, T-1), for t = 1..T-1
+        du = np.sum(old[:, 1:] * u * vw, axis=2)
+        a1 = np.where(uu > 0, du / np.where(uu > 0, uu, 1.0), 0.0)
+        ww = np.sum(w * w * vw, axis=2)  # (B, T-2), for t = 2..T-1
+        uw = np.sum(u[:, 1:] * w * vw, axis=2)
+        dw = np.sum(old[:, 2:] * w * vw, axis=2)
+        uu2, du2 = uu[:, 1:], du[:, 1:]
+        det = uu2 * ww - uw * uw
+        ok = det > 1e-12 * uu2 * ww
+        sdet = np.where(ok, det, 1.0)
         a = np.zeros((B, T))
         b = np.zeros((B, T))
-        rr = np.zeros((B, T, V))  # |R_t|'s coefficients, rounding included
-        for t in range(1, T):
-            old = d[:, t].copy()
-            old[:, cs[t]:] = 0.0
-            u = d[:, t - 1]
-            uu = np.sum(u * u * var, axis=1)
-            du = np.sum(old * u * var, axis=1)
-            a1 = np.where(uu > 0, du / np.where(uu > 0, uu, 1.0), 0.0)
-            if t == 1:
-                a[:, 1] = a1
-                r = old - a1[:, None] * u
-                rr[:, 1] = np.abs(r) + 4 * EPS * (np.abs(old) + np.abs(a1[:, None] * u))
-                continue
-            w = d[:, t - 2]
-            ww = np.sum(w * w * var, axis=1)
-            uw = np.sum(u * w * var, axis=1)
-            dw = np.sum(old * w * var, axis=1)
-            det = uu * ww - uw * uw
-            ok = det > 1e-12 * uu * ww
-            sdet = np.where(ok, det, 1.0)
-            a[:, t] = np.where(ok, (du * ww - dw * uw) / sdet, a1)
-            b[:, t] = np.where(ok, (dw * uu - du * uw) / sdet, 0.0)
-            au, bw = a[:, t, None] * u, b[:, t, None] * w
-            rr[:, t] = np.abs(old - au - bw) + 4 * EPS * (np.abs(old) + np.abs(au) + np.abs(bw))
+        a[:, 1:] = a1
+        a[:, 2:] = np.where(ok, (du2 * ww - dw * uw) / sdet, a1[:, 1:])
+        b[:, 2:] = np.where(ok, (dw * uu2 - du2 * uw) / sdet, 0.0)
+        au = np.zeros((B, T, V))
+        bw = np.zeros((B, T, V))
+        au[:, 1:] = a[:, 1:, None] * u
+        bw[:, 2:] = b[:, 2:, None] * w
+        rr = np.abs(old - au - bw) + 4 * EPS * (np.abs(old) + np.abs(au) + np.abs(bw))  # |R_t|'s coefficients
+        rr[:, 0] = 0.0
         grow = 1 + (V + 4) * EPS
         sig_r = np.sqrt(np.sum(rr * rr * var[:, None, :], axis=2)) * grow
         rho_r = (np.sum(rr * np.abs(mean[:, None, :]), axis=2) * grow + K_MISMATCH * sig_r) * (1 + 1e-9)
