@@ -2107,3 +2107,17 @@ def markov_work_stopped(level: int) -> str:
     """The note when a level of the Gauss-Markov recursion made more kernel entries than its estimate allowed."""
     return (f"the Gauss-Markov recursion's level {level} needed far more kernel entries than estimated and "
             "stopped; that part is left at the coarser bound")
+# --- inference/markov2.py (order-2 Gauss-Markov chains)
+
+
+def markov2_not_a_chain() -> str:
+    """The note when a component shaped like an order-2 chain is not one for some parameter values."""
+    return ("for these values the steps' comparisons do not follow an order-2 Gauss-Markov chain (a state of two "
+            "coupled values with fresh noise each step, read along one direction); the built-in bound is used")
+
+
+def markov2_too_costly(level: int, work: float) -> str:
+    """The note when a level of the order-2 Gauss-Markov recursion would cost too much to run."""
+    return (f"the order-2 Gauss-Markov recursion's level {level} would evaluate {work:.3g} kernel values (the "
+            "per-step noise is small against the corridor, so the grid must be fine); that level was skipped "
+            "and the built-in bound stands")
