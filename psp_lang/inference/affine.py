@@ -63,13 +63,17 @@ class SymDet:
     """Synthetic deterministic nodes the plan adds (coefficients, offsets), with folding and sharing."""
 
     def __init__(self, ir: IRProgram) -> None:
-        self.ops = [n.op for n in ir.nodes]
-        self.args = [n.args for n in ir.nodes]
-        self.levels = [n.level for n in ir.nodes]
-        self.attrs: list[object] = [n.attr for n in ir.nodes]
+        nodes = ir.nodes
+        self.ops = [n.op for n in nodes]
+        self.args = [n.args for n in nodes]
+        self.levels = [n.level for n in nodes]
+        self.attrs: list[object] = [n.attr for n in nodes]
+        # per node: a constant's value as a double (bools and ints too, as ``is_const`` reads them), else None
+        self.cval: list[float | None] = [float(n.attr) if n.op == "const" else None  # type: ignore[arg-type]
+                                         for n in nodes]
         self.consts: dict[float, int] = {}
         self.cse: dict[tuple[str, tuple[int, ...]], int] = {}
-        for n in ir.nodes:
+        for n in nodes:
             if n.op == "const" and n.type != "bool":
                 self.consts.setdefault(float(n.value), n.id)
 
@@ -86,11 +90,12 @@ class SymDet:
         self.args.append(args)
         self.levels.append(level)
         self.attrs.append(attr)
+        self.cval.append(float(attr) if op == "const" else None)  # type: ignore[arg-type]
         return len(self.ops) - 1
 
     def is_const(self, ref: int, v: float) -> bool:
         """Whether a node is the constant v."""
-        return self.ops[ref] == "const" and float(self.attrs[ref]) == v  # type: ignore[arg-type]
+        return self.cval[ref] == v
 
     def op(self, op: str, *args: int) -> int:
         """The node of op(args): folded when the args are constants, shared when it exists already."""
@@ -101,26 +106,40 @@ class SymDet:
         return ref
 
     def _op(self, op: str, args: tuple[int, ...]) -> int:
-        if op == "mul":
+        cv = self.cval
+        if len(args) == 2:
             a, b = args
-            if self.is_const(a, 1.0):
-                return b
-            if self.is_const(b, 1.0):
-                return a
-            if self.is_const(a, 0.0) or self.is_const(b, 0.0):
-                return self.const(0.0)
-        if op in ("add", "sub") and self.is_const(args[1], 0.0):
-            return args[0]
-        if op == "add" and self.is_const(args[0], 0.0):
-            return args[1]
-        if all(self.ops[a] == "const" for a in args):
-            vals = [float(self.attrs[a]) for a in args]  # type: ignore[arg-type]
-            quick = _PY_FOLD.get(op)
-            if quick is not None:  # IEEE double arithmetic, as numpy's (overflow gives inf, no exception)
-                return self.const(quick(*vals))
-            with np.errstate(all="ignore"):
-                return self.const(float(VEC[op](*vals)))
-        return self._add(op, args, max(self.levels[a] for a in args))
+            ca, cb = cv[a], cv[b]
+            if op == "mul":
+                if ca == 1.0:
+                    return b
+                if cb == 1.0:
+                    return a
+                if ca == 0.0 or cb == 0.0:
+                    return self.const(0.0)
+            elif op in ("add", "sub"):
+                if cb == 0.0:
+                    return a
+                if op == "add" and ca == 0.0:
+                    return b
+            if ca is None or cb is None:
+                la, lb = self.levels[a], self.levels[b]
+                return self._add(op, args, la if la > lb else lb)
+            vals = [ca, cb]
+        elif len(args) == 1:
+            c = cv[args[0]]
+            if c is None:
+                return self._add(op, args, self.levels[args[0]])
+            vals = [c]
+        else:
+            if not all(cv[a] is not None for a in args):
+                return self._add(op, args, max(self.levels[a] for a in args))
+            vals = [cv[a] for a in args]  # type: ignore[misc]
+        quick = _PY_FOLD.get(op)
+        if quick is not None:  # IEEE double arithmetic, as numpy's (overflow gives inf, no exception)
+            return self.const(quick(*vals))
+        with np.errstate(all="ignore"):
+            return self.const(float(VEC[op](*vals)))
 
 
 #: constant folds done in Python floats: the same IEEE double results as VEC's (no NaN ordering, no division)

@@ -23,7 +23,7 @@ class DetEval:
         self.size = n + 1  # the last slot holds a constant 0 for "no such entry"
         self.zero = n
         base = np.zeros(self.size)
-        depth = np.zeros(n, dtype=np.int64)
+        depth = [0] * n
         groups: dict[tuple[int, str], list[int]] = defaultdict(list)
         param_nodes: dict[str, tuple[list[int], list[int]]] = defaultdict(lambda: ([], []))
         for i in range(n):
@@ -40,9 +40,14 @@ class DetEval:
                 param_nodes[name][0].append(i)
                 param_nodes[name][1].append(0 if idx is None else idx)
             else:
-                d = 1 + max((depth[a] for a in args[i]), default=0)
+                ai = args[i]
+                if len(ai) == 2:
+                    da, db = depth[ai[0]], depth[ai[1]]
+                    d = 1 + (da if da > db else db)
+                else:
+                    d = 1 + max((depth[a] for a in ai), default=0)
                 depth[i] = d
-                groups[(int(d), op)].append(i)
+                groups[(d, op)].append(i)
         self.base = base
         self.params = {k: (np.array(v[0]), np.array(v[1])) for k, v in param_nodes.items()}
         self.steps = []
