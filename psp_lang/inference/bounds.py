@@ -27,7 +27,17 @@ from ..limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE
 from . import blocks, branch, condition, convolve, discrete, hierarchical, markov, polytope
 from .covariance import CovTables
 from .evaluate import GuardedLiteral, TemplateEval
-from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, independent_groups, tree_size
+from .formula import (
+    EXACT_1D_MAX_ATOMS,
+    And,
+    Formula,
+    Kind,
+    Or,
+    atom_set,
+    independent_groups,
+    memo_scope,
+    tree_size,
+)
 from .grid import grid_bounds, grid_vars
 from .hunter import candidate_pairs, hunter_tree, worth_extra
 from .methods import Builder, Component, ComponentMethod, Context, PlanBounds
@@ -156,6 +166,11 @@ class BoundPlan:
 
 def build_bound_plan(plan: Plan) -> BoundPlan:
     """Decide, once per plan, how each independent component of the conjuncts is bounded (see BoundPlan)."""
+    with memo_scope():  # the builders and the templates each read the same formulas' atoms and sizes
+        return _build_bound_plan(plan)
+
+
+def _build_bound_plan(plan: Plan) -> BoundPlan:
     conj = [f for f, _ in plan.conjuncts]
     members = independent_groups([formula_draws(plan, f) for f in conj])
     kinds = []

@@ -6,8 +6,10 @@ The data types every stage of the bound engine reads (``Formula``, ``Atom``), th
 
 from __future__ import annotations
 
+import threading
 from collections import defaultdict
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -144,7 +146,35 @@ def det_set(f: Formula) -> set[int]:
     return _leaf_ids(f)[1]
 
 
+_memo = threading.local()  # .leaves / .trees: the memo of the innermost ``memo_scope`` of this thread, or None
+
+
+@contextmanager
+def memo_scope() -> Iterator[None]:
+    """Within the block, ``atom_set``, ``det_set`` and ``tree_size`` remember their answer per formula object
+    (formulas are immutable; each memo entry holds its formula, so no id is reused while the block runs): the
+    plan-time builders each ask them of the same component formulas. Nested scopes share the outer memo."""
+    if getattr(_memo, "leaves", None) is not None:
+        yield
+        return
+    _memo.leaves, _memo.trees = {}, {}
+    try:
+        yield
+    finally:
+        _memo.leaves = _memo.trees = None
+
+
 def _leaf_ids(f: Formula) -> tuple[set[int], set[int]]:
+    memo = getattr(_memo, "leaves", None)
+    if memo is None:
+        return _walk_leaves(f)
+    got = memo.get(id(f))
+    if got is None or got[0] is not f:
+        got = memo[id(f)] = (f, *_walk_leaves(f))
+    return set(got[1]), set(got[2])  # copies: callers may change theirs
+
+
+def _walk_leaves(f: Formula) -> tuple[set[int], set[int]]:
     atoms: set[int] = set()
     dets: set[int] = set()
     seen: set[int] = set()
@@ -194,9 +224,15 @@ def tree_size(f: Formula, limit: int) -> tuple[int, int]:
     size of its DAG: each distinct and/or/not once, with one per edge to its children (so a leaf read by many
     parents, an atom shared by many steps, counts per read, as in the tree; only shared and/or/not nodes,
     a value read twice per step, make the tree larger). Both are counted on the DAG."""
+    memo = getattr(_memo, "trees", None)
+    got = memo.get((id(f), limit)) if memo is not None else None
+    if got is not None and got[0] is f:
+        return got[1], got[2]
     tree, seen = _postorder(f, 1, lambda kids: min(limit + 1, 1 + sum(kids)))
     dag = 1 + sum(1 + len(g.children) if isinstance(g, (And, Or)) else 2 if isinstance(g, Not) else 0
                   for g in seen.values())
+    if memo is not None:
+        memo[(id(f), limit)] = (f, tree, dag)
     return tree, dag
 
 
