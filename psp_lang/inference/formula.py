@@ -224,15 +224,17 @@ def tree_size(f: Formula, limit: int) -> tuple[int, int]:
     size of its DAG: each distinct and/or/not once, with one per edge to its children (so a leaf read by many
     parents, an atom shared by many steps, counts per read, as in the tree; only shared and/or/not nodes,
     a value read twice per step, make the tree larger). Both are counted on the DAG."""
+    # the saturating count is min(limit + 1, the true tree size) (by induction over the DAG), so one count
+    # with limit L answers every limit <= L, and every limit if it did not saturate
     memo = getattr(_memo, "trees", None)
-    got = memo.get((id(f), limit)) if memo is not None else None
-    if got is not None and got[0] is f:
-        return got[1], got[2]
+    got = memo.get(id(f)) if memo is not None else None
+    if got is not None and got[0] is f and (limit <= got[1] or got[2] <= got[1]):
+        return min(limit + 1, got[2]), got[3]
     tree, seen = _postorder(f, 1, lambda kids: min(limit + 1, 1 + sum(kids)))
     dag = 1 + sum(1 + len(g.children) if isinstance(g, (And, Or)) else 2 if isinstance(g, Not) else 0
                   for g in seen.values())
     if memo is not None:
-        memo[(id(f), limit)] = (f, tree, dag)
+        memo[id(f)] = (f, limit, tree, dag)
     return tree, dag
 
 

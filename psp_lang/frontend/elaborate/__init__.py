@@ -53,7 +53,16 @@ class Elaborator(Statements):
     """The whole elaborator: every part's methods, the dispatch on node classes and the driver."""
     def expr(self, e: A.Expr) -> Value:
         """The value of an expression, dispatched on its node class."""
-        match e:  # the commonest kinds first
+        kind = type(e)  # the commonest kinds first, by identity (cheaper than class patterns)
+        if kind is A.Name:
+            return self.expr_name(e)  # type: ignore[arg-type]
+        if kind is A.Index:
+            return self.index(e)  # type: ignore[arg-type]
+        if kind is A.Binary:
+            return self.binary(e)  # type: ignore[arg-type]
+        if kind is A.Num:
+            return self.expr_num(e)  # type: ignore[arg-type]
+        match e:
             case A.Name():
                 return self.expr_name(e)
             case A.Num():

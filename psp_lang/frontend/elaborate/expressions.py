@@ -89,23 +89,32 @@ class Expressions(Scopes):
     def binary(self, e: A.Binary) -> Scalar:
         """A left-deep chain `a + b - c < d ...` with a loop over its operators (no recursion per term),
         in the same order as the recursion: left operand, right operand, operator."""
-        if not isinstance(e.left, A.Binary):  # the common case, without the list
-            left = self.scalar(self.expr(e.left), e.left.span, D.elab_left_operand(e.op))
-            right = self.scalar(self.expr(e.right), e.right.span, D.elab_right_operand(e.op))
-            return self.combine(e, left, right)
+        if type(e.left) is not A.Binary:  # the common case, without the list
+            lv = self.expr(e.left)
+            left = lv if type(lv) is Scalar else self.scalar(lv, e.left.span, D.elab_left_operand(e.op))
+            rv = self.expr(e.right)
+            right = rv if type(rv) is Scalar else self.scalar(rv, e.right.span, D.elab_right_operand(e.op))
+            return self.combine(e, left, right)  # type: ignore[arg-type]
         spine = [e]
         while isinstance(spine[-1].left, A.Binary):
             spine.append(spine[-1].left)  # type: ignore[arg-type]
         first = spine[-1].left
         left = self.scalar(self.expr(first), first.span, D.elab_left_operand(spine[-1].op))
         for b in reversed(spine):
-            right = self.scalar(self.expr(b.right), b.right.span, D.elab_right_operand(b.op))
-            left = self.combine(b, left, right)
+            rv = self.expr(b.right)
+            right = rv if type(rv) is Scalar else self.scalar(rv, b.right.span, D.elab_right_operand(b.op))
+            left = self.combine(b, left, right)  # type: ignore[arg-type]
         return left
 
     def combine(self, e: A.Binary, left: Scalar, right: Scalar) -> Scalar:
         """One binary operator applied to two scalars, its operand types checked."""
         op = e.op
+        lt, rt = left.ty, right.ty
+        if lt == "double" and rt == "double":  # the common case: no bool operand, a double result
+            opname = ARITH_OPS.get(op) or CMP_OPS.get(op)
+            if opname is not None and opname != "mod":
+                return Scalar("bool" if op in CMP_OPS else "double",
+                              self.node(opname, "bool" if op in CMP_OPS else "double", (left.ref, right.ref), e.span))
         if op in ("&&", "||"):
             for v, sub in ((left, e.left), (right, e.right)):
                 if v.ty != "bool":
