@@ -7,7 +7,7 @@ scalar draw); coefficients and offsets are deterministic nodes that ``SymDet`` a
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -242,7 +242,7 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
                 f = combine(a, b, 1 if op == "add" else -1)
                 zero_side = any(not g.terms and sym.is_const(g.offset, 0.0) for g in (a, b))
                 if n.type != "int" and not zero_side:  # a double add rounds (ints are exact)
-                    f = replace(f, exact=False)
+                    f.exact = False  # (f is combine's new form, read by no one yet)
         elif op == "neg":
             a = form_of(n.args[0])
             if a is not None:
@@ -254,7 +254,7 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
             elif nodes[y].level != RANDOM and form_of(x) is not None:
                 f = scale(form_of(x), y)  # type: ignore[arg-type]
             if f is not None and n.type == "int":  # an int product is exact
-                f = replace(f, exact=form_of(x).exact and form_of(y).exact)  # type: ignore[union-attr]
+                f.exact = form_of(x).exact and form_of(y).exact  # type: ignore[union-attr]  # (scale's new form)
             else:
                 reason = D.affine_product_of_random()
         elif op == "div":

@@ -186,8 +186,10 @@ def _build_bound_plan(plan: Plan) -> BoundPlan:
         cf: Formula = conj[mem[0]] if len(mem) == 1 else And(tuple(conj[i] for i in mem))
         comp_formulas.append(cf)
         comp = Component(ci, tuple(mem), cf, tuple(plan.conjuncts[i][1] for i in mem), plan.negated)
-        method = None if plan.formula_only else next((m for m in (b(ctx, comp) for b in BUILDERS) if m is not None),
-                                                     None)
+        # a component the built-in exact method measures exactly (one Gaussian direction) is no builder's:
+        # not offered to them (Figure 2's 10,000 one-step components)
+        method = None if plan.formula_only or _gauss_one_dim(plan, cf) else \
+            next((m for m in (b(ctx, comp) for b in BUILDERS) if m is not None), None)
         if method is not None:
             kinds.append("method")
             taken[ci] = method
@@ -246,6 +248,19 @@ def _build_bound_plan(plan: Plan) -> BoundPlan:
                      single_conj=single_conj, chains=chain_plan, planar=planar_infos, grids=grids,
                      methods=taken, kinds=[_kind_name(k, taken.get(i)) for i, k in enumerate(kinds)], cut=[i for i, k in enumerate(kinds) if k == "cut"],
                      overflow=OverflowCheck.of(plan))
+
+
+def _gauss_one_dim(plan: Plan, f: Formula) -> bool:
+    """Whether the built-in kinds measure f exactly as a "whole" component on one Gaussian direction: every
+    atom a Gaussian comparison of one direction (at most EXACT_1D_MAX_ATOMS), the formula not cut for size."""
+    tree, dag = tree_size(f, MAX_FORMULA_TREE)
+    if tree > MAX_FORMULA_TREE or (tree > MAX_SHARED_TREE and tree > 2 * dag):
+        return False
+    ids = atom_set(f)
+    if not ids or len(ids) > EXACT_1D_MAX_ATOMS:
+        return False
+    atoms = [plan.atoms[a] for a in ids]
+    return all(a.kind == Kind.GAUSS for a in atoms) and len({dir_key(a) for a in atoms}) == 1
 
 
 def _chain_candidates(plan: Plan, mem: list[int]) -> np.ndarray:

@@ -214,46 +214,41 @@ def _prepare(plan: Plan, t: Template) -> None:
     """Index arrays into the deterministic values, so a query only gathers and computes."""
     n, npos = t.atom_ids.shape
     atoms = plan.atoms
-    t.thr = np.array([[atoms[a].threshold for a in row] for row in t.atom_ids], dtype=np.int64).reshape(n, npos)
+    rows = t.atom_ids.tolist()  # Python ints: indexing the atom list with numpy scalars is slow
+    t.thr = np.array([[atoms[a].threshold for a in row] for row in rows], dtype=np.int64).reshape(n, npos)
     zero = plan.det.zero  # the value table's constant-0 slot
-    t.mag = np.array([[atoms[a].mag if atoms[a].mag >= 0 else zero for a in row] for row in t.atom_ids],
+    t.mag = np.array([[atoms[a].mag if atoms[a].mag >= 0 else zero for a in row] for row in rows],
                      dtype=np.int64).reshape(n, npos)
-    t.exact = np.array([[atoms[a].exact for a in row] for row in t.atom_ids], dtype=bool).reshape(n, npos)
-    t.big = np.array([[atoms[a].big if atoms[a].big >= 0 else zero for a in row] for row in t.atom_ids],
+    t.exact = np.array([[atoms[a].exact for a in row] for row in rows], dtype=bool).reshape(n, npos)
+    t.big = np.array([[atoms[a].big if atoms[a].big >= 0 else zero for a in row] for row in rows],
                      dtype=np.int64).reshape(n, npos)
-    coef = np.full((n, npos), -1, dtype=np.int64)
-    for i, row in enumerate(t.atom_ids):
-        for p, a in enumerate(row):
-            at = atoms[a]
-            coef[i, p] = at.lin[0][1] if len(at.lin) == 1 else plan.sym.const(1.0)
-    t.coef = coef
+    one = plan.sym.const(1.0)
+    t.coef = np.array([[atoms[a].lin[0][1] if len(atoms[a].lin) == 1 else one for a in row] for row in rows],
+                      dtype=np.int64).reshape(n, npos)
     # per canonical direction: mean, covariance index arrays (gauss) or family parameters (other)
     for p in range(npos):
         dn = t.dir_of[p]
         if dn in t.directions:
             continue
-        first = atoms[t.atom_ids[0, p]]
+        first = atoms[rows[0][p]]
         d = Direction(first.kind, p)
         if first.kind == Kind.GAUSS:
             if dir_key(first)[0] == "var":
-                vs = np.array([[atoms[row[p]].lin[0][0]] for row in t.atom_ids], dtype=np.int64).reshape(n, 1)
-                cs = np.full((n, 1), plan.sym.const(1.0), dtype=np.int64)
+                vs = np.array([[atoms[row[p]].lin[0][0]] for row in rows], dtype=np.int64).reshape(n, 1)
+                cs = np.full((n, 1), one, dtype=np.int64)
             else:  # rows may have different term counts: padded with a variable that has no mass
-                lins = [atoms[row[p]].lin for row in t.atom_ids]
+                lins = [atoms[row[p]].lin for row in rows]
                 k = max(len(lin) for lin in lins)
-                vs = np.full((n, k), t.cov.padding, dtype=np.int64)
-                cs = np.full((n, k), plan.det.zero, dtype=np.int64)
-                for i, lin in enumerate(lins):
-                    if lin:
-                        arr = np.array(lin, dtype=np.int64)
-                        vs[i, :len(lin)], cs[i, :len(lin)] = arr[:, 0], arr[:, 1]
+                pad_v, pad_c = [t.cov.padding] * k, [plan.det.zero] * k
+                vs = np.array([[v for v, _ in lin] + pad_v[len(lin):] for lin in lins], dtype=np.int64).reshape(n, k)
+                cs = np.array([[c for _, c in lin] + pad_c[len(lin):] for lin in lins], dtype=np.int64).reshape(n, k)
             d.vars, d.coefs, d.means = vs, cs, t.cov.mean[vs]
             d.cmv = np.concatenate([cs, d.means, t.cov.var_nodes(vs)], axis=1)  # one gather
         elif first.kind == Kind.OTHER:
             d.family = plan.bases[first.lin[0][0]].family
-            d.params = np.array([list(plan.bases[atoms[row[p]].lin[0][0]].args) for row in t.atom_ids],
+            d.params = np.array([list(plan.bases[atoms[row[p]].lin[0][0]].args) for row in rows],
                                 dtype=np.int64)
         elif first.kind == Kind.BERN:
-            d.p = np.array([atoms[row[p]].threshold for row in t.atom_ids], dtype=np.int64)
+            d.p = np.array([atoms[row[p]].threshold for row in rows], dtype=np.int64)
         t.directions[dn] = d
 

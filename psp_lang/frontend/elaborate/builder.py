@@ -16,6 +16,7 @@ from ...source import Span
 from .state import State
 from .values import Fatal
 
+_SIMPLIFIED = frozenset(("and", "or", "not", "add", "sub", "mul", "div"))  # the ops ``simplify`` may rewrite
 _SYMBOL = {"add": "+", "sub": "-", "mul": "*", "div": "/", "idiv": "/", "mod": "%"}
 
 
@@ -55,22 +56,32 @@ class Builder(State):
 
     def node(self, op: str, ty: str, args: tuple[int, ...], span: Span, attr: Attr = None) -> int:
         """The node of an operation: a new draw, a folded constant, a simplified or a shared node."""
-        self.tick(span)
+        if self.ops >= self.max_unroll:
+            self.tick(span)  # stops here
+        self.ops += 1  # (``tick``, inline)
         nodes = self.nodes
         if op in DRAW_OPS:
             ref = len(nodes)
             nodes.append(Node(ref, op, ty, args, RANDOM, attr, span, self.ctx, ref))
             return ref
         level, witness = CONST, -1
-        for a in args:
-            n = nodes[a]
-            if n.level > level:
+        if len(args) == 2:  # (the common case, unrolled: the first operand of the highest level gives the witness)
+            n, m = nodes[args[0]], nodes[args[1]]
+            if m.level > n.level:
+                n = m
+            if n.level > CONST:
                 level, witness = n.level, n.witness
+        else:
+            for a in args:
+                n = nodes[a]
+                if n.level > level:
+                    level, witness = n.level, n.witness
         if level == CONST:
             return self.const(self.fold(op, ty, [nodes[a].attr for a in args], span), ty)
-        simplified = self.simplify(op, args)
-        if simplified is not None:
-            return simplified
+        if op in _SIMPLIFIED:
+            simplified = self.simplify(op, args)
+            if simplified is not None:
+                return simplified
         key = (op, args, attr)
         got = self.cse.get(key)
         if got is None:
@@ -143,7 +154,7 @@ def compact(nodes: list[Node], output: int) -> tuple[list[Node], int]:
     live = bytearray(len(nodes))
     live[output] = 1
     for n in reversed(nodes):
-        if live[n.id]:
+        if live[n.id] and n.args:
             for a in n.args:
                 live[a] = 1
     new_id = [-1] * len(nodes)
@@ -153,7 +164,9 @@ def compact(nodes: list[Node], output: int) -> tuple[list[Node], int]:
             new_id[n.id] = len(out)
             n.id = len(out)
             out.append(n)
+    remap = new_id.__getitem__
     for n in out:
-        n.args = tuple(new_id[a] for a in n.args)
+        if n.args:
+            n.args = tuple(map(remap, n.args))
         n.witness = new_id[n.witness] if n.witness >= 0 else -1
     return out, new_id[output]

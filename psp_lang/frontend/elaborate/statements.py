@@ -45,7 +45,10 @@ class Statements(Draws):
                 value = self.default_value(ty)
             else:
                 value = self.rhs(s.init, s.tilde, s.name)
-                value = self.convert(value, ty, s.init.span, D.elab_initial_value(s.name))
+                if ty.dims is None and type(value) is Scalar and _stores(value.ty, ty.base):
+                    value = Scalar(ty.base, value.ref)  # (``convert``'s answer, without building its message)
+                else:
+                    value = self.convert(value, ty, s.init.span, D.elab_initial_value(s.name))
         except Abort:
             self.scopes[-1].setdefault(s.name, Binding(POISON, s.name_span))
             raise
@@ -107,8 +110,11 @@ class Statements(Draws):
                 return
             target = b.value
             if isinstance(target, Scalar):
-                value = self.convert(value, A.TypeRef(target.ty, None, s.span), s.value.span,
-                                     f"assignment to '{s.target}'")
+                if type(value) is Scalar and _stores(value.ty, target.ty):
+                    value = Scalar(target.ty, value.ref)  # (``convert``'s answer, without its type and message)
+                else:
+                    value = self.convert(value, A.TypeRef(target.ty, None, s.span), s.value.span,
+                                         f"assignment to '{s.target}'")
             elif isinstance(target, Arr):
                 value = self.convert(value, A.TypeRef(target.base, tuple(target.shape), s.span),  # type: ignore[arg-type]
                                      s.value.span,
@@ -207,6 +213,11 @@ class Statements(Draws):
                 self.ctx = outer_ctx
             if len(self.diags) > errors_before:
                 break  # the same error would repeat in every iteration
+
+
+def _stores(have: str, want: str) -> bool:
+    """Whether a scalar of type ``have`` is stored as ``want`` unchanged (int widens to double)."""
+    return have == want or (have == "int" and want == "double")
 
 
 def range_len(start: int, stop: int, step: int) -> int:
