@@ -6,6 +6,7 @@ read once the program is elaborated (``compact``).
 
 from __future__ import annotations
 
+import itertools
 import math
 
 from ... import diagnostics as D
@@ -150,23 +151,23 @@ def fold_text(op: str, vals: list[object]) -> str:
 
 
 def compact(nodes: list[Node], output: int) -> tuple[list[Node], int]:
-    """Drop the nodes the output does not read, renumbering the rest in order."""
+    """Drop the nodes the output does not read, renumbering the rest in order (node ids are positions)."""
     live = bytearray(len(nodes))
     live[output] = 1
     for n in reversed(nodes):
-        if live[n.id] and n.args:
+        if n.args and live[n.id]:
             for a in n.args:
                 live[a] = 1
+    out = list(itertools.compress(nodes, live))
     new_id = [-1] * len(nodes)
-    out: list[Node] = []
-    for n in nodes:
-        if live[n.id]:
-            new_id[n.id] = len(out)
-            n.id = len(out)
-            out.append(n)
+    for k, n in enumerate(out):
+        new_id[n.id] = k
+    first_moved = next((k for k, n in enumerate(out) if n.id != k), len(out))
     remap = new_id.__getitem__
-    for n in out:
+    for n in out[first_moved:]:  # before the first dropped node, ids (and so args and witnesses) stay
+        n.id = new_id[n.id]
         if n.args:
             n.args = tuple(map(remap, n.args))
-        n.witness = new_id[n.witness] if n.witness >= 0 else -1
+        if n.witness >= 0:
+            n.witness = new_id[n.witness]
     return out, new_id[output]
