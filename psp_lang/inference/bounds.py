@@ -19,6 +19,7 @@ import time
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
@@ -239,15 +240,42 @@ def _build_bound_plan(plan: Plan) -> BoundPlan:
             c = ChainPart(ci, mem_a, sel, np.searchsorted(mem_a, pa[sel]), np.searchsorted(mem_a, pb[sel]))
             edge[sel] = c.lb - c.la == 1
             chains.append(c)
+    any_plain = "chain" in kinds
+
+    def conj_templates() -> TemplateSet:
+        return TemplateSet.of(plan, cov, [conj[i] for i in chained], chained, len(conj))
+
+    def pair_templates() -> TemplateSet:
+        return TemplateSet.of(plan, cov, [Or((conj[a], conj[b])) for a, b in pairs])
+
+    # only planar components: their chains are a fallback for a singular plane, built if a query meets one
     chain_plan = Chains(
-        conjuncts=TemplateSet.of(plan, cov, [conj[i] for i in chained], chained, len(conj)),
-        pairs=TemplateSet.of(plan, cov, [Or((conj[a], conj[b])) for a, b in pairs]),
-        pair_a=pa, pair_b=pb, chain_edge=edge, members=chains, any_plain="chain" in kinds)
+        conjuncts=conj_templates() if any_plain else _lazy_templates(conj_templates),
+        pairs=pair_templates() if any_plain else _lazy_templates(pair_templates),
+        pair_a=pa, pair_b=pb, chain_edge=edge, members=chains, any_plain=any_plain)
     return BoundPlan(plan=plan, comp_members=members, comp_formulas=comp_formulas,
                      whole=TemplateSet.of(plan, cov, whole, whole_ids, len(members)), single_comp=single_comp,
                      single_conj=single_conj, chains=chain_plan, planar=planar_infos, grids=grids,
                      methods=taken, kinds=[_kind_name(k, taken.get(i)) for i, k in enumerate(kinds)], cut=[i for i, k in enumerate(kinds) if k == "cut"],
                      overflow=OverflowCheck.of(plan))
+
+
+class _LazyTemplates:
+    """A TemplateSet built on first use: reading any of its attributes builds it (once)."""
+
+    def __init__(self, build: Callable[[], TemplateSet]) -> None:
+        self._build = build
+        self._built: TemplateSet | None = None
+
+    def __getattr__(self, name: str) -> object:
+        if self._built is None:
+            self._built = self._build()
+        return getattr(self._built, name)
+
+
+def _lazy_templates(build: Callable[[], TemplateSet]) -> TemplateSet:
+    """A stand-in for ``build()`` that builds it when first read (see _LazyTemplates)."""
+    return cast(TemplateSet, _LazyTemplates(build))
 
 
 def _gauss_one_dim(plan: Plan, f: Formula) -> bool:
