@@ -24,8 +24,10 @@ def paused() -> Iterator[None]:
         # the objects made meanwhile join the oldest generation at once (freeze, then unfreeze, moves every
         # tracked object there in O(1)): else the next young collection traverses all of them (0.1-0.3 s at
         # T = 10,000), and promotes them to be traversed again. A cycle among them is still collected by
-        # the next full collection; only the timing of collections changes.
-        gc.freeze()
-        gc.unfreeze()
+        # the next full collection; only the timing of collections changes. (Not when the application froze
+        # objects itself, e.g. before forking: unfreezing would undo that.)
+        if gc.get_freeze_count() == 0:
+            gc.freeze()
+            gc.unfreeze()
         if was_enabled:
             gc.enable()
