@@ -51,6 +51,11 @@ from .templates import Template, dir_key, formula_draws, make_templates
 BUILDERS: list[Builder] = [markov.build, discrete.build, convolve.build, hierarchical.build, branch.build,
                            condition.build, polytope.build, blocks.build]
 
+#: the builders that decline every component ``_gauss_one_dim`` accepts (each needs several directions,
+#: non-Gaussian draws or opaque atoms; checked on the whole test suite): those components skip them
+_DECLINE_ONE_DIM = frozenset((markov.build, discrete.build, convolve.build, hierarchical.build, branch.build,
+                              condition.build, polytope.build, blocks.build))
+
 PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
 MAX_FORMULA_TREE = 2_000_000  # a component whose formula, expanded as a tree, is larger is not templated ...
 MAX_SHARED_TREE = 10_000  # ... nor one above this that is more than twice its DAG (sub-formulas read twice)
@@ -187,10 +192,11 @@ def _build_bound_plan(plan: Plan) -> BoundPlan:
         cf: Formula = conj[mem[0]] if len(mem) == 1 else And(tuple(conj[i] for i in mem))
         comp_formulas.append(cf)
         comp = Component(ci, tuple(mem), cf, tuple(plan.conjuncts[i][1] for i in mem), plan.negated)
-        # a component the built-in exact method measures exactly (one Gaussian direction) is no builder's:
-        # not offered to them (Figure 2's 10,000 one-step components)
-        method = None if plan.formula_only or _gauss_one_dim(plan, cf) else \
-            next((m for m in (b(ctx, comp) for b in BUILDERS) if m is not None), None)
+        # a component the built-in exact method measures exactly (one Gaussian direction) is not offered to
+        # the builders known to decline it (Figure 2's 10,000 one-step components); any other builder is
+        offers = [b for b in BUILDERS if b not in _DECLINE_ONE_DIM] if _gauss_one_dim(plan, cf) else BUILDERS
+        method = None if plan.formula_only else next((m for m in (b(ctx, comp) for b in offers) if m is not None),
+                                                     None)
         if method is not None:
             kinds.append("method")
             taken[ci] = method
