@@ -19,6 +19,7 @@ import time
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
@@ -27,7 +28,17 @@ from ..limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE
 from . import blocks, branch, condition, convolve, discrete, hierarchical, markov, markov2, polytope
 from .covariance import CovTables
 from .evaluate import GuardedLiteral, TemplateEval
-from .formula import EXACT_1D_MAX_ATOMS, And, Formula, Kind, Or, atom_set, independent_groups, tree_size
+from .formula import (
+    EXACT_1D_MAX_ATOMS,
+    And,
+    Formula,
+    Kind,
+    Or,
+    atom_set,
+    independent_groups,
+    memo_scope,
+    tree_size,
+)
 from .grid import grid_bounds, grid_vars
 from .hunter import candidate_pairs, hunter_tree, worth_extra
 from .methods import Builder, Component, ComponentMethod, Context, PlanBounds
@@ -39,6 +50,11 @@ from .templates import Template, dir_key, formula_draws, make_templates
 #: the certified methods tried, in order, on each component before the built-in kinds (see ``methods``)
 BUILDERS: list[Builder] = [markov.build, markov2.build, discrete.build, convolve.build, hierarchical.build, branch.build,
                            condition.build, polytope.build, blocks.build]
+
+#: the builders that decline every component ``_gauss_one_dim`` accepts (each needs several directions,
+#: non-Gaussian draws or opaque atoms; checked on the whole test suite): those components skip them
+_DECLINE_ONE_DIM = frozenset((markov.build, discrete.build, convolve.build, hierarchical.build, branch.build,
+                              condition.build, polytope.build, blocks.build))
 
 PAIR_NEGLIGIBLE = 1e-13  # pairs whose failure bounds are below this are not evaluated (costs < 1e-13 each)
 MAX_FORMULA_TREE = 2_000_000  # a component whose formula, expanded as a tree, is larger is not templated ...
@@ -156,6 +172,11 @@ class BoundPlan:
 
 def build_bound_plan(plan: Plan) -> BoundPlan:
     """Decide, once per plan, how each independent component of the conjuncts is bounded (see BoundPlan)."""
+    with memo_scope():  # the builders and the templates each read the same formulas' atoms and sizes
+        return _build_bound_plan(plan)
+
+
+def _build_bound_plan(plan: Plan) -> BoundPlan:
     conj = [f for f, _ in plan.conjuncts]
     members = independent_groups([formula_draws(plan, f) for f in conj])
     kinds = []
@@ -171,7 +192,10 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
         cf: Formula = conj[mem[0]] if len(mem) == 1 else And(tuple(conj[i] for i in mem))
         comp_formulas.append(cf)
         comp = Component(ci, tuple(mem), cf, tuple(plan.conjuncts[i][1] for i in mem), plan.negated)
-        method = None if plan.formula_only else next((m for m in (b(ctx, comp) for b in BUILDERS) if m is not None),
+        # a component the built-in exact method measures exactly (one Gaussian direction) is not offered to
+        # the builders known to decline it (Figure 2's 10,000 one-step components); any other builder is
+        offers = [b for b in BUILDERS if b not in _DECLINE_ONE_DIM] if _gauss_one_dim(plan, cf) else BUILDERS
+        method = None if plan.formula_only else next((m for m in (b(ctx, comp) for b in offers) if m is not None),
                                                      None)
         if method is not None:
             kinds.append("method")
@@ -222,15 +246,55 @@ def build_bound_plan(plan: Plan) -> BoundPlan:
             c = ChainPart(ci, mem_a, sel, np.searchsorted(mem_a, pa[sel]), np.searchsorted(mem_a, pb[sel]))
             edge[sel] = c.lb - c.la == 1
             chains.append(c)
+    any_plain = "chain" in kinds
+
+    def conj_templates() -> TemplateSet:
+        return TemplateSet.of(plan, cov, [conj[i] for i in chained], chained, len(conj))
+
+    def pair_templates() -> TemplateSet:
+        return TemplateSet.of(plan, cov, [Or((conj[a], conj[b])) for a, b in pairs])
+
+    # only planar components: their chains are a fallback for a singular plane, built if a query meets one
     chain_plan = Chains(
-        conjuncts=TemplateSet.of(plan, cov, [conj[i] for i in chained], chained, len(conj)),
-        pairs=TemplateSet.of(plan, cov, [Or((conj[a], conj[b])) for a, b in pairs]),
-        pair_a=pa, pair_b=pb, chain_edge=edge, members=chains, any_plain="chain" in kinds)
+        conjuncts=conj_templates() if any_plain else _lazy_templates(conj_templates),
+        pairs=pair_templates() if any_plain else _lazy_templates(pair_templates),
+        pair_a=pa, pair_b=pb, chain_edge=edge, members=chains, any_plain=any_plain)
     return BoundPlan(plan=plan, comp_members=members, comp_formulas=comp_formulas,
                      whole=TemplateSet.of(plan, cov, whole, whole_ids, len(members)), single_comp=single_comp,
                      single_conj=single_conj, chains=chain_plan, planar=planar_infos, grids=grids,
                      methods=taken, kinds=[_kind_name(k, taken.get(i)) for i, k in enumerate(kinds)], cut=[i for i, k in enumerate(kinds) if k == "cut"],
                      overflow=OverflowCheck.of(plan))
+
+
+class _LazyTemplates:
+    """A TemplateSet built on first use: reading any of its attributes builds it (once)."""
+
+    def __init__(self, build: Callable[[], TemplateSet]) -> None:
+        self._build = build
+        self._built: TemplateSet | None = None
+
+    def __getattr__(self, name: str) -> object:
+        if self._built is None:
+            self._built = self._build()
+        return getattr(self._built, name)
+
+
+def _lazy_templates(build: Callable[[], TemplateSet]) -> TemplateSet:
+    """A stand-in for ``build()`` that builds it when first read (see _LazyTemplates)."""
+    return cast(TemplateSet, _LazyTemplates(build))
+
+
+def _gauss_one_dim(plan: Plan, f: Formula) -> bool:
+    """Whether the built-in kinds measure f exactly as a "whole" component on one Gaussian direction: every
+    atom a Gaussian comparison of one direction (at most EXACT_1D_MAX_ATOMS), the formula not cut for size."""
+    tree, dag = tree_size(f, MAX_FORMULA_TREE)
+    if tree > MAX_FORMULA_TREE or (tree > MAX_SHARED_TREE and tree > 2 * dag):
+        return False
+    ids = atom_set(f)
+    if not ids or len(ids) > EXACT_1D_MAX_ATOMS:
+        return False
+    atoms = [plan.atoms[a] for a in ids]
+    return all(a.kind == Kind.GAUSS for a in atoms) and len({dir_key(a) for a in atoms}) == 1
 
 
 def _chain_candidates(plan: Plan, mem: list[int]) -> np.ndarray:
