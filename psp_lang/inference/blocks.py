@@ -299,10 +299,11 @@ def _standardise(st: BlockStructure, vals: np.ndarray) -> tuple[list[_Std | None
         hi = np.where(st.hi_on, vals[:, st.hi], np.inf)
         mag = vals[:, st.mag]
         raw = np.concatenate([c.reshape(B, -1), mu.reshape(B, -1), S.reshape(B, -1),
-                              np.where(st.lo_on, lo, 0.0).reshape(B, -1), np.where(st.hi_on, hi, 0.0).reshape(B, -1),
-                              mag.reshape(B, -1)], axis=1)
+                              np.where(st.lo_on, lo, 0.0).reshape(B, -1), np.where(st.hi_on, hi, 0.0).reshape(B, -1)],
+                             axis=1)
         ab = np.abs(raw)
         good = np.all((ab < 1e100) & ((ab > 1e-100) | (ab == 0)), axis=1)  # finite, moderate: plain arithmetic
+        good &= np.all(np.abs(mag.reshape(B, -1)) < 1e100, axis=1)  # (mag is only added: any small one works)
         s0 = np.sqrt(S[:, :, 0, 0])
         s1 = np.where(st.dim2, np.sqrt(S[:, :, 1, 1]), 1.0)
         good &= np.all((S[:, :, 0, 0] > 0) & np.where(st.dim2, S[:, :, 1, 1] > 0, True), axis=1)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from .. import diagnostics as D
 from ..distributions import DRAW_OPS
 from ..ir.program import RANDOM, IRProgram, Node
-from .affine import Affine, BaseVar, SymDet, affine_forms
+from .affine import Affine, BaseVar, SymDet, affine_forms, diff_mag
 from .det_eval import DetEval
 from .formula import ORDER_OPS, And, Atom, AtomRef, DetRef, Formula, Kind, Not, Or, junction, nnf
 
@@ -109,7 +109,7 @@ def build_plan(ir: IRProgram) -> Plan:
             all(sym.is_const(c, 1.0) or sym.is_const(c, -1.0) for _, c in lin)
             and (sym.is_const(fx.offset, 0.0) or sym.is_const(fy.offset, 0.0))))
         # bounds on the magnitudes the arithmetic on the way passed through (see ``overflow``)
-        mag = sym.op("add", fx.mag if fx.mag >= 0 else sym.const(0.0), fy.mag if fy.mag >= 0 else sym.const(0.0))
+        mag = diff_mag(sym, fx, fy)  # (error variables both sides carry are merged signed first)
         big = sym.op("add", *(g.big if g.big >= 0 else sym.const(1.0 if g.terms else 0.0) for g in (fx, fy)))
         sides = [g for g in (fx, fy) if g.terms]
         inner = big if len(sides) != 1 else sides[0].inner if sides[0].inner >= 0 else sym.const(0.0)
