@@ -67,6 +67,7 @@ ErrTerm = tuple[int, int, int, int, int]
 
 MAX_ERR_TERMS = 12  # error variables one form carries signed (about four steps of a 2-D state's loop)
 MAX_HOPS = 200  # operations an error variable is carried signed before it joins the scalar part
+GROW_RESET = 12  # adds of two sides sharing variables after which a form's sum |c| is recomputed exactly
 
 
 @dataclass
@@ -88,6 +89,15 @@ class Affine:
     # det value): this value's own overflow is a monotone rounding to +-inf (see ``overflow``)
     inner: int = -1
     errs: tuple[ErrTerm, ...] = ()  # error variables carried signed, oldest first
+    # for the overflow check (Atom.big, Atom.inner): det nodes bounding sum |coef| of this form (cur), of it
+    # and every intermediate on the way (cbig), of every intermediate strictly before it (cinner); -1: a draw
+    # or a det value. Unlike ``big`` (a path sum, which compounds through a feedback loop), cbig is a max
+    # over the chain; cur is the sum over both sides of an add, recomputed exactly as sum |c| after
+    # GROW_RESET adds whose sides share variables (grow counts them), so it cannot compound either.
+    cur: int = -1
+    cbig: int = -1
+    cinner: int = -1
+    grow: int = 0
     sym: SymDet | None = field(default=None, repr=False, compare=False)  # where ``mag`` makes its node
     _mag: int = field(default=-1, repr=False, compare=False)
 
@@ -291,19 +301,32 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
             return det_form(ref)
         return forms.get(ref)
 
+    def cur_of(a: Affine) -> int:
+        return a.cur if a.cur >= 0 else (one if a.terms else zero)
+
+    def cbig_of(a: Affine) -> int:
+        return a.cbig if a.cbig >= 0 else cur_of(a)
+
     def combine(a: Affine, b: Affine, sign: float) -> Affine:
         terms = dict(a.terms)
+        shared = False
         for v, c in b.terms:
             cb = c if sign > 0 else sym.op("neg", c)
-            terms[v] = sym.op("add", terms[v], cb) if v in terms else cb
+            if v in terms:
+                terms[v], shared = sym.op("add", terms[v], cb), True
+            else:
+                terms[v] = cb
         off = sym.op("add" if sign > 0 else "sub", a.offset, b.offset)
         # this double add/sub rounds by <= eps |result|: its deterministic part is at most |off_a| + |off_b|
         # (and it is exact in the subnormal range)
         mag = sym.op("add", sym.op("add", mag_of(a), mag_of(b)),
                      sym.op("add", sym.op("abs", a.offset), sym.op("abs", b.offset)))
+        cur = sym.op("add", cur_of(a), cur_of(b))
+        before = sym.op("max", cbig_of(a), cbig_of(b))
         return Affine(off, tuple(sorted(terms.items())), mag, a.exact and b.exact,
                       sym.op("add", big_of(a), big_of(b)),  # >= both chains' bounds and sum |c_a + c_b|
-                      sym.op("max", big_of(a), big_of(b)), merge_errs(sym, a.errs, b.errs, sign), sym)
+                      sym.op("max", big_of(a), big_of(b)), errs=merge_errs(sym, a.errs, b.errs, sign), sym=sym,
+                      cur=cur, cbig=sym.op("max", before, cur), cinner=before, grow=max(a.grow, b.grow) + shared)
 
     def scale(a: Affine, k: int, rounds: bool = True) -> Affine:
         unit = sym.is_const(k, 1.0) or sym.is_const(k, -1.0)
@@ -315,8 +338,10 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
         big = sym.op("mul", big_of(a), sym.op("max", sym.const(1.0), ak))
         errs = tuple((v, sym.op("mul", c, k), sym.op("mul", e, ak), h + (0 if unit else 1), m)
                      for v, c, e, h, m in a.errs)
+        cur = sym.op("mul", ak, cur_of(a))
         return Affine(sym.op("mul", a.offset, k), tuple((v, sym.op("mul", c, k)) for v, c in a.terms), mag, exact,
-                      big, big_of(a), errs, sym)
+                      big, big_of(a), errs=errs, sym=sym, cur=cur, cbig=sym.op("max", cbig_of(a), cur),
+                      cinner=cbig_of(a), grow=a.grow)
 
     def boundary(ref: int, f: Affine) -> Affine:
         """Error variables kept signed at most MAX_ERR_TERMS and MAX_HOPS (older ones join the scalar part);
@@ -334,6 +359,10 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
             errs = errs + ((nvars[0], one, one, 0, rmag),)
             nvars[0] += 1
             rmag = zero
+        if f.grow >= GROW_RESET:  # sum |c| exactly (module docstring of the fields cur, cbig)
+            cur = _sum(sym, [sym.op("abs", c) for _, c in f.terms]) if f.terms else zero
+            before = f.cinner if f.cinner >= 0 else zero
+            f = replace(f, cur=cur, cbig=sym.op("max", before, cur), grow=0)
         if errs is f.errs and rmag == mag_of(f):
             return f
         return replace(f, rmag=rmag, errs=errs, sym=sym, _mag=-1)

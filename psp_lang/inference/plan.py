@@ -110,9 +110,10 @@ def build_plan(ir: IRProgram) -> Plan:
             and (sym.is_const(fx.offset, 0.0) or sym.is_const(fy.offset, 0.0))))
         # bounds on the magnitudes the arithmetic on the way passed through (see ``overflow``)
         mag = diff_mag(sym, fx, fy)  # (error variables both sides carry are merged signed first)
-        big = sym.op("add", *(g.big if g.big >= 0 else sym.const(1.0 if g.terms else 0.0) for g in (fx, fy)))
+        # (the chain maxima of sum |c|, not the path sums Affine.big: those compound through a feedback loop)
+        big = sym.op("add", *(g.cbig if g.cbig >= 0 else sym.const(1.0 if g.terms else 0.0) for g in (fx, fy)))
         sides = [g for g in (fx, fy) if g.terms]
-        inner = big if len(sides) != 1 else sides[0].inner if sides[0].inner >= 0 else sym.const(0.0)
+        inner = big if len(sides) != 1 else sides[0].cinner if sides[0].cinner >= 0 else sym.const(0.0)
         if fams <= {"gaussian"}:
             return Atom(ref, Kind.GAUSS, op, lin, thr, supports(lin), "", mag, exact, big, inner)
         if len(lin) == 1:
