@@ -174,3 +174,18 @@ def test_no_error_variables_without_feedback() -> None:
     params = json.load(open("examples/avoid_car_crash.params.json"))
     qp = prog.compiled(params)
     assert all(not f.errs for f in qp.plan.forms.values())
+
+
+@pytest.mark.parametrize("src,params,truth", [
+    # the lean path (evaluate.GuardedLiteral) took the atom's coefficient for the direction's: u = c sd, then
+    # t / c again; wrong wherever c != 1 and the mean is not 0 (it was reached where mag was 0: -x, x * k)
+    ("bool f(double m) { x = Gaussian(m, 1.0); return -x > 1.0; }", {"m": 0.5}, float(special.ndtr(-1.5))),
+    ("bool f(double k) { x = Gaussian(0.5, 1.0); return x * k > 1.0; }", {"k": 2.0}, 0.5),
+    ("bool f(double[] k, bool[] g) { bool ok = True; for (int i = 0; i < len(k); i++) {"
+     " double x ~ Gaussian(0.5, 1.0); ok = ok && (g[i] || x * k[i] > 1.0); } return ok; }",
+     {"k": [2.0, -3.0, 0.5], "g": [False, False, True]}, 0.5 * float(special.ndtr((-1 / 3 - 0.5)))),
+])
+def test_scaled_single_literals(src: str, params: dict[str, object], truth: float) -> None:
+    r = api.load(src).query(params)
+    assert r.lower_bound <= truth + 1e-12 and truth - 1e-12 <= r.upper_bound, (r.lower_bound, truth, r.upper_bound)
+    assert r.upper_bound - r.lower_bound < 1e-9

@@ -30,7 +30,8 @@ x: for a feedback loop x_t+1 = A x_t that grows like the path sums of A to the T
 (3) Cost. A form carries at most MAX_ERR_TERMS variables (the oldest, or any older than MAX_HOPS
     operations, are moved into the scalar part with (|c| + lam a) M: still a bound, by the triangle
     inequality): O(1) nodes per operation as before. ``Affine.mag`` is the node  rho + sum (|c| + lam a) M,
-    made on first use; a comparison's (``diff_mag``) merges its two sides' variables signed first.
+    made (``affine_forms``) for every form a method may read as a leaf before the plan's evaluator fixes the
+    node table; a comparison's (``diff_mag``) merges its two sides' variables signed first.
 (4) Subnormal range. Each rounding product or quotient adds 2^-1021 to the scalar part (the absolute
     2^-1075 of the program and of the engine's offset, in units of u); a form the program computes
     exactly (a bare draw, int arithmetic, scaling by +-1) adds nothing, so its mag stays the constant 0.
@@ -443,5 +444,12 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
         else:
             inner = next((why[a] for a in n.args if a in why), None)
             why[n.id] = inner or D.affine_why(op, n.span.line, reason)
+    # the mag of every form a method may read as a leaf (an argument of a comparison or of a node with no
+    # form) is made now, before the plan's evaluator fixes the node table
+    for n in nodes:
+        if n.level == RANDOM and n.id not in forms:
+            for arg in n.args:
+                if arg in forms:
+                    _ = forms[arg].mag
     return forms, bases, why
 

@@ -191,7 +191,7 @@ class GuardedLiteral:
     It computes exactly what ``TemplateEval`` computes on these rows (the moderate-magnitude branch of
     ``moments`` and ``standard_err`` with one term and no point mass, then ``closed_form`` and
     ``independent``), so results are identical; ``run`` returns, besides (p_lo, q_lo), the instances it
-    does not take (a magnitude outside [1e-100, 1e100], a non-finite value, the program's own rounding, a
+    does not take (a magnitude outside [1e-100, 1e100], a non-finite value, material program rounding, a
     point mass near its threshold or compared inexactly): those are bounded by ``TemplateEval`` on a
     subset of the template, as before. Soundness is therefore that of ``closed_form``: Phi of the
     standardised threshold, minus the certified rounding allowance of the standardisation and SLACK; a
@@ -265,23 +265,27 @@ class GuardedLiteral:
             # magnitude; below, h finite everywhere (so c != 0, var >= 0, t finite); per row only when this fails
             live = var > 0
             point = not live.all()  # some variance is 0 (Figure 2's first step): decided below, if it can be
-            easy = cmv.max() < 1e100 and np.where(cmv == 0, 1.0, cmv).min() > 1e-100 and not mag.any()
+            easy = cmv.max() < 1e100 and np.where(cmv == 0, 1.0, cmv).min() > 1e-100
             sd = np.sqrt(np.where(live, var, 1.0) if point else var)
-            u = c * sd
+            u = sd  # moments' u = c sd with the DIRECTION's coefficient: 1 (one variable); the atom's c divides t
             mean = u * (m / sd)
             absmean = np.abs(mean)
             sdd = np.sqrt(np.maximum(u * u, 0.0))
             a = t / c
             h = (a - mean) / sdd
-            dc = _GAMMA1 * (np.abs(a) + absmean) / sdd
-            easy = easy and bool(np.isfinite(h).all())
+            # the program's rounding, as standard_err adds it (m = |mag / c|); rows where it is material
+            # (standard_err notes it) or unknown go to TemplateEval
+            mr = np.where(c == 0, 0.0, np.abs(mag / c))
+            material = ~np.isfinite(mr) | (_GAMMA1 * mr > 1e-9 * sdd)
+            dc = _GAMMA1 * ((np.abs(a) + mr) + absmean) / sdd
+            easy = easy and bool(np.isfinite(h).all()) and not material.any()
             if easy:  # (there dc is finite and sdd > 0)
                 fine = live if point else None
                 err = 0.41 * dc + 0.5 * _GAMMA1
                 top = np.max(np.where(live, err, 0.0)) if point else err.max()
             else:
                 fine = (cmv.max(axis=0) < 1e100) & (np.where(cmv == 0, 1.0, cmv).min(axis=0) > 1e-100) \
-                    & (var > 0) & (c != 0) & (mag == 0) & ~np.isnan(t) & np.isfinite(h)
+                    & (var > 0) & (c != 0) & ~material & ~np.isnan(t) & np.isfinite(h)
                 err = np.where(np.isfinite(dc) & (sdd > 0), 0.41 * dc + 0.5 * _GAMMA1, 0.0)
                 top = np.max(np.where(fine, err, 0.0), initial=0.0)
             if top > SLACK:
