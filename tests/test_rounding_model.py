@@ -183,9 +183,55 @@ def test_no_error_variables_without_feedback() -> None:
     ("bool f(double k) { x = Gaussian(0.5, 1.0); return x * k > 1.0; }", {"k": 2.0}, 0.5),
     ("bool f(double[] k, bool[] g) { bool ok = True; for (int i = 0; i < len(k); i++) {"
      " double x ~ Gaussian(0.5, 1.0); ok = ok && (g[i] || x * k[i] > 1.0); } return ok; }",
-     {"k": [2.0, -3.0, 0.5], "g": [False, False, True]}, 0.5 * float(special.ndtr((-1 / 3 - 0.5)))),
+     {"k": [2.0, -3.0, 0.5], "g": [False, False, True]}, 0.5 * float(special.ndtr(-1 / 3 - 0.5))),
 ])
 def test_scaled_single_literals(src: str, params: dict[str, object], truth: float) -> None:
     r = api.load(src).query(params)
     assert r.lower_bound <= truth + 1e-12 and truth - 1e-12 <= r.upper_bound, (r.lower_bound, truth, r.upper_bound)
     assert r.upper_bound - r.lower_bound < 1e-9
+
+
+LOOP2 = """
+bool F(double a11, double a12, double a21, double a22, double[] b, double q, double[] hi)
+{
+  double p = 0.0;
+  double v = 0.0;
+  bool ok = True;
+  for (int k = 0; k < len(b); k++)
+  {
+    double w ~ Gaussian(0.0, q);
+    double pn = a11 * p + a12 * v + b[k];
+    double vn = a21 * p + a22 * v + w;
+    p = pn;
+    v = vn;
+    ok = ok && p < hi[k];
+  }
+  return ok;
+}
+"""
+
+
+@pytest.mark.parametrize("case", range(4))
+def test_property_loops_whose_rounding_is_material(case: int) -> None:
+    # offsets 1e4..1e9 and noise a few hundred ulps of them: the program's rounding moves the answer by
+    # percents; the thresholds sit 2.2 sd above the program's own median, computed in doubles
+    rng = np.random.default_rng(100 + case)
+    T, n = 20, 100_000
+    A = rng.uniform(-0.8, 0.8, 4)
+    scale = 10.0 ** rng.uniform(4, 9)
+    b = rng.uniform(0.5, 1.0, T) * scale
+    q = (scale * 2e-16 * 10 ** rng.uniform(1.8, 3.2)) ** 2
+    W = np.random.default_rng(case).normal(0.0, np.sqrt(q), (T, n))
+    p, v, P = np.zeros(n), np.zeros(n), []
+    for k in range(T):
+        pn = A[0] * p + A[1] * v + b[k]
+        vn = A[2] * p + A[3] * v + W[k]
+        p, v = pn, vn
+        P.append(p)
+    Pm = np.array(P)
+    hi = np.median(Pm, axis=1) + 2.2 * Pm.std(axis=1)
+    m = float(np.all(Pm < hi[:, None], axis=0).mean())
+    se = float(np.sqrt(m * (1 - m) / n)) + 1e-9
+    r = api.load(LOOP2).query({"a11": A[0], "a12": A[1], "a21": A[2], "a22": A[3], "b": b.tolist(), "q": q,
+                               "hi": hi.tolist()})
+    assert r.lower_bound <= m + 4 * se and m - 4 * se <= r.upper_bound, (r.lower_bound, m, r.upper_bound)
