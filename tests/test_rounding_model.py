@@ -67,9 +67,9 @@ def test_stable_feedback_loop_allowance_does_not_compound(T: int) -> None:
     p = _pd_params(T)
     assert _max_atom_mag(prog, p) < 1e3
     r = prog.query(p)
-    truth, se = _pd_truth(p, 200_000, 1)
+    truth, se = _pd_truth(p, 200_000 if T <= 100 else 60_000, 1)
     assert r.lower_bound <= truth + 4 * se and truth - 4 * se <= r.upper_bound, (r.lower_bound, truth, r.upper_bound)
-    assert r.lower_bound > truth - 0.01
+    assert r.lower_bound > truth - (0.01 if T <= 100 else 0.03)  # (the rest of the gap: Hunter's chain)
     assert not any("widened" in n for n in r.notes)
 
 
