@@ -2099,3 +2099,9 @@ def part_unbounded(line: int, method: str) -> str:
     return (f"line {line}: the {method} method could not bound this part for these values (an outcome "
             f"decided by the program's rounding or underflow, or one no piece of the method could certify); "
             f"it contributes [0, 1]")
+
+
+# --- inference/affine.py (the rounding model of affine forms)
+def affine_mag_after_seal() -> str:
+    """Internal error: a form's rounding magnitude was first asked for after the plan's evaluator was built."""
+    return "internal: the rounding magnitude of this affine form was not made before the plan was sealed"

@@ -111,6 +111,8 @@ class Affine:
             return self.rmag
         if self._mag < 0:
             assert self.sym is not None
+            if self.sym.sealed:  # a node made now would be past the evaluator's table (or alias its zero slot)
+                raise RuntimeError(D.affine_mag_after_seal())
             self._mag = _total(self.sym, self.rmag, self.errs)
         return self._mag
 
@@ -208,6 +210,7 @@ class SymDet:
         self.attrs: list[object] = [n.attr for n in ir.nodes]
         self.consts: dict[float, int] = {}
         self.cse: dict[tuple[str, tuple[int, ...]], int] = {}
+        self.sealed = False  # set once the plan's evaluator is built on these nodes
         for n in ir.nodes:
             if n.op == "const" and n.type != "bool":
                 self.consts.setdefault(float(n.value), n.id)

@@ -174,6 +174,7 @@ def build_plan(ir: IRProgram) -> Plan:
             atoms[i] = Atom(a.node, a.kind, a.op, a.lin, a.threshold, a.draws | {-1}, a.reason, a.mag, a.exact, a.big,
                             a.inner)
     det = DetEval(sym.ops, sym.args, sym.levels, sym.attrs, {p.name: p.shape for p in ir.params})
+    sym.sealed = True  # (Affine.mag of a form no leaf reads would need a new node: refused from now on)
     plan = Plan(ir, sym, det, bases, atoms, top)
     plan.forms = forms
     plan.node_formula = memo
