@@ -87,7 +87,8 @@ class Affine:
     # the program's intermediates can overflow only where some |variable| >= (max double / 2) / big
     big: int = -1
     # det node bounding sum |coef| of every intermediate strictly before this value (-1: none, a draw or a
-    # det value): this value's own overflow is a monotone rounding to +-inf (see ``overflow``)
+    # det value): this value's own overflow is a monotone rounding to +-inf (see ``overflow``); the same
+    # node as cinner (a chain maximum)
     inner: int = -1
     errs: tuple[ErrTerm, ...] = ()  # error variables carried signed, oldest first
     # for the overflow check (Atom.big, Atom.inner): det nodes bounding sum |coef| of this form (cur), of it
@@ -329,7 +330,7 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
         before = sym.op("max", cbig_of(a), cbig_of(b))
         return Affine(off, tuple(sorted(terms.items())), mag, a.exact and b.exact,
                       sym.op("add", big_of(a), big_of(b)),  # >= both chains' bounds and sum |c_a + c_b|
-                      sym.op("max", big_of(a), big_of(b)), errs=merge_errs(sym, a.errs, b.errs, sign), sym=sym,
+                      before, errs=merge_errs(sym, a.errs, b.errs, sign), sym=sym,  # (inner: as cinner)
                       cur=cur, cbig=sym.op("max", before, cur), cinner=before, grow=max(a.grow, b.grow) + shared)
 
     def scale(a: Affine, k: int, rounds: bool = True) -> Affine:
@@ -344,7 +345,7 @@ def affine_forms(ir: IRProgram, sym: SymDet) -> tuple[dict[int, Affine], list[Ba
                      for v, c, e, h, m in a.errs)
         cur = sym.op("mul", ak, cur_of(a))
         return Affine(sym.op("mul", a.offset, k), tuple((v, sym.op("mul", c, k)) for v, c in a.terms), mag, exact,
-                      big, big_of(a), errs=errs, sym=sym, cur=cur, cbig=sym.op("max", cbig_of(a), cur),
+                      big, cbig_of(a), errs=errs, sym=sym, cur=cur, cbig=sym.op("max", cbig_of(a), cur),
                       cinner=cbig_of(a), grow=a.grow)
 
     def boundary(ref: int, f: Affine) -> Affine:
