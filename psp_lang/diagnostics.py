@@ -2121,3 +2121,8 @@ def markov2_too_costly(level: int, work: float) -> str:
     return (f"the order-2 Gauss-Markov recursion's level {level} would evaluate {work:.3g} kernel values (the "
             "per-step noise is small against the corridor, so the grid must be fine); that level was skipped "
             "and the built-in bound stands")
+
+# --- inference/affine.py (the rounding model of affine forms)
+def affine_mag_after_seal() -> str:
+    """Internal error: a form's rounding magnitude was first asked for after the plan's evaluator was built."""
+    return "internal: the rounding magnitude of this affine form was not made before the plan was sealed"
