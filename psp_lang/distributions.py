@@ -191,22 +191,102 @@ def normal_cdfs(m: np.ndarray, s: np.ndarray, x: np.ndarray) -> CdfQuad:
     return lt, cdf, sf, ge
 
 
+#: below this, a cdf's argument is so small that the first term of its series is exact to ~1e-280 relative,
+#: and scipy's own evaluation (of x * rate, or of a subnormal x) may have lost all of its digits
+TINY_ARG = 1e-280
+#: the largest real that rounds to 0.0 (ties to even): a draw below it is held as 0.0 by the program
+UNDERFLOW_EDGE = 2.0**-1075
+_LOG_UNDERFLOW_EDGE = -1075 * float(np.log(2.0))
+
+
+def _tiny_power_cdf(log_x: np.ndarray, a: np.ndarray, log_c: np.ndarray) -> np.ndarray:
+    """exp(a log x - log c): the leading term c^-1 x^a of a cdf near 0 (Gamma: P(k, z) = z^k / Gamma(k + 1)
+    (1 + O(z)); Beta: I_x(a, b) = x^a / (a B(a, b)) (1 + O((a + b + 1) x))), computed from log x so that a
+    subnormal or underflowing x keeps its digits."""
+    with np.errstate(all="ignore"):
+        return np.minimum(np.exp(a * log_x - log_c), 1.0)  # type: ignore[no-any-return]
+
+
+def _patch(cdf: np.ndarray, sf: np.ndarray, where: np.ndarray, lead: Callable[..., np.ndarray],
+           *arrays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """cdf and sf with ``lead(*arrays)`` and its complement at the entries ``where`` (computed there only)."""
+    shape = np.broadcast_shapes(cdf.shape, where.shape, *(np.shape(a) for a in arrays))
+    cdf, sf = np.array(np.broadcast_to(cdf, shape)), np.array(np.broadcast_to(sf, shape))
+    w = np.broadcast_to(where, shape)
+    v = lead(*(np.broadcast_to(a, shape)[w] for a in arrays))
+    cdf[w], sf[w] = v, 1.0 - v
+    return cdf, sf
+
+
 def _beta_cdfs(args: Arrays, x: np.ndarray) -> CdfQuad:
     a, b = args
     xc = np.clip(x, 0.0, 1.0)
-    return _continuous(special.betainc(a, b, xc), special.betaincc(a, b, xc))  # not betainc(b, a, 1 - x): 1 - x rounds
+    cdf, sf = special.betainc(a, b, xc), special.betaincc(a, b, xc)  # not betainc(b, a, 1 - x): 1 - x rounds
+    with np.errstate(all="ignore"):
+        tiny = (xc > 0) & (xc * (a + b + 1.0) < TINY_ARG)  # near 0: the series' first term, from log x
+        if np.any(tiny):
+            cdf, sf = _patch(cdf, sf, tiny, lambda x_, a_, b_: _tiny_power_cdf(
+                np.log(x_), a_, np.log(a_) + special.betaln(a_, b_)), xc, a, b)
+        # a subnormal x with a + b so large that the first term is not enough: scipy loses digits there
+        lost = (xc > 0) & (xc < 2.0**-1022) & ~tiny
+        if np.any(lost):
+            cdf, sf = np.where(lost, np.nan, cdf), np.where(lost, np.nan, sf)
+    return _continuous(cdf, sf)
 
 
 def _gamma_cdfs(args: Arrays, x: np.ndarray) -> CdfQuad:
     k, rate = args
-    xc = np.maximum(x, 0.0) * rate
-    return _continuous(special.gammainc(k, xc), special.gammaincc(k, xc))
+    xp = np.maximum(x, 0.0)
+    xc = xp * rate
+    cdf, sf = special.gammainc(k, xc), special.gammaincc(k, xc)
+    with np.errstate(all="ignore"):
+        tiny = (xp > 0) & (xc < TINY_ARG)  # x * rate may underflow: the series' first term, from log x + log rate
+        if np.any(tiny):
+            cdf, sf = _patch(cdf, sf, tiny, lambda x_, k_, r_: _tiny_power_cdf(
+                np.log(x_) + np.log(r_), k_, special.gammaln(k_ + 1.0)), xp, k, rate)
+    return _continuous(cdf, sf)
 
 
 def _exponential_cdfs(args: Arrays, x: np.ndarray) -> CdfQuad:
     (rate,) = args
-    xc = np.maximum(x, 0.0) * rate
-    return _continuous(-np.expm1(-xc), np.exp(-xc))
+    xp = np.maximum(x, 0.0)
+    xc = xp * rate
+    cdf, sf = -np.expm1(-xc), np.exp(-xc)
+    with np.errstate(all="ignore"):
+        tiny = (xp > 0) & (xc < TINY_ARG)
+        if np.any(tiny):
+            cdf, sf = _patch(cdf, sf, tiny, lambda x_, r_: np.exp(np.log(x_) + np.log(r_)), xp, rate)
+    return _continuous(cdf, sf)
+
+
+def rounded_end_masses(op: str, args: Arrays) -> tuple[np.ndarray, np.ndarray] | None:
+    """For a continuous family with a finite support end, the probabilities that the program's double of a
+    draw IS that end: Pr(fl(U) = 0) = Pr(U < 2^-1075) (round to nearest, a tie at 2^-1075 going to the even
+    0.0 has probability 0) and, for Beta, Pr(fl(U) = 1) = Pr(U > 1 - 2^-54) = I_{2^-54}(b, a) (the doubles
+    below 1 are 2^-53 apart); None for families without such ends. Computed from the leading series term
+    (see ``_tiny_power_cdf``; exact to ~1e-280 relative) where the family allows it, else by scipy at the
+    edge scaled exactly by a power of two; NaN where neither is exact (Beta with a + b > 1e43) or the
+    parameters are invalid."""
+    with np.errstate(all="ignore"):
+        if op == "gamma":
+            k, rate = (np.asarray(v, dtype=float) for v in args)
+            lead = _tiny_power_cdf(_LOG_UNDERFLOW_EDGE + np.log(rate), k, special.gammaln(k + 1.0))
+            # else rate 2^-1075 >= 1e-280 / 2 is a normal double, computed exactly by ldexp
+            lo = np.where(rate * 2.0**-1074 < TINY_ARG, lead, special.gammainc(k, np.ldexp(rate, -1075)))
+            return lo, np.zeros_like(lo)
+        if op == "exponential":
+            (rate,) = (np.asarray(v, dtype=float) for v in args)
+            lo = np.where(rate * 2.0**-1074 < TINY_ARG, np.exp(_LOG_UNDERFLOW_EDGE + np.log(rate)),
+                          -np.expm1(-np.ldexp(rate, -1075)))
+            return lo, np.zeros_like(lo)
+        if op == "beta":
+            a, b = (np.asarray(v, dtype=float) for v in args)
+            lo = np.where((a + b + 1.0) * 2.0**-1074 < TINY_ARG,
+                          _tiny_power_cdf(np.full_like(a, _LOG_UNDERFLOW_EDGE), a, np.log(a) + special.betaln(a, b)),
+                          np.nan)  # a + b > 1e43: not computed (the caller declines)
+            hi = special.betainc(b, a, 2.0**-54)  # Pr(1 - U < 2^-54), an exact double argument
+            return lo, hi
+    return None
 
 
 def _poisson_cdfs(args: Arrays, x: np.ndarray) -> CdfQuad:

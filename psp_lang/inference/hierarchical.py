@@ -77,7 +77,7 @@ import numpy as np
 from scipy import special
 
 from .. import diagnostics as D
-from ..distributions import BY_OP, DRAW_OPS, family_of_op
+from ..distributions import BY_OP, DRAW_OPS, family_of_op, rounded_end_masses
 from ..ir.program import CONST, DET, RANDOM, IRProgram, Node, ParamInfo, ParamRef
 from ..operators import interval as op_interval
 from .affine import BaseVar, SymDet
@@ -192,6 +192,7 @@ class _Spec:
     bern: dict[str, np.ndarray] = field(default_factory=dict)
     n_atoms: int = 0
     formula: object = None  # the compiled formula (see _compile)
+    student_num: int = -1  # closed "student": the value-table column of c in X = Gaussian(m, c / U)
     atom_line: list[int] = field(default_factory=list)
     size: int = 1  # formula nodes
 
@@ -349,6 +350,8 @@ def _try(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> _Spec | None
                  const_vals, slot[u] if u in slot else n_slots, steps, slot[zero])
     if u not in slot:  # u itself is not read by any evaluated node (a closed form): a spare slot
         spec.n_slots += 1
+    if closed == "student":
+        spec.student_num = ir.nodes[readers[0]].args[0]
     spec.n_atoms = len(used)
     spec.atom_line = [ir2.nodes[atoms[a].node].span.line for a in used]
     spec.size = tree_size(shape, MAX_FORMULA)[0]
@@ -361,7 +364,8 @@ def _try(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> _Spec | None
                       "m": pad([r[2] for r in g_rows]), "v": pad([r[3] for r in g_rows]),
                       "t": np.array([slot[r[4]] for r in g_rows]), "mag": np.array([slot[r[5]] for r in g_rows]),
                       "inexact": np.array([not r[6] for r in g_rows]),
-                      "below": np.array([r[7] in _BELOW for r in g_rows]), "terms": np.array([T])}
+                      "below": np.array([r[7] in _BELOW for r in g_rows]),
+                      "strict": np.array([r[7] in ("lt", "gt") for r in g_rows]), "terms": np.array([T])}
     by_fam: dict[str, list[tuple[int, list[int], int, int, bool, str, int]]] = defaultdict(list)
     for r in o_rows:
         by_fam[r[1]].append((r[0], r[2], r[3], r[4], r[5], r[6], r[7]))
@@ -605,9 +609,37 @@ def _cells(spec: _Spec, args: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarra
         gt[:, 0] = np.where(pt[:, 0], 1.0, gt[:, 0])
     else:
         le[:, 0], gt[:, 0] = 0.0, 1.0  # continuous: no mass at (or below) the support's lower end
-    mass = np.where(le[:, :-1] < 0.5, le[:, 1:] - le[:, :-1], gt[:, :-1] - gt[:, 1:])
+    ends = rounded_end_masses(spec.u_family, [p[:, 0] for p in prm])
+    if ends is None:
+        mass = np.where(le[:, :-1] < 0.5, le[:, 1:] - le[:, :-1], gt[:, :-1] - gt[:, 1:])
+        mass = np.where(np.isfinite(mass), np.maximum(mass, 0.0), np.nan)
+        return edges[:, :-1], edges[:, 1:], mass
+    return _point_cells(edges, le, gt, ends)
+
+
+def _point_cells(edges: np.ndarray, le: np.ndarray, gt: np.ndarray,
+                 ends: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cells of a draw whose program value rounds to a support end with positive probability: the point
+    cells {0} (mass m0 = Pr(U < 2^-1075)) and, for Beta, {1} (m1 = Pr(U > 1 - 2^-54)), then each cell
+    (e_k, e_k+1] less those ranges, whose program values lie in [max(e_k, 2^-1074), min(e_k+1, 1 - 2^-53)]
+    (rounding is monotone and 2^-1074, 1 - 2^-53 are the doubles next to the ends). Where an end's mass is
+    not computed (NaN) or not needed, the cells keep their ends (they contain the rounded values anyway)."""
+    m0, m1 = (np.asarray(e, dtype=float).reshape(-1, 1) for e in ends)
+    top = edges[:, -1:] == 1.0  # Beta
+    use0, use1 = np.isfinite(m0) & (m0 > 0), np.isfinite(m1) & (m1 > 0) & top
+    m0, m1 = np.where(use0, m0, 0.0), np.where(use1, m1, 0.0)
+    lo, hi = edges[:, :-1], edges[:, 1:]
+    lo = np.where(use0, np.maximum(lo, 2.0**-1074), lo)
+    hi = np.where(use1, np.minimum(hi, 1.0 - 2.0**-53), hi)
+    by_le = np.minimum(le[:, 1:], 1.0 - m1) - np.maximum(le[:, :-1], m0)
+    by_gt = np.minimum(gt[:, :-1], 1.0 - m0) - np.maximum(gt[:, 1:], m1)
+    mass = np.where(le[:, :-1] < 0.5, by_le, by_gt)
     mass = np.where(np.isfinite(mass), np.maximum(mass, 0.0), np.nan)
-    return edges[:, :-1], edges[:, 1:], mass
+    lo = np.where(hi < lo, hi, lo)  # an empty cell (mass 0): any point of it
+    zero, one = np.zeros_like(m0), np.ones_like(m1)
+    return (np.concatenate([zero, lo, np.where(use1, one, 0.0)], axis=1),
+            np.concatenate([zero, hi, np.where(use1, one, 0.0)], axis=1),
+            np.concatenate([m0, mass, m1], axis=1))
 
 
 class HierarchicalMethod:
@@ -661,7 +693,7 @@ class HierarchicalMethod:
     def _per_row(self, K: int) -> int:
         """Doubles one row of the batch holds at K cells: the interval table, the Gaussian terms, the atoms."""
         spec = self.spec
-        cells = 1 if spec.closed else K + 2 * TAIL_DIGITS + 2
+        cells = 1 if spec.closed else K + 2 * TAIL_DIGITS + 4  # (and the point cells at the support's ends)
         terms = int(spec.gauss["c"].size) if spec.gauss else 0
         return cells * (2 * spec.n_slots + 12 * terms + 24 * spec.n_atoms + 8)
 
@@ -716,12 +748,27 @@ class HierarchicalMethod:
             allow = SLACK + 2 * (C + 1) * CDF_TRUST + 1e-15 * (spec.size + C)
             p = np.sum(m * lo, axis=1) - allow
             q = np.sum(m * (1.0 - hi), axis=1) - allow
+            if spec.closed == "student":  # the runs where c / U is inf or NaN: undefined, either outcome
+                w = self._student_overflow(vals)
+                p, q = p - w, q - w
             bad_row = nan_mass | np.isnan(p) | np.isnan(q)
         if bad_row.any():
             notes.add(D.hier_cell_widened(spec.line))
         p = np.where(bad_row, 0.0, np.maximum(p, 0.0))
         q = np.where(bad_row, 0.0, np.maximum(q, 0.0))
         return np.minimum(p, 1.0), np.minimum(q, 1.0)
+
+    def _student_overflow(self, vals: np.ndarray) -> np.ndarray:
+        """An upper bound on Pr(the program's c / U is inf or NaN): fl(U) >= 2 |c| / max double keeps
+        |c / U| <= max double / 2, and fl(U) <= x only if U <= x + spacing(x), so Pr(U <= x') with
+        x' = 4 |c| / max double + 2^-1073 bounds it (U's exact cdf; NaN parameters give NaN, declined)."""
+        spec = self.spec
+        fam = BY_OP[spec.u_family]
+        assert fam.cdfs is not None
+        c = np.abs(vals[:, spec.student_num])
+        x = 4.0 * (c / np.finfo(float).max) + 2.0**-1073
+        x = np.where(np.isfinite(x), x, np.inf)
+        return fam.cdfs([vals[:, a] for a in spec.u_args], x)[1]  # type: ignore[no-any-return]
 
     def _gauss(self, LO: np.ndarray, HI: np.ndarray, plo: np.ndarray, phi: np.ndarray,
                bad: np.ndarray) -> dict[str, np.ndarray]:
@@ -751,13 +798,15 @@ class HierarchicalMethod:
         # above-type atom Pr(Z > d) is Pr(-Z < -d), by symmetry
         x_lo = np.where(below, Dl - band, -(Dh + band))
         x_hi = np.where(below, Dh + band, -(Dl - band))
+        strict = g["strict"][None, :, None]
         lows, highs = [], []
         for V in (Vl, Vh):
             s = np.sqrt(V)
             live = s > 0
             sl = np.where(live, s, 1.0)
-            lows.append(np.where(live, special.ndtr(x_lo / sl), (x_lo > 0).astype(float)))
-            highs.append(np.where(live, special.ndtr(x_hi / sl), (x_hi >= 0).astype(float)))
+            # V = 0: Z = 0, and the atom is 0 < x (strict) or 0 <= x, with x_lo <= x <= x_hi
+            lows.append(np.where(live, special.ndtr(x_lo / sl), np.where(strict, x_lo > 0, x_lo >= 0).astype(float)))
+            highs.append(np.where(live, special.ndtr(x_hi / sl), np.where(strict, x_hi > 0, x_hi >= 0).astype(float)))
         plo[:, g["pos"], :] = np.minimum(*lows)
         phi[:, g["pos"], :] = np.maximum(*highs)
         return {"x_lo": x_lo, "x_hi": x_hi, "Vl": Vl, "Vh": Vh, "cl": cl, "ch": ch, "vl": vl, "vh": vh,
@@ -780,6 +829,11 @@ class HierarchicalMethod:
         band = np.where(inexact[None, :, None],
                         8 * np.finfo(float).eps * (np.maximum(np.abs(bl), np.abs(bh)) + np.where(mag > 0, mag, 0.0)), 0.0)
         bl, bh = bl - band, bh + band
+        b0l, b0h = bl, bh  # the threshold's range, before the draw's own rounding
+        if fam_op not in ("nbinom", "poisson"):  # a continuous draw is held as its nearest double R: R <= b only
+            # if U < b + spacing(b), R >= b only if U > b - spacing(b) (spacing(0) = 2^-1074 included)
+            bl = bl - (np.spacing(np.abs(bl)) + 2.0**-1074)
+            bh = bh + (np.spacing(np.abs(bh)) + 2.0**-1074)
         below_x = np.where(pos_c, below[None, :, None], ~below[None, :, None])  # c < 0 flips the comparison
         pl = [LO[:, prm[:, j], :] for j in range(prm.shape[1])]
         ph = [HI[:, prm[:, j], :] for j in range(prm.shape[1])]
@@ -815,6 +869,8 @@ class HierarchicalMethod:
             highs.append(np.where(below_x, np.where(strict, q_hi[0], q_hi[1]), np.where(strict, q_lo[2], q_lo[3])))
             point_mass.append((q_lo[1], q_lo[0], q_hi[1]))  # Pr(X <= b_lo), Pr(X < b_lo), Pr(X <= b_hi)
         lo_all, hi_all = np.minimum.reduce(lows), np.maximum.reduce(highs)
+        if fam_op in ("gamma", "exponential", "beta"):
+            lo_all, hi_all = _end_clamps(fam_op, pl, ph, dims, b0l, b0h, below_x, strict, lo_all, hi_all)
         eq = np.asarray(g["eq"])
         if eq.any():  # X == b: Pr(X <= b) - Pr(X < b); over the box, sup <= sup - inf and inf >= inf - sup
             le_lo = np.minimum.reduce([c[0] for c in point_mass])
@@ -828,6 +884,55 @@ class HierarchicalMethod:
             hi_all = np.where(eq[None, :, None], np.where(ne, 1.0 - e_lo, e_hi), hi_all)
         plo[:, pos, :], phi[:, pos, :] = lo_all, hi_all
         bad[:, pos, :] |= ~ok
+
+
+def _end_clamps(fam_op: str, pl: list[np.ndarray], ph: list[np.ndarray], dims: list[int], b0l: np.ndarray,
+                b0h: np.ndarray, below_x: np.ndarray, strict: np.ndarray, lo: np.ndarray,
+                hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The point masses of the program's double R at the support's ends (``rounded_end_masses``: m0 =
+    Pr(R = 0), and for Beta m1 = Pr(R = 1)), their smallest values over the parameter box's corners, bound
+    the atom R op b for every b in [b0l, b0h]: R <= b holds when R = 0 (b >= 0), R < b too (b > 0); R > b,
+    R >= b fail there (b >= 0, resp. b > 0); symmetrically at 1 for b < 1 (resp. b <= 1). So lows rise to
+    m0 (m1) and highs fall to 1 - m0 (1 - m1) where those hold; the band-widened cdfs miss exactly these."""
+    if fam_op == "exponential":
+        return lo, hi  # m0 = rate 2^-1075 < 1e-15 for every finite rate: nothing to gain
+    shape = lo.shape
+    below = np.broadcast_to(below_x, shape)
+    st = np.broadcast_to(strict, shape)
+    at0 = np.where(st, b0l > 0, b0l >= 0)  # below: R = 0 satisfies it for every b
+    not0 = np.where(st, b0l >= 0, b0l > 0)  # above: R = 0 fails it for every b
+    at1 = np.where(st, b0h < 1, b0h <= 1)  # above: R = 1 satisfies it
+    not1 = np.where(st, b0h <= 1, b0h < 1)  # below: R = 1 fails it
+    # where an end can hold 1e-15 or more (a small shape; skipping a clamp is only looser): m0 <~ (2^-1075
+    # scale)^k, scale = rate (Gamma) or a + b (Beta); m1 <~ (2^-54 (a + b))^b
+    with np.errstate(all="ignore"):
+        scale = np.log(ph[1]) if fam_op == "gamma" else np.log(ph[0] + ph[1] + 1.0)
+        small0 = pl[0] * (745.2 - scale) < 40.0
+        small1 = pl[1] * (37.5 - scale) < 40.0 if fam_op == "beta" else np.zeros(shape, dtype=bool)
+    need = np.broadcast_to(small0, shape) & ((below & at0) | (~below & not0)) \
+        | np.broadcast_to(small1, shape) & ((~below & at1) | (below & not1))
+    if not need.any():
+        return lo, hi
+    m0 = np.ones(int(need.sum()))
+    m1 = np.ones_like(m0)
+    for corner in range(1 << len(dims)):
+        args = list(pl)
+        for i, j in enumerate(dims):
+            if corner >> i & 1:
+                args[j] = ph[j]
+        ends = rounded_end_masses(fam_op, [np.broadcast_to(a, shape)[need] for a in args])
+        assert ends is not None
+        m0 = np.minimum(m0, np.where(np.isfinite(ends[0]), ends[0], 0.0))
+        m1 = np.minimum(m1, np.where(np.isfinite(ends[1]), ends[1], 0.0))
+    lo, hi = lo.copy(), hi.copy()
+    b, a0, n0 = below[need], at0[need], not0[need]
+    lo[need] = np.where(b & a0, np.maximum(lo[need], np.clip(m0, 0.0, 1.0)), lo[need])
+    hi[need] = np.where(~b & n0, np.minimum(hi[need], 1.0 - np.clip(m0, 0.0, 1.0)), hi[need])
+    if fam_op == "beta":
+        a1, n1 = at1[need], not1[need]
+        lo[need] = np.where(~b & a1, np.maximum(lo[need], np.clip(m1, 0.0, 1.0)), lo[need])
+        hi[need] = np.where(b & n1, np.minimum(hi[need], 1.0 - np.clip(m1, 0.0, 1.0)), hi[need])
+    return lo, hi
 
 
 def _nbinom_cdfs(args: list[np.ndarray], x: np.ndarray) -> tuple[np.ndarray, ...]:
