@@ -2099,3 +2099,11 @@ def part_unbounded(line: int, method: str) -> str:
     return (f"line {line}: the {method} method could not bound this part for these values (an outcome "
             f"decided by the program's rounding or underflow, or one no piece of the method could certify); "
             f"it contributes [0, 1]")
+
+
+# --- inference/hierarchical.py, grid.py, branch.py, hunter.py (draws that underflow, near-singular pairs)
+def hier_student_overflow(line: int, mass: float) -> str:
+    """The note when the Student-t closed form leaves the runs where c / U overflows undecided."""
+    return (f"line {line}: the Gamma draw is so often tiny that the variance c / U it sets overflows (or is "
+            f"0 / 0) in up to {mass:.3g} of the runs; such a run has no defined result, so that much is left "
+            "undecided")

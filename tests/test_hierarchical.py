@@ -140,7 +140,10 @@ def test_student_t_closed_form() -> None:
         s = np.sqrt(c * b / a)
         truth = special.stdtr(2 * a, (t - m) / s) - special.stdtr(2 * a, (-t - m) / s)
         assert r.lower_bound <= truth + 1e-12 and r.upper_bound >= truth - 1e-12, (a, b, r.lower_bound, truth)
-        assert r.upper_bound - r.lower_bound < 1e-9, r.method
+        # g below 4 c / max double makes c / g overflow (a = 1e-3: about half the runs): those runs have no
+        # defined result, so the interval is that much wider (the real-number Student t is not the program's)
+        undefined = special.gammainc(a, b * 4 * c / np.finfo(float).max)
+        assert r.upper_bound - r.lower_bound < 1e-9 + 2 * undefined, r.method
 
 
 def test_student_variable_shared_with_another_draw_uses_cells() -> None:

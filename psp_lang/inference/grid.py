@@ -9,6 +9,15 @@ certainly true, certainly false or unknown there. Cells where the formula is
 certainly true add their (exact) mass to p_lo, cells where it is certainly false
 to q_lo; unknown cells and the far tails add to neither. Sound by construction;
 as tight as the grid is fine.
+
+Rounding. The program computes its draw and each operation in doubles; the grid encloses a Gaussian's
+affine value over a cell by the whitened form mu + L xi, which differs from the program's double by the
+rounding of both: AFFINE_GAMMA (terms + 4) times the magnitudes involved (the form's ``mag`` included,
+and relative to each end, so that an end at 0 of a pure scaling stays at 0) plus ABS_ROUND absolutely
+(subnormal results round absolutely) is added on each side (see ``_evaluate.affine``). Every other operation is
+``operators.interval`` at the enclosures' ends, i.e. the same vectorised double operation the program
+performs (``operators.VEC``), monotone rounding keeping the program's value inside; an operation that may
+give NaN or an unbounded value gives [-inf, inf] and leaves its atoms unknown.
 """
 
 from __future__ import annotations
@@ -31,6 +40,8 @@ SPLIT = 4  # each unknown cell is cut into SPLIT**d cells, REFINE times
 REFINE = 3
 MAX_CELLS = 400_000
 TAIL = 8.0
+AFFINE_GAMMA = 64 * float(np.finfo(float).eps)  # relative rounding allowed per operation of an affine value
+ABS_ROUND = 1e-321  # ... and absolute (the subnormal range rounds absolutely, 2^-1075 per operation)
 
 
 def grid_vars(plan: Plan, formula: Formula, atom_ids: list[int]) -> list[int] | None:
@@ -146,6 +157,7 @@ def _evaluate(plan: Plan, formula: Formula, vals: np.ndarray, vars_: list[int], 
     d = len(vars_)
     shape = lo_box.shape[1:]
     memo: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    box_max = np.maximum(np.max(np.abs(lo_box), axis=1), np.max(np.abs(hi_box), axis=1)) if lo_box.size else np.zeros(d)
 
     def affine(ref: int) -> tuple[np.ndarray, np.ndarray]:
         f = forms[ref]
@@ -158,11 +170,25 @@ def _evaluate(plan: Plan, formula: Formula, vals: np.ndarray, vars_: list[int], 
             lo += center_shift
             hi += center_shift
             w += cv * L[index[v]]  # d(value)/d(xi) = c * L[row of v]
+        e_lo, e_hi = np.zeros(shape), np.zeros(shape)
         for k in range(d):
             a, b = w[k] * lo_box[k], w[k] * hi_box[k]
             lo += np.minimum(a, b)
             hi += np.maximum(a, b)
-        return lo, hi
+            e_lo += np.abs(np.minimum(a, b))
+            e_hi += np.abs(np.maximum(a, b))
+        # The program computes c X + offset from its draw X (one rounding each), we the whitened form: at a
+        # point, the program's value is the real one within gam (K + |c X|) (K: the offset's, the means' and
+        # mag's magnitudes; |c X| <= |value| + K for one term, and for several, which may cancel, at most
+        # sum |c_v| sum_k |L_vk| max|xi_k|), ours within gam (K + the terms' magnitudes at that end); t - gam |t|
+        # is increasing, so the ends move by gam (K + multi + |end| + e_end), plus ABS_ROUND (subnormals)
+        K = abs(float(vals[f.offset])) + sum(abs(float(vals[c] * vals[bases[v].mean])) for v, c in f.terms)
+        if f.mag >= 0:
+            K += abs(float(vals[f.mag]))
+        if len(f.terms) > 1:
+            K += sum(abs(float(vals[c])) * float(np.dot(np.abs(L[index[v]]), box_max)) for v, c in f.terms)
+        gam = AFFINE_GAMMA * (len(f.terms) + 4)
+        return lo - gam * (K + np.abs(lo) + e_lo) - ABS_ROUND, hi + gam * (K + np.abs(hi) + e_hi) + ABS_ROUND
 
     def interval(ref: int) -> tuple[np.ndarray, np.ndarray]:
         got = memo.get(ref)

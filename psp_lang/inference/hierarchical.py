@@ -113,6 +113,8 @@ MAX_FORMULA = 20_000  # formula nodes
 CHUNK_DOUBLES = 24_000_000  # doubles held at once per chunk of rows (see HierarchicalMethod._per_row)
 CDF_TRUST = 1e-14  # absolute accuracy trusted of each cdf value at an edge
 WIDEN = 4 * np.finfo(float).eps
+_NORMAL = 2.0**-1022  # the smallest normal double: below it, rounding is absolute (2^-1075), not relative
+UNDERFLOW_OPS = 64  # operations of the program's on the way to an atom, each allowed 2^-1075 absolute
 CONTINUOUS_OUTER = ("gaussian", "beta", "gamma", "exponential")
 OTHER_FAMILIES = ("beta", "gamma", "exponential", "poisson")
 _BELOW = ("lt", "le")
@@ -751,6 +753,8 @@ class HierarchicalMethod:
             if spec.closed == "student":  # the runs where c / U is inf or NaN: undefined, either outcome
                 w = self._student_overflow(vals)
                 p, q = p - w, q - w
+                if np.nanmax(w, initial=0.0) > 1e-9:
+                    notes.add(D.hier_student_overflow(spec.line, float(np.nanmax(w))))
             bad_row = nan_mass | np.isnan(p) | np.isnan(q)
         if bad_row.any():
             notes.add(D.hier_cell_widened(spec.line))
@@ -776,18 +780,41 @@ class HierarchicalMethod:
         cl, ch = LO[:, g["c"], :], HI[:, g["c"], :]  # (B, A, T, C)
         ml, mh = LO[:, g["m"], :], HI[:, g["m"], :]
         vl, vh = LO[:, g["v"], :], HI[:, g["v"], :]
+        # the atom divided by 2^e, 2^e ~ its largest coefficient (exact: a power of two), so that tiny
+        # coefficients (a cell of an outer draw near 0) neither underflow when squared nor lose digits
+        Tl, Th = LO[:, g["t"], :], HI[:, g["t"], :]
+        mag = HI[:, g["mag"], :]
+        with np.errstate(all="ignore"):
+            cmax = np.max(np.maximum(np.abs(cl), np.abs(ch)), axis=2)
+            e = np.where(np.isfinite(cmax) & (cmax > 0), np.frexp(cmax)[1] - 1, 0)  # (B, A, C): cmax / 2^e in [1, 2)
+        if e.any():
+            cl, ch = np.ldexp(cl, -e[:, :, None, :]), np.ldexp(ch, -e[:, :, None, :])
+            Tl, Th, mag = np.ldexp(Tl, -e), np.ldexp(Th, -e), np.ldexp(mag, -e)
         prods = np.stack([cl * ml, cl * mh, ch * ml, ch * mh])
-        Ml, Mh = _widen(np.sum(np.min(prods, axis=0), axis=2), np.sum(np.max(prods, axis=0), axis=2))
+        terms = int(g["terms"][0])
+        # each product or square of the engine's own that is subnormal or underflows may be off by 2^-1075
+        # absolutely (beyond the relative widening): counted per term
+        cm = np.maximum(np.abs(cl), np.abs(ch))
+        lost_m = np.sum((cm > 0) & (np.maximum(np.abs(ml), np.abs(mh)) > 0)
+                        & (np.min(np.abs(prods), axis=0) < _NORMAL), axis=2) * 2.0**-1074
+        Ml, Mh = _widen(np.sum(np.min(prods, axis=0), axis=2) - lost_m, np.sum(np.max(prods, axis=0), axis=2) + lost_m)
         sql = np.where((cl <= 0) & (ch >= 0), 0.0, np.minimum(cl * cl, ch * ch))
         sqh = np.maximum(cl * cl, ch * ch)
-        Vl, Vh = _widen(np.sum(sql * vl, axis=2), np.sum(sqh * vh, axis=2))
-        Vl = np.maximum(Vl, 0.0)
-        Tl, Th = LO[:, g["t"], :], HI[:, g["t"], :]
+        th = sqh * vh
+        lost_v = np.sum((cm > 0) & (vh > 0) & (th < _NORMAL), axis=2) * _NORMAL  # c^2 v below 2^-1022: that
+        Vl, Vh = _widen(np.sum(sql * vl, axis=2), np.sum(th, axis=2) + lost_v)  # much, at most, per term
+        lost_vl = np.sum((sql != 1.0) & (vl > 0) & (sql * vl < _NORMAL), axis=2) * 2.0**-1074
+        Vl = np.maximum(Vl - lost_vl, 0.0)
         Dl, Dh = _widen(Tl - Mh, Th - Ml)
-        gamma = (int(g["terms"][0]) + 4) * 2.3e-16
-        mag = HI[:, g["mag"], :]
-        band = np.where(g["inexact"][None, :, None],
-                        gamma * (np.maximum(np.abs(Tl), np.abs(Th)) + np.maximum(np.abs(Ml), np.abs(Mh)) + mag), 0.0)
+        sub = (np.abs(Dl) < _NORMAL) | (np.abs(Dh) < _NORMAL)  # a subnormal difference: 2^-1075 absolute
+        Dl, Dh = np.where(sub & (Dl != 0), Dl - 2.0**-1074, Dl), np.where(sub & (Dh != 0), Dh + 2.0**-1074, Dh)
+        gamma = (terms + 4) * 2.3e-16
+        # the program's rounding: relative (gamma), and absolute in the subnormal range (each of its
+        # operations may lose 2^-1075; UNDERFLOW_OPS of them, in the atom's scaled units)
+        zero = (cmax == 0) & (Tl == 0) & (Th == 0) & (mag == 0) & (Ml == 0) & (Mh == 0)  # every value 0: exact
+        band = np.where(g["inexact"][None, :, None] & ~zero,
+                        gamma * (np.maximum(np.abs(Tl), np.abs(Th)) + np.maximum(np.abs(Ml), np.abs(Mh)) + mag)
+                        + np.ldexp(np.full(e.shape, (terms + UNDERFLOW_OPS) * 2.0**-1074), -e), 0.0)
         finite = np.isfinite(cl).all(axis=2) & np.isfinite(ch).all(axis=2) & np.isfinite(ml).all(axis=2) \
             & np.isfinite(mh).all(axis=2) & np.isfinite(vh).all(axis=2) & np.isfinite(Tl) & np.isfinite(Th) \
             & np.isfinite(band) & np.isfinite(Vh) & np.isfinite(Ml) & np.isfinite(Mh) & np.isfinite(Dl) \
@@ -826,8 +853,11 @@ class HierarchicalMethod:
         wl, wh = _widen(bl, bh)
         bl, bh = np.where(point, bl, wl), np.where(point, bh, wh)
         mag = HI[:, np.asarray(g["mag"]), :] / np.minimum(np.abs(cl), np.abs(ch))
+        with np.errstate(all="ignore"):  # relative, and absolute in the subnormal range (as in _gauss), in b's units
+            under = (UNDERFLOW_OPS * 2.0**-1074) / np.minimum(np.abs(cl), np.abs(ch))
         band = np.where(inexact[None, :, None],
-                        8 * np.finfo(float).eps * (np.maximum(np.abs(bl), np.abs(bh)) + np.where(mag > 0, mag, 0.0)), 0.0)
+                        8 * np.finfo(float).eps * (np.maximum(np.abs(bl), np.abs(bh)) + np.where(mag > 0, mag, 0.0))
+                        + under, 0.0)
         bl, bh = bl - band, bh + band
         b0l, b0h = bl, bh  # the threshold's range, before the draw's own rounding
         if fam_op not in ("nbinom", "poisson"):  # a continuous draw is held as its nearest double R: R <= b only
