@@ -148,27 +148,52 @@ def _upper_finite(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 NEAR_ONE = 1e-9
+#: the absolute error assumed of a computed correlation by default: cov / (sd1 sd2) of unit-normalised forms
+#: of a few terms (each rounding at most eps relative, the terms' magnitudes summing to at most 1); a caller
+#: whose correlation comes from n terms passes r_err = (n + 4) eps
+R_ERR = 8 * float(np.finfo(float).eps)
 
 
-def bvn_bracket(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds on Pr(X < h, Y < k) that stay sound as |r| -> 1.
+def bvn_bracket(h: np.ndarray, k: np.ndarray, r: np.ndarray,
+                r_err: float = R_ERR) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds on Pr(X < h, Y < k) for a correlation known only to within r_err of r, that
+    stay sound as |r| -> 1.
 
-    Pr is increasing in r, and r = +-1 are exact: near r = 1 the bounds are the values at
-    1 - NEAR_ONE and at 1; near r = -1, at -1 and at -1 + NEAR_ONE; elsewhere both are the value at r.
+    Pr is increasing in r (Slepian), and r = +-1 are exact: near r = 1 the bounds are the values at
+    1 - NEAR_ONE - r_err and at 1; near r = -1, at -1 and at -1 + NEAR_ONE + r_err. Elsewhere the value at
+    r, moved by r_err times a bound on dPr/dr = phi_2(h, k; rho) over rho in [r - r_err, r + r_err]:
+    phi_2 = exp(-Q / 2) / (2 pi sqrt(1 - rho^2)), Q = (h^2 - 2 rho h k + k^2) / (1 - rho^2), where the
+    numerator is >= (1 - |rho|)(h^2 + k^2) >= 0 and linear in rho (least at an end of the interval) and the
+    denominator at most 1 - min rho^2; so the bound takes the largest 1 / sqrt(1 - rho^2) and the smallest Q.
+    At |r| near 1 a rounding error of r moves Pr by up to r_err / sqrt(1 - r^2): 1e-8 at 1 - |r| = 1e-10.
     """
     r = np.clip(np.asarray(r, float), -1.0, 1.0)
     near_pos = r > 1 - NEAR_ONE
     near_neg = r < -1 + NEAR_ONE
-    lo_r = np.where(near_pos, 1 - NEAR_ONE, np.where(near_neg, -1.0, r))
-    hi_r = np.where(near_pos, 1.0, np.where(near_neg, -1 + NEAR_ONE, r))
+    lo_r = np.where(near_pos, 1 - NEAR_ONE - r_err, np.where(near_neg, -1.0, r))
+    hi_r = np.where(near_pos, 1.0, np.where(near_neg, -1 + NEAR_ONE + r_err, r))
     lo = bvn_lower(h, k, lo_r)
-    near = near_pos | near_neg
-    if not np.any(near):
-        return lo, lo
-    h, k, hi_r = np.broadcast_arrays(h, k, hi_r)
+    h, k, hi_r, r = np.broadcast_arrays(np.asarray(h, float), np.asarray(k, float), hi_r, r)
     hi = lo.copy()
-    # at r = 1 the probability is Phi(min(h, k)) exactly: no quadrature for the (common) near-parallel case
-    hi[near_pos] = np.maximum(lo[near_pos], ndtr(np.minimum(h[near_pos], k[near_pos])))
-    if np.any(near_neg):  # rare: nearly opposite directions
-        hi[near_neg] = np.maximum(lo[near_neg], bvn_lower(h[near_neg], k[near_neg], hi_r[near_neg]))
+    near = near_pos | near_neg
+    if np.any(near):
+        nb = np.broadcast_to(near_pos, hi.shape)
+        # at r = 1 the probability is Phi(min(h, k)) exactly: no quadrature for the (common) near-parallel case
+        hi[nb] = np.maximum(lo[nb], ndtr(np.minimum(h[nb], k[nb])))
+        if np.any(near_neg):  # rare: nearly opposite directions
+            nn = np.broadcast_to(near_neg, hi.shape)
+            hi[nn] = np.maximum(lo[nn], bvn_lower(h[nn], k[nn], hi_r[nn]))
+    if r_err > 0:
+        with np.errstate(all="ignore"):
+            ar = np.abs(r)
+            top = np.minimum(ar + r_err, 1.0 - NEAR_ONE)  # (the near region is bracketed above)
+            bot = np.maximum(ar - r_err, 0.0)
+            hk = h * k
+            hs = np.minimum(h * h + k * k, 1e300)  # (h, k finite or clipped at +-inf: the exponent stays a number)
+            num = np.maximum(hs - 2.0 * np.maximum((r + r_err) * hk, (r - r_err) * hk), 0.0)
+            q_min = np.where(np.isfinite(num), num / np.maximum(1.0 - bot * bot, 1e-300), 0.0)
+            dens = np.exp(-0.5 * q_min) / (2.0 * np.pi * np.sqrt((1.0 - top) * (1.0 + top)))
+            err = np.where(near, 0.0, r_err * np.where(np.isfinite(dens), dens, np.inf) * (1 + 1e-6))
+        lo = np.clip(lo - err, 0.0, 1.0)
+        hi = np.clip(hi + err, 0.0, 1.0)
     return lo, hi

@@ -113,6 +113,7 @@ MAX_FORMULA = 20_000  # formula nodes
 CHUNK_DOUBLES = 24_000_000  # doubles held at once per chunk of rows (see HierarchicalMethod._per_row)
 CDF_TRUST = 1e-14  # absolute accuracy trusted of each cdf value at an edge
 WIDEN = 4 * np.finfo(float).eps
+EPS = float(np.finfo(float).eps)
 _NORMAL = 2.0**-1022  # the smallest normal double: below it, rounding is absolute (2^-1075), not relative
 UNDERFLOW_OPS = 64  # operations of the program's on the way to an atom, each allowed 2^-1075 absolute
 CONTINUOUS_OUTER = ("gaussian", "beta", "gamma", "exponential")
@@ -797,12 +798,15 @@ class HierarchicalMethod:
         cm = np.maximum(np.abs(cl), np.abs(ch))
         lost_m = np.sum((cm > 0) & (np.maximum(np.abs(ml), np.abs(mh)) > 0)
                         & (np.min(np.abs(prods), axis=0) < _NORMAL), axis=2) * 2.0**-1074
-        Ml, Mh = _widen(np.sum(np.min(prods, axis=0), axis=2) - lost_m, np.sum(np.max(prods, axis=0), axis=2) + lost_m)
+        # a sum of T terms is off by at most T eps times the sum of their magnitudes (signs may cancel)
+        sum_err = terms * EPS * np.sum(np.max(np.abs(prods), axis=0), axis=2) + lost_m
+        Ml, Mh = _widen(np.sum(np.min(prods, axis=0), axis=2) - sum_err, np.sum(np.max(prods, axis=0), axis=2) + sum_err)
         sql = np.where((cl <= 0) & (ch >= 0), 0.0, np.minimum(cl * cl, ch * ch))
         sqh = np.maximum(cl * cl, ch * ch)
         th = sqh * vh
         lost_v = np.sum((cm > 0) & (vh > 0) & (th < _NORMAL), axis=2) * _NORMAL  # c^2 v below 2^-1022: that
         Vl, Vh = _widen(np.sum(sql * vl, axis=2), np.sum(th, axis=2) + lost_v)  # much, at most, per term
+        Vl, Vh = Vl * (1 - terms * EPS), Vh * (1 + terms * EPS)  # (sums of T non-negative terms)
         lost_vl = np.sum((sql != 1.0) & (vl > 0) & (sql * vl < _NORMAL), axis=2) * 2.0**-1074
         Vl = np.maximum(Vl - lost_vl, 0.0)
         Dl, Dh = _widen(Tl - Mh, Th - Ml)
@@ -1101,9 +1105,12 @@ def _bvn_pair(pr: _Pair, gx: dict[str, np.ndarray], conj: bool) -> tuple[np.ndar
         vl, vh = gx["vl"][:, r1][:, pr.t1], gx["vh"][:, r1][:, pr.t1]  # one variable: one variance
         ps = np.stack([a_l * b_l, a_l * b_h, a_h * b_l, a_h * b_h])
         p_lo, p_hi = np.min(ps, axis=0), np.max(ps, axis=0)
-        cov_lo = np.sum(np.minimum(p_lo * vl, p_lo * vh), axis=1)
-        cov_hi = np.sum(np.maximum(p_hi * vl, p_hi * vh), axis=1)
-        cov_lo, cov_hi = _widen(cov_lo, cov_hi)
+        t_lo, t_hi = np.minimum(p_lo * vl, p_lo * vh), np.maximum(p_hi * vl, p_hi * vh)
+        # a sum of n terms of either sign: off by at most n eps times their magnitudes, plus 2^-1074 each
+        # where a product is subnormal
+        n_sh = t_lo.shape[1]
+        c_err = n_sh * EPS * np.sum(np.maximum(np.abs(t_lo), np.abs(t_hi)), axis=1) + n_sh * 2.0**-1074
+        cov_lo, cov_hi = _widen(np.sum(t_lo, axis=1) - c_err, np.sum(t_hi, axis=1) + c_err)
         d_lo, d_hi = _widen(sl1 * sl2, sh1 * sh2)
         rs = np.stack([cov_lo / d_lo, cov_lo / d_hi, cov_hi / d_lo, cov_hi / d_hi])
         rho_lo, rho_hi = _widen(np.min(rs, axis=0), np.max(rs, axis=0))
