@@ -2107,3 +2107,10 @@ def hier_student_overflow(line: int, mass: float) -> str:
     return (f"line {line}: the Gamma draw is so often tiny that the variance c / U it sets overflows (or is "
             f"0 / 0) in up to {mass:.3g} of the runs; such a run has no defined result, so that much is left "
             "undecided")
+
+
+def branch_batch_shared() -> str:
+    """The note when branch and bound bounds several rows of a batch at once and some stay wide."""
+    return ("branch and bound refines the rows of a batch together: every row gets the same refinement level "
+            "within the call's budget, and each round's split size is shared by the rows, so a row's interval "
+            "may be wider than when it is queried alone (each row's interval is still certified)")

@@ -66,6 +66,7 @@ from .methods import Bounds, Component, Context
 from .plan import Plan
 
 MAX_DIMS = 4  # continuous dimensions a component may depend on
+BATCH_NOTE_WIDTH = 1e-3  # a batch whose rows stay wider than this says that rows are refined together
 MAX_LIN_TERMS = 200_000  # terms of the linear nodes' forms over materialised nodes, in all
 MAX_CONE = 20_000  # IR nodes between the draws and the atoms this method evaluates per cell
 MAX_TREE = 200_000  # formula nodes (as a tree) of a component this method looks into
@@ -170,6 +171,8 @@ class Branch:
             p[s:s + step], q[s:s + step] = self._chunk(vals[s:s + step], notes, work, stats, level)
         if stats.undecided_rows:
             notes.add(self._why_undecided(stats))
+        if B > 1 and np.any(1.0 - p - q > BATCH_NOTE_WIDTH):  # (see D.branch_batch_shared)
+            notes.add(D.branch_batch_shared())
         return p, q
 
     # --- per row: the draws' parameters --------------------------------------------------------
