@@ -6,6 +6,10 @@ four one-sided probabilities Pr(U < x), Pr(U <= x), Pr(U > x), Pr(U >= x) of a s
 masses included) and its support. The elaborator, the parameter checks, the sampler, the bound engine and
 the editor all read ``FAMILIES``; a new family is one ``register(Family(...))`` call.
 
+The cdfs are of the real-valued draw U, accurate at its extremes: where scipy's argument would underflow (x
+* rate, or a subnormal x) they take the first term of the series from log x (exact to ~1e-280 relative);
+``rounded_end_masses`` gives the probabilities that the program's double of a draw is 0.0 (or 1.0 for Beta).
+
 Gaussian is special in one way only: the bound engine treats Gaussian draws (and the vector form
 ``Gaussian(Mu, Sigma)``, IR op ``mvn``) as the affine-stable family it reasons about jointly; every other
 family is measured on its own through ``cdfs``.

@@ -8,7 +8,9 @@ Each dimension has its own coordinate t: a Gaussian block (a scalar Gaussian, or
 one vector draw) is whitened, its value is X = mu + A z with z ~ N(0, I) and A = diag(sd)
 chol(correlation), and t = z; any other family's coordinate is its value. A cell is a box of half-open
 sides (a, b] in these coordinates; its mass is a product of 1-D probabilities (normal cdf differences,
-the family's ``cdfs``), since the coordinates are independent. On each cell every IR node between the
+the family's ``cdfs``), since the coordinates are independent. The program holds the double R a draw U
+rounds to: for U in (a, b] with a, b doubles, R lies in [a, b] (monotone rounding; a Gamma draw below
+2^-1075 is 0.0, inside [0, b]), which is the enclosure used, and the cdfs are exact at tiny arguments. On each cell every IR node between the
 draws and the atoms is bounded by interval arithmetic in topological order (affine nodes from their
 affine form over the box, the others by ``operators.interval``), and each atom, then the formula
 (three-valued), is surely true, surely false or undecided there. Rounds split the undecided cells of

@@ -66,6 +66,25 @@ Closed forms, as one cell of mass 1:
   measured with ``scipy.special.stdtr``; its one-sided probabilities are monotone in the threshold, in m,
   in s (with the sign of t - m) and in the degrees of freedom (likewise), so corners apply again.
 A closed form's atom is bounded under the marginal law of its draw; the formula's rules hold for any law.
+
+The program's doubles (draws that underflow or round to a support's end). The program holds the double R a
+draw U rounds to, not U. (a) Cells: the edges are doubles, so U in [lo, hi] gives R in [lo, hi] (rounding is
+monotone): 0.0 and +inf lie in the end cells. For Gamma, Exponential and Beta the rounded ends are point
+cells: {0} with mass Pr(U < 2^-1075) and, for Beta, {1} with mass Pr(U > 1 - 2^-54) (``rounded_end_masses``),
+the other cells losing those ranges and starting at 2^-1074 (ending at 1 - 2^-53); a mass that cannot be
+computed leaves the cells as they were. The cdfs are exact at tiny arguments (``distributions``: the
+series' first term from log x). (b) Other-family atoms compare R: R <= b only if U <= b + spacing(b), R >= b
+only if U >= b - spacing(b) (spacing(0) = 2^-1074 added), so b's ends move out by that before the cdfs; the
+point masses at the ends then bound the atom directly (``_end_clamps``). (c) Gaussian atoms are divided by a
+power of two 2^e near their largest coefficient (exact), so that tiny coefficients neither underflow when
+squared nor lose digits; sums of T terms are widened by T eps of their magnitudes, products or squares
+below 2^-1022 by 2^-1074 (2^-1022 for an underflowed variance term) each, and an inexact atom's band adds
+UNDERFLOW_OPS 2^-1074 (in the scaled units; also for other-family atoms, divided by min |c|): each of the
+program's operations in the subnormal range may lose 2^-1075 absolutely (an amplification of such a loss by
+later huge factors is the affine forms' allowance, as everywhere in the engine). A variance of exactly 0 is
+a point mass, compared as the program compares it (< and <= differ there). (d) The Student closed form is
+U's law, but where c / R overflows (R < 2 |c| / max double, or 0 / 0) the run is undefined: Pr(U <= 4 |c| /
+max double + 2^-1073) >= Pr of those runs is subtracted from both bounds, with a note.
 """
 
 from __future__ import annotations
