@@ -815,19 +815,27 @@ class HierarchicalMethod:
         # each product or square of the engine's own that is subnormal or underflows may be off by 2^-1075
         # absolutely (beyond the relative widening): counted per term
         cm = np.maximum(np.abs(cl), np.abs(ch))
-        lost_m = np.sum((cm > 0) & (np.maximum(np.abs(ml), np.abs(mh)) > 0)
-                        & (np.min(np.abs(prods), axis=0) < _NORMAL), axis=2) * 2.0**-1074
+        aprods = np.abs(prods)
+        small_p = np.min(aprods, axis=0) < _NORMAL
+        lost_m: np.ndarray | float = 0.0
+        if small_p.any():  # (products that are exactly 0 lose nothing)
+            lost_m = np.sum((cm > 0) & (np.maximum(np.abs(ml), np.abs(mh)) > 0) & small_p, axis=2) * 2.0**-1074
         # a sum of T terms is off by at most T eps times the sum of their magnitudes (signs may cancel)
-        sum_err = terms * EPS * np.sum(np.max(np.abs(prods), axis=0), axis=2) + lost_m
+        sum_err = terms * EPS * np.sum(np.max(aprods, axis=0), axis=2) + lost_m
         Ml, Mh = _widen(np.sum(np.min(prods, axis=0), axis=2) - sum_err, np.sum(np.max(prods, axis=0), axis=2) + sum_err)
         sql = np.where((cl <= 0) & (ch >= 0), 0.0, np.minimum(cl * cl, ch * ch))
         sqh = np.maximum(cl * cl, ch * ch)
         th = sqh * vh
-        lost_v = np.sum((cm > 0) & (vh > 0) & (th < _NORMAL), axis=2) * _NORMAL  # c^2 v below 2^-1022: that
-        Vl, Vh = _widen(np.sum(sql * vl, axis=2), np.sum(th, axis=2) + lost_v)  # much, at most, per term
+        tl_ = sql * vl
+        lost_v: np.ndarray | float = 0.0
+        small_v = th < _NORMAL
+        if small_v.any():  # c^2 v below 2^-1022: that much, at most, per term
+            lost_v = np.sum((cm > 0) & (vh > 0) & small_v, axis=2) * _NORMAL
+        Vl, Vh = _widen(np.sum(tl_, axis=2), np.sum(th, axis=2) + lost_v)
         Vl, Vh = Vl * (1 - terms * EPS), Vh * (1 + terms * EPS)  # (sums of T non-negative terms)
-        lost_vl = np.sum((sql != 1.0) & (vl > 0) & (sql * vl < _NORMAL), axis=2) * 2.0**-1074
-        Vl = np.maximum(Vl - lost_vl, 0.0)
+        small_l = tl_ < _NORMAL
+        if small_l.any():
+            Vl = np.maximum(Vl - np.sum((sql != 1.0) & (vl > 0) & small_l, axis=2) * 2.0**-1074, 0.0)
         Dl, Dh = _widen(Tl - Mh, Th - Ml)
         sub = (np.abs(Dl) < _NORMAL) | (np.abs(Dh) < _NORMAL)  # a subnormal difference: 2^-1075 absolute
         Dl, Dh = np.where(sub & (Dl != 0), Dl - 2.0**-1074, Dl), np.where(sub & (Dh != 0), Dh + 2.0**-1074, Dh)
