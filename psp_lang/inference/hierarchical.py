@@ -806,8 +806,11 @@ class HierarchicalMethod:
         mag = HI[:, g["mag"], :]
         with np.errstate(all="ignore"):
             cmax = np.max(np.maximum(np.abs(cl), np.abs(ch)), axis=2)
-            e = np.where(np.isfinite(cmax) & (cmax > 0), np.frexp(cmax)[1] - 1, 0)  # (B, A, C): cmax / 2^e in [1, 2)
-        if e.any():
+            extreme = bool(np.any((cmax < 2.0**-400) & (cmax > 0)) or np.any(cmax > 2.0**400))
+            # (B, A, C): cmax / 2^e in [1, 2); moderate coefficients need no scaling (0: the identity)
+            e = np.where(np.isfinite(cmax) & (cmax > 0), np.frexp(cmax)[1] - 1, 0) if extreme \
+                else np.zeros(cmax.shape, dtype=np.int64)
+        if extreme and e.any():
             cl, ch = np.ldexp(cl, -e[:, :, None, :]), np.ldexp(ch, -e[:, :, None, :])
             Tl, Th, mag = np.ldexp(Tl, -e), np.ldexp(Th, -e), np.ldexp(mag, -e)
         prods = np.stack([cl * ml, cl * mh, ch * ml, ch * mh])
@@ -845,7 +848,8 @@ class HierarchicalMethod:
         zero = (cmax == 0) & (Tl == 0) & (Th == 0) & (mag == 0) & (Ml == 0) & (Mh == 0)  # every value 0: exact
         band = np.where(g["inexact"][None, :, None] & ~zero,
                         gamma * (np.maximum(np.abs(Tl), np.abs(Th)) + np.maximum(np.abs(Ml), np.abs(Mh)) + mag)
-                        + np.ldexp(np.full(e.shape, (terms + UNDERFLOW_OPS) * 2.0**-1074), -e), 0.0)
+                        + (np.ldexp(np.full(e.shape, (terms + UNDERFLOW_OPS) * 2.0**-1074), -e) if extreme
+                           else (terms + UNDERFLOW_OPS) * 2.0**-1074), 0.0)
         finite = np.isfinite(cl).all(axis=2) & np.isfinite(ch).all(axis=2) & np.isfinite(ml).all(axis=2) \
             & np.isfinite(mh).all(axis=2) & np.isfinite(vh).all(axis=2) & np.isfinite(Tl) & np.isfinite(Th) \
             & np.isfinite(band) & np.isfinite(Vh) & np.isfinite(Ml) & np.isfinite(Mh) & np.isfinite(Dl) \
