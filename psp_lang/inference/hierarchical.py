@@ -66,6 +66,25 @@ Closed forms, as one cell of mass 1:
   measured with ``scipy.special.stdtr``; its one-sided probabilities are monotone in the threshold, in m,
   in s (with the sign of t - m) and in the degrees of freedom (likewise), so corners apply again.
 A closed form's atom is bounded under the marginal law of its draw; the formula's rules hold for any law.
+
+The program's doubles (draws that underflow or round to a support's end). The program holds the double R a
+draw U rounds to, not U. (a) Cells: the edges are doubles, so U in [lo, hi] gives R in [lo, hi] (rounding is
+monotone): 0.0 and +inf lie in the end cells. For Gamma, Exponential and Beta the rounded ends are point
+cells: {0} with mass Pr(U < 2^-1075) and, for Beta, {1} with mass Pr(U > 1 - 2^-54) (``rounded_end_masses``),
+the other cells losing those ranges and starting at 2^-1074 (ending at 1 - 2^-53); a mass that cannot be
+computed leaves the cells as they were. The cdfs are exact at tiny arguments (``distributions``: the
+series' first term from log x). (b) Other-family atoms compare R: R <= b only if U <= b + spacing(b), R >= b
+only if U >= b - spacing(b) (spacing(0) = 2^-1074 added), so b's ends move out by that before the cdfs; the
+point masses at the ends then bound the atom directly (``_end_clamps``). (c) Gaussian atoms are divided by a
+power of two 2^e near their largest coefficient (exact), so that tiny coefficients neither underflow when
+squared nor lose digits; sums of T terms are widened by T eps of their magnitudes, products or squares
+below 2^-1022 by 2^-1074 (2^-1022 for an underflowed variance term) each, and an inexact atom's band adds
+UNDERFLOW_OPS 2^-1074 (in the scaled units; also for other-family atoms, divided by min |c|): each of the
+program's operations in the subnormal range may lose 2^-1075 absolutely (an amplification of such a loss by
+later huge factors is the affine forms' allowance, as everywhere in the engine). A variance of exactly 0 is
+a point mass, compared as the program compares it (< and <= differ there). (d) The Student closed form is
+U's law, but where c / R overflows (R < 2 |c| / max double, or 0 / 0) the run is undefined: Pr(U <= 4 |c| /
+max double + 2^-1073) >= Pr of those runs is subtracted from both bounds, with a note.
 """
 
 from __future__ import annotations
@@ -77,7 +96,7 @@ import numpy as np
 from scipy import special
 
 from .. import diagnostics as D
-from ..distributions import BY_OP, DRAW_OPS, family_of_op
+from ..distributions import BY_OP, DRAW_OPS, family_of_op, rounded_end_masses
 from ..ir.program import CONST, DET, RANDOM, IRProgram, Node, ParamInfo, ParamRef
 from ..operators import interval as op_interval
 from .affine import BaseVar, SymDet
@@ -113,6 +132,9 @@ MAX_FORMULA = 20_000  # formula nodes
 CHUNK_DOUBLES = 24_000_000  # doubles held at once per chunk of rows (see HierarchicalMethod._per_row)
 CDF_TRUST = 1e-14  # absolute accuracy trusted of each cdf value at an edge
 WIDEN = 4 * np.finfo(float).eps
+EPS = float(np.finfo(float).eps)
+_NORMAL = 2.0**-1022  # the smallest normal double: below it, rounding is absolute (2^-1075), not relative
+UNDERFLOW_OPS = 64  # operations of the program's on the way to an atom, each allowed 2^-1075 absolute
 CONTINUOUS_OUTER = ("gaussian", "beta", "gamma", "exponential")
 OTHER_FAMILIES = ("beta", "gamma", "exponential", "poisson")
 _BELOW = ("lt", "le")
@@ -192,6 +214,7 @@ class _Spec:
     bern: dict[str, np.ndarray] = field(default_factory=dict)
     n_atoms: int = 0
     formula: object = None  # the compiled formula (see _compile)
+    student_num: int = -1  # closed "student": the value-table column of c in X = Gaussian(m, c / U)
     atom_line: list[int] = field(default_factory=list)
     size: int = 1  # formula nodes
 
@@ -349,6 +372,8 @@ def _try(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> _Spec | None
                  const_vals, slot[u] if u in slot else n_slots, steps, slot[zero])
     if u not in slot:  # u itself is not read by any evaluated node (a closed form): a spare slot
         spec.n_slots += 1
+    if closed == "student":
+        spec.student_num = ir.nodes[readers[0]].args[0]
     spec.n_atoms = len(used)
     spec.atom_line = [ir2.nodes[atoms[a].node].span.line for a in used]
     spec.size = tree_size(shape, MAX_FORMULA)[0]
@@ -361,7 +386,8 @@ def _try(ir: IRProgram, u: int, comp: Component, keep: set[int]) -> _Spec | None
                       "m": pad([r[2] for r in g_rows]), "v": pad([r[3] for r in g_rows]),
                       "t": np.array([slot[r[4]] for r in g_rows]), "mag": np.array([slot[r[5]] for r in g_rows]),
                       "inexact": np.array([not r[6] for r in g_rows]),
-                      "below": np.array([r[7] in _BELOW for r in g_rows]), "terms": np.array([T])}
+                      "below": np.array([r[7] in _BELOW for r in g_rows]),
+                      "strict": np.array([r[7] in ("lt", "gt") for r in g_rows]), "terms": np.array([T])}
     by_fam: dict[str, list[tuple[int, list[int], int, int, bool, str, int]]] = defaultdict(list)
     for r in o_rows:
         by_fam[r[1]].append((r[0], r[2], r[3], r[4], r[5], r[6], r[7]))
@@ -605,9 +631,37 @@ def _cells(spec: _Spec, args: np.ndarray, K: int) -> tuple[np.ndarray, np.ndarra
         gt[:, 0] = np.where(pt[:, 0], 1.0, gt[:, 0])
     else:
         le[:, 0], gt[:, 0] = 0.0, 1.0  # continuous: no mass at (or below) the support's lower end
-    mass = np.where(le[:, :-1] < 0.5, le[:, 1:] - le[:, :-1], gt[:, :-1] - gt[:, 1:])
+    ends = rounded_end_masses(spec.u_family, [p[:, 0] for p in prm])
+    if ends is None:
+        mass = np.where(le[:, :-1] < 0.5, le[:, 1:] - le[:, :-1], gt[:, :-1] - gt[:, 1:])
+        mass = np.where(np.isfinite(mass), np.maximum(mass, 0.0), np.nan)
+        return edges[:, :-1], edges[:, 1:], mass
+    return _point_cells(edges, le, gt, ends)
+
+
+def _point_cells(edges: np.ndarray, le: np.ndarray, gt: np.ndarray,
+                 ends: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cells of a draw whose program value rounds to a support end with positive probability: the point
+    cells {0} (mass m0 = Pr(U < 2^-1075)) and, for Beta, {1} (m1 = Pr(U > 1 - 2^-54)), then each cell
+    (e_k, e_k+1] less those ranges, whose program values lie in [max(e_k, 2^-1074), min(e_k+1, 1 - 2^-53)]
+    (rounding is monotone and 2^-1074, 1 - 2^-53 are the doubles next to the ends). Where an end's mass is
+    not computed (NaN) or not needed, the cells keep their ends (they contain the rounded values anyway)."""
+    m0, m1 = (np.asarray(e, dtype=float).reshape(-1, 1) for e in ends)
+    top = edges[:, -1:] == 1.0  # Beta
+    use0, use1 = np.isfinite(m0) & (m0 > 0), np.isfinite(m1) & (m1 > 0) & top
+    m0, m1 = np.where(use0, m0, 0.0), np.where(use1, m1, 0.0)
+    lo, hi = edges[:, :-1], edges[:, 1:]
+    lo = np.where(use0, np.maximum(lo, 2.0**-1074), lo)
+    hi = np.where(use1, np.minimum(hi, 1.0 - 2.0**-53), hi)
+    by_le = np.minimum(le[:, 1:], 1.0 - m1) - np.maximum(le[:, :-1], m0)
+    by_gt = np.minimum(gt[:, :-1], 1.0 - m0) - np.maximum(gt[:, 1:], m1)
+    mass = np.where(le[:, :-1] < 0.5, by_le, by_gt)
     mass = np.where(np.isfinite(mass), np.maximum(mass, 0.0), np.nan)
-    return edges[:, :-1], edges[:, 1:], mass
+    lo = np.where(hi < lo, hi, lo)  # an empty cell (mass 0): any point of it
+    zero, one = np.zeros_like(m0), np.ones_like(m1)
+    return (np.concatenate([zero, lo, np.where(use1, one, 0.0)], axis=1),
+            np.concatenate([zero, hi, np.where(use1, one, 0.0)], axis=1),
+            np.concatenate([m0, mass, m1], axis=1))
 
 
 class HierarchicalMethod:
@@ -661,7 +715,7 @@ class HierarchicalMethod:
     def _per_row(self, K: int) -> int:
         """Doubles one row of the batch holds at K cells: the interval table, the Gaussian terms, the atoms."""
         spec = self.spec
-        cells = 1 if spec.closed else K + 2 * TAIL_DIGITS + 2
+        cells = 1 if spec.closed else K + 2 * TAIL_DIGITS + 4  # (and the point cells at the support's ends)
         terms = int(spec.gauss["c"].size) if spec.gauss else 0
         return cells * (2 * spec.n_slots + 12 * terms + 24 * spec.n_atoms + 8)
 
@@ -716,6 +770,11 @@ class HierarchicalMethod:
             allow = SLACK + 2 * (C + 1) * CDF_TRUST + 1e-15 * (spec.size + C)
             p = np.sum(m * lo, axis=1) - allow
             q = np.sum(m * (1.0 - hi), axis=1) - allow
+            if spec.closed == "student":  # the runs where c / U is inf or NaN: undefined, either outcome
+                w = self._student_overflow(vals)
+                p, q = p - w, q - w
+                if np.nanmax(w, initial=0.0) > 1e-9:
+                    notes.add(D.hier_student_overflow(spec.line, float(np.nanmax(w))))
             bad_row = nan_mass | np.isnan(p) | np.isnan(q)
         if bad_row.any():
             notes.add(D.hier_cell_widened(spec.line))
@@ -723,24 +782,74 @@ class HierarchicalMethod:
         q = np.where(bad_row, 0.0, np.maximum(q, 0.0))
         return np.minimum(p, 1.0), np.minimum(q, 1.0)
 
+    def _student_overflow(self, vals: np.ndarray) -> np.ndarray:
+        """An upper bound on Pr(the program's c / U is inf or NaN): fl(U) >= 2 |c| / max double keeps
+        |c / U| <= max double / 2, and fl(U) <= x only if U <= x + spacing(x), so Pr(U <= x') with
+        x' = 4 |c| / max double + 2^-1073 bounds it (U's exact cdf; NaN parameters give NaN, declined)."""
+        spec = self.spec
+        fam = BY_OP[spec.u_family]
+        assert fam.cdfs is not None
+        c = np.abs(vals[:, spec.student_num])
+        x = 4.0 * (c / np.finfo(float).max) + 2.0**-1073
+        x = np.where(np.isfinite(x), x, np.inf)
+        return fam.cdfs([vals[:, a] for a in spec.u_args], x)[1]  # type: ignore[no-any-return]
+
     def _gauss(self, LO: np.ndarray, HI: np.ndarray, plo: np.ndarray, phi: np.ndarray,
                bad: np.ndarray) -> dict[str, np.ndarray]:
         g = self.spec.gauss
         cl, ch = LO[:, g["c"], :], HI[:, g["c"], :]  # (B, A, T, C)
         ml, mh = LO[:, g["m"], :], HI[:, g["m"], :]
         vl, vh = LO[:, g["v"], :], HI[:, g["v"], :]
+        # the atom divided by 2^e, 2^e ~ its largest coefficient (exact: a power of two), so that tiny
+        # coefficients (a cell of an outer draw near 0) neither underflow when squared nor lose digits
+        Tl, Th = LO[:, g["t"], :], HI[:, g["t"], :]
+        mag = HI[:, g["mag"], :]
+        with np.errstate(all="ignore"):
+            cmax = np.max(np.maximum(np.abs(cl), np.abs(ch)), axis=2)
+            extreme = bool(np.any((cmax < 2.0**-400) & (cmax > 0)) or np.any(cmax > 2.0**400))
+            # (B, A, C): cmax / 2^e in [1, 2); moderate coefficients need no scaling (0: the identity)
+            e = np.where(np.isfinite(cmax) & (cmax > 0), np.frexp(cmax)[1] - 1, 0) if extreme \
+                else np.zeros(cmax.shape, dtype=np.int64)
+        if extreme and e.any():
+            cl, ch = np.ldexp(cl, -e[:, :, None, :]), np.ldexp(ch, -e[:, :, None, :])
+            Tl, Th, mag = np.ldexp(Tl, -e), np.ldexp(Th, -e), np.ldexp(mag, -e)
         prods = np.stack([cl * ml, cl * mh, ch * ml, ch * mh])
-        Ml, Mh = _widen(np.sum(np.min(prods, axis=0), axis=2), np.sum(np.max(prods, axis=0), axis=2))
+        terms = int(g["terms"][0])
+        # each product or square of the engine's own that is subnormal or underflows may be off by 2^-1075
+        # absolutely (beyond the relative widening): counted per term
+        cm = np.maximum(np.abs(cl), np.abs(ch))
+        aprods = np.abs(prods)
+        small_p = np.min(aprods, axis=0) < _NORMAL
+        lost_m: np.ndarray | float = 0.0
+        if small_p.any():  # (products that are exactly 0 lose nothing)
+            lost_m = np.sum((cm > 0) & (np.maximum(np.abs(ml), np.abs(mh)) > 0) & small_p, axis=2) * 2.0**-1074
+        # a sum of T terms is off by at most T eps times the sum of their magnitudes (signs may cancel)
+        sum_err = terms * EPS * np.sum(np.max(aprods, axis=0), axis=2) + lost_m
+        Ml, Mh = _widen(np.sum(np.min(prods, axis=0), axis=2) - sum_err, np.sum(np.max(prods, axis=0), axis=2) + sum_err)
         sql = np.where((cl <= 0) & (ch >= 0), 0.0, np.minimum(cl * cl, ch * ch))
         sqh = np.maximum(cl * cl, ch * ch)
-        Vl, Vh = _widen(np.sum(sql * vl, axis=2), np.sum(sqh * vh, axis=2))
-        Vl = np.maximum(Vl, 0.0)
-        Tl, Th = LO[:, g["t"], :], HI[:, g["t"], :]
+        th = sqh * vh
+        tl_ = sql * vl
+        lost_v: np.ndarray | float = 0.0
+        small_v = th < _NORMAL
+        if small_v.any():  # c^2 v below 2^-1022: that much, at most, per term
+            lost_v = np.sum((cm > 0) & (vh > 0) & small_v, axis=2) * _NORMAL
+        Vl, Vh = _widen(np.sum(tl_, axis=2), np.sum(th, axis=2) + lost_v)
+        Vl, Vh = Vl * (1 - terms * EPS), Vh * (1 + terms * EPS)  # (sums of T non-negative terms)
+        small_l = tl_ < _NORMAL
+        if small_l.any():
+            Vl = np.maximum(Vl - np.sum((sql != 1.0) & (vl > 0) & small_l, axis=2) * 2.0**-1074, 0.0)
         Dl, Dh = _widen(Tl - Mh, Th - Ml)
-        gamma = (int(g["terms"][0]) + 4) * 2.3e-16
-        mag = HI[:, g["mag"], :]
-        band = np.where(g["inexact"][None, :, None],
-                        gamma * (np.maximum(np.abs(Tl), np.abs(Th)) + np.maximum(np.abs(Ml), np.abs(Mh)) + mag), 0.0)
+        sub = (np.abs(Dl) < _NORMAL) | (np.abs(Dh) < _NORMAL)  # a subnormal difference: 2^-1075 absolute
+        Dl, Dh = np.where(sub & (Dl != 0), Dl - 2.0**-1074, Dl), np.where(sub & (Dh != 0), Dh + 2.0**-1074, Dh)
+        gamma = (terms + 4) * 2.3e-16
+        # the program's rounding: relative (gamma), and absolute in the subnormal range (each of its
+        # operations may lose 2^-1075; UNDERFLOW_OPS of them, in the atom's scaled units)
+        zero = (cmax == 0) & (Tl == 0) & (Th == 0) & (mag == 0) & (Ml == 0) & (Mh == 0)  # every value 0: exact
+        band = np.where(g["inexact"][None, :, None] & ~zero,
+                        gamma * (np.maximum(np.abs(Tl), np.abs(Th)) + np.maximum(np.abs(Ml), np.abs(Mh)) + mag)
+                        + (np.ldexp(np.full(e.shape, (terms + UNDERFLOW_OPS) * 2.0**-1074), -e) if extreme
+                           else (terms + UNDERFLOW_OPS) * 2.0**-1074), 0.0)
         finite = np.isfinite(cl).all(axis=2) & np.isfinite(ch).all(axis=2) & np.isfinite(ml).all(axis=2) \
             & np.isfinite(mh).all(axis=2) & np.isfinite(vh).all(axis=2) & np.isfinite(Tl) & np.isfinite(Th) \
             & np.isfinite(band) & np.isfinite(Vh) & np.isfinite(Ml) & np.isfinite(Mh) & np.isfinite(Dl) \
@@ -751,13 +860,15 @@ class HierarchicalMethod:
         # above-type atom Pr(Z > d) is Pr(-Z < -d), by symmetry
         x_lo = np.where(below, Dl - band, -(Dh + band))
         x_hi = np.where(below, Dh + band, -(Dl - band))
+        strict = g["strict"][None, :, None]
         lows, highs = [], []
         for V in (Vl, Vh):
             s = np.sqrt(V)
             live = s > 0
             sl = np.where(live, s, 1.0)
-            lows.append(np.where(live, special.ndtr(x_lo / sl), (x_lo > 0).astype(float)))
-            highs.append(np.where(live, special.ndtr(x_hi / sl), (x_hi >= 0).astype(float)))
+            # V = 0: Z = 0, and the atom is 0 < x (strict) or 0 <= x, with x_lo <= x <= x_hi
+            lows.append(np.where(live, special.ndtr(x_lo / sl), np.where(strict, x_lo > 0, x_lo >= 0).astype(float)))
+            highs.append(np.where(live, special.ndtr(x_hi / sl), np.where(strict, x_hi > 0, x_hi >= 0).astype(float)))
         plo[:, g["pos"], :] = np.minimum(*lows)
         phi[:, g["pos"], :] = np.maximum(*highs)
         return {"x_lo": x_lo, "x_hi": x_hi, "Vl": Vl, "Vh": Vh, "cl": cl, "ch": ch, "vl": vl, "vh": vh,
@@ -777,9 +888,17 @@ class HierarchicalMethod:
         wl, wh = _widen(bl, bh)
         bl, bh = np.where(point, bl, wl), np.where(point, bh, wh)
         mag = HI[:, np.asarray(g["mag"]), :] / np.minimum(np.abs(cl), np.abs(ch))
+        with np.errstate(all="ignore"):  # relative, and absolute in the subnormal range (as in _gauss), in b's units
+            under = (UNDERFLOW_OPS * 2.0**-1074) / np.minimum(np.abs(cl), np.abs(ch))
         band = np.where(inexact[None, :, None],
-                        8 * np.finfo(float).eps * (np.maximum(np.abs(bl), np.abs(bh)) + np.where(mag > 0, mag, 0.0)), 0.0)
+                        8 * np.finfo(float).eps * (np.maximum(np.abs(bl), np.abs(bh)) + np.where(mag > 0, mag, 0.0))
+                        + under, 0.0)
         bl, bh = bl - band, bh + band
+        b0l, b0h = bl, bh  # the threshold's range, before the draw's own rounding
+        if fam_op not in ("nbinom", "poisson"):  # a continuous draw is held as its nearest double R: R <= b only
+            # if U < b + spacing(b), R >= b only if U > b - spacing(b) (spacing(0) = 2^-1074 included)
+            bl = bl - (np.spacing(np.abs(bl)) + 2.0**-1074)
+            bh = bh + (np.spacing(np.abs(bh)) + 2.0**-1074)
         below_x = np.where(pos_c, below[None, :, None], ~below[None, :, None])  # c < 0 flips the comparison
         pl = [LO[:, prm[:, j], :] for j in range(prm.shape[1])]
         ph = [HI[:, prm[:, j], :] for j in range(prm.shape[1])]
@@ -815,6 +934,8 @@ class HierarchicalMethod:
             highs.append(np.where(below_x, np.where(strict, q_hi[0], q_hi[1]), np.where(strict, q_lo[2], q_lo[3])))
             point_mass.append((q_lo[1], q_lo[0], q_hi[1]))  # Pr(X <= b_lo), Pr(X < b_lo), Pr(X <= b_hi)
         lo_all, hi_all = np.minimum.reduce(lows), np.maximum.reduce(highs)
+        if fam_op in ("gamma", "exponential", "beta"):
+            lo_all, hi_all = _end_clamps(fam_op, pl, ph, dims, b0l, b0h, below_x, strict, lo_all, hi_all)
         eq = np.asarray(g["eq"])
         if eq.any():  # X == b: Pr(X <= b) - Pr(X < b); over the box, sup <= sup - inf and inf >= inf - sup
             le_lo = np.minimum.reduce([c[0] for c in point_mass])
@@ -828,6 +949,55 @@ class HierarchicalMethod:
             hi_all = np.where(eq[None, :, None], np.where(ne, 1.0 - e_lo, e_hi), hi_all)
         plo[:, pos, :], phi[:, pos, :] = lo_all, hi_all
         bad[:, pos, :] |= ~ok
+
+
+def _end_clamps(fam_op: str, pl: list[np.ndarray], ph: list[np.ndarray], dims: list[int], b0l: np.ndarray,
+                b0h: np.ndarray, below_x: np.ndarray, strict: np.ndarray, lo: np.ndarray,
+                hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The point masses of the program's double R at the support's ends (``rounded_end_masses``: m0 =
+    Pr(R = 0), and for Beta m1 = Pr(R = 1)), their smallest values over the parameter box's corners, bound
+    the atom R op b for every b in [b0l, b0h]: R <= b holds when R = 0 (b >= 0), R < b too (b > 0); R > b,
+    R >= b fail there (b >= 0, resp. b > 0); symmetrically at 1 for b < 1 (resp. b <= 1). So lows rise to
+    m0 (m1) and highs fall to 1 - m0 (1 - m1) where those hold; the band-widened cdfs miss exactly these."""
+    if fam_op == "exponential":
+        return lo, hi  # m0 = rate 2^-1075 < 1e-15 for every finite rate: nothing to gain
+    shape = lo.shape
+    below = np.broadcast_to(below_x, shape)
+    st = np.broadcast_to(strict, shape)
+    at0 = np.where(st, b0l > 0, b0l >= 0)  # below: R = 0 satisfies it for every b
+    not0 = np.where(st, b0l >= 0, b0l > 0)  # above: R = 0 fails it for every b
+    at1 = np.where(st, b0h < 1, b0h <= 1)  # above: R = 1 satisfies it
+    not1 = np.where(st, b0h <= 1, b0h < 1)  # below: R = 1 fails it
+    # where an end can hold 1e-15 or more (a small shape; skipping a clamp is only looser): m0 <~ (2^-1075
+    # scale)^k, scale = rate (Gamma) or a + b (Beta); m1 <~ (2^-54 (a + b))^b
+    with np.errstate(all="ignore"):
+        scale = np.log(ph[1]) if fam_op == "gamma" else np.log(ph[0] + ph[1] + 1.0)
+        small0 = pl[0] * (745.2 - scale) < 40.0
+        small1 = pl[1] * (37.5 - scale) < 40.0 if fam_op == "beta" else np.zeros(shape, dtype=bool)
+    need = np.broadcast_to(small0, shape) & ((below & at0) | (~below & not0)) \
+        | np.broadcast_to(small1, shape) & ((~below & at1) | (below & not1))
+    if not need.any():
+        return lo, hi
+    m0 = np.ones(int(need.sum()))
+    m1 = np.ones_like(m0)
+    for corner in range(1 << len(dims)):
+        args = list(pl)
+        for i, j in enumerate(dims):
+            if corner >> i & 1:
+                args[j] = ph[j]
+        ends = rounded_end_masses(fam_op, [np.broadcast_to(a, shape)[need] for a in args])
+        assert ends is not None
+        m0 = np.minimum(m0, np.where(np.isfinite(ends[0]), ends[0], 0.0))
+        m1 = np.minimum(m1, np.where(np.isfinite(ends[1]), ends[1], 0.0))
+    lo, hi = lo.copy(), hi.copy()
+    b, a0, n0 = below[need], at0[need], not0[need]
+    lo[need] = np.where(b & a0, np.maximum(lo[need], np.clip(m0, 0.0, 1.0)), lo[need])
+    hi[need] = np.where(~b & n0, np.minimum(hi[need], 1.0 - np.clip(m0, 0.0, 1.0)), hi[need])
+    if fam_op == "beta":
+        a1, n1 = at1[need], not1[need]
+        lo[need] = np.where(~b & a1, np.maximum(lo[need], np.clip(m1, 0.0, 1.0)), lo[need])
+        hi[need] = np.where(b & n1, np.minimum(hi[need], 1.0 - np.clip(m1, 0.0, 1.0)), hi[need])
+    return lo, hi
 
 
 def _nbinom_cdfs(args: list[np.ndarray], x: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -966,9 +1136,12 @@ def _bvn_pair(pr: _Pair, gx: dict[str, np.ndarray], conj: bool) -> tuple[np.ndar
         vl, vh = gx["vl"][:, r1][:, pr.t1], gx["vh"][:, r1][:, pr.t1]  # one variable: one variance
         ps = np.stack([a_l * b_l, a_l * b_h, a_h * b_l, a_h * b_h])
         p_lo, p_hi = np.min(ps, axis=0), np.max(ps, axis=0)
-        cov_lo = np.sum(np.minimum(p_lo * vl, p_lo * vh), axis=1)
-        cov_hi = np.sum(np.maximum(p_hi * vl, p_hi * vh), axis=1)
-        cov_lo, cov_hi = _widen(cov_lo, cov_hi)
+        t_lo, t_hi = np.minimum(p_lo * vl, p_lo * vh), np.maximum(p_hi * vl, p_hi * vh)
+        # a sum of n terms of either sign: off by at most n eps times their magnitudes, plus 2^-1074 each
+        # where a product is subnormal
+        n_sh = t_lo.shape[1]
+        c_err = n_sh * EPS * np.sum(np.maximum(np.abs(t_lo), np.abs(t_hi)), axis=1) + n_sh * 2.0**-1074
+        cov_lo, cov_hi = _widen(np.sum(t_lo, axis=1) - c_err, np.sum(t_hi, axis=1) + c_err)
         d_lo, d_hi = _widen(sl1 * sl2, sh1 * sh2)
         rs = np.stack([cov_lo / d_lo, cov_lo / d_hi, cov_hi / d_lo, cov_hi / d_hi])
         rho_lo, rho_hi = _widen(np.min(rs, axis=0), np.max(rs, axis=0))
