@@ -62,6 +62,11 @@ R_BOX = 10.0  # the box clipping the plane (standard units): Pr(outside) <= 4 Ph
 BOX_MASS = 1e-22  # bounds the mass outside the box plus the dropped box edges' terms (8 Phi(-10))
 MAX_ROUNDS = 12  # cutting-plane rounds before a row is left to the fallback ...
 MAX_CANDIDATES = 64  # ... or candidate constraints
+SCAN_MIN = 24  # above this many lines, the angle-sorted scan proposes the edges (else cutting planes alone)
+SCAN_TOL = 1e-11  # the scan drops a line that passes this close to a vertex already found (many lines through
+# one point, as a straight corridor's, stay one vertex despite rounding; the cutting planes check the result)
+PARALLEL_ANGLE = 1e-13  # the scan keeps the tighter of two lines whose angles differ by less
+MAX_WORK = 4_000_000  # doubles of the (rows, lines, candidates) tables processed at once
 TERM_ERR = 5e-15  # absolute error allowed for each normal / bivariate normal term
 EPS = 2.0 ** -52
 FLOOR = 8 * EPS  # added to every allowance: no bound rounds to 0 or 1 when the truth is only near it
@@ -148,15 +153,95 @@ def _seeds(v: np.ndarray, g: np.ndarray) -> np.ndarray:
     return np.stack([np.argmin(turn, axis=1), np.argmax(turn, axis=1), deep], axis=1)
 
 
+def _scan_row(order: list[int], ang: list[float], v0: list[float], v1: list[float], g: list[float],
+              n: int) -> list[int]:
+    """The lines (indices below n, the rest are the box's) left by the half-plane intersection scan of one row's
+    angle-sorted lines (a deque; lines through a vertex already found are dropped): a guess at the edges,
+    verified by the caller, so its rounding and its degenerate cases (empty, parallel) cost no soundness."""
+    dq: list[int] = []
+    px: list[float] = []  # px[k], py[k]: the vertex of dq[k - 1] and dq[k] (k > head)
+    py: list[float] = []
+    head = 0
+    last = -10.0
+    for i in order:
+        if ang[i] - last < PARALLEL_ANGLE:  # (nearly) parallel to the previous line: sorted tighter first
+            continue
+        last = ang[i]
+        a0, a1, gi = v0[i], v1[i], g[i] - SCAN_TOL
+        while len(dq) - head >= 2 and a0 * px[-1] + a1 * py[-1] >= gi:
+            dq.pop()
+            px.pop()
+            py.pop()
+        while len(dq) - head >= 2 and a0 * px[head + 1] + a1 * py[head + 1] >= gi:
+            head += 1
+        if len(dq) > head:
+            j = dq[-1]
+            d = v0[j] * a1 - v1[j] * a0
+            if d <= 0.0:  # a turn of pi or more: empty, or left to the caller's cutting planes
+                return []
+            px.append((g[j] * a1 - g[i] * v1[j]) / d)
+            py.append((v0[j] * g[i] - a0 * g[j]) / d)
+        else:
+            px.append(0.0)
+            py.append(0.0)
+        dq.append(i)
+    while len(dq) - head >= 3:
+        j = dq[head]
+        if v0[j] * px[-1] + v1[j] * py[-1] < g[j] - SCAN_TOL:
+            break
+        dq.pop()
+        px.pop()
+        py.pop()
+    while len(dq) - head >= 3:
+        k, h1 = dq[-1], head + 1
+        if v0[k] * px[h1] + v1[k] * py[h1] < g[k] - SCAN_TOL:
+            break
+        head += 1
+    return [i for i in dq[head:] if i < n]
+
+
+def _scan_seeds(v: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """(B, k) candidate constraints from the angle sort: the lines the half-plane intersection scan keeps
+    (O(n log n) per row: the sort, then a linear scan in plain floats), padded with repeats."""
+    B, n, _ = v.shape
+    V = np.concatenate([v, np.broadcast_to(_BOX_V, (B, 4, 2))], axis=1)
+    G = np.concatenate([g, np.full((B, 4), R_BOX)], axis=1)
+    ang = np.arctan2(V[..., 1], V[..., 0])
+    out = []
+    for b in range(B):
+        order = np.lexsort((G[b], ang[b])).tolist()
+        out.append(_scan_row(order, ang[b].tolist(), V[b, :, 0].tolist(), V[b, :, 1].tolist(), G[b].tolist(), n)
+                   or [0])
+    k = max(len(x) for x in out)
+    return np.array([x + [x[0]] * (k - len(x)) for x in out], dtype=np.int64).reshape(B, k)
+
+
 def polygon_measure(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMeasure:
     """Bounds on Pr(v_i . xi < g_i for all i) for a standard bivariate normal xi (see the module docstring).
 
     v: (B, n, 2) unit normals; g: (B, n) offsets (finite or +-inf); gerr: (B, n) allowances on g.
+    Rows are processed in chunks that keep the (rows, n, candidates) tables under MAX_WORK doubles.
     """
+    B, n, _ = v.shape
+    if B == 0:
+        return _measure_rows(v, g, gerr)
+    k_est = 8 if n <= SCAN_MIN else min(n, 4 * int(np.sqrt(n)) + 16)  # edges of a smooth polygon ~ sqrt(n)
+    step = max(1, MAX_WORK // max(1, (n + k_est) * (k_est + 4 + MAX_CANDIDATES)))
+    if step >= B:
+        return _measure_rows(v, g, gerr)
+    parts = [_measure_rows(v[s:s + step], g[s:s + step], gerr[s:s + step]) for s in range(0, B, step)]
+    return PolygonMeasure(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("p_lo", "q_lo", "ok", "edges")))
+
+
+def _measure_rows(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMeasure:
+    """polygon_measure on one chunk of rows."""
     B, n, _ = v.shape
     rows = np.arange(B)[:, None]
     g = np.clip(g, -2 * R_BOX, 2 * R_BOX)  # changes no constraint within the box (|xi| <= R_BOX sqrt 2)
     K = _seeds(v, g)
+    if n > SCAN_MIN and B:  # many lines: the angle-sorted scan's guess at the edges joins the seeds
+        K = np.concatenate([K, _scan_seeds(v, g)], axis=1)
+    max_k = K.shape[1] + MAX_CANDIDATES
     boxV = np.broadcast_to(_BOX_V, (B, 4, 2))
     boxG = np.full((B, 4), R_BOX)
     done = np.zeros(B, dtype=bool)
@@ -194,7 +279,7 @@ def polygon_measure(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMe
             delta = np.where(new, np.maximum(dl, 0.0), delta)
             empty_rows |= new & cyc.empty
         done |= settled
-        if done.all() or K.shape[1] >= MAX_CANDIDATES:
+        if done.all() or K.shape[1] >= max_k:
             break
         # the most violated constraint at each vertex joins (columns no open row needs are dropped)
         jv = np.argmax(viol, axis=1)  # (B, m)
