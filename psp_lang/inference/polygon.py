@@ -18,8 +18,12 @@ from it -- for a cone, such as Figure 1's, the two binding constraints -- in O(T
 other lines leave; lines with a segment of positive length are the edges, and the line that ends an
 edge's segment is its successor. Every constraint is then checked at the vertices (O(T |K|)); the most
 violated one at each vertex joins ``K`` and the round repeats (at most ``MAX_ROUNDS``
-and ``MAX_CANDIDATES``; rows that do not settle are not
-certified and the caller falls back to the angular Hunter bound).
+and ``MAX_CANDIDATES`` more; rows that do not settle are not
+certified and the caller falls back to the angular Hunter bound). With many lines (more than ``SCAN_MIN``, as a
+curved corridor's 2T at T = 300, most of them edges) the seeds also include the lines left by the classical
+half-plane intersection scan over the lines sorted by angle (a deque, O(n log n) per row, in plain floats): a
+guess only, checked by the same vertex test, so its rounding and its degenerate cases cost no soundness, and the
+cutting planes start from (nearly) the true edge set instead of doubling up to it.
 
 Measure. For a convex polygon with edges ``e_1 .. e_m`` in cyclic order, a point outside violates exactly
 a contiguous run of ``k >= 1`` edges (the edges visible from it; not all of them, since ``Q`` is not
