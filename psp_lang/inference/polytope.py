@@ -20,6 +20,10 @@ Soundness, step by step.
    with a widening e_i (each literal is first scaled by a power of two, exactly, so that any magnitude works):
    the true polytope lies between P(g - e) and P(g + e), and
    Pr(P(g + e)) - Pr(P(g - e)) <= 2 sum_i e_i phi(0) (each threshold moves a density <= phi(0)).
+2b. A half-space implied by two others (``drop_concurrent``: a_i = s a_j + t a_k + r, s, t >= 0, g_i >= s g_j +
+   t g_k - tau0) is replaced by a copy of a_j, g_j with its widening grown by tau = tau0 + |r| sqrt(d) RB (+
+   rounding): on the box, a_j . Z < g_j and a_k . Z < g_k give a_i . Z < g_i + tau, so the dropped face moves Pr
+   by at most phi(0) tau, inside 1.'s widening; the copy is then merged by 2. Witnesses are never dropped.
 2. Clipping g to [-GC, GC] moves Pr by at most n Phibar(GC). Constraints with (nearly) equal normals are merged
    into the one with the smallest threshold, widened by e_j + R_W |a_j - a_i| (the same Gaussian-term argument:
    on its event, a_j . Z < g_j - e_j holds where a_i . Z < g_i - e_j - R_W |a_j - a_i|, as g_i <= g_j).
@@ -98,6 +102,8 @@ LEVELS_4D = 5
 TVN_TARGET_4D = 1e-3  # per slice
 XM = 8.5  # 4-D cells cover [-XM, XM]
 MAX_WORK = 3_000_000  # doubles of the triple-slack table processed at once
+DROP_RES = 1e-12  # a half-space is implied by two others (step 2b) when its normal is their combination to this ...
+DROP_TOL = 1e-12  # ... and its threshold moves by at most this
 
 
 @dataclass(frozen=True)
@@ -286,14 +292,55 @@ def _line_test(a: np.ndarray, b: np.ndarray, c: np.ndarray, ga: np.ndarray, gb: 
     return out  # type: ignore[no-any-return]
 
 
-def poly4_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, cells: int, target: float
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def drop_concurrent(A: np.ndarray, g: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Step 2b of the module docstring: a half-space implied by two others (its normal a nonnegative combination
+    a_i = s a_j + t a_k, up to a residual r, with g_i >= s g_j + t g_k; as the three walls of one linear motion at
+    several times, which meet in one face and leave no face lattice decidable) becomes a copy of a_j, g_j (merged
+    later by step 2), its widening grown by tau = max(0, s g_j + t g_k - g_i) + |r| sqrt(d) RB plus rounding.
+    Returns A, g, e and the mask of copies, per row. Sound: on the box, H_j cap H_k lies in {a_i . Z < g_i + tau},
+    so dropping i moves Pr by at most phi(0) tau, which the widening e_i pays; witnesses are never dropped."""
+    B, n, d = A.shape
+    dropped = np.zeros((B, n), dtype=bool)
+    if n < 3:
+        return A, g, e, dropped
+    G = np.einsum("bid,bjd->bij", A, A)
+    A, g, e = A.copy(), g.copy(), e.copy()
+    pj, pk = np.array(list(combinations(range(n), 2))).T  # (P,)
+    gjj, gkk, gjk = G[:, pj, pj], G[:, pk, pk], G[:, pj, pk]  # (B, P)
+    det = gjj * gkk - gjk * gjk
+    okd = det > 1e-6
+    dd = np.where(okd, det, 1.0)
+    bj, bk = G[:, :, pj], G[:, :, pk]  # (B, n, P): a_i . a_j, a_i . a_k
+    sj = (gkk[:, None] * bj - gjk[:, None] * bk) / dd[:, None]
+    sk = (gjj[:, None] * bk - gjk[:, None] * bj) / dd[:, None]
+    res = A[:, :, None, :] - sj[..., None] * A[:, None, pj, :] - sk[..., None] * A[:, None, pk, :]  # (B, n, P, d)
+    rn = np.sqrt(np.sum(res * res, axis=3))
+    sg = sj * g[:, None, pj] + sk * g[:, None, pk]
+    tau = np.maximum(sg - g[:, :, None], 0.0) + rn * np.sqrt(d) * RB * (1 + 1e-9) \
+        + 16 * EPS * (np.abs(sj * g[:, None, pj]) + np.abs(sk * g[:, None, pk]) + np.abs(g)[:, :, None] + 1.0)
+    own = (np.arange(n)[:, None] == pj[None, :]) | (np.arange(n)[:, None] == pk[None, :])  # (n, P)
+    hits = okd[:, None, :] & ~own[None] & (sj >= 0) & (sk >= 0) & (rn <= DROP_RES) & (tau <= DROP_TOL)
+    cand = [(i, int(pj[q]), int(pk[q]), hits[:, i, q], tau[:, i, q]) for i, q in
+            zip(*np.nonzero(np.any(hits, axis=0)))]
+    for i, j, k, hit, tau in cand:  # in order; a witness is never dropped, a dropped one never witnesses
+        use = hit & ~dropped[:, i] & ~dropped[:, j] & ~dropped[:, k]
+        if np.any(use):
+            dropped[:, i] |= use
+            A[:, i] = np.where(use[:, None], A[:, j], A[:, i])
+            e[:, i] = np.where(use, e[:, i] + tau, e[:, i])
+            g[:, i] = np.where(use, g[:, j], g[:, i])
+    return A, g, e, dropped
+
+
+def poly4_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, cells: int, target: float,
+               dropped: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Bounds on Pr(Z not in P) in R^4 (step 4): cells along the coordinate that leaves every normal the
     largest part in the other three, each cell's inner and outer slices bounded by ``poly3_fail``."""
     B, n, _ = A.shape
     # rotate so that the first coordinate is orthogonal to the three most likely violated half-spaces (they
     # then do not move with the cells); the rotation's rounding is a direction error of at most 64 eps
-    top = np.argsort(g, axis=1)[:, :3] if n >= 3 else np.zeros((B, 0), dtype=np.int64)
+    gs = g if dropped is None else np.where(dropped, np.inf, g)  # (copies of a kept one: step 2b)
+    top = np.argsort(gs, axis=1)[:, :3] if n >= 3 else np.zeros((B, 0), dtype=np.int64)
     if top.shape[1] == 3:
         T3 = np.take_along_axis(A, top[:, :, None], axis=1)  # (B, 3, 4)
         Q = np.linalg.svd(np.concatenate([T3, np.zeros((B, 1, 4))], axis=1))[2]  # rows: an orthonormal basis
@@ -430,7 +477,8 @@ class Polytope:
         four = good & (k == 4)
         if np.any(four):
             r = np.flatnonzero(four)
-            lo, hi, ok = poly4_fail(A[r, :, :4], g[r], e[r], CELLS_4D * 2**level, TVN_TARGET_4D * 2.0**-level)
+            A4, g4, e4, dropped = drop_concurrent(A[r, :, :4], g[r], e[r])
+            lo, hi, ok = poly4_fail(A4, g4, e4, CELLS_4D * 2**level, TVN_TARGET_4D * 2.0**-level, dropped)
             fail_lo[r], fail_hi[r], done[r] = lo, hi, ok
         # the cherry-tree bound: rows of more than 4 dimensions, 4-D rows (the better of the two), and rows the
         # face lattice left undecided; level 0 only (it does not refine)
