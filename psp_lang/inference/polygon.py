@@ -265,8 +265,8 @@ def _measure_rows(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMeas
         # (B, n, m): constraint j at vertex i (the vertices of lines that are not edges: a copy of one that is)
         first = np.argmax(cyc.active, axis=1)
         xv = np.where(cyc.active[..., None], cyc.x, cyc.x[rows[:, 0], first][:, None, :])
-        viol = v[:, :, 0, None] * xv[:, None, :, 0] + v[:, :, 1, None] * xv[:, None, :, 1] - g[:, :, None]
-        wmax = np.max(viol, axis=(1, 2))
+        vmax, jv = _worst(v, g, xv)  # (B, m): per vertex the largest violation and its constraint
+        wmax = np.max(vmax, axis=1)
         settled = cyc.empty | (cyc.valid & (wmax <= CUT_TOL))
         new = settled & ~done
         if result is None or new.all():
@@ -286,8 +286,7 @@ def _measure_rows(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMeas
         if done.all() or K.shape[1] >= max_k:
             break
         # the most violated constraint at each vertex joins (columns no open row needs are dropped)
-        jv = np.argmax(viol, axis=1)  # (B, m)
-        cut = ~done[:, None] & cyc.active & (np.take_along_axis(viol, jv[:, None, :], axis=1)[:, 0] > CUT_TOL)
+        cut = ~done[:, None] & cyc.active & (vmax > CUT_TOL)
         cols = np.flatnonzero(np.any(cut, axis=0))
         if not len(cols):
             break
@@ -295,6 +294,25 @@ def _measure_rows(v: np.ndarray, g: np.ndarray, gerr: np.ndarray) -> PolygonMeas
     assert result is not None
     ok = done & result.valid & ~empty_rows
     return _measure(result, Kf, v, g, gerr, ok, empty_rows, delta)
+
+
+def _worst(v: np.ndarray, g: np.ndarray, xv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row and vertex (xv: (B, m, 2)): the largest v_j . x - g_j over all constraints j and its j, computed
+    in slices of constraints so that no table exceeds about MAX_WORK doubles."""
+    B, n, _ = v.shape
+    m = xv.shape[1]
+    step = max(1, MAX_WORK // max(1, B * m))
+    best = np.full((B, m), -np.inf)
+    arg = np.zeros((B, m), dtype=np.int64)
+    for j0 in range(0, n, step):
+        vs, gs = v[:, j0:j0 + step], g[:, j0:j0 + step]
+        viol = xv[:, :, None, 0] * vs[:, None, :, 0] + xv[:, :, None, 1] * vs[:, None, :, 1] - gs[:, None, :]
+        # (B, m, slice): vertex i, constraint j (no BLAS: its threads contend on a shared machine)
+        a = np.argmax(viol, axis=2)
+        w = np.take_along_axis(viol, a[:, :, None], axis=2)[:, :, 0]
+        better = (~np.isnan(best) & ((w > best) | np.isnan(w))) | (j0 == 0)  # a NaN sticks, as in one max
+        best, arg = np.where(better, w, best), np.where(better, a + j0, arg)
+    return best, arg
 
 
 CONE_MARGIN = 1e-8  # a cone's normals must span an arc in (CONE_MARGIN, pi - CONE_MARGIN) for cone_measure
