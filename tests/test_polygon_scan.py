@@ -35,11 +35,13 @@ def _corridor_truth(t: np.ndarray, lo: np.ndarray, hi: np.ndarray, mp: float, vp
         return float(ndtr((b - mp) / sp) - ndtr((a - mp) / sp)) * math.exp(-0.5 * ((v - mv) / sv) ** 2) / (
             sv * math.sqrt(2 * math.pi))
 
-    pts = np.linspace(mv - 9 * sv, mv + 9 * sv, 25)
-    tot = 0.0
-    for a, b in zip(pts[:-1], pts[1:]):
-        tot += integrate.quad(f, a, b, epsabs=1e-12, epsrel=1e-11, limit=200)[0]
-    return tot
+    # the integrand's kinks (where the binding lo_i or hi_i changes) isolated between neighbouring grid points
+    grid = np.linspace(mv - 9 * sv, mv + 9 * sv, 4001)
+    key = np.argmax(lo[None, :] - grid[:, None] * t[None, :], axis=1) * len(t) \
+        + np.argmin(hi[None, :] - grid[:, None] * t[None, :], axis=1)
+    ch = np.flatnonzero(np.diff(key))
+    pts = np.unique(np.concatenate([grid[[0, -1]], grid[ch], grid[ch + 1], np.linspace(grid[0], grid[-1], 13)]))
+    return sum(integrate.quad(f, a, b, epsabs=1e-15, epsrel=1e-13, limit=100)[0] for a, b in zip(pts[:-1], pts[1:]))
 
 
 @settings(max_examples=3, deadline=None)
