@@ -2099,3 +2099,11 @@ def part_unbounded(line: int, method: str) -> str:
     return (f"line {line}: the {method} method could not bound this part for these values (an outcome "
             f"decided by the program's rounding or underflow, or one no piece of the method could certify); "
             f"it contributes [0, 1]")
+
+# --- inference/polytope.py (task E: many half-spaces in 3-D, step 3b)
+
+
+def polytope_many_faces(k: int) -> str:
+    """The note when a 3-D Gaussian polytope with many half-spaces has more active faces than step 3b takes."""
+    return (f"a Gaussian polytope over three variables has more than {k} faces that matter here (as a corridor "
+            "sampled finely along a curved path): bounded by Hunter's chain instead")

@@ -40,6 +40,12 @@ Soundness, step by step.
    orthants; the faces involving a box side are each in [0, Phibar(RB)]. No vertex at all (every triple
    decided) means P_B is empty. Univariate terms are ndtr, bivariate bvn_upper (absolute error ~1e-15,
    BVN_ERR per term), trivariate tvn.tvn_upper (a certified bracket, see tvn).
+3b. Many half-spaces in 3-D (more than MAX_LITERALS): for candidates K (cutting planes from the smallest
+   thresholds), P_K cap B is the convex hull of its vertices, certified by 3. (with |v - v_exact| <= errv); if
+   every other half-space j has a_j . v <= g_j + tau_j at each (true slack >= computed - errv - rounding), then
+   P_K cap B lies in {a_j . Z < g_j + tau_j}, so P cap B lies between P_K(g - e) cap B minus the slabs
+   {g_j - e_j <= a_j . Z < g_j + tau_j} and P_K(g + e): Pr moves by at most phi(0) sum_j (tau_j + e_j) beyond
+   3.'s bracket for K (plus Phibar(GC) per clipped j). Rows whose cuts do not settle take 5.'s fallback.
 4. 4-D: Z = (z, Y) with z one coordinate, Y standard in 3-D and independent. On a cell z in [z0, z1] the slice
    {Y: b_i . Y < (g_i - alpha_i z) / nu_i} lies between the slices with the thresholds' minimum and maximum over
    the cell's ends (affine in z), each a 3-D polytope bounded by 3.; Pr(P) lies between sum_cells Pr(cell) times
@@ -72,14 +78,20 @@ from scipy.special import ndtr
 from .. import diagnostics as D
 from .bvn import bvn_upper
 from .covariance import cov_node
-from .formula import SLACK, And, Formula, Or, nnf, tree_size
-from .hunter import hunter_tree
+from .formula import SLACK, And, Formula, Or, atom_set, nnf, tree_size
+from .hunter import candidate_pairs, hunter_tree
 from .methods import Bounds, Component, Context, FormulaBounds
 from .plan import Plan, gauss_literals
 from .templates import dir_key
 from .tvn import tvn_upper
 
 MAX_LITERALS = 24  # half-spaces of one component (its triples are enumerated: C(30, 3) = 4060 with the box)
+MAX_LITERALS_3D = 4096  # ... over three variables, where the active facets are found first (step 3b)
+ACTIVE_START = 1  # step 3b: the candidates start with the half-space of smallest threshold ...
+ACTIVE_ADD = 1  # ... and grow by the deepest cut, one per round (two at once may meet in one vertex) ...
+ACTIVE_ROUNDS = 15  # ... for at most this many rounds ...
+MAX_ACTIVE = 15  # ... and candidates (C(21, 3) = 1330 triples; more active faces: the chain instead)
+TAU_CUT = 1e-10  # a half-space cutting P_K cap B deeper than this joins K (shallower ones are paid for, step 3b)
 MAX_VARS = 32  # base variables of one component
 MAX_KAPPA = 1e10  # condition number of the variables' correlation matrix
 SV_RANK = 1e-9  # singular values of the directions below this (relative) are taken as rounding
@@ -233,6 +245,14 @@ def poly3_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, target: np.ndarray
 def _vertices(AN: np.ndarray, gN: np.ndarray, tri: np.ndarray, own: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per row and triple: whether it is a vertex of P_B (decided with margins), and per row whether some
     triple is undecided (step 3)."""
+    accept, amb, _, _ = _vertices_at(AN, gN, tri, own)
+    return accept, amb
+
+
+def _vertices_at(AN: np.ndarray, gN: np.ndarray, tri: np.ndarray, own: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per row and triple: whether it is a vertex of P_B (decided with margins), and per row whether some
+    triple is undecided (step 3)."""
     a, b, c = AN[:, tri[:, 0]], AN[:, tri[:, 1]], AN[:, tri[:, 2]]  # (B, T, 3)
     ga, gb, gc = gN[:, tri[:, 0]], gN[:, tri[:, 1]], gN[:, tri[:, 2]]
     bc, ca, ab = _cross(b, c), _cross(c, a), _cross(a, b)
@@ -257,7 +277,7 @@ def _vertices(AN: np.ndarray, gN: np.ndarray, tri: np.ndarray, own: np.ndarray) 
         sub = [x[rs, ts] for x in (a, b, c, ga, gb, gc, bc, ca, ab, det)]
         decided[rs, ts] = _line_test(*sub)
     undecided = (big & ~accept & ~reject) | (sing & ~decided)
-    return accept, np.any(undecided, axis=1)
+    return accept, np.any(undecided, axis=1), v, errv
 
 
 def _line_test(a: np.ndarray, b: np.ndarray, c: np.ndarray, ga: np.ndarray, gb: np.ndarray, gc: np.ndarray,
@@ -330,6 +350,53 @@ def drop_concurrent(A: np.ndarray, g: np.ndarray, e: np.ndarray) -> tuple[np.nda
             e[:, i] = np.where(use, e[:, i] + tau, e[:, i])
             g[:, i] = np.where(use, g[:, j], g[:, i])
     return A, g, e, dropped
+
+
+def poly3_active(A: np.ndarray, g: np.ndarray, e: np.ndarray, target: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """poly3_fail for many half-spaces in R^3 (step 3b of the module docstring): cutting planes find a few
+    candidates K whose polytope P_K cap B every other half-space contains up to tau_j (checked at P_K cap B's
+    certified vertices), then the face lattice of K, widened by phi(0) sum_j (tau_j + e_j) and the clipping."""
+    B, n, _ = A.shape
+    rows = np.arange(B)[:, None]
+    gc = np.clip(g, -GC, GC)
+    K = np.argsort(gc, axis=1)[:, :ACTIVE_START]
+    box = np.broadcast_to(_BOX_NORMALS, (B, 6, 3))
+    ok = np.zeros(B, dtype=bool)
+    tau = np.zeros((B, n))
+    for _ in range(ACTIVE_ROUNDS):
+        k = K.shape[1]
+        tri, _, own, _, _, _ = _lattice(k)
+        AN = np.concatenate([A[rows, K], box], axis=1)
+        gN = np.concatenate([gc[rows, K], np.full((B, 6), RB)], axis=1)
+        acc, amb, xv, errv = _vertices_at(AN, gN, tri, own)
+        # the accepted vertices first (padded with flagged copies), then every half-space at each of them:
+        # true slack >= computed - its rounding - the vertex's error
+        nv = max(1, int(np.max(np.sum(acc, axis=1))))
+        pick = np.argsort(~acc, axis=1, kind="stable")[:, :nv]
+        av = np.take_along_axis(acc, pick, axis=1)
+        xa, ea = np.take_along_axis(xv, pick[..., None], axis=1), np.take_along_axis(errv, pick, axis=1)
+        s = gc[:, None, :] - np.einsum("btk,bnk->btn", xa, A)
+        marg = ea[..., None] + 16 * EPS * (np.abs(gc)[:, None, :] + np.linalg.norm(xa, axis=2)[..., None]) + 1e-14
+        low = np.min(np.where(av[..., None], s - marg, np.inf), axis=1)  # (B, n)
+        inK = np.zeros((B, n), dtype=bool)
+        inK[rows, K] = True
+        tau = np.where(inK, 0.0, np.maximum(-low, 0.0))
+        need = ~amb & np.any(tau > TAU_CUT, axis=1)
+        ok = ~amb & ~need
+        if not need.any() or k + ACTIVE_ADD > MAX_ACTIVE:
+            break
+        worst = np.argsort(-tau, axis=1)[:, :ACTIVE_ADD]  # the half-spaces cutting deepest join (others repeat)
+        K = np.concatenate([K, np.where(need[:, None], worst, K[:, :1])], axis=1)
+    lo, hi, dec = np.zeros(B), np.ones(B), np.zeros(B, dtype=bool)
+    r = np.flatnonzero(ok)  # (the face lattice of K only where the cuts settled)
+    if len(r):
+        lo[r], hi[r], dec[r] = poly3_fail(A[r[:, None], K[r]], g[r[:, None], K[r]], e[r[:, None], K[r]], target[r])
+    inK = np.zeros((B, n), dtype=bool)
+    inK[rows, K] = True
+    w = PHI0 * np.sum(np.where(inK, 0.0, tau + e), axis=1) + np.sum(~inK, axis=1) * CLIP
+    ok &= dec & np.isfinite(w)
+    return np.where(ok, np.clip(lo - w, 0.0, 1.0), 0.0), np.where(ok, np.clip(hi + w, 0.0, 1.0), 1.0), ok
 
 
 def poly4_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, cells: int, target: float,
@@ -457,8 +524,10 @@ class Polytope:
     plan: Plan
     info: PolyInfo
     conj: FormulaBounds  # the members, for the fallback chain
-    pairs: FormulaBounds  # consecutive pairs of members (as a OR b)
+    pairs: FormulaBounds  # candidate pairs of members (as a OR b; hunter.candidate_pairs, as the engine's chain)
     n_members: int
+    la: np.ndarray  # (pairs,) the pairs' members
+    lb: np.ndarray
     name: str = "polytope"
     levels: int = LEVELS_4D
 
@@ -472,7 +541,8 @@ class Polytope:
         three = good & (k <= 3)
         if np.any(three) and level < LEVELS_3D:
             r = np.flatnonzero(three)
-            lo, hi, ok = poly3_fail(A[r, :, :3], g[r], e[r], np.full(len(r), TVN_TARGET * 4.0**-level))
+            f3 = poly3_fail if A.shape[1] <= MAX_LITERALS else poly3_active
+            lo, hi, ok = f3(A[r, :, :3], g[r], e[r], np.full(len(r), TVN_TARGET * 4.0**-level))
             fail_lo[r], fail_hi[r], done[r] = lo, hi, ok
         four = good & (k == 4)
         if np.any(four):
@@ -482,7 +552,7 @@ class Polytope:
             fail_lo[r], fail_hi[r], done[r] = lo, hi, ok
         # the cherry-tree bound: rows of more than 4 dimensions, 4-D rows (the better of the two), and rows the
         # face lattice left undecided; level 0 only (it does not refine)
-        ch = md.goodf & ((md.kf >= 4) | ~done) if level == 0 else np.zeros(B, dtype=bool)
+        ch = md.goodf & ((md.kf >= 4) | ~done) if level == 0 and A.shape[1] <= MAX_LITERALS else np.zeros(B, dtype=bool)
         if np.any(ch):
             r = np.flatnonzero(ch)
             R = len(r)
@@ -500,7 +570,7 @@ class Polytope:
         fail_hi = np.minimum(fail_hi + tail, 1.0)
         p_lo, q_lo = np.where(done, 1.0 - fail_hi, 0.0), np.where(done, fail_lo, 0.0)
         if np.any(~done):
-            notes.add(D.polytope_degenerate())
+            notes.add(D.polytope_degenerate() if A.shape[1] <= MAX_LITERALS else D.polytope_many_faces(MAX_ACTIVE))
         # rows the face lattice does not decide also get Hunter's chain (the engine's answer without this
         # method), and keep the better of the two bounds on each side: both are sound
         rest = np.flatnonzero(~done | ((md.kf > 4) & md.goodf)) if level == 0 else np.zeros(0, dtype=np.int64)
@@ -510,15 +580,15 @@ class Polytope:
         return np.clip(p_lo, 0.0, 1.0), np.clip(q_lo, 0.0, 1.0)
 
     def _chain(self, vals: np.ndarray, notes: set[str]) -> Bounds:
-        """Hunter's bound along the members in source order (what the engine gives without this method)."""
+        """Hunter's bound on a maximum-weight forest of the candidate pairs (what the engine gives without this
+        method; the candidates include the source-order chain)."""
         cp, cq = self.conj.bounds(self.plan, vals, notes)
-        n = self.n_members
-        mem = np.arange(n)
-        if n > 1:
+        mem = np.arange(self.n_members)
+        if len(self.la):
             pp, pq = self.pairs.bounds(self.plan, vals, notes)
         else:
             pp = pq = np.zeros((vals.shape[0], 0))
-        p, q, _ = hunter_tree((cp, cq), (pp, pq), mem, np.arange(n - 1), mem[:-1], mem[1:])
+        p, q, _ = hunter_tree((cp, cq), (pp, pq), mem, np.arange(len(self.la)), self.la, self.lb)
         return p, q
 
 
@@ -622,7 +692,7 @@ def poly_info(plan: Plan, f: Formula) -> PolyInfo | None:
     three or more distinct directions, else None."""
     g = nnf(f)
     n_lits = len(g.children) if isinstance(g, And) else 1
-    if n_lits < 3 or n_lits > MAX_LITERALS:
+    if n_lits < 3 or n_lits > MAX_LITERALS_3D:
         return None
     got = gauss_literals(plan, g)
     if got is None:
@@ -630,6 +700,8 @@ def poly_info(plan: Plan, f: Formula) -> PolyInfo | None:
     atoms, negs = got
     vars_ = sorted({v for a in atoms for v, _ in a.lin})
     if len(vars_) < 3 or len(vars_) > MAX_VARS or len({dir_key(a) for a in atoms}) < 3:
+        return None
+    if len(atoms) > MAX_LITERALS and len(vars_) != 3:  # many half-spaces: three variables only (step 3b)
         return None
     zero = plan.det.zero
     coef = np.array([[dict(a.lin).get(v, zero) for v in vars_] for a in atoms], dtype=np.int64)
@@ -644,15 +716,20 @@ def build(ctx: Context, comp: Component) -> Polytope | None:
     """A Polytope method for a conjunction of 3 to MAX_LITERALS Gaussian half-spaces over at least three
     variables, else None (quickly: the members are counted before anything is built)."""
     plan = ctx.plan
-    if plan.formula_only or len(comp.members) > MAX_LITERALS:
+    if plan.formula_only or len(comp.members) > MAX_LITERALS_3D:
         return None
-    tree, _ = tree_size(comp.formula, 8 * MAX_LITERALS)
-    if tree > 8 * MAX_LITERALS:
+    tree, _ = tree_size(comp.formula, 8 * MAX_LITERALS_3D)
+    if tree > 8 * MAX_LITERALS_3D:
         return None
     info = poly_info(plan, comp.formula)
     if info is None:
         return None
     members = [plan.conjuncts[i][0] for i in comp.members]
     conj = ctx.formula_bounds(members)
-    pairs = ctx.formula_bounds([Or((x, y)) for x, y in zip(members, members[1:])])
-    return Polytope(plan, info, conj, pairs, len(members))
+    spans = [plan.ir.nodes[plan.conjuncts[i][1]].span for i in comp.members]
+    dirs = [frozenset(dir_key(plan.atoms[a]) for a in atom_set(m)) for m in members]
+    cand = candidate_pairs([(sp.start, sp.end) for sp in spans], dirs)
+    pairs = ctx.formula_bounds([Or((members[a], members[b])) for a, b in cand.tolist()])
+    return Polytope(plan, info, conj, pairs, len(members), np.asarray(cand[:, 0], dtype=np.int64),
+                    np.asarray(cand[:, 1], dtype=np.int64),
+                    levels=LEVELS_4D if len(info.thr) <= MAX_LITERALS else 1)  # (step 3b does not refine)
