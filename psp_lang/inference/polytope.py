@@ -45,7 +45,8 @@ Soundness, step by step.
    every other half-space j has a_j . v <= g_j + tau_j at each (true slack >= computed - errv - rounding), then
    P_K cap B lies in {a_j . Z < g_j + tau_j}, so P cap B lies between P_K(g - e) cap B minus the slabs
    {g_j - e_j <= a_j . Z < g_j + tau_j} and P_K(g + e): Pr moves by at most phi(0) sum_j (tau_j + e_j) beyond
-   3.'s bracket for K (plus Phibar(GC) per clipped j). Rows whose cuts do not settle take 5.'s fallback.
+   3.'s bracket for K (plus Phibar(GC) per clipped j; a j with g_j >= GC is dropped outright for Phibar(g_j) <=
+   Phibar(GC)). Rows whose cuts do not settle take 5.'s fallback.
 4. 4-D: Z = (z, Y) with z one coordinate, Y standard in 3-D and independent. On a cell z in [z0, z1] the slice
    {Y: b_i . Y < (g_i - alpha_i z) / nu_i} lies between the slices with the thresholds' minimum and maximum over
    the cell's ends (affine in z), each a 3-D polytope bounded by 3.; Pr(P) lies between sum_cells Pr(cell) times
@@ -360,6 +361,7 @@ def poly3_active(A: np.ndarray, g: np.ndarray, e: np.ndarray, target: np.ndarray
     B, n, _ = A.shape
     rows = np.arange(B)[:, None]
     gc = np.clip(g, -GC, GC)
+    far = g >= GC  # dropped outright: Pr moves by at most Phibar(g_j) <= Phibar(GC) each (the CLIP below)
     K = np.argsort(gc, axis=1)[:, :ACTIVE_START]
     box = np.broadcast_to(_BOX_NORMALS, (B, 6, 3))
     ok = np.zeros(B, dtype=bool)
@@ -381,7 +383,7 @@ def poly3_active(A: np.ndarray, g: np.ndarray, e: np.ndarray, target: np.ndarray
         low = np.min(np.where(av[..., None], s - marg, np.inf), axis=1)  # (B, n)
         inK = np.zeros((B, n), dtype=bool)
         inK[rows, K] = True
-        tau = np.where(inK, 0.0, np.maximum(-low, 0.0))
+        tau = np.where(inK | far, 0.0, np.maximum(-low, 0.0))
         need = ~amb & np.any(tau > TAU_CUT, axis=1)
         ok = ~amb & ~need
         if not need.any() or k + ACTIVE_ADD > MAX_ACTIVE:
