@@ -357,7 +357,8 @@ def poly3_active(A: np.ndarray, g: np.ndarray, e: np.ndarray, target: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """poly3_fail for many half-spaces in R^3 (step 3b of the module docstring): cutting planes find a few
     candidates K whose polytope P_K cap B every other half-space contains up to tau_j (checked at P_K cap B's
-    certified vertices), then the face lattice of K, widened by phi(0) sum_j (tau_j + e_j) and the clipping."""
+    certified vertices), then the face lattice of K, widened by phi(0) sum_j (tau_j + e_j) and the clipping.
+    Rows whose cuts do not settle (ok False) still get K's failure lower bound (P lies in P_K), else 0."""
     B, n, _ = A.shape
     rows = np.arange(B)[:, None]
     gc = np.clip(g, -GC, GC)
@@ -390,15 +391,15 @@ def poly3_active(A: np.ndarray, g: np.ndarray, e: np.ndarray, target: np.ndarray
             break
         worst = np.argsort(-tau, axis=1)[:, :ACTIVE_ADD]  # the half-spaces cutting deepest join (others repeat)
         K = np.concatenate([K, np.where(need[:, None], worst, K[:, :1])], axis=1)
-    lo, hi, dec = np.zeros(B), np.ones(B), np.zeros(B, dtype=bool)
-    r = np.flatnonzero(ok)  # (the face lattice of K only where the cuts settled)
-    if len(r):
-        lo[r], hi[r], dec[r] = poly3_fail(A[r[:, None], K[r]], g[r[:, None], K[r]], e[r[:, None], K[r]], target[r])
+    lo, hi, dec = poly3_fail(A[rows, K], g[rows, K], e[rows, K], target)
     inK = np.zeros((B, n), dtype=bool)
     inK[rows, K] = True
     w = PHI0 * np.sum(np.where(inK, 0.0, tau + e), axis=1) + np.sum(~inK, axis=1) * CLIP
+    # where the cuts did not settle, P still lies in P_K: K's failure lower bound holds for P (fail_lo only)
+    part = dec & ~ok
     ok &= dec & np.isfinite(w)
-    return np.where(ok, np.clip(lo - w, 0.0, 1.0), 0.0), np.where(ok, np.clip(hi + w, 0.0, 1.0), 1.0), ok
+    fail_lo = np.where(ok, np.clip(lo - w, 0.0, 1.0), np.where(part, lo, 0.0))
+    return fail_lo, np.where(ok, np.clip(hi + w, 0.0, 1.0), 1.0), ok
 
 
 def poly4_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, cells: int, target: float,
@@ -570,7 +571,8 @@ class Polytope:
                 notes.add(D.polytope_high_dim(int(np.max(md.kf[r]))))
         fail_lo = np.maximum(fail_lo - tail, 0.0)
         fail_hi = np.minimum(fail_hi + tail, 1.0)
-        p_lo, q_lo = np.where(done, 1.0 - fail_hi, 0.0), np.where(done, fail_lo, 0.0)
+        # (undecided rows carry fail_lo 0, or step 3b's P_K bound, which holds without the face lattice of P)
+        p_lo, q_lo = np.where(done, 1.0 - fail_hi, 0.0), fail_lo
         if np.any(~done):
             notes.add(D.polytope_degenerate() if A.shape[1] <= MAX_LITERALS else D.polytope_many_faces(MAX_ACTIVE))
         # rows the face lattice does not decide also get Hunter's chain (the engine's answer without this
