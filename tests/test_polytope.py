@@ -170,9 +170,15 @@ def test_extreme_magnitudes_stay_sound() -> None:
 
 
 def test_large_components_decline_quickly() -> None:
-    params = random_case(3, 300, 1)
+    params = random_case(3, 300, 1)  # three variables: step 3b takes it; more variables: declined at plan time
     r = api.load(poly_src(3)).query(params)
-    assert not r.method.startswith("polytope")
+    p, se = mc(params, 200_000, 3)
+    assert r.lower_bound - 5 * se <= p <= r.upper_bound + 5 * se
+    if not r.method.startswith("polytope"):
+        return
+    assert r.upper_bound - r.lower_bound < 0.137  # the engine's chain alone: [0, 0.137]
+    params = random_case(4, 300, 1)
+    assert not api.load(poly_src(4)).query(params).method.startswith("polytope")
 
 
 @pytest.mark.parametrize("name", sorted(p.name.split(".")[0] for p in EXAMPLES.glob("*.params.json")))

@@ -92,6 +92,8 @@ ACTIVE_START = 1  # step 3b: the candidates start with the half-space of smalles
 ACTIVE_ADD = 1  # ... and grow by the deepest cut, one per round (two at once may meet in one vertex) ...
 ACTIVE_ROUNDS = 15  # ... for at most this many rounds ...
 MAX_ACTIVE = 15  # ... and candidates (C(21, 3) = 1330 triples; more active faces: the chain instead)
+HOPELESS_AFTER, HOPELESS = 6, 64  # after this many candidates, rows with more cutting faces than this many per
+# candidate left give up early
 TAU_CUT = 1e-10  # a half-space cutting P_K cap B deeper than this joins K (shallower ones are paid for, step 3b)
 MAX_VARS = 32  # base variables of one component
 MAX_KAPPA = 1e10  # condition number of the variables' correlation matrix
@@ -386,6 +388,10 @@ def poly3_active(A: np.ndarray, g: np.ndarray, e: np.ndarray, target: np.ndarray
         inK[rows, K] = True
         tau = np.where(inK | far, 0.0, np.maximum(-low, 0.0))
         need = ~amb & np.any(tau > TAU_CUT, axis=1)
+        cutting = np.sum(tau > TAU_CUT, axis=1)
+        if k >= HOPELESS_AFTER and np.all(~need | (cutting > HOPELESS * (MAX_ACTIVE - k))):
+            ok = ~amb & ~need
+            break  # far more faces still cut than candidates are left: the chain instead (not a soundness matter)
         ok = ~amb & ~need
         if not need.any() or k + ACTIVE_ADD > MAX_ACTIVE:
             break
