@@ -2140,3 +2140,10 @@ def branch_batch_shared() -> str:
     return ("branch and bound refines the rows of a batch together: every row gets the same refinement level "
             "within the call's budget, and each round's split size is shared by the rows, so a row's interval "
             "may be wider than when it is queried alone (each row's interval is still certified)")
+# --- inference/polytope.py (task E: many half-spaces in 3-D, step 3b)
+
+
+def polytope_many_faces(k: int) -> str:
+    """The note when a 3-D Gaussian polytope with many half-spaces has more active faces than step 3b takes."""
+    return (f"a Gaussian polytope over three variables has more than {k} faces that matter here (as a corridor "
+            "sampled finely along a curved path): bounded by Hunter's chain instead")

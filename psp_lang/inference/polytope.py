@@ -20,6 +20,10 @@ Soundness, step by step.
    with a widening e_i (each literal is first scaled by a power of two, exactly, so that any magnitude works):
    the true polytope lies between P(g - e) and P(g + e), and
    Pr(P(g + e)) - Pr(P(g - e)) <= 2 sum_i e_i phi(0) (each threshold moves a density <= phi(0)).
+2b. A half-space implied by two others (``drop_concurrent``: a_i = s a_j + t a_k + r, s, t >= 0, g_i >= s g_j +
+   t g_k - tau0) is replaced by a copy of a_j, g_j with its widening grown by tau = tau0 + |r| sqrt(d) RB (+
+   rounding): on the box, a_j . Z < g_j and a_k . Z < g_k give a_i . Z < g_i + tau, so the dropped face moves Pr
+   by at most phi(0) tau, inside 1.'s widening; the copy is then merged by 2. Witnesses are never dropped.
 2. Clipping g to [-GC, GC] moves Pr by at most n Phibar(GC). Constraints with (nearly) equal normals are merged
    into the one with the smallest threshold, widened by e_j + R_W |a_j - a_i| (the same Gaussian-term argument:
    on its event, a_j . Z < g_j - e_j holds where a_i . Z < g_i - e_j - R_W |a_j - a_i|, as g_i <= g_j).
@@ -36,6 +40,13 @@ Soundness, step by step.
    orthants; the faces involving a box side are each in [0, Phibar(RB)]. No vertex at all (every triple
    decided) means P_B is empty. Univariate terms are ndtr, bivariate bvn_upper (absolute error ~1e-15,
    BVN_ERR per term), trivariate tvn.tvn_upper (a certified bracket, see tvn).
+3b. Many half-spaces in 3-D (more than MAX_LITERALS): for candidates K (cutting planes from the smallest
+   thresholds), P_K cap B is the convex hull of its vertices, certified by 3. (with |v - v_exact| <= errv); if
+   every other half-space j has a_j . v <= g_j + tau_j at each (true slack >= computed - errv - rounding), then
+   P_K cap B lies in {a_j . Z < g_j + tau_j}, so P cap B lies between P_K(g - e) cap B minus the slabs
+   {g_j - e_j <= a_j . Z < g_j + tau_j} and P_K(g + e): Pr moves by at most phi(0) sum_j (tau_j + e_j) beyond
+   3.'s bracket for K (plus Phibar(GC) per clipped j; a j with g_j >= GC is dropped outright for Phibar(g_j) <=
+   Phibar(GC)). Rows whose cuts do not settle take 5.'s fallback.
 4. 4-D: Z = (z, Y) with z one coordinate, Y standard in 3-D and independent. On a cell z in [z0, z1] the slice
    {Y: b_i . Y < (g_i - alpha_i z) / nu_i} lies between the slices with the thresholds' minimum and maximum over
    the cell's ends (affine in z), each a 3-D polytope bounded by 3.; Pr(P) lies between sum_cells Pr(cell) times
@@ -68,14 +79,22 @@ from scipy.special import ndtr
 from .. import diagnostics as D
 from .bvn import bvn_upper
 from .covariance import cov_node
-from .formula import SLACK, And, Formula, Or, nnf, tree_size
-from .hunter import hunter_tree
+from .formula import SLACK, And, Formula, Or, atom_set, nnf, tree_size
+from .hunter import candidate_pairs, hunter_tree
 from .methods import Bounds, Component, Context, FormulaBounds
 from .plan import Plan, gauss_literals
 from .templates import dir_key
 from .tvn import tvn_upper
 
 MAX_LITERALS = 24  # half-spaces of one component (its triples are enumerated: C(30, 3) = 4060 with the box)
+MAX_LITERALS_3D = 4096  # ... over three variables, where the active facets are found first (step 3b)
+ACTIVE_START = 1  # step 3b: the candidates start with the half-space of smallest threshold ...
+ACTIVE_ADD = 1  # ... and grow by the deepest cut, one per round (two at once may meet in one vertex) ...
+ACTIVE_ROUNDS = 15  # ... for at most this many rounds ...
+MAX_ACTIVE = 15  # ... and candidates (C(21, 3) = 1330 triples; more active faces: the chain instead)
+HOPELESS_AFTER, HOPELESS = 6, 64  # after this many candidates, rows with more cutting faces than this many per
+# candidate left give up early
+TAU_CUT = 1e-10  # a half-space cutting P_K cap B deeper than this joins K (shallower ones are paid for, step 3b)
 MAX_VARS = 32  # base variables of one component
 MAX_KAPPA = 1e10  # condition number of the variables' correlation matrix
 SV_RANK = 1e-9  # singular values of the directions below this (relative) are taken as rounding
@@ -98,6 +117,8 @@ LEVELS_4D = 5
 TVN_TARGET_4D = 1e-3  # per slice
 XM = 8.5  # 4-D cells cover [-XM, XM]
 MAX_WORK = 3_000_000  # doubles of the triple-slack table processed at once
+DROP_RES = 1e-12  # a half-space is implied by two others (step 2b) when its normal is their combination to this ...
+DROP_TOL = 1e-12  # ... and its threshold moves by at most this
 
 
 @dataclass(frozen=True)
@@ -227,6 +248,14 @@ def poly3_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, target: np.ndarray
 def _vertices(AN: np.ndarray, gN: np.ndarray, tri: np.ndarray, own: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per row and triple: whether it is a vertex of P_B (decided with margins), and per row whether some
     triple is undecided (step 3)."""
+    accept, amb, _, _ = _vertices_at(AN, gN, tri, own)
+    return accept, amb
+
+
+def _vertices_at(AN: np.ndarray, gN: np.ndarray, tri: np.ndarray, own: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per row and triple: whether it is a vertex of P_B (decided with margins), and per row whether some
+    triple is undecided (step 3)."""
     a, b, c = AN[:, tri[:, 0]], AN[:, tri[:, 1]], AN[:, tri[:, 2]]  # (B, T, 3)
     ga, gb, gc = gN[:, tri[:, 0]], gN[:, tri[:, 1]], gN[:, tri[:, 2]]
     bc, ca, ab = _cross(b, c), _cross(c, a), _cross(a, b)
@@ -251,7 +280,7 @@ def _vertices(AN: np.ndarray, gN: np.ndarray, tri: np.ndarray, own: np.ndarray) 
         sub = [x[rs, ts] for x in (a, b, c, ga, gb, gc, bc, ca, ab, det)]
         decided[rs, ts] = _line_test(*sub)
     undecided = (big & ~accept & ~reject) | (sing & ~decided)
-    return accept, np.any(undecided, axis=1)
+    return accept, np.any(undecided, axis=1), v, errv
 
 
 def _line_test(a: np.ndarray, b: np.ndarray, c: np.ndarray, ga: np.ndarray, gb: np.ndarray, gc: np.ndarray,
@@ -286,14 +315,108 @@ def _line_test(a: np.ndarray, b: np.ndarray, c: np.ndarray, ga: np.ndarray, gb: 
     return out  # type: ignore[no-any-return]
 
 
-def poly4_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, cells: int, target: float
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def drop_concurrent(A: np.ndarray, g: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Step 2b of the module docstring: a half-space implied by two others (its normal a nonnegative combination
+    a_i = s a_j + t a_k, up to a residual r, with g_i >= s g_j + t g_k; as the three walls of one linear motion at
+    several times, which meet in one face and leave no face lattice decidable) becomes a copy of a_j, g_j (merged
+    later by step 2), its widening grown by tau = max(0, s g_j + t g_k - g_i) + |r| sqrt(d) RB plus rounding.
+    Returns A, g, e and the mask of copies, per row. Sound: on the box, H_j cap H_k lies in {a_i . Z < g_i + tau},
+    so dropping i moves Pr by at most phi(0) tau, which the widening e_i pays; witnesses are never dropped."""
+    B, n, d = A.shape
+    dropped = np.zeros((B, n), dtype=bool)
+    if n < 3:
+        return A, g, e, dropped
+    G = np.einsum("bid,bjd->bij", A, A)
+    A, g, e = A.copy(), g.copy(), e.copy()
+    pj, pk = np.array(list(combinations(range(n), 2))).T  # (P,)
+    gjj, gkk, gjk = G[:, pj, pj], G[:, pk, pk], G[:, pj, pk]  # (B, P)
+    det = gjj * gkk - gjk * gjk
+    okd = det > 1e-6
+    dd = np.where(okd, det, 1.0)
+    bj, bk = G[:, :, pj], G[:, :, pk]  # (B, n, P): a_i . a_j, a_i . a_k
+    sj = (gkk[:, None] * bj - gjk[:, None] * bk) / dd[:, None]
+    sk = (gjj[:, None] * bk - gjk[:, None] * bj) / dd[:, None]
+    res = A[:, :, None, :] - sj[..., None] * A[:, None, pj, :] - sk[..., None] * A[:, None, pk, :]  # (B, n, P, d)
+    rn = np.sqrt(np.sum(res * res, axis=3))
+    sg = sj * g[:, None, pj] + sk * g[:, None, pk]
+    tau = np.maximum(sg - g[:, :, None], 0.0) + rn * np.sqrt(d) * RB * (1 + 1e-9) \
+        + 16 * EPS * (np.abs(sj * g[:, None, pj]) + np.abs(sk * g[:, None, pk]) + np.abs(g)[:, :, None] + 1.0)
+    own = (np.arange(n)[:, None] == pj[None, :]) | (np.arange(n)[:, None] == pk[None, :])  # (n, P)
+    hits = okd[:, None, :] & ~own[None] & (sj >= 0) & (sk >= 0) & (rn <= DROP_RES) & (tau <= DROP_TOL)
+    cand = [(i, int(pj[q]), int(pk[q]), hits[:, i, q], tau[:, i, q]) for i, q in
+            zip(*np.nonzero(np.any(hits, axis=0)))]
+    for i, j, k, hit, tau in cand:  # in order; a witness is never dropped, a dropped one never witnesses
+        use = hit & ~dropped[:, i] & ~dropped[:, j] & ~dropped[:, k]
+        if np.any(use):
+            dropped[:, i] |= use
+            A[:, i] = np.where(use[:, None], A[:, j], A[:, i])
+            e[:, i] = np.where(use, e[:, i] + tau, e[:, i])
+            g[:, i] = np.where(use, g[:, j], g[:, i])
+    return A, g, e, dropped
+
+
+def poly3_active(A: np.ndarray, g: np.ndarray, e: np.ndarray, target: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """poly3_fail for many half-spaces in R^3 (step 3b of the module docstring): cutting planes find a few
+    candidates K whose polytope P_K cap B every other half-space contains up to tau_j (checked at P_K cap B's
+    certified vertices), then the face lattice of K, widened by phi(0) sum_j (tau_j + e_j) and the clipping.
+    Rows whose cuts do not settle (ok False) still get K's failure lower bound (P lies in P_K), else 0."""
+    B, n, _ = A.shape
+    rows = np.arange(B)[:, None]
+    gc = np.clip(g, -GC, GC)
+    far = g >= GC  # dropped outright: Pr moves by at most Phibar(g_j) <= Phibar(GC) each (the CLIP below)
+    K = np.argsort(gc, axis=1)[:, :ACTIVE_START]
+    box = np.broadcast_to(_BOX_NORMALS, (B, 6, 3))
+    ok = np.zeros(B, dtype=bool)
+    tau = np.zeros((B, n))
+    for _ in range(ACTIVE_ROUNDS):
+        k = K.shape[1]
+        tri, _, own, _, _, _ = _lattice(k)
+        AN = np.concatenate([A[rows, K], box], axis=1)
+        gN = np.concatenate([gc[rows, K], np.full((B, 6), RB)], axis=1)
+        acc, amb, xv, errv = _vertices_at(AN, gN, tri, own)
+        # the accepted vertices first (padded with flagged copies), then every half-space at each of them:
+        # true slack >= computed - its rounding - the vertex's error
+        nv = max(1, int(np.max(np.sum(acc, axis=1))))
+        pick = np.argsort(~acc, axis=1, kind="stable")[:, :nv]
+        av = np.take_along_axis(acc, pick, axis=1)
+        xa, ea = np.take_along_axis(xv, pick[..., None], axis=1), np.take_along_axis(errv, pick, axis=1)
+        s = gc[:, None, :] - np.einsum("btk,bnk->btn", xa, A)
+        marg = ea[..., None] + 16 * EPS * (np.abs(gc)[:, None, :] + np.linalg.norm(xa, axis=2)[..., None]) + 1e-14
+        low = np.min(np.where(av[..., None], s - marg, np.inf), axis=1)  # (B, n)
+        inK = np.zeros((B, n), dtype=bool)
+        inK[rows, K] = True
+        tau = np.where(inK | far, 0.0, np.maximum(-low, 0.0))
+        need = ~amb & np.any(tau > TAU_CUT, axis=1)
+        cutting = np.sum(tau > TAU_CUT, axis=1)
+        if k >= HOPELESS_AFTER and np.all(~need | (cutting > HOPELESS * (MAX_ACTIVE - k))):
+            ok = ~amb & ~need
+            break  # far more faces still cut than candidates are left: the chain instead (not a soundness matter)
+        ok = ~amb & ~need
+        if not need.any() or k + ACTIVE_ADD > MAX_ACTIVE:
+            break
+        worst = np.argsort(-tau, axis=1)[:, :ACTIVE_ADD]  # the half-spaces cutting deepest join (others repeat)
+        K = np.concatenate([K, np.where(need[:, None], worst, K[:, :1])], axis=1)
+    lo, hi, dec = poly3_fail(A[rows, K], g[rows, K], e[rows, K], target)
+    inK = np.zeros((B, n), dtype=bool)
+    inK[rows, K] = True
+    w = PHI0 * np.sum(np.where(inK, 0.0, tau + e), axis=1) + np.sum(~inK, axis=1) * CLIP
+    # where the cuts did not settle, P still lies in P_K: K's failure lower bound holds for P (fail_lo only)
+    part = dec & ~ok
+    ok &= dec & np.isfinite(w)
+    fail_lo = np.where(ok, np.clip(lo - w, 0.0, 1.0), np.where(part, lo, 0.0))
+    return fail_lo, np.where(ok, np.clip(hi + w, 0.0, 1.0), 1.0), ok
+
+
+def poly4_fail(A: np.ndarray, g: np.ndarray, e: np.ndarray, cells: int, target: float,
+               dropped: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Bounds on Pr(Z not in P) in R^4 (step 4): cells along the coordinate that leaves every normal the
     largest part in the other three, each cell's inner and outer slices bounded by ``poly3_fail``."""
     B, n, _ = A.shape
     # rotate so that the first coordinate is orthogonal to the three most likely violated half-spaces (they
     # then do not move with the cells); the rotation's rounding is a direction error of at most 64 eps
-    top = np.argsort(g, axis=1)[:, :3] if n >= 3 else np.zeros((B, 0), dtype=np.int64)
+    gs = g if dropped is None else np.where(dropped, np.inf, g)  # (copies of a kept one: step 2b)
+    top = np.argsort(gs, axis=1)[:, :3] if n >= 3 else np.zeros((B, 0), dtype=np.int64)
     if top.shape[1] == 3:
         T3 = np.take_along_axis(A, top[:, :, None], axis=1)  # (B, 3, 4)
         Q = np.linalg.svd(np.concatenate([T3, np.zeros((B, 1, 4))], axis=1))[2]  # rows: an orthonormal basis
@@ -410,8 +533,10 @@ class Polytope:
     plan: Plan
     info: PolyInfo
     conj: FormulaBounds  # the members, for the fallback chain
-    pairs: FormulaBounds  # consecutive pairs of members (as a OR b)
+    pairs: FormulaBounds  # candidate pairs of members (as a OR b; hunter.candidate_pairs, as the engine's chain)
     n_members: int
+    la: np.ndarray  # (pairs,) the pairs' members
+    lb: np.ndarray
     name: str = "polytope"
     levels: int = LEVELS_4D
 
@@ -425,16 +550,18 @@ class Polytope:
         three = good & (k <= 3)
         if np.any(three) and level < LEVELS_3D:
             r = np.flatnonzero(three)
-            lo, hi, ok = poly3_fail(A[r, :, :3], g[r], e[r], np.full(len(r), TVN_TARGET * 4.0**-level))
+            f3 = poly3_fail if A.shape[1] <= MAX_LITERALS else poly3_active
+            lo, hi, ok = f3(A[r, :, :3], g[r], e[r], np.full(len(r), TVN_TARGET * 4.0**-level))
             fail_lo[r], fail_hi[r], done[r] = lo, hi, ok
         four = good & (k == 4)
         if np.any(four):
             r = np.flatnonzero(four)
-            lo, hi, ok = poly4_fail(A[r, :, :4], g[r], e[r], CELLS_4D * 2**level, TVN_TARGET_4D * 2.0**-level)
+            A4, g4, e4, dropped = drop_concurrent(A[r, :, :4], g[r], e[r])
+            lo, hi, ok = poly4_fail(A4, g4, e4, CELLS_4D * 2**level, TVN_TARGET_4D * 2.0**-level, dropped)
             fail_lo[r], fail_hi[r], done[r] = lo, hi, ok
         # the cherry-tree bound: rows of more than 4 dimensions, 4-D rows (the better of the two), and rows the
         # face lattice left undecided; level 0 only (it does not refine)
-        ch = md.goodf & ((md.kf >= 4) | ~done) if level == 0 else np.zeros(B, dtype=bool)
+        ch = md.goodf & ((md.kf >= 4) | ~done) if level == 0 and A.shape[1] <= MAX_LITERALS else np.zeros(B, dtype=bool)
         if np.any(ch):
             r = np.flatnonzero(ch)
             R = len(r)
@@ -450,9 +577,10 @@ class Polytope:
                 notes.add(D.polytope_high_dim(int(np.max(md.kf[r]))))
         fail_lo = np.maximum(fail_lo - tail, 0.0)
         fail_hi = np.minimum(fail_hi + tail, 1.0)
-        p_lo, q_lo = np.where(done, 1.0 - fail_hi, 0.0), np.where(done, fail_lo, 0.0)
+        # (undecided rows carry fail_lo 0, or step 3b's P_K bound, which holds without the face lattice of P)
+        p_lo, q_lo = np.where(done, 1.0 - fail_hi, 0.0), fail_lo
         if np.any(~done):
-            notes.add(D.polytope_degenerate())
+            notes.add(D.polytope_degenerate() if A.shape[1] <= MAX_LITERALS else D.polytope_many_faces(MAX_ACTIVE))
         # rows the face lattice does not decide also get Hunter's chain (the engine's answer without this
         # method), and keep the better of the two bounds on each side: both are sound
         rest = np.flatnonzero(~done | ((md.kf > 4) & md.goodf)) if level == 0 else np.zeros(0, dtype=np.int64)
@@ -462,15 +590,15 @@ class Polytope:
         return np.clip(p_lo, 0.0, 1.0), np.clip(q_lo, 0.0, 1.0)
 
     def _chain(self, vals: np.ndarray, notes: set[str]) -> Bounds:
-        """Hunter's bound along the members in source order (what the engine gives without this method)."""
+        """Hunter's bound on a maximum-weight forest of the candidate pairs (what the engine gives without this
+        method; the candidates include the source-order chain)."""
         cp, cq = self.conj.bounds(self.plan, vals, notes)
-        n = self.n_members
-        mem = np.arange(n)
-        if n > 1:
+        mem = np.arange(self.n_members)
+        if len(self.la):
             pp, pq = self.pairs.bounds(self.plan, vals, notes)
         else:
             pp = pq = np.zeros((vals.shape[0], 0))
-        p, q, _ = hunter_tree((cp, cq), (pp, pq), mem, np.arange(n - 1), mem[:-1], mem[1:])
+        p, q, _ = hunter_tree((cp, cq), (pp, pq), mem, np.arange(len(self.la)), self.la, self.lb)
         return p, q
 
 
@@ -574,7 +702,7 @@ def poly_info(plan: Plan, f: Formula) -> PolyInfo | None:
     three or more distinct directions, else None."""
     g = nnf(f)
     n_lits = len(g.children) if isinstance(g, And) else 1
-    if n_lits < 3 or n_lits > MAX_LITERALS:
+    if n_lits < 3 or n_lits > MAX_LITERALS_3D:
         return None
     got = gauss_literals(plan, g)
     if got is None:
@@ -582,6 +710,8 @@ def poly_info(plan: Plan, f: Formula) -> PolyInfo | None:
     atoms, negs = got
     vars_ = sorted({v for a in atoms for v, _ in a.lin})
     if len(vars_) < 3 or len(vars_) > MAX_VARS or len({dir_key(a) for a in atoms}) < 3:
+        return None
+    if len(atoms) > MAX_LITERALS and len(vars_) != 3:  # many half-spaces: three variables only (step 3b)
         return None
     zero = plan.det.zero
     coef = np.array([[dict(a.lin).get(v, zero) for v in vars_] for a in atoms], dtype=np.int64)
@@ -596,15 +726,20 @@ def build(ctx: Context, comp: Component) -> Polytope | None:
     """A Polytope method for a conjunction of 3 to MAX_LITERALS Gaussian half-spaces over at least three
     variables, else None (quickly: the members are counted before anything is built)."""
     plan = ctx.plan
-    if plan.formula_only or len(comp.members) > MAX_LITERALS:
+    if plan.formula_only or len(comp.members) > MAX_LITERALS_3D:
         return None
-    tree, _ = tree_size(comp.formula, 8 * MAX_LITERALS)
-    if tree > 8 * MAX_LITERALS:
+    tree, _ = tree_size(comp.formula, 8 * MAX_LITERALS_3D)
+    if tree > 8 * MAX_LITERALS_3D:
         return None
     info = poly_info(plan, comp.formula)
     if info is None:
         return None
     members = [plan.conjuncts[i][0] for i in comp.members]
     conj = ctx.formula_bounds(members)
-    pairs = ctx.formula_bounds([Or((x, y)) for x, y in zip(members, members[1:])])
-    return Polytope(plan, info, conj, pairs, len(members))
+    spans = [plan.ir.nodes[plan.conjuncts[i][1]].span for i in comp.members]
+    dirs = [frozenset(dir_key(plan.atoms[a]) for a in atom_set(m)) for m in members]
+    cand = candidate_pairs([(sp.start, sp.end) for sp in spans], dirs)
+    pairs = ctx.formula_bounds([Or((members[a], members[b])) for a, b in cand.tolist()])
+    return Polytope(plan, info, conj, pairs, len(members), np.asarray(cand[:, 0], dtype=np.int64),
+                    np.asarray(cand[:, 1], dtype=np.int64),
+                    levels=LEVELS_4D if len(info.thr) <= MAX_LITERALS else 1)  # (step 3b does not refine)
