@@ -4,7 +4,11 @@
 ``idiv`` truncates, ``mod`` takes the sign of the dividend); ``interval`` maps argument intervals to an
 interval that contains every value the operator can take on them (outward where exactness is not
 available, ``[-inf, inf]`` when nothing better is known; the grid integrator relies on it for
-soundness). Constant folding in the elaborator uses the same table (``fold``).
+soundness). An interval whose ends are NaN means "may be NaN" (the program's value may be NaN: a square
+root or logarithm of a negative number, 0 * inf, 0 / 0, inf - inf, cos of inf): every consumer reads it as
+undecided, and ``interval`` passes it on through every operator (abs, exp, min, max, sin, ... would
+otherwise map it to a NaN-free range, while NaN compares false in the program). Constant folding in the
+elaborator uses the same table (``fold``).
 
 Part of the core layer: imports nothing of the package.
 """
@@ -107,6 +111,11 @@ def _unknown(shape: tuple[int, ...]) -> Interval:
     return -inf, inf
 
 
+def _maybe_nan(shape: tuple[int, ...]) -> Interval:
+    nan = np.full(shape, np.nan)
+    return nan, nan
+
+
 def _add(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
     (a, b), (c, d) = args
     return a + c, b + d
@@ -134,8 +143,8 @@ def _mul(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) ->
         return square(a, b)
     ps = np.stack([a * c, a * d, b * c, b * d])
     lo, hi = np.min(ps, axis=0), np.max(ps, axis=0)
-    nan = np.isnan(lo) | np.isnan(hi)
-    return np.where(nan, -np.inf, lo), np.where(nan, np.inf, hi)
+    nan = np.isnan(lo) | np.isnan(hi)  # 0 * inf: the program's product may be NaN
+    return np.where(nan, np.nan, lo), np.where(nan, np.nan, hi)
 
 
 def _div(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
@@ -143,8 +152,12 @@ def _div(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) ->
     zero = (c <= 0) & (d >= 0)
     ps = np.stack([a / c, a / d, b / c, b / d])
     lo, hi = np.min(ps, axis=0), np.max(ps, axis=0)
-    bad = zero | np.isnan(lo) | np.isnan(hi)
-    return np.where(bad, -np.inf, lo), np.where(bad, np.inf, hi)
+    num_inf = ~np.isfinite(a) | ~np.isfinite(b)
+    # 0 / 0 and inf / inf are NaN; x / 0 for x != 0 is +-inf, of either sign
+    nan = np.isnan(lo) | np.isnan(hi) | (zero & (((a <= 0) & (b >= 0)) | num_inf)) \
+        | (num_inf & (~np.isfinite(c) | ~np.isfinite(d)))
+    bad = zero | nan
+    return np.where(nan, np.nan, np.where(bad, -np.inf, lo)), np.where(nan, np.nan, np.where(bad, np.inf, hi))
 
 
 def _abs(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
@@ -155,15 +168,16 @@ def _abs(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) ->
 
 def _sqrt(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
     ((a, b),) = args
-    ok = a >= 0  # a negative part would make the program's value NaN: leave it unknown
-    return np.where(ok, np.sqrt(np.maximum(a, 0)), -np.inf), np.where(ok, np.sqrt(np.maximum(b, 0)), np.inf)
+    ok = a >= 0  # a negative part would make the program's value NaN
+    return np.where(ok, np.sqrt(np.maximum(a, 0)), np.nan), np.where(ok, np.sqrt(np.maximum(b, 0)), np.nan)
 
 
 def _log(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
     ((a, b),) = args
     ok = a > 0
-    lo = np.where(ok, np.log(np.where(ok, a, 1.0)), -np.inf)
-    hi = np.where(ok, np.log(np.where(ok, b, 1.0)), np.inf)
+    nan = a < 0  # the log of a negative number is NaN (of 0, -inf)
+    lo = np.where(ok, np.log(np.where(ok, a, 1.0)), np.where(nan, np.nan, -np.inf))
+    hi = np.where(ok, np.log(np.where(ok, b, 1.0)), np.where(nan, np.nan, np.log(np.maximum(b, 0.0))))
     return lo, hi
 
 
@@ -207,8 +221,11 @@ def _periodic(f: Callable[[np.ndarray], np.ndarray], peak: float) -> IntervalFn:
 
             hi = np.where(hits(peak), 1.0, hi)
             lo = np.where(hits(peak + np.pi), -1.0, lo)
-            wide = ~np.isfinite(a) | ~np.isfinite(b) | (b - a >= two_pi) | (np.maximum(np.abs(a), np.abs(b)) > 1e15)
-        return np.where(wide, -1.0, np.maximum(lo, -1.0)), np.where(wide, 1.0, np.minimum(hi, 1.0))
+            wide = (b - a >= two_pi) | (np.maximum(np.abs(a), np.abs(b)) > 1e15)
+            nan = ~np.isfinite(a) | ~np.isfinite(b)  # sin and cos of +-inf are NaN
+            lo = np.where(wide, -1.0, np.maximum(lo, -1.0))
+            hi = np.where(wide, 1.0, np.minimum(hi, 1.0))
+        return np.where(nan, np.nan, lo), np.where(nan, np.nan, hi)
     return interval
 
 
@@ -220,7 +237,7 @@ def _pow(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) ->
     (a, b), (c, d) = args
     if np.all(c == 2.0) and np.all(d == 2.0):
         return square(a, b)
-    out_lo, out_hi = _unknown(shape)
+    out_lo, out_hi = _maybe_nan(shape)  # a negative base to a non-integer power is NaN
     with np.errstate(all="ignore"):
         ok = (c == d) & np.isfinite(c) & (a > 0) & np.isfinite(b)
         pa, pb = np.power(np.where(ok, a, 1.0), np.where(ok, c, 1.0)), np.power(np.where(ok, b, 1.0), np.where(ok, c, 1.0))
@@ -255,7 +272,8 @@ def _tan(args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) ->
         ta, tb = np.tan(a), np.tan(b)
         ok = ~pole & np.isfinite(ta) & np.isfinite(tb) & (np.maximum(np.abs(a), np.abs(b)) < 1e15)
         lo, hi = ta - 1e-15 * np.abs(ta), tb + 1e-15 * np.abs(tb)
-    return np.where(ok, lo, -np.inf), np.where(ok, hi, np.inf)
+        nan = ~np.isfinite(a) | ~np.isfinite(b)  # tan of +-inf is NaN
+    return np.where(ok, lo, np.where(nan, np.nan, -np.inf)), np.where(ok, hi, np.where(nan, np.nan, np.inf))
 
 
 OPERATORS: dict[str, Operator] = {o.name: o for o in (
@@ -314,9 +332,16 @@ def fold_value(op: str, ty: str, vals: list[Any]) -> Any:
 
 
 def interval(op: str, args: list[Interval], refs: tuple[int, ...], shape: tuple[int, ...]) -> Interval:
-    """The interval meaning of an operator on argument intervals; [-inf, inf] where none is known."""
+    """The interval meaning of an operator on argument intervals; [-inf, inf] where none is known, NaN ends
+    where the value may be NaN (an argument that may be NaN makes the result one too)."""
     fn = OPERATORS[op].interval if op in OPERATORS else None
-    if fn is None:
-        return _unknown(shape)
+    if fn is None:  # (idiv and mod: a zero divisor, or fmod of inf, is NaN)
+        return _maybe_nan(shape)
     with np.errstate(all="ignore"):
-        return fn(args, refs, shape)
+        lo, hi = fn(args, refs, shape)
+        nan = np.zeros(np.shape(lo), dtype=bool)
+        for a, b in args:
+            nan = nan | np.isnan(a) | np.isnan(b)
+        if nan.any():
+            lo, hi = np.where(nan, np.nan, lo), np.where(nan, np.nan, hi)
+    return lo, hi

@@ -18,12 +18,12 @@ def test_values_inside_the_interval(name: str, f) -> None:  # type: ignore[no-un
     b = a + w
     lo, hi = OPERATORS[name].interval([(a, b)], (0,), a.shape)  # type: ignore[misc]
     for i in range(len(a)):
-        if not np.isfinite(a[i]):
-            assert lo[i] == -1 and hi[i] == 1
+        if not np.isfinite(a[i]):  # sin and cos of an infinity are NaN: the interval says "may be NaN"
+            assert np.isnan(lo[i]) and np.isnan(hi[i])
             continue
         v = f(np.linspace(a[i], b[i], 200))
         assert lo[i] <= v.min() and v.max() <= hi[i], (name, a[i], b[i], lo[i], hi[i])
-    assert np.mean(hi - lo) < 1.0  # informative, not [-1, 1] everywhere
+    assert np.nanmean(hi - lo) < 1.0  # informative, not [-1, 1] everywhere
 
 
 def test_an_uncertain_heading() -> None:

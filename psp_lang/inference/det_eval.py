@@ -67,9 +67,10 @@ class DetEval:
                 vals[ids] = f(*[vals[c] for c in cols])
         return vals
 
-    def run_batch(self, values: dict[str, np.ndarray]) -> np.ndarray:
-        """Values for B candidates at once: each parameter has a leading batch axis; (B, size) out."""
-        B = next(iter(values.values())).shape[0] if values else 1
+    def run_batch(self, values: dict[str, np.ndarray], rows: int | None = None) -> np.ndarray:
+        """Values for B candidates at once: each parameter has a leading batch axis; (B, size) out (B is
+        ``rows`` when given: a program without parameters has no axis to read it from)."""
+        B = rows if rows is not None else next(iter(values.values())).shape[0] if values else 1
         vals = np.tile(self.base, (B, 1))
         for name, (ids, flat) in self.params.items():
             vals[:, ids] = np.asarray(values[name], dtype=np.float64).reshape(B, -1)[:, flat]

@@ -138,7 +138,10 @@ def build_plan(ir: IRProgram) -> Plan:
                 return junction(below, (compare(ref, op, inner, y), compare(ref, flip[op], inner, neg_y)))
             a, b = sym.args[x]
             conj = (ox == "max") == below  # max(a,b) < t: both; min(a,b) < t: either
-            return junction(conj, (compare(ref, op, a, y), compare(ref, op, b, y)))
+            # (max(NaN, b) is NaN, which compares false: "either" is the program's meaning only where no
+            # operand may be NaN, as an affine form of draws; "both" is false with a NaN either way)
+            if conj or all(sym.levels[r] != RANDOM or r in forms for r in (a, b)):
+                return junction(conj, (compare(ref, op, a, y), compare(ref, op, b, y)))
         if (x, y) == tuple(nodes[ref].args) and op == nodes[ref].op:
             return AtomRef(make_atom(ref))
         return AtomRef(make_atom(ref, op, x, y))

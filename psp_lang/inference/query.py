@@ -80,7 +80,7 @@ class QueryPlan:
     def evaluate_batch(self, candidates: Sequence[dict[str, Any]], numbers: list[int],
                        source: SourceFile | None) -> np.ndarray:
         """The value tables of many candidates, one row each (messages name candidate k as ``numbers[k]``)."""
-        vals = self.plan.det.run_batch(bind_batch(self.ir, list(candidates), numbers))
+        vals = self.plan.det.run_batch(bind_batch(self.ir, list(candidates), numbers), len(candidates))
         draw_args.check_batch(self.ir, self.draws, vals, source, numbers)
         return vals
 

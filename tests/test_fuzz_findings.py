@@ -1,0 +1,56 @@
+"""Regressions from the differential fuzzer's review: each program's interval must contain its truth
+(closed forms; the program's IEEE semantics: NaN compares false, max(NaN, b) is NaN)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import psp_lang
+from psp_lang.operators import interval
+
+PHI_M10 = 7.61985302416047e-24  # Phi(-10)
+
+CASES = [
+    ("x = Gaussian(0.0, 1.0); return abs(log(x)) >= 0.0;", 0.5),  # log of a negative draw is NaN
+    ("x = Gaussian(0.0, 1.0); return cos(pow(x, 0.5)) < 2.0;", 0.5),
+    ("x = Gaussian(-1.0, 0.01); return exp(sqrt(x)) > -3.0;", PHI_M10),
+    ("x = Gaussian(-1.0, 0.01); return max(sqrt(x), 0.0) >= 0.0;", PHI_M10),
+    ("x = Gaussian(-1.0, 0.01); return min(sqrt(x), 5.0) <= 5.0;", PHI_M10),
+    ("x = Gaussian(-1.0, 0.01); return sqrt(x) * sqrt(x) >= 0.0;", PHI_M10),
+    ("x = Gaussian(-1.0, 0.01); return atan2(sqrt(x), 1.0) <= 5.0;", PHI_M10),
+    ("x = Gaussian(1000.0, 1.0); return cos(exp(x)) <= 1.0;", 0.0),  # exp overflows: cos(inf) is NaN
+    ("x = Gaussian(0.0, 0.0); return exp(x / x) >= 0.0;", 0.0),  # 0 / 0
+    ("e = Exponential(1.0); g = Gaussian(0.0, 1.0); return abs(log(g)) >= 0.0 && e > 1.0;", 0.5 * np.exp(-1.0)),
+    ("d3 = Gaussian(0.0, 1e-12); d1 = Gaussian(0.001, 1.0);"
+     " return !(d3 < -0.2 || 0.5 * d1 - d3 <= -4.0 || cos(sqrt(d3)) < 3.0);", 0.5),
+    ("x = Gaussian(0.0, 1.0); return x * 5e-324 > 0.0;", 0.3085375387259869),  # subnormal: rounds to 0 below 1/2
+]
+
+
+@pytest.mark.parametrize(("body", "truth"), CASES)
+def test_interval_contains_truth(body: str, truth: float) -> None:
+    r = psp_lang.load(source=f"bool F() {{ {body} }}").query({})
+    assert r.lower_bound <= truth + 1e-9 and r.upper_bound >= truth - 1e-9, (r.lower_bound, r.upper_bound, r.method)
+
+
+def test_max_of_affine_draws_still_splits() -> None:
+    """The split of max/min into and/or stays where no operand may be NaN (exact, not a grid)."""
+    r = psp_lang.load(source="bool F() { x = Gaussian(0.0, 1.0); y = Gaussian(0.0, 1.0); return max(x, y) > 0.0; }"
+                      ).query({})
+    assert abs(r.lower_bound - 0.75) < 1e-9 and abs(r.upper_bound - 0.75) < 1e-9
+
+
+@pytest.mark.parametrize("op", ["abs", "exp", "sin", "cos", "sqrt", "floor", "neg"])
+def test_maybe_nan_passes_through_every_operator(op: str) -> None:
+    nan = np.full(3, np.nan)
+    lo, hi = interval(op, [(nan, nan)], (1,), (3,))
+    assert np.isnan(lo).all() and np.isnan(hi).all()
+    lo, hi = interval("max", [(nan, nan), (np.zeros(3), np.zeros(3))], (1, 2), (3,))
+    assert np.isnan(lo).all() and np.isnan(hi).all()
+
+
+def test_query_batch_without_parameters() -> None:
+    prog = psp_lang.load(source="bool F() { double x = Gaussian(0.0, 1.0); return x < 0.0; }")
+    b = prog.query_batch([{}, {}, {}])
+    assert len(b) == 3 and np.allclose(b.lower_bound, 0.5) and b[2].lower_bound == prog.query({}).lower_bound
