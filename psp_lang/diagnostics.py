@@ -2147,3 +2147,11 @@ def polytope_many_faces(k: int) -> str:
     """The note when a 3-D Gaussian polytope with many half-spaces has more active faces than step 3b takes."""
     return (f"a Gaussian polytope over three variables has more than {k} faces that matter here (as a corridor "
             "sampled finely along a curved path): bounded by Hunter's chain instead")
+
+
+# --- discrete: time limit
+
+def discrete_time_cut(seconds: float) -> str:
+    """The note when the exact discrete propagation ran past its time limit."""
+    return (f"exact discrete propagation stopped after {seconds:g} s (the state table grew step after step): "
+            "that part is left [0, 1]; a smaller loop, or fewer values per draw, keeps it exact")

@@ -54,3 +54,20 @@ def test_query_batch_without_parameters() -> None:
     prog = psp_lang.load(source="bool F() { double x = Gaussian(0.0, 1.0); return x < 0.0; }")
     b = prog.query_batch([{}, {}, {}])
     assert len(b) == 3 and np.allclose(b.lower_bound, 0.5) and b[2].lower_bound == prog.query({}).lower_bound
+
+
+def test_discrete_pass_stops_at_its_time_limit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A sum of Poisson draws over a long loop grows the state table step after step (the fuzzer's T = 3000
+    took 400 s): the pass stops at its limit, the part is [0, 1], and a note says why."""
+    import time
+
+    import psp_lang.inference.discrete as discrete
+    monkeypatch.setattr(discrete, "PASS_SECONDS", (0.05, 0.1))
+    src = "bool F(int T) { int c = 0; for (int i = 0; i < T; i++) { int k = Poisson(1.0); c = c + k; } return c < T; }"
+    prog = psp_lang.load(source=src)
+    t0 = time.perf_counter()
+    r = prog.query({"T": 2000}, budget=0.5)
+    assert time.perf_counter() - t0 < 30
+    assert r.lower_bound == 0.0 and r.upper_bound == 1.0 and any("stopped after" in n for n in r.notes)
+    small = prog.query({"T": 20})  # a short loop is still exact
+    assert small.upper_bound - small.lower_bound < 1e-9

@@ -43,6 +43,7 @@ the program's meaning here.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -77,6 +78,7 @@ READ_ONCE_LIMIT = 20_000  # formula nodes inspected to see whether the built-in 
 MAX_CELLS = (1 << 22, 1 << 25)  # per level: table cells (states x (columns + 2)) at most, 32 MB / 256 MB
 POISSON_TAIL = (1e-17, 1e-20)  # per level: the mass each Poisson window may leave out on either side
 MAX_POISSON_SUPPORT = 1 << 17  # counts one Poisson window may hold
+PASS_SECONDS = (5.0, 20.0)  # per level: a forward pass stops after this long (its rows keep (0, 0), noted)
 MERGE_GROWTH = 2  # merge before a split when the table has grown this much since the last merge
 U = 2.0 ** -53  # unit roundoff
 SUBNORMAL_HALF_ULP = 2.0 ** -1075
@@ -107,6 +109,10 @@ class Step:
 
 class _TooBig(Exception):
     """Several rows together need more states than the table limit."""
+
+
+class _OutOfTime(Exception):
+    """The pass ran past its time limit (PASS_SECONDS)."""
 
 
 @dataclass
@@ -207,18 +213,23 @@ class DiscreteMethod:
             pl, ql = self.pseudo.bounds(self.plan, vals, notes)
         p, q = np.zeros(B), np.zeros(B)
         todo = [(0, B)] if B else []
+        stop_at = time.perf_counter() + PASS_SECONDS[level]
         while todo:
             a, b = todo.pop()
             try:
-                p[a:b], q[a:b] = self._pass(vals[a:b], pl[a:b], ql[a:b], notes, level)
+                p[a:b], q[a:b] = self._pass(vals[a:b], pl[a:b], ql[a:b], notes, level, stop_at)
             except _TooBig:
                 m = (a + b) // 2
                 todo += [(m, b), (a, m)]
+            except _OutOfTime:  # (0, 0) is a valid pair of lower bounds: these rows stay [0, 1]
+                notes.add(D.discrete_time_cut(PASS_SECONDS[level]))
+                break
         return p, q
 
     def _pass(self, vals: np.ndarray, pl: np.ndarray, ql: np.ndarray, notes: set[str],
-              level: int) -> tuple[np.ndarray, np.ndarray]:
-        """The forward pass over some rows (raises _TooBig when several rows exceed the table limit)."""
+              level: int, stop_at: float = float("inf")) -> tuple[np.ndarray, np.ndarray]:
+        """The forward pass over some rows (raises _TooBig when several rows exceed the table limit, and
+        _OutOfTime past stop_at, a time.perf_counter())."""
         B = vals.shape[0]
         cap = MAX_CELLS[level] // (self.slots + 3)  # states at most
         tab = _Table(np.zeros((self.slots, B)), np.arange(B), np.ones(B), B, created=B, merged_at=B)
@@ -228,6 +239,8 @@ class DiscreteMethod:
                     assert st.fn is not None
                     tab.T[st.out] = st.fn(*[self._arg(a, tab, vals) for a in st.args])
                     continue
+                if time.perf_counter() > stop_at:
+                    raise _OutOfTime
                 if st.may_merge and len(tab.w) >= MERGE_GROWTH * tab.merged_at:
                     tab.merge(st.live, st.bools)
                 if st.kind == POIS:
