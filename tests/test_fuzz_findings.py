@@ -71,3 +71,14 @@ def test_discrete_pass_stops_at_its_time_limit(monkeypatch: pytest.MonkeyPatch) 
     assert r.lower_bound == 0.0 and r.upper_bound == 1.0 and any("stopped after" in n for n in r.notes)
     small = prog.query({"T": 20})  # a short loop is still exact
     assert small.upper_bound - small.lower_bound < 1e-9
+
+
+def test_sampler_keeps_variances_far_apart() -> None:
+    """Sigma = diag(1e-200, 1e200): scaling by the largest entry made the small variance 0 in the sampler
+    (its estimate read 0.159 for a true 0.2398); the bound was right all along."""
+    src = "bool F(double[2] Mu, double[2,2] Sigma) { w = Gaussian(Mu, Sigma); return w[0] * 1e100 + w[1] * 1e-100 > 1.0; }"
+    r = psp_lang.load(source=src).query({"Mu": [0.0, 0.0], "Sigma": [[1e-200, 0.0], [0.0, 1e200]]},
+                                        samples=100_000, seed=3)
+    truth = 0.23975006109347674  # Pr(N(0, 2) > 1)
+    assert r.lower_bound <= truth <= r.upper_bound
+    assert r.sampling is not None and abs(r.sampling.estimate - truth) < 0.01

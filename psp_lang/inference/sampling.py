@@ -328,12 +328,23 @@ def _sqrt_cov(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     finite = np.all(np.isfinite(S), axis=(1, 2))
     S = np.where(finite[:, None, None], S, np.eye(k))
     scale = np.maximum(1.0, np.max(np.abs(S), axis=(1, 2)))
-    S = S / scale[:, None, None]  # scale-free: entries near 1e308 would overflow in S + S^T and in eigh
+    S0, S = S, S / scale[:, None, None]  # scale-free: entries near 1e308 would overflow in S + S^T and in eigh
     sym = np.max(np.abs(S - np.transpose(S, (0, 2, 1))), axis=(1, 2)) <= 1e-9
     S = (S + np.transpose(S, (0, 2, 1))) / 2
     w, V = np.linalg.eigh(S)
     bad = ~finite | ~sym | (w[:, 0] < -1e-9)
     L = V * (np.sqrt(np.maximum(w, 0.0))[:, None, :] * np.sqrt(scale)[:, None, None])
+    # variances many orders apart (diag(1e-200, 1e200)): scaled by the largest entry the small one underflows
+    # to 0; there the correlation matrix's Cholesky factor, scaled back by the standard deviations, is exact
+    d = np.sqrt(np.abs(np.diagonal(S0, axis1=1, axis2=2)))
+    wide = ~bad & np.all(d > 0, axis=1) & (np.min(d, axis=1) < 1e-6 * np.max(d, axis=1))
+    for i in np.flatnonzero(wide):
+        R = (S0[i] / d[i][:, None]) / d[i][None, :]
+        R = (R + R.T) / 2
+        try:
+            L[i] = d[i][:, None] * np.linalg.cholesky(R)
+        except np.linalg.LinAlgError:
+            pass  # semidefinite: the eigen-decomposition's root stands
     if bad.any():
         L[bad] = np.eye(k)
     return L, bad
