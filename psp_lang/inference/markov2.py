@@ -84,7 +84,7 @@ from scipy import special
 from .. import diagnostics as D
 from ..operators import VEC
 from . import markov
-from .formula import SLACK, And, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, junction, tree_size
+from .formula import SLACK, And, Formula, Kind, atom_set, tree_size
 from .methods import Bounds, Component, Context, PlanBounds
 
 EPS = 2.0**-53
@@ -438,23 +438,6 @@ def _nodes(L: np.ndarray, H: np.ndarray, nj: np.ndarray, P: int) -> tuple[np.nda
     return y.reshape(B, T, -1), w.reshape(B, T, -1)
 
 
-def _eval(f: Formula | None, atoms: list[np.ndarray], dets: list[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
-    """A shape formula's truth from its positions' truth arrays (None: true)."""
-    if f is None:
-        return np.full(shape, True)
-    match f:
-        case AtomRef(p):
-            return atoms[p]
-        case DetRef(p):
-            return dets[p]
-        case Not(child):
-            return ~_eval(child, atoms, dets, shape)
-        case And(children) | Or(children):
-            vs = [_eval(c, atoms, dets, shape) for c in children]
-            return np.logical_and.reduce(vs) if isinstance(f, And) else np.logical_or.reduce(vs)
-    raise AssertionError(f)
-
-
 def _intervals(g: StepGroup, vals: np.ndarray, lam: np.ndarray, thr: np.ndarray, b: np.ndarray, w_lo: np.ndarray,
                w_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per row and step of a group, its true elementary intervals clipped to the window, compacted: (B, Tg, J)."""
@@ -464,7 +447,7 @@ def _intervals(g: StepGroup, vals: np.ndarray, lam: np.ndarray, thr: np.ndarray,
     truth = [VEC[op](lam[:, g.atoms[:, p]][:, :, None] * reps, thr[:, g.atoms[:, p]][:, :, None])
              for p, op in enumerate(g.ops)]
     dets = [np.broadcast_to((vals[:, g.dets[:, p]] != 0)[:, :, None], reps.shape) for p in range(g.dets.shape[1])]
-    safe = _eval(g.safe, truth, dets, reps.shape)
+    safe = markov._eval(g.safe, truth, dets, reps.shape, True)
     inf = np.full(bg[:, :, :1].shape, np.inf)
     left = np.maximum(np.concatenate([-inf, bg], axis=2), w_lo[:, g.steps][:, :, None])
     right = np.minimum(np.concatenate([bg, inf], axis=2), w_hi[:, g.steps][:, :, None])
@@ -478,24 +461,6 @@ def _intervals(g: StepGroup, vals: np.ndarray, lam: np.ndarray, thr: np.ndarray,
     left = np.where(np.isfinite(left), left, 0.0)
     right = np.where(np.isfinite(right), right, left)
     return left, right
-
-
-def _relabel(f: Formula, atom_pos: dict[int, int], det_pos: dict[int, int], memo: dict[int, Formula]) -> Formula:
-    """f with atoms and det refs renumbered by first appearance (the step's shape)."""
-    got = memo.get(id(f))
-    if got is not None:
-        return got
-    match f:
-        case AtomRef(i):
-            out: Formula = AtomRef(atom_pos.setdefault(i, len(atom_pos)))
-        case DetRef(n):
-            out = DetRef(det_pos.setdefault(n, len(det_pos)))
-        case Not(child):
-            out = Not(_relabel(child, atom_pos, det_pos, memo))
-        case And(children) | Or(children):
-            out = junction(isinstance(f, And), [_relabel(c, atom_pos, det_pos, memo) for c in children])
-    memo[id(f)] = out
-    return out
 
 
 def build(ctx: Context, comp: Component) -> Chain2 | None:
@@ -562,7 +527,7 @@ def build(ctx: Context, comp: Component) -> Chain2 | None:
     for t in range(T):
         atom_pos: dict[int, int] = {}
         det_pos: dict[int, int] = {}
-        sf = _relabel(safe[t][0] if len(safe[t]) == 1 else And(tuple(safe[t])), atom_pos, det_pos, {})
+        sf = markov._relabel(safe[t][0] if len(safe[t]) == 1 else And(tuple(safe[t])), atom_pos, det_pos, {})
         order = sorted(atom_pos, key=atom_pos.__getitem__)
         ops = tuple(plan.atoms[a].op for a in order)
         key = (sf, ops)
