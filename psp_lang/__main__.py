@@ -1,5 +1,6 @@
 """`python -m psp_lang` is `pspc`."""
 
-from .cli import main
+from ._entry import main
 
-main(prog_name="pspc")
+if __name__ == "__main__":
+    main()

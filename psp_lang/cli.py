@@ -20,6 +20,7 @@ from typing import Any, TypeVar
 import click
 
 from . import diagnostics as D
+from ._entry import Interrupted, raise_if_interrupted, write_interrupted
 from . import driver
 from .driver import DEFAULT_MAX_UNROLL
 from .editor.format import LINE_LENGTH
@@ -105,8 +106,8 @@ class _Main(click.Group):
         try:
             return super().invoke(ctx)
         except KeyboardInterrupt:
-            sys.stderr.write(D.interrupted() + "\n")
-            sys.exit(130)
+            write_interrupted()
+            raise Interrupted() from None
         except BrokenPipeError:
             _silence_stdout()
             sys.exit(EXIT_OK)
@@ -431,6 +432,8 @@ def query_cmd(file: str, params_file: str, entry: str | None, threshold: float, 
     _check_output(output, [None if file == STDIN else file, params_file])
     from .api import Program, load
 
+    raise_if_interrupted()
+
     if file.endswith(".json"):
         if not os.path.exists(file):
             driver.read_source(file)  # the usual "cannot read the file" error, not the name parsed as a program
@@ -496,6 +499,8 @@ def batch_cmd(file: str, input_file: str, output: str, entry: str | None, thresh
         raise D.CompileError([D.input_error("pspc batch", D.batch_no_pyarrow())], None) from None
     from .api import Program
     from .batch import batch
+
+    raise_if_interrupted()
 
     prog = Program(driver.read_source(file), entry=entry, max_unroll=max_unroll)
     summary = batch(prog, input_file, output, threshold=threshold, samples=samples,
@@ -574,6 +579,8 @@ def lsp_cmd(stdio: bool, client_process_id: int | None, node_ipc: bool, socket_p
         if given:
             raise click.UsageError(D.lsp_transport_unsupported(flag))
     from .editor.lsp import serve
+
+    raise_if_interrupted()
 
     sys.exit(serve())
 

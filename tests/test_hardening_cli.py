@@ -285,6 +285,27 @@ def test_ctrl_c_is_one_line_and_exit_130(tmp_path: Path) -> None:
     assert proc.returncode == 130 and err == "pspc: interrupted\n" and out == "", err
 
 
+
+def test_ctrl_c_while_the_modules_load_is_one_line_and_exit_130(tmp_path: Path) -> None:
+    """Early Ctrl-C (numpy and scipy still importing): one line and 130, never a traceback or status -2, and
+    never lost (C code in a module's initialisation can swallow the KeyboardInterrupt)."""
+    p = tmp_path / "long.psp"
+    p.write_text(PROGRAM)
+    q = tmp_path / "long.json"
+    q.write_text(json.dumps({"x": [0.0] * 50, "s": 1.0}))
+    for cpu in (0.15, 0.25, 0.35):  # past the interpreter's own start (~0.05 s), before the imports end (~0.6 s)
+        proc = subprocess.Popen([sys.executable, "-m", "psp_lang", "query", str(p), str(q), "--samples",
+                                 "100000000"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 60
+            while _cpu_seconds(proc.pid) < cpu and proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.005)
+            proc.send_signal(signal.SIGINT)
+            out, err = proc.communicate(timeout=30)
+        finally:
+            proc.kill()
+        assert proc.returncode == 130 and err == "pspc: interrupted\n" and out == "", (cpu, proc.returncode, err)
+
 # --- 5. argument fuzzing ------------------------------------------------------------------
 
 def _number_text() -> st.SearchStrategy[str]:
