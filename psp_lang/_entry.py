@@ -2,9 +2,9 @@
 one line and exits with status 130. It sits above the command line (`cli.py`), which it loads.
 
 The executable ends an interrupted run with ``os._exit`` after flushing the standard streams. A plain
-``sys.exit(130)`` is not reliable: CPython (3.11) remembers a KeyboardInterrupt that passed out of any
-``exec`` of source text (dataclasses and namedtuples create their methods that way) and then ends the
-process by SIGINT (status -2) although the interrupt was caught. A test caught this on a loaded machine.
+``sys.exit(130)`` was not reliable: on a loaded machine about 1 interrupt in 30 ended the process by SIGINT
+(status -2) after the message, although the KeyboardInterrupt had been caught (CPython 3.11 keeps an
+"unhandled KeyboardInterrupt" flag of its own and acts on it at exit). CI caught this.
 Called in-process (``cli.main([...])``), pspc raises ``Interrupted``, a SystemExit with code 130, instead.
 """
 
