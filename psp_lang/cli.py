@@ -20,8 +20,8 @@ from typing import Any, TypeVar
 import click
 
 from . import diagnostics as D
-from ._entry import Interrupted, raise_if_interrupted, write_interrupted
 from . import driver
+from ._entry import Interrupted, raise_if_interrupted, write_interrupted
 from .driver import DEFAULT_MAX_UNROLL
 from .editor.format import LINE_LENGTH
 from .limits import CLI_BUDGET, DEFAULT_BUDGET, DEFAULT_TOLERANCE, MAX_SAMPLES, MAX_UNROLL_CEILING

@@ -150,10 +150,20 @@ def fold_text(op: str, vals: list[object]) -> str:
     return f"{op}({', '.join(texts)})"
 
 
+def _checkable(nodes: list[Node], n: Node) -> bool:
+    """Whether a draw's arguments are checked when the parameters are bound: they depend on parameters and on no
+    draw (constant arguments were checked while elaborating; a random argument is the hierarchical model's)."""
+    levels = [nodes[a].level for a in n.args]
+    return DET in levels and RANDOM not in levels
+
+
 def compact(nodes: list[Node], output: int) -> tuple[list[Node], int]:
     """Drop the nodes the output does not read, renumbering the rest in order (node ids are positions)."""
     live = bytearray(len(nodes))
     live[output] = 1
+    for n in nodes:  # a draw the output never reads still needs valid arguments: keep it, so they are checked
+        if n.op in DRAW_OPS and _checkable(nodes, n):
+            live[n.id] = 1
     for n in reversed(nodes):
         if n.args and live[n.id]:
             for a in n.args:
