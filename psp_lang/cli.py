@@ -21,9 +21,9 @@ import click
 
 from . import diagnostics as D
 from . import driver
-from ._entry import Interrupted, raise_if_interrupted, write_interrupted
 from .driver import DEFAULT_MAX_UNROLL
 from .editor.format import LINE_LENGTH
+from .interrupt import Interrupted, raise_if_interrupted, write_interrupted
 from .limits import CLI_BUDGET, DEFAULT_BUDGET, DEFAULT_TOLERANCE, MAX_SAMPLES, MAX_UNROLL_CEILING
 from .source import SourceFile
 
