@@ -217,6 +217,13 @@ def exact_2d(tv: TemplateValues, f: Formula, pos: list[int], d1: int, d2: int) -
     q_lo = np.sum(mass * ~val, axis=(1, 2))
     if not np.all(ok):
         tv.notes.add(D.bound_degenerate_pair())
+    # r is the rounded correlation: each interior F moves by at most r_err * max phi_2 <= r_err / (2 pi
+    # sqrt(1 - r_hi^2)) between r and the true one, and each F enters at most 4 cells' masses
+    r_err = tv.corr_err(d1, d2)
+    r_hi = np.minimum(np.abs(r) + r_err, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        err = err + 4.0 * b1.shape[1] * b2.shape[1] * r_err / (2.0 * np.pi * np.sqrt(1.0 - r_hi * r_hi))
+    err = np.where(np.isnan(err), np.inf, err)
     p_lo = np.where(ok, np.maximum(p_lo - err - SLACK, 0.0), 0.0)
     q_lo = np.where(ok, np.maximum(q_lo - err - SLACK, 0.0), 0.0)
     return p_lo, q_lo

@@ -20,6 +20,8 @@ from .formula import SLACK, Kind
 from .plan import Plan
 from .templates import Template
 
+EPS = 2.3e-16  # a little above the unit roundoff 2**-53 (1.11e-16) times 2
+
 CORR_TOL = 1e-9  # a correlation further than this outside [-1, 1] means the covariance is not valid
 
 
@@ -183,8 +185,9 @@ class TemplateValues:
         return out
 
     def _corr_terms(self, d1: int, d2: int, u1: np.ndarray, s1: np.ndarray, u2: np.ndarray,
-                    s2: np.ndarray) -> np.ndarray:
-        """sum over covariance entries of u1_i u2_j corr_ij (a covariance in the scaled units)."""
+                    s2: np.ndarray, absolute: bool = False) -> np.ndarray:
+        """sum over covariance entries of u1_i u2_j corr_ij (a covariance in the scaled units); with
+        ``absolute``, the sum of the terms' absolute values."""
         ii, jj, cc = self.t.pairs_index(d1, d2)
         if ii.shape[1] == 0:
             return np.zeros(self.n)
@@ -201,7 +204,8 @@ class TemplateValues:
             self.flag(~(np.abs(rho) <= 1.0 + CORR_TOL) & ok, D.bound_correlation_invalid(), self.t.directions[d1].pos)
             rho = np.where(np.isnan(rho), 0.0, rho)
         rho = np.minimum(np.maximum(rho, -1.0), 1.0)
-        return np.sum(u1.ravel().take(fi) * u2.ravel().take(fj) * rho, axis=1)  # type: ignore[no-any-return]
+        terms = u1.ravel().take(fi) * u2.ravel().take(fj) * rho
+        return np.sum(np.abs(terms) if absolute else terms, axis=1)  # type: ignore[no-any-return]
 
     def corr(self, d1: int, d2: int) -> np.ndarray | None:
         """The correlation of two directions; None when it would cost too many covariance entries."""
@@ -213,6 +217,18 @@ class TemplateValues:
             return None
         r = cov / m1.sd / m2.sd
         return np.minimum(np.maximum(np.where(np.isnan(r), 0.0, r), -1.0), 1.0)
+
+    def corr_err(self, d1: int, d2: int) -> np.ndarray:
+        """A bound on the rounding error of ``corr(d1, d2)`` per row. The covariance is a sum of P products,
+        off by at most (P + 2) eps times the sum of their absolute values; each sd is off by its ``gamma``
+        relatively; the quotient adds 3 eps. Call after ``corr`` (which reports a covariance too large)."""
+        m1, m2 = self.moments(d1), self.moments(d2)
+        absolute = self._corr_terms(d1, d2, m1.u, m1.s, m2.u, m2.s, absolute=True)
+        pairs = self.t.pairs_index(d1, d2)[0].shape[1]
+        with np.errstate(all="ignore"):
+            rel = absolute / m1.sd / m2.sd
+            err = (pairs + 2) * EPS * rel + (m1.gamma + m2.gamma + 3 * EPS) * np.minimum(rel, 1.0)
+        return np.where(np.isfinite(err), err, np.inf)  # type: ignore[no-any-return]
 
     def standard_err(self, dn: int, x: np.ndarray, c: np.ndarray | float = 1.0,
                      mag: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
