@@ -423,3 +423,15 @@ def test_point_masses_are_decided_as_the_program_decides(expr: str, truth) -> No
         t = float(np.sum(stats.poisson(1.7).pmf(k)[truth(k.astype(float))])) * stats.poisson(0.5).cdf(1)
     assert "discrete" in r.method
     assert r.lower_bound <= t + 1e-13 and t - 1e-13 <= r.upper_bound and r.upper_bound - r.lower_bound < 1e-12
+
+
+def test_a_long_sum_of_counts_is_exact_and_keeps_a_small_table() -> None:
+    """1000 Poisson draws summed: the states lighter than the weight floor are dropped after each split, so
+    the table holds the sum's plausible values (~sqrt(T)), not every value it ever reached (~T); T = 3000
+    took minutes before (the fuzzer's case)."""
+    src = ("bool F(double[] lam, int cap) {\n  int total = 0;\n  for (int i = 0; i < len(lam); i++) {\n"
+           "    int k ~ Poisson(lam[i]);\n    total = total + k;\n  }\n  return total <= cap;\n}\n")
+    r = api.load(source=src).query({"lam": [0.5] * 1000, "cap": 531})
+    truth = stats.poisson.cdf(531, 500.0)
+    assert r.method == "discrete" and r.lower_bound <= truth <= r.upper_bound
+    assert r.upper_bound - r.lower_bound < 1e-10

@@ -27,8 +27,8 @@ so far took these values" (a pseudo-Bernoulli's value is its event), and the tab
 on those events: a Bernoulli split is exact, a pseudo-Bernoulli split uses lower bounds of its two
 probabilities and is independent of everything else in the cone (privacy), a Poisson split keeps a subset
 of the counts with weights below their pmf (delta_k bounds the rounding of exp(k log lam - lam -
-lgamma(k + 1)) from above), runs whose draw has an invalid parameter (the program has no result there) and
-states dropped at the table limit lose their mass, and merging adds disjoint events (two states of one row
+lgamma(k + 1)) from above), runs whose draw has an invalid parameter (the program has no result there),
+states dropped at the table limit and states lighter than WEIGHT_FLOOR after a Poisson split lose their mass, and merging adds disjoint events (two states of one row
 with the same bits in every live column have the same future: every later step reads only live columns and
 the row's known values). Deterministic nodes are computed exactly as the program computes them, so each
 state's final value is the program's value on every run of its event. Hence the weight of the true states is at most Pr(true) and that of the false states at
@@ -78,6 +78,7 @@ READ_ONCE_LIMIT = 20_000  # formula nodes inspected to see whether the built-in 
 MAX_CELLS = (1 << 22, 1 << 25)  # per level: table cells (states x (columns + 2)) at most, 32 MB / 256 MB
 POISSON_TAIL = (1e-17, 1e-20)  # per level: the mass each Poisson window may leave out on either side
 MAX_POISSON_SUPPORT = 1 << 17  # counts one Poisson window may hold
+WEIGHT_FLOOR = (1e-20, 1e-23)  # per level: states lighter than this after a Poisson split are dropped
 PASS_SECONDS = (5.0, 20.0)  # per level: a forward pass stops after this long (its rows keep (0, 0), noted)
 MERGE_GROWTH = 2  # merge before a split when the table has grown this much since the last merge
 U = 2.0 ** -53  # unit roundoff
@@ -128,15 +129,19 @@ class _Table:
     merged_at: int = 0  # table size after the last merge
     needed: int = 0  # the most states a split needed, when it was above the limit
     lost: float = 0.0  # the weight dropped at the limit
+    light: float = 0.0  # the weight of the states dropped as negligible (below WEIGHT_FLOOR)
 
     def take(self, idx: np.ndarray) -> None:
         """Keep (or repeat) the states idx."""
         self.T, self.row, self.w = self.T[:, idx], self.row[idx], self.w[idx]
 
-    def drop_zero(self) -> None:
-        """Forget the states of weight 0."""
-        keep = self.w > 0
+    def drop_zero(self, floor: float = 0.0) -> None:
+        """Forget the states of weight 0, and those below ``floor`` (their mass is lost: sound, see the module
+        docstring; it is at most floor times the states dropped, recorded in ``light``)."""
+        keep = self.w > floor
         if not keep.all():
+            if floor > 0.0:
+                self.light += float(np.sum(self.w, where=~keep))
             self.take(np.flatnonzero(keep))
 
     def merge(self, live: tuple[int, ...], bools: tuple[bool, ...]) -> None:
@@ -348,7 +353,7 @@ class DiscreteMethod:
         tab.w = tab.w * fac
         tab.err += 2
         tab.created += total
-        tab.drop_zero()
+        tab.drop_zero(WEIGHT_FLOOR[level])  # else a sum of counts keeps every value it ever reached: O(T^2)
 
 
 def _poisson_window(lam: np.ndarray, eps: float) -> tuple[np.ndarray, np.ndarray]:
