@@ -134,6 +134,6 @@ class Elaborator(Statements):
         if self.diags or not isinstance(result, Scalar):
             return None
         params = [self.param_infos[p.name] for p in fn.params]
-        nodes, output = compact(self.nodes, result.ref)
+        nodes, output = compact(self.nodes, result.ref, self.draws)
         return IRProgram(self.source_name, fn.name, params, nodes, output, self.contexts)
 

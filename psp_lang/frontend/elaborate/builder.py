@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 
 from ... import diagnostics as D
 from ...distributions import DRAW_OPS
@@ -64,6 +65,7 @@ class Builder(State):
         if op in DRAW_OPS:
             ref = len(nodes)
             nodes.append(Node(ref, op, ty, args, RANDOM, attr, span, self.ctx, ref))
+            self.draws.append(ref)
             return ref
         level, witness = CONST, -1
         if len(args) == 2:  # (the common case, unrolled: the first operand of the highest level gives the witness)
@@ -157,13 +159,15 @@ def _checkable(nodes: list[Node], n: Node) -> bool:
     return DET in levels and RANDOM not in levels
 
 
-def compact(nodes: list[Node], output: int) -> tuple[list[Node], int]:
-    """Drop the nodes the output does not read, renumbering the rest in order (node ids are positions)."""
+def compact(nodes: list[Node], output: int, draws: Sequence[int] = ()) -> tuple[list[Node], int]:
+    """Drop the nodes the output does not read, renumbering the rest in order (node ids are positions). Of
+    ``draws`` (draw nodes), those whose arguments are checked when the parameters are bound are kept even if
+    the output does not read them: such a draw still needs valid arguments."""
     live = bytearray(len(nodes))
     live[output] = 1
-    for n in nodes:  # a draw the output never reads still needs valid arguments: keep it, so they are checked
-        if n.op in DRAW_OPS and _checkable(nodes, n):
-            live[n.id] = 1
+    for d in draws:
+        if _checkable(nodes, nodes[d]):
+            live[d] = 1
     for n in reversed(nodes):
         if n.args and live[n.id]:
             for a in n.args:

@@ -24,6 +24,7 @@ class State:
         self.assume_unknown = assume_unknown
         self.nodes: list[Node] = []
         self.consts: dict[tuple[str, object], int] = {}
+        self.draws: list[int] = []  # every draw node, in order
         self.cse: dict[tuple[object, ...], int] = {}  # (op, args, attr) -> node
         self.param_nodes: dict[tuple[str, int | None], int] = {}
         self.param_infos: dict[str, ParamInfo] = {}
