@@ -82,3 +82,17 @@ def test_sampler_keeps_variances_far_apart() -> None:
     truth = 0.23975006109347674  # Pr(N(0, 2) > 1)
     assert r.lower_bound <= truth <= r.upper_bound
     assert r.sampling is not None and abs(r.sampling.estimate - truth) < 0.01
+
+
+@pytest.mark.parametrize("body", ["x > 1.0 && x < 1.0", "x > 1.0 && x < 0.5", "x > 1e17 - 0.5 && x < 1e17 + 0.5"])
+def test_markov_chain_with_an_empty_corridor_at_every_step(body: str) -> None:
+    """Fuzzer round 2: a random walk whose corridor is empty at every step crashed markov's work estimate
+    (a max over zero intervals); the chain is never safe, so the bound is [0, ~0]."""
+    src = (f"bool F() {{ double x = 0.0; bool ok = True; for (int i = 0; i < 5; i++) {{ "
+           f"double n = Gaussian(0.0, 1.0); x = x + n; ok = ok && {body}; }} return ok; }}")
+    r = psp_lang.load(source=src).query({})
+    assert r.lower_bound == 0.0 and r.upper_bound < 1e-9
+    prog = psp_lang.load(source=src.replace("bool F()", "bool F(double hi)").replace("x < 1.0;", "x < hi;")
+                         .replace("x < 0.5;", "x < hi;").replace("x < 1e17 + 0.5;", "x < hi;"))
+    b = prog.query_batch([{"hi": -2.0}, {"hi": -3.0}])
+    assert np.all(b.lower_bound == 0.0) and np.all(b.upper_bound < 1e-9)

@@ -285,7 +285,7 @@ class MarkovChain:
         rt = np.sqrt(tau)
         # each step's elementary intervals, clipped to its window: (B, T, J), zero-length padding
         parts = [(g, self._intervals(g, vals, lam, thr, b, w_lo, w_hi)) for g in self.groups]
-        Jm = max(x[0].shape[2] for _, x in parts)
+        Jm = max(1, max(x[0].shape[2] for _, x in parts))  # (1: a zero-length interval when every set is empty)
         L, Rr, G = np.zeros((B, T, Jm)), np.zeros((B, T, Jm)), np.zeros((B, T, Jm))
         for g, (lg, rg, gg) in parts:
             j = lg.shape[2]
