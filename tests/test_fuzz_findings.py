@@ -96,3 +96,17 @@ def test_markov_chain_with_an_empty_corridor_at_every_step(body: str) -> None:
                          .replace("x < 0.5;", "x < hi;").replace("x < 1e17 + 0.5;", "x < hi;"))
     b = prog.query_batch([{"hi": -2.0}, {"hi": -3.0}])
     assert np.all(b.lower_bound == 0.0) and np.all(b.upper_bound < 1e-9)
+
+
+def test_a_small_batch_row_is_as_tight_as_the_row_alone() -> None:
+    """Fuzzer round 2: a markov2 row queried in a batch of two was 1e-3 wide, alone 1.6e-12: the first level's
+    work cap was for the whole batch. Up to 8 rows, each now gets a single query's allowance."""
+    src = ("bool F(double p4, double p7) { double s3 = Gaussian(p4, 0.0); double x2 = s3; double v6 = (-0.5); "
+           "bool ok9 = False; for (int i1 = 0; i1 < 3; i1++) { double n5 = Gaussian(0.0, 0.01); "
+           "v6 = (v6 + (0.5 * n5)); x2 = (x2 + (0.5 * v6)); "
+           "ok9 = (ok9 || ((x2 >= (-0.5804253241663315)) && (x2 < p7))); } return ok9; }")
+    prog = psp_lang.load(source=src)
+    a = {"p4": 0.0, "p7": -0.4312603093224965}
+    alone = prog.query(a)
+    b = prog.query_batch([a, {"p4": 0.3, "p7": -0.862520618644993}, a])
+    assert abs(b.lower_bound[0] - alone.lower_bound) < 1e-12 and abs(b.upper_bound[2] - alone.upper_bound) < 1e-12

@@ -130,6 +130,7 @@ HALF_MAX = 4.0  # blocks at most this wide (half, in sd sqrt 2) have their entri
 MAX_PANELS = 400  # panels of one elementary interval at one step
 STEP_COST = 3000  # one step's fixed cost (numpy calls), in kernel entries
 MAX_WORK = 40_000_000  # kernel entries made (plus 1/8 per entry reused, plus STEP_COST per step) at one level
+BATCH_ROWS = 8  # a batch's first level may do this many rows' LEVEL0_WORK (so small batches match single queries)
 LEVEL0_WORK = 25_000_000  # ... at the first level, which always runs (about 0.15 s): coarser panels above this
 GROWTH = 3.0  # a finer level may cost this many times the level before it (bounds.REFINE_GROWTH is 4)
 MAX_RATIO = 5.0  # the coarsest panels (wider ones leave the remainder useless)
@@ -300,7 +301,8 @@ class MarkovChain:
         # the work cap: the first level's is fixed; a finer level may cost GROWTH times what the level before it
         # did (per row), so the orchestrator's forecast (REFINE_GROWTH times the last level's time) holds
         before = self._spent.get(level - 1) if level > 0 else None
-        cap = LEVEL0_WORK if level == 0 else MAX_WORK if before is None else min(MAX_WORK, GROWTH * before[0] * B)
+        cap = LEVEL0_WORK * min(B, BATCH_ROWS) if level == 0 else MAX_WORK if before is None \
+            else min(MAX_WORK, GROWTH * before[0] * B)
         # kernel entries made, and reused (at 1/8 the cost), before any is made: a step whose intervals and
         # transition equal the previous step's reuses its kernel; each output node reads a band of source nodes
         for _ in range(24):  # coarser panels until the level fits its cap (up to MAX_RATIO)

@@ -104,6 +104,7 @@ MAX_RESIDUAL = 1e-6  # ... or whose largest transition residual exceeds this (in
 MAX_PANELS = 400
 MAX_WORK = 40_000_000  # kernel values at one level, all rows
 LEVEL0_WORK = 12_000_000
+BATCH_ROWS = 8  # a batch's first level may do this many rows' LEVEL0_WORK: up to 8 rows, each as if alone
 CHUNK_DOUBLES = 6_000_000
 MAX_DENSE = 4_000_000  # coefficient-matrix entries (rows x atoms x draws) built at once (atoms x draws: at most)
 MAX_TREE = 200_000
@@ -333,12 +334,12 @@ class Chain2:
             P = int(np.max(np.sum(nj, axis=2), initial=1.0))
             N = P * GL_M
             work = B * (T - 2) * float(N) ** 3
-            if level > 0 or work <= LEVEL0_WORK or ratio >= COARSEST:
+            if level > 0 or work <= LEVEL0_WORK * min(B, BATCH_ROWS) or ratio >= COARSEST:
                 break
-            ratio = min(COARSEST, ratio * 1.1 * (work / LEVEL0_WORK) ** (1 / 3))
+            ratio = min(COARSEST, ratio * 1.1 * (work / (LEVEL0_WORK * min(B, BATCH_ROWS))) ** (1 / 3))
         if np.max(np.ceil(scaled / ratio), initial=0.0) > MAX_PANELS:
             notes.add(D.markov_panels_capped(MAX_PANELS))
-        if work > MAX_WORK or N**3 > CHUNK_DOUBLES:
+        if work > max(MAX_WORK, LEVEL0_WORK * min(B, BATCH_ROWS) if level == 0 else 0) or N**3 > CHUNK_DOUBLES:
             notes.add(D.markov2_too_costly(level + 1, work))
             return np.zeros(B), np.zeros(B), np.ones(B, dtype=bool)
         H = np.where(nj > 0, ln / np.maximum(nj, 1.0), 0.0)
