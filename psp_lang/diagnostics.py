@@ -2155,3 +2155,11 @@ def discrete_time_cut(seconds: float) -> str:
     """The note when the exact discrete propagation ran past its time limit."""
     return (f"exact discrete propagation stopped after {seconds:g} s (the state table grew step after step): "
             "that part is left [0, 1]; a smaller loop, or fewer values per draw, keeps it exact")
+
+
+# --- the orchestrator's time budget -------------------------------------------------------------------------
+
+def bound_pairs_cut(left: int, total: int) -> str:
+    """The time budget ran out while Hunter's chain evaluated its pairs of conjuncts."""
+    return (f"the time budget ran out while pairs of conjuncts were bounded: {left} of {total} groups of pairs were "
+            "left out (sound, but looser); a larger --budget (budget= in the API) evaluates them all")

@@ -110,3 +110,29 @@ def test_a_small_batch_row_is_as_tight_as_the_row_alone() -> None:
     alone = prog.query(a)
     b = prog.query_batch([a, {"p4": 0.3, "p7": -0.862520618644993}, a])
     assert abs(b.lower_bound[0] - alone.lower_bound) < 1e-12 and abs(b.upper_bound[2] - alone.upper_bound) < 1e-12
+
+
+def test_hunter_pairs_stop_at_the_time_budget() -> None:
+    """Fuzzer round 2: a 60-step reach-avoid walk bounded by Hunter's chain (markov left out here) spent tens
+    of seconds on pairs whose formulas each hold the whole "reached yet" disjunction, past a 1 s budget. The
+    pairs not yet evaluated at the deadline are left out (sound), with a note."""
+    import time
+
+    from psp_lang.inference import bounds, markov
+    src = ("bool F(double p4, double[] a5) { double x2 = (-0.5); bool ok6 = True; bool g7 = False; "
+           "for (int i1 = 0; i1 < 60; i1++) { double n3 = Gaussian(0.0, 0.01); x2 = ((x2 + n3) + p4); "
+           "ok6 = (ok6 && (g7 || (x2 < (0.81 + (0.029 * i1))))); g7 = (g7 || (x2 > a5[i1])); } "
+           "return (ok6 && g7); }")
+    row = {"p4": 1.0, "a5": [0.57 + i for i in range(60)]}
+    saved = list(bounds.BUILDERS)
+    bounds.BUILDERS[:] = [b for b in saved if b is not markov.build]
+    try:
+        prog = psp_lang.load(source=src)
+        prog.query(row, budget=0.05)  # compiles
+        t0 = time.perf_counter()
+        r = prog.query(row, budget=0.05)
+        spent = time.perf_counter() - t0
+    finally:
+        bounds.BUILDERS[:] = saved
+    assert r.lower_bound <= 0.24099 <= r.upper_bound  # truth 0.240997 (markov; 2e6 samples: 0.24085 +- 0.0008)
+    assert any("time budget ran out while pairs" in n for n in r.notes) and spent < 10

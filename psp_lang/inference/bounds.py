@@ -90,13 +90,17 @@ class TemplateSet:
                            [GuardedLiteral.of(plan, t) for t in templates])
 
     def bounds(self, plan: Plan, vals: np.ndarray, notes: set[str],
-               need: np.ndarray | None = None) -> Bounds:
+               need: np.ndarray | None = None, deadline: float | None = None) -> Bounds:
         """(B, size) arrays of p_lo and q_lo. With need, only the slots with need[slot] are evaluated; the
-        others get (0, 0), which is always a valid pair of lower bounds."""
+        others get (0, 0), which is always a valid pair of lower bounds. Past ``deadline`` (a
+        time.perf_counter()), the templates not yet evaluated are left at (0, 0) too, with a note."""
         B = vals.shape[0]
         p = np.zeros((B, self.size))
         q = np.zeros((B, self.size))
-        for ti, rows, dest in self.parts:
+        for k, (ti, rows, dest) in enumerate(self.parts):
+            if deadline is not None and k and time.perf_counter() > deadline:
+                notes.add(D.bound_pairs_cut(len(self.parts) - k, len(self.parts)))
+                break
             t = self.templates[ti]
             lean = self.lean[ti] if self.lean else None
             if need is not None:
@@ -447,7 +451,8 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | N
     plan = bp.plan
     notes: set[str] = set(plan.cut_notes)
     spent: dict[int, float] = {}
-    comp_p, comp_q, conj_fail, methods = _components(bp, vals, notes, spent)
+    deadline = settings.deadline if settings.deadline is not None else t0 + settings.budget
+    comp_p, comp_q, conj_fail, methods = _components(bp, vals, notes, spent, deadline)
     if bp.methods:
         _refine(bp, vals, comp_p, comp_q, settings, notes, t0, spent)
     blank = np.flatnonzero(np.any(comp_p + comp_q < 1e-12, axis=0))
@@ -471,10 +476,11 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | N
     return BatchBounds(lower, upper, fail_upper, method, sorted(notes), conj_fail, comp_p, comp_q)
 
 
-def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],
-                spent: dict[int, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray, set[str]]:
+def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str], spent: dict[int, float],
+                deadline: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, set[str]]:
     """Every component's (p_lo, q_lo), shape (B, components), at the first level of its method; the
-    conjuncts' failure bounds (for --explain); the methods used. ``spent`` gets each method's seconds."""
+    conjuncts' failure bounds (for --explain); the methods used. ``spent`` gets each method's seconds.
+    Past ``deadline``, the pairs of Hunter's chains not yet evaluated are left out (sound, noted)."""
     plan = bp.plan
     B = vals.shape[0]
     comp_p, comp_q = bp.whole.bounds(plan, vals, notes)
@@ -493,7 +499,7 @@ def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],
     ch = bp.chains
     if ch.any_plain or any(bool(np.any(r.degenerate)) for r in planar.values()):
         cp, cq = ch.conjuncts.bounds(plan, vals, notes)
-        pp, pq = _chain_pairs(bp, vals, notes, cp)
+        pp, pq = _chain_pairs(bp, vals, notes, cp, deadline)
     for c in ch.members:
         ci = c.comp
         if ci in planar and not np.any(planar[ci].degenerate):
@@ -527,7 +533,8 @@ def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],
     return comp_p, comp_q, conj_fail, methods
 
 
-def _chain_pairs(bp: BoundPlan, vals: np.ndarray, notes: set[str], cp: np.ndarray) -> Bounds:
+def _chain_pairs(bp: BoundPlan, vals: np.ndarray, notes: set[str], cp: np.ndarray,
+                 deadline: float | None = None) -> Bounds:
     """The candidate pairs' (p_lo, q_lo), (B, pairs); those not evaluated get (0, 0). A pair can only tighten
     the bound by Pr(both fail) <= min(q_a, q_b): the negligible ones are skipped. The chains' own pairs
     (consecutive conjuncts) come first; the other candidates then only where they may tighten the tree."""
@@ -535,7 +542,7 @@ def _chain_pairs(bp: BoundPlan, vals: np.ndarray, notes: set[str], cp: np.ndarra
     a, b = ch.pair_a, ch.pair_b
     nonnegligible = np.any(np.minimum(1.0 - cp[:, a], 1.0 - cp[:, b]) > PAIR_NEGLIGIBLE, axis=0)
     first = nonnegligible & ch.chain_edge
-    pp, pq = ch.pairs.bounds(plan, vals, notes, first)
+    pp, pq = ch.pairs.bounds(plan, vals, notes, first, deadline)
     if not ch.chain_edge.all():
         worth = np.zeros(pq.shape, dtype=bool)
         for c in ch.members:
@@ -544,7 +551,7 @@ def _chain_pairs(bp: BoundPlan, vals: np.ndarray, notes: set[str], cp: np.ndarra
                                               c.la, c.lb, PAIR_NEGLIGIBLE)
         more = np.any(worth, axis=0)
         if more.any():  # a row keeps only the pairs it asked for: its bounds do not depend on the batch
-            p2, q2 = ch.pairs.bounds(plan, vals, notes, more)
+            p2, q2 = ch.pairs.bounds(plan, vals, notes, more, deadline)
             pp, pq = np.where(worth, p2, pp), np.where(worth, q2, pq)
     return pp, pq
 
