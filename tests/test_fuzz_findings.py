@@ -136,3 +136,21 @@ def test_hunter_pairs_stop_at_the_time_budget() -> None:
         bounds.BUILDERS[:] = saved
     assert r.lower_bound <= 0.24099 <= r.upper_bound  # truth 0.240997 (markov; 2e6 samples: 0.24085 +- 0.0008)
     assert any("time budget ran out while pairs" in n for n in r.notes) and spent < 10
+
+
+def test_small_batch_rows_of_chains_equal_the_rows_alone() -> None:
+    """Fuzzer round 2: a markov / markov2 row's grid was chosen for the whole batch (the widest row), so a row
+    came out tighter or looser than alone. Up to 8 rows, each row is now bounded on its own grid."""
+    walk = ("bool F(double p4, double lo) { double x = 0.0; bool ok = True; for (int i = 0; i < 20; i++) { "
+            "double n = Gaussian(p4, 0.04); x = x + n; ok = ok && x > lo && x < 1.0 + 0.01 * i; } return ok; }")
+    ar2 = ("bool F(double p4, double p7) { double x2 = 2.0; double xp5 = x2; double xn6 = 0.0; bool ok8 = True; "
+           "for (int i1 = 0; i1 < 20; i1++) { double n3 = Gaussian(0.0, p4); "
+           "xn6 = ((((-1.2) * x2) + (p7 * xp5)) + n3); xp5 = x2; x2 = xn6; "
+           "ok8 = (ok8 && (abs(x2) <= 4.17512897101711)); } return ok8; }")
+    for src, rows in ((walk, [{"p4": 0.01, "lo": -1.0}, {"p4": 0.0, "lo": -0.3}, {"p4": -0.02, "lo": -2.0}]),
+                      (ar2, [{"p4": 0.25, "p7": -0.5}, {"p4": 0.25, "p7": -1.0}, {"p4": 0.25, "p7": -0.25}])):
+        prog = psp_lang.load(source=src)
+        alone = [prog.query(r, tolerance=1.0) for r in rows]
+        b = prog.query_batch(rows, tolerance=1.0)
+        for k, a in enumerate(alone):
+            assert b.lower_bound[k] == a.lower_bound and b.upper_bound[k] == a.upper_bound, (src[:20], k)

@@ -190,13 +190,24 @@ class MarkovChain:
     levels: int = len(RATIOS)
     fallback: PlanBounds | None = None
     _spent: dict[int, tuple[float, float]] = field(default_factory=dict)  # per level: (work per row, ratio) last run
+    _row_spent: dict[bytes, dict[int, tuple[float, float]]] = field(default_factory=dict)  # ... per row of a small batch
 
     def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
         """Lower bounds on Pr(component true) and Pr(component false), one per row of vals. At the first level,
         rows the recursion leaves wide (a window far wider than the noise, a level that had to coarsen) also
         get the built-in bound of the same conjuncts, and the better of the two lower bounds on each side."""
         with np.errstate(all="ignore"):
-            p, q = self._bounds(vals, notes, level)
+            if 1 < vals.shape[0] <= BATCH_ROWS:  # a small batch: each row on its own grid, as if queried alone
+                p, q = np.zeros(vals.shape[0]), np.zeros(vals.shape[0])
+                for i in range(vals.shape[0]):
+                    key = vals[i].tobytes()  # (refinement passes a subset of the rows: a row is known by its values)
+                    self._spent = self._row_spent.setdefault(key, {}) if level > 0 else {}
+                    p[i:i + 1], q[i:i + 1] = self._bounds(vals[i:i + 1], notes, level)
+                    self._row_spent[key] = self._spent
+                    if level == 0 and len(self._row_spent) > 4 * BATCH_ROWS:
+                        self._row_spent = {key: self._spent}
+            else:
+                p, q = self._bounds(vals, notes, level)
         wide = (1.0 - p - q) > FALLBACK_WIDTH
         if level == 0 and wide.any() and (self.T <= FALLBACK_STEPS or self._spent.get(0, (0.0, 0.0))[0] == 0.0):
             if self.fallback is None:

@@ -158,8 +158,8 @@ class Chain2:
         B = vals.shape[0]
         p, q = np.zeros(B), np.zeros(B)
         A = len(self.atom_step)
-        step = max(1, MAX_DENSE // max(1, A * self.V))
-        self._costly = np.zeros(B, dtype=bool)
+        step = 1 if B <= BATCH_ROWS else max(1, MAX_DENSE // max(1, A * self.V))  # (a small batch: each row
+        self._costly = np.zeros(B, dtype=bool)                                    # on its own grid, as if alone)
         with np.errstate(all="ignore"):
             for s0 in range(0, B, step):
                 rows = slice(s0, s0 + step)
