@@ -204,11 +204,14 @@ class GuardedLiteral:
         self.t, self.pos, self.below, self.conj, self.leaves = t, pos, below, conj, leaves
         self.order = order  # per child of the and/or, in group order: -1 the literal, else its guard
         info = t.directions[t.dir_of[pos]]
-        # one gather: coefficient, threshold, magnitude, mean, variance (5, n), each row contiguous
-        self.idx = np.ascontiguousarray(np.stack([t.coef[:, pos], t.thr[:, pos], t.mag[:, pos], info.cmv[:, 1],
-                                                  info.cmv[:, 2]]))
+        # one gather: threshold, magnitude, coefficient, mean, variance (5, n), each row contiguous
+        self.idx = np.ascontiguousarray(np.stack([t.thr[:, pos], t.mag[:, pos], t.coef[:, pos], info.cmv[:, 1],
+                                                  info.cmv[:, 2]]))  # rows 2: are those moments checks
         self.dets = np.ascontiguousarray(t.det_ids[:, [d for d, _ in leaves]].T) if leaves else None
         self.exact = t.exact[:, pos].copy()
+        # per guard: whether its part's p is the guard's value (not negated under an and, or negated under
+        # an or), else its negation
+        self.same = [neg == (conj is False) for _, neg in leaves]
         self.n = t.atom_ids.shape[0]
 
     @staticmethod
@@ -247,7 +250,15 @@ class GuardedLiteral:
         return GuardedLiteral(t, pos, below, conj, leaves, order)
 
     def run(self, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(p_lo, q_lo) per (candidate, instance) row, flattened, and the instances left to TemplateEval."""
+        """(p_lo, q_lo) per (candidate, instance) row, flattened, and the instances left to TemplateEval.
+
+        Written for few numpy calls, each one the operation of the reference on the same operands (so the
+        results are those of the reference bit for bit): the magnitude tests of c, the mean and the variance
+        on one gathered block; both sides' Phi as one ``ndtr`` over a (2, rows) block, z and -z being
+        h * s and h * (-s) (IEEE rounding is symmetric, so h * (-s) is -(h * s) exactly); and where every
+        rounding magnitude is 0 (most programs), the program-rounding terms left out: there m = |0 / c| is 0
+        on every row that is taken (a row with c NaN or infinite fails the magnitude test), so ``material``
+        is False and ``|a| + m`` is ``|a|`` exactly."""
         B, size = vals.shape
         if B == 1:
             g = vals[0].take(self.idx)
@@ -258,34 +269,40 @@ class GuardedLiteral:
             g = flat.take(self.idx[:, None, :] + off).reshape(5, B * self.n)
             dv = flat.take(self.dets[:, None, :] + off).reshape(len(self.leaves), B * self.n) \
                 if self.dets is not None else None
-        c, t, mag, m, var = g
+        t, mag, c, m, var = g
         with np.errstate(all="ignore"):
-            cmv = np.abs(g[_CMV])
             # every row in moments' moderate branch: |c|, |m|, var in [1e-100, 1e100] or 0, and no rounding
             # magnitude; below, h finite everywhere (so c != 0, var >= 0, t finite); per row only when this fails
+            cmv = np.abs(g[2:])
+            wide = np.where(cmv == 0, 1.0, cmv)  # (its max is below 1e100 exactly when cmv's is: 1 < 1e100)
             live = var > 0
             point = not live.all()  # some variance is 0 (Figure 2's first step): decided below, if it can be
-            easy = cmv.max() < 1e100 and np.where(cmv == 0, 1.0, cmv).min() > 1e-100
+            easy = bool(wide.max() < 1e100) and bool(wide.min() > 1e-100)
             sd = np.sqrt(np.where(live, var, 1.0) if point else var)
-            u = sd  # moments' u = c sd with the DIRECTION's coefficient: 1 (one variable); the atom's c divides t
-            mean = u * (m / sd)
+            # moments' u = c sd with the DIRECTION's coefficient: 1 (one variable); the atom's c divides t
+            mean = sd * (m / sd)
             absmean = np.abs(mean)
-            sdd = np.sqrt(np.maximum(u * u, 0.0))
+            sdd = np.sqrt(sd * sd)  # (moments' sqrt(max(u u, 0)): u u is >= 0 or NaN, so the max is a no-op)
             a = t / c
             h = (a - mean) / sdd
-            # the program's rounding, as standard_err adds it (m = |mag / c|); rows where it is material
-            # (standard_err notes it) or unknown go to TemplateEval
-            mr = np.where(c == 0, 0.0, np.abs(mag / c))
-            material = ~np.isfinite(mr) | (_GAMMA1 * mr > 1e-9 * sdd)
-            dc = _GAMMA1 * ((np.abs(a) + mr) + absmean) / sdd
-            easy = easy and bool(np.isfinite(h).all()) and not material.any()
+            if mag.any():  # the program's rounding, as standard_err adds it (m = |mag / c|); rows where it is
+                mr = np.where(c == 0, 0.0, np.abs(mag / c))  # material (standard_err notes it) or unknown
+                material = ~np.isfinite(mr) | (_GAMMA1 * mr > 1e-9 * sdd)  # go to TemplateEval
+                dc = _GAMMA1 * ((np.abs(a) + mr) + absmean) / sdd
+                easy = easy and not material.any()
+            else:
+                material = None
+                dc = _GAMMA1 * (np.abs(a) + absmean) / sdd
+            easy = easy and bool(np.isfinite(h).all())
             if easy:  # (there dc is finite and sdd > 0)
                 fine = live if point else None
                 err = 0.41 * dc + 0.5 * _GAMMA1
                 top = np.max(np.where(live, err, 0.0)) if point else err.max()
             else:
-                fine = (cmv.max(axis=0) < 1e100) & (np.where(cmv == 0, 1.0, cmv).min(axis=0) > 1e-100) \
-                    & (var > 0) & (c != 0) & ~material & ~np.isnan(t) & np.isfinite(h)
+                fine = (cmv.max(axis=0) < 1e100) & (wide.min(axis=0) > 1e-100) & live & (c != 0) \
+                    & ~np.isnan(t) & np.isfinite(h)
+                if material is not None:
+                    fine &= ~material
                 err = np.where(np.isfinite(dc) & (sdd > 0), 0.41 * dc + 0.5 * _GAMMA1, 0.0)
                 top = np.max(np.where(fine, err, 0.0), initial=0.0)
             if top > SLACK:
@@ -293,10 +310,11 @@ class GuardedLiteral:
                 delta = dc + _GAMMA1 * ah
                 tight = delta * np.exp(-0.5 * np.maximum(ah - delta, 0.0) ** 2) * 0.3989422804014327
                 err = np.where(np.isfinite(tight), np.minimum(err, tight), err)
-            z = h * (np.sign(c) * (1.0 if self.below else -1.0))
-            e = err + SLACK
-            p = np.maximum(special.ndtr(z) - e, 0.0)
-            q = np.maximum(special.ndtr(-z) - e, 0.0)
+            side = _SIDES[0 if self.below else 1]  # (2, 1): the sign of U relative to Z for p, then for q
+            pq = special.ndtr(h * (np.sign(c) * side))
+            pq -= err + SLACK
+            np.maximum(pq, 0.0, out=pq)
+            p, q = pq[0], pq[1]
             if fine is not None:
                 # a point mass (variance 0) the program compares exactly, clearly on one side of the
                 # threshold: decided, as exact_1d decides it (probability 1, less SLACK)
@@ -316,23 +334,22 @@ class GuardedLiteral:
             return p, q, _NONE
         return p, q, np.flatnonzero(~fine.reshape(B, self.n).all(axis=0))
 
-
     def _guards(self, p: np.ndarray, q: np.ndarray, dv: np.ndarray | None) -> Bounds:
         """hunter.independent of the literal and the guards, operation for operation (a product and a
-        sum of log1p taken left to right over the parts, as numpy reduces a stacked axis 0)."""
+        sum of log1p taken left to right over the parts, as numpy reduces a stacked axis 0). A guard's
+        (p, q) is (1, 0) or (0, 1), so its log1p(-min(q, 1)) is one of two constants, computed once with
+        the same ufuncs (``_GUARD_LOG``) and picked per row."""
+        assert dv is not None
+        on = dv != 0  # per guard and row: its value
         prod: np.ndarray | None = None
         logs: np.ndarray | None = None
         for k in self.order:
             if k < 0:
-                pk, qk = p, q
+                pk, qk = (p, q) if self.conj else (q, p)
+                lk = np.log1p(-np.minimum(qk, 1.0))
             else:
-                v = dv[k] != 0  # type: ignore[index]
-                pk, qk = v.astype(float), (~v).astype(float)
-                if self.leaves[k][1]:
-                    pk, qk = qk, pk
-            if not self.conj:
-                pk, qk = qk, pk
-            lk = np.log1p(-np.minimum(qk, 1.0))
+                tk = on[k] if self.same[k] else ~on[k]  # where the guard's part has p = 1 (and q = 0)
+                pk, lk = tk.astype(float), np.where(tk, _GUARD_LOG[0], _GUARD_LOG[1])
             prod = pk if prod is None else prod * pk
             logs = lk if logs is None else logs + lk
         assert prod is not None and logs is not None
@@ -340,6 +357,8 @@ class GuardedLiteral:
         return (prod, q_lo) if self.conj else (q_lo, prod)
 
 
-_CMV = [0, 3, 4]  # GuardedLiteral's gathered columns that moments checks for magnitude: c, mean, variance
+_SIDES = (np.array([[1.0], [-1.0]]), np.array([[-1.0], [1.0]]))  # GuardedLiteral: below, above
 _GAMMA1 = 5 * 2.3e-16  # moments.Moments.gamma for one term
 _NONE = np.zeros(0, dtype=np.int64)
+with np.errstate(divide="ignore"):  # a guard's log1p(-min(q, 1)) for q = 0 and q = 1, by the same ufuncs
+    _GUARD_LOG = tuple(float(x) for x in np.log1p(-np.minimum(np.array([0.0, 1.0]), 1.0)))
