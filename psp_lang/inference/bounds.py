@@ -15,6 +15,7 @@ This module decides which (``build_bound_plan``, once per plan) and runs it (``c
 
 from __future__ import annotations
 
+import math
 import time
 from collections import defaultdict
 from collections.abc import Callable
@@ -74,6 +75,7 @@ class TemplateSet:
     parts: list[tuple[int, np.ndarray, np.ndarray]]  # (template, its rows, their slots)
     size: int  # the number of slots
     lean: list[GuardedLiteral | None] = field(default_factory=list)  # per template: its lean form, if any
+    direct: bool = False  # one template whose rows fill the slots in order: its (p_lo, q_lo) are the result
 
     @staticmethod
     def of(plan: Plan, cov: CovTables, formulas: list[Formula], slots: list[int] | None = None,
@@ -86,14 +88,18 @@ class TemplateSet:
             by_t[ti][1].append(slots[k] if slots is not None else k)
         parts = [(ti, np.array(rows, dtype=np.int64), np.array(dest, dtype=np.int64))
                  for ti, (rows, dest) in sorted(by_t.items())]
-        return TemplateSet(templates, parts, size if size is not None else len(where),
-                           [GuardedLiteral.of(plan, t) for t in templates])
+        n = size if size is not None else len(where)
+        direct = len(parts) == 1 and len(parts[0][1]) == n and bool(np.array_equal(parts[0][1], np.arange(n))) \
+            and bool(np.array_equal(parts[0][2], np.arange(n)))
+        return TemplateSet(templates, parts, n, [GuardedLiteral.of(plan, t) for t in templates], direct)
 
     def bounds(self, plan: Plan, vals: np.ndarray, notes: set[str],
                need: np.ndarray | None = None) -> Bounds:
         """(B, size) arrays of p_lo and q_lo. With need, only the slots with need[slot] are evaluated; the
         others get (0, 0), which is always a valid pair of lower bounds."""
         B = vals.shape[0]
+        if self.direct and need is None:  # the loop below, less its scatter (every row to its own slot)
+            return self._one(plan, self.templates[0], self.lean[0] if self.lean else None, vals, notes)
         p = np.zeros((B, self.size))
         q = np.zeros((B, self.size))
         for ti, rows, dest in self.parts:
@@ -106,17 +112,25 @@ class TemplateSet:
                 if not sel.all():
                     t, lean = t.subset(rows[sel]), None
                     rows, dest = np.arange(int(sel.sum())), dest[sel]
-            if lean is not None:  # one vector expression; the instances it leaves go the general way
-                pr, qr, rest = lean.run(vals)
-                if len(rest):
-                    ps, qs = TemplateEval(plan, t.subset(rest), vals, notes).run()
-                    pr, qr = pr.reshape(B, -1), qr.reshape(B, -1)
-                    pr[:, rest], qr[:, rest] = ps.reshape(B, -1), qs.reshape(B, -1)
-            else:
-                pr, qr = TemplateEval(plan, t, vals, notes).run()
-            p[:, dest] = pr.reshape(B, -1)[:, rows]
-            q[:, dest] = qr.reshape(B, -1)[:, rows]
+            pr, qr = self._one(plan, t, lean, vals, notes)
+            p[:, dest] = pr[:, rows]
+            q[:, dest] = qr[:, rows]
         return p, q
+
+    @staticmethod
+    def _one(plan: Plan, t: Template, lean: GuardedLiteral | None, vals: np.ndarray, notes: set[str]) -> Bounds:
+        """One template's (p_lo, q_lo), (B, instances): by its lean form where that takes the instances,
+        one vector expression; the instances it leaves (and a template without one) the general way."""
+        B = vals.shape[0]
+        if lean is not None:
+            pr, qr, rest = lean.run(vals)
+            pr, qr = pr.reshape(B, -1), qr.reshape(B, -1)
+            if len(rest):
+                ps, qs = TemplateEval(plan, t.subset(rest), vals, notes).run()
+                pr[:, rest], qr[:, rest] = ps.reshape(B, -1), qs.reshape(B, -1)
+            return pr, qr
+        pr, qr = TemplateEval(plan, t, vals, notes).run()
+        return pr.reshape(B, -1), qr.reshape(B, -1)
 
 
 @dataclass(frozen=True)
@@ -167,6 +181,8 @@ class BoundPlan:
     kinds: list[str]  # per component, the name of the method that bounds it
     cut: list[int]  # components too large to template: [0, 1] with a note
     overflow: OverflowCheck | None = None  # the chance that the program's arithmetic overflows
+    singles: bool = False  # every component one conjunct, evaluated whole, in conjunct order (the query's
+    # lean path: component k is conjunct k, no other kind to run)
     explain_cache: dict[str, TemplateSet] = field(default_factory=dict)  # built on first use (--explain)
 
 
@@ -263,7 +279,10 @@ def _build_bound_plan(plan: Plan) -> BoundPlan:
                      whole=TemplateSet.of(plan, cov, whole, whole_ids, len(members)), single_comp=single_comp,
                      single_conj=single_conj, chains=chain_plan, planar=planar_infos, grids=grids,
                      methods=taken, kinds=[_kind_name(k, taken.get(i)) for i, k in enumerate(kinds)], cut=[i for i, k in enumerate(kinds) if k == "cut"],
-                     overflow=OverflowCheck.of(plan))
+                     overflow=OverflowCheck.of(plan),
+                     singles=all(k == "whole" for k in kinds) and len(singles) == len(members) == len(conj)
+                     and bool(np.array_equal(single_comp, np.arange(len(members))))
+                     and bool(np.array_equal(single_conj, np.arange(len(conj)))))
 
 
 class _LazyTemplates:
@@ -450,7 +469,8 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | N
     comp_p, comp_q, conj_fail, methods = _components(bp, vals, notes, spent)
     if bp.methods:
         _refine(bp, vals, comp_p, comp_q, settings, notes, t0, spent)
-    blank = np.flatnonzero(np.any(comp_p + comp_q < 1e-12, axis=0))
+    low = comp_p + comp_q < 1e-12
+    blank = np.flatnonzero(np.any(low, axis=0)) if low.any() else ()
     for ci in blank[:MAX_PARTS]:  # a part left [0, 1] always says where, when no note names its line yet
         line = plan.ir.nodes[plan.conjuncts[bp.comp_members[ci][0]][1]].span.line
         if not any(f"line {line}" in n for n in notes):
@@ -478,6 +498,8 @@ def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],
     plan = bp.plan
     B = vals.shape[0]
     comp_p, comp_q = bp.whole.bounds(plan, vals, notes)
+    if bp.singles:  # what the steps below compute when every component is a single whole conjunct
+        return comp_p, comp_q, 1.0 - comp_p, ({"exact" if not notes else "partial"} if bp.whole.templates else set())
     conj_fail = np.full((B, len(plan.conjuncts)), np.nan)
     if len(bp.single_comp):
         conj_fail[:, bp.single_conj] = 1.0 - comp_p[:, bp.single_comp]
@@ -553,26 +575,41 @@ def _combine(plan: Plan, comp_p: np.ndarray, comp_q: np.ndarray, notes: set[str]
                                                                                         np.ndarray]:
     """Independent components multiply: (lower, upper, fail_upper) over the batch, checked and clipped.
     (1 - prod(1 - q) is computed as -expm1(sum log1p(-q)), accurate when the q are tiny, as
-    hunter.one_minus_prod_1m; written out here with the ufuncs' own reduce, the query's fixed cost.)"""
-    lower = np.multiply.reduce(comp_p, axis=1)
+    hunter.one_minus_prod_1m; written out here with the ufuncs' own reduce, the query's fixed cost: both
+    sums as one reduction over a (2, B, K) block, each row of K contiguous as in a (B, K) array, so numpy
+    adds them in the same order; the three results in one (3, B) block, checked and clipped at once.
+    Clipping ``max(upper, lower)`` after ``lower`` is the same as before it: the clip is monotone.)"""
+    B, K = comp_p.shape
+    out = np.empty((3, B))  # lower, upper, fail_upper
+    both = np.empty((2, B, K))
     with np.errstate(divide="ignore", invalid="ignore"):
-        fail_lo = -np.expm1(np.add.reduce(np.log1p(-np.minimum(comp_q, 1.0)), axis=1))
-        fail_upper = -np.expm1(np.add.reduce(np.log1p(-np.minimum(1.0 - comp_p, 1.0)), axis=1))
-    upper = 1.0 - fail_lo
+        np.multiply.reduce(comp_p, axis=1, out=out[0])
+        np.minimum(comp_q, 1.0, out=both[0])
+        np.subtract(1.0, comp_p, out=both[1])
+        np.minimum(both[1], 1.0, out=both[1])
+        np.negative(both, out=both)
+        np.log1p(both, out=both)
+        sums = out[1:]
+        np.add.reduce(both, axis=2, out=sums)
+        np.expm1(sums, out=sums)
+        np.negative(sums, out=sums)  # -expm1: fail_lo in out[1], fail_upper in out[2]
+    np.subtract(1.0, out[1], out=out[1])
     if plan.negated:  # the program is an OR: the conjuncts were its negated disjuncts
-        lower, upper = 1.0 - upper, 1.0 - lower
-        fail_upper = 1.0 - lower
+        lower, upper = 1.0 - out[1], 1.0 - out[0]
+        out[0], out[1], out[2] = lower, upper, 1.0 - lower
     # last line of defence (every input was range-checked above): never NaN, never outside [0, 1]
-    if np.isnan(np.add.reduce(lower + upper + fail_upper)):  # (a NaN anywhere makes the sum NaN)
+    if math.isnan(np.add.reduce(out, axis=None)):  # (a NaN anywhere makes the sum NaN)
+        lower, upper, fail_upper = out
         nan_lo, nan_hi = np.isnan(lower), np.isnan(upper) | np.isnan(fail_upper)
         if nan_lo.any() or nan_hi.any():
             notes.add(D.bound_arith_nan())
         lower, upper = np.where(nan_lo, 0.0, lower), np.where(nan_hi, 1.0, upper)
-        fail_upper = np.where(nan_lo | np.isnan(fail_upper), 1.0 - lower, fail_upper)
-    lower = np.minimum(np.maximum(lower, 0.0), 1.0)
-    upper = np.minimum(np.maximum(np.maximum(upper, lower), 0.0), 1.0)
-    fail_upper = np.minimum(np.maximum(fail_upper, 0.0), 1.0)
-    return lower, upper, fail_upper
+        out[2] = np.where(nan_lo | np.isnan(fail_upper), 1.0 - lower, fail_upper)
+        out[0], out[1] = lower, upper
+    np.maximum(out[1], out[0], out=out[1])
+    np.maximum(out, 0.0, out=out)
+    np.minimum(out, 1.0, out=out)
+    return out[0], out[1], out[2]
 
 
 def _widen_overflow(check: OverflowCheck, vals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
