@@ -9,6 +9,8 @@ probability, and else the Frechet bounds of the parts; atoms with no certified b
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy import special
 
@@ -209,6 +211,7 @@ class GuardedLiteral:
                                                   info.cmv[:, 2]]))  # rows 2: are those moments checks
         self.dets = np.ascontiguousarray(t.det_ids[:, [d for d, _ in leaves]].T) if leaves else None
         self.exact = t.exact[:, pos].copy()
+        self.idx1 = self.idx[:, 0].copy()  # (one instance: the gather of _run_one)
         # per guard: whether its part's p is the guard's value (not negated under an and, or negated under
         # an or), else its negation
         self.same = [neg == (conj is False) for _, neg in leaves]
@@ -260,6 +263,8 @@ class GuardedLiteral:
         on every row that is taken (a row with c NaN or infinite fails the magnitude test), so ``material``
         is False and ``|a| + m`` is ``|a|`` exactly."""
         B, size = vals.shape
+        if B == 1 and self.n == 1 and self.conj is None:
+            return self._run_one(vals[0].take(self.idx1).tolist())
         if B == 1:
             g = vals[0].take(self.idx)
             dv = vals[0].take(self.dets) if self.dets is not None else None
@@ -334,6 +339,59 @@ class GuardedLiteral:
             return p, q, _NONE
         return p, q, np.flatnonzero(~fine.reshape(B, self.n).all(axis=0))
 
+    def _run_one(self, g: list[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``run`` on one candidate and one instance without guards (a one-comparison program), in Python
+        floats: the same operations on the same doubles in the same order (IEEE +, -, *, / and sqrt are
+        correctly rounded, in numpy as in Python; abs and the comparisons are exact), numpy's max / min /
+        where / sign written out with their NaN and signed-zero rules, and Phi and exp taken by the same
+        numpy ufuncs on 1-element arrays, as ``run`` calls them. A row ``run`` leaves to TemplateEval is
+        left here too (on every path that would divide by zero in Python, ``run`` leaves it: c = 0 fails
+        ``c != 0``, and sdd > 0 wherever the magnitude test passes)."""
+        t, mag, c, m, var = g
+        live = var > 0
+        wide = [1.0 if x == 0 else x for x in (abs(c), abs(m), abs(var))]
+        easy = all(x < 1e100 for x in wide) and all(x > 1e-100 for x in wide)  # (False on NaN, as run's)
+        if c == 0 or c != c or not (easy or (var == 0 and self.exact[0] and mag == 0)):
+            return np.zeros(1), np.zeros(1), _FIRST  # run leaves it (and no point mass can be decided)
+        sd = math.sqrt(var if live else 1.0)
+        mean = sd * (m / sd)
+        absmean = abs(mean)
+        sdd = math.sqrt(sd * sd)
+        if not sdd > 0:
+            return np.zeros(1), np.zeros(1), _FIRST
+        a = t / c
+        h = (a - mean) / sdd
+        if mag != 0:  # (mag NaN included, as mag.any())
+            mr = abs(mag / c)
+            easy = easy and math.isfinite(mr) and not (_GAMMA1 * mr > 1e-9 * sdd)
+            dc = _GAMMA1 * ((abs(a) + mr) + absmean) / sdd
+        else:
+            dc = _GAMMA1 * (abs(a) + absmean) / sdd
+        easy = easy and math.isfinite(h)
+        if easy and live:  # run's easy branch, every row fine
+            err = 0.41 * dc + 0.5 * _GAMMA1
+            if err > SLACK:
+                ah = abs(h)
+                delta = dc + _GAMMA1 * ah
+                x = ah - delta
+                x = x if (x >= 0.0 or x != x) else 0.0  # np.maximum(x, 0.0)
+                tight = delta * float(np.exp(np.array([-0.5 * (x * x)]))[0]) * 0.3989422804014327
+                if math.isfinite(tight):
+                    err = err if err <= tight else tight  # np.minimum (err is finite)
+            side = 1.0 if (c > 0) == self.below else -1.0  # np.sign(c) * (1 or -1): c is finite, nonzero
+            e = err + SLACK
+            p, q = (special.ndtr(np.array([h * side, h * -side])) - e).tolist()
+            p = p if (p >= 0.0 or p != p) else 0.0
+            q = q if (q >= 0.0 or q != q) else 0.0
+            return np.array([p]), np.array([q]), _NONE
+        # not fine (a point mass, or a failed test): decided when run's point-mass test holds
+        d = c * m - t
+        if var == 0 and self.exact[0] and mag == 0 and math.isfinite(d) and abs(d) > 1e-12 * (abs(c * m) + abs(t)):
+            true = (d < 0) if self.below else (d > 0)
+            return (np.array([1.0 - SLACK]), np.zeros(1), _NONE) if true else \
+                (np.zeros(1), np.array([1.0 - SLACK]), _NONE)
+        return np.zeros(1), np.zeros(1), _FIRST
+
     def _guards(self, p: np.ndarray, q: np.ndarray, dv: np.ndarray | None) -> Bounds:
         """hunter.independent of the literal and the guards, operation for operation (a product and a
         sum of log1p taken left to right over the parts, as numpy reduces a stacked axis 0). A guard's
@@ -360,5 +418,6 @@ class GuardedLiteral:
 _SIDES = (np.array([[1.0], [-1.0]]), np.array([[-1.0], [1.0]]))  # GuardedLiteral: below, above
 _GAMMA1 = 5 * 2.3e-16  # moments.Moments.gamma for one term
 _NONE = np.zeros(0, dtype=np.int64)
+_FIRST = np.zeros(1, dtype=np.int64)  # (instance 0 left to TemplateEval)
 with np.errstate(divide="ignore"):  # a guard's log1p(-min(q, 1)) for q = 0 and q = 1, by the same ufuncs
     _GUARD_LOG = tuple(float(x) for x in np.log1p(-np.minimum(np.array([0.0, 1.0]), 1.0)))
