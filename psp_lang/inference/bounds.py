@@ -476,7 +476,7 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | N
         if not any(f"line {line}" in n for n in notes):
             notes.add(D.part_unbounded(line, bp.kinds[ci]))
     lower, upper, fail_upper = _combine(plan, comp_p, comp_q, notes)
-    if bp.overflow is not None:
+    if bp.overflow is not None and not bp.overflow.clear(vals):
         lower, upper, fail_upper = _widen_overflow(bp.overflow, vals, lower, upper, fail_upper, comp_p, comp_q,
                                                    notes)
     hunter = sorted(m for m in methods if m.startswith("hunter"))
@@ -580,6 +580,8 @@ def _combine(plan: Plan, comp_p: np.ndarray, comp_q: np.ndarray, notes: set[str]
     adds them in the same order; the three results in one (3, B) block, checked and clipped at once.
     Clipping ``max(upper, lower)`` after ``lower`` is the same as before it: the clip is monotone.)"""
     B, K = comp_p.shape
+    if B == 1 and K == 1:
+        return _combine_one(plan, float(comp_p[0, 0]), float(comp_q[0, 0]), notes)
     out = np.empty((3, B))  # lower, upper, fail_upper
     both = np.empty((2, B, K))
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -610,6 +612,49 @@ def _combine(plan: Plan, comp_p: np.ndarray, comp_q: np.ndarray, notes: set[str]
     np.maximum(out, 0.0, out=out)
     np.minimum(out, 1.0, out=out)
     return out[0], out[1], out[2]
+
+
+def _max(a: float, b: float) -> float:
+    """np.maximum on two floats: a where a >= b or a is NaN, else b (so NaN propagates from a, and of two
+    zeros the first is kept)."""
+    return a if (a >= b or a != a) else b
+
+
+def _min(a: float, b: float) -> float:
+    """np.minimum on two floats (as _max)."""
+    return a if (a <= b or a != a) else b
+
+
+def _combine_one(plan: Plan, p: float, q: float, notes: set[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``_combine`` for one candidate and one component, in Python floats: the same operations in the same
+    order (IEEE +, - and negation are exact or correctly rounded in Python as in numpy; numpy's maximum,
+    minimum and where written out with their NaN and signed-zero rules; a one-element product is the
+    element, a one-element sum 0.0 + the element), log1p and expm1 by the same numpy ufuncs on a 2-element
+    array, as the (2, 1, 1) block computes them. log1p(-1) is numpy's own -inf, computed once
+    (``_LOG1P_M1``): the only input that would raise a warning, so no errstate is needed."""
+    a, b = -_min(q, 1.0), -_min(1.0 - p, 1.0)
+    la, lb = np.log1p(np.array([a if a != -1.0 else 0.0, b if b != -1.0 else 0.0])).tolist()
+    la, lb = (_LOG1P_M1 if a == -1.0 else la) + 0.0, (_LOG1P_M1 if b == -1.0 else lb) + 0.0
+    ea, eb = np.expm1(np.array([la, lb])).tolist()
+    lower, fail_lo, fail_upper = p, -ea, -eb
+    upper = 1.0 - fail_lo
+    if plan.negated:
+        lower, upper = 1.0 - upper, 1.0 - lower
+        fail_upper = 1.0 - lower
+    nan_lo, nan_fail = lower != lower, fail_upper != fail_upper
+    nan_hi = upper != upper or nan_fail
+    if nan_lo or nan_hi:
+        notes.add(D.bound_arith_nan())
+        lower = 0.0 if nan_lo else lower
+        upper = 1.0 if nan_hi else upper
+        fail_upper = 1.0 - lower if (nan_lo or nan_fail) else fail_upper
+    upper = _max(upper, lower)
+    return (np.array([_min(_max(lower, 0.0), 1.0)]), np.array([_min(_max(upper, 0.0), 1.0)]),
+            np.array([_min(_max(fail_upper, 0.0), 1.0)]))
+
+
+with np.errstate(divide="ignore"):
+    _LOG1P_M1 = float(np.log1p(np.array([-1.0]))[0])  # numpy's log1p(-1): -inf
 
 
 def _widen_overflow(check: OverflowCheck, vals: np.ndarray, lower: np.ndarray, upper: np.ndarray,

@@ -24,6 +24,7 @@ Any NaN in the inputs makes the probability 1 (the other checks then say why).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +37,7 @@ SAFE_MAX = float(np.finfo(float).max) * (1 - 2.0**-40)  # below it, a rounded re
 SLACK_REL = 1e-12
 OTHER_CAP = 1e300  # other families are measured beyond min(lim, this)
 SLACK_ABS = 1e-300
+_FEW = 16  # a single row with at most this many quick-check values is tested in Python floats
 
 
 @dataclass(frozen=True)
@@ -72,10 +74,31 @@ class OverflowCheck:
                              nodes([a.threshold for a in atoms]), nodes(mag), means, var, others,
                              np.concatenate([means, var, big, nodes(mag)]))
 
+    def clear(self, vals: np.ndarray) -> bool:
+        """True when ``mass`` is certainly 0 by its common case's test on one row of a few values (False
+        says nothing: then ask ``mass``)."""
+        return vals.shape[0] == 1 and not self.others and len(self.gauss_mean) > 0 and len(self.quick) <= _FEW \
+            and self._few_clear(vals[0].take(self.quick).tolist())
+
+    def _few_clear(self, a: list[float]) -> bool:
+        """The common case's test (below) for one row of a few values, in Python floats: the same
+        operations (abs, sqrt, + and * are correctly rounded in Python as in numpy), and False on any NaN,
+        where numpy's max propagates it and the comparison fails. Infinities compare as in numpy."""
+        if any(x != x for x in a):
+            return False
+        g, nb = len(self.gauss_mean), len(self.big)
+        a = [abs(x) for x in a]
+        reach = max(a[i] + 40.0 * math.sqrt(a[g + i]) for i in range(g))
+        top = max(a[2 * g:2 * g + nb])
+        mag0 = max(a[2 * g + nb:]) if len(self.mag) else 0.0
+        return reach * top + mag0 < SAFE_MAX
+
     def mass(self, vals: np.ndarray) -> np.ndarray:
         """Per row of vals, an upper bound on Pr(the program's arithmetic on the way to an affine atom
         overflows where that can change the atom's value)."""
         B = vals.shape[0]
+        if self.clear(vals):
+            return np.zeros(1)
         with np.errstate(all="ignore"):
             if not self.others and len(self.gauss_mean):  # the common case, in one gather and a few ufuncs:
                 # every Gaussian 40 sd inside lim (a variance is >= 0, so |var| is var; NaN fails the test)
