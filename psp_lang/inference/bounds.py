@@ -469,8 +469,11 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | N
     comp_p, comp_q, conj_fail, methods = _components(bp, vals, notes, spent)
     if bp.methods:
         _refine(bp, vals, comp_p, comp_q, settings, notes, t0, spent)
-    low = comp_p + comp_q < 1e-12
-    blank = np.flatnonzero(np.any(low, axis=0)) if low.any() else ()
+    if comp_p.size == 1:  # (one value: the same sum and test in Python floats)
+        blank = [0] if float(comp_p[0, 0]) + float(comp_q[0, 0]) < 1e-12 else []
+    else:
+        low = comp_p + comp_q < 1e-12
+        blank = np.flatnonzero(np.any(low, axis=0)).tolist() if low.any() else []
     for ci in blank[:MAX_PARTS]:  # a part left [0, 1] always says where, when no note names its line yet
         line = plan.ir.nodes[plan.conjuncts[bp.comp_members[ci][0]][1]].span.line
         if not any(f"line {line}" in n for n in notes):
@@ -479,16 +482,31 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | N
     if bp.overflow is not None and not bp.overflow.clear(vals):
         lower, upper, fail_upper = _widen_overflow(bp.overflow, vals, lower, upper, fail_upper, comp_p, comp_q,
                                                    notes)
+    return BatchBounds(lower, upper, fail_upper, _method_name(frozenset(methods), bool(notes)), sorted(notes),
+                       conj_fail, comp_p, comp_q)
+
+
+_METHOD_NAMES: dict[tuple[frozenset[str], bool], str] = {}
+
+
+def _method_name(methods: frozenset[str], noted: bool) -> str:
+    """The method a query's answer names, from the methods its components used and whether notes widened
+    it (kept per pair: a plan's queries name few)."""
+    got = _METHOD_NAMES.get((methods, noted))
+    if got is not None:
+        return got
     hunter = sorted(m for m in methods if m.startswith("hunter"))
     named = sorted(methods - {"exact", "partial", "grid"} - set(hunter))
     if hunter or named or "grid" in methods:
         method = " + ".join(hunter + (["grid"] if "grid" in methods else []) + named) \
             + (" x exact" if "exact" in methods else "")
     else:
-        method = "exact" if not notes else "frechet"
-    if notes and "partial" not in method:
+        method = "exact" if not noted else "frechet"
+    if noted and "partial" not in method:
         method += " (widened)"
-    return BatchBounds(lower, upper, fail_upper, method, sorted(notes), conj_fail, comp_p, comp_q)
+    if len(_METHOD_NAMES) < 4096:
+        _METHOD_NAMES[(methods, noted)] = method
+    return method
 
 
 def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str],

@@ -61,6 +61,8 @@ class QuickCheck:
     finite: np.ndarray  # every deterministic argument of a non-mvn draw
     rules: list[tuple[Callable[[np.ndarray], np.ndarray], np.ndarray]]  # a rule's test and its arguments
     mvn: list[tuple[np.ndarray, np.ndarray]]  # per mvn draw: its mean nodes and its (k, k) covariance nodes
+    cols: np.ndarray  # finite, then each rule's arguments: the one gather of ``ok``
+    cuts: list[tuple[Callable[[np.ndarray], np.ndarray], int, int]]  # per rule: its test, its span in cols
 
     @staticmethod
     def of(ir: IRProgram, groups: list[DrawGroup]) -> QuickCheck:
@@ -81,16 +83,25 @@ class QuickCheck:
             finite += [c[d] for c, d in zip(g.cols, g.det)]
             rules += [(r.ok, g.cols[r.index][g.det[r.index]]) for r in fam.rules]
         cat = np.concatenate(finite).astype(np.int64) if finite else np.zeros(0, dtype=np.int64)
-        return QuickCheck(cat, [(ok, c.astype(np.int64)) for ok, c in rules if len(c)], mvn)
+        kept = [(ok, c.astype(np.int64)) for ok, c in rules if len(c)]
+        ends = np.cumsum([len(cat)] + [len(c) for _, c in kept]).tolist()
+        cuts = [(ok, ends[j], ends[j + 1]) for j, (ok, _) in enumerate(kept)]
+        return QuickCheck(cat, kept, mvn, np.concatenate([cat] + [c for _, c in kept]), cuts)
 
     def ok(self, v: np.ndarray) -> bool:
-        """Whether every draw argument in the value table v (1-d) is valid (False: ask ``check`` why)."""
-        with np.errstate(all="ignore"):
-            if len(self.finite) and not np.isfinite(v.take(self.finite)).all():
+        """Whether every draw argument in the value table v (1-d) is valid (False: ask ``check`` why).
+        The finite test and the rules read one gather (the same values as a gather each); they are
+        comparisons, isfinite and the rules' own errstate, which warn of nothing: the errstate is the mvn
+        tests' (products of the covariance's entries)."""
+        x = v.take(self.cols)
+        if len(self.finite) and not np.isfinite(x[:len(self.finite)]).all():
+            return False
+        for test, start, end in self.cuts:
+            if not test(x[start:end]).all():
                 return False
-            for test, cols in self.rules:
-                if not test(v.take(cols)).all():
-                    return False
+        if not self.mvn:
+            return True
+        with np.errstate(all="ignore"):
             for mean, cov in self.mvn:
                 S = v.take(cov)
                 if not (np.isfinite(v.take(mean)).all() and np.isfinite(S).all() and np.array_equal(S, S.T)):
