@@ -98,6 +98,19 @@ def check_refine_args(budget: object, tolerance: object, stop: object) -> None:
         raise _arg_problem("stop", D.expect_one_of(STOPS), stop, type_error=not isinstance(stop, str))
 
 
+def _plain_args(threshold: object, samples: object, seed: object, confidence: object, budget: object,
+                tolerance: object, stop: object) -> bool:
+    """True when the arguments are plain Python numbers inside their ranges (the defaults' kind): a subset
+    of what check_query_args and check_refine_args accept (floats and ints by exact type, so no bool; the
+    chained comparisons are False on NaN and exclude infinities), so a query can skip them."""
+    return (type(threshold) is float and 0.0 <= threshold <= 1.0  # type: ignore[operator]
+            and type(samples) is int and 0 <= samples <= MAX_SAMPLES  # type: ignore[operator]
+            and seed is None and type(confidence) is float and 0.0 < confidence < 1.0  # type: ignore[operator]
+            and type(budget) is float and 0.0 < budget < math.inf  # type: ignore[operator]
+            and type(tolerance) is float and 0.0 <= tolerance <= 1.0  # type: ignore[operator]
+            and type(stop) is str and stop in STOPS)
+
+
 def _int_text(v: int) -> str:
     return str(v) if v.bit_length() <= 256 else f"with {v.bit_length()} bits"
 
@@ -331,8 +344,9 @@ class Program:
         """
         t0 = time.perf_counter()
         _check_params_arg(params)
-        check_query_args(threshold, samples, seed, confidence)
-        check_refine_args(budget, tolerance, stop)
+        if not _plain_args(threshold, samples, seed, confidence, budget, tolerance, stop):
+            check_query_args(threshold, samples, seed, confidence)
+            check_refine_args(budget, tolerance, stop)
         settings = Settings(float(budget), float(tolerance), stop, float(threshold))
         if params_name is None:
             params_name = getattr(params, "file", None)

@@ -323,21 +323,49 @@ class GuardedLiteral:
             if fine is not None:
                 # a point mass (variance 0) the program compares exactly, clearly on one side of the
                 # threshold: decided, as exact_1d decides it (probability 1, less SLACK)
-                d = c * m - t
-                ex = self.exact if B == 1 else np.tile(self.exact, B)
-                pm = ~fine & (var == 0) & ex & (mag == 0) & (c != 0) & np.isfinite(d) \
-                    & (np.abs(d) > 1e-12 * (np.abs(c * m) + np.abs(t)))
-                if pm.any():
-                    true = (d < 0) if self.below else (d > 0)
-                    p = np.where(pm, np.where(true, 1.0 - SLACK, 0.0), p)
-                    q = np.where(pm, np.where(true, 0.0, 1.0 - SLACK), q)
-                    fine |= pm
+                bad = np.flatnonzero(~fine)
+                if len(bad) <= _FEW_ROWS:  # (the test below on those rows only, in Python floats)
+                    p, q = self._point_masses(g, bad, p, q, fine)
+                else:
+                    d = c * m - t
+                    ex = self.exact if B == 1 else np.tile(self.exact, B)
+                    pm = ~fine & (var == 0) & ex & (mag == 0) & (c != 0) & np.isfinite(d) \
+                        & (np.abs(d) > 1e-12 * (np.abs(c * m) + np.abs(t)))
+                    if pm.any():
+                        true = (d < 0) if self.below else (d > 0)
+                        p = np.where(pm, np.where(true, 1.0 - SLACK, 0.0), p)
+                        q = np.where(pm, np.where(true, 0.0, 1.0 - SLACK), q)
+                        fine |= pm
             if self.conj is not None:
                 p, q = self._guards(p, q, dv)
         # (p, q are within [0, 1] on every row taken: TemplateEval's final clip would change nothing)
         if fine is None or fine.all():
             return p, q, _NONE
         return p, q, np.flatnonzero(~fine.reshape(B, self.n).all(axis=0))
+
+    def _point_masses(self, g: np.ndarray, bad: np.ndarray, p: np.ndarray, q: np.ndarray,
+                      fine: np.ndarray) -> Bounds:
+        """run's point-mass decision on its few rows not fine (``bad``), in Python floats (the same
+        operations; on the other rows the test is False by its ``~fine``): those it decides get their
+        (p, q) and join ``fine`` in place. p and q are copied before they change (they may be views)."""
+        if not len(bad):
+            return p, q
+        rows = bad.tolist()
+        took: list[int] = []
+        sides: list[bool] = []
+        for r, (t, mag, c, m, var) in zip(rows, g[:, bad].T.tolist()):
+            d = c * m - t
+            if var == 0 and self.exact[r % self.n] and mag == 0 and c != 0 and math.isfinite(d) \
+                    and abs(d) > 1e-12 * (abs(c * m) + abs(t)):
+                took.append(r)
+                sides.append((d < 0) if self.below else (d > 0))
+        if took:
+            p, q = p.copy(), q.copy()
+            true = np.array(sides)
+            p[took] = np.where(true, 1.0 - SLACK, 0.0)
+            q[took] = np.where(true, 0.0, 1.0 - SLACK)
+            fine[took] = True
+        return p, q
 
     def _run_one(self, g: list[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``run`` on one candidate and one instance without guards (a one-comparison program), in Python
@@ -418,6 +446,7 @@ class GuardedLiteral:
 _SIDES = (np.array([[1.0], [-1.0]]), np.array([[-1.0], [1.0]]))  # GuardedLiteral: below, above
 _GAMMA1 = 5 * 2.3e-16  # moments.Moments.gamma for one term
 _NONE = np.zeros(0, dtype=np.int64)
-_FIRST = np.zeros(1, dtype=np.int64)  # (instance 0 left to TemplateEval)
+_FIRST = np.zeros(1, dtype=np.int64)
+_FEW_ROWS = 16  # GuardedLiteral.run decides at most this many point-mass rows in Python floats  # (instance 0 left to TemplateEval)
 with np.errstate(divide="ignore"):  # a guard's log1p(-min(q, 1)) for q = 0 and q = 1, by the same ufuncs
     _GUARD_LOG = tuple(float(x) for x in np.log1p(-np.minimum(np.array([0.0, 1.0]), 1.0)))

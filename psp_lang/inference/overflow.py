@@ -107,7 +107,10 @@ class OverflowCheck:
                 reach = np.maximum.reduce(a[..., :g] + 40.0 * np.sqrt(a[..., g:2 * g]), axis=-1)
                 top = np.maximum.reduce(a[..., 2 * g:2 * g + nb], axis=-1)
                 mag0 = np.maximum.reduce(a[..., 2 * g + nb:], axis=-1) if len(self.mag) else 0.0
-                if np.logical_and.reduce(reach * top + mag0 < SAFE_MAX, axis=None):
+                if B == 1:  # (three numbers: the same test in Python floats, False on NaN)
+                    if float(reach) * float(top) + float(mag0) < SAFE_MAX:
+                        return np.zeros(B)
+                elif np.logical_and.reduce(reach * top + mag0 < SAFE_MAX, axis=None):
                     return np.zeros(B)
             big_full = np.abs(vals[:, self.big])
             mag = np.maximum.reduce(np.abs(vals[:, self.mag]), axis=1) if len(self.mag) else np.zeros(B)

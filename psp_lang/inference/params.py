@@ -65,6 +65,8 @@ def _convert_json(p: ParamInfo, v: Any) -> np.ndarray | None:
     with np.asarray and checked with whole-array operations. None when anything is off (or merely unusual):
     the element-by-element checks then find the problem and word it."""
     obj: Any
+    if not p.shape and type(v) is float and p.base == "double" and p.value is None:  # the steps below, in short
+        return np.array(v) if math.isfinite(v) else None
     if p.shape:
         if not isinstance(v, (list, tuple)) or len(v) != p.shape[0]:
             return None
