@@ -632,23 +632,19 @@ def _combine(plan: Plan, comp_p: np.ndarray, comp_q: np.ndarray, notes: set[str]
     return out[0], out[1], out[2]
 
 
-def _max(a: float, b: float) -> float:
-    """np.maximum on two floats: a where a >= b or a is NaN, else b (so NaN propagates from a, and of two
-    zeros the first is kept)."""
-    return a if (a >= b or a != a) else b
-
-
 def _min(a: float, b: float) -> float:
-    """np.minimum on two floats (as _max)."""
+    """np.minimum(a, b) on floats where they are not two zeros of different signs (numpy picks between
+    those by its own rule): the smaller, NaN where either is NaN (as NaN, its bits unread)."""
     return a if (a <= b or a != a) else b
 
 
 def _combine_one(plan: Plan, p: float, q: float, notes: set[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``_combine`` for one candidate and one component, in Python floats: the same operations in the same
-    order (IEEE +, - and negation are exact or correctly rounded in Python as in numpy; numpy's maximum,
-    minimum and where written out with their NaN and signed-zero rules; a one-element product is the
-    element, a one-element sum 0.0 + the element), log1p and expm1 by the same numpy ufuncs on a 2-element
-    array, as the (2, 1, 1) block computes them. log1p(-1) is numpy's own -inf, computed once
+    order (IEEE +, - and negation are exact or correctly rounded in Python as in numpy; min(q, 1) and
+    min(1 - p, 1) written out (no signed-zero tie: the tie is at 1), where as a choice; a one-element
+    product is the element, a one-element sum 0.0 + the element), log1p and expm1 by the same numpy
+    ufuncs on a 2-element array, as the (2, 1, 1) block computes them, and the final clip by the very
+    numpy calls of ``_combine`` on a (3, 1) block. log1p(-1) is numpy's own -inf, computed once
     (``_LOG1P_M1``): the only input that would raise a warning, so no errstate is needed."""
     a, b = -_min(q, 1.0), -_min(1.0 - p, 1.0)
     la, lb = np.log1p(np.array([a if a != -1.0 else 0.0, b if b != -1.0 else 0.0])).tolist()
@@ -666,9 +662,11 @@ def _combine_one(plan: Plan, p: float, q: float, notes: set[str]) -> tuple[np.nd
         lower = 0.0 if nan_lo else lower
         upper = 1.0 if nan_hi else upper
         fail_upper = 1.0 - lower if (nan_lo or nan_fail) else fail_upper
-    upper = _max(upper, lower)
-    return (np.array([_min(_max(lower, 0.0), 1.0)]), np.array([_min(_max(upper, 0.0), 1.0)]),
-            np.array([_min(_max(fail_upper, 0.0), 1.0)]))
+    out = np.array([[lower], [upper], [fail_upper]])  # clipped by the very calls of _combine (numpy's
+    np.maximum(out[1], out[0], out=out[1])  # maximum picks between signed zeros by its own rule)
+    np.maximum(out, 0.0, out=out)
+    np.minimum(out, 1.0, out=out)
+    return out[0], out[1], out[2]
 
 
 with np.errstate(divide="ignore"):

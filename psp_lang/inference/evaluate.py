@@ -377,8 +377,8 @@ class GuardedLiteral:
         ``c != 0``, and sdd > 0 wherever the magnitude test passes)."""
         t, mag, c, m, var = g
         live = var > 0
-        wide = [1.0 if x == 0 else x for x in (abs(c), abs(m), abs(var))]
-        easy = all(x < 1e100 for x in wide) and all(x > 1e-100 for x in wide)  # (False on NaN, as run's)
+        wc, wm, wv = abs(c) or 1.0, abs(m) or 1.0, abs(var) or 1.0  # run's wide (abs(x) or 1.0: 1 where 0)
+        easy = 1e-100 < wc < 1e100 and 1e-100 < wm < 1e100 and 1e-100 < wv < 1e100  # (False on NaN, as run's)
         if c == 0 or c != c or not (easy or (var == 0 and self.exact[0] and mag == 0)):
             return np.zeros(1), np.zeros(1), _FIRST  # run leaves it (and no point mass can be decided)
         sd = math.sqrt(var if live else 1.0)

@@ -84,11 +84,14 @@ class OverflowCheck:
         """The common case's test (below) for one row of a few values, in Python floats: the same
         operations (abs, sqrt, + and * are correctly rounded in Python as in numpy), and False on any NaN,
         where numpy's max propagates it and the comparison fails. Infinities compare as in numpy."""
-        if any(x != x for x in a):
+        if any(map(math.isnan, a)):
             return False
         g, nb = len(self.gauss_mean), len(self.big)
-        a = [abs(x) for x in a]
-        reach = max(a[i] + 40.0 * math.sqrt(a[g + i]) for i in range(g))
+        a = list(map(abs, a))
+        reach = -math.inf
+        for i in range(g):
+            r = a[i] + 40.0 * math.sqrt(a[g + i])
+            reach = r if r > reach else reach
         top = max(a[2 * g:2 * g + nb])
         mag0 = max(a[2 * g + nb:]) if len(self.mag) else 0.0
         return reach * top + mag0 < SAFE_MAX
