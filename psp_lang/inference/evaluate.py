@@ -281,8 +281,8 @@ class GuardedLiteral:
             cmv = np.abs(g[2:])
             wide = np.where(cmv == 0, 1.0, cmv)  # (its max is below 1e100 exactly when cmv's is: 1 < 1e100)
             live = var > 0
-            point = not live.all()  # some variance is 0 (Figure 2's first step): decided below, if it can be
-            easy = bool(wide.max() < 1e100) and bool(wide.min() > 1e-100)
+            point = not _ALL(live, axis=None)  # some variance is 0 (Figure 2's first step): decided below
+            easy = bool(_MAX(wide, axis=None) < 1e100) and bool(_MIN(wide, axis=None) > 1e-100)
             sd = np.sqrt(np.where(live, var, 1.0) if point else var)
             # moments' u = c sd with the DIRECTION's coefficient: 1 (one variable); the atom's c divides t
             mean = sd * (m / sd)
@@ -298,11 +298,11 @@ class GuardedLiteral:
             else:
                 material = None
                 dc = _GAMMA1 * (np.abs(a) + absmean) / sdd
-            easy = easy and bool(np.isfinite(h).all())
+            easy = easy and bool(_ALL(np.isfinite(h), axis=None))
             if easy:  # (there dc is finite and sdd > 0)
                 fine = live if point else None
                 err = 0.41 * dc + 0.5 * _GAMMA1
-                top = np.max(np.where(live, err, 0.0)) if point else err.max()
+                top = _MAX(np.where(live, err, 0.0), axis=None) if point else _MAX(err, axis=None)
             else:
                 fine = (cmv.max(axis=0) < 1e100) & (wide.min(axis=0) > 1e-100) & live & (c != 0) \
                     & ~np.isnan(t) & np.isfinite(h)
@@ -339,7 +339,7 @@ class GuardedLiteral:
             if self.conj is not None:
                 p, q = self._guards(p, q, dv)
         # (p, q are within [0, 1] on every row taken: TemplateEval's final clip would change nothing)
-        if fine is None or fine.all():
+        if fine is None or _ALL(fine, axis=None):
             return p, q, _NONE
         return p, q, np.flatnonzero(~fine.reshape(B, self.n).all(axis=0))
 
@@ -447,6 +447,8 @@ _SIDES = (np.array([[1.0], [-1.0]]), np.array([[-1.0], [1.0]]))  # GuardedLitera
 _GAMMA1 = 5 * 2.3e-16  # moments.Moments.gamma for one term
 _NONE = np.zeros(0, dtype=np.int64)
 _FIRST = np.zeros(1, dtype=np.int64)
+_MAX, _MIN, _ALL = np.maximum.reduce, np.minimum.reduce, np.logical_and.reduce  # (what .max(), .min(), .all()
+# call, without their Python wrappers)
 _FEW_ROWS = 16  # GuardedLiteral.run decides at most this many point-mass rows in Python floats  # (instance 0 left to TemplateEval)
 with np.errstate(divide="ignore"):  # a guard's log1p(-min(q, 1)) for q = 0 and q = 1, by the same ufuncs
     _GUARD_LOG = tuple(float(x) for x in np.log1p(-np.minimum(np.array([0.0, 1.0]), 1.0)))

@@ -197,7 +197,7 @@ def bind_batch(ir: IRProgram, candidates: list[dict[str, Any]],
                 out[p.name] = arr
             else:
                 good = arr.dtype.kind in "fiu"
-                arr = arr.astype(np.float64)
+                arr = arr.astype(np.float64, copy=False)  # (arr is fresh: np.asarray of a list)
                 good = good and bool(np.isfinite(arr).all())
                 if p.base == "int":
                     good = good and bool(np.array_equal(arr, np.round(arr)))
