@@ -5,6 +5,14 @@ probabilities near 1 and near 0 keep their digits: independent parts multiply (`
 dependent parts go to ``bound_dependent``, which tries, in order, a closed form (one Gaussian literal: Phi;
 two on different directions: one bivariate normal call), the exact methods (``exact``), a Bernoulli draw's
 probability, and else the Frechet bounds of the parts; atoms with no certified bound get [0, 1], noted.
+
+``GuardedLiteral`` is the lean form of the commonest template (one Gaussian literal, perhaps under
+deterministic guards). Its fast paths are sound because they compute what TemplateEval computes, bit for
+bit (tests/test_lean_path2.py checks each against its full path on random inputs with NaN, infinities,
+signed zeros, huge and tiny magnitudes and point masses): the same IEEE operations on the same doubles in
+the same order (+, -, *, / and sqrt are correctly rounded in Python as in numpy, so the one-row path may
+use Python floats), Phi, exp and log1p always by the same numpy/scipy ufuncs, and every row the general
+path would handle differently (a failed magnitude, finiteness or rounding test) left to TemplateEval.
 """
 
 from __future__ import annotations
