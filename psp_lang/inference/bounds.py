@@ -15,6 +15,7 @@ This module decides which (``build_bound_plan``, once per plan) and runs it (``c
 
 from __future__ import annotations
 
+import math
 import time
 from collections import defaultdict
 from collections.abc import Callable
@@ -74,6 +75,7 @@ class TemplateSet:
     parts: list[tuple[int, np.ndarray, np.ndarray]]  # (template, its rows, their slots)
     size: int  # the number of slots
     lean: list[GuardedLiteral | None] = field(default_factory=list)  # per template: its lean form, if any
+    direct: bool = False  # one template whose rows fill the slots in order: its (p_lo, q_lo) are the result
 
     @staticmethod
     def of(plan: Plan, cov: CovTables, formulas: list[Formula], slots: list[int] | None = None,
@@ -86,8 +88,10 @@ class TemplateSet:
             by_t[ti][1].append(slots[k] if slots is not None else k)
         parts = [(ti, np.array(rows, dtype=np.int64), np.array(dest, dtype=np.int64))
                  for ti, (rows, dest) in sorted(by_t.items())]
-        return TemplateSet(templates, parts, size if size is not None else len(where),
-                           [GuardedLiteral.of(plan, t) for t in templates])
+        n = size if size is not None else len(where)
+        direct = len(parts) == 1 and len(parts[0][1]) == n and bool(np.array_equal(parts[0][1], np.arange(n))) \
+            and bool(np.array_equal(parts[0][2], np.arange(n)))
+        return TemplateSet(templates, parts, n, [GuardedLiteral.of(plan, t) for t in templates], direct)
 
     def bounds(self, plan: Plan, vals: np.ndarray, notes: set[str],
                need: np.ndarray | None = None, deadline: float | None = None) -> Bounds:
@@ -95,6 +99,8 @@ class TemplateSet:
         others get (0, 0), which is always a valid pair of lower bounds. Past ``deadline`` (a
         time.perf_counter()), the templates not yet evaluated are left at (0, 0) too, with a note."""
         B = vals.shape[0]
+        if self.direct and need is None:  # the loop below, less its scatter (every row to its own slot)
+            return self._one(plan, self.templates[0], self.lean[0] if self.lean else None, vals, notes)
         p = np.zeros((B, self.size))
         q = np.zeros((B, self.size))
         for k, (ti, rows, dest) in enumerate(self.parts):
@@ -110,17 +116,25 @@ class TemplateSet:
                 if not sel.all():
                     t, lean = t.subset(rows[sel]), None
                     rows, dest = np.arange(int(sel.sum())), dest[sel]
-            if lean is not None:  # one vector expression; the instances it leaves go the general way
-                pr, qr, rest = lean.run(vals)
-                if len(rest):
-                    ps, qs = TemplateEval(plan, t.subset(rest), vals, notes).run()
-                    pr, qr = pr.reshape(B, -1), qr.reshape(B, -1)
-                    pr[:, rest], qr[:, rest] = ps.reshape(B, -1), qs.reshape(B, -1)
-            else:
-                pr, qr = TemplateEval(plan, t, vals, notes).run()
-            p[:, dest] = pr.reshape(B, -1)[:, rows]
-            q[:, dest] = qr.reshape(B, -1)[:, rows]
+            pr, qr = self._one(plan, t, lean, vals, notes)
+            p[:, dest] = pr[:, rows]
+            q[:, dest] = qr[:, rows]
         return p, q
+
+    @staticmethod
+    def _one(plan: Plan, t: Template, lean: GuardedLiteral | None, vals: np.ndarray, notes: set[str]) -> Bounds:
+        """One template's (p_lo, q_lo), (B, instances): by its lean form where that takes the instances,
+        one vector expression; the instances it leaves (and a template without one) the general way."""
+        B = vals.shape[0]
+        if lean is not None:
+            pr, qr, rest = lean.run(vals)
+            pr, qr = pr.reshape(B, -1), qr.reshape(B, -1)
+            if len(rest):
+                ps, qs = TemplateEval(plan, t.subset(rest), vals, notes).run()
+                pr[:, rest], qr[:, rest] = ps.reshape(B, -1), qs.reshape(B, -1)
+            return pr, qr
+        pr, qr = TemplateEval(plan, t, vals, notes).run()
+        return pr.reshape(B, -1), qr.reshape(B, -1)
 
 
 @dataclass(frozen=True)
@@ -171,6 +185,8 @@ class BoundPlan:
     kinds: list[str]  # per component, the name of the method that bounds it
     cut: list[int]  # components too large to template: [0, 1] with a note
     overflow: OverflowCheck | None = None  # the chance that the program's arithmetic overflows
+    singles: bool = False  # every component one conjunct, evaluated whole, in conjunct order (the query's
+    # lean path: component k is conjunct k, no other kind to run)
     explain_cache: dict[str, TemplateSet] = field(default_factory=dict)  # built on first use (--explain)
 
 
@@ -267,7 +283,10 @@ def _build_bound_plan(plan: Plan) -> BoundPlan:
                      whole=TemplateSet.of(plan, cov, whole, whole_ids, len(members)), single_comp=single_comp,
                      single_conj=single_conj, chains=chain_plan, planar=planar_infos, grids=grids,
                      methods=taken, kinds=[_kind_name(k, taken.get(i)) for i, k in enumerate(kinds)], cut=[i for i, k in enumerate(kinds) if k == "cut"],
-                     overflow=OverflowCheck.of(plan))
+                     overflow=OverflowCheck.of(plan),
+                     singles=all(k == "whole" for k in kinds) and len(singles) == len(members) == len(conj)
+                     and bool(np.array_equal(single_comp, np.arange(len(members))))
+                     and bool(np.array_equal(single_conj, np.arange(len(conj)))))
 
 
 class _LazyTemplates:
@@ -455,25 +474,44 @@ def compute_bounds_batch(bp: BoundPlan, vals: np.ndarray, settings: Settings | N
     comp_p, comp_q, conj_fail, methods = _components(bp, vals, notes, spent, deadline)
     if bp.methods:
         _refine(bp, vals, comp_p, comp_q, settings, notes, t0, spent)
-    blank = np.flatnonzero(np.any(comp_p + comp_q < 1e-12, axis=0))
+    if comp_p.size == 1:  # (one value: the same sum and test in Python floats)
+        blank = [0] if float(comp_p[0, 0]) + float(comp_q[0, 0]) < 1e-12 else []
+    else:
+        low = comp_p + comp_q < 1e-12
+        blank = np.flatnonzero(np.any(low, axis=0)).tolist() if low.any() else []
     for ci in blank[:MAX_PARTS]:  # a part left [0, 1] always says where, when no note names its line yet
         line = plan.ir.nodes[plan.conjuncts[bp.comp_members[ci][0]][1]].span.line
         if not any(f"line {line}" in n for n in notes):
             notes.add(D.part_unbounded(line, bp.kinds[ci]))
     lower, upper, fail_upper = _combine(plan, comp_p, comp_q, notes)
-    if bp.overflow is not None:
+    if bp.overflow is not None and not bp.overflow.clear(vals):
         lower, upper, fail_upper = _widen_overflow(bp.overflow, vals, lower, upper, fail_upper, comp_p, comp_q,
                                                    notes)
+    return BatchBounds(lower, upper, fail_upper, _method_name(frozenset(methods), bool(notes)), sorted(notes),
+                       conj_fail, comp_p, comp_q)
+
+
+_METHOD_NAMES: dict[tuple[frozenset[str], bool], str] = {}
+
+
+def _method_name(methods: frozenset[str], noted: bool) -> str:
+    """The method a query's answer names, from the methods its components used and whether notes widened
+    it (kept per pair: a plan's queries name few)."""
+    got = _METHOD_NAMES.get((methods, noted))
+    if got is not None:
+        return got
     hunter = sorted(m for m in methods if m.startswith("hunter"))
     named = sorted(methods - {"exact", "partial", "grid"} - set(hunter))
     if hunter or named or "grid" in methods:
         method = " + ".join(hunter + (["grid"] if "grid" in methods else []) + named) \
             + (" x exact" if "exact" in methods else "")
     else:
-        method = "exact" if not notes else "frechet"
-    if notes and "partial" not in method:
+        method = "exact" if not noted else "frechet"
+    if noted and "partial" not in method:
         method += " (widened)"
-    return BatchBounds(lower, upper, fail_upper, method, sorted(notes), conj_fail, comp_p, comp_q)
+    if len(_METHOD_NAMES) < 4096:
+        _METHOD_NAMES[(methods, noted)] = method
+    return method
 
 
 def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str], spent: dict[int, float],
@@ -484,6 +522,8 @@ def _components(bp: BoundPlan, vals: np.ndarray, notes: set[str], spent: dict[in
     plan = bp.plan
     B = vals.shape[0]
     comp_p, comp_q = bp.whole.bounds(plan, vals, notes)
+    if bp.singles:  # what the steps below compute when every component is a single whole conjunct
+        return comp_p, comp_q, 1.0 - comp_p, ({"exact" if not notes else "partial"} if bp.whole.templates else set())
     conj_fail = np.full((B, len(plan.conjuncts)), np.nan)
     if len(bp.single_comp):
         conj_fail[:, bp.single_conj] = 1.0 - comp_p[:, bp.single_comp]
@@ -560,26 +600,84 @@ def _combine(plan: Plan, comp_p: np.ndarray, comp_q: np.ndarray, notes: set[str]
                                                                                         np.ndarray]:
     """Independent components multiply: (lower, upper, fail_upper) over the batch, checked and clipped.
     (1 - prod(1 - q) is computed as -expm1(sum log1p(-q)), accurate when the q are tiny, as
-    hunter.one_minus_prod_1m; written out here with the ufuncs' own reduce, the query's fixed cost.)"""
-    lower = np.multiply.reduce(comp_p, axis=1)
+    hunter.one_minus_prod_1m; written out here with the ufuncs' own reduce, the query's fixed cost: both
+    sums as one reduction over a (2, B, K) block, each row of K contiguous as in a (B, K) array, so numpy
+    adds them in the same order; the three results in one (3, B) block, checked and clipped at once.
+    Clipping ``max(upper, lower)`` after ``lower`` is the same as before it: the clip is monotone.)"""
+    B, K = comp_p.shape
+    if B == 1 and K == 1:
+        return _combine_one(plan, float(comp_p[0, 0]), float(comp_q[0, 0]), notes)
+    out = np.empty((3, B))  # lower, upper, fail_upper
+    both = np.empty((2, B, K))
     with np.errstate(divide="ignore", invalid="ignore"):
-        fail_lo = -np.expm1(np.add.reduce(np.log1p(-np.minimum(comp_q, 1.0)), axis=1))
-        fail_upper = -np.expm1(np.add.reduce(np.log1p(-np.minimum(1.0 - comp_p, 1.0)), axis=1))
-    upper = 1.0 - fail_lo
+        np.multiply.reduce(comp_p, axis=1, out=out[0])
+        np.minimum(comp_q, 1.0, out=both[0])
+        np.subtract(1.0, comp_p, out=both[1])
+        np.minimum(both[1], 1.0, out=both[1])
+        np.negative(both, out=both)
+        np.log1p(both, out=both)
+        sums = out[1:]
+        np.add.reduce(both, axis=2, out=sums)
+        np.expm1(sums, out=sums)
+        np.negative(sums, out=sums)  # -expm1: fail_lo in out[1], fail_upper in out[2]
+    np.subtract(1.0, out[1], out=out[1])
     if plan.negated:  # the program is an OR: the conjuncts were its negated disjuncts
-        lower, upper = 1.0 - upper, 1.0 - lower
-        fail_upper = 1.0 - lower
+        lower, upper = 1.0 - out[1], 1.0 - out[0]
+        out[0], out[1], out[2] = lower, upper, 1.0 - lower
     # last line of defence (every input was range-checked above): never NaN, never outside [0, 1]
-    if np.isnan(np.add.reduce(lower + upper + fail_upper)):  # (a NaN anywhere makes the sum NaN)
+    if math.isnan(np.add.reduce(out, axis=None)):  # (a NaN anywhere makes the sum NaN)
+        lower, upper, fail_upper = out
         nan_lo, nan_hi = np.isnan(lower), np.isnan(upper) | np.isnan(fail_upper)
         if nan_lo.any() or nan_hi.any():
             notes.add(D.bound_arith_nan())
         lower, upper = np.where(nan_lo, 0.0, lower), np.where(nan_hi, 1.0, upper)
-        fail_upper = np.where(nan_lo | np.isnan(fail_upper), 1.0 - lower, fail_upper)
-    lower = np.minimum(np.maximum(lower, 0.0), 1.0)
-    upper = np.minimum(np.maximum(np.maximum(upper, lower), 0.0), 1.0)
-    fail_upper = np.minimum(np.maximum(fail_upper, 0.0), 1.0)
-    return lower, upper, fail_upper
+        out[2] = np.where(nan_lo | np.isnan(fail_upper), 1.0 - lower, fail_upper)
+        out[0], out[1] = lower, upper
+    np.maximum(out[1], out[0], out=out[1])
+    np.maximum(out, 0.0, out=out)
+    np.minimum(out, 1.0, out=out)
+    return out[0], out[1], out[2]
+
+
+def _min(a: float, b: float) -> float:
+    """np.minimum(a, b) on floats where they are not two zeros of different signs (numpy picks between
+    those by its own rule): the smaller, NaN where either is NaN (as NaN, its bits unread)."""
+    return a if (a <= b or a != a) else b
+
+
+def _combine_one(plan: Plan, p: float, q: float, notes: set[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``_combine`` for one candidate and one component, in Python floats: the same operations in the same
+    order (IEEE +, - and negation are exact or correctly rounded in Python as in numpy; min(q, 1) and
+    min(1 - p, 1) written out (no signed-zero tie: the tie is at 1), where as a choice; a one-element
+    product is the element, a one-element sum 0.0 + the element), log1p and expm1 by the same numpy
+    ufuncs on a 2-element array, as the (2, 1, 1) block computes them, and the final clip by the very
+    numpy calls of ``_combine`` on a (3, 1) block. log1p(-1) is numpy's own -inf, computed once
+    (``_LOG1P_M1``): the only input that would raise a warning, so no errstate is needed."""
+    a, b = -_min(q, 1.0), -_min(1.0 - p, 1.0)
+    la, lb = np.log1p(np.array([a if a != -1.0 else 0.0, b if b != -1.0 else 0.0])).tolist()
+    la, lb = (_LOG1P_M1 if a == -1.0 else la) + 0.0, (_LOG1P_M1 if b == -1.0 else lb) + 0.0
+    ea, eb = np.expm1(np.array([la, lb])).tolist()
+    lower, fail_lo, fail_upper = p, -ea, -eb
+    upper = 1.0 - fail_lo
+    if plan.negated:
+        lower, upper = 1.0 - upper, 1.0 - lower
+        fail_upper = 1.0 - lower
+    nan_lo, nan_fail = lower != lower, fail_upper != fail_upper
+    nan_hi = upper != upper or nan_fail
+    if nan_lo or nan_hi:
+        notes.add(D.bound_arith_nan())
+        lower = 0.0 if nan_lo else lower
+        upper = 1.0 if nan_hi else upper
+        fail_upper = 1.0 - lower if (nan_lo or nan_fail) else fail_upper
+    out = np.array([[lower], [upper], [fail_upper]])  # clipped by the very calls of _combine (numpy's
+    np.maximum(out[1], out[0], out=out[1])  # maximum picks between signed zeros by its own rule)
+    np.maximum(out, 0.0, out=out)
+    np.minimum(out, 1.0, out=out)
+    return out[0], out[1], out[2]
+
+
+with np.errstate(divide="ignore"):
+    _LOG1P_M1 = float(np.log1p(np.array([-1.0]))[0])  # numpy's log1p(-1): -inf
 
 
 def _widen_overflow(check: OverflowCheck, vals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
