@@ -2155,3 +2155,18 @@ def discrete_time_cut(seconds: float) -> str:
     """The note when the exact discrete propagation ran past its time limit."""
     return (f"exact discrete propagation stopped after {seconds:g} s (the state table grew step after step): "
             "that part is left [0, 1]; a smaller loop, or fewer values per draw, keeps it exact")
+
+
+# --- inference/state2d.py (two coupled Gauss-Markov chains, bounded by Gaussian comparison)
+def state2d_row_unbounded() -> str:
+    """The note when the coupled-chain comparison cannot take some parameter values."""
+    return ("the coupled two-chain comparison cannot certify these parameter values (checks of one chain "
+            "oriented both ways, a transition factor that is not positive, a zero or degenerate noise "
+            "covariance, or cross covariances of both signs): that part is bounded by [0, 1] or the built-in bound")
+
+
+def state2d_no_comparison() -> str:
+    """The note when only one side of the coupled-chain comparison is available."""
+    return ("the coupled two-chain comparison has only its product side here (the two chains' transition "
+            "factors differ, or their noise variances are not proportional enough for a one-chain "
+            "comparison): the other side is the built-in bound")

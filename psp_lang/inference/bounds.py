@@ -25,7 +25,7 @@ import numpy as np
 
 from .. import diagnostics as D
 from ..limits import DEFAULT_BUDGET, DEFAULT_TOLERANCE
-from . import blocks, branch, condition, convolve, discrete, hierarchical, markov, markov2, polytope
+from . import blocks, branch, condition, convolve, discrete, hierarchical, markov, markov2, polytope, state2d
 from .covariance import CovTables
 from .evaluate import GuardedLiteral, TemplateEval
 from .formula import (
@@ -48,7 +48,7 @@ from .planar import PlanarBounds, PlanarInfo, planar_bounds, planar_info
 from .templates import Template, dir_key, formula_draws, make_templates
 
 #: the certified methods tried, in order, on each component before the built-in kinds (see ``methods``)
-BUILDERS: list[Builder] = [markov.build, markov2.build, discrete.build, convolve.build, hierarchical.build, branch.build,
+BUILDERS: list[Builder] = [markov.build, markov2.build, state2d.build, discrete.build, convolve.build, hierarchical.build, branch.build,
                            condition.build, polytope.build, blocks.build]
 
 #: the builders that decline every component ``_gauss_one_dim`` accepts (each needs several directions,
