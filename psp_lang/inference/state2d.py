@@ -50,7 +50,8 @@ is applied to the tightened / relaxed orthants (still orthants).
 (5) Fallback. At the first level, rows left wider than FALLBACK_WIDTH also get the orchestrator's built-in bound of
 the same conjuncts (a sub-plan), and the better lower bound on each side is kept (both are sound).
 
-Work: three 1-D recursions (``markov``'s levels and work caps, each with its own estimate before allocating).
+Work: three 1-D recursions at ``markov``'s first level (its work caps and estimates before allocating); one level
+only, as the comparison's gap, not the recursions' remainder, sets the width.
 """
 
 from __future__ import annotations
@@ -67,7 +68,6 @@ from .covariance import cov_node
 from .formula import SLACK, And, AtomRef, Formula, Kind, Not, nnf
 from .markov import (
     _ONE,
-    RATIOS,
     MarkovChain,
     Ratio,
     StepGroup,
@@ -122,7 +122,9 @@ class CoupledChains:
     pair_c: np.ndarray  # their covariance nodes
     make_fallback: Callable[[], PlanBounds]
     name: str = "state2d"
-    levels: int = len(RATIOS)
+    # one level: the comparison's own gap (not the recursions' remainder, 1e-6 at their first level) sets the
+    # width, so finer recursions would only spend the budget
+    levels: int = 1
     fallback: PlanBounds | None = None
 
     def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
