@@ -161,7 +161,7 @@ class CoupledChains:
         return kap, mu, var, M, np.sqrt(V), A
 
     def _bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
-        B, T = vals.shape[0], self.T
+        T = self.T
         fa, fb = self.fam
         ca, cb = self.chain_a, self.chain_b
         kA, muA, vA, MA, SA, AA = self._moments(vals, fa, ca.kap_sign, ca.kap_leaves)
@@ -355,10 +355,10 @@ def _chain(plan: Plan, T: int, steps: list[list[tuple[int, int, float, tuple[int
         members[keys[key]][1].append(ids)
     groups = []
     for key, k in keys.items():
-        ts, ids = members[k]
+        ts, rows = members[k]
         lits: list[Formula] = [Not(AtomRef(p)) if neg else AtomRef(p) for p, (_, neg) in enumerate(key)]
         safe: Formula | None = None if not lits else lits[0] if len(lits) == 1 else And(tuple(lits))
-        groups.append(StepGroup(np.array(ts, dtype=np.int64), np.array(ids, dtype=np.int64).reshape(len(ts), -1),
+        groups.append(StepGroup(np.array(ts, dtype=np.int64), np.array(rows, dtype=np.int64).reshape(len(ts), -1),
                                 np.zeros((len(ts), 0), dtype=np.int64), tuple(op for op, _ in key), safe, None))
 
     def trivial() -> PlanBounds:
