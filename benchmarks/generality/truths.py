@@ -838,6 +838,36 @@ def climb(p: Params) -> Truth:
     return _CLIMB_CACHE[key]
 
 
+def ar1_pair(p: Params) -> Truth:
+    """(a, b) = k (a, b) + d_i, d_i ~ N(M, C) per step from (a0, b0); a > floorA[i] and b > floorB[i] at every
+    step: Monte Carlo."""
+    fa, fb = np.asarray(p["floorA"], float), np.asarray(p["floorB"], float)
+    mu, C = np.asarray(p["M"], float), np.linalg.cholesky(np.asarray(p["C"], float))
+    k = float(p["k"])
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        z = rng.standard_normal((n, len(fa), 2)) @ C.T + mu
+        a, b = np.full(n, float(p["a0"])), np.full(n, float(p["b0"]))
+        ok = np.ones(n, dtype=bool)
+        for i in range(len(fa)):
+            a, b = k * a + z[:, i, 0], k * b + z[:, i, 1]
+            ok &= (a > fa[i]) & (b > fb[i])
+        return ok
+    return mc_se(35, draw, 2 * len(fa))
+
+
+def dive(p: Params) -> Truth:
+    """(depth, air) += s_i, s_i ~ N(StepMean, StepCov), from (0, air0); depth < maxDepth[i] and air > reserve at
+    every step: Monte Carlo."""
+    md = np.asarray(p["maxDepth"], float)
+    mu, C = np.asarray(p["StepMean"], float), np.linalg.cholesky(np.asarray(p["StepCov"], float))
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        z = np.cumsum(rng.standard_normal((n, len(md), 2)) @ C.T + mu, axis=1)
+        return np.all((z[..., 0] < md) & (p["air0"] + z[..., 1] > p["reserve"]), axis=1)
+    return mc_se(36, draw, 2 * len(md))
+
+
 # ----------------------------------------------------------------------------- issue 10: Gaussian polytopes
 R_CUT = 9.0  # whitened coordinates beyond +-9 carry mass below 3e-19 per coordinate
 
@@ -1420,6 +1450,8 @@ PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Tru
     "di_reach2d": (di_reach2d, "other", None),
     "climb_interleaved": (climb, "other", None),
     "climb_grouped": (climb, "other", None),
+    "ar1_pair": (ar1_pair, "other", None),
+    "dive": (dive, "other", None),
     "poly3_five": (poly3_five, "other", poly3_five_mc),
     "poly3_ten": (poly3_ten, "other", poly3_ten_mc),
     "poly4": (poly4, "other", None),

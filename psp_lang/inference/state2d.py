@@ -47,8 +47,9 @@ own Delta (it charges the bands); the converted thresholds are moved by the rest
 is applied to the tightened / relaxed orthants (still orthants).
 (4) Floating point of the combination: products of bounds multiplied by 1 -+ 4 eps, ``formula.SLACK`` subtracted
 / added; ``markov``'s own recursion carries its certified rounding allowances.
-(5) Fallback. At the first level, rows left wider than FALLBACK_WIDTH also get the orchestrator's built-in bound of
-the same conjuncts (a sub-plan), and the better lower bound on each side is kept (both are sound).
+(5) Fallback. Rows left wider than FALLBACK_WIDTH also get the orchestrator's built-in bound of the same conjuncts
+(a sub-plan; when the chain has at most FALLBACK_STEPS steps), and the better lower bound on each side is kept
+(both are sound).
 
 Work: three 1-D recursions at ``markov``'s first level (its work caps and estimates before allocating); one level
 only, as the comparison's gap, not the recursions' remainder, sets the width.
@@ -83,7 +84,8 @@ MIN_CONJUNCTS = 3
 K_WINDOW = 8.5  # markov's windows
 ESC_STEP = 2.0 * float(special.ndtr(-8.4))  # a family's window escape per step (K shrunk for rounding)
 E_SIGMAS = 40.0  # |E_t| beyond 40 sd has probability below 1e-300
-FALLBACK_WIDTH = 0.05
+FALLBACK_WIDTH = 2e-3  # rows wider than this also get the built-in bound (one side of the comparison is often
+FALLBACK_STEPS = 64  # looser than Hunter's chain on that side) when the chain has at most this many steps
 MARGIN = 1e-9  # relative margins on computed variances and covariances (their rounding is a few eps)
 
 
@@ -132,7 +134,7 @@ class CoupledChains:
         with np.errstate(all="ignore"):
             p, q = self._bounds(vals, notes, level)
         wide = (1.0 - p - q) > FALLBACK_WIDTH
-        if level == 0 and wide.any():
+        if level == 0 and wide.any() and self.T <= FALLBACK_STEPS:
             if self.fallback is None:
                 self.fallback = self.make_fallback()
             lo, hi, sub_notes = self.fallback(vals[wide])
