@@ -2170,3 +2170,9 @@ def state2d_no_comparison() -> str:
     return ("the coupled two-chain comparison has only its product side here (the two chains' transition "
             "factors differ, or their noise variances are not proportional enough for a one-chain "
             "comparison): the other side is the built-in bound")
+
+
+def state2d_chain_failed() -> str:
+    """The note when one of the coupled-chain comparison's 1-D recursions could not run."""
+    return ("one of the coupled two-chain comparison's 1-D recursions could not run on these values (no step "
+            "interval is left to integrate over): that side is bounded by [0, 1] or the built-in bound")

@@ -186,8 +186,8 @@ class CoupledChains:
         bad |= ~(neg | pos)
         zero = neg & pos
         # the families alone (the independent comparison)
-        pa, qa = ca.bounds(vals, notes, level)
-        pb, qb = cb.bounds(vals, notes, level)
+        pa, qa = _run(ca, vals, notes, level)
+        pb, qb = _run(cb, vals, notes, level)
         lo_ind = pa * pb * (1 - 4 * EPS)
         hi_ind = (1.0 - qa) * (1.0 - qb) * (1 + 4 * EPS)
         esc = 2 * T * ESC_STEP
@@ -274,10 +274,20 @@ class CoupledChains:
         lo = np.zeros(B)
         hi = np.ones(B)
         if good.any():
-            pc, qc = self.chain_c.bounds(ext[good], notes, level)
+            pc, qc = _run(self.chain_c, ext[good], notes, level)
             lo[good] = pc - T * 1e-300
             hi[good] = 1.0 - qc + T * 1e-300
         return lo, hi
+
+
+def _run(chain: MarkovChain, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
+    """A chain's bounds; (0, 0) on every row, with a note, where the recursion raised (markov's work estimate
+    fails on a batch in which no row has any true interval at some step: the trivial bound is sound)."""
+    try:
+        return chain.bounds(vals, notes, level)
+    except ValueError:
+        notes.add(D.state2d_chain_failed())
+        return np.zeros(vals.shape[0]), np.zeros(vals.shape[0])
 
 
 # --- structure (plan time)
