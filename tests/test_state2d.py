@@ -53,7 +53,8 @@ CORRIDOR = """bool Corr(double[] lo_a, double[] hi_a, double[] lo_b, double[2] M
 
 def _mc(p: dict, T: int, ka: float, kb: float, up_b: bool, n: int, seed: int) -> tuple[float, float]:
     rng = np.random.default_rng(seed)
-    L = np.linalg.cholesky(np.asarray(p["C"]))
+    w, U = np.linalg.eigh(np.asarray(p["C"]))
+    L = U * np.sqrt(np.maximum(w, 0.0))  # (a semidefinite covariance too)
     z = rng.standard_normal((n, T, 2)) @ L.T + np.asarray(p["M"])
     a = np.full(n, p.get("a0", 0.0))
     b = np.full(n, p.get("b0", 0.0))
@@ -137,3 +138,47 @@ def test_paper_examples_not_taken() -> None:
             continue
         r = api.load(src).query(json.loads(params[0].read_text()))
         assert "state2d" not in r.method
+
+
+PAIR2 = """bool Pair2(double[] lo_a, double[] lo_b, double[2] M, double[2, 2] C, double ka, double kb) {
+  double a = 0.0;  double b = 0.0;  bool ok = True;
+  for (int i = 0; i < len(lo_a); i++) {
+    d = Gaussian(M, C);
+    a = ka * a + d[0];
+    b = kb * b + d[1];
+    ok = ok && a > lo_a[i] && b > lo_b[i];
+  }
+  return ok;
+}"""
+
+
+@pytest.mark.parametrize("ka,kb,rho", [(0.9, 0.6, -0.7), (0.8, 0.95, 0.7), (-0.8, 0.9, -0.5), (0.9, 0.9, 0.99)])
+def test_pair_factors_and_signs(ka: float, kb: float, rho: float) -> None:
+    """Different factors (only the product side is a comparison), a negative factor (cross covariances change
+    sign: not bounded here), a nearly degenerate pair: each still contains the Monte Carlo estimate."""
+    T = 7
+    C = [[0.09, rho * 0.3 * 0.25], [rho * 0.3 * 0.25, 0.0625]]
+    p = {"lo_a": [-0.7] * T, "lo_b": [-0.6] * T, "M": [0.05, 0.03], "C": C, "ka": ka, "kb": kb}
+    r = api.load(source=PAIR2).query(p)
+    m, se = _mc(p, T, ka, kb, False, 300_000, 11)
+    assert r.lower_bound <= m + 5 * se + 1e-9, (r.lower_bound, m, r.method)
+    assert r.upper_bound >= m - 5 * se - 1e-9, (r.upper_bound, m, r.method)
+    if ka > 0 and kb > 0 and abs(rho) < 0.9:
+        assert "state2d" in r.method
+
+
+def test_batch_rows_differ() -> None:
+    """A batch whose rows fall in different cases (signs of the cross covariance, degenerate) is bounded row by
+    row."""
+    prog = api.load(source=PAIR)
+    T = 6
+    rows = []
+    for rho in (-0.6, 0.0, 0.6, 1.0):
+        C = [[0.04, rho * 0.2 * 0.2], [rho * 0.2 * 0.2, 0.04]]
+        rows.append({"lo_a": [-0.5] * T, "lo_b": [-0.5] * T, "M": [0.0, 0.0], "C": C, "ka": 1.0, "kb": 1.0,
+                     "a0": 0.0, "b0": 0.0})
+    res = prog.query_batch(rows)
+    for k, p in enumerate(rows):
+        m, se = _mc(p, T, 1.0, 1.0, False, 200_000, 5)
+        lo, hi = float(res.lower_bound[k]), float(res.upper_bound[k])
+        assert lo <= m + 5 * se + 1e-9 and hi >= m - 5 * se - 1e-9, (k, lo, hi, m)
