@@ -66,7 +66,7 @@ from scipy import special
 
 from .. import diagnostics as D
 from .covariance import cov_node
-from .formula import SLACK, And, AtomRef, Formula, Kind, Not, nnf
+from .formula import SLACK, And, AtomRef, Formula, Kind, Not, atom_set, nnf, tree_size
 from .markov import (
     _ONE,
     MarkovChain,
@@ -81,6 +81,7 @@ from .plan import Plan
 
 EPS = 2.0**-53
 MIN_CONJUNCTS = 3
+MAX_TREE = 200_000  # formula nodes (as a tree) of a component looked into (markov's limit)
 K_WINDOW = 8.5  # markov's windows
 ESC_STEP = 2.0 * float(special.ndtr(-8.4))  # a family's window escape per step (K shrunk for rounding)
 E_SIGMAS = 40.0  # |E_t| beyond 40 sd has probability below 1e-300
@@ -391,6 +392,12 @@ def build(ctx: Context, comp: Component) -> CoupledChains | None:
     """A CoupledChains method for a component whose literals read two coupled scalar Gauss-Markov chains."""
     plan = ctx.plan
     if plan.formula_only or len(comp.members) < MIN_CONJUNCTS:
+        return None
+    # cheap tests first (a formula read as a tree can be exponentially larger than its DAG)
+    atoms = atom_set(comp.formula)
+    if len(atoms) < MIN_CONJUNCTS or any(plan.atoms[a].kind != Kind.GAUSS for a in atoms):
+        return None
+    if tree_size(comp.formula, MAX_TREE)[0] > MAX_TREE:
         return None
     lits = _literals(plan, comp.formula)
     if lits is None or len(lits) < MIN_CONJUNCTS:
