@@ -2163,3 +2163,22 @@ def bound_pairs_cut(left: int, total: int) -> str:
     """The time budget ran out while Hunter's chain evaluated its pairs of conjuncts."""
     return (f"the time budget ran out while pairs of conjuncts were bounded: {left} of {total} groups of pairs were "
             "left out (sound, but looser); a larger --budget (budget= in the API) evaluates them all")
+# --- inference/state2d.py (two coupled Gauss-Markov chains, bounded by Gaussian comparison)
+def state2d_row_unbounded() -> str:
+    """The note when the coupled-chain comparison cannot take some parameter values."""
+    return ("the coupled two-chain comparison cannot certify these parameter values (checks of one chain "
+            "oriented both ways, a transition factor that is not positive, a zero or degenerate noise "
+            "covariance, or cross covariances of both signs): that part is bounded by [0, 1] or the built-in bound")
+
+
+def state2d_no_comparison() -> str:
+    """The note when only one side of the coupled-chain comparison is available."""
+    return ("the coupled two-chain comparison has only its product side here (the two chains' transition "
+            "factors differ, or their noise variances are not proportional enough for a one-chain "
+            "comparison): the other side is the built-in bound")
+
+
+def state2d_chain_failed() -> str:
+    """The note when one of the coupled-chain comparison's 1-D recursions could not run."""
+    return ("one of the coupled two-chain comparison's 1-D recursions could not run on these values (no step "
+            "interval is left to integrate over): that side is bounded by [0, 1] or the built-in bound")
