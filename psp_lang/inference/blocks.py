@@ -75,7 +75,7 @@ import numpy as np
 from scipy import special
 
 from .. import diagnostics as D
-from .bvn import NEAR_ONE, bvn_bracket
+from .bvn import NEAR_ONE, R_ERR
 from .covariance import cov_node
 from .formula import ORDER_OPS, SLACK, And, AtomRef, Formula, Kind, Not, nnf, tree_size
 from .methods import Bounds, Component, Context, PlanBounds
@@ -93,6 +93,10 @@ BAND_FACTOR = 1.5  # margin on the bands' mass (as planar's factor on its own)
 STEP_TOL = 1e-15  # absolute error allowed per interval probability
 PAIR_TOL = 4e-15  # absolute error allowed per rectangle probability (four corner terms)
 R_TOL = 2e-15  # absolute rounding error of a correlation v_s.v_t (unit vectors, a few ulps each)
+GAP = 9.0  # a corner whose limits are GAP conditional sds apart is Phi(min) to within EPS_GAP
+EPS_GAP = 2e-19  # >= Phi(-(GAP - 1e-8)) = 1.13e-19 (the computed gap's error, see the module docstring)
+CLIP = 40.0  # limits beyond +-CLIP are clipped for the corners (moves each by less than 1e-300)
+R_NEAR = 1.0 - NEAR_ONE - R_ERR  # within NEAR_ONE of r = 1, the corners' low ends are taken at this r
 
 
 @dataclass(frozen=True)
@@ -111,16 +115,53 @@ class BlockStructure:
     dim2: np.ndarray  # (K,) the block has two variables
 
 
-@dataclass
-class _Std:
-    """Standardised events of one row: per step and block, v.xi in [a, b] with |v| = 1."""
+@dataclass(frozen=True)
+class _Layout:
+    """Plan-time layout of the query path: one gather of every node the events read (coefficients, means,
+    covariances, limits, magnitudes), where its parts end, and which general cases the structure has at all
+    (the common case, one interval per step and block in 2-D blocks read by every step, skips their passes)."""
 
-    a: np.ndarray  # (n, K)
-    b: np.ndarray  # (n, K)
-    v: np.ndarray  # (n, K, 2)
-    P: np.ndarray  # (n, K) interval probabilities
-    e: np.ndarray  # (n,) the mass of each step's rounding bands (see the module docstring, (1))
-    mag: float  # the largest Atom.mag of the row (for the note)
+    idx: np.ndarray  # node ids: coef (n K 2), mean (K 2), cov (K 4), limits (n K 2L: lo's, hi's), mag (n K 2L)
+    cuts: tuple[int, int, int, int]  # ends of the coef, mean, cov and limit parts of idx
+    n: int
+    K: int
+    L: int
+    on: np.ndarray  # (n, K, 2L) which limits are real
+    present: np.ndarray  # (n, K)
+    dim2: np.ndarray  # (K,)
+    simple: bool  # L = 1 and every limit real: each step's event in each block is one interval [lo, hi]
+    all_on: bool
+    all_present: bool
+    all_dim2: bool
+
+
+def _layout(st: BlockStructure) -> _Layout:
+    """The query path's layout of a structure (built once per input shape)."""
+    n, K, L = st.lo.shape
+    lim = np.concatenate([st.lo, st.hi], axis=2)
+    idx = np.concatenate([st.coef.ravel(), st.mean.ravel(), st.cov.ravel(), lim.ravel(), st.mag.ravel()])
+    c1 = 2 * n * K
+    c2 = c1 + 2 * K
+    c3 = c2 + 4 * K
+    c4 = c3 + 2 * L * n * K
+    on = np.concatenate([st.lo_on, st.hi_on], axis=2)
+    all_on = bool(on.all())
+    return _Layout(idx.astype(np.intp), (c1, c2, c3, c4), n, K, L, on, st.present, st.dim2, all_on and L == 1,
+                   all_on, bool(st.present.all()), bool(st.dim2.all()))
+
+
+@dataclass
+class _Rows:
+    """Standardised events of every row of a query (see ``_standardise``): per row, step t and block b,
+    v.xi in [a, b] with |v| = 1."""
+
+    W: np.ndarray  # (B, n, K, 7): F(a), F(b) (F = Phi), a, b clipped to +-CLIP, v0, v1, P = Phi(b) - Phi(a)
+    e: np.ndarray  # (B, n) the mass of each step's rounding bands (see the module docstring, (1))
+    q_lo: np.ndarray  # (B, n) bounds on the program's failure probability of each step
+    q_hi: np.ndarray  # (B, n)
+    ang: np.ndarray  # (B, n, K) sort keys of the angle order: the sign-normalised direction's angle ...
+    ca: np.ndarray  # (B, n, K) ... and its limits
+    cb: np.ndarray  # (B, n, K)
 
 
 @dataclass
@@ -133,20 +174,22 @@ class BlocksMethod:
     levels: int = 1
     row_doubles: int = 0
     _fallback: PlanBounds | None = field(default=None, repr=False)
+    layout: _Layout = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.layout = _layout(self.st)
 
     def bounds(self, vals: np.ndarray, notes: set[str], level: int) -> Bounds:
         """Lower bounds on Pr(component true) and Pr(component false), one per row of vals."""
         B = vals.shape[0]
         p = np.zeros(B)
         q = np.zeros(B)
-        stds, good = _standardise(self.st, vals)
-        for row in range(B):
-            s = stds[row]
-            if s is None:
-                continue
-            p[row], q[row] = _level0(s)
-            if np.max(s.e, initial=0.0) > 1e-9:
-                notes.add(D.bound_program_rounding(s.mag))
+        rows, good = _standardise(self.layout, vals)
+        emax = rows.e.max(axis=1, initial=0.0)
+        for row in np.flatnonzero(good).tolist():
+            p[row], q[row] = _level0(rows, row)
+            if emax[row] > 1e-9:
+                notes.add(D.bound_program_rounding(_magmax(self.layout, vals[row])))
         bad = np.flatnonzero(~good)
         if len(bad):
             if self._fallback is None:
@@ -188,17 +231,17 @@ def build(ctx: Context, comp: Component) -> BlocksMethod | None:
     zero = plan.det.zero
     coef = np.full((n, K, 2), zero, dtype=np.int64)
     present = np.zeros((n, K), dtype=bool)
-    per: list[list[tuple[list[int], list[int], list[int]]]] = []
+    per: list[list[tuple[list[int], list[int], list[int], list[int]]]] = []  # lo's, hi's, their mags
     lin_of: dict[tuple[int, int], tuple[tuple[int, int], ...]] = {}
     for t, lits in enumerate(fails):
-        row: list[tuple[list[int], list[int], list[int]]] = [([], [], []) for _ in range(K)]
+        row: list[tuple[list[int], list[int], list[int], list[int]]] = [([], [], [], []) for _ in range(K)]
         for a_id, below in lits:
             a = plan.atoms[a_id]
             g = var_group[a.lin[0][0]]
             if lin_of.setdefault((t, g), a.lin) != a.lin:
                 return None  # two directions of one block in one failure: not an interval event
-            (row[g][1] if below else row[g][0]).append(a.threshold)
-            row[g][2].append(a.mag if a.mag >= 0 else zero)
+            row[g][1 if below else 0].append(a.threshold)
+            row[g][3 if below else 2].append(a.mag if a.mag >= 0 else zero)  # next to its own limit
             present[t, g] = True
             for v, c in a.lin:
                 coef[t, g, group_vars[g].index(v)] = c
@@ -214,10 +257,10 @@ def build(ctx: Context, comp: Component) -> BlocksMethod | None:
     hi_on = np.zeros((n, K, L), dtype=bool)
     mag = np.full((n, K, 2 * L), zero, dtype=np.int64)
     for t, row in enumerate(per):
-        for g, (los, his, mags) in enumerate(row):
+        for g, (los, his, mlo, mhi) in enumerate(row):
             lo[t, g, :len(los)], lo_on[t, g, :len(los)] = los, True
             hi[t, g, :len(his)], hi_on[t, g, :len(his)] = his, True
-            mag[t, g, :len(mags)] = mags
+            mag[t, g, :len(mlo)], mag[t, g, L:L + len(mhi)] = mlo, mhi
     mean = np.full((K, 2), zero, dtype=np.int64)
     cov = np.full((K, 2, 2), zero, dtype=np.int64)
     dim2 = np.array([len(vs) == 2 for vs in group_vars])
@@ -288,144 +331,183 @@ def _groups(plan: Plan, atom_ids: set[int]) -> tuple[dict[int, int], list[list[i
     return var_group, group_vars
 
 
-def _standardise(st: BlockStructure, vals: np.ndarray) -> tuple[list[_Std | None], np.ndarray]:
-    """Per row, the standardised events (None where the row goes to the fallback), and the good mask."""
+def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
+    """Every row's standardised events, all rows at once, and the mask of the rows this method answers (the
+    others go to the fallback). One gather of the nodes; the passes the layout's general cases need only."""
     B = vals.shape[0]
+    n, K, L = ly.n, ly.K, ly.L
+    c1, c2, c3, c4 = ly.cuts
     with np.errstate(all="ignore"):
-        c = vals[:, st.coef]  # (B, n, K, 2)
-        mu = vals[:, st.mean]  # (B, K, 2)
-        S = vals[:, st.cov]  # (B, K, 2, 2)
-        lo = np.where(st.lo_on, vals[:, st.lo], -np.inf)  # (B, n, K, L)
-        hi = np.where(st.hi_on, vals[:, st.hi], np.inf)
-        mag = vals[:, st.mag]
-        raw = np.concatenate([c.reshape(B, -1), mu.reshape(B, -1), S.reshape(B, -1),
-                              np.where(st.lo_on, lo, 0.0).reshape(B, -1), np.where(st.hi_on, hi, 0.0).reshape(B, -1)],
-                             axis=1)
+        raw = vals[:, ly.idx]
         ab = np.abs(raw)
-        good = np.all((ab < 1e100) & ((ab > 1e-100) | (ab == 0)), axis=1)  # finite, moderate: plain arithmetic
-        good &= np.all(np.abs(mag.reshape(B, -1)) < 1e100, axis=1)  # (mag is only added: any small one works)
-        s0 = np.sqrt(S[:, :, 0, 0])
-        s1 = np.where(st.dim2, np.sqrt(S[:, :, 1, 1]), 1.0)
-        good &= np.all((S[:, :, 0, 0] > 0) & np.where(st.dim2, S[:, :, 1, 1] > 0, True), axis=1)
-        rho = np.where(st.dim2, S[:, :, 0, 1] / (s0 * s1), 0.0)
-        good &= np.all(np.abs(rho) < 1.0 - 1e-6, axis=1)  # nearer 1, sqrt(1 - rho^2) loses digits
-        rho = np.where(good[:, None], rho, 0.0)
-        u0, u1 = c[..., 0] * s0[:, None, :], c[..., 1] * s1[:, None, :]  # (B, n, K)
-        w0, w1 = u0 + rho[:, None, :] * u1, np.sqrt(1.0 - rho * rho)[:, None, :] * u1
+        good = (ab < 1e100).all(axis=1)  # finite, moderate: plain arithmetic (mag is only added: any small one)
+        small = ab[:, :c4]
+        good &= ((small > 1e-100) | (small == 0)).all(axis=1)
+        c = raw[:, :c1].reshape(B, n, K, 2)
+        mu = raw[:, c1:c2].reshape(B, 1, K, 2)
+        S = raw[:, c2:c3].reshape(B, K, 4)  # S00, S01, S10, S11 (S11, S01 of a 1-D block are not used)
+        lim = raw[:, c3:c4].reshape(B, n, K, 2 * L)
+        s0 = np.sqrt(S[:, :, 0])
+        if ly.all_dim2:
+            s1 = np.sqrt(S[:, :, 3])
+            pd = (S[:, :, 0] > 0) & (S[:, :, 3] > 0)
+            rho = S[:, :, 1] / (s0 * s1)
+        else:
+            s1 = np.where(ly.dim2, np.sqrt(S[:, :, 3]), 1.0)
+            pd = (S[:, :, 0] > 0) & ((S[:, :, 3] > 0) | ~ly.dim2)
+            rho = np.where(ly.dim2, S[:, :, 1] / (s0 * s1), 0.0)
+        good &= (pd & (np.abs(rho) < 1.0 - 1e-6)).all(axis=1)  # nearer 1, sqrt(1 - rho^2) loses digits
+        c0, c1v = c[..., 0], c[..., 1]
+        u1 = c1v * s1[:, None, :]
+        w0 = c0 * s0[:, None, :] + rho[:, None, :] * u1
+        w1 = np.sqrt(1.0 - rho * rho)[:, None, :] * u1
         sd = np.hypot(w0, w1)
-        good &= np.all((sd > 0) | ~st.present, axis=(1, 2))
-        sd = np.where(st.present & (sd > 0), sd, 1.0)
-        v = np.stack([np.where(st.present, w0 / sd, 1.0), np.where(st.present, w1 / sd, 0.0)], axis=-1)
-        m = c[..., 0] * mu[:, None, :, 0] + c[..., 1] * mu[:, None, :, 1]  # (B, n, K)
-        m = np.where(st.present, m, 0.0)
-        a = (np.max(lo, axis=3) - m) / sd
-        b = (np.min(hi, axis=3) - m) / sd
-        a = np.where(st.present, a, -np.inf)
-        b = np.where(st.present, b, np.inf)
-        empty = a >= b  # an empty interval (also the exact case of equal limits): probability 0
-        a, b = np.where(empty, 0.0, a), np.where(empty, 0.0, b)
-        # the program's rounding band per literal (see the module docstring, (1))
-        cm = np.abs(c[..., 0] * mu[:, None, :, 0]) + np.abs(c[..., 1] * mu[:, None, :, 1])
-        thr = np.concatenate([np.where(st.lo_on, np.abs(lo), 0.0), np.where(st.hi_on, np.abs(hi), 0.0)], axis=3)
-        on = np.concatenate([st.lo_on, st.hi_on], axis=2)
-        dc = GAMMA * (thr + np.abs(mag) + cm[..., None]) / sd[..., None]
-        ge = 0.41 * dc + 0.5 * GAMMA
-        # a band deep in a tail holds almost no mass: at most 2 delta phi(|h| - delta), delta = dc + gamma |h|
-        lim = np.concatenate([np.where(st.lo_on, lo, 0.0), np.where(st.hi_on, hi, 0.0)], axis=3)
-        h = np.abs((lim - m[..., None]) / sd[..., None])
+        W = np.empty((B, n, K, 7))
+        if ly.all_present:
+            good &= (sd > 0).all(axis=(1, 2))
+            np.divide(w0, sd, out=W[..., 4])
+            np.divide(w1, sd, out=W[..., 5])
+        else:
+            good &= ((sd > 0) | ~ly.present).all(axis=(1, 2))
+            sd = np.where(ly.present & (sd > 0), sd, 1.0)
+            W[..., 4] = np.where(ly.present, w0 / sd, 1.0)
+            W[..., 5] = np.where(ly.present, w1 / sd, 0.0)
+        p0 = c0 * mu[..., 0]
+        p1 = c1v * mu[..., 1]
+        sdx = sd[..., None]
+        z = (lim - (p0 + p1)[..., None]) / sdx  # every standardised limit (B, n, K, 2L)
+        if ly.simple:
+            empty = z[..., 0] >= z[..., 1]  # an empty interval (also the exact case of equal limits): 0
+            ab2 = np.where(empty[..., None], 0.0, z)
+        else:  # (a block a step does not read has no real limit: the whole line)
+            a = np.where(ly.on[..., :L], z[..., :L], -np.inf).max(axis=3)
+            b = np.where(ly.on[..., L:], z[..., L:], np.inf).min(axis=3)
+            ab2 = np.where((a >= b)[..., None], 0.0, np.stack([a, b], axis=-1))
+        # the program's rounding band per literal (see the module docstring, (1)); a band deep in a tail holds
+        # almost no mass: at most 2 delta phi(|h| - delta), delta = dc + gamma |h| (exponent clamped at -700:
+        # only larger, and no subnormals)
+        h = np.abs(z)
+        dc = GAMMA * (ab[:, c3:c4].reshape(B, n, K, 2 * L) + ab[:, c4:].reshape(B, n, K, 2 * L)
+                      + (np.abs(p0) + np.abs(p1))[..., None]) / sdx
         delta = dc + GAMMA * h
-        tight = 2.0 * delta * np.exp(-0.5 * np.maximum(h - delta, 0.0) ** 2) * 0.3989422804014327
-        ge = np.where(np.isfinite(tight), np.minimum(ge, tight), ge)
-        e = BAND_FACTOR * np.sum(np.where(on, ge, 0.0), axis=(2, 3))  # (B, n): each step's bands
-        good &= np.all(np.isfinite(e), axis=1) & ~np.any(np.isnan(a) | np.isnan(b), axis=(1, 2))
-        P = _interval(a, b)
-        magmax = np.max(np.abs(np.where(on, mag, 0.0)).reshape(B, -1), axis=1, initial=0.0)
-    out: list[_Std | None] = [(_Std(a[r], b[r], v[r], P[r], e[r], float(magmax[r])) if good[r] else None)
-                              for r in range(B)]
-    return out, good
+        g = np.maximum(h - delta, 0.0)
+        tight = (2.0 * 0.3989422804014327) * delta * np.exp(np.maximum(-0.5 * g * g, -700.0))
+        ge = np.fmin(0.41 * dc + 0.5 * GAMMA, tight)  # (a non-finite tight is not taken)
+        if not ly.all_on:
+            ge = np.where(ly.on, ge, 0.0)
+        e = BAND_FACTOR * ge.reshape(B, n, -1).sum(axis=2)  # (B, n): each step's bands
+        good &= np.isfinite(e).all(axis=1) & ~np.isnan(z).any(axis=(1, 2, 3))
+        # Phi(b) - Phi(a), computed in the tail where it is small (a > 0: Phi(-a) - Phi(-b))
+        sg = np.where(ab2[..., :1] > 0, -1.0, 1.0)
+        Ft = special.ndtr(sg * ab2)
+        P = np.maximum(sg[..., 0] * (Ft[..., 1] - Ft[..., 0]), 0.0)
+        W[..., 6] = P
+        W[..., 0:2] = np.where(sg > 0, Ft, 1.0 - Ft)
+        np.minimum(np.maximum(ab2, -CLIP), CLIP, out=W[..., 2:4])
+        # bounds on the program's own failure probabilities: the exact events' widened by their bands
+        q_lo = np.maximum(np.prod(np.maximum(P - STEP_TOL, 0.0), axis=2) - e, 0.0)
+        q_hi = np.minimum(np.prod(np.minimum(P + STEP_TOL, 1.0), axis=2) + e, 1.0)
+        # the angle order's keys: v sign-normalised (v0 > 0, or v0 = 0 and v1 >= 0), v.xi in [a, b] being
+        # -v.xi in [-b, -a]
+        v0, v1 = W[..., 4], W[..., 5]
+        flip = (v0 < 0) | ((v0 == 0) & (v1 < 0))
+        sv = np.where(flip, -1.0, 1.0)
+        ang = np.arctan2(sv * v1, sv * v0)
+        ca = np.where(flip, -ab2[..., 1], ab2[..., 0])
+        cb = np.where(flip, -ab2[..., 0], ab2[..., 1])
+    return _Rows(W, e, q_lo, q_hi, ang, ca, cb), good
 
 
-def _interval(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Phi(b) - Phi(a), computed in the tail where it is small (a > 0: Phi(-a) - Phi(-b))."""
-    upper = a > 0
-    return np.maximum(np.where(upper, special.ndtr(-a) - special.ndtr(-b), special.ndtr(b) - special.ndtr(a)), 0.0)
+def _magmax(ly: _Layout, row: np.ndarray) -> float:
+    """The largest Atom.mag of one row's literals (for the rounding note)."""
+    mag = np.abs(row[ly.idx[ly.cuts[3]:]]).reshape(ly.on.shape)
+    return float(np.max(np.where(ly.on, mag, 0.0), initial=0.0))
 
 
-def _canon(v: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The same events with v's sign normalised (v0 > 0, or v0 = 0 and v1 >= 0): v.xi in [a, b] is
-    -v.xi in [-b, -a]."""
-    flip = (v[..., 0] < 0) | ((v[..., 0] == 0) & (v[..., 1] < 0))
-    return np.where(flip[..., None], -v, v), np.where(flip, -b, a), np.where(flip, -a, b)
-
-
-def _order(s: _Std, keep: np.ndarray, g: int) -> np.ndarray:
-    """The kept steps sorted by the angle of their (sign-normalised) direction in block g, ties by limits."""
-    v, a, b = _canon(s.v[keep, g], s.a[keep, g], s.b[keep, g])
-    ang = np.arctan2(v[:, 1], v[:, 0])
-    return keep[np.lexsort((b, a, ang))]  # type: ignore[no-any-return]
-
-
-def _owen_part(h: np.ndarray, k: np.ndarray, r: np.ndarray) -> np.ndarray:
+def _owen_part(h: np.ndarray, k: np.ndarray, m: np.ndarray, s: np.ndarray) -> np.ndarray:
     """-(T(h, a_h) + T(k, a_k) + beta): ``bvn.owen_lower`` without its Phi(h)/2 + Phi(k)/2 terms (they cancel
-    in a rectangle's four corners), for |r| < 1 and finite h, k."""
-    h = h + 0.0
+    in a rectangle's four corners), for finite h <= k and r = 1 - m in [0, 1), s = sqrt(1 - r^2).
+    (With h <= k, ``owen_lower``'s beta = 1/2 exactly when h < 0 <= k.)"""
+    h = h + 0.0  # -0.0 -> 0.0: the sign of a zero decides the sign of an infinite a
     k = k + 0.0
-    pos = r >= 0
-    m = np.where(pos, 1.0 - r, 1.0 + r)
-    s = np.sqrt(m * (2.0 - m))
-    both = (h == 0) & (k == 0)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        ah = np.where(pos, (k - h) / h + m, (k + h) / h - m) / s
-        ak = np.where(pos, (h - k) / k + m, (h + k) / k - m) / s
-        diag = (1.0 - r) / s
+        d = k - h
+        ah = (d / h + m) / s  # a_h = (k - r h) / (h s) = ((k - h) / h + (1 - r)) / s
+        ak = (m - d / k) / s
+    both = (h == 0) & (k == 0)
+    if both.any():  # h = k = 0: the limit along h = k
+        diag = m / s
         ah, ak = np.where(both, diag, ah), np.where(both, diag, ak)
-    opposite = ((h < 0) & (k > 0)) | ((h > 0) & (k < 0))
-    beta = np.where(opposite | (((h == 0) | (k == 0)) & (h + k < 0)), 0.5, 0.0)
-    return -special.owens_t(np.concatenate([h, k]), np.concatenate([ah, ak])).reshape(2, -1).sum(axis=0) - beta
+    beta = np.where((h < 0) & (k >= 0), 0.5, 0.0)
+    t = special.owens_t(np.concatenate([h, k]), np.concatenate([ah, ak]))
+    n = len(h)
+    return -(t[:n] + t[n:]) - beta  # type: ignore[no-any-return]
 
 
-_SIGN = np.array([1.0, -1.0, -1.0, 1.0])[:, None]
-
-
-def _rect(s: _Std, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _rect(W: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper bounds on Pr(F_i and F_j) = prod over blocks of the rectangle probabilities
-    Pr(v_i.xi in [a_i, b_i], v_j.xi in [a_j, b_j]): four corners of the bivariate normal with r = v_i.v_j
-    (limits clipped to +-40, which moves each by less than 1e-300). For |r| < 1 - bvn.NEAR_ONE the
-    corners are Owen's formula (error about 1e-16 per T); nearer +-1, ``bvn_bracket``'s sound ends.
-    All blocks and pairs in one vectorised pass."""
-    n = len(i) * s.a.shape[1]
-    ai, bi = np.clip(s.a[i], -40.0, 40.0).ravel(), np.clip(s.b[i], -40.0, 40.0).ravel()  # (pairs * K,)
-    aj, bj = np.clip(s.a[j], -40.0, 40.0).ravel(), np.clip(s.b[j], -40.0, 40.0).ravel()
-    vi, vj = s.v[i].reshape(-1, 2), s.v[j].reshape(-1, 2)
-    r = np.clip(vi[:, 0] * vj[:, 0] + vi[:, 1] * vj[:, 1], -1.0, 1.0)
-    x = np.concatenate([bi, ai, bi, ai])
-    y = np.concatenate([bj, bj, aj, aj])
-    rr = np.concatenate([r, r, r, r])
-    if not np.any(np.abs(r) > 1.0 - NEAR_ONE):
-        rl = np.sum(_SIGN * _owen_part(x, y, rr).reshape(4, n), axis=0)
-        rh = rl
-    else:
-        cl, ch = bvn_bracket(x, y, rr)
-        cl, ch = cl.reshape(4, n), ch.reshape(4, n)
-        rl = np.sum(np.where(_SIGN > 0, cl, -ch), axis=0)
-        rh = np.sum(np.where(_SIGN > 0, ch, -cl), axis=0)
-    cap = np.minimum(s.P[i], s.P[j]).ravel() + STEP_TOL
+    Pr(v_i.xi in [a_i, b_i], v_j.xi in [a_j, b_j]) of one row (W: ``_Rows.W`` of the row): four corners of
+    the bivariate normal with r = v_i.v_j (r < 0 turned into -r by v_j -> -v_j, exactly), each either
+    Phi(min) to within EPS_GAP (its limits GAP conditional sds apart, see the module docstring) or Owen's
+    formula (error about 1e-16 per T) at r, or, within ``bvn.NEAR_ONE`` of r = 1, at 1 - NEAR_ONE - R_ERR
+    for the low end and Phi(min) (r = 1) for the high end (Slepian: increasing in r). All blocks and pairs
+    in one vectorised pass."""
+    Wi, Wj = W[i], W[j]  # (pairs, K, 7)
+    Fj, Lj = Wj[..., 0:2], Wj[..., 2:4]
+    r = np.minimum(np.maximum(Wi[..., 4] * Wj[..., 4] + Wi[..., 5] * Wj[..., 5], -1.0), 1.0)
+    same = (Wi[..., 4:6] == Wj[..., 4:6]).all(axis=-1)
+    neg = r < 0
+    if neg.any():  # v_j.xi in [a, b] is -v_j.xi in [-b, -a], whose correlation with v_i.xi is -r
+        nx = neg[..., None]
+        Fj = np.where(nx, 1.0 - Fj[..., ::-1], Fj)
+        Lj = np.where(nx, -Lj[..., ::-1], Lj)
+        same |= (Wi[..., 4:6] == -Wj[..., 4:6]).all(axis=-1)
+        r = np.abs(r)
+    near = r > 1.0 - NEAR_ONE
+    any_near = bool(near.any())
+    rl = np.where(near, R_NEAR, r) if any_near else r
+    m = 1.0 - rl  # exact (Sterbenz) for r >= 1/2
+    s = np.sqrt(m * (2.0 - m))
+    X, Y = Wi[..., 2:4, None], Lj[..., None, :]
+    lo, hi = np.minimum(X, Y), np.maximum(X, Y)  # (pairs, K, 2, 2): corner (a or b of i, a or b of j)
+    cheap = (hi - lo) + m[..., None, None] * lo >= (GAP * s)[..., None, None]
+    cheap |= same[..., None, None]  # one family of events: r = 1 exactly, every corner is Phi(min)
+    O = np.abs(Wi[..., 0:2, None] - Fj[..., None, :]) * -0.5  # corner less Phi(h)/2 + Phi(k)/2 at r = 1
+    Ohi = O
+    idx = np.flatnonzero(~cheap)
+    if len(idx):
+        pk = idx >> 2
+        ow = _owen_part(lo.ravel()[idx], hi.ravel()[idx], m.ravel()[pk], s.ravel()[pk])
+        if any_near:  # near r = 1: the high ends stay the r = 1 values
+            Ohi = O.copy()
+            Ohi.ravel()[idx] = np.where(near.ravel()[pk], O.ravel()[idx], ow)
+        O.ravel()[idx] = ow
+    p_lo = (O[..., 0, 0] + O[..., 1, 1]) - (Ohi[..., 0, 1] + Ohi[..., 1, 0]) - 2.0 * EPS_GAP
+    p_hi = (Ohi[..., 0, 0] + Ohi[..., 1, 1]) - (O[..., 0, 1] + O[..., 1, 0]) + 2.0 * EPS_GAP
+    cap = np.minimum(Wi[..., 6], Wj[..., 6]) + STEP_TOL
     # r is a rounded dot product (|error| <= R_TOL); each corner moves by at most R_TOL phi_2 <=
     # R_TOL / (2 pi sqrt(1 - r^2)) with it (none where the two directions are the same doubles)
-    same = np.all(vi == vj, axis=1)
     with np.errstate(divide="ignore"):
-        tol = PAIR_TOL + np.where(same, 0.0, 4.0 * R_TOL / (2.0 * np.pi * np.sqrt(np.maximum(1.0 - r * r, 0.0))))
-    lo = np.clip(rl - tol, 0.0, 1.0).reshape(len(i), -1)
-    hi = np.clip(np.minimum(rh + tol, cap), 0.0, 1.0).reshape(len(i), -1)
-    return np.prod(lo, axis=1), np.prod(hi, axis=1)
+        tol = PAIR_TOL + np.where(same, 0.0, (4.0 * R_TOL / (2.0 * np.pi)) / np.sqrt(np.maximum(1.0 - r * r, 0.0)))
+    lo_b = np.minimum(np.maximum(p_lo - tol, 0.0), 1.0)
+    hi_b = np.maximum(np.minimum(np.minimum(p_hi + tol, cap), 1.0), 0.0)
+    return lo_b.prod(axis=1), hi_b.prod(axis=1)
 
 
-def _level0(s: _Std) -> tuple[float, float]:
+_TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _triu(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """np.triu_indices(k, 1), kept once per k."""
+    if k not in _TRIU:
+        _TRIU[k] = np.triu_indices(k, 1)
+    return _TRIU[k]
+
+
+def _level0(rows: _Rows, row: int) -> tuple[float, float]:
     """(p_lo, q_lo) of one row at level 0 (see the module docstring)."""
-    n, K = s.a.shape
-    # bounds on the program's own failure probabilities: the exact events' widened by their bands
-    q_lo = np.maximum(np.prod(np.maximum(s.P - STEP_TOL, 0.0), axis=1) - s.e, 0.0)
-    q_hi = np.minimum(np.prod(np.minimum(s.P + STEP_TOL, 1.0), axis=1) + s.e, 1.0)
+    q_lo, q_hi, e = rows.q_lo[row], rows.q_hi[row], rows.e[row]
+    n = len(q_hi)
     kept = q_hi > NEGLIGIBLE
     keep = np.flatnonzero(kept)
     dropped = float(np.sum(q_hi[~kept]))
@@ -433,27 +515,34 @@ def _level0(s: _Std) -> tuple[float, float]:
     l_fail = float(np.max(q_lo)) if n else 0.0
     m = len(keep)
     if m >= 2:
-        orders = [_order(s, keep, g) for g in range(K)]
+        ang, ca, cb = rows.ang[row][keep], rows.ca[row][keep], rows.cb[row][keep]
+        orders = [keep[np.lexsort((cb[:, g], ca[:, g], ang[:, g]))] for g in range(ang.shape[1])]
         pos = np.empty(n, dtype=np.int64)
         pos[orders[0]] = np.arange(m)
         ii = np.concatenate([o[:-d] for o in orders for d in range(1, WINDOW + 1) if d < m])
         jj = np.concatenate([o[d:] for o in orders for d in range(1, WINDOW + 1) if d < m])
-        key = np.unique(np.minimum(ii, jj) * n + np.maximum(ii, jj))
-        ii, jj = key // n, key % n
-        # the subset J: SUBSET steps spread along the first order (the largest q_t among them included)
-        spread = orders[0][np.linspace(0, m - 1, min(SUBSET, m)).round().astype(np.int64)].tolist()
+        key = np.minimum(ii, jj) * n + np.maximum(ii, jj)
+        key.sort()
+        key = key[np.concatenate(([True], key[1:] != key[:-1]))]
+        ii, jj = np.divmod(key, n)
+        # the subset J: SUBSET steps spread along the first order (the largest q_t among them included); the
+        # positions round(i (m - 1) / (k - 1)) (no ties: k = m, or k - 1 = 7 odd)
+        k = min(SUBSET, m)
+        spread = orders[0][(2 * np.arange(k) * (m - 1) + (k - 1)) // (2 * (k - 1))].tolist()
         J = np.array(sorted(set(spread) | {int(keep[np.argmax(q_lo[keep])])}), dtype=np.int64)
-        ja, jb = np.triu_indices(len(J), 1)
+        ja, jb = _triu(len(J))
         ia, ib = np.concatenate([ii, J[ja]]), np.concatenate([jj, J[jb]])
-        plo, phi = _rect(s, ia, ib)
-        plo = np.maximum(plo - s.e[ia] - s.e[ib], 0.0)  # the program's pairs: F_s F_t minus both bands ...
-        phi = np.minimum(phi + s.e[ia] + s.e[ib], 1.0)  # ... or plus them
+        plo, phi = _rect(rows.W[row], ia, ib)
+        ee = e[ia] + e[ib]
+        plo = np.maximum(plo - ee, 0.0)  # the program's pairs: F_s F_t minus both bands ...
+        phi = np.minimum(phi + ee, 1.0)  # ... or plus them
+        nt = len(ii)
         child = np.where(pos[ii] > pos[jj], ii, jj)  # the later step in the first block's order
         best = np.zeros(n)
-        np.maximum.at(best, child, plo[:len(ii)])
+        np.maximum.at(best, child, plo[:nt])
         u_fail = max(float(np.max(q_hi)), u_fail - float(np.sum(best)) * (1 - m * 2.0**-52))
         if len(J) >= 2:
-            l_fail = max(l_fail, _subset_lower(J, ja, jb, phi[len(ii):], q_lo))
+            l_fail = max(l_fail, _subset_lower(J, ja, jb, phi[nt:], q_lo))
     return max(0.0, 1.0 - min(1.0, u_fail) - SLACK), max(0.0, l_fail - SLACK)
 
 
@@ -463,7 +552,7 @@ def _subset_lower(J: np.ndarray, a: np.ndarray, b: np.ndarray, phi: np.ndarray, 
     k = len(J)
     M = np.zeros((k, k))
     M[a, b] = phi
-    M += M.T
+    M[b, a] = phi
     q = q_lo[J]
     rows, ql = M.tolist(), q.tolist()
     # Kounias: add steps in decreasing q while each adds more than its overlap with those chosen
