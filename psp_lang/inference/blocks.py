@@ -121,12 +121,12 @@ class _Layout:
     covariances, limits, magnitudes), where its parts end, and which general cases the structure has at all
     (the common case, one interval per step and block in 2-D blocks read by every step, skips their passes)."""
 
-    idx: np.ndarray  # node ids: coef (n K 2), mean (K 2), cov (K 4), limits (n K 2L: lo's, hi's), mag (n K 2L)
+    idx: np.ndarray  # node ids: coef (2 n K), mean (2 K), cov (4 K), limits (2L n K: lo's, hi's), mag (2L n K)
     cuts: tuple[int, int, int, int]  # ends of the coef, mean, cov and limit parts of idx
     n: int
     K: int
     L: int
-    on: np.ndarray  # (n, K, 2L) which limits are real
+    on: np.ndarray  # (2L, n, K) which limits are real (lo's, then hi's)
     present: np.ndarray  # (n, K)
     dim2: np.ndarray  # (K,)
     simple: bool  # L = 1 and every limit real: each step's event in each block is one interval [lo, hi]
@@ -136,15 +136,18 @@ class _Layout:
 
 
 def _layout(st: BlockStructure) -> _Layout:
-    """The query path's layout of a structure (built once per input shape)."""
+    """The query path's layout of a structure (built once per input shape): every part plane-major (one
+    contiguous (n, K) plane per coefficient, limit and magnitude), so the passes run on contiguous arrays."""
     n, K, L = st.lo.shape
-    lim = np.concatenate([st.lo, st.hi], axis=2)
-    idx = np.concatenate([st.coef.ravel(), st.mean.ravel(), st.cov.ravel(), lim.ravel(), st.mag.ravel()])
+    lim = np.concatenate([st.lo, st.hi], axis=2).transpose(2, 0, 1)  # (2L, n, K)
+    mag = st.mag.transpose(2, 0, 1)
+    idx = np.concatenate([st.coef.transpose(2, 0, 1).ravel(), st.mean.T.ravel(), st.cov.reshape(K, 4).T.ravel(),
+                          lim.ravel(), mag.ravel()])
     c1 = 2 * n * K
     c2 = c1 + 2 * K
     c3 = c2 + 4 * K
     c4 = c3 + 2 * L * n * K
-    on = np.concatenate([st.lo_on, st.hi_on], axis=2)
+    on = np.ascontiguousarray(np.concatenate([st.lo_on, st.hi_on], axis=2).transpose(2, 0, 1))
     all_on = bool(on.all())
     return _Layout(idx.astype(np.intp), (c1, c2, c3, c4), n, K, L, on, st.present, st.dim2, all_on and L == 1,
                    all_on, bool(st.present.all()), bool(st.dim2.all()))
@@ -155,7 +158,7 @@ class _Rows:
     """Standardised events of every row of a query (see ``_standardise``): per row, step t and block b,
     v.xi in [a, b] with |v| = 1."""
 
-    W: np.ndarray  # (B, n, K, 7): F(a), F(b) (F = Phi), a, b clipped to +-CLIP, v0, v1, P = Phi(b) - Phi(a)
+    W: np.ndarray  # (B, 7, n, K): F(a), F(b) (F = Phi), a, b clipped to +-CLIP, v0, v1, P = Phi(b) - Phi(a)
     e: np.ndarray  # (B, n) the mass of each step's rounding bands (see the module docstring, (1))
     q_lo: np.ndarray  # (B, n) bounds on the program's failure probability of each step
     q_hi: np.ndarray  # (B, n)
@@ -338,83 +341,86 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
     n, K, L = ly.n, ly.K, ly.L
     c1, c2, c3, c4 = ly.cuts
     with np.errstate(all="ignore"):
-        raw = vals[:, ly.idx]
+        raw = vals.take(ly.idx, axis=1)
         ab = np.abs(raw)
-        good = (ab < 1e100).all(axis=1)  # finite, moderate: plain arithmetic (mag is only added: any small one)
-        small = ab[:, :c4]
+        good = ab.max(axis=1, initial=0.0) < 1e100  # finite (a NaN fails), moderate: plain arithmetic ...
+        small = ab[:, :c4]  # ... (mag is only added: any small one works)
         good &= ((small > 1e-100) | (small == 0)).all(axis=1)
-        c = raw[:, :c1].reshape(B, n, K, 2)
-        mu = raw[:, c1:c2].reshape(B, 1, K, 2)
-        S = raw[:, c2:c3].reshape(B, K, 4)  # S00, S01, S10, S11 (S11, S01 of a 1-D block are not used)
-        lim = raw[:, c3:c4].reshape(B, n, K, 2 * L)
-        s0 = np.sqrt(S[:, :, 0])
+        c = raw[:, :c1].reshape(B, 2, n, K)
+        mu = raw[:, c1:c2].reshape(B, 2, 1, K)
+        S = raw[:, c2:c3].reshape(B, 4, K)  # S00, S01, S10, S11 (S11, S01 of a 1-D block are not used)
+        lim = raw[:, c3:c4].reshape(B, 2 * L, n, K)
+        s0 = np.sqrt(S[:, 0])
         if ly.all_dim2:
-            s1 = np.sqrt(S[:, :, 3])
-            pd = (S[:, :, 0] > 0) & (S[:, :, 3] > 0)
-            rho = S[:, :, 1] / (s0 * s1)
+            s1 = np.sqrt(S[:, 3])
+            pd = (S[:, 0] > 0) & (S[:, 3] > 0)
+            rho = S[:, 1] / (s0 * s1)
         else:
-            s1 = np.where(ly.dim2, np.sqrt(S[:, :, 3]), 1.0)
-            pd = (S[:, :, 0] > 0) & ((S[:, :, 3] > 0) | ~ly.dim2)
-            rho = np.where(ly.dim2, S[:, :, 1] / (s0 * s1), 0.0)
+            s1 = np.where(ly.dim2, np.sqrt(S[:, 3]), 1.0)
+            pd = (S[:, 0] > 0) & ((S[:, 3] > 0) | ~ly.dim2)
+            rho = np.where(ly.dim2, S[:, 1] / (s0 * s1), 0.0)
         good &= (pd & (np.abs(rho) < 1.0 - 1e-6)).all(axis=1)  # nearer 1, sqrt(1 - rho^2) loses digits
-        c0, c1v = c[..., 0], c[..., 1]
-        u1 = c1v * s1[:, None, :]
-        w0 = c0 * s0[:, None, :] + rho[:, None, :] * u1
-        w1 = np.sqrt(1.0 - rho * rho)[:, None, :] * u1
+        c0, c1v = c[:, 0], c[:, 1]
+        u1 = c1v * s1[:, None]
+        w0 = c0 * s0[:, None] + rho[:, None] * u1
+        w1 = np.sqrt(1.0 - rho * rho)[:, None] * u1
         sd = np.hypot(w0, w1)
-        W = np.empty((B, n, K, 7))
+        W = np.empty((B, 7, n, K))
         if ly.all_present:
             good &= (sd > 0).all(axis=(1, 2))
-            np.divide(w0, sd, out=W[..., 4])
-            np.divide(w1, sd, out=W[..., 5])
+            np.divide(w0, sd, out=W[:, 4])
+            np.divide(w1, sd, out=W[:, 5])
         else:
             good &= ((sd > 0) | ~ly.present).all(axis=(1, 2))
             sd = np.where(ly.present & (sd > 0), sd, 1.0)
-            W[..., 4] = np.where(ly.present, w0 / sd, 1.0)
-            W[..., 5] = np.where(ly.present, w1 / sd, 0.0)
-        p0 = c0 * mu[..., 0]
-        p1 = c1v * mu[..., 1]
-        sdx = sd[..., None]
-        z = (lim - (p0 + p1)[..., None]) / sdx  # every standardised limit (B, n, K, 2L)
+            W[:, 4] = np.where(ly.present, w0 / sd, 1.0)
+            W[:, 5] = np.where(ly.present, w1 / sd, 0.0)
+        p0 = c0 * mu[:, 0]
+        p1 = c1v * mu[:, 1]
+        sdx = sd[:, None]
+        z = (lim - (p0 + p1)[:, None]) / sdx  # every standardised limit (B, 2L, n, K)
         if ly.simple:
-            empty = z[..., 0] >= z[..., 1]  # an empty interval (also the exact case of equal limits): 0
-            ab2 = np.where(empty[..., None], 0.0, z)
+            ab2 = np.where((z[:, 0] >= z[:, 1])[:, None], 0.0, z)  # an empty interval (also equal limits): 0
         else:  # (a block a step does not read has no real limit: the whole line)
-            a = np.where(ly.on[..., :L], z[..., :L], -np.inf).max(axis=3)
-            b = np.where(ly.on[..., L:], z[..., L:], np.inf).min(axis=3)
-            ab2 = np.where((a >= b)[..., None], 0.0, np.stack([a, b], axis=-1))
+            a = np.where(ly.on[:L], z[:, :L], -np.inf).max(axis=1)
+            b = np.where(ly.on[L:], z[:, L:], np.inf).min(axis=1)
+            ab2 = np.where((a >= b)[:, None], 0.0, np.stack([a, b], axis=1))
         # the program's rounding band per literal (see the module docstring, (1)); a band deep in a tail holds
         # almost no mass: at most 2 delta phi(|h| - delta), delta = dc + gamma |h| (exponent clamped at -700:
         # only larger, and no subnormals)
         h = np.abs(z)
-        dc = GAMMA * (ab[:, c3:c4].reshape(B, n, K, 2 * L) + ab[:, c4:].reshape(B, n, K, 2 * L)
-                      + (np.abs(p0) + np.abs(p1))[..., None]) / sdx
+        dc = GAMMA * (ab[:, c3:c4].reshape(B, 2 * L, n, K) + ab[:, c4:].reshape(B, 2 * L, n, K)
+                      + (np.abs(p0) + np.abs(p1))[:, None]) / sdx
         delta = dc + GAMMA * h
         g = np.maximum(h - delta, 0.0)
         tight = (2.0 * 0.3989422804014327) * delta * np.exp(np.maximum(-0.5 * g * g, -700.0))
         ge = np.fmin(0.41 * dc + 0.5 * GAMMA, tight)  # (a non-finite tight is not taken)
         if not ly.all_on:
             ge = np.where(ly.on, ge, 0.0)
-        e = BAND_FACTOR * ge.reshape(B, n, -1).sum(axis=2)  # (B, n): each step's bands
+        e = BAND_FACTOR * ge.sum(axis=(1, 3))  # (B, n): each step's bands
         good &= np.isfinite(e).all(axis=1) & ~np.isnan(z).any(axis=(1, 2, 3))
         # Phi(b) - Phi(a), computed in the tail where it is small (a > 0: Phi(-a) - Phi(-b))
-        sg = np.where(ab2[..., :1] > 0, -1.0, 1.0)
+        sg = np.where(ab2[:, :1] > 0, -1.0, 1.0)
         Ft = special.ndtr(sg * ab2)
-        P = np.maximum(sg[..., 0] * (Ft[..., 1] - Ft[..., 0]), 0.0)
-        W[..., 6] = P
-        W[..., 0:2] = np.where(sg > 0, Ft, 1.0 - Ft)
-        np.minimum(np.maximum(ab2, -CLIP), CLIP, out=W[..., 2:4])
+        P = W[:, 6]
+        np.maximum(sg[:, 0] * (Ft[:, 1] - Ft[:, 0]), 0.0, out=P)
+        W[:, 0:2] = np.where(sg > 0, Ft, 1.0 - Ft)
+        np.minimum(np.maximum(ab2, -CLIP), CLIP, out=W[:, 2:4])
         # bounds on the program's own failure probabilities: the exact events' widened by their bands
-        q_lo = np.maximum(np.prod(np.maximum(P - STEP_TOL, 0.0), axis=2) - e, 0.0)
-        q_hi = np.minimum(np.prod(np.minimum(P + STEP_TOL, 1.0), axis=2) + e, 1.0)
+        pl, ph = np.maximum(P - STEP_TOL, 0.0), np.minimum(P + STEP_TOL, 1.0)
+        ql, qh = pl[..., 0], ph[..., 0]
+        for g_ in range(1, K):
+            ql, qh = ql * pl[..., g_], qh * ph[..., g_]
+        q_lo = np.maximum(ql - e, 0.0)
+        q_hi = np.minimum(qh + e, 1.0)
         # the angle order's keys: v sign-normalised (v0 > 0, or v0 = 0 and v1 >= 0), v.xi in [a, b] being
         # -v.xi in [-b, -a]
-        v0, v1 = W[..., 4], W[..., 5]
+        v0, v1 = W[:, 4], W[:, 5]
         flip = (v0 < 0) | ((v0 == 0) & (v1 < 0))
         sv = np.where(flip, -1.0, 1.0)
         ang = np.arctan2(sv * v1, sv * v0)
-        ca = np.where(flip, -ab2[..., 1], ab2[..., 0])
-        cb = np.where(flip, -ab2[..., 0], ab2[..., 1])
+        ca = np.where(flip, -ab2[:, 1], ab2[:, 0])
+        cb = np.where(flip, -ab2[:, 0], ab2[:, 1])
     return _Rows(W, e, q_lo, q_hi, ang, ca, cb), good
 
 
@@ -451,40 +457,42 @@ def _rect(W: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.n
     Phi(min) to within EPS_GAP (its limits GAP conditional sds apart, see the module docstring) or Owen's
     formula (error about 1e-16 per T) at r, or, within ``bvn.NEAR_ONE`` of r = 1, at 1 - NEAR_ONE - R_ERR
     for the low end and Phi(min) (r = 1) for the high end (Slepian: increasing in r). All blocks and pairs
-    in one vectorised pass."""
-    Wi, Wj = W[i], W[j]  # (pairs, K, 7)
-    Fj, Lj = Wj[..., 0:2], Wj[..., 2:4]
-    r = np.minimum(np.maximum(Wi[..., 4] * Wj[..., 4] + Wi[..., 5] * Wj[..., 5], -1.0), 1.0)
-    same = (Wi[..., 4:6] == Wj[..., 4:6]).all(axis=-1)
+    in one vectorised pass, on contiguous planes."""
+    Wi, Wj = W.take(i, axis=1), W.take(j, axis=1)  # (7, pairs, K), C order (W[:, i] is not)
+    Fj, Lj = Wj[0:2], Wj[2:4]
+    r = np.minimum(np.maximum(Wi[4] * Wj[4] + Wi[5] * Wj[5], -1.0), 1.0)
+    same = (Wi[4] == Wj[4]) & (Wi[5] == Wj[5])
     neg = r < 0
     if neg.any():  # v_j.xi in [a, b] is -v_j.xi in [-b, -a], whose correlation with v_i.xi is -r
-        nx = neg[..., None]
-        Fj = np.where(nx, 1.0 - Fj[..., ::-1], Fj)
-        Lj = np.where(nx, -Lj[..., ::-1], Lj)
-        same |= (Wi[..., 4:6] == -Wj[..., 4:6]).all(axis=-1)
+        Fj = np.where(neg, 1.0 - Fj[::-1], Fj)
+        Lj = np.where(neg, -Lj[::-1], Lj)
+        same |= (Wi[4] == -Wj[4]) & (Wi[5] == -Wj[5])
         r = np.abs(r)
     near = r > 1.0 - NEAR_ONE
     any_near = bool(near.any())
     rl = np.where(near, R_NEAR, r) if any_near else r
     m = 1.0 - rl  # exact (Sterbenz) for r >= 1/2
     s = np.sqrt(m * (2.0 - m))
-    X, Y = Wi[..., 2:4, None], Lj[..., None, :]
-    lo, hi = np.minimum(X, Y), np.maximum(X, Y)  # (pairs, K, 2, 2): corner (a or b of i, a or b of j)
-    cheap = (hi - lo) + m[..., None, None] * lo >= (GAP * s)[..., None, None]
-    cheap |= same[..., None, None]  # one family of events: r = 1 exactly, every corner is Phi(min)
-    O = np.abs(Wi[..., 0:2, None] - Fj[..., None, :]) * -0.5  # corner less Phi(h)/2 + Phi(k)/2 at r = 1
+    X, Y = Wi[2:4, None], Lj[None]
+    lo, hi = np.minimum(X, Y), np.maximum(X, Y)  # (2, 2, pairs, K): corner (a or b of i, a or b of j)
+    cheap = (hi - lo) + m * lo >= GAP * s
+    cheap |= same  # one family of events: r = 1 exactly, every corner is Phi(min)
+    O = np.empty(lo.shape)  # C order, so that its ravel is a view; the corners less Phi(h)/2 + Phi(k)/2 at r = 1
+    np.subtract(Wi[0:2, None], Fj[None], out=O)
+    np.abs(O, out=O)
+    O *= -0.5
     Ohi = O
     idx = np.flatnonzero(~cheap)
     if len(idx):
-        pk = idx >> 2
+        pk = idx % m.size
         ow = _owen_part(lo.ravel()[idx], hi.ravel()[idx], m.ravel()[pk], s.ravel()[pk])
         if any_near:  # near r = 1: the high ends stay the r = 1 values
             Ohi = O.copy()
             Ohi.ravel()[idx] = np.where(near.ravel()[pk], O.ravel()[idx], ow)
         O.ravel()[idx] = ow
-    p_lo = (O[..., 0, 0] + O[..., 1, 1]) - (Ohi[..., 0, 1] + Ohi[..., 1, 0]) - 2.0 * EPS_GAP
-    p_hi = (Ohi[..., 0, 0] + Ohi[..., 1, 1]) - (O[..., 0, 1] + O[..., 1, 0]) + 2.0 * EPS_GAP
-    cap = np.minimum(Wi[..., 6], Wj[..., 6]) + STEP_TOL
+    p_lo = (O[0, 0] + O[1, 1]) - (Ohi[0, 1] + Ohi[1, 0]) - 2.0 * EPS_GAP
+    p_hi = (Ohi[0, 0] + Ohi[1, 1]) - (O[0, 1] + O[1, 0]) + 2.0 * EPS_GAP
+    cap = np.minimum(Wi[6], Wj[6]) + STEP_TOL
     # r is a rounded dot product (|error| <= R_TOL); each corner moves by at most R_TOL phi_2 <=
     # R_TOL / (2 pi sqrt(1 - r^2)) with it (none where the two directions are the same doubles)
     with np.errstate(divide="ignore"):
