@@ -68,6 +68,7 @@ without this method), so nothing is ever assumed there.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -119,16 +120,18 @@ class BlockStructure:
 class _Layout:
     """Plan-time layout of the query path: one gather of every node the events read (coefficients, means,
     covariances, limits, magnitudes), where its parts end, and which general cases the structure has at all
-    (the common case, one interval per step and block in 2-D blocks read by every step, skips their passes)."""
+    (the common case, one interval per step and block in 2-D blocks read by every step, skips their passes).
+    Block-major planes: every per-step quantity is a contiguous (K, n) plane, so the passes and the sums and
+    products over blocks run on contiguous arrays."""
 
-    idx: np.ndarray  # node ids: coef (2 n K), mean (2 K), cov (4 K), limits (2L n K: lo's, hi's), mag (2L n K)
+    idx: np.ndarray  # node ids: coef (2 K n), mean (2 K), cov (4 K), limits (2L K n: lo's, hi's), mag (2L K n)
     cuts: tuple[int, int, int, int]  # ends of the coef, mean, cov and limit parts of idx
     n: int
     K: int
     L: int
-    on: np.ndarray  # (2L, n, K) which limits are real (lo's, then hi's)
-    present: np.ndarray  # (n, K)
-    dim2: np.ndarray  # (K,)
+    on: np.ndarray  # (2L, K, n) which limits are real (lo's, then hi's)
+    present: np.ndarray  # (K, n)
+    dim2: np.ndarray  # (K, 1)
     simple: bool  # L = 1 and every limit real: each step's event in each block is one interval [lo, hi]
     all_on: bool
     all_present: bool
@@ -136,35 +139,33 @@ class _Layout:
 
 
 def _layout(st: BlockStructure) -> _Layout:
-    """The query path's layout of a structure (built once per input shape): every part plane-major (one
-    contiguous (n, K) plane per coefficient, limit and magnitude), so the passes run on contiguous arrays."""
+    """The query path's layout of a structure (built once per input shape)."""
     n, K, L = st.lo.shape
-    lim = np.concatenate([st.lo, st.hi], axis=2).transpose(2, 0, 1)  # (2L, n, K)
-    mag = st.mag.transpose(2, 0, 1)
-    idx = np.concatenate([st.coef.transpose(2, 0, 1).ravel(), st.mean.T.ravel(), st.cov.reshape(K, 4).T.ravel(),
-                          lim.ravel(), mag.ravel()])
+    lim = np.concatenate([st.lo, st.hi], axis=2).transpose(2, 1, 0)  # (2L, K, n)
+    idx = np.concatenate([st.coef.transpose(2, 1, 0).ravel(), st.mean.T.ravel(), st.cov.reshape(K, 4).T.ravel(),
+                          lim.ravel(), st.mag.transpose(2, 1, 0).ravel()])
     c1 = 2 * n * K
     c2 = c1 + 2 * K
     c3 = c2 + 4 * K
     c4 = c3 + 2 * L * n * K
-    on = np.ascontiguousarray(np.concatenate([st.lo_on, st.hi_on], axis=2).transpose(2, 0, 1))
+    on = np.ascontiguousarray(np.concatenate([st.lo_on, st.hi_on], axis=2).transpose(2, 1, 0))
     all_on = bool(on.all())
-    return _Layout(idx.astype(np.intp), (c1, c2, c3, c4), n, K, L, on, st.present, st.dim2, all_on and L == 1,
-                   all_on, bool(st.present.all()), bool(st.dim2.all()))
+    return _Layout(idx.astype(np.intp), (c1, c2, c3, c4), n, K, L, on, np.ascontiguousarray(st.present.T),
+                   st.dim2[:, None], all_on and L == 1, all_on, bool(st.present.all()), bool(st.dim2.all()))
 
 
 @dataclass
 class _Rows:
-    """Standardised events of every row of a query (see ``_standardise``): per row, step t and block b,
+    """Standardised events of every row of a query (see ``_standardise``): per row, block b and step t,
     v.xi in [a, b] with |v| = 1."""
 
-    W: np.ndarray  # (B, 7, n, K): F(a), F(b) (F = Phi), a, b clipped to +-CLIP, v0, v1, P = Phi(b) - Phi(a)
+    W: np.ndarray  # (B, 7, K, n): F(a), F(b) (F = Phi), a, b clipped to +-CLIP, v0, v1, P = Phi(b) - Phi(a)
     e: np.ndarray  # (B, n) the mass of each step's rounding bands (see the module docstring, (1))
     q_lo: np.ndarray  # (B, n) bounds on the program's failure probability of each step
     q_hi: np.ndarray  # (B, n)
-    ang: np.ndarray  # (B, n, K) sort keys of the angle order: the sign-normalised direction's angle ...
-    ca: np.ndarray  # (B, n, K) ... and its limits
-    cb: np.ndarray  # (B, n, K)
+    ang: np.ndarray  # (B, K, n) sort keys of the angle order: the sign-normalised direction's angle ...
+    ca: np.ndarray  # (B, K, n) ... and its limits
+    cb: np.ndarray  # (B, K, n)
 
 
 @dataclass
@@ -341,15 +342,15 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
     n, K, L = ly.n, ly.K, ly.L
     c1, c2, c3, c4 = ly.cuts
     with np.errstate(all="ignore"):
-        raw = vals.take(ly.idx, axis=1)
+        raw = vals.take(ly.idx, axis=1)  # (vals[:, idx] is not in C order)
         ab = np.abs(raw)
         good = ab.max(axis=1, initial=0.0) < 1e100  # finite (a NaN fails), moderate: plain arithmetic ...
         small = ab[:, :c4]  # ... (mag is only added: any small one works)
         good &= ((small > 1e-100) | (small == 0)).all(axis=1)
-        c = raw[:, :c1].reshape(B, 2, n, K)
-        mu = raw[:, c1:c2].reshape(B, 2, 1, K)
-        S = raw[:, c2:c3].reshape(B, 4, K)  # S00, S01, S10, S11 (S11, S01 of a 1-D block are not used)
-        lim = raw[:, c3:c4].reshape(B, 2 * L, n, K)
+        c = raw[:, :c1].reshape(B, 2, K, n)
+        mu = raw[:, c1:c2].reshape(B, 2, K, 1)
+        S = raw[:, c2:c3].reshape(B, 4, K, 1)  # S00, S01, S10, S11 (S11, S01 of a 1-D block are not used)
+        lim = raw[:, c3:c4].reshape(B, 2 * L, K, n)
         s0 = np.sqrt(S[:, 0])
         if ly.all_dim2:
             s1 = np.sqrt(S[:, 3])
@@ -359,13 +360,13 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
             s1 = np.where(ly.dim2, np.sqrt(S[:, 3]), 1.0)
             pd = (S[:, 0] > 0) & ((S[:, 3] > 0) | ~ly.dim2)
             rho = np.where(ly.dim2, S[:, 1] / (s0 * s1), 0.0)
-        good &= (pd & (np.abs(rho) < 1.0 - 1e-6)).all(axis=1)  # nearer 1, sqrt(1 - rho^2) loses digits
+        good &= (pd & (np.abs(rho) < 1.0 - 1e-6)).all(axis=(1, 2))  # nearer 1, sqrt(1 - rho^2) loses digits
         c0, c1v = c[:, 0], c[:, 1]
-        u1 = c1v * s1[:, None]
-        w0 = c0 * s0[:, None] + rho[:, None] * u1
-        w1 = np.sqrt(1.0 - rho * rho)[:, None] * u1
+        u1 = c1v * s1
+        w0 = c0 * s0 + rho * u1
+        w1 = np.sqrt(1.0 - rho * rho) * u1
         sd = np.hypot(w0, w1)
-        W = np.empty((B, 7, n, K))
+        W = np.empty((B, 7, K, n))
         if ly.all_present:
             good &= (sd > 0).all(axis=(1, 2))
             np.divide(w0, sd, out=W[:, 4])
@@ -378,7 +379,7 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
         p0 = c0 * mu[:, 0]
         p1 = c1v * mu[:, 1]
         sdx = sd[:, None]
-        z = (lim - (p0 + p1)[:, None]) / sdx  # every standardised limit (B, 2L, n, K)
+        z = (lim - (p0 + p1)[:, None]) / sdx  # every standardised limit (B, 2L, K, n)
         if ly.simple:
             ab2 = np.where((z[:, 0] >= z[:, 1])[:, None], 0.0, z)  # an empty interval (also equal limits): 0
         else:  # (a block a step does not read has no real limit: the whole line)
@@ -389,7 +390,7 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
         # almost no mass: at most 2 delta phi(|h| - delta), delta = dc + gamma |h| (exponent clamped at -700:
         # only larger, and no subnormals)
         h = np.abs(z)
-        dc = GAMMA * (ab[:, c3:c4].reshape(B, 2 * L, n, K) + ab[:, c4:].reshape(B, 2 * L, n, K)
+        dc = GAMMA * (ab[:, c3:c4].reshape(B, 2 * L, K, n) + ab[:, c4:].reshape(B, 2 * L, K, n)
                       + (np.abs(p0) + np.abs(p1))[:, None]) / sdx
         delta = dc + GAMMA * h
         g = np.maximum(h - delta, 0.0)
@@ -397,7 +398,7 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
         ge = np.fmin(0.41 * dc + 0.5 * GAMMA, tight)  # (a non-finite tight is not taken)
         if not ly.all_on:
             ge = np.where(ly.on, ge, 0.0)
-        e = BAND_FACTOR * ge.sum(axis=(1, 3))  # (B, n): each step's bands
+        e = BAND_FACTOR * ge.reshape(B, 2 * L * K, n).sum(axis=1)  # (B, n): each step's bands
         good &= np.isfinite(e).all(axis=1) & ~np.isnan(z).any(axis=(1, 2, 3))
         # Phi(b) - Phi(a), computed in the tail where it is small (a > 0: Phi(-a) - Phi(-b))
         sg = np.where(ab2[:, :1] > 0, -1.0, 1.0)
@@ -408,9 +409,9 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
         np.minimum(np.maximum(ab2, -CLIP), CLIP, out=W[:, 2:4])
         # bounds on the program's own failure probabilities: the exact events' widened by their bands
         pl, ph = np.maximum(P - STEP_TOL, 0.0), np.minimum(P + STEP_TOL, 1.0)
-        ql, qh = pl[..., 0], ph[..., 0]
+        ql, qh = pl[:, 0], ph[:, 0]
         for g_ in range(1, K):
-            ql, qh = ql * pl[..., g_], qh * ph[..., g_]
+            ql, qh = ql * pl[:, g_], qh * ph[:, g_]
         q_lo = np.maximum(ql - e, 0.0)
         q_hi = np.minimum(qh + e, 1.0)
         # the angle order's keys: v sign-normalised (v0 > 0, or v0 = 0 and v1 >= 0), v.xi in [a, b] being
@@ -450,6 +451,9 @@ def _owen_part(h: np.ndarray, k: np.ndarray, m: np.ndarray, s: np.ndarray) -> np
     return -(t[:n] + t[n:]) - beta  # type: ignore[no-any-return]
 
 
+_TOL_R = 4.0 * R_TOL / (2.0 * np.pi)
+
+
 def _rect(W: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper bounds on Pr(F_i and F_j) = prod over blocks of the rectangle probabilities
     Pr(v_i.xi in [a_i, b_i], v_j.xi in [a_j, b_j]) of one row (W: ``_Rows.W`` of the row): four corners of
@@ -458,7 +462,7 @@ def _rect(W: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.n
     formula (error about 1e-16 per T) at r, or, within ``bvn.NEAR_ONE`` of r = 1, at 1 - NEAR_ONE - R_ERR
     for the low end and Phi(min) (r = 1) for the high end (Slepian: increasing in r). All blocks and pairs
     in one vectorised pass, on contiguous planes."""
-    Wi, Wj = W.take(i, axis=1), W.take(j, axis=1)  # (7, pairs, K), C order (W[:, i] is not)
+    Wi, Wj = W.take(i, axis=2), W.take(j, axis=2)  # (7, K, pairs), C order (W[:, :, i] is not)
     Fj, Lj = Wj[0:2], Wj[2:4]
     r = np.minimum(np.maximum(Wi[4] * Wj[4] + Wi[5] * Wj[5], -1.0), 1.0)
     same = (Wi[4] == Wj[4]) & (Wi[5] == Wj[5])
@@ -472,9 +476,9 @@ def _rect(W: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.n
     any_near = bool(near.any())
     rl = np.where(near, R_NEAR, r) if any_near else r
     m = 1.0 - rl  # exact (Sterbenz) for r >= 1/2
-    s = np.sqrt(m * (2.0 - m))
+    s = np.sqrt(m * (2.0 - m))  # sqrt(1 - rl^2), without 1 - rl^2's cancellation
     X, Y = Wi[2:4, None], Lj[None]
-    lo, hi = np.minimum(X, Y), np.maximum(X, Y)  # (2, 2, pairs, K): corner (a or b of i, a or b of j)
+    lo, hi = np.minimum(X, Y), np.maximum(X, Y)  # (2, 2, K, pairs): corner (a or b of i, a or b of j)
     cheap = (hi - lo) + m * lo >= GAP * s
     cheap |= same  # one family of events: r = 1 exactly, every corner is Phi(min)
     O = np.empty(lo.shape)  # C order, so that its ravel is a view; the corners less Phi(h)/2 + Phi(k)/2 at r = 1
@@ -495,21 +499,38 @@ def _rect(W: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.n
     cap = np.minimum(Wi[6], Wj[6]) + STEP_TOL
     # r is a rounded dot product (|error| <= R_TOL); each corner moves by at most R_TOL phi_2 <=
     # R_TOL / (2 pi sqrt(1 - r^2)) with it (none where the two directions are the same doubles)
+    sr = np.where(near, np.sqrt(np.maximum(1.0 - r * r, 0.0)), s) if any_near else s
     with np.errstate(divide="ignore"):
-        tol = PAIR_TOL + np.where(same, 0.0, (4.0 * R_TOL / (2.0 * np.pi)) / np.sqrt(np.maximum(1.0 - r * r, 0.0)))
+        tol = np.where(same, PAIR_TOL, PAIR_TOL + _TOL_R / sr)
     lo_b = np.minimum(np.maximum(p_lo - tol, 0.0), 1.0)
     hi_b = np.maximum(np.minimum(np.minimum(p_hi + tol, cap), 1.0), 0.0)
-    return lo_b.prod(axis=1), hi_b.prod(axis=1)
+    lo_p, hi_p = lo_b[0], hi_b[0]
+    for g in range(1, lo_b.shape[0]):
+        lo_p, hi_p = lo_p * lo_b[g], hi_p * hi_b[g]
+    return lo_p, hi_p
 
 
-_TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+_TRIU: dict[int, tuple[np.ndarray, np.ndarray, list[int], list[int]]] = {}
 
 
-def _triu(k: int) -> tuple[np.ndarray, np.ndarray]:
-    """np.triu_indices(k, 1), kept once per k."""
+def _triu(k: int) -> tuple[np.ndarray, np.ndarray, list[int], list[int]]:
+    """np.triu_indices(k, 1), as arrays and as lists, kept once per k."""
     if k not in _TRIU:
-        _TRIU[k] = np.triu_indices(k, 1)
+        a, b = np.triu_indices(k, 1)
+        _TRIU[k] = (a, b, a.tolist(), b.tolist())
     return _TRIU[k]
+
+
+def _orders(rows: _Rows, row: int, keep: np.ndarray) -> np.ndarray:
+    """(K, m): per block, the kept steps sorted by the angle of their (sign-normalised) direction, ties by
+    the limits (a lexicographic sort only where two angles are equal)."""
+    ang = rows.ang[row].take(keep, axis=1)
+    o = np.argsort(ang, axis=1, kind="stable")
+    sa = np.take_along_axis(ang, o, axis=1)
+    if (sa[:, 1:] == sa[:, :-1]).any():
+        ca, cb = rows.ca[row].take(keep, axis=1), rows.cb[row].take(keep, axis=1)
+        o = np.stack([np.lexsort((cb[g], ca[g], ang[g])) for g in range(len(ang))])
+    return keep[o]  # type: ignore[no-any-return]
 
 
 def _level0(rows: _Rows, row: int) -> tuple[float, float]:
@@ -518,27 +539,30 @@ def _level0(rows: _Rows, row: int) -> tuple[float, float]:
     n = len(q_hi)
     kept = q_hi > NEGLIGIBLE
     keep = np.flatnonzero(kept)
-    dropped = float(np.sum(q_hi[~kept]))
+    m = len(keep)
+    dropped = float(np.sum(q_hi[~kept])) if m < n else 0.0
     u_fail = float(np.sum(q_hi[keep])) * (1 + n * 2.0**-52) + dropped
     l_fail = float(np.max(q_lo)) if n else 0.0
-    m = len(keep)
     if m >= 2:
-        ang, ca, cb = rows.ang[row][keep], rows.ca[row][keep], rows.cb[row][keep]
-        orders = [keep[np.lexsort((cb[:, g], ca[:, g], ang[:, g]))] for g in range(ang.shape[1])]
+        orders = _orders(rows, row, keep)
         pos = np.empty(n, dtype=np.int64)
         pos[orders[0]] = np.arange(m)
-        ii = np.concatenate([o[:-d] for o in orders for d in range(1, WINDOW + 1) if d < m])
-        jj = np.concatenate([o[d:] for o in orders for d in range(1, WINDOW + 1) if d < m])
-        key = np.minimum(ii, jj) * n + np.maximum(ii, jj)
-        key.sort()
-        key = key[np.concatenate(([True], key[1:] != key[:-1]))]
-        ii, jj = np.divmod(key, n)
+        w = min(WINDOW, m - 1)
+        if w == 1 and (orders[1:] == orders[0]).all():  # one order: its neighbour pairs are distinct already
+            ii, jj = orders[0, :-1], orders[0, 1:]
+        else:
+            ii = np.concatenate([orders[:, :-d].ravel() for d in range(1, w + 1)])
+            jj = np.concatenate([orders[:, d:].ravel() for d in range(1, w + 1)])
+            key = np.minimum(ii, jj) * n + np.maximum(ii, jj)
+            key.sort()
+            key = key[np.concatenate(([True], key[1:] != key[:-1]))]
+            ii, jj = np.divmod(key, n)
         # the subset J: SUBSET steps spread along the first order (the largest q_t among them included); the
         # positions round(i (m - 1) / (k - 1)) (no ties: k = m, or k - 1 = 7 odd)
         k = min(SUBSET, m)
-        spread = orders[0][(2 * np.arange(k) * (m - 1) + (k - 1)) // (2 * (k - 1))].tolist()
+        spread = orders[0, (2 * np.arange(k) * (m - 1) + (k - 1)) // (2 * (k - 1))].tolist()
         J = np.array(sorted(set(spread) | {int(keep[np.argmax(q_lo[keep])])}), dtype=np.int64)
-        ja, jb = _triu(len(J))
+        ja, jb, la, lb = _triu(len(J))
         ia, ib = np.concatenate([ii, J[ja]]), np.concatenate([jj, J[jb]])
         plo, phi = _rect(rows.W[row], ia, ib)
         ee = e[ia] + e[ib]
@@ -550,32 +574,30 @@ def _level0(rows: _Rows, row: int) -> tuple[float, float]:
         np.maximum.at(best, child, plo[:nt])
         u_fail = max(float(np.max(q_hi)), u_fail - float(np.sum(best)) * (1 - m * 2.0**-52))
         if len(J) >= 2:
-            l_fail = max(l_fail, _subset_lower(J, ja, jb, phi[nt:], q_lo))
+            l_fail = max(l_fail, _subset_lower(q_lo[J].tolist(), la, lb, phi[nt:].tolist()))
     return max(0.0, 1.0 - min(1.0, u_fail) - SLACK), max(0.0, l_fail - SLACK)
 
 
-def _subset_lower(J: np.ndarray, a: np.ndarray, b: np.ndarray, phi: np.ndarray, q_lo: np.ndarray) -> float:
-    """A lower bound on Pr(union of F_t, t in J) from upper bounds phi on its pairs (a, b): Kounias over a
-    greedy sub-subset and Dawson-Sankoff."""
-    k = len(J)
-    M = np.zeros((k, k))
-    M[a, b] = phi
-    M[b, a] = phi
-    q = q_lo[J]
-    rows, ql = M.tolist(), q.tolist()
+def _subset_lower(q: list[float], a: list[int], b: list[int], phi: list[float]) -> float:
+    """A lower bound on Pr(union of F_t, t in J) from lower bounds q on the steps' and upper bounds phi on
+    the pairs' (a, b) probabilities (J's positions): Kounias over a greedy sub-subset and Dawson-Sankoff."""
+    k = len(q)
+    M = [[0.0] * k for _ in range(k)]
+    for x, y, v in zip(a, b, phi):
+        M[x][y] = M[y][x] = v
     # Kounias: add steps in decreasing q while each adds more than its overlap with those chosen
     chosen: list[int] = []
     total = 0.0
-    for i in sorted(range(k), key=lambda x: -ql[x]):
-        row = rows[i]
-        gain = ql[i] - sum(row[c] for c in chosen)
+    for i in sorted(range(k), key=lambda x: -q[x]):
+        row = M[i]
+        gain = q[i] - sum(row[c] for c in chosen)
         if gain > 0:
             chosen.append(i)
             total += gain
-    S1, S2 = float(np.sum(q)), float(np.sum(phi))
+    S1, S2 = math.fsum(q), math.fsum(phi)
     best = total
     if S1 > 0:
-        kk = 1 + int(np.floor(2 * S2 / S1))
+        kk = 1 + int(math.floor(2 * S2 / S1))
         for kx in (kk, kk + 1):
             best = max(best, 2 * S1 / (kx + 1) - 2 * S2 / (kx * (kx + 1)))
     return best * (1 - 4 * k * k * 2.0**-52)
