@@ -163,9 +163,8 @@ class _Rows:
     e: np.ndarray  # (B, n) the mass of each step's rounding bands (see the module docstring, (1))
     q_lo: np.ndarray  # (B, n) bounds on the program's failure probability of each step
     q_hi: np.ndarray  # (B, n)
-    ang: np.ndarray  # (B, K, n) sort keys of the angle order: the sign-normalised direction's angle ...
-    ca: np.ndarray  # (B, K, n) ... and its limits
-    cb: np.ndarray  # (B, K, n)
+    ang: np.ndarray  # (B, K, n) the angle order's key (see ``_orders``)
+    ab: np.ndarray  # (B, 2, K, n) the standardised limits a, b (unclipped; ties of the angle order)
 
 
 @dataclass
@@ -414,15 +413,11 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
             ql, qh = ql * pl[:, g_], qh * ph[:, g_]
         q_lo = np.maximum(ql - e, 0.0)
         q_hi = np.minimum(qh + e, 1.0)
-        # the angle order's keys: v sign-normalised (v0 > 0, or v0 = 0 and v1 >= 0), v.xi in [a, b] being
-        # -v.xi in [-b, -a]
-        v0, v1 = W[:, 4], W[:, 5]
-        flip = (v0 < 0) | ((v0 == 0) & (v1 < 0))
-        sv = np.where(flip, -1.0, 1.0)
-        ang = np.arctan2(sv * v1, sv * v0)
-        ca = np.where(flip, -ab2[:, 1], ab2[:, 0])
-        cb = np.where(flip, -ab2[:, 0], ab2[:, 1])
-    return _Rows(W, e, q_lo, q_hi, ang, ca, cb), good
+        # the angle order's key: the sign-normalised direction's (v0 > 0, or v0 = 0 and v1 > 0) angle in
+        # (-pi/2, pi/2], through its tangent v1 / v0 (increasing there; the sign cancels; +inf at v0 = 0)
+        v0 = W[:, 4]
+        ang = np.where(v0 == 0, np.inf, W[:, 5] / v0)
+    return _Rows(W, e, q_lo, q_hi, ang, ab2), good
 
 
 def _magmax(ly: _Layout, row: np.ndarray) -> float:
@@ -527,8 +522,11 @@ def _orders(rows: _Rows, row: int, keep: np.ndarray) -> np.ndarray:
     ang = rows.ang[row].take(keep, axis=1)
     o = np.argsort(ang, axis=1, kind="stable")
     sa = np.take_along_axis(ang, o, axis=1)
-    if (sa[:, 1:] == sa[:, :-1]).any():
-        ca, cb = rows.ca[row].take(keep, axis=1), rows.cb[row].take(keep, axis=1)
+    if (sa[:, 1:] == sa[:, :-1]).any():  # the sign-normalised events' limits: v.xi in [a, b] is -v.xi in [-b, -a]
+        a, b = rows.ab[row, 0].take(keep, axis=1), rows.ab[row, 1].take(keep, axis=1)
+        v = rows.W[row, 4:6].take(keep, axis=2)
+        flip = (v[0] < 0) | ((v[0] == 0) & (v[1] < 0))
+        ca, cb = np.where(flip, -b, a), np.where(flip, -a, b)
         o = np.stack([np.lexsort((cb[g], ca[g], ang[g])) for g in range(len(ang))])
     return keep[o]  # type: ignore[no-any-return]
 
