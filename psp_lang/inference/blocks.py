@@ -19,13 +19,24 @@ coefficients times the Cholesky factor) and each event becomes  v.xi in [alpha, 
 - Steps with q_t <= NEGLIGIBLE are dropped before any pairwise work; their q_t (upper bounds) are added to
   the upper bound on Pr(union of failures), which is sound by the union bound.
 - Candidate pairs: per block, the steps sorted by the angle of v (sign-normalised, ties broken by the
-  limits), each joined to its next WINDOW neighbours. The order depends on values only, never on how the
-  conjuncts are numbered, so a permuted spec gives the same candidate set and bound.
+  limits; the key is the angle's tangent v1 / v0, increasing on (-pi/2, pi/2]), each joined to its next
+  WINDOW neighbours (one order when the blocks' orders agree). The order depends on values only, never on
+  how the conjuncts are numbered, so a permuted spec gives the same candidate set and bound.
 - Pr(F_s and F_t) = prod_b Pr(v_s.xi in I_s, v_t.xi in I_t): a rectangle of a bivariate normal with
-  correlation v_s.v_t: four corner terms by Owen's formula (``bvn.owen_lower``), whose Phi terms cancel
-  over the four corners, so a rectangle costs eight Owen T values; within ``bvn.NEAR_ONE`` of |r| = 1 the
-  corners are ``bvn.bvn_bracket``'s sound ends (low end for + corners, high end for - corners). Lower
-  bounds multiply to a lower bound (all factors >= 0), upper bounds likewise, capped by the marginals.
+  correlation r = v_s.v_t (r < 0: v_t -> -v_t and I_t -> -I_t, the same event, correlation -r >= 0), the
+  signed sum of four corners L(h, k) = Pr(X < h, Y < k), each written as Phi(h)/2 + Phi(k)/2 + O(h, k)
+  (the Phi halves cancel over the four corners). A corner is "cheap" when its limits are far apart in
+  the conditional sd: with h <= k and s = sqrt(1 - r^2), d = (k - r h) / s >= GAP. Then, writing
+  Y = r X + s Z (Z independent of X),  0 <= Phi(h) - L = Pr(X < h, Y >= k) = E[1{X < h} Phi(-(k - r X)/s)]
+  <= Phi(h) Phi(-d)  (for X < h and r >= 0, k - r X >= k - r h), so L = Phi(min(h, k)) to within
+  Phi(-GAP) (and exactly at r = 1): O = -|Phi(h) - Phi(k)| / 2 to within EPS_GAP, no Owen T at all.
+  In Figure 3 about 90% of the corners are cheap: consecutive steps' strips are nearly parallel, and
+  only the near-diagonal corners (h close to k) need Owen's formula (``bvn.owen_lower``: two T values).
+  Within ``bvn.NEAR_ONE`` of r = 1 the low ends are taken at r = 1 - NEAR_ONE - R_ERR and the high ends
+  at r = 1 (L is increasing in r, Slepian), as ``bvn.bvn_bracket`` does; the cheap test is made at that
+  low r, and Phi(min) is exact at r = 1. Directions that are the same doubles (or exact negatives) give
+  one family of events: r = 1 exactly, every corner cheap. Lower bounds multiply to a lower bound (all
+  factors >= 0), upper bounds likewise, capped by the marginals.
 - Hunter's bound Pr(union) <= sum q_t - sum over the edges of any spanning forest of Pr(F_s and F_t): the
   forest is each step's heaviest candidate edge to a step before it in the first block's angle order
   (every step has at most one parent earlier in a fixed order: no cycle).
@@ -57,7 +68,14 @@ and pair probability carries an absolute allowance (STEP_TOL, PAIR_TOL per block
 side, and ``formula.SLACK`` is subtracted at the end. The correlation of two directions is a rounded dot
 product (error <= R_TOL): a rectangle moves with r by at most 4 R_TOL max phi_2 = 4 R_TOL / (2 pi
 sqrt(1 - r^2)), added to that pair's allowance (large only for nearly parallel directions, and nothing
-where the two unit vectors are the same doubles: the rotated events are then one family). The directions'
+where the two unit vectors are the same doubles: the rotated events are then one family). The cheap test
+is made on computed numbers: k - r h = (k - h) + (1 - r) h with 1 - r exact (Sterbenz, r >= 1/2) has an
+absolute error below 3 eps (|k - h| + |m h|) + eps |k - r h| <= 1.1e-13 for limits clipped to +-CLIP, and
+s >= 3e-5 outside the near-one zone (and at its low r), so the true d exceeds GAP - 1e-8 whenever the
+computed test passes: each cheap corner is within Phi(-(GAP - 1e-8)) = 1.13e-19 <= EPS_GAP of Phi(min),
+taken on the pessimistic side (2 EPS_GAP per rectangle, the two corners of each sign); the cheap value's
+own rounding (two Phi values to 1e-16 absolute, their difference) is inside PAIR_TOL's 1e-15 per corner.
+The directions'
 own rounding (a few ulps of rotation) and the standardised limits' rounding move each event by less than
 the band allowance of (1), and the same computed numbers are used for every term, so the bounds hold for
 one perturbed family of events, each within its band (1) of the program's event.
@@ -476,21 +494,21 @@ def _rect(W: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.n
     lo, hi = np.minimum(X, Y), np.maximum(X, Y)  # (2, 2, K, pairs): corner (a or b of i, a or b of j)
     cheap = (hi - lo) + m * lo >= GAP * s
     cheap |= same  # one family of events: r = 1 exactly, every corner is Phi(min)
-    O = np.empty(lo.shape)  # C order, so that its ravel is a view; the corners less Phi(h)/2 + Phi(k)/2 at r = 1
-    np.subtract(Wi[0:2, None], Fj[None], out=O)
-    np.abs(O, out=O)
-    O *= -0.5
-    Ohi = O
+    C = np.empty(lo.shape)  # C order, so that its ravel is a view; the corners less Phi(h)/2 + Phi(k)/2 at r = 1
+    np.subtract(Wi[0:2, None], Fj[None], out=C)
+    np.abs(C, out=C)
+    C *= -0.5
+    Chi = C
     idx = np.flatnonzero(~cheap)
     if len(idx):
         pk = idx % m.size
         ow = _owen_part(lo.ravel()[idx], hi.ravel()[idx], m.ravel()[pk], s.ravel()[pk])
         if any_near:  # near r = 1: the high ends stay the r = 1 values
-            Ohi = O.copy()
-            Ohi.ravel()[idx] = np.where(near.ravel()[pk], O.ravel()[idx], ow)
-        O.ravel()[idx] = ow
-    p_lo = (O[0, 0] + O[1, 1]) - (Ohi[0, 1] + Ohi[1, 0]) - 2.0 * EPS_GAP
-    p_hi = (Ohi[0, 0] + Ohi[1, 1]) - (O[0, 1] + O[1, 0]) + 2.0 * EPS_GAP
+            Chi = C.copy()
+            Chi.ravel()[idx] = np.where(near.ravel()[pk], C.ravel()[idx], ow)
+        C.ravel()[idx] = ow
+    p_lo = (C[0, 0] + C[1, 1]) - (Chi[0, 1] + Chi[1, 0]) - 2.0 * EPS_GAP
+    p_hi = (Chi[0, 0] + Chi[1, 1]) - (C[0, 1] + C[1, 0]) + 2.0 * EPS_GAP
     cap = np.minimum(Wi[6], Wj[6]) + STEP_TOL
     # r is a rounded dot product (|error| <= R_TOL); each corner moves by at most R_TOL phi_2 <=
     # R_TOL / (2 pi sqrt(1 - r^2)) with it (none where the two directions are the same doubles)
