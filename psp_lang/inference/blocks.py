@@ -404,18 +404,18 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
             b = np.where(ly.on[L:], z[:, L:], np.inf).min(axis=1)
             ab2 = np.where((a >= b)[:, None], 0.0, np.stack([a, b], axis=1))
         # the program's rounding band per literal (see the module docstring, (1)); a band deep in a tail holds
-        # almost no mass: at most 2 delta phi(|h| - delta), delta = dc + gamma |h| (exponent clamped at -700:
+        # almost no mass: at most 2 delta phi(|h| - delta), delta = dc + gamma |h| (|h| - delta clamped at 37:
         # only larger, and no subnormals)
         h = np.abs(z)
-        dc = GAMMA * (ab[:, c3:c4].reshape(B, 2 * L, K, n) + ab[:, c4:].reshape(B, 2 * L, K, n)
-                      + (np.abs(p0) + np.abs(p1))[:, None]) / sdx
+        dc = ((ab[:, c3:c4].reshape(B, 2 * L, K, n) + ab[:, c4:].reshape(B, 2 * L, K, n))
+              + (np.abs(p0) + np.abs(p1))[:, None]) * (GAMMA / sdx)
         delta = dc + GAMMA * h
-        g = np.maximum(h - delta, 0.0)
-        tight = (2.0 * 0.3989422804014327) * delta * np.exp(np.maximum(-0.5 * g * g, -700.0))
-        ge = np.fmin(0.41 * dc + 0.5 * GAMMA, tight)  # (a non-finite tight is not taken)
+        g = np.minimum(np.maximum(h - delta, 0.0), 37.0)  # exp(-g^2 / 2) >= 1e-298
+        tight = (BAND_FACTOR * 2.0 * 0.3989422804014327) * delta * np.exp(-0.5 * g * g)
+        ge = np.fmin((BAND_FACTOR * 0.41) * dc + (BAND_FACTOR * 0.5 * GAMMA), tight)  # (a non-finite tight: not)
         if not ly.all_on:
             ge = np.where(ly.on, ge, 0.0)
-        e = BAND_FACTOR * ge.reshape(B, 2 * L * K, n).sum(axis=1)  # (B, n): each step's bands
+        e = ge.reshape(B, 2 * L * K, n).sum(axis=1)  # (B, n): each step's bands, BAND_FACTOR included
         good &= np.isfinite(e).all(axis=1) & ~np.isnan(z).any(axis=(1, 2, 3))
         # Phi(b) - Phi(a), computed in the tail where it is small (a > 0: Phi(-a) - Phi(-b))
         sg = np.where(ab2[:, :1] > 0, -1.0, 1.0)
@@ -465,6 +465,7 @@ def _owen_part(h: np.ndarray, k: np.ndarray, m: np.ndarray, s: np.ndarray) -> np
 
 
 _TOL_R = 4.0 * R_TOL / (2.0 * np.pi)
+_TOL0 = PAIR_TOL + 2.0 * EPS_GAP  # a rectangle's allowance: its four corners, and two cheap corners' EPS_GAP
 
 
 def _rect(W: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -507,14 +508,14 @@ def _rect(W: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.n
             Chi = C.copy()
             Chi.ravel()[idx] = np.where(near.ravel()[pk], C.ravel()[idx], ow)
         C.ravel()[idx] = ow
-    p_lo = (C[0, 0] + C[1, 1]) - (Chi[0, 1] + Chi[1, 0]) - 2.0 * EPS_GAP
-    p_hi = (Chi[0, 0] + Chi[1, 1]) - (C[0, 1] + C[1, 0]) + 2.0 * EPS_GAP
+    p_lo = (C[0, 0] + C[1, 1]) - (Chi[0, 1] + Chi[1, 0])  # (less 2 EPS_GAP: in tol) ...
+    p_hi = (Chi[0, 0] + Chi[1, 1]) - (C[0, 1] + C[1, 0]) if any_near else p_lo  # (plus 2 EPS_GAP)
     cap = np.minimum(Wi[6], Wj[6]) + STEP_TOL
     # r is a rounded dot product (|error| <= R_TOL); each corner moves by at most R_TOL phi_2 <=
     # R_TOL / (2 pi sqrt(1 - r^2)) with it (none where the two directions are the same doubles)
     sr = np.where(near, np.sqrt(np.maximum(1.0 - r * r, 0.0)), s) if any_near else s
     with np.errstate(divide="ignore"):
-        tol = np.where(same, PAIR_TOL, PAIR_TOL + _TOL_R / sr)
+        tol = np.where(same, _TOL0, _TOL0 + _TOL_R / sr)
     lo_b = np.minimum(np.maximum(p_lo - tol, 0.0), 1.0)
     hi_b = np.maximum(np.minimum(np.minimum(p_hi + tol, cap), 1.0), 0.0)
     lo_p, hi_p = lo_b[0], hi_b[0]
@@ -538,8 +539,9 @@ def _orders(rows: _Rows, row: int, keep: np.ndarray) -> np.ndarray:
     """(K, m): per block, the kept steps sorted by the angle of their (sign-normalised) direction, ties by
     the limits (a lexicographic sort only where two angles are equal)."""
     ang = rows.ang[row].take(keep, axis=1)
-    o = np.argsort(ang, axis=1, kind="stable")
-    sa = np.take_along_axis(ang, o, axis=1)
+    K, m = ang.shape
+    o = np.argsort(ang, axis=1)  # (any sort: ties are re-sorted below)
+    sa = ang.take(o + np.arange(0, K * m, m)[:, None])
     if (sa[:, 1:] == sa[:, :-1]).any():  # the sign-normalised events' limits: v.xi in [a, b] is -v.xi in [-b, -a]
         a, b = rows.ab[row, 0].take(keep, axis=1), rows.ab[row, 1].take(keep, axis=1)
         v = rows.W[row, 4:6].take(keep, axis=2)
@@ -556,8 +558,8 @@ def _level0(rows: _Rows, row: int) -> tuple[float, float]:
     kept = q_hi > NEGLIGIBLE
     keep = np.flatnonzero(kept)
     m = len(keep)
-    dropped = float(np.sum(q_hi[~kept])) if m < n else 0.0
-    u_fail = float(np.sum(q_hi[keep])) * (1 + n * 2.0**-52) + dropped
+    q_max = float(np.max(q_hi))
+    u_fail = float(np.sum(q_hi)) * (1 + n * 2.0**-52)  # (the dropped steps' q_t included: the union bound)
     l_fail = float(np.max(q_lo)) if n else 0.0
     if m >= 2:
         orders = _orders(rows, row, keep)
@@ -576,8 +578,11 @@ def _level0(rows: _Rows, row: int) -> tuple[float, float]:
         # the subset J: SUBSET steps spread along the first order (the largest q_t among them included); the
         # positions round(i (m - 1) / (k - 1)) (no ties: k = m, or k - 1 = 7 odd)
         k = min(SUBSET, m)
-        spread = orders[0, (2 * np.arange(k) * (m - 1) + (k - 1)) // (2 * (k - 1))].tolist()
-        J = np.array(sorted(set(spread) | {int(keep[np.argmax(q_lo[keep])])}), dtype=np.int64)
+        spread = orders[0, [(2 * x * (m - 1) + (k - 1)) // (2 * (k - 1)) for x in range(k)]].tolist()
+        top = int(np.argmax(q_lo))  # the first largest q_lo, which is a kept step's unless none is above 1e-13
+        if not kept[top]:
+            top = int(keep[np.argmax(q_lo[keep])])
+        J = np.array(sorted(set(spread) | {top}), dtype=np.int64)
         ja, jb, la, lb = _triu(len(J))
         ia, ib = np.concatenate([ii, J[ja]]), np.concatenate([jj, J[jb]])
         plo, phi = _rect(rows.W[row], ia, ib)
@@ -588,7 +593,7 @@ def _level0(rows: _Rows, row: int) -> tuple[float, float]:
         child = np.where(pos[ii] > pos[jj], ii, jj)  # the later step in the first block's order
         best = np.zeros(n)
         np.maximum.at(best, child, plo[:nt])
-        u_fail = max(float(np.max(q_hi)), u_fail - float(np.sum(best)) * (1 - m * 2.0**-52))
+        u_fail = max(q_max, u_fail - float(np.sum(best)) * (1 - m * 2.0**-52))
         if len(J) >= 2:
             l_fail = max(l_fail, _subset_lower(q_lo[J].tolist(), la, lb, phi[nt:].tolist()))
     return max(0.0, 1.0 - min(1.0, u_fail) - SLACK), max(0.0, l_fail - SLACK)
