@@ -362,8 +362,8 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
         raw = vals.take(ly.idx, axis=1)  # (vals[:, idx] is not in C order)
         ab = np.abs(raw)
         good = ab.max(axis=1, initial=0.0) < 1e100  # finite (a NaN fails), moderate: plain arithmetic ...
-        small = ab[:, :c4]  # ... (mag is only added: any small one works)
-        good &= ((small > 1e-100) | (small == 0)).all(axis=1)
+        small = ab[:, :c4].view(np.uint64)  # ... and none in (0, 1e-100] (mag is only added: any small one works)
+        good &= ~((small - np.uint64(1)) < _BITS_TINY).any(axis=1)  # (nonnegative doubles order as their bits)
         c = raw[:, :c1].reshape(B, 2, K, n)
         mu = raw[:, c1:c2].reshape(B, 2, K, 1)
         S = raw[:, c2:c3].reshape(B, 4, K, 1)  # S00, S01, S10, S11 (S11, S01 of a 1-D block are not used)
@@ -398,7 +398,8 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
         sdx = sd[:, None]
         z = (lim - (p0 + p1)[:, None]) / sdx  # every standardised limit (B, 2L, K, n)
         if ly.simple:
-            ab2 = np.where((z[:, 0] >= z[:, 1])[:, None], 0.0, z)  # an empty interval (also equal limits): 0
+            emp = z[:, 0] >= z[:, 1]  # an empty interval (also the exact case of equal limits): probability 0
+            ab2 = np.where(emp[:, None], 0.0, z) if emp.any() else z
         else:  # (a block a step does not read has no real limit: the whole line)
             a = np.where(ly.on[:L], z[:, :L], -np.inf).max(axis=1)
             b = np.where(ly.on[L:], z[:, L:], np.inf).min(axis=1)
@@ -416,7 +417,6 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
         if not ly.all_on:
             ge = np.where(ly.on, ge, 0.0)
         e = ge.reshape(B, 2 * L * K, n).sum(axis=1)  # (B, n): each step's bands, BAND_FACTOR included
-        good &= np.isfinite(e).all(axis=1) & ~np.isnan(z).any(axis=(1, 2, 3))
         # Phi(b) - Phi(a), computed in the tail where it is small (a > 0: Phi(-a) - Phi(-b))
         sg = np.where(ab2[:, :1] > 0, -1.0, 1.0)
         Ft = special.ndtr(sg * ab2)
@@ -424,6 +424,7 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
         np.maximum(sg[:, 0] * (Ft[:, 1] - Ft[:, 0]), 0.0, out=P)
         W[:, 0:2] = np.where(sg > 0, Ft, 1.0 - Ft)
         np.minimum(np.maximum(ab2, -CLIP), CLIP, out=W[:, 2:4])
+        W[:, 2:4] += 0.0  # -0.0 -> 0.0 (see _owen_part)
         # bounds on the program's own failure probabilities: the exact events' widened by their bands
         pl, ph = np.maximum(P - STEP_TOL, 0.0), np.minimum(P + STEP_TOL, 1.0)
         ql, qh = pl[:, 0], ph[:, 0]
@@ -431,6 +432,7 @@ def _standardise(ly: _Layout, vals: np.ndarray) -> tuple[_Rows, np.ndarray]:
             ql, qh = ql * pl[:, g_], qh * ph[:, g_]
         q_lo = np.maximum(ql - e, 0.0)
         q_hi = np.minimum(qh + e, 1.0)
+        good &= np.isfinite(e.sum(axis=1) + q_hi.sum(axis=1))  # bands finite, no NaN limit (e >= 0, q in [0, 1])
         # the angle order's key: the sign-normalised direction's (v0 > 0, or v0 = 0 and v1 > 0) angle in
         # (-pi/2, pi/2], through its tangent v1 / v0 (increasing there; the sign cancels; +inf at v0 = 0)
         v0 = W[:, 4]
@@ -446,16 +448,16 @@ def _magmax(ly: _Layout, row: np.ndarray) -> float:
 
 def _owen_part(h: np.ndarray, k: np.ndarray, m: np.ndarray, s: np.ndarray) -> np.ndarray:
     """-(T(h, a_h) + T(k, a_k) + beta): ``bvn.owen_lower`` without its Phi(h)/2 + Phi(k)/2 terms (they cancel
-    in a rectangle's four corners), for finite h <= k and r = 1 - m in [0, 1), s = sqrt(1 - r^2).
-    (With h <= k, ``owen_lower``'s beta = 1/2 exactly when h < 0 <= k.)"""
-    h = h + 0.0  # -0.0 -> 0.0: the sign of a zero decides the sign of an infinite a
-    k = k + 0.0
+    in a rectangle's four corners), for finite h <= k (no -0.0: its sign would flip an infinite a) and
+    r = 1 - m in [0, 1), s = sqrt(1 - r^2). (With h <= k, ``owen_lower``'s beta = 1/2 exactly when
+    h < 0 <= k.)"""
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         d = k - h
         ah = (d / h + m) / s  # a_h = (k - r h) / (h s) = ((k - h) / h + (1 - r)) / s
         ak = (m - d / k) / s
-    both = (h == 0) & (k == 0)
-    if both.any():  # h = k = 0: the limit along h = k
+    zero = h == 0
+    if zero.any():  # h = k = 0 (h <= k): the limit along h = k
+        both = zero & (k == 0)
         diag = m / s
         ah, ak = np.where(both, diag, ah), np.where(both, diag, ak)
     beta = np.where((h < 0) & (k >= 0), 0.5, 0.0)
@@ -465,6 +467,7 @@ def _owen_part(h: np.ndarray, k: np.ndarray, m: np.ndarray, s: np.ndarray) -> np
 
 
 _TOL_R = 4.0 * R_TOL / (2.0 * np.pi)
+_BITS_TINY = np.float64(1e-100).view(np.uint64)  # the bits of 1e-100 (see _standardise)
 _TOL0 = PAIR_TOL + 2.0 * EPS_GAP  # a rectangle's allowance: its four corners, and two cheap corners' EPS_GAP
 
 
@@ -478,14 +481,15 @@ def _rect(W: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.n
     in one vectorised pass, on contiguous planes."""
     Wi, Wj = W.take(i, axis=2), W.take(j, axis=2)  # (7, K, pairs), C order (W[:, :, i] is not)
     Fj, Lj = Wj[0:2], Wj[2:4]
-    r = np.minimum(np.maximum(Wi[4] * Wj[4] + Wi[5] * Wj[5], -1.0), 1.0)
+    r = Wi[4] * Wj[4] + Wi[5] * Wj[5]
     same = (Wi[4] == Wj[4]) & (Wi[5] == Wj[5])
     neg = r < 0
     if neg.any():  # v_j.xi in [a, b] is -v_j.xi in [-b, -a], whose correlation with v_i.xi is -r
         Fj = np.where(neg, 1.0 - Fj[::-1], Fj)
-        Lj = np.where(neg, -Lj[::-1], Lj)
+        Lj = np.where(neg, 0.0 - Lj[::-1], Lj)  # (0.0 - x: no -0.0, whose sign would flip an infinite a)
         same |= (Wi[4] == -Wj[4]) & (Wi[5] == -Wj[5])
         r = np.abs(r)
+    r = np.minimum(r, 1.0)  # (a dot product of unit vectors: up to a few ulps above 1)
     near = r > 1.0 - NEAR_ONE
     any_near = bool(near.any())
     rl = np.where(near, R_NEAR, r) if any_near else r
@@ -510,14 +514,15 @@ def _rect(W: np.ndarray, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.n
         C.ravel()[idx] = ow
     p_lo = (C[0, 0] + C[1, 1]) - (Chi[0, 1] + Chi[1, 0])  # (less 2 EPS_GAP: in tol) ...
     p_hi = (Chi[0, 0] + Chi[1, 1]) - (C[0, 1] + C[1, 0]) if any_near else p_lo  # (plus 2 EPS_GAP)
-    cap = np.minimum(Wi[6], Wj[6]) + STEP_TOL
+    cap = np.minimum(Wi[6], Wj[6]) + STEP_TOL  # the marginals
     # r is a rounded dot product (|error| <= R_TOL); each corner moves by at most R_TOL phi_2 <=
     # R_TOL / (2 pi sqrt(1 - r^2)) with it (none where the two directions are the same doubles)
     sr = np.where(near, np.sqrt(np.maximum(1.0 - r * r, 0.0)), s) if any_near else s
     with np.errstate(divide="ignore"):
         tol = np.where(same, _TOL0, _TOL0 + _TOL_R / sr)
-    lo_b = np.minimum(np.maximum(p_lo - tol, 0.0), 1.0)
-    hi_b = np.maximum(np.minimum(np.minimum(p_hi + tol, cap), 1.0), 0.0)
+    # (the computed p is within 4e-16 of a probability and tol >= PAIR_TOL = 4e-15: p - tol < 1 < p + tol)
+    lo_b = np.maximum(p_lo - tol, 0.0)
+    hi_b = np.minimum(p_hi + tol, np.minimum(cap, 1.0))
     lo_p, hi_p = lo_b[0], hi_b[0]
     for g in range(1, lo_b.shape[0]):
         lo_p, hi_p = lo_p * lo_b[g], hi_p * hi_b[g]
@@ -578,11 +583,12 @@ def _level0(rows: _Rows, row: int) -> tuple[float, float]:
         # the subset J: SUBSET steps spread along the first order (the largest q_t among them included); the
         # positions round(i (m - 1) / (k - 1)) (no ties: k = m, or k - 1 = 7 odd)
         k = min(SUBSET, m)
-        spread = orders[0, [(2 * x * (m - 1) + (k - 1)) // (2 * (k - 1)) for x in range(k)]].tolist()
+        o0 = orders[0]
+        spread = {int(o0[(2 * x * (m - 1) + (k - 1)) // (2 * (k - 1))]) for x in range(k)}
         top = int(np.argmax(q_lo))  # the first largest q_lo, which is a kept step's unless none is above 1e-13
         if not kept[top]:
             top = int(keep[np.argmax(q_lo[keep])])
-        J = np.array(sorted(set(spread) | {top}), dtype=np.int64)
+        J = np.array(sorted(spread | {top}), dtype=np.int64)
         ja, jb, la, lb = _triu(len(J))
         ia, ib = np.concatenate([ii, J[ja]]), np.concatenate([jj, J[jb]])
         plo, phi = _rect(rows.W[row], ia, ib)
@@ -611,7 +617,9 @@ def _subset_lower(q: list[float], a: list[int], b: list[int], phi: list[float]) 
     total = 0.0
     for i in sorted(range(k), key=lambda x: -q[x]):
         row = M[i]
-        gain = q[i] - sum(row[c] for c in chosen)
+        gain = q[i]
+        for c in chosen:
+            gain -= row[c]
         if gain > 0:
             chosen.append(i)
             total += gain
