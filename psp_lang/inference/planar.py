@@ -20,6 +20,7 @@ from scipy import special
 from .bvn import bvn_bracket
 from .covariance import cov_node
 from .formula import SLACK, Atom, Formula
+from .lean_cone import LeanCone, lean_cone, lean_cone_info
 from .moments import scaled_ratio
 from .plan import Plan, gauss_literals
 from .polygon import cone_measure, polygon_measure
@@ -40,6 +41,7 @@ class PlanarInfo:
     cov: np.ndarray  # (2, 2) covariance nodes
     mag: np.ndarray  # (n,) nodes bounding the program's rounding of each comparison (Atom.mag)
     starts: np.ndarray  # (conjuncts,) the first literal of each conjunct (its literals are consecutive)
+    lean: LeanCone | None = None  # every threshold is the constant 0: the cone's lean path (``lean_cone``)
 
 
 class PlanarBounds(NamedTuple):
@@ -71,15 +73,37 @@ def planar_info(plan: Plan, formulas: list[Formula]) -> PlanarInfo | None:
     zero = plan.det.zero
     coef = np.array([[dict(a.lin).get(v, zero) for v in vars_] for a in atoms], dtype=np.int64)
     below = np.array([(a.op in ("lt", "le")) != neg for a, neg in zip(atoms, negs)])
-    return PlanarInfo(coef, np.array([a.threshold for a in atoms], dtype=np.int64), np.where(below, 1.0, -1.0),
-                      np.array([plan.bases[v].mean for v in vars_], dtype=np.int64),
-                      np.array([[cov_node(plan, v1, v2) for v2 in vars_] for v1 in vars_], dtype=np.int64),
-                      np.array([a.mag if a.mag >= 0 else zero for a in atoms], dtype=np.int64),
-                      np.array(starts, dtype=np.int64))
+    thr = np.array([a.threshold for a in atoms], dtype=np.int64)
+    eps = np.where(below, 1.0, -1.0)
+    mean = np.array([plan.bases[v].mean for v in vars_], dtype=np.int64)
+    cov = np.array([[cov_node(plan, v1, v2) for v2 in vars_] for v1 in vars_], dtype=np.int64)
+    mag = np.array([a.mag if a.mag >= 0 else zero for a in atoms], dtype=np.int64)
+    return PlanarInfo(coef, thr, eps, mean, cov, mag, np.array(starts, dtype=np.int64),
+                      lean_cone_info(plan.det, coef, thr, eps, mean, cov, mag, len(starts),
+                                     np.array(starts, dtype=np.int64)))
 
 
 def planar_bounds(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
-    """Bounds for a conjunction of Gaussian literals in one 2-D Gaussian space.
+    """Bounds for a conjunction of Gaussian literals in one 2-D Gaussian space: the cone's lean path
+    (``lean_cone``) where it certifies a row, the general path (``planar_full``) for the other rows."""
+    if info.lean is None or vals.shape[0] == 0:
+        return planar_full(info, vals)
+    lean = lean_cone(info.lean, vals)
+    if lean is None:
+        return planar_full(info, vals)
+    p_lo, q_lo, conj_fail, ok = lean
+    done = PlanarBounds(p_lo, q_lo, conj_fail, np.zeros(len(ok), dtype=bool), ok.copy())
+    if ok.all():
+        return done
+    rest = np.flatnonzero(~ok)
+    full = planar_full(info, vals[rest])
+    for mine, theirs in zip(done, full):
+        mine[rest] = theirs
+    return done
+
+
+def planar_full(info: PlanarInfo, vals: np.ndarray) -> PlanarBounds:
+    """Bounds for a conjunction of Gaussian literals in one 2-D Gaussian space (the general path).
 
     Hunter's bound along the conjuncts sorted by angle in the whitened plane (the cycle of angular
     neighbours minus its weakest edge: a spanning tree, and nearly the best one for half-planes),

@@ -1,0 +1,307 @@
+"""The lean path of a planar cone (every threshold the constant 0, as Figure 1's ``w . x_i > 0``): the two
+binding constraints found on the raw coefficient directions, one bivariate normal per row.
+
+Input: a planar component (``planar``) whose literals are ``eps_i c_i . w < 0`` for a bivariate normal
+``w ~ N(mu, S)`` (``eps_i = -1`` for ``>``), every threshold the constant 0 (known at plan time). Output per
+row: (p_lo, q_lo), per-conjunct failure upper bounds (the explain list) and a mask of the rows certified
+here; ``planar.planar_bounds`` sends the other rows to the general path (``planar_full``).
+
+Method. The normals ``n_i = eps_i c_i`` are compared on their raw directions: where every ``n_i`` has the
+same strict sign in coordinate 0, the key ``n_i1 / n_i0`` is the tangent of ``n_i``'s turn from that axis
+(within (-pi/2, pi/2)), increasing counter-clockwise, so its argmin and argmax are the ends ``a``, ``b`` of
+the arc the normals lie in (coordinate 1 likewise, key ``-n_i0 / n_i1``; a common sign of all eps_i turns
+every normal by pi and keeps the ends). Every ``n_i`` is then ``alpha a + beta b`` with ``alpha, beta >= 0``,
+which any invertible linear map keeps: in particular the whitening ``w = mu + L xi``, which maps normals by
+``M = L_R^T diag(s)`` (``M^T M = S``, ``det M > 0``: orientation kept). So the cone is the wedge of ``a``
+and ``b`` alone; only the explain list needs every literal (Phi(-g_j), computed with ``planar_full``'s
+operations). The two ends get ``planar_full``'s whitening (same operations, so the same ``v``, ``g`` and
+per-literal allowance ``gerr``) and ``polygon.cone_measure``'s measure and allowances:
+``Pr = 1 - Phi(-g_a) - Phi(-g_b) + BVN(fail_a, fail_b; r)``, ``3 TERM_ERR + FLOOR``, ``rho``'s rounding
+(``4 eps phi_2``), ``1.2 (gerr_a + gerr_b)`` and ``1.6 max_j gerr_j`` (the program's own rounding of the
+other lines). The BVN is Owen's formula (``bvn.owen_lower``, within ``TERM_ERR``), and ``r``'s rounding
+``R_ERR`` moves it by at most ``R_ERR / (2 pi sqrt(1 - (|r| + R_ERR)^2))`` (the density's bound over the
+interval; as ``bvn_bracket``, without its exponential factor, which is <= 1). A one-row query does the
+per-row arithmetic on Python floats with the same IEEE operations in the same order, and the same ufuncs
+(``ndtr``, ``owens_t``, ``hypot``), so it equals the batch path bit for bit.
+
+Soundness of the angle margin. (1) Raw rounding: a key is one division of moderate doubles (no under- or
+overflow), ``k^ = k (1 + e)``, ``|e| <= u = eps / 2``, and ``atan`` moves by at most
+``|k e| / (1 + k^2) <= u / 2``; so ``k^_a <= k^_i <= k^_b`` gives for the true turns
+``theta_a - u <= theta_i <= theta_b + u``: every true normal lies in the cone of ``a`` turned clockwise and
+``b`` counter-clockwise by ``RAW_TURN_ERR = eps``. (2) Condition number: for unit ``p, p'`` at angle ``t``,
+``sin angle(Mp, Mp') = det M sin t / (|Mp| |Mp'|) <= kappa sin t`` with ``kappa = sigma_max / sigma_min``
+of ``M``, and ``kappa <= tr S / sqrt(det S) = (s_0 / s_1 + s_1 / s_0) / sqrt(1 - rho^2)`` (taken 1 % larger
+for its rounding); by continuity the angle stays below pi/2, so it is at most ``phi = (pi / 2) kappa
+RAW_TURN_ERR``. The turned lines pass through the apex as all lines do, so the true cone contains the wedge
+of the turned ends and differs from the wedge of ``a`` and ``b`` by at most two wedges of angle ``phi`` at
+the apex, each of measure ``<= phi (1 / pi + 0.4 |apex|)`` (``polygon.cone_measure``'s bound): added to the
+width. The turned arc stays below pi because the whitened arc from ``a`` to ``b`` is required to have
+``det > 0`` and ``|r| < 1 - R_FAR`` (an arc in about (1.4e-3, pi - 1.4e-3), while ``2 phi < 1e-12``).
+Rows with ``kappa > KAPPA_MAX`` (``phi`` would widen the interval past ~1e-13), a narrower or wider arc,
+normals without a common strict sign in either coordinate, or magnitudes outside the moderate range take the
+general path. (3) Magnitudes: with ``|S|, |mu|`` in {0} or (1e-100, 1e100), the sign coordinate's ``|c|``
+in (1e-100, 1e100) and the other's below 1e100, ``|u_j| >= |c_j,axis| s_axis >= 1e-150`` and
+``sd_j = |L_R^T u_j| >= sqrt(1 - |rho|) |u_j| >= 1e-155``: an underflowed product's absolute error (< 1e-320)
+is below 1e-160 of ``sd_j``, far inside ``0.5 gamma``; nothing overflows. (4) ``max_j gerr_j``
+(``planar_full``'s allowance with threshold 0) is at most ``0.41 gamma (max mag max |f| + max az|f|) +
+0.5 gamma + dw (10 + max az|f|)`` with ``az_j = |u_j0 zm_0| + |u_j1 zm_1|`` (taken 1e-9 larger for its own
+rounding); the explain list's ``Phi(-g_j) + max gerr`` is then an upper bound on each literal's failure.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import ndtr, owens_t
+
+from .bvn import H_MAX, R_ERR, owen_lower
+from .det_eval import DetEval
+from .polygon import FLOOR, TERM_ERR
+
+EPS = float(np.finfo(float).eps)
+RAW_TURN_ERR = EPS  # bounds the rounding of a raw normal's turn (one division; see the module docstring)
+KAPPA_MAX = 1e3  # covariances whose normal map is worse conditioned take the general path
+RHO_MARGIN = 1e-10  # as planar: |rho| closer to 1 is degenerate (the general path says so)
+GAMMA = 3e-15  # as planar: the relative rounding of one standardisation
+_BIG, _TINY = 1e100, 1e-100  # the moderate range (as planar)
+R_FAR = 1e-6  # ends with |r| closer to 1 (a wedge of nearly 0 or pi) take the general path
+
+
+@dataclass(frozen=True)
+class LeanCone:
+    """Plan-time index arrays of a planar cone (see the module docstring)."""
+
+    c0: np.ndarray  # (n,) coefficient nodes of the first variable
+    c1: np.ndarray  # (n,) of the second
+    small: np.ndarray  # (5,) nodes: S00, S01, S11, mu0, mu1
+    eps: np.ndarray  # (n,) +1 where the literal holds below 0, -1 above
+    sign: float  # the common eps (0.0 when mixed)
+    mag: np.ndarray  # (n,) or (1,) when every literal has the same rounding-magnitude node
+    starts: np.ndarray | None  # the first literal of each conjunct (None: one literal each)
+
+
+def lean_cone_info(det: DetEval, coef: np.ndarray, thr: np.ndarray, eps: np.ndarray, mean: np.ndarray,
+                   cov: np.ndarray, mag: np.ndarray, conjuncts: int, starts: np.ndarray | None = None) \
+        -> LeanCone | None:
+    """The lean path's index arrays when every threshold is a constant 0 (no parameter, no computed node),
+    else None."""
+    if len(thr) < 2:
+        return None
+    computed = {int(i) for ids, _ in det.params.values() for i in ids}
+    computed.update(int(i) for _, ids, _ in det.steps for i in ids)
+    if any(int(t) in computed or det.base[int(t)] != 0.0 for t in set(thr.tolist())):
+        return None
+    sign = float(eps[0]) if np.all(eps == eps[0]) else 0.0
+    mags = mag[:1] if np.all(mag == mag[0]) else mag
+    return LeanCone(coef[:, 0].copy(), coef[:, 1].copy(), np.array([cov[0, 0], cov[0, 1], cov[1, 1], mean[0], mean[1]]),
+                    eps.astype(float), sign, mags.copy(), None if conjuncts == len(thr) else starts)
+
+
+def _moderate(x: np.ndarray) -> np.ndarray:
+    """Per row: every |x| is 0 or in (1e-100, 1e100) (NaN fails)."""
+    a = np.abs(x)
+    return ((a < _BIG) & ((a > _TINY) | (a == 0))).all(axis=1)  # type: ignore[no-any-return]
+
+
+def lean_cone(lc: LeanCone, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """(p_lo, q_lo, conj_fail, ok) per row of vals, certified where ok (see the module docstring); None when
+    no row qualifies."""
+    B = vals.shape[0]
+    c0, c1 = vals.take(lc.c0, axis=1), vals.take(lc.c1, axis=1)  # (B, n)
+    sm = vals.take(lc.small, axis=1)  # (B, 5): S00, S01, S11, mu0, mu1
+    M = np.abs(vals.take(lc.mag, axis=1))  # (B, n) or (B, 1)
+    n = c0.shape[1]
+    if B == 1:
+        one = _lean_one(lc, c0[0], c1[0], sm[0], M[0])
+        if one is not None:
+            return one
+    with np.errstate(all="ignore"):
+        ordered = _ends(lc, c0, c1)
+        if ordered is None:
+            return None
+        ok, ia, ib = ordered
+        S00, S01, S11 = sm[:, 0], sm[:, 1], sm[:, 2]
+        ok &= (S00 > 0) & (S11 > 0) & _moderate(sm)
+        s0, s1 = np.sqrt(np.where(ok, S00, 1.0)), np.sqrt(np.where(ok, S11, 1.0))
+        rho = S01 / s0 / s1
+        ok &= np.abs(rho) < 1.0 - RHO_MARGIN
+        rho = np.where(ok, rho, 0.0)
+        zm0, zm1 = np.where(ok, sm[:, 3] / s0, 0.0), np.where(ok, sm[:, 4] / s1, 0.0)
+        k = np.sqrt(1 - rho * rho)
+        # the whitening, as planar_full (moderate: no scaling), of every literal: the explain list's Phi(-g_j)
+        u0, u1 = c0 * s0[:, None], c1 * s1[:, None]
+        w0, w1 = u0 + rho[:, None] * u1, k[:, None] * u1
+        f = (lc.eps if lc.sign == 0.0 else lc.sign) / np.hypot(w0, w1)  # the literal's sign over its sd
+        uz0, uz1 = u0 * zm0[:, None], u1 * zm1[:, None]
+        h = (uz0 + uz1) * f  # -g_j: literal j holds where v_j . xi < g_j
+        q = ndtr(h)  # Pr(literal j fails)
+        # max_j gerr_j, bounded by two maxima over the literals (module docstring (4))
+        ar = np.abs(rho)
+        az, af = np.abs(uz0) + np.abs(uz1), np.abs(f)
+        tmax, fmax = (az * af).max(axis=1), af.max(axis=1)
+        dw = 4 * EPS / (1.0 - ar) + 4 * EPS
+        gmax = ((0.41 * GAMMA) * (M.max(axis=1) * fmax + tmax) + 0.5 * GAMMA + dw * (10.0 + tmax)) * (1 + 1e-9)
+        # the two ends: their whitened unit normals, offsets, failures and allowances (as planar_full)
+        pair = np.stack([ia, ib], axis=1) + (np.arange(B) * n)[:, None]  # (B, 2) flat indices
+        fp = f.ravel()[pair]
+        va0, va1 = w0.ravel()[pair] * fp, w1.ravel()[pair] * fp  # (B, 2): columns a, b
+        azp, afp = az.ravel()[pair], af.ravel()[pair]
+        Mp = M.ravel()[pair] if M.shape[1] > 1 else M
+        gerr = (0.41 * GAMMA) * (Mp + azp) * afp + 0.5 * GAMMA + dw[:, None] * (10.0 + azp * afp)
+        hp, qp = h.ravel()[pair], q.ravel()[pair]
+        kappa = (s0 / s1 + s1 / s0) / k * 1.01
+        ok &= (kappa <= KAPPA_MAX) & np.isfinite(gmax)
+        p_lo, q_lo, ok = _wedge(ok, va0, va1, hp, qp, gerr, gmax, kappa)
+        lit_fail = np.minimum(q + gmax[:, None], 1.0)
+    conj_fail = lit_fail if lc.starts is None else np.minimum(np.add.reduceat(lit_fail, lc.starts, axis=1), 1.0)
+    if not ok.any():
+        return None
+    return p_lo, q_lo, conj_fail, ok
+
+
+def _ends(lc: LeanCone, c0: np.ndarray, c1: np.ndarray) \
+        -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Per row: whether the raw normals share a strict sign in one coordinate (and have moderate magnitudes),
+    and the clockwise and counter-clockwise ends of their arc."""
+    n0, n1 = (c0 * lc.eps, c1 * lc.eps) if lc.sign == 0.0 else (c0, c1)  # a common sign: the same ends
+    lo0, hi0 = n0.min(axis=1), n0.max(axis=1)
+    pos0 = lo0 > 0
+    ax0 = pos0 | (hi0 < 0)
+    lo1, hi1 = n1.min(axis=1), n1.max(axis=1)
+    if ax0.all():
+        key = n1 / n0  # tan of the turn from the axis (+-e_0), increasing counter-clockwise
+        lo, hi = np.where(pos0, lo0, -hi0), np.where(pos0, hi0, -lo0)  # min and max |n_0|
+        other = np.maximum(hi1, -lo1)
+    else:
+        pos1 = lo1 > 0
+        ax1 = pos1 | (hi1 < 0)
+        if not (ax0 | ax1).any():
+            return None
+        key = np.where(ax0[:, None], n1 / n0, -n0 / n1)  # (+-e_1: tan is -n_0 / n_1)
+        lo = np.where(ax0, np.where(pos0, lo0, -hi0), np.where(pos1, lo1, -hi1))
+        hi = np.where(ax0, np.where(pos0, hi0, -lo0), np.where(pos1, hi1, -lo1))
+        other = np.where(ax0, np.maximum(hi1, -lo1), np.maximum(hi0, -lo0))
+        ax0 = ax0 | ax1
+    ok = ax0 & (lo > _TINY) & (hi < _BIG) & (other < _BIG)
+    return ok, key.argmin(axis=1), key.argmax(axis=1)
+
+
+def _wedge(ok: np.ndarray, va0: np.ndarray, va1: np.ndarray, hp: np.ndarray, qp: np.ndarray, gerr: np.ndarray,
+           gmax: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(p_lo, q_lo, ok) of the wedge of the two ends (columns of the (B, 2) arguments), as cone_measure,
+    with the angle margin of the raw selection (module docstring (2))."""
+    a0, b0, a1, b1 = va0[:, 0], va0[:, 1], va1[:, 0], va1[:, 1]
+    ha, hb = hp[:, 0], hp[:, 1]  # -g of each end
+    dot = a0 * b0 + a1 * b1
+    det = a0 * b1 - a1 * b0  # sin of the arc from a to b (> 0: the whitening keeps the orientation)
+    ok = ok & (det > 0) & (np.abs(dot) < 1.0 - R_FAR) & (np.abs(ha) < H_MAX) & (np.abs(hb) < H_MAX)
+    r = np.where(ok, dot, 0.0)
+    x, y = hb * a1 - ha * b1, ha * b0 - hb * a0  # the apex (its distance from the mean)
+    apex = np.sqrt(x * x + y * y) / np.where(ok, det, 1.0)
+    mid = owen_lower(np.where(ok, ha, 0.0), np.where(ok, hb, 0.0), r)  # Pr(both fail)
+    # r known to within R_ERR: dPr/dr is the density phi_2 <= 1 / (2 pi sqrt(1 - rho^2)) over the interval
+    top = np.abs(r) + R_ERR
+    rerr = R_ERR / (2.0 * np.pi * np.sqrt((1.0 - top) * (1.0 + top))) * (1 + 1e-6)
+    qa, qb = qp[:, 0], qp[:, 1]
+    dens = 1.0 / (2 * np.pi * np.sqrt(1.0 - r * r))
+    turn = (np.pi / 2) * kappa * RAW_TURN_ERR  # module docstring (2)
+    allow = (3 * TERM_ERR + FLOOR + 8 * EPS * (1 + qa + qb) + 4 * EPS * dens + 1.2 * (gerr[:, 0] + gerr[:, 1])
+             + 1.6 * gmax + 2 * turn * (1 / np.pi + 0.4 * apex) + rerr)
+    p_lo = 1.0 - (qa + qb - mid) - allow
+    q_lo = qa + qb - mid - allow
+    ok &= np.isfinite(p_lo) & np.isfinite(q_lo)
+    return np.where(ok, np.clip(p_lo, 0.0, 1.0), 0.0), np.where(ok, np.clip(q_lo, 0.0, 1.0), 0.0), ok
+
+
+def _lean_one(lc: LeanCone, c0: np.ndarray, c1: np.ndarray, sm: np.ndarray, M: np.ndarray) \
+        -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """lean_cone for one row, its per-row arithmetic on Python floats (the same operations in the same order,
+    so the same numbers, as the batch path; None where any check fails or an edge case would need the batch
+    path's handling: that path then decides the row)."""
+    n0, n1 = (c0 * lc.eps, c1 * lc.eps) if lc.sign == 0.0 else (c0, c1)
+    lo0, hi0 = float(n0.min()), float(n0.max())
+    lo1, hi1 = float(n1.min()), float(n1.max())
+    if lo0 > 0 or hi0 < 0:
+        with np.errstate(all="ignore"):
+            key = n1 / n0
+        lo, hi, other = (lo0, hi0, max(hi1, -lo1)) if lo0 > 0 else (-hi0, -lo0, max(hi1, -lo1))
+    elif lo1 > 0 or hi1 < 0:
+        with np.errstate(all="ignore"):
+            key = -n0 / n1
+        lo, hi, other = (lo1, hi1, max(hi0, -lo0)) if lo1 > 0 else (-hi1, -lo1, max(hi0, -lo0))
+    else:
+        return None
+    S00, S01, S11, m0, m1 = (float(x) for x in sm)
+    if not (lo > _TINY and hi < _BIG and other < _BIG and S00 > 0 and S11 > 0
+            and all(abs(x) < _BIG and (abs(x) > _TINY or x == 0) for x in (S00, S01, S11, m0, m1))):
+        return None
+    s0, s1 = math.sqrt(S00), math.sqrt(S11)
+    rho = S01 / s0 / s1
+    ar = abs(rho)
+    if not ar < 1.0 - RHO_MARGIN:
+        return None
+    zm0, zm1 = m0 / s0, m1 / s1
+    k = math.sqrt(1 - rho * rho)
+    kappa = (s0 / s1 + s1 / s0) / k * 1.01
+    if not kappa <= KAPPA_MAX:
+        return None
+    ia, ib = int(key.argmin()), int(key.argmax())
+    with np.errstate(all="ignore"):
+        u0, u1 = c0 * s0, c1 * s1
+        w0, w1 = u0 + rho * u1, k * u1
+        f = (lc.eps if lc.sign == 0.0 else lc.sign) / np.hypot(w0, w1)
+        uz0, uz1 = u0 * zm0, u1 * zm1
+        h = (uz0 + uz1) * f
+    q = ndtr(h)
+    az, af = np.abs(uz0) + np.abs(uz1), np.abs(f)
+    tmax, fmax = float((az * af).max()), float(af.max())
+    dw = 4 * EPS / (1.0 - ar) + 4 * EPS
+    gmax = ((0.41 * GAMMA) * (float(M.max()) * fmax + tmax) + 0.5 * GAMMA + dw * (10.0 + tmax)) * (1 + 1e-9)
+    if not math.isfinite(gmax):
+        return None
+    fa, fb = float(f[ia]), float(f[ib])
+    a0, b0, a1, b1 = float(w0[ia]) * fa, float(w0[ib]) * fb, float(w1[ia]) * fa, float(w1[ib]) * fb
+    za, zb, afa, afb = float(az[ia]), float(az[ib]), float(af[ia]), float(af[ib])
+    Ma, Mb = (float(M[ia]), float(M[ib])) if len(M) > 1 else (float(M[0]), float(M[0]))
+    ga = (0.41 * GAMMA) * (Ma + za) * afa + 0.5 * GAMMA + dw * (10.0 + za * afa)
+    gb = (0.41 * GAMMA) * (Mb + zb) * afb + 0.5 * GAMMA + dw * (10.0 + zb * afb)
+    ha, hb = float(h[ia]), float(h[ib])
+    dot = a0 * b0 + a1 * b1
+    det = a0 * b1 - a1 * b0
+    if not (det > 0 and abs(dot) < 1.0 - R_FAR and abs(ha) < H_MAX and abs(hb) < H_MAX and ha != 0 and hb != 0):
+        return None
+    r = dot
+    x, y = hb * a1 - ha * b1, ha * b0 - hb * a0
+    apex = math.sqrt(x * x + y * y) / det
+    mid = _owen_one(ha, hb, r)
+    top = abs(r) + R_ERR
+    rerr = R_ERR / (2.0 * np.pi * math.sqrt((1.0 - top) * (1.0 + top))) * (1 + 1e-6)
+    qa, qb = float(q[ia]), float(q[ib])
+    dens = 1.0 / (2 * np.pi * math.sqrt(1.0 - r * r))
+    turn = (np.pi / 2) * kappa * RAW_TURN_ERR
+    allow = (3 * TERM_ERR + FLOOR + 8 * EPS * (1 + qa + qb) + 4 * EPS * dens + 1.2 * (ga + gb)
+             + 1.6 * gmax + 2 * turn * (1 / np.pi + 0.4 * apex) + rerr)
+    p_lo = 1.0 - (qa + qb - mid) - allow
+    q_lo = qa + qb - mid - allow
+    if not (math.isfinite(p_lo) and math.isfinite(q_lo)):
+        return None
+    lit_fail = np.minimum(q + gmax, 1.0)[None]
+    conj_fail = lit_fail if lc.starts is None else np.minimum(np.add.reduceat(lit_fail, lc.starts, axis=1), 1.0)
+    return (np.array([min(max(p_lo, 0.0), 1.0)]), np.array([min(max(q_lo, 0.0), 1.0)]), conj_fail,
+            np.ones(1, dtype=bool))
+
+
+def _owen_one(h: float, k: float, r: float) -> float:
+    """bvn.owen_lower for one nonzero finite (h, k) and |r| < 1, on Python floats (the same operations)."""
+    if r >= 0:
+        m = 1.0 - r
+        s = math.sqrt(m * (2.0 - m))
+        ah, ak = ((k - h) / h + m) / s, ((h - k) / k + m) / s
+    else:
+        m = 1.0 + r
+        s = math.sqrt(m * (2.0 - m))
+        ah, ak = ((k + h) / h - m) / s, ((h + k) / k - m) / s
+    beta = 0.5 if (h < 0 < k) or (k < 0 < h) else 0.0
+    return float(0.5 * ndtr(h) + 0.5 * ndtr(k) - owens_t(h, ah) - owens_t(k, ak) - beta)
