@@ -66,6 +66,7 @@ KAPPA_MAX = 1e3  # covariances whose normal map is worse conditioned take the ge
 RHO_MARGIN = 1e-10  # as planar: |rho| closer to 1 is degenerate (the general path says so)
 GAMMA = 3e-15  # as planar: the relative rounding of one standardisation
 _BIG, _TINY = 1e100, 1e-100  # the moderate range (as planar)
+Num = float | np.ndarray  # a row's scalar: a Python float (one row) or a (B, 1) array (a batch)
 R_FAR = 1e-6  # ends with |r| closer to 1 (a wedge of nearly 0 or pi) take the general path
 
 
@@ -121,60 +122,81 @@ def lean_cone(lc: LeanCone, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
         ordered = _ends(lc, c0, c1)
         if ordered is None:
             return None
-        ok, ia, ib = ordered
+        ok, ia, ib, lo, axis = ordered
         S00, S01, S11 = sm[:, 0], sm[:, 1], sm[:, 2]
         ok &= (S00 > 0) & (S11 > 0) & _moderate(sm)
         s0, s1 = np.sqrt(np.where(ok, S00, 1.0)), np.sqrt(np.where(ok, S11, 1.0))
         rho = S01 / s0 / s1
-        ok &= np.abs(rho) < 1.0 - RHO_MARGIN
+        ar = np.abs(rho)
+        ok &= ar < 1.0 - RHO_MARGIN
         rho = np.where(ok, rho, 0.0)
+        ar = np.where(ok, ar, 0.0)
         zm0, zm1 = np.where(ok, sm[:, 3] / s0, 0.0), np.where(ok, sm[:, 4] / s1, 0.0)
         k = np.sqrt(1 - rho * rho)
-        # the whitening, as planar_full (moderate: no scaling), of every literal: the explain list's Phi(-g_j)
-        u0, u1 = c0 * s0[:, None], c1 * s1[:, None]
-        w0, w1 = u0 + rho[:, None] * u1, k[:, None] * u1
-        f = (lc.eps if lc.sign == 0.0 else lc.sign) / np.hypot(w0, w1)  # the literal's sign over its sd
-        uz0, uz1 = u0 * zm0[:, None], u1 * zm1[:, None]
-        h = (uz0 + uz1) * f  # -g_j: literal j holds where v_j . xi < g_j
-        q = ndtr(h)  # Pr(literal j fails)
-        # max_j gerr_j, bounded by two maxima over the literals (module docstring (4))
-        ar = np.abs(rho)
-        az, af = np.abs(uz0) + np.abs(uz1), np.abs(f)
-        tmax, fmax = (az * af).max(axis=1), af.max(axis=1)
+        sg = 1.0 if lc.sign == 0.0 else lc.sign
+        w0, w1, inv, h, q, az, t = _literals(lc, c0, c1, s0[:, None], s1[:, None], rho[:, None], k[:, None],
+                                             (sg * zm0)[:, None], (sg * zm1)[:, None])
+        tmax = t.max(axis=1)
+        fmax = 1.0 / (np.sqrt(1.0 - ar) * lo * np.where(axis == 0, s0, s1)) * (1 + 1e-9)
         dw = 4 * EPS / (1.0 - ar) + 4 * EPS
-        gmax = ((0.41 * GAMMA) * (M.max(axis=1) * fmax + tmax) + 0.5 * GAMMA + dw * (10.0 + tmax)) * (1 + 1e-9)
+        gmax = ((0.41 * GAMMA) * (M.max(axis=1) * fmax + tmax) + 0.5 * GAMMA
+                + dw * (10.0 + tmax)) * (1 + 1e-9)
         # the two ends: their whitened unit normals, offsets, failures and allowances (as planar_full)
         pair = np.stack([ia, ib], axis=1) + (np.arange(B) * n)[:, None]  # (B, 2) flat indices
-        fp = f.ravel()[pair]
+        fp = inv.ravel()[pair] * (lc.eps[np.stack([ia, ib], axis=1)] if lc.sign == 0.0 else lc.sign)
         va0, va1 = w0.ravel()[pair] * fp, w1.ravel()[pair] * fp  # (B, 2): columns a, b
-        azp, afp = az.ravel()[pair], af.ravel()[pair]
+        azp, afp = az.ravel()[pair], inv.ravel()[pair]
         Mp = M.ravel()[pair] if M.shape[1] > 1 else M
         gerr = (0.41 * GAMMA) * (Mp + azp) * afp + 0.5 * GAMMA + dw[:, None] * (10.0 + azp * afp)
         hp, qp = h.ravel()[pair], q.ravel()[pair]
         kappa = (s0 / s1 + s1 / s0) / k * 1.01
         ok &= (kappa <= KAPPA_MAX) & np.isfinite(gmax)
         p_lo, q_lo, ok = _wedge(ok, va0, va1, hp, qp, gerr, gmax, kappa)
-        lit_fail = np.minimum(q + gmax[:, None], 1.0)
+        lit_fail = np.minimum(q + gmax[:, None], 1.0, out=q)
     conj_fail = lit_fail if lc.starts is None else np.minimum(np.add.reduceat(lit_fail, lc.starts, axis=1), 1.0)
     if not ok.any():
         return None
     return p_lo, q_lo, conj_fail, ok
 
 
+def _literals(lc: LeanCone, c0: np.ndarray, c1: np.ndarray, s0: Num, s1: Num, rho: Num, k: Num, zm0: Num,
+              zm1: Num) -> tuple[np.ndarray, ...]:
+    """Every literal's whitening, as planar_full's (moderate: no scaling), for rows of c0, c1 with the rows'
+    scalars (Python floats for one row, (B, 1) arrays for a batch: the same operations either way).
+    zm0, zm1 carry the common sign of the literals (when there is one). Returns w0, w1 (the whitened
+    normals unnormalised), 1 / sd, h = -g (the literal holds where v . xi < g), q = Phi(h) (its failure),
+    az = |u_0 zm_0| + |u_1 zm_1| and az / sd."""
+    u0, u1 = c0 * s0, c1 * s1
+    w0 = rho * u1
+    w0 += u0
+    w1 = k * u1
+    sd = w0 * w0
+    sd += w1 * w1
+    inv = np.divide(1.0, np.sqrt(sd, out=sd), out=sd)
+    uz0 = np.multiply(u0, zm0, out=u0)
+    uz1 = np.multiply(u1, zm1, out=u1)
+    h = uz0 + uz1
+    h *= inv if lc.sign != 0.0 else lc.eps * inv
+    q = ndtr(h)
+    az = np.abs(uz0, out=uz0)
+    az += np.abs(uz1, out=uz1)
+    return w0, w1, inv, h, q, az, az * inv
+
+
 def _ends(lc: LeanCone, c0: np.ndarray, c1: np.ndarray) \
-        -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """Per row: whether the raw normals share a strict sign in one coordinate (and have moderate magnitudes),
-    and the clockwise and counter-clockwise ends of their arc."""
+        -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """Per row: whether the raw normals share a strict sign in one coordinate (with moderate magnitudes), the
+    clockwise and counter-clockwise ends of their arc, min |c| in that coordinate, and the coordinate."""
     n0, n1 = (c0 * lc.eps, c1 * lc.eps) if lc.sign == 0.0 else (c0, c1)  # a common sign: the same ends
     lo0, hi0 = n0.min(axis=1), n0.max(axis=1)
     pos0 = lo0 > 0
     ax0 = pos0 | (hi0 < 0)
-    lo1, hi1 = n1.min(axis=1), n1.max(axis=1)
     if ax0.all():
         key = n1 / n0  # tan of the turn from the axis (+-e_0), increasing counter-clockwise
         lo, hi = np.where(pos0, lo0, -hi0), np.where(pos0, hi0, -lo0)  # min and max |n_0|
-        other = np.maximum(hi1, -lo1)
+        axis = np.zeros(len(ax0), dtype=np.int64)
     else:
+        lo1, hi1 = n1.min(axis=1), n1.max(axis=1)
         pos1 = lo1 > 0
         ax1 = pos1 | (hi1 < 0)
         if not (ax0 | ax1).any():
@@ -182,10 +204,14 @@ def _ends(lc: LeanCone, c0: np.ndarray, c1: np.ndarray) \
         key = np.where(ax0[:, None], n1 / n0, -n0 / n1)  # (+-e_1: tan is -n_0 / n_1)
         lo = np.where(ax0, np.where(pos0, lo0, -hi0), np.where(pos1, lo1, -hi1))
         hi = np.where(ax0, np.where(pos0, hi0, -lo0), np.where(pos1, hi1, -lo1))
-        other = np.where(ax0, np.maximum(hi1, -lo1), np.maximum(hi0, -lo0))
+        axis = np.where(ax0, 0, 1)
         ax0 = ax0 | ax1
+    ia, ib = key.argmin(axis=1), key.argmax(axis=1)
+    rows = np.arange(len(ia))
+    # the other coordinate is at most max |key| times max |axis coordinate| (the ends hold the key's extremes)
+    other = np.maximum(np.abs(key[rows, ia]), np.abs(key[rows, ib])) * hi * (1 + 4 * EPS)
     ok = ax0 & (lo > _TINY) & (hi < _BIG) & (other < _BIG)
-    return ok, key.argmin(axis=1), key.argmax(axis=1)
+    return ok, ia, ib, lo, axis
 
 
 def _wedge(ok: np.ndarray, va0: np.ndarray, va1: np.ndarray, hp: np.ndarray, qp: np.ndarray, gerr: np.ndarray,
@@ -222,17 +248,18 @@ def _lean_one(lc: LeanCone, c0: np.ndarray, c1: np.ndarray, sm: np.ndarray, M: n
     path's handling: that path then decides the row)."""
     n0, n1 = (c0 * lc.eps, c1 * lc.eps) if lc.sign == 0.0 else (c0, c1)
     lo0, hi0 = float(n0.min()), float(n0.max())
-    lo1, hi1 = float(n1.min()), float(n1.max())
-    if lo0 > 0 or hi0 < 0:
-        with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"):
+        if lo0 > 0 or hi0 < 0:
             key = n1 / n0
-        lo, hi, other = (lo0, hi0, max(hi1, -lo1)) if lo0 > 0 else (-hi0, -lo0, max(hi1, -lo1))
-    elif lo1 > 0 or hi1 < 0:
-        with np.errstate(all="ignore"):
+            lo, hi, s_axis = (lo0, hi0, 0) if lo0 > 0 else (-hi0, -lo0, 0)
+        else:
+            lo1, hi1 = float(n1.min()), float(n1.max())
+            if not (lo1 > 0 or hi1 < 0):
+                return None
             key = -n0 / n1
-        lo, hi, other = (lo1, hi1, max(hi0, -lo0)) if lo1 > 0 else (-hi1, -lo1, max(hi0, -lo0))
-    else:
-        return None
+            lo, hi, s_axis = (lo1, hi1, 1) if lo1 > 0 else (-hi1, -lo1, 1)
+    ia, ib = int(key.argmin()), int(key.argmax())
+    other = max(abs(float(key[ia])), abs(float(key[ib]))) * hi * (1 + 4 * EPS)
     S00, S01, S11, m0, m1 = (float(x) for x in sm)
     if not (lo > _TINY and hi < _BIG and other < _BIG and S00 > 0 and S11 > 0
             and all(abs(x) < _BIG and (abs(x) > _TINY or x == 0) for x in (S00, S01, S11, m0, m1))):
@@ -247,23 +274,19 @@ def _lean_one(lc: LeanCone, c0: np.ndarray, c1: np.ndarray, sm: np.ndarray, M: n
     kappa = (s0 / s1 + s1 / s0) / k * 1.01
     if not kappa <= KAPPA_MAX:
         return None
-    ia, ib = int(key.argmin()), int(key.argmax())
+    sg = 1.0 if lc.sign == 0.0 else lc.sign
     with np.errstate(all="ignore"):
-        u0, u1 = c0 * s0, c1 * s1
-        w0, w1 = u0 + rho * u1, k * u1
-        f = (lc.eps if lc.sign == 0.0 else lc.sign) / np.hypot(w0, w1)
-        uz0, uz1 = u0 * zm0, u1 * zm1
-        h = (uz0 + uz1) * f
-    q = ndtr(h)
-    az, af = np.abs(uz0) + np.abs(uz1), np.abs(f)
-    tmax, fmax = float((az * af).max()), float(af.max())
+        w0, w1, inv, h, q, az, t = _literals(lc, c0, c1, s0, s1, rho, k, sg * zm0, sg * zm1)
+    fmax = 1.0 / (math.sqrt(1.0 - ar) * lo * (s0 if s_axis == 0 else s1)) * (1 + 1e-9)
     dw = 4 * EPS / (1.0 - ar) + 4 * EPS
+    tmax = float(t.max())
     gmax = ((0.41 * GAMMA) * (float(M.max()) * fmax + tmax) + 0.5 * GAMMA + dw * (10.0 + tmax)) * (1 + 1e-9)
     if not math.isfinite(gmax):
         return None
-    fa, fb = float(f[ia]), float(f[ib])
+    afa, afb = float(inv[ia]), float(inv[ib])
+    fa, fb = (afa * float(lc.eps[ia]), afb * float(lc.eps[ib])) if lc.sign == 0.0 else (afa * sg, afb * sg)
     a0, b0, a1, b1 = float(w0[ia]) * fa, float(w0[ib]) * fb, float(w1[ia]) * fa, float(w1[ib]) * fb
-    za, zb, afa, afb = float(az[ia]), float(az[ib]), float(af[ia]), float(af[ib])
+    za, zb = float(az[ia]), float(az[ib])
     Ma, Mb = (float(M[ia]), float(M[ib])) if len(M) > 1 else (float(M[0]), float(M[0]))
     ga = (0.41 * GAMMA) * (Ma + za) * afa + 0.5 * GAMMA + dw * (10.0 + za * afa)
     gb = (0.41 * GAMMA) * (Mb + zb) * afb + 0.5 * GAMMA + dw * (10.0 + zb * afb)
@@ -287,7 +310,7 @@ def _lean_one(lc: LeanCone, c0: np.ndarray, c1: np.ndarray, sm: np.ndarray, M: n
     q_lo = qa + qb - mid - allow
     if not (math.isfinite(p_lo) and math.isfinite(q_lo)):
         return None
-    lit_fail = np.minimum(q + gmax, 1.0)[None]
+    lit_fail = np.minimum(q + gmax, 1.0, out=q)[None]
     conj_fail = lit_fail if lc.starts is None else np.minimum(np.add.reduceat(lit_fail, lc.starts, axis=1), 1.0)
     return (np.array([min(max(p_lo, 0.0), 1.0)]), np.array([min(max(q_lo, 0.0), 1.0)]), conj_fail,
             np.ones(1, dtype=bool))
