@@ -263,3 +263,20 @@ def test_figure1_at_length_takes_the_lean_path() -> None:
     assert lean is not None and lean[3][0]
     r = FIG1.query(p)
     assert r.upper_bound - r.lower_bound < 1e-12 and r.method == "exact-polygon"
+
+
+def test_chunked_batch_equals_one_chunk(monkeypatch: pytest.MonkeyPatch) -> None:
+    import psp_lang.inference.lean_cone as lean_mod
+
+    rng = np.random.default_rng(9)
+    ps = [fig1_params(40, rng) for _ in range(7)]
+    ps[3]["Sigma"] = np.array([[1.0, 0.0], [0.0, 1e-8]])  # a row left to the full path
+    info, vals = _vals(FIG1, ps)
+    assert info.lean is not None
+    whole = lean_cone(info.lean, vals)
+    monkeypatch.setattr(lean_mod, "CHUNK", 100)  # chunks of 2 rows, the last one of 1
+    parts = lean_cone(info.lean, vals)
+    assert whole is not None and parts is not None and not whole[3][3] and whole[3].sum() == 6
+    for a, b in zip(whole, parts):
+        assert np.array_equal(a, b)
+    assert all(np.array_equal(a, b) for a, b in zip(planar_bounds(info, vals), planar_bounds(info, vals)))

@@ -66,6 +66,7 @@ KAPPA_MAX = 1e3  # covariances whose normal map is worse conditioned take the ge
 RHO_MARGIN = 1e-10  # as planar: |rho| closer to 1 is degenerate (the general path says so)
 GAMMA = 3e-15  # as planar: the relative rounding of one standardisation
 _BIG, _TINY = 1e100, 1e-100  # the moderate range (as planar)
+CHUNK = 65536  # doubles per (rows, literals) table of a chunk of a batch (about 0.5 MB)
 Num = float | np.ndarray  # a row's scalar: a Python float (one row) or a (B, 1) array (a batch)
 R_FAR = 1e-6  # ends with |r| closer to 1 (a wedge of nearly 0 or pi) take the general path
 
@@ -108,7 +109,23 @@ def _moderate(x: np.ndarray) -> np.ndarray:
 
 def lean_cone(lc: LeanCone, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """(p_lo, q_lo, conj_fail, ok) per row of vals, certified where ok (see the module docstring); None when
-    no row qualifies."""
+    no row qualifies. A large batch is taken in chunks of rows whose tables stay in cache (every operation is
+    per row, so the numbers do not depend on the chunking)."""
+    B, n = vals.shape[0], len(lc.c0)
+    step = max(1, CHUNK // n)
+    if B <= step:
+        return _lean_rows(lc, vals)
+    parts = [_lean_rows(lc, vals[s:s + step]) for s in range(0, B, step)]
+    if all(p is None for p in parts):
+        return None
+    conj = n if lc.starts is None else len(lc.starts)
+    full = [p if p is not None else (np.zeros(m), np.zeros(m), np.ones((m, conj)), np.zeros(m, dtype=bool))
+            for p, m in zip(parts, (min(step, B - s) for s in range(0, B, step)))]
+    return tuple(np.concatenate([p[i] for p in full]) for i in range(4))  # type: ignore[return-value]
+
+
+def _lean_rows(lc: LeanCone, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """lean_cone on one chunk of rows."""
     B = vals.shape[0]
     c0, c1 = vals.take(lc.c0, axis=1), vals.take(lc.c1, axis=1)  # (B, n)
     sm = vals.take(lc.small, axis=1)  # (B, 5): S00, S01, S11, mu0, mu1
