@@ -127,14 +127,16 @@ def lean_cone(lc: LeanCone, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
 def _lean_rows(lc: LeanCone, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """lean_cone on one chunk of rows."""
     B = vals.shape[0]
+    if B == 1:
+        v = vals[0]
+        with np.errstate(all="ignore"):
+            one = _lean_one(lc, v.take(lc.c0), v.take(lc.c1), v.take(lc.small), np.abs(v.take(lc.mag)))
+        if one is not None:
+            return one
     c0, c1 = vals.take(lc.c0, axis=1), vals.take(lc.c1, axis=1)  # (B, n)
     sm = vals.take(lc.small, axis=1)  # (B, 5): S00, S01, S11, mu0, mu1
     M = np.abs(vals.take(lc.mag, axis=1))  # (B, n) or (B, 1)
     n = c0.shape[1]
-    if B == 1:
-        one = _lean_one(lc, c0[0], c1[0], sm[0], M[0])
-        if one is not None:
-            return one
     with np.errstate(all="ignore"):
         ordered = _ends(lc, c0, c1)
         if ordered is None:
@@ -260,24 +262,23 @@ def _wedge(ok: np.ndarray, va0: np.ndarray, va1: np.ndarray, hp: np.ndarray, qp:
 
 def _lean_one(lc: LeanCone, c0: np.ndarray, c1: np.ndarray, sm: np.ndarray, M: np.ndarray) \
         -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-    """lean_cone for one row, its per-row arithmetic on Python floats (the same operations in the same order,
-    so the same numbers, as the batch path; None where any check fails or an edge case would need the batch
-    path's handling: that path then decides the row)."""
+    """lean_cone for one row (under the caller's errstate), its per-row arithmetic on Python floats (the same
+    operations in the same order, so the same numbers, as the batch path; None where any check fails or an
+    edge case would need the batch path's handling: that path then decides the row)."""
     n0, n1 = (c0 * lc.eps, c1 * lc.eps) if lc.sign == 0.0 else (c0, c1)
     lo0, hi0 = float(n0.min()), float(n0.max())
-    with np.errstate(all="ignore"):
-        if lo0 > 0 or hi0 < 0:
-            key = n1 / n0
-            lo, hi, s_axis = (lo0, hi0, 0) if lo0 > 0 else (-hi0, -lo0, 0)
-        else:
-            lo1, hi1 = float(n1.min()), float(n1.max())
-            if not (lo1 > 0 or hi1 < 0):
-                return None
-            key = -n0 / n1
-            lo, hi, s_axis = (lo1, hi1, 1) if lo1 > 0 else (-hi1, -lo1, 1)
+    if lo0 > 0 or hi0 < 0:
+        key = n1 / n0
+        lo, hi, s_axis = (lo0, hi0, 0) if lo0 > 0 else (-hi0, -lo0, 0)
+    else:
+        lo1, hi1 = float(n1.min()), float(n1.max())
+        if not (lo1 > 0 or hi1 < 0):
+            return None
+        key = -n0 / n1
+        lo, hi, s_axis = (lo1, hi1, 1) if lo1 > 0 else (-hi1, -lo1, 1)
     ia, ib = int(key.argmin()), int(key.argmax())
     other = max(abs(float(key[ia])), abs(float(key[ib]))) * hi * (1 + 4 * EPS)
-    S00, S01, S11, m0, m1 = (float(x) for x in sm)
+    S00, S01, S11, m0, m1 = sm.tolist()
     if not (lo > _TINY and hi < _BIG and other < _BIG and S00 > 0 and S11 > 0
             and all(abs(x) < _BIG and (abs(x) > _TINY or x == 0) for x in (S00, S01, S11, m0, m1))):
         return None
@@ -292,12 +293,11 @@ def _lean_one(lc: LeanCone, c0: np.ndarray, c1: np.ndarray, sm: np.ndarray, M: n
     if not kappa <= KAPPA_MAX:
         return None
     sg = 1.0 if lc.sign == 0.0 else lc.sign
-    with np.errstate(all="ignore"):
-        w0, w1, inv, h, q, az, t = _literals(lc, c0, c1, s0, s1, rho, k, sg * zm0, sg * zm1)
+    w0, w1, inv, h, q, az, t = _literals(lc, c0, c1, s0, s1, rho, k, sg * zm0, sg * zm1)
     fmax = 1.0 / (math.sqrt(1.0 - ar) * lo * (s0 if s_axis == 0 else s1)) * (1 + 1e-9)
     dw = 4 * EPS / (1.0 - ar) + 4 * EPS
     tmax = float(t.max())
-    gmax = ((0.41 * GAMMA) * (float(M.max()) * fmax + tmax) + 0.5 * GAMMA + dw * (10.0 + tmax)) * (1 + 1e-9)
+    gmax = ((0.41 * GAMMA) * ((float(M[0]) if len(M) == 1 else float(M.max())) * fmax + tmax) + 0.5 * GAMMA + dw * (10.0 + tmax)) * (1 + 1e-9)
     if not math.isfinite(gmax):
         return None
     afa, afb = float(inv[ia]), float(inv[ib])
