@@ -280,3 +280,41 @@ def test_chunked_batch_equals_one_chunk(monkeypatch: pytest.MonkeyPatch) -> None
     for a, b in zip(whole, parts):
         assert np.array_equal(a, b)
     assert all(np.array_equal(a, b) for a, b in zip(planar_bounds(info, vals), planar_bounds(info, vals)))
+
+
+def _bvn_truth(h: float, k: float, r: float) -> float:
+    with mp.workdps(30):
+        hh, kk, rr = mp.mpf(h), mp.mpf(k), mp.mpf(r)
+        s = mp.sqrt(1 - rr * rr)
+        cuts = sorted({mp.mpf(-40), min(hh, mp.mpf(0)), kk / rr if rr != 0 else mp.mpf(0)})
+        return float(mp.quad(lambda x: mp.npdf(x) * mp.ncdf((kk - rr * x) / s), [-mp.inf] + [c for c in cuts if c < hh]
+                             + [hh]))
+
+
+def test_owen_formula_within_term_err_and_the_one_row_twin_equal() -> None:
+    """The lean path's BVN (Owen's formula) against 30-digit quadrature on its domain (|r| < 1 - 1e-6, offsets
+    clipped to 40), including tiny, zero, opposite and far offsets; the one-row twin gives the same double."""
+    from psp_lang.inference.bvn import owen_lower
+    from psp_lang.inference.lean_cone import _owen_one
+    from psp_lang.inference.polygon import TERM_ERR
+
+    rng = np.random.default_rng(0)
+    cases = [(0.0, 1.0, 0.5), (0.0, -1.0, -0.5), (1e-300, 1.0, 0.3), (-1e-300, 2.0, -0.7), (0.0, 0.0, 0.9),
+             (5.0, -5.0, -0.999999), (39.9, 39.9, 0.99), (-39.9, -39.9, 0.5), (-8.0, -8.0, 0.999998),
+             (3.0, -3.0000001, -0.9999989)]
+    cases += [(float(rng.normal() * 3), float(rng.uniform(-39, 39)), float(r))
+              for r in rng.uniform(-1, 1, size=6) * (1 - 1e-6)]
+    for h, k, r in cases:
+        got = float(owen_lower(np.array([h]), np.array([k]), np.array([r]))[0])
+        assert abs(got - _bvn_truth(h, k, r)) < TERM_ERR / 10, (h, k, r)
+        if h != 0 and k != 0:
+            assert _owen_one(h, k, r) == got
+
+
+def test_far_offsets_are_clipped_not_refused() -> None:
+    p = _fig1(_base_x(), mu=(60.0, 0.0), S=((1.0, 0.0), (0.0, 1.0)))  # every literal 60 sd from failing
+    info, vals = _setup(FIG1, p)
+    lean = lean_cone(info.lean, vals) if info.lean is not None else None
+    assert lean is not None and lean[3][0] and lean[0][0] > 1.0 - 1e-11 and lean[1][0] == 0.0
+    two = lean_cone(info.lean, np.concatenate([vals, vals]))
+    assert two is not None and all(np.array_equal(a[0], b[0]) for a, b in zip(lean, two))

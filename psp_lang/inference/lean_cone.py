@@ -18,7 +18,8 @@ operations). The two ends get ``planar_full``'s whitening (same operations, so t
 per-literal allowance ``gerr``) and ``polygon.cone_measure``'s measure and allowances:
 ``Pr = 1 - Phi(-g_a) - Phi(-g_b) + BVN(fail_a, fail_b; r)``, ``3 TERM_ERR + FLOOR``, ``rho``'s rounding
 (``4 eps phi_2``), ``1.2 (gerr_a + gerr_b)`` and ``1.6 max_j gerr_j`` (the program's own rounding of the
-other lines). The BVN is Owen's formula (``bvn.owen_lower``, within ``TERM_ERR``), and ``r``'s rounding
+other lines). The BVN is Owen's formula (``bvn.owen_lower``, within ``TERM_ERR``; offsets clipped to
+``+-H_MAX``, which moves it by < 1e-340, as ``bvn``), and ``r``'s rounding
 ``R_ERR`` moves it by at most ``R_ERR / (2 pi sqrt(1 - (|r| + R_ERR)^2))`` (the density's bound over the
 interval; as ``bvn_bracket``, without its exponential factor, which is <= 1). A one-row query does the
 per-row arithmetic on Python floats with the same IEEE operations in the same order, and the same ufuncs
@@ -241,11 +242,12 @@ def _wedge(ok: np.ndarray, va0: np.ndarray, va1: np.ndarray, hp: np.ndarray, qp:
     ha, hb = hp[:, 0], hp[:, 1]  # -g of each end
     dot = a0 * b0 + a1 * b1
     det = a0 * b1 - a1 * b0  # sin of the arc from a to b (> 0: the whitening keeps the orientation)
-    ok = ok & (det > 0) & (np.abs(dot) < 1.0 - R_FAR) & (np.abs(ha) < H_MAX) & (np.abs(hb) < H_MAX)
+    ok = ok & (det > 0) & (np.abs(dot) < 1.0 - R_FAR)
     r = np.where(ok, dot, 0.0)
     x, y = hb * a1 - ha * b1, ha * b0 - hb * a0  # the apex (its distance from the mean)
     apex = np.sqrt(x * x + y * y) / np.where(ok, det, 1.0)
-    mid = owen_lower(np.where(ok, ha, 0.0), np.where(ok, hb, 0.0), r)  # Pr(both fail)
+    # Pr(both fail); offsets beyond +-H_MAX clipped (moves it by < 4 Phi(-40) < 1e-340, as bvn)
+    mid = owen_lower(np.where(ok, np.clip(ha, -H_MAX, H_MAX), 0.0), np.where(ok, np.clip(hb, -H_MAX, H_MAX), 0.0), r)
     # r known to within R_ERR: dPr/dr is the density phi_2 <= 1 / (2 pi sqrt(1 - rho^2)) over the interval
     top = np.abs(r) + R_ERR
     rerr = R_ERR / (2.0 * np.pi * np.sqrt((1.0 - top) * (1.0 + top))) * (1 + 1e-6)
@@ -310,12 +312,12 @@ def _lean_one(lc: LeanCone, c0: np.ndarray, c1: np.ndarray, sm: np.ndarray, M: n
     ha, hb = float(h[ia]), float(h[ib])
     dot = a0 * b0 + a1 * b1
     det = a0 * b1 - a1 * b0
-    if not (det > 0 and abs(dot) < 1.0 - R_FAR and abs(ha) < H_MAX and abs(hb) < H_MAX and ha != 0 and hb != 0):
+    if not (det > 0 and abs(dot) < 1.0 - R_FAR and ha != 0 and hb != 0):
         return None
     r = dot
     x, y = hb * a1 - ha * b1, ha * b0 - hb * a0
     apex = math.sqrt(x * x + y * y) / det
-    mid = _owen_one(ha, hb, r)
+    mid = _owen_one(min(max(ha, -H_MAX), H_MAX), min(max(hb, -H_MAX), H_MAX), r)
     top = abs(r) + R_ERR
     rerr = R_ERR / (2.0 * np.pi * math.sqrt((1.0 - top) * (1.0 + top))) * (1 + 1e-6)
     qa, qb = float(q[ia]), float(q[ib])
