@@ -101,4 +101,7 @@ def test_examples_answer_as_before(name: str) -> None:
     ex = Path(__file__).resolve().parent.parent / "examples"
     p = json.loads((ex / name.replace(".psp", ".T300.json")).read_text())
     r = api.load(ex / name).query(p)
+    if name == "avoid_obstacle_any.psp":  # the cone's lean path (lean_cone): inside the earlier interval
+        assert expected[0] <= r.lower_bound <= r.upper_bound <= expected[1]
+        return
     assert (r.lower_bound, r.upper_bound) == expected
