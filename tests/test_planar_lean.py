@@ -318,3 +318,31 @@ def test_far_offsets_are_clipped_not_refused() -> None:
     assert lean is not None and lean[3][0] and lean[0][0] > 1.0 - 1e-11 and lean[1][0] == 0.0
     two = lean_cone(info.lean, np.concatenate([vals, vals]))
     assert two is not None and all(np.array_equal(a[0], b[0]) for a, b in zip(lean, two))
+
+
+THR = """bool F(double[,] x, double[] t, double[2] Mu, double[2,2] Sigma)
+{
+  w = Gaussian(Mu, Sigma);
+  bool ok = True;
+  for (int i = 0; i < x.GetLength(0); i++)
+  {
+    ok = ok && ((w[0]*x[i,0] + w[1]*x[i,1]) > t[i]);
+  }
+  return ok;
+}
+"""
+
+
+def test_thresholds_are_checked_per_row() -> None:
+    prog = psp_lang.load(source=THR)
+    x = _base_x(20)
+    zero = dict(_fig1(x), t=np.zeros(20))
+    one = dict(_fig1(x), t=np.where(np.arange(20) == 7, 0.3, 0.0))
+    info, vals = _vals(prog, [zero, one])
+    lean = lean_cone(info.lean, vals) if info.lean is not None else None
+    assert lean is not None and lean[3].tolist() == [True, False]
+    pb, full = planar_bounds(info, vals), planar_full(info, vals)
+    for a, b in zip(pb, full):
+        assert np.array_equal(a[1], b[1])
+    assert abs(pb.p_lo[0] - full.p_lo[0]) < 1e-12
+    assert lean_cone(info.lean, vals[1:]) is None

@@ -1,8 +1,8 @@
-"""The lean path of a planar cone (every threshold the constant 0, as Figure 1's ``w . x_i > 0``): the two
+"""The lean path of a planar cone (every threshold 0, as Figure 1's ``w . x_i > 0``): the two
 binding constraints found on the raw coefficient directions, one bivariate normal per row.
 
 Input: a planar component (``planar``) whose literals are ``eps_i c_i . w < 0`` for a bivariate normal
-``w ~ N(mu, S)`` (``eps_i = -1`` for ``>``), every threshold the constant 0 (known at plan time). Output per
+``w ~ N(mu, S)`` (``eps_i = -1`` for ``>``), every threshold 0 (checked per row). Output per
 row: (p_lo, q_lo), per-conjunct failure upper bounds (the explain list) and a mask of the rows certified
 here; ``planar.planar_bounds`` sends the other rows to the general path (``planar_full``).
 
@@ -58,7 +58,6 @@ import numpy as np
 from scipy.special import ndtr, owens_t
 
 from .bvn import H_MAX, R_ERR, owen_lower
-from .det_eval import DetEval
 from .polygon import FLOOR, TERM_ERR
 
 EPS = float(np.finfo(float).eps)
@@ -82,24 +81,20 @@ class LeanCone:
     eps: np.ndarray  # (n,) +1 where the literal holds below 0, -1 above
     sign: float  # the common eps (0.0 when mixed)
     mag: np.ndarray  # (n,) or (1,) when every literal has the same rounding-magnitude node
+    thr: np.ndarray  # the distinct threshold nodes (the path needs every one 0)
     starts: np.ndarray | None  # the first literal of each conjunct (None: one literal each)
 
 
-def lean_cone_info(det: DetEval, coef: np.ndarray, thr: np.ndarray, eps: np.ndarray, mean: np.ndarray,
-                   cov: np.ndarray, mag: np.ndarray, conjuncts: int, starts: np.ndarray | None = None) \
-        -> LeanCone | None:
-    """The lean path's index arrays when every threshold is a constant 0 (no parameter, no computed node),
-    else None."""
+def lean_cone_info(coef: np.ndarray, thr: np.ndarray, eps: np.ndarray, mean: np.ndarray, cov: np.ndarray,
+                   mag: np.ndarray, conjuncts: int, starts: np.ndarray | None = None) -> LeanCone | None:
+    """The lean path's index arrays for a planar component of two or more literals (whether every threshold
+    is 0 is checked per query: a row whose thresholds are not takes the general path)."""
     if len(thr) < 2:
-        return None
-    computed = {int(i) for ids, _ in det.params.values() for i in ids}
-    computed.update(int(i) for _, ids, _ in det.steps for i in ids)
-    if any(int(t) in computed or det.base[int(t)] != 0.0 for t in set(thr.tolist())):
         return None
     sign = float(eps[0]) if np.all(eps == eps[0]) else 0.0
     mags = mag[:1] if np.all(mag == mag[0]) else mag
     return LeanCone(coef[:, 0].copy(), coef[:, 1].copy(), np.array([cov[0, 0], cov[0, 1], cov[1, 1], mean[0], mean[1]]),
-                    eps.astype(float), sign, mags.copy(), None if conjuncts == len(thr) else starts)
+                    eps.astype(float), sign, mags.copy(), np.unique(thr), None if conjuncts == len(thr) else starts)
 
 
 def _moderate(x: np.ndarray) -> np.ndarray:
@@ -130,10 +125,15 @@ def _lean_rows(lc: LeanCone, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     B = vals.shape[0]
     if B == 1:
         v = vals[0]
+        if not all(t == 0.0 for t in v.take(lc.thr).tolist()):  # (every threshold 0: a cone)
+            return None
         with np.errstate(all="ignore"):
             one = _lean_one(lc, v.take(lc.c0), v.take(lc.c1), v.take(lc.small), np.abs(v.take(lc.mag)))
         if one is not None:
             return one
+    zero = (vals.take(lc.thr, axis=1) == 0).all(axis=1)  # every threshold 0: a cone
+    if not zero.any():
+        return None
     c0, c1 = vals.take(lc.c0, axis=1), vals.take(lc.c1, axis=1)  # (B, n)
     sm = vals.take(lc.small, axis=1)  # (B, 5): S00, S01, S11, mu0, mu1
     M = np.abs(vals.take(lc.mag, axis=1))  # (B, n) or (B, 1)
@@ -143,6 +143,7 @@ def _lean_rows(lc: LeanCone, vals: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
         if ordered is None:
             return None
         ok, ia, ib, lo, axis = ordered
+        ok &= zero
         S00, S01, S11 = sm[:, 0], sm[:, 1], sm[:, 2]
         ok &= (S00 > 0) & (S11 > 0) & _moderate(sm)
         s0, s1 = np.sqrt(np.where(ok, S00, 1.0)), np.sqrt(np.where(ok, S11, 1.0))

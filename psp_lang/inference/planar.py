@@ -41,7 +41,7 @@ class PlanarInfo:
     cov: np.ndarray  # (2, 2) covariance nodes
     mag: np.ndarray  # (n,) nodes bounding the program's rounding of each comparison (Atom.mag)
     starts: np.ndarray  # (conjuncts,) the first literal of each conjunct (its literals are consecutive)
-    lean: LeanCone | None = None  # every threshold is the constant 0: the cone's lean path (``lean_cone``)
+    lean: LeanCone | None = None  # the cone's lean path (``lean_cone``), for rows whose thresholds are all 0
 
 
 class PlanarBounds(NamedTuple):
@@ -79,7 +79,7 @@ def planar_info(plan: Plan, formulas: list[Formula]) -> PlanarInfo | None:
     cov = np.array([[cov_node(plan, v1, v2) for v2 in vars_] for v1 in vars_], dtype=np.int64)
     mag = np.array([a.mag if a.mag >= 0 else zero for a in atoms], dtype=np.int64)
     return PlanarInfo(coef, thr, eps, mean, cov, mag, np.array(starts, dtype=np.int64),
-                      lean_cone_info(plan.det, coef, thr, eps, mean, cov, mag, len(starts),
+                      lean_cone_info(coef, thr, eps, mean, cov, mag, len(starts),
                                      np.array(starts, dtype=np.int64)))
 
 
