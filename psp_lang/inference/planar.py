@@ -7,6 +7,12 @@ like Figure 1's has two edges). Where the polygon code cannot certify a row, Hun
 literals sorted by angle (the cycle of angular neighbours minus its weakest edge, a spanning tree, nearly
 the best one for half-planes) serves instead; both are sound (see ``polygon`` and ``hunter``), and the
 rounding of the whitening is one allowance ``gerr`` per literal on its standardised threshold.
+
+A cone (every threshold 0, as Figure 1's ``w . x_i > 0``) first takes ``lean_cone``: the two binding
+constraints found on the raw coefficient directions (an angle margin for the rounding and the covariance's
+condition number; its module docstring has the proof), only they whitened and measured. Rows it does not
+certify (ill-conditioned covariance, near-parallel ends, no common sign, extreme magnitudes) take the general
+path here (``planar_full``).
 """
 
 from __future__ import annotations
