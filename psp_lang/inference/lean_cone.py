@@ -45,8 +45,8 @@ in (1e-100, 1e100) and the other's below 1e100, ``|u_j| >= |c_j,axis| s_axis >= 
 ``sd_j = |L_R^T u_j| >= sqrt(1 - |rho|) |u_j| >= 1e-155``: an underflowed product's absolute error (< 1e-320)
 is below 1e-160 of ``sd_j``, far inside ``0.5 gamma``; nothing overflows. (4) ``max_j gerr_j``
 (``planar_full``'s allowance with threshold 0) is at most ``0.41 gamma (max mag max |f| + max az|f|) +
-0.5 gamma + dw (10 + max az|f|)`` with ``az_j = |u_j0 zm_0| + |u_j1 zm_1|`` (taken 1e-9 larger for its own
-rounding); the explain list's ``Phi(-g_j) + max gerr`` is then an upper bound on each literal's failure.
+0.5 gamma + dw (10 + max az|f|)`` with ``az_j = |u_j0 zm_0| + |u_j1 zm_1|`` and ``max |f| = 1 / min sd_j <=
+1 / (sqrt(1 - |rho|) min |c_axis| s_axis)`` by (3) (each taken 1e-9 larger for its own rounding); the explain list's ``Phi(-g_j) + max gerr`` is then an upper bound on each literal's failure.
 """
 
 from __future__ import annotations
