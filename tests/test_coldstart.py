@@ -103,5 +103,7 @@ def test_examples_answer_as_before(name: str) -> None:
     r = api.load(ex / name).query(p)
     if name == "avoid_car_crash.psp":  # blocks' cheap corners (Phi(min) to 1e-19) round differently: same or tighter
         assert r.lower_bound >= expected[0] - 1e-12 and r.upper_bound <= expected[1] + 1e-12
+    elif name == "avoid_obstacle_any.psp":  # the cone's lean path (lean_cone): inside the earlier interval
+        assert expected[0] <= r.lower_bound <= r.upper_bound <= expected[1]
     else:
         assert (r.lower_bound, r.upper_bound) == expected
