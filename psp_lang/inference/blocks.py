@@ -34,11 +34,15 @@ coefficients times the Cholesky factor) and each event becomes  v.xi in [alpha, 
   Pr(F_s F_t) over the greedy subset of J and the Dawson-Sankoff bound 2 S1/(k+1) - 2 S2/(k(k+1)) (every
   k >= 1 is valid; upper bounds of the pairs are used in S2).
 
-One level only: conditioning on cells of one block (levels 1+) is not built here; a product grid of the
-two blocks' whitened planes was tried and was too weak for its cost (T = 300: upper 0.810 -> 0.787 in
-166 ms, no gain on the lower bound), and so was conditioning on cells of one block with Hunter's bound on
-the other block's union (lower 0.709 at 32 x 32 cells against level 0's 0.725), so the orchestrator does
-not refine this method.
+Levels 1+ (``condition_blocks``; two blocks and long windows only: at least COND_MIN_STEPS kept steps,
+else ``levels`` is 1): cells of one direction per block, the failures' union given the cell measured as a
+union of boxes in the two free directions (between an inner and an outer box per step), summed over the
+cells; finer cells and longer exact runs per level (COND_LEVELS). Level 1 tightens the upper bound
+(level 0's is only the best subset's Kounias / Dawson-Sankoff bound); the lower bound gains from level 3
+on (exact runs of the outer boxes). A level's rows that level 0 sent to the fallback get (0, 0) (their
+level-0 answer stands), and so do rows with fewer kept steps. Tried before and dropped: a product grid of
+the two whitened planes (T = 300: upper 0.810 -> 0.787 in 166 ms) and cells of one block with Hunter's
+bound on the other block's union (lower 0.709).
 
 Floating point. (1) The program computes each L in doubles: its comparison may differ from the exact one
 only where the exact L is within a rounding band of the threshold. As in ``planar``, the standardised
@@ -76,6 +80,7 @@ from scipy import special
 
 from .. import diagnostics as D
 from .bvn import NEAR_ONE, bvn_bracket
+from .condition_blocks import conditioned_fail
 from .covariance import cov_node
 from .formula import ORDER_OPS, SLACK, And, AtomRef, Formula, Kind, Not, nnf, tree_size
 from .methods import Bounds, Component, Context, PlanBounds
@@ -93,6 +98,11 @@ BAND_FACTOR = 1.5  # margin on the bands' mass (as planar's factor on its own)
 STEP_TOL = 1e-15  # absolute error allowed per interval probability
 PAIR_TOL = 4e-15  # absolute error allowed per rectangle probability (four corner terms)
 R_TOL = 2e-15  # absolute rounding error of a correlation v_s.v_t (unit vectors, a few ulps each)
+COND_MIN_STEPS = 40  # levels 1+ (conditioning) only for components with at least this many kept steps
+#: per conditioning level: about this many product cells, and the runs of the outer and inner unions
+#: (``condition_blocks``; an outer run of 1 is Hunter's chain over the boxes, cheap and only an upper bound)
+COND_LEVELS = ((16, (1, 8)), (64, (1, 8)), (64, (16, 8)), (144, (32, 8)))  # each about 2-5x the one before
+COND_MAX_WORK = 4_000_000  # cells x kept steps of one row's level at most (the level's arrays hold a few times that)
 
 
 @dataclass(frozen=True)
@@ -140,6 +150,13 @@ class BlocksMethod:
         p = np.zeros(B)
         q = np.zeros(B)
         stds, good = _standardise(self.st, vals)
+        if level > 0:  # the fallback's rows were answered at level 0 already: (0, 0) here
+            cells, group = COND_LEVELS[min(level, len(COND_LEVELS)) - 1]
+            for row in range(B):
+                s = stds[row]
+                if s is not None:
+                    p[row], q[row] = _conditioned(s, cells, group)
+            return np.clip(p, 0.0, 1.0), np.clip(q, 0.0, 1.0)
         for row in range(B):
             s = stds[row]
             if s is None:
@@ -234,7 +251,8 @@ def build(ctx: Context, comp: Component) -> BlocksMethod | None:
                       formula_only=True)
         return ctx.plan_bounds(sub)
 
-    return BlocksMethod(st, fallback, row_doubles=40 * n * K)
+    levels = 1 + len(COND_LEVELS) if K == 2 and n >= COND_MIN_STEPS else 1
+    return BlocksMethod(st, fallback, levels=levels, row_doubles=40 * n * K)
 
 
 def _failure_literals(plan: Plan, f: Formula) -> list[tuple[int, bool]] | None:
@@ -455,6 +473,16 @@ def _level0(s: _Std) -> tuple[float, float]:
         if len(J) >= 2:
             l_fail = max(l_fail, _subset_lower(J, ja, jb, phi[len(ii):], q_lo))
     return max(0.0, 1.0 - min(1.0, u_fail) - SLACK), max(0.0, l_fail - SLACK)
+
+
+def _conditioned(s: _Std, cells: int, group: tuple[int, int]) -> tuple[float, float]:
+    """(p_lo, q_lo) of one row by conditioning (``condition_blocks``); (0, 0) for a short window."""
+    q_hi = np.minimum(np.prod(np.minimum(s.P + STEP_TOL, 1.0), axis=1) + s.e, 1.0)
+    keep = np.flatnonzero(q_hi > NEGLIGIBLE)
+    if len(keep) < COND_MIN_STEPS or s.a.shape[1] != 2 or cells * len(keep) > COND_MAX_WORK:
+        return 0.0, 0.0  # (0, 0): the level adds nothing, the level-0 bound stands
+    lo, hi = conditioned_fail(s.v, s.a, s.b, q_hi, s.e, _order(s, keep, 0), cells, group)
+    return max(0.0, 1.0 - hi - SLACK), max(0.0, lo - SLACK)
 
 
 def _subset_lower(J: np.ndarray, a: np.ndarray, b: np.ndarray, phi: np.ndarray, q_lo: np.ndarray) -> float:
