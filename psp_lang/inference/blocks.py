@@ -80,7 +80,7 @@ from scipy import special
 
 from .. import diagnostics as D
 from .bvn import NEAR_ONE, bvn_bracket
-from .condition_blocks import conditioned_fail
+from .condition_blocks import exact_fail, self_gap
 from .covariance import cov_node
 from .formula import ORDER_OPS, SLACK, And, AtomRef, Formula, Kind, Not, nnf, tree_size
 from .methods import Bounds, Component, Context, PlanBounds
@@ -101,8 +101,8 @@ R_TOL = 2e-15  # absolute rounding error of a correlation v_s.v_t (unit vectors,
 COND_MIN_STEPS = 40  # levels 1+ (conditioning) only for components with at least this many kept steps
 #: per conditioning level: about this many product cells, and the runs of the outer and inner unions
 #: (``condition_blocks``; an outer run of 1 is Hunter's chain over the boxes, cheap and only an upper bound)
-COND_LEVELS = ((16, (1, 8)), (64, (1, 8)), (64, (16, 8)), (144, (32, 8)))  # each about 2-5x the one before
-COND_MAX_WORK = 4_000_000  # cells x kept steps of one row's level at most (the level's arrays hold a few times that)
+COND_LEVELS = (8, 32)  # conditioning cells per level (``condition_blocks.exact_fail``)
+COND_MAX_WORK = 40_000_000  # cells x kept steps^2 of one row's level at most (its sets' matrices, in passes)
 
 
 @dataclass(frozen=True)
@@ -151,11 +151,11 @@ class BlocksMethod:
         q = np.zeros(B)
         stds, good = _standardise(self.st, vals)
         if level > 0:  # the fallback's rows were answered at level 0 already: (0, 0) here
-            cells, group = COND_LEVELS[min(level, len(COND_LEVELS)) - 1]
+            cells = COND_LEVELS[min(level, len(COND_LEVELS)) - 1]
             for row in range(B):
                 s = stds[row]
                 if s is not None:
-                    p[row], q[row] = _conditioned(s, cells, group)
+                    p[row], q[row] = _conditioned(s, cells)
             return np.clip(p, 0.0, 1.0), np.clip(q, 0.0, 1.0)
         for row in range(B):
             s = stds[row]
@@ -475,13 +475,16 @@ def _level0(s: _Std) -> tuple[float, float]:
     return max(0.0, 1.0 - min(1.0, u_fail) - SLACK), max(0.0, l_fail - SLACK)
 
 
-def _conditioned(s: _Std, cells: int, group: tuple[int, int]) -> tuple[float, float]:
-    """(p_lo, q_lo) of one row by conditioning (``condition_blocks``); (0, 0) for a short window."""
+def _conditioned(s: _Std, cells: int) -> tuple[float, float]:
+    """(p_lo, q_lo) of one row by conditioning (``condition_blocks.exact_fail``); (0, 0) for a short window.
+    The block measured exactly is the one whose own union is nearer its chain value (``self_gap``)."""
     q_hi = np.minimum(np.prod(np.minimum(s.P + STEP_TOL, 1.0), axis=1) + s.e, 1.0)
     keep = np.flatnonzero(q_hi > NEGLIGIBLE)
-    if len(keep) < COND_MIN_STEPS or s.a.shape[1] != 2 or cells * len(keep) > COND_MAX_WORK:
+    if len(keep) < COND_MIN_STEPS or s.a.shape[1] != 2 or cells * len(keep) ** 2 > COND_MAX_WORK:
         return 0.0, 0.0  # (0, 0): the level adds nothing, the level-0 bound stands
-    lo, hi = conditioned_fail(s.v, s.a, s.b, q_hi, s.e, _order(s, keep, 0), cells, group)
+    gaps = [self_gap(s.v[o, g], s.a[o, g], s.b[o, g]) for g in range(2) for o in (_order(s, keep, g),)]
+    g = int(gaps[1] < gaps[0])
+    lo, hi = exact_fail(s.v, s.a, s.b, q_hi, s.e, _order(s, keep, g), g, cells)
     return max(0.0, 1.0 - hi - SLACK), max(0.0, lo - SLACK)
 
 

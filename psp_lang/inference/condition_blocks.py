@@ -60,6 +60,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
+from .bvn import bvn_bracket
+
 R = 8.3  # conditioning cells cover |U| <= R (the mass beyond, 2 Phi(-8.3) = 1e-16, counts as failure)
 TOL_W = 1e-13  # relative allowance of a box end (see the module docstring, (2))
 AREA_TOL = 3e-14  # absolute allowance per step of a cell's union area (see the module docstring, (3))
@@ -311,3 +313,196 @@ def _compact(X0: np.ndarray, X1: np.ndarray, Y0: np.ndarray, Y1: np.ndarray
     okc = np.take_along_axis(ok, o, 1)
     X0, X1, Y0, Y1 = (np.where(okc, np.take_along_axis(z, o, 1), 0.0) for z in (X0, X1, Y0, Y1))
     return X0, X1, Y0, Y1
+
+
+# --- one block exact, one conditioned in one direction (the levels' method since h/fig3long) -------------
+
+PAIR_TOL_E = 4e-15  # absolute error of one rectangle / orthant sum of the exact block (bvn_bracket's ends, ~1e-15 each)
+SET_TOL = 1e-14  # absolute allowance per step of one set's chain or sign-change sum (sums of |S| + gaps terms)
+PART_TOL = 2e-15  # absolute error of one elementary interval's mass (two Phi values)
+MAX_ROWS = 400_000  # elementary intervals x steps of one pass at most (8 bytes each, a few arrays at once)
+
+
+@dataclass(frozen=True)
+class Exact:
+    """The exact block's per-step numbers, in the measuring order: the clipped limits and directions, the
+    interval probabilities (lower, upper), the adjacent rectangles' lower bounds and the adjacent sign
+    changes' upper bounds."""
+
+    v: np.ndarray  # (m, 2)
+    a: np.ndarray  # (m,)
+    b: np.ndarray  # (m,)
+    q_lo: np.ndarray  # (m,)
+    q_hi: np.ndarray  # (m,)
+    p_lo: np.ndarray  # (m - 1,) Pr(A_k and A_{k+1}) >=
+    c_hi: np.ndarray  # (m - 1,) Pr(sign change between k and k + 1) <=
+
+
+def _corr(v: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    return np.clip(v[i, 0] * v[j, 0] + v[i, 1] * v[j, 1], -1.0, 1.0)  # type: ignore[no-any-return]
+
+
+def _rect_lo(ex: Exact, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Lower bounds on Pr(A_i and A_j): the four corners of the bivariate normal, each bracketed."""
+    r = _corr(ex.v, i, j)
+    bb, _ = bvn_bracket(ex.b[i], ex.b[j], r)
+    _, ab = bvn_bracket(ex.a[i], ex.b[j], r)
+    _, ba = bvn_bracket(ex.b[i], ex.a[j], r)
+    aa, _ = bvn_bracket(ex.a[i], ex.a[j], r)
+    return np.maximum(bb - ab - ba + aa - PAIR_TOL_E, 0.0)  # type: ignore[no-any-return]
+
+
+def _change_hi(ex: Exact, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Upper bounds on Pr(above at i and below at j) + Pr(below at i and above at j)."""
+    r = _corr(ex.v, i, j)
+    _, hl = bvn_bracket(-ex.b[i], ex.a[j], -r)  # v_i.xi > b_i, v_j.xi < a_j
+    _, lh = bvn_bracket(ex.a[i], -ex.b[j], -r)
+    return np.minimum(hl + lh + PAIR_TOL_E, 1.0)  # type: ignore[no-any-return]
+
+
+def _ends_hi(ex: Exact, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Upper bounds on Pr(above at i and at j) + Pr(below at i and at j)."""
+    r = _corr(ex.v, i, j)
+    _, hh = bvn_bracket(-ex.b[i], -ex.b[j], r)
+    _, ll = bvn_bracket(ex.a[i], ex.a[j], r)
+    return np.minimum(hh + ll + PAIR_TOL_E, 1.0)  # type: ignore[no-any-return]
+
+
+def exact_block(v: np.ndarray, a: np.ndarray, b: np.ndarray) -> Exact:
+    """The exact block's numbers for steps already in the measuring order (v (m, 2), limits (m,))."""
+    a, b = np.clip(a, -CLIP, CLIP), np.clip(b, -CLIP, CLIP)
+    b = np.maximum(a, b)
+    q = np.where(a > 0, special.ndtr(-a) - special.ndtr(-b), special.ndtr(b) - special.ndtr(a))
+    q_lo, q_hi = np.clip(q - 1e-15, 0.0, 1.0), np.clip(q + 1e-15, 0.0, 1.0)
+    ex = Exact(v, a, b, q_lo, q_hi, np.zeros(0), np.zeros(0))
+    i = np.arange(len(a) - 1)
+    return Exact(v, a, b, q_lo, q_hi, _rect_lo(ex, i, i + 1), _change_hi(ex, i, i + 1))
+
+
+def set_bounds(ex: Exact, S: np.ndarray, upper: bool) -> np.ndarray:
+    """Per row of S (N, m) (a set of steps), a bound on Pr(union of A_k, k in the set): the upper bound by
+    Hunter's chain along the set (consecutive members joined), or the lower bound by the sign-change cover
+    (see the module docstring); 0 for an empty set. Pairs are computed once per distinct pair."""
+    N, m = S.shape
+    out = np.zeros(N)
+    if N == 0 or m == 0:
+        return out
+    adj = (S[:, :-1] & S[:, 1:]).astype(float)
+    size = S.sum(axis=1)
+    pad = np.zeros((N, 1), dtype=bool)
+    d = np.diff(np.concatenate([pad, S, pad], axis=1).astype(np.int8), axis=1)
+    rs, ks = np.nonzero(d == 1)  # run starts (row-major: sorted by row, then step)
+    _, ke = np.nonzero(d == -1)
+    ke = ke - 1  # run ends
+    same = rs[1:] == rs[:-1]
+    gr, gs, gt = rs[1:][same], ke[:-1][same], ks[1:][same]  # gaps: a run's end and the next run's start
+    if upper:
+        val = S.astype(float) @ ex.q_hi - adj @ ex.p_lo
+        if len(gr):
+            key, inv = np.unique(gs * m + gt, return_inverse=True)
+            val -= np.bincount(gr, weights=_rect_lo(ex, key // m, key % m)[inv], minlength=N)
+        val = val + SET_TOL * (size + 2)
+        return np.where(size > 0, np.clip(val, 0.0, 1.0), 0.0)  # type: ignore[no-any-return]
+    val = 1.0 - adj @ ex.c_hi
+    if len(gr):
+        key, inv = np.unique(gs * m + gt, return_inverse=True)
+        val -= np.bincount(gr, weights=_change_hi(ex, key // m, key % m)[inv], minlength=N)
+    if len(rs):
+        first_of = np.r_[True, ~same]
+        last_of = np.r_[~same, True]
+        rows = rs[first_of]
+        key, inv = np.unique(ks[first_of] * m + ke[last_of], return_inverse=True)
+        val[rows] -= _ends_hi(ex, key // m, key % m)[inv]
+    qmax = np.max(np.where(S, ex.q_lo[None, :], 0.0), axis=1)
+    val = np.maximum(val - SET_TOL * (size + 2), qmax)
+    return np.where(size > 0, np.clip(val, 0.0, 1.0), 0.0)  # type: ignore[no-any-return]
+
+
+def _partition(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per cell (c, m) of W-intervals [lo, hi]: the elementary intervals of the line between the sorted ends
+    (each step is in or out on the whole of one), as flat arrays over the cells: the cell index, the mass
+    of each elementary interval, and the set of steps (N, m) in it."""
+    c, m = lo.shape
+    ok = hi > lo
+    ends = np.sort(np.concatenate([np.where(ok, lo, np.inf), np.where(ok, hi, np.inf),
+                                   np.full((c, 1), -np.inf), np.full((c, 1), np.inf)], axis=1), axis=1)
+    left, right = ends[:, :-1], ends[:, 1:]
+    with np.errstate(invalid="ignore"):
+        mass = _phi(right) - _phi(left)
+    use = (right > left) & (mass > 0)
+    cell, e = np.nonzero(use)
+    L, Rt = left[cell, e], right[cell, e]
+    S = ok[cell] & (lo[cell] <= L[:, None]) & (hi[cell] >= Rt[:, None])
+    return cell, mass[cell, e], S
+
+
+def _cell_sums(ex: Exact, fr: Frame, u0: np.ndarray, u1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per conditioning cell [u0, u1]: bounds on Pr(union of the failures | U in the cell) (lower, upper)."""
+    c = len(u0)
+    lo_o, hi_o, lo_i, hi_i = cell_boxes(fr, u0, u1)
+    out = []
+    for lo, hi, upper in ((lo_o, hi_o, True), (lo_i, hi_i, False)):
+        acc = np.zeros(c)
+        step = max(1, MAX_ROWS // max(1, lo.shape[1] * (2 * lo.shape[1] + 1)))
+        for s in range(0, c, step):
+            cell, mass, S = _partition(lo[s:s + step], hi[s:s + step])
+            g = set_bounds(ex, S, upper)
+            w = mass + PART_TOL if upper else np.maximum(mass - PART_TOL, 0.0)
+            acc[s:s + step] = np.bincount(cell, weights=w * g, minlength=min(step, c - s))
+        out.append(acc)
+    hi_c, lo_c = out
+    return np.clip(lo_c, 0.0, 1.0), np.clip(hi_c * (1.0 + 1e-12) + 1e-13, 0.0, 1.0)
+
+
+def self_gap(v: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """How far the union of one block's events is from its chain value along the order: the upper bound
+    minus the lower bound of ``set_bounds`` on all the steps (0 where each point's steps form one run)."""
+    ex = exact_block(v, a, b)
+    S = np.ones((1, len(a)), dtype=bool)
+    return float(set_bounds(ex, S, True)[0] - set_bounds(ex, S, False)[0])
+
+
+def exact_fail(v: np.ndarray, a: np.ndarray, b: np.ndarray, q_hi: np.ndarray, e: np.ndarray,
+               order: np.ndarray, exact_g: int, cells: int) -> tuple[float, float]:
+    """Lower and upper bounds on Pr(union of the failures) of one row (two blocks): block ``exact_g``
+    measured exactly per set of steps, the other conditioned on one direction in about ``cells`` cells,
+    given its other direction the elementary intervals of the line (see the module docstring).
+    ``order``: the steps measured, in a value-determined order; the others' q_hi are added to the upper bound."""
+    rest = np.ones(len(q_hi), dtype=bool)
+    rest[order] = False
+    dropped = float(np.sum(q_hi[rest]))
+    band = float(np.sum(e))
+    if len(order) == 0:
+        return 0.0, min(1.0, dropped + band)
+    cg = 1 - exact_g
+    ex = exact_block(v[order, exact_g], a[order, exact_g], b[order, exact_g])
+    fr = frame(v[order, cg], a[order, cg], b[order, cg],
+               q_hi[order] * (np.isfinite(a[order, cg]) | np.isfinite(b[order, cg])))
+    k0 = max(2, cells // 2) if fr.conditioned else 1
+    edges = initial_edges(fr, k0)
+    u0, u1 = edges[:-1], edges[1:]
+    if fr.conditioned:
+        lo_c, hi_c = _cell_sums(ex, fr, u0, u1)
+        mass = _phi(u1) - _phi(u0)
+        width = mass * (hi_c - lo_c)
+        pick = np.sort(np.argsort(-width, kind="stable")[:cells - k0])
+        pick = pick[width[pick] > 0]
+        mid = special.ndtri(0.5 * (_phi(u0[pick]) + _phi(u1[pick])))
+        keep = np.ones(len(u0), dtype=bool)
+        keep[pick] = False
+        n0, n1 = np.concatenate([u0[pick], mid]), np.concatenate([mid, u1[pick]])
+        lo_n, hi_n = _cell_sums(ex, fr, n0, n1)
+        U0, U1 = np.concatenate([u0[keep], n0]), np.concatenate([u1[keep], n1])
+        LO, HI = np.concatenate([lo_c[keep], lo_n]), np.concatenate([hi_c[keep], hi_n])
+        M = _phi(U1) - _phi(U0)
+        lo = float(np.sum(np.maximum(M - MASS_TOL, 0.0) * LO))
+        hi = float(np.sum(np.minimum(M + MASS_TOL, 1.0) * HI)) + 2.0 * float(_phi(np.array(-R))) + 2 * MASS_TOL
+        n_cells = len(M)
+    else:  # the conditioned block's events do not read U: one cell, the whole line, read at U = 0
+        lo_c, hi_c = _cell_sums(ex, fr, np.zeros(1), np.zeros(1))
+        lo, hi, n_cells = float(lo_c[0]), float(hi_c[0]), 1
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return 0.0, 1.0
+    lo = lo * (1.0 - 4 * n_cells * EPS) - band
+    hi = hi * (1.0 + 4 * n_cells * EPS) + dropped + band + CLIP_MASS * len(q_hi)
+    return max(0.0, lo), min(1.0, hi)
