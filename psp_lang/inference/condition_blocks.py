@@ -418,39 +418,108 @@ def set_bounds(ex: Exact, S: np.ndarray, upper: bool) -> np.ndarray:
     return np.where(size > 0, np.clip(val, 0.0, 1.0), 0.0)  # type: ignore[no-any-return]
 
 
-def _partition(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per cell (c, m) of W-intervals [lo, hi]: the elementary intervals of the line between the sorted ends
-    (each step is in or out on the whole of one), as flat arrays over the cells: the cell index, the mass
-    of each elementary interval, and the set of steps (N, m) in it."""
+def _ranged(start: np.ndarray, stop: np.ndarray, w: np.ndarray | float, E: int) -> np.ndarray:
+    """Per cell (rows of start/stop, (c, k)): sum of w over the ranges [start, stop) covering each of the
+    E positions, by a difference array and a cumulative sum: (c, E)."""
+    c = start.shape[0]
+    base = (np.arange(c) * (E + 1))[:, None]
+    wt = np.broadcast_to(w, start.shape).ravel()
+    d = np.bincount((base + start).ravel(), weights=wt, minlength=c * (E + 1))
+    d -= np.bincount((base + stop).ravel(), weights=wt, minlength=c * (E + 1))
+    return np.cumsum(d.reshape(c, E + 1), axis=1)[:, :E]  # type: ignore[no-any-return]
+
+
+def _expand(cell: np.ndarray, start: np.ndarray, stop: np.ndarray, k: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (cell, position, step) triples of the ranges [start, stop) (flat arrays, empty ranges skipped)."""
+    n = np.maximum(stop - start, 0)
+    tot = int(n.sum())
+    idx = np.repeat(np.arange(len(n)), n)
+    off = np.arange(tot) - np.repeat(np.cumsum(n) - n, n)
+    return cell[idx], start[idx] + off, k[idx]
+
+
+def _sweep(ex: Exact, lo: np.ndarray, hi: np.ndarray, upper: bool) -> np.ndarray:
+    """Per cell (rows of lo, hi: (c, m) the steps' W-intervals), the sum over the elementary intervals of the
+    W line (between the sorted ends: on each, every step is in or out) of mass x the set's bound
+    (``set_bounds``' chain above, sign-change cover below), without forming the sets: each step covers a
+    range of elementary intervals (of its ends' ranks); counts and sums by difference arrays, and the runs'
+    starts and ends (the ranges where k is in and k - 1 / k + 1 out) listed, few per interval."""
     c, m = lo.shape
-    ok = hi > lo
-    ends = np.sort(np.concatenate([np.where(ok, lo, np.inf), np.where(ok, hi, np.inf),
-                                   np.full((c, 1), -np.inf), np.full((c, 1), np.inf)], axis=1), axis=1)
-    left, right = ends[:, :-1], ends[:, 1:]
-    with np.errstate(invalid="ignore"):
-        mass = _phi(right) - _phi(left)
-    use = (right > left) & (mass > 0)
-    cell, e = np.nonzero(use)
-    L, Rt = left[cell, e], right[cell, e]
-    S = ok[cell] & (lo[cell] <= L[:, None]) & (hi[cell] >= Rt[:, None])
-    return cell, mass[cell, e], S
+    E = 2 * m + 1
+    ok = hi > lo  # (NaN ends were made the line or empty by cell_boxes)
+    Z = np.concatenate([np.full((c, 1), -np.inf), np.where(ok, lo, np.inf), np.where(ok, hi, np.inf),
+                        np.full((c, 1), np.inf)], axis=1)
+    order = np.argsort(Z, axis=1, kind="stable")
+    Zs = np.take_along_axis(Z, order, axis=1)
+    pos = np.empty_like(order)
+    np.put_along_axis(pos, order, np.broadcast_to(np.arange(2 * m + 2), (c, 2 * m + 2)), axis=1)
+    plo = np.where(ok, pos[:, 1:m + 1], 0)
+    phi = np.where(ok, pos[:, m + 1:2 * m + 1], 0)
+    mass = np.maximum(_phi(Zs[:, 1:]) - _phi(Zs[:, :-1]), 0.0)  # (c, E)
+    mass = np.where(upper, mass + PART_TOL, np.maximum(mass - PART_TOL, 0.0)) * (Zs[:, 1:] > Zs[:, :-1])
+    cnt = _ranged(plo, phi, 1.0, E)
+    a0 = np.maximum(plo[:, :-1], plo[:, 1:])
+    a1 = np.minimum(phi[:, :-1], phi[:, 1:])
+    a1 = np.maximum(a0, a1)
+    nadj = _ranged(a0, a1, 1.0, E)
+    if upper:
+        val = _ranged(plo, phi, ex.q_hi[None, :], E) - _ranged(a0, a1, ex.p_lo[None, :], E)
+        scale = float(np.sum(ex.q_hi) + np.sum(ex.p_lo))
+    else:
+        val = 1.0 - _ranged(a0, a1, ex.c_hi[None, :], E)
+        scale = 1.0 + float(np.sum(ex.c_hi))
+    live = (mass > 0) & (cnt > 0.5)
+    # the runs: k starts one where k is in and k - 1 out (I_k minus I_{k-1}: two rank ranges), ends one
+    # where k + 1 is out
+    cells = np.broadcast_to(np.arange(c)[:, None], (c, m))
+    steps = np.broadcast_to(np.arange(m)[None, :], (c, m))
+    trip = []
+    for nb in (-1, 1):
+        if nb < 0:
+            plo_n = np.concatenate([np.zeros((c, 1), plo.dtype), plo[:, :-1]], axis=1)
+            phi_n = np.concatenate([np.zeros((c, 1), phi.dtype), phi[:, :-1]], axis=1)
+        else:
+            plo_n = np.concatenate([plo[:, 1:], np.zeros((c, 1), plo.dtype)], axis=1)
+            phi_n = np.concatenate([phi[:, 1:], np.zeros((c, 1), phi.dtype)], axis=1)
+        empty_n = phi_n <= plo_n
+        r1 = (plo, np.where(empty_n, plo, np.minimum(phi, plo_n)))
+        r2 = (np.where(empty_n, plo, np.maximum(plo, phi_n)), phi)
+        parts = [_expand(cells.ravel(), r[0].ravel(), np.maximum(r[0], r[1]).ravel(), steps.ravel()) for r in (r1, r2)]
+        ce = np.concatenate([parts[0][0], parts[1][0]])
+        ee = np.concatenate([parts[0][1], parts[1][1]])
+        ke = np.concatenate([parts[0][2], parts[1][2]])
+        keep = live[ce, ee]
+        ce, ee, ke = ce[keep], ee[keep], ke[keep]
+        o = np.lexsort((ke, ee, ce))
+        trip.append((ce[o] * E + ee[o], ke[o]))
+    (gs_, ks), (ge_, ke_) = trip
+    nr = cnt - nadj
+    flat_val = val.ravel()
+    if len(gs_) != len(ge_) or not np.array_equal(gs_, ge_) or len(gs_) != int(np.sum(np.where(live, nr, 0.0)) + 0.5):
+        return np.where(upper, np.sum(mass, axis=1), 0.0)  # never assumed: an inconsistent sweep gives the trivial bound
+    same = gs_[1:] == gs_[:-1]
+    grow, gs, gt = gs_[1:][same], ke_[:-1][same], ks[1:][same]  # gaps: a run's end and the next run's start
+    if len(grow):
+        key, inv = np.unique(gs * m + gt, return_inverse=True)
+        w = (_rect_lo if upper else _change_hi)(ex, key // m, key % m)[inv]
+        flat_val -= np.bincount(grow, weights=w, minlength=c * E)
+    if not upper and len(gs_):
+        first_of = np.r_[True, ~same]
+        last_of = np.r_[~same, True]
+        key, inv = np.unique(ks[first_of] * m + ke_[last_of], return_inverse=True)
+        flat_val[gs_[first_of]] -= _ends_hi(ex, key // m, key % m)[inv]
+    val = flat_val.reshape(c, E)
+    tol = SET_TOL * (cnt + 2.0) + 4.0 * (E + 1) * EPS * scale
+    val = np.clip(val + tol if upper else val - tol, 0.0, 1.0)
+    return np.sum(np.where(live, mass * val, 0.0), axis=1)  # type: ignore[no-any-return]
 
 
 def _cell_sums(ex: Exact, fr: Frame, u0: np.ndarray, u1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per conditioning cell [u0, u1]: bounds on Pr(union of the failures | U in the cell) (lower, upper)."""
-    c = len(u0)
     lo_o, hi_o, lo_i, hi_i = cell_boxes(fr, u0, u1)
-    out = []
-    for lo, hi, upper in ((lo_o, hi_o, True), (lo_i, hi_i, False)):
-        acc = np.zeros(c)
-        step = max(1, MAX_ROWS // max(1, lo.shape[1] * (2 * lo.shape[1] + 1)))
-        for s in range(0, c, step):
-            cell, mass, S = _partition(lo[s:s + step], hi[s:s + step])
-            g = set_bounds(ex, S, upper)
-            w = mass + PART_TOL if upper else np.maximum(mass - PART_TOL, 0.0)
-            acc[s:s + step] = np.bincount(cell, weights=w * g, minlength=min(step, c - s))
-        out.append(acc)
-    hi_c, lo_c = out
+    hi_c = _sweep(ex, lo_o, hi_o, True)
+    lo_c = _sweep(ex, lo_i, hi_i, False)
     return np.clip(lo_c, 0.0, 1.0), np.clip(hi_c * (1.0 + 1e-12) + 1e-13, 0.0, 1.0)
 
 
