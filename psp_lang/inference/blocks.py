@@ -80,7 +80,7 @@ from scipy import special
 
 from .. import diagnostics as D
 from .bvn import NEAR_ONE, bvn_bracket
-from .condition_blocks import exact_fail, self_gap
+from .condition_blocks import exact_block, exact_fail, self_gap
 from .covariance import cov_node
 from .formula import ORDER_OPS, SLACK, And, AtomRef, Formula, Kind, Not, nnf, tree_size
 from .methods import Bounds, Component, Context, PlanBounds
@@ -482,9 +482,10 @@ def _conditioned(s: _Std, cells: int) -> tuple[float, float]:
     keep = np.flatnonzero(q_hi > NEGLIGIBLE)
     if len(keep) < COND_MIN_STEPS or s.a.shape[1] != 2 or cells * len(keep) ** 2 > COND_MAX_WORK:
         return 0.0, 0.0  # (0, 0): the level adds nothing, the level-0 bound stands
-    gaps = [self_gap(s.v[o, g], s.a[o, g], s.b[o, g]) for g in range(2) for o in (_order(s, keep, g),)]
-    g = int(gaps[1] < gaps[0])
-    lo, hi = exact_fail(s.v, s.a, s.b, q_hi, s.e, _order(s, keep, g), g, cells)
+    orders = [_order(s, keep, g) for g in range(2)]
+    exs = [exact_block(s.v[o, g], s.a[o, g], s.b[o, g]) for g, o in enumerate(orders)]
+    g = int(self_gap(exs[1]) < self_gap(exs[0]))
+    lo, hi = exact_fail(exs[g], s.v, s.a, s.b, q_hi, s.e, orders[g], g, cells)
     return max(0.0, 1.0 - hi - SLACK), max(0.0, lo - SLACK)
 
 

@@ -523,20 +523,20 @@ def _cell_sums(ex: Exact, fr: Frame, u0: np.ndarray, u1: np.ndarray) -> tuple[np
     return np.clip(lo_c, 0.0, 1.0), np.clip(hi_c * (1.0 + 1e-12) + 1e-13, 0.0, 1.0)
 
 
-def self_gap(v: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+def self_gap(ex: Exact) -> float:
     """How far the union of one block's events is from its chain value along the order: the upper bound
     minus the lower bound of ``set_bounds`` on all the steps (0 where each point's steps form one run)."""
-    ex = exact_block(v, a, b)
-    S = np.ones((1, len(a)), dtype=bool)
+    S = np.ones((1, len(ex.a)), dtype=bool)
     return float(set_bounds(ex, S, True)[0] - set_bounds(ex, S, False)[0])
 
 
-def exact_fail(v: np.ndarray, a: np.ndarray, b: np.ndarray, q_hi: np.ndarray, e: np.ndarray,
+def exact_fail(ex: Exact, v: np.ndarray, a: np.ndarray, b: np.ndarray, q_hi: np.ndarray, e: np.ndarray,
                order: np.ndarray, exact_g: int, cells: int) -> tuple[float, float]:
     """Lower and upper bounds on Pr(union of the failures) of one row (two blocks): block ``exact_g``
     measured exactly per set of steps, the other conditioned on one direction in about ``cells`` cells,
     given its other direction the elementary intervals of the line (see the module docstring).
-    ``order``: the steps measured, in a value-determined order; the others' q_hi are added to the upper bound."""
+    ``order``: the steps measured, in a value-determined order (the others' q_hi are added to the upper
+    bound); ``ex`` the exact block's numbers for those steps in that order (``exact_block``)."""
     rest = np.ones(len(q_hi), dtype=bool)
     rest[order] = False
     dropped = float(np.sum(q_hi[rest]))
@@ -544,7 +544,6 @@ def exact_fail(v: np.ndarray, a: np.ndarray, b: np.ndarray, q_hi: np.ndarray, e:
     if len(order) == 0:
         return 0.0, min(1.0, dropped + band)
     cg = 1 - exact_g
-    ex = exact_block(v[order, exact_g], a[order, exact_g], b[order, exact_g])
     fr = frame(v[order, cg], a[order, cg], b[order, cg],
                q_hi[order] * (np.isfinite(a[order, cg]) | np.isfinite(b[order, cg])))
     k0 = max(2, cells // 2) if fr.conditioned else 1
