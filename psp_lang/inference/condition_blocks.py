@@ -439,14 +439,11 @@ def _expand(cell: np.ndarray, start: np.ndarray, stop: np.ndarray, k: np.ndarray
     return cell[idx], start[idx] + off, k[idx]
 
 
-def _sweep(ex: Exact, lo: np.ndarray, hi: np.ndarray, upper: bool) -> np.ndarray:
-    """Per cell (rows of lo, hi: (c, m) the steps' W-intervals), the sum over the elementary intervals of the
-    W line (between the sorted ends: on each, every step is in or out) of mass x the set's bound
-    (``set_bounds``' chain above, sign-change cover below), without forming the sets: each step covers a
-    range of elementary intervals (of its ends' ranks); counts and sums by difference arrays, and the runs'
-    starts and ends (the ranges where k is in and k - 1 / k + 1 out) listed, few per interval."""
+def _ranks(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The sorted ends of each cell's W-intervals (c, m) with -inf and inf added (c, 2m + 2), and each step's
+    range of elementary intervals [plo, phi) (empty, [0, 0), for an empty interval); interval e lies
+    between sorted ends e and e + 1."""
     c, m = lo.shape
-    E = 2 * m + 1
     ok = hi > lo  # (NaN ends were made the line or empty by cell_boxes)
     Z = np.concatenate([np.full((c, 1), -np.inf), np.where(ok, lo, np.inf), np.where(ok, hi, np.inf),
                         np.full((c, 1), np.inf)], axis=1)
@@ -456,20 +453,15 @@ def _sweep(ex: Exact, lo: np.ndarray, hi: np.ndarray, upper: bool) -> np.ndarray
     np.put_along_axis(pos, order, np.broadcast_to(np.arange(2 * m + 2), (c, 2 * m + 2)), axis=1)
     plo = np.where(ok, pos[:, 1:m + 1], 0)
     phi = np.where(ok, pos[:, m + 1:2 * m + 1], 0)
-    mass = np.maximum(_phi(Zs[:, 1:]) - _phi(Zs[:, :-1]), 0.0)  # (c, E)
-    mass = np.where(upper, mass + PART_TOL, np.maximum(mass - PART_TOL, 0.0)) * (Zs[:, 1:] > Zs[:, :-1])
-    cnt = _ranged(plo, phi, 1.0, E)
-    a0 = np.maximum(plo[:, :-1], plo[:, 1:])
-    a1 = np.minimum(phi[:, :-1], phi[:, 1:])
-    a1 = np.maximum(a0, a1)
-    nadj = _ranged(a0, a1, 1.0, E)
-    if upper:
-        val = _ranged(plo, phi, ex.q_hi[None, :], E) - _ranged(a0, a1, ex.p_lo[None, :], E)
-        scale = float(np.sum(ex.q_hi) + np.sum(ex.p_lo))
-    else:
-        val = 1.0 - _ranged(a0, a1, ex.c_hi[None, :], E)
-        scale = 1.0 + float(np.sum(ex.c_hi))
-    live = (mass > 0) & (cnt > 0.5)
+    return Zs, plo, phi, ok
+
+
+def _runs(plo: np.ndarray, phi: np.ndarray, live: np.ndarray, E: int
+          ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+    """The runs of the sets of the live elementary intervals (live (c, E)), each step k covering [plo, phi)
+    of its cell: (key = cell * E + e, start, end) per run, sorted by key then start; key None if the starts
+    and ends do not pair up (never assumed)."""
+    c, m = plo.shape
     # the runs: k starts one where k is in and k - 1 out (I_k minus I_{k-1}: two rank ranges), ends one
     # where k + 1 is out
     cells = np.broadcast_to(np.arange(c)[:, None], (c, m))
@@ -494,9 +486,38 @@ def _sweep(ex: Exact, lo: np.ndarray, hi: np.ndarray, upper: bool) -> np.ndarray
         o = np.lexsort((ke, ee, ce))
         trip.append((ce[o] * E + ee[o], ke[o]))
     (gs_, ks), (ge_, ke_) = trip
+    if len(gs_) != len(ge_) or not np.array_equal(gs_, ge_):
+        return None, ks, ke_
+    return gs_, ks, ke_
+
+
+def _sweep(ex: Exact, lo: np.ndarray, hi: np.ndarray, upper: bool) -> np.ndarray:
+    """Per cell (rows of lo, hi: (c, m) the steps' W-intervals), the sum over the elementary intervals of the
+    W line (between the sorted ends: on each, every step is in or out) of mass x the set's bound
+    (``set_bounds``' chain above, sign-change cover below), without forming the sets: each step covers a
+    range of elementary intervals (of its ends' ranks); counts and sums by difference arrays, and the runs'
+    starts and ends (the ranges where k is in and k - 1 / k + 1 out) listed, few per interval."""
+    c, m = lo.shape
+    E = 2 * m + 1
+    Zs, plo, phi, ok = _ranks(lo, hi)
+    mass = np.maximum(_phi(Zs[:, 1:]) - _phi(Zs[:, :-1]), 0.0)  # (c, E)
+    mass = np.where(upper, mass + PART_TOL, np.maximum(mass - PART_TOL, 0.0)) * (Zs[:, 1:] > Zs[:, :-1])
+    cnt = _ranged(plo, phi, 1.0, E)
+    a0 = np.maximum(plo[:, :-1], plo[:, 1:])
+    a1 = np.minimum(phi[:, :-1], phi[:, 1:])
+    a1 = np.maximum(a0, a1)
+    nadj = _ranged(a0, a1, 1.0, E)
+    if upper:
+        val = _ranged(plo, phi, ex.q_hi[None, :], E) - _ranged(a0, a1, ex.p_lo[None, :], E)
+        scale = float(np.sum(ex.q_hi) + np.sum(ex.p_lo))
+    else:
+        val = 1.0 - _ranged(a0, a1, ex.c_hi[None, :], E)
+        scale = 1.0 + float(np.sum(ex.c_hi))
+    live = (mass > 0) & (cnt > 0.5)
+    gs_, ks, ke_ = _runs(plo, phi, live, E)
     nr = cnt - nadj
     flat_val = val.ravel()
-    if len(gs_) != len(ge_) or not np.array_equal(gs_, ge_) or len(gs_) != int(np.sum(np.where(live, nr, 0.0)) + 0.5):
+    if gs_ is None or len(gs_) != int(np.sum(np.where(live, nr, 0.0)) + 0.5):
         return np.where(upper, np.sum(mass, axis=1), 0.0)  # never assumed: an inconsistent sweep gives the trivial bound
     same = gs_[1:] == gs_[:-1]
     grow, gs, gt = gs_[1:][same], ke_[:-1][same], ks[1:][same]  # gaps: a run's end and the next run's start
@@ -515,6 +536,49 @@ def _sweep(ex: Exact, lo: np.ndarray, hi: np.ndarray, upper: bool) -> np.ndarray
     return np.sum(np.where(live, mass * val, 0.0), axis=1)  # type: ignore[no-any-return]
 
 
+def _long_edges(ex: Exact, lo_o: np.ndarray, hi_o: np.ndarray, lo_i: np.ndarray, hi_i: np.ndarray) -> np.ndarray:
+    """Per cell: the sum over the elementary intervals of both partitions (inner and outer ends together)
+    of mass x the sum of Pr(A_s and A_t) (lower bounds) over the long edges (s, t): consecutive members of
+    the inner set with a step of no outer set between them (see the module docstring)."""
+    c, m = lo_o.shape
+    E = 4 * m + 1
+    Z = np.concatenate([np.full((c, 1), -np.inf)]
+                       + [np.where(h > lo, lo, np.inf) for lo, h in ((lo_o, hi_o), (lo_i, hi_i))]
+                       + [np.where(h > lo, h, np.inf) for lo, h in ((lo_o, hi_o), (lo_i, hi_i))]
+                       + [np.full((c, 1), np.inf)], axis=1)
+    order = np.argsort(Z, axis=1, kind="stable")
+    Zs = np.take_along_axis(Z, order, axis=1)
+    pos = np.empty_like(order)
+    np.put_along_axis(pos, order, np.broadcast_to(np.arange(4 * m + 2), (c, 4 * m + 2)), axis=1)
+    ok_o, ok_i = hi_o > lo_o, hi_i > lo_i
+    plo_o, plo_i = np.where(ok_o, pos[:, 1:m + 1], 0), np.where(ok_i, pos[:, m + 1:2 * m + 1], 0)
+    phi_o, phi_i = np.where(ok_o, pos[:, 2 * m + 1:3 * m + 1], 0), np.where(ok_i, pos[:, 3 * m + 1:4 * m + 1], 0)
+    mass = np.maximum(_phi(Zs[:, 1:]) - _phi(Zs[:, :-1]) - PART_TOL, 0.0) * (Zs[:, 1:] > Zs[:, :-1])
+    live = mass > 0
+    out = np.zeros(c)
+    ko, so, eo = _runs(plo_o, phi_o, live, E)
+    ki, si, ei = _runs(plo_i, phi_i, live, E)
+    if ko is None or ki is None or len(ko) < 2 or len(ki) < 2:
+        return out
+    gap = ko[1:] == ko[:-1]  # certainly-out steps: eo[r] + 1 .. so[r + 1] - 1 of one interval
+    gk, g0, g1 = ko[1:][gap], eo[:-1][gap] + 1, so[1:][gap] - 1
+    end_key, start_key = ki * m + ei, ki * m + si
+    j = np.searchsorted(end_key, gk * m + g0, side="left") - 1  # the last inner member before the gap
+    k = np.searchsorted(start_key, gk * m + g1, side="right")  # the first inner member after it
+    good = (j >= 0) & (k < len(ki))
+    j, k, gk = np.where(good, j, 0), np.where(good, k, 0), gk
+    good &= (ki[j] == gk) & (ki[k] == gk)
+    if not np.any(good):
+        return out
+    gk, s_, t_ = gk[good], ei[j[good]], si[k[good]]
+    edge = np.unique((gk * m + s_) * m + t_)  # one edge per pair of consecutive inner members
+    gk, s_, t_ = edge // (m * m), (edge // m) % m, edge % m
+    key, inv = np.unique(s_ * m + t_, return_inverse=True)
+    w = _rect_lo(ex, key // m, key % m)[inv] * (1.0 - 8 * EPS)
+    per = np.bincount(gk, weights=w * mass.ravel()[gk], minlength=c * E).reshape(c, E)
+    return np.sum(per, axis=1) * (1.0 - 4 * E * EPS)  # type: ignore[no-any-return]
+
+
 def _cell_sums(ex: Exact, fr: Frame, u0: np.ndarray, u1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per conditioning cell [u0, u1]: bounds on Pr(union of the failures | U in the cell) (lower, upper)."""
     lo_o, hi_o, lo_i, hi_i = cell_boxes(fr, u0, u1)
@@ -528,6 +592,49 @@ def self_gap(ex: Exact) -> float:
     minus the lower bound of ``set_bounds`` on all the steps (0 where each point's steps form one run)."""
     S = np.ones((1, len(ex.a)), dtype=bool)
     return float(set_bounds(ex, S, True)[0] - set_bounds(ex, S, False)[0])
+
+
+SPREAD = 1.4142135623730951  # cells are placed by the masses of N(0, SPREAD^2): wider than U's own in the tails
+FIRST = 2  # the first round evaluates cells / FIRST cells; each later round splits the widest
+
+
+def _split_points(u0: np.ndarray, u1: np.ndarray) -> np.ndarray:
+    """The mass midpoint of each cell under N(0, SPREAD^2) (finite cells within [-R, R])."""
+    return SPREAD * special.ndtri(0.5 * (_phi(u0 / SPREAD) + _phi(u1 / SPREAD)))  # type: ignore[no-any-return]
+
+
+def _adaptive(ex: Exact, fr: Frame, cells: int) -> tuple[float, float, int]:
+    """Bounds on Pr(union of the failures) from about ``cells`` cell evaluations of U in [-R, R]: cells / FIRST
+    cells of equal N(0, SPREAD^2) mass, then rounds bisecting the cells of largest mass x width, each round
+    at most half the cells and half the evaluations left. Returns (lower, upper, cells summed); the mass
+    beyond +-R counts as failure in the upper bound."""
+    k0 = max(2, cells // FIRST)
+    e = SPREAD * special.ndtri(np.linspace(0.0, 1.0, k0 + 1))
+    e[0], e[-1] = -R, R
+    e = np.clip(e, -R, R)
+    u0, u1 = e[:-1], e[1:]
+    lo_c, hi_c = _cell_sums(ex, fr, u0, u1)
+    left = cells - k0
+    while left >= 2:
+        mass = _phi(u1) - _phi(u0)
+        width = mass * (hi_c - lo_c)
+        k = min((len(u0) + 1) // 2, left // 2)
+        pick = np.argsort(-width, kind="stable")[:k]
+        pick = pick[width[pick] > 0]
+        if len(pick) == 0:
+            break
+        mid = _split_points(u0[pick], u1[pick])
+        keep = np.ones(len(u0), dtype=bool)
+        keep[pick] = False
+        n0, n1 = np.concatenate([u0[pick], mid]), np.concatenate([mid, u1[pick]])
+        lo_n, hi_n = _cell_sums(ex, fr, n0, n1)
+        u0, u1 = np.concatenate([u0[keep], n0]), np.concatenate([u1[keep], n1])
+        lo_c, hi_c = np.concatenate([lo_c[keep], lo_n]), np.concatenate([hi_c[keep], hi_n])
+        left -= 2 * len(pick)
+    M = _phi(u1) - _phi(u0)
+    lo = float(np.sum(np.maximum(M - MASS_TOL, 0.0) * lo_c))
+    hi = float(np.sum(np.minimum(M + MASS_TOL, 1.0) * hi_c)) + 2.0 * float(_phi(np.array(-R))) + 2 * MASS_TOL
+    return lo, hi, len(M)
 
 
 def exact_fail(ex: Exact, v: np.ndarray, a: np.ndarray, b: np.ndarray, q_hi: np.ndarray, e: np.ndarray,
@@ -546,26 +653,8 @@ def exact_fail(ex: Exact, v: np.ndarray, a: np.ndarray, b: np.ndarray, q_hi: np.
     cg = 1 - exact_g
     fr = frame(v[order, cg], a[order, cg], b[order, cg],
                q_hi[order] * (np.isfinite(a[order, cg]) | np.isfinite(b[order, cg])))
-    k0 = max(2, cells // 2) if fr.conditioned else 1
-    edges = initial_edges(fr, k0)
-    u0, u1 = edges[:-1], edges[1:]
     if fr.conditioned:
-        lo_c, hi_c = _cell_sums(ex, fr, u0, u1)
-        mass = _phi(u1) - _phi(u0)
-        width = mass * (hi_c - lo_c)
-        pick = np.sort(np.argsort(-width, kind="stable")[:cells - k0])
-        pick = pick[width[pick] > 0]
-        mid = special.ndtri(0.5 * (_phi(u0[pick]) + _phi(u1[pick])))
-        keep = np.ones(len(u0), dtype=bool)
-        keep[pick] = False
-        n0, n1 = np.concatenate([u0[pick], mid]), np.concatenate([mid, u1[pick]])
-        lo_n, hi_n = _cell_sums(ex, fr, n0, n1)
-        U0, U1 = np.concatenate([u0[keep], n0]), np.concatenate([u1[keep], n1])
-        LO, HI = np.concatenate([lo_c[keep], lo_n]), np.concatenate([hi_c[keep], hi_n])
-        M = _phi(U1) - _phi(U0)
-        lo = float(np.sum(np.maximum(M - MASS_TOL, 0.0) * LO))
-        hi = float(np.sum(np.minimum(M + MASS_TOL, 1.0) * HI)) + 2.0 * float(_phi(np.array(-R))) + 2 * MASS_TOL
-        n_cells = len(M)
+        lo, hi, n_cells = _adaptive(ex, fr, cells)
     else:  # the conditioned block's events do not read U: one cell, the whole line, read at U = 0
         lo_c, hi_c = _cell_sums(ex, fr, np.zeros(1), np.zeros(1))
         lo, hi, n_cells = float(lo_c[0]), float(hi_c[0]), 1
