@@ -99,10 +99,8 @@ STEP_TOL = 1e-15  # absolute error allowed per interval probability
 PAIR_TOL = 4e-15  # absolute error allowed per rectangle probability (four corner terms)
 R_TOL = 2e-15  # absolute rounding error of a correlation v_s.v_t (unit vectors, a few ulps each)
 COND_MIN_STEPS = 40  # levels 1+ (conditioning) only for components with at least this many kept steps
-#: per conditioning level: about this many product cells, and the runs of the outer and inner unions
-#: (``condition_blocks``; an outer run of 1 is Hunter's chain over the boxes, cheap and only an upper bound)
-COND_LEVELS = (8, 32)  # conditioning cells per level (``condition_blocks.exact_fail``)
-COND_MAX_WORK = 40_000_000  # cells x kept steps^2 of one row's level at most (its sets' matrices, in passes)
+COND_WORK = 9_600  # level 1: cell evaluations x kept steps (``condition_blocks.exact_fail``; ~30 ms at T = 300)
+COND_CELLS = (8, 256)  # the level's cell evaluations, at least and at most
 
 
 @dataclass(frozen=True)
@@ -151,11 +149,10 @@ class BlocksMethod:
         q = np.zeros(B)
         stds, good = _standardise(self.st, vals)
         if level > 0:  # the fallback's rows were answered at level 0 already: (0, 0) here
-            cells = COND_LEVELS[min(level, len(COND_LEVELS)) - 1]
             for row in range(B):
                 s = stds[row]
                 if s is not None:
-                    p[row], q[row] = _conditioned(s, cells)
+                    p[row], q[row] = _conditioned(s)
             return np.clip(p, 0.0, 1.0), np.clip(q, 0.0, 1.0)
         for row in range(B):
             s = stds[row]
@@ -251,7 +248,7 @@ def build(ctx: Context, comp: Component) -> BlocksMethod | None:
                       formula_only=True)
         return ctx.plan_bounds(sub)
 
-    levels = 1 + len(COND_LEVELS) if K == 2 and n >= COND_MIN_STEPS else 1
+    levels = 2 if K == 2 and n >= COND_MIN_STEPS else 1
     return BlocksMethod(st, fallback, levels=levels, row_doubles=40 * n * K)
 
 
@@ -475,13 +472,15 @@ def _level0(s: _Std) -> tuple[float, float]:
     return max(0.0, 1.0 - min(1.0, u_fail) - SLACK), max(0.0, l_fail - SLACK)
 
 
-def _conditioned(s: _Std, cells: int) -> tuple[float, float]:
+def _conditioned(s: _Std) -> tuple[float, float]:
     """(p_lo, q_lo) of one row by conditioning (``condition_blocks.exact_fail``); (0, 0) for a short window.
-    The block measured exactly is the one whose own union is nearer its chain value (``self_gap``)."""
+    The block measured exactly is the one whose own union is nearer its chain value (``self_gap``); the
+    cell evaluations are set by the work count COND_WORK (never by time)."""
     q_hi = np.minimum(np.prod(np.minimum(s.P + STEP_TOL, 1.0), axis=1) + s.e, 1.0)
     keep = np.flatnonzero(q_hi > NEGLIGIBLE)
-    if len(keep) < COND_MIN_STEPS or s.a.shape[1] != 2 or cells * len(keep) ** 2 > COND_MAX_WORK:
+    if len(keep) < COND_MIN_STEPS or s.a.shape[1] != 2:
         return 0.0, 0.0  # (0, 0): the level adds nothing, the level-0 bound stands
+    cells = int(np.clip(COND_WORK // len(keep), *COND_CELLS))
     orders = [_order(s, keep, g) for g in range(2)]
     exs = [exact_block(s.v[o, g], s.a[o, g], s.b[o, g]) for g, o in enumerate(orders)]
     g = int(self_gap(exs[1]) < self_gap(exs[0]))
