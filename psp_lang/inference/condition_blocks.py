@@ -1,56 +1,64 @@
-"""Conditioning levels of ``blocks`` (two independent blocks): cells of one direction per block in, the
-union of the failures measured exactly given the cell's direction values out, summed over the cells.
+"""The conditioning level of ``blocks`` (two independent blocks): one block measured exactly per set of
+steps, the other conditioned on one direction with cells, its other direction cut at the steps' ends.
 
-Setting (see ``blocks``). Row by row, the component has K = 2 independent blocks, each whitened to
-xi_b ~ N(0, I_2) (a 1-D block uses only its first coordinate), and step t fails on
-F_t = {v_{t,0}.xi_0 in [a_{t,0}, b_{t,0}]} and {v_{t,1}.xi_1 in [a_{t,1}, b_{t,1}]} (|v| = 1; a block the
-step does not read has the whole line). Pr(component false) = Pr(union of F_t).
+Setting (see ``blocks``). Row by row, the component has two independent blocks, each whitened to
+xi ~ N(0, I_2) (a 1-D block uses only its first coordinate); step k fails on F_k = A_k and B_k,
+A_k = {v_k.xi_E in [a_k, b_k]} in the exact block E, B_k = {w_k.xi_C in [c_k, d_k]} in the conditioned
+block C (|v| = |w| = 1; a block the step does not read has the whole line). Pr(component false) =
+Pr(union F_k) = E over xi_C of g(S(xi_C)), S(xi_C) = {k : xi_C in B_k}, g(S) = Pr(union_{k in S} A_k).
+The blocks are chosen per row: E is the block whose own union is nearer its chain value (``self_gap``: in
+Figure 3, the x block, whose windows never re-enter); the steps are taken in E's value-determined order
+(``blocks._order``: by direction, i.e. time for Figure 3).
 
-Conditioning. Per block pick an orthonormal pair (u_b, f_b) (f_b the top eigenvector of
-sum_t q_t v_t v_t^T, the steps' dominant direction, u_b perpendicular to it) and write U_b = u_b.xi_b,
-W_b = f_b.xi_b: four independent standard normals. Step t's event in block b is
-alpha W_b + beta U_b in [a, b] with alpha = v.f_b, beta = v.u_b; given U_b = u it is an interval of W_b,
-whose ends (a - beta u) / alpha are linear in u. Cut each U_b into cells [u_k, u_{k+1}] (a block whose
-steps all have beta = 0, e.g. a 1-D block, gets one cell, the whole line). On a product cell C of
-(U_0, U_1), for every u in C: box_in_t(C) <= F_t(u) <= box_out_t(C), where F_t(u) is the slice of F_t at
-U = u (a box in (W_0, W_1)), box_out the hull of the slices over the cell (ends at the cell's corners,
-since they are linear in u) and box_in their intersection. Hence, W being independent of U,
-  Pr(C) m(union box_in) <= Pr(union F_t and U in C) <= Pr(C) m(union box_out)
-with m the standard normal measure on the (W_0, W_1) plane: after the map W -> (Phi(W_0), Phi(W_1)) it is
-the area of a union of rectangles in the unit square. The exact area of a union (``union_area``: strips
-between the sorted x-edges, in each the y-intervals of the rectangles spanning it merged by the running
-maximum of their ends in order of their starts) costs (2m)^2 for m rectangles, so the steps are taken
-in a value-determined order (``blocks._order``: by direction, which is time for Figure 3) and cut into
-runs of r consecutive ones, U_g the union of a run: the outer union's area is at most area(U_0) + sum_g
-[area(U_g or U_{g-1}) - area(U_{g-1})] (a set adds no more to a larger set: ``group_upper``), the inner
-union's at least sum_g max(0, area(U_g) - area(U_g and H_g)), H_g the bounding box of the earlier runs
-(which holds their union: ``group_lower``); both are exact for a single run. Summed over the cells;
-the mass outside the cells (|U_b| > R) counts as failure in the upper bound and as nothing in the lower.
-A step whose failure bound is negligible (``blocks.NEGLIGIBLE``) is left out of the boxes: its failure
-bound is added to the upper bound. Cells: equal-mass cells of each U_b, then one pass bisecting the
-cells of each axis with the largest share of the width sum mass * (out - in); a finer level has more
-cells and longer runs (``blocks.COND_LEVELS``).
+Bounds on g(S) for any set S = {k_1 < ... < k_n} (``set_bounds``, ``_sweep``):
+- above, Hunter's bound along the path k_1 - k_2 - ... - k_n (a spanning tree of S):
+  g(S) <= sum_S Pr(A_k) - sum_l Pr(A_{k_l} and A_{k_{l+1}}) (lower bounds of the pairs: rectangles of a
+  bivariate normal, ``bvn_bracket``'s sound ends);
+- below, a sign-change cover: with H_k = {v_k.xi > b_k}, L_k = {v_k.xi < a_k} (disjoint, H_k or L_k is
+  the complement of A_k up to a null set), a point in no A_k of S has a sign H/L at each k_l: either
+  the same sign at k_1 and k_n, or the sign changes between some k_l and k_{l+1}. So
+  1 - g(S) <= Pr(H_{k_1} H_{k_n}) + Pr(L_{k_1} L_{k_n}) + sum_l [Pr(H_{k_l} L_{k_{l+1}}) + Pr(L_{k_l} H_{k_{l+1}})]
+  (upper bounds of the orthants), and g(S) >= max_S Pr(A_k) too. Both hold for any events; they
+  coincide (the bounds are exact) when each point's steps in A form one run of the order and its sign
+  changes at most once (Figure 3's x block: the distance is affine in t for each point).
+Consecutive members that are neighbours in the order use pair terms computed once per row (``Exact``);
+the others (gaps) and the (k_1, k_n) ends are computed once per distinct pair of a call.
 
-Floating point. (1) The program's own rounding: Pr(program's union) is within sum_t e_t of the exact
+Conditioning. Per row, C's frame (u, f) (``frame``: f the steps' dominant direction, u perpendicular) gives
+independent standard normals U = u.xi_C, W = f.xi_C; given U = u, B_k is an interval of W with ends
+linear in u. On a cell [u0, u1] of U, ``cell_boxes`` gives per step an outer interval (holding B_k's slice
+for every u of the cell) and an inner one (held by every slice). Sort the 2m outer ends: between two
+consecutive ends every step's outer interval either holds the whole elementary interval or misses its
+interior, so on it the outer set S_out is constant and holds S(u, w) for every (u, w) of cell x
+elementary interval; likewise the inner set S_in (from the inner ends) is held by S(u, w). g is
+monotone, so with W independent of U:
+  sum_e Pr(W in e) g_lo(S_in(e)) <= Pr(union F and U in cell) / Pr(U in cell) <= sum_e Pr(W in e) g_hi(S_out(e)).
+``_sweep`` computes these sums without forming the sets: each step covers a range of elementary intervals
+(the ranks of its ends), so counts and sums over the set (of Pr(A_k), of the neighbour pairs' terms) are
+difference arrays, and the runs' starts and ends (where k is in and k - 1 resp. k + 1 is out: at most two
+rank ranges per step) are listed, giving each set's first and last member and gaps. Cells: rounds of
+bisection (``_adaptive``) of the cells contributing most mass x (upper - lower), starting from equal
+N(0, 2)-mass cells of [-R, R], the cell evaluations fixed by a work count (``blocks.COND_WORK``), never by
+time. The mass of |U| > R (2 Phi(-R) < 1e-16) counts as failure in the upper bound and as nothing in the lower.
+Steps dropped as negligible (``blocks.NEGLIGIBLE``) add their failure bounds to the upper bound.
+
+Floating point. (1) The program's own rounding: Pr(program's union) is within sum_k e_k of the exact
 union (``blocks``' bands, per step), subtracted from the lower and added to the upper bound. (2) The
-rotation: u_b = (-f1, f0) exactly, so u_b.f_b = 0 exactly and |f_b|^2 = 1 + d with |d| <= 4 eps: (U, W)
-are independent N(0, 1 + d), and alpha, beta carry a few ulps; the computed box ends are within
-TOL_W (1 + |a| + |b| + |beta| R) / |alpha| (1 + 1 / |alpha|) of the exact ones (a few ulps of every
-term, the 1 / alpha of a perturbed alpha), so the outer boxes are widened and the inner ones narrowed by
-that much (limits are first clipped to +-40: the clipped event lies in the exact one, which it misses by a
-mass below 2 Phi(-40) < 1e-300, added per step as CLIP_MASS to the upper bound). An alpha of
-exactly 0 (the event reads U_b only) is decided per cell: the whole line where the cell's [beta u0,
-beta u1] lies in [a, b] (inner and outer), empty where it misses it, else outer the line and inner empty.
-A box end that comes out NaN is never assumed: outer the line, inner empty (and a block with one cell is
-read at U = 0, its betas being 0, never at the cell's infinite ends); a non-finite sum gives [0, 1].
-(3) Phi is trusted to 1e-15 absolute, so a cell's mass (a product of two differences) is within MASS_TOL
-and a box's Phi-ends within 1e-15; a union's area moves by at most the moves of its rectangles' edges (an
-edge moved by d changes it by at most d), and each box enters at most three of the unions of
-``group_upper`` / ``group_lower`` (the hulls and clips are exact min / max): 12e-15 per box, and the
-rounding of the sweeps' sums (a few ulps of each union's area, at most 2m / r unions of area <= 1) stays
-below another 1e-14 per box: a cell's area gets AREA_TOL per step on the pessimistic side, its mass
-MASS_TOL, and the sums over cells their count in ulps; ``formula.SLACK`` is subtracted by the caller.
-Bounds are clipped to [0, 1].
+rotation: u = (-f1, f0) exactly, so u.f = 0 exactly and |f|^2 = 1 + d with |d| <= 4 eps: (U, W) are
+independent N(0, 1 + d), and the coefficients carry a few ulps; ``cell_boxes`` widens the outer and
+narrows the inner intervals by TOL_W (1 + |a| + |b| + |beta| R) / |alpha| (1 + 1 / |alpha|), more than
+those errors move an end (limits are first clipped to +-40: each clipped event misses a mass below
+2 Phi(-40) < 1e-300, added per step as CLIP_MASS to the upper bound; the exact block's limits likewise).
+A coefficient alpha of exactly 0 (the event reads U only) is decided per cell (the whole line, or empty,
+or outer the line and inner empty); a NaN end is never assumed (outer the line, inner empty). (3) Phi is
+trusted to 1e-15 absolute: an elementary interval's mass to PART_TOL, a cell's mass to MASS_TOL, each
+taken on the pessimistic side; each bivariate normal end to 1e-15 (``bvn_bracket``, which also covers the
+rounding of the correlation of two unit directions), so a rectangle or a pair of orthants to PAIR_TOL_E;
+a set's bound moves by at most SET_TOL per member plus 4 (E + 1) eps times the sum of its terms'
+magnitudes (the difference arrays' cumulative sums), allowed on the pessimistic side; sums over cells
+and intervals carry their count in ulps; ``formula.SLACK`` is subtracted by the caller. A non-finite
+result gives [0, 1]; the runs' starts and ends must pair up, else the trivial bound is used (never
+assumed). Bounds are clipped to [0, 1].
 """
 
 from __future__ import annotations
@@ -64,12 +72,10 @@ from .bvn import bvn_bracket
 
 R = 8.3  # conditioning cells cover |U| <= R (the mass beyond, 2 Phi(-8.3) = 1e-16, counts as failure)
 TOL_W = 1e-13  # relative allowance of a box end (see the module docstring, (2))
-AREA_TOL = 3e-14  # absolute allowance per step of a cell's union area (see the module docstring, (3))
 MASS_TOL = 5e-15  # absolute allowance of one cell's mass (four Phi values)
 CLIP = 40.0  # limits are clipped here (each event loses a mass below CLIP_MASS) ...
 CLIP_MASS = 1e-300  # ... added per step to the upper bound
 EPS = 2.0**-52
-MAX_ELEMENTS = 1_000_000  # rows x strips x boxes of one sweep pass (8 MB per array, a few arrays at once)
 
 
 @dataclass(frozen=True)
@@ -132,195 +138,14 @@ def cell_boxes(fr: Frame, u0: np.ndarray, u1: np.ndarray) -> tuple[np.ndarray, n
     return lo_out, hi_out, lo_in, hi_in
 
 
-def union_area(X0: np.ndarray, X1: np.ndarray, Y0: np.ndarray, Y1: np.ndarray) -> np.ndarray:
-    """The area of the union of the rectangles [X0, X1] x [Y0, Y1] of each row (c, n) (empty ones allowed:
-    X0 >= X1 or Y0 >= Y1), exactly up to rounding: strips between sorted x-edges, per strip the spanning
-    rectangles' y-intervals merged in order of their starts."""
-    c, n = X0.shape
-    if n == 0 or c == 0:
-        return np.zeros(c)
-    ok = (X1 > X0) & (Y1 > Y0)
-    X0, X1 = np.where(ok, X0, 0.0), np.where(ok, X1, 0.0)
-    Y0, Y1 = np.where(ok, Y0, 2.0), np.where(ok, Y1, 2.0)  # empty rectangles: off the square, never spanning
-    o = np.argsort(Y0, axis=1)
-    X0, X1 = np.take_along_axis(X0, o, 1), np.take_along_axis(X1, o, 1)
-    Y0, Y1 = np.take_along_axis(Y0, o, 1), np.take_along_axis(Y1, o, 1)
-    xs = np.sort(np.concatenate([X0, X1], axis=1), axis=1)
-    lo, hi = xs[:, :-1], xs[:, 1:]
-    out = np.zeros(c)
-    # boxes on the first axis: the running maximum is then elementwise over contiguous (rows, strips) slabs
-    X0, X1, Y0, Y1 = X0.T[:, :, None], X1.T[:, :, None], Y0.T[:, :, None], Y1.T[:, :, None]
-    step = max(1, MAX_ELEMENTS // max(1, lo.shape[1] * n))
-    for s in range(0, c, step):
-        e = slice(s, s + step)
-        act = (X0[:, e] <= lo[None, e]) & (X1[:, e] >= hi[None, e])
-        top = np.where(act, Y1[:, e], -1.0)  # an inactive rectangle: an interval ending below 0
-        run = np.maximum.accumulate(top, axis=0)
-        seg = np.maximum(top[1:] - np.maximum(Y0[1:, e], run[:-1]), 0.0).sum(axis=0)
-        seg += np.maximum(top[0] - Y0[0, e], 0.0)
-        out[e] = np.sum((hi[e] - lo[e]) * seg, axis=1)
-    return out
-
-
 def _phi(x: np.ndarray) -> np.ndarray:
     """Phi, clipped to [0, 1]."""
     return np.clip(special.ndtr(x), 0.0, 1.0)  # type: ignore[no-any-return]
 
 
-def initial_edges(fr: Frame, k: int) -> np.ndarray:
-    """k equal-mass cells of U (the outermost ends at -R, R) for a conditioned block, the whole line otherwise."""
-    if not fr.conditioned:
-        return np.array([-np.inf, np.inf])
-    e = special.ndtri(np.linspace(0.0, 1.0, k + 1))
-    e[0], e[-1] = -R, R
-    return np.clip(e, -R, R)  # type: ignore[no-any-return]
-
-
-def conditioned_fail(v: np.ndarray, a: np.ndarray, b: np.ndarray, q_hi: np.ndarray, e: np.ndarray,
-                     order: np.ndarray, cells: int, group: tuple[int, int], rounds: int = 2) -> tuple[float, float]:
-    """Lower and upper bounds on Pr(union of the failures) of one row (two blocks) with about ``cells``
-    product cells (see the module docstring). v (n, 2, 2), a, b (n, 2), q_hi (n,) the steps' failure
-    upper bounds, e (n,) their bands; ``order`` the steps measured, in a value-determined order (the
-    others' q_hi are added to the upper bound); ``group`` the run lengths of the outer and the inner unions."""
-    rest = np.ones(len(q_hi), dtype=bool)
-    rest[order] = False
-    dropped = float(np.sum(q_hi[rest]))
-    band = float(np.sum(e))
-    if len(order) == 0:
-        return 0.0, min(1.0, dropped + band)
-    frames = [frame(v[order, g], a[order, g], b[order, g],
-                    q_hi[order] * (np.isfinite(a[order, g]) | np.isfinite(b[order, g]))) for g in range(2)]
-    n_cond = sum(fr.conditioned for fr in frames)
-    per_axis = max(2, int(round(cells ** (1.0 / max(n_cond, 1)))))
-    k0 = max(2, per_axis // 2)
-    edges = [initial_edges(fr, k0) for fr in frames]
-    lo = hi = 0.0
-    for rnd in range(rounds):
-        lo, hi, wx, wy = _sum_cells(frames, edges, group)
-        if rnd == rounds - 1:
-            break
-        edges = [_split(ed, wd, fr.conditioned, per_axis) for ed, wd, fr in zip(edges, (wx, wy), frames)]
-    if not (np.isfinite(lo) and np.isfinite(hi)):
-        return 0.0, 1.0
-    n_cells = (len(edges[0]) - 1) * (len(edges[1]) - 1)
-    # the sums over cells: n_cells ulps relative
-    lo = lo * (1.0 - 4 * n_cells * EPS) - band
-    hi = hi * (1.0 + 4 * n_cells * EPS) + dropped + band + CLIP_MASS * len(q_hi)
-    return max(0.0, lo), min(1.0, hi)
-
-
-def _split(edges: np.ndarray, width: np.ndarray, conditioned: bool, most: int) -> np.ndarray:
-    """The edges with the widest cells (by their share of the width) bisected, up to ``most`` cells."""
-    c = len(edges) - 1
-    if not conditioned or c >= most:
-        return edges
-    pick = np.argsort(-width, kind="stable")[:min(c, most - c)]
-    pick = pick[width[pick] > 0]
-    return np.sort(np.concatenate([edges, 0.5 * (edges[pick] + edges[pick + 1])]))  # type: ignore[no-any-return]
-
-
-def _sum_cells(frames: list[Frame], edges: list[np.ndarray], group: tuple[int, int]
-               ) -> tuple[float, float, np.ndarray, np.ndarray]:
-    """The sums over the product cells of mass * area in and mass * area out (plus the tails), and each
-    axis cell's share of the width."""
-    per = []
-    for fr, ed in zip(frames, edges):
-        u0, u1 = ed[:-1], ed[1:]
-        if fr.conditioned:
-            lo_out, hi_out, lo_in, hi_in = cell_boxes(fr, u0, u1)
-            mass = _phi(u1) - _phi(u0)
-        else:  # every beta is 0: the events do not read U (one cell, the whole line, read at U = 0)
-            lo_out, hi_out, lo_in, hi_in = cell_boxes(fr, np.zeros(1), np.zeros(1))
-            mass = np.ones(1)
-        tail = 0.0 if not fr.conditioned else float(_phi(np.array(-R)) * 2.0 + 2 * MASS_TOL)
-        per.append((_phi(lo_out), _phi(hi_out), _phi(lo_in), _phi(hi_in), mass, tail))
-    (xo0, xo1, xi0, xi1, mx, tx), (yo0, yo1, yi0, yi1, my, ty) = per
-    cx, cy = len(mx), len(my)
-    m = xo0.shape[1]
-    out = group_upper(np.repeat(xo0, cy, axis=0), np.repeat(xo1, cy, axis=0), np.tile(yo0, (cx, 1)),
-                      np.tile(yo1, (cx, 1)), group[0])
-    inn = group_lower(np.repeat(xi0, cy, axis=0), np.repeat(xi1, cy, axis=0), np.tile(yi0, (cx, 1)),
-                      np.tile(yi1, (cx, 1)), group[1])
-    out = np.minimum(out + AREA_TOL * m, 1.0)
-    inn = np.maximum(inn - AREA_TOL * m, 0.0)
-    mass = np.repeat(mx, cy) * np.tile(my, cx)
-    hi_c = np.minimum(mass + MASS_TOL, 1.0) * out
-    lo_c = np.maximum(mass - MASS_TOL, 0.0) * inn
-    wid = (hi_c - lo_c).reshape(cx, cy)
-    return float(np.sum(lo_c)), float(np.sum(hi_c)) + tx + ty, wid.sum(axis=1), wid.sum(axis=0)
-
-
-def _groups(z: np.ndarray, r: int, fill: float) -> np.ndarray:
-    """(c, m) -> (c, g, r): runs of r consecutive columns, the last padded with fill."""
-    c, m = z.shape
-    g = -(-m // r)
-    if g * r > m:
-        z = np.concatenate([z, np.full((c, g * r - m), fill)], axis=1)
-    return z.reshape(c, g, r)
-
-
-def _group_boxes(X0: np.ndarray, X1: np.ndarray, Y0: np.ndarray, Y1: np.ndarray, r: int
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The rectangles in runs of r (c, g, r) (empty ones as [0, 0] x [0, 0]), and the area of each run's
-    union (c, g)."""
-    ok = (X1 > X0) & (Y1 > Y0)
-    G = [_groups(np.where(ok, z, 0.0), r, 0.0) for z in (X0, X1, Y0, Y1)]
-    c, g, _ = G[0].shape
-    area = union_area(*(z.reshape(c * g, r) for z in G)).reshape(c, g)
-    return G[0], G[1], G[2], G[3], area
-
-
-def group_upper(X0: np.ndarray, X1: np.ndarray, Y0: np.ndarray, Y1: np.ndarray, r: int) -> np.ndarray:
-    """An upper bound on the area of the union of the rectangles of each row (c, m), in runs U_g of r
-    consecutive ones: area(union) = area(U_0) + sum_g [area(U_0..U_g) - area(U_0..U_{g-1})], and a set adds
-    no more to a larger set than to a smaller one, so each term is at most area(U_g or U_{g-1}) -
-    area(U_{g-1}) (unions of 2r rectangles, exact). Exact for a single run (r >= m)."""
-    A0, A1, B0, B1, area = _group_boxes(X0, X1, Y0, Y1, r)
-    c, g, _ = A0.shape
-    if g == 1:
-        return area[:, 0]
-    P = [np.concatenate([z[:, :-1], z[:, 1:]], axis=2).reshape(c * (g - 1), 2 * r) for z in (A0, A1, B0, B1)]
-    both = union_area(*P).reshape(c, g - 1)
-    return np.clip(area[:, 0] + np.sum(np.maximum(both - area[:, :-1], 0.0), axis=1), 0.0, 1.0)  # type: ignore[no-any-return]
-
-
-def group_lower(X0: np.ndarray, X1: np.ndarray, Y0: np.ndarray, Y1: np.ndarray, r: int) -> np.ndarray:
-    """A lower bound on the area of the union of the rectangles of each row (c, m), in runs U_g of r
-    consecutive ones: area(union) = sum_g area(U_g minus the earlier runs) >= sum_g max(0, area(U_g) -
-    area(U_g and H_g)), H_g the bounding box of the earlier runs' non-empty rectangles (it holds their
-    union); area(U_g and H_g) is the union of U_g's rectangles clipped to H_g. Exact for one run."""
-    A0, A1, B0, B1, area = _group_boxes(X0, X1, Y0, Y1, r)
-    c, g, _ = A0.shape
-    if g == 1:
-        return area[:, 0]
-    ok = (A1 > A0) & (B1 > B0)
-    run = [np.where(ok, A0, np.inf).min(axis=2), np.where(ok, A1, -np.inf).max(axis=2),
-           np.where(ok, B0, np.inf).min(axis=2), np.where(ok, B1, -np.inf).max(axis=2)]
-    h0x, h1x = np.minimum.accumulate(run[0], axis=1)[:, :-1, None], np.maximum.accumulate(run[1], axis=1)[:, :-1, None]
-    h0y, h1y = np.minimum.accumulate(run[2], axis=1)[:, :-1, None], np.maximum.accumulate(run[3], axis=1)[:, :-1, None]
-    C = [np.maximum(A0[:, 1:], h0x), np.minimum(A1[:, 1:], h1x), np.maximum(B0[:, 1:], h0y), np.minimum(B1[:, 1:], h1y)]
-    C = [np.where(np.isfinite(z), z, 0.0) for z in C]
-    clipped = union_area(*(z.reshape(c * (g - 1), -1) for z in C)).reshape(c, g - 1)
-    return area[:, 0] + np.sum(np.maximum(area[:, 1:] - clipped, 0.0), axis=1)  # type: ignore[no-any-return]
-
-
-def _compact(X0: np.ndarray, X1: np.ndarray, Y0: np.ndarray, Y1: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The rows reduced to their non-empty rectangles (padded with empty ones to the longest row)."""
-    ok = (X1 > X0) & (Y1 > Y0)
-    width = max(1, int(ok.sum(axis=1).max(initial=0)))
-    o = np.argsort(~ok, axis=1, kind="stable")[:, :width]
-    okc = np.take_along_axis(ok, o, 1)
-    X0, X1, Y0, Y1 = (np.where(okc, np.take_along_axis(z, o, 1), 0.0) for z in (X0, X1, Y0, Y1))
-    return X0, X1, Y0, Y1
-
-
-# --- one block exact, one conditioned in one direction (the levels' method since h/fig3long) -------------
-
 PAIR_TOL_E = 4e-15  # absolute error of one rectangle / orthant sum of the exact block (bvn_bracket's ends, ~1e-15 each)
 SET_TOL = 1e-14  # absolute allowance per step of one set's chain or sign-change sum (sums of |S| + gaps terms)
 PART_TOL = 2e-15  # absolute error of one elementary interval's mass (two Phi values)
-MAX_ROWS = 400_000  # elementary intervals x steps of one pass at most (8 bytes each, a few arrays at once)
 
 
 @dataclass(frozen=True)
@@ -536,55 +361,13 @@ def _sweep(ex: Exact, lo: np.ndarray, hi: np.ndarray, upper: bool) -> np.ndarray
     return np.sum(np.where(live, mass * val, 0.0), axis=1)  # type: ignore[no-any-return]
 
 
-def _long_edges(ex: Exact, lo_o: np.ndarray, hi_o: np.ndarray, lo_i: np.ndarray, hi_i: np.ndarray) -> np.ndarray:
-    """Per cell: the sum over the elementary intervals of both partitions (inner and outer ends together)
-    of mass x the sum of Pr(A_s and A_t) (lower bounds) over the long edges (s, t): consecutive members of
-    the inner set with a step of no outer set between them (see the module docstring)."""
-    c, m = lo_o.shape
-    E = 4 * m + 1
-    Z = np.concatenate([np.full((c, 1), -np.inf)]
-                       + [np.where(h > lo, lo, np.inf) for lo, h in ((lo_o, hi_o), (lo_i, hi_i))]
-                       + [np.where(h > lo, h, np.inf) for lo, h in ((lo_o, hi_o), (lo_i, hi_i))]
-                       + [np.full((c, 1), np.inf)], axis=1)
-    order = np.argsort(Z, axis=1, kind="stable")
-    Zs = np.take_along_axis(Z, order, axis=1)
-    pos = np.empty_like(order)
-    np.put_along_axis(pos, order, np.broadcast_to(np.arange(4 * m + 2), (c, 4 * m + 2)), axis=1)
-    ok_o, ok_i = hi_o > lo_o, hi_i > lo_i
-    plo_o, plo_i = np.where(ok_o, pos[:, 1:m + 1], 0), np.where(ok_i, pos[:, m + 1:2 * m + 1], 0)
-    phi_o, phi_i = np.where(ok_o, pos[:, 2 * m + 1:3 * m + 1], 0), np.where(ok_i, pos[:, 3 * m + 1:4 * m + 1], 0)
-    mass = np.maximum(_phi(Zs[:, 1:]) - _phi(Zs[:, :-1]) - PART_TOL, 0.0) * (Zs[:, 1:] > Zs[:, :-1])
-    live = mass > 0
-    out = np.zeros(c)
-    ko, so, eo = _runs(plo_o, phi_o, live, E)
-    ki, si, ei = _runs(plo_i, phi_i, live, E)
-    if ko is None or ki is None or len(ko) < 2 or len(ki) < 2:
-        return out
-    gap = ko[1:] == ko[:-1]  # certainly-out steps: eo[r] + 1 .. so[r + 1] - 1 of one interval
-    gk, g0, g1 = ko[1:][gap], eo[:-1][gap] + 1, so[1:][gap] - 1
-    end_key, start_key = ki * m + ei, ki * m + si
-    j = np.searchsorted(end_key, gk * m + g0, side="left") - 1  # the last inner member before the gap
-    k = np.searchsorted(start_key, gk * m + g1, side="right")  # the first inner member after it
-    good = (j >= 0) & (k < len(ki))
-    j, k, gk = np.where(good, j, 0), np.where(good, k, 0), gk
-    good &= (ki[j] == gk) & (ki[k] == gk)
-    if not np.any(good):
-        return out
-    gk, s_, t_ = gk[good], ei[j[good]], si[k[good]]
-    edge = np.unique((gk * m + s_) * m + t_)  # one edge per pair of consecutive inner members
-    gk, s_, t_ = edge // (m * m), (edge // m) % m, edge % m
-    key, inv = np.unique(s_ * m + t_, return_inverse=True)
-    w = _rect_lo(ex, key // m, key % m)[inv] * (1.0 - 8 * EPS)
-    per = np.bincount(gk, weights=w * mass.ravel()[gk], minlength=c * E).reshape(c, E)
-    return np.sum(per, axis=1) * (1.0 - 4 * E * EPS)  # type: ignore[no-any-return]
-
-
 def _cell_sums(ex: Exact, fr: Frame, u0: np.ndarray, u1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per conditioning cell [u0, u1]: bounds on Pr(union of the failures | U in the cell) (lower, upper)."""
     lo_o, hi_o, lo_i, hi_i = cell_boxes(fr, u0, u1)
     hi_c = _sweep(ex, lo_o, hi_o, True)
     lo_c = _sweep(ex, lo_i, hi_i, False)
-    return np.clip(lo_c, 0.0, 1.0), np.clip(hi_c * (1.0 + 1e-12) + 1e-13, 0.0, 1.0)
+    # the sums over the elementary intervals: far fewer than 1e12 / 4 terms, so 1e-12 relative covers them
+    return np.clip(lo_c * (1.0 - 1e-12), 0.0, 1.0), np.clip(hi_c * (1.0 + 1e-12) + 1e-13, 0.0, 1.0)
 
 
 def self_gap(ex: Exact) -> float:
