@@ -1,6 +1,7 @@
-"""The conditioning levels of the blocks method (inference/condition_blocks.py): the union-of-boxes pieces
-against exact areas, the cells' boxes against direct slices, and long-window Figure-3 scenes against
-Monte Carlo (levels 1+ only, and all levels through the API)."""
+"""The conditioning level of the blocks method (inference/condition_blocks.py): the set bounds against Monte
+Carlo and exactness on affine windows, the sweep against the sets formed explicitly, the cells' intervals
+against direct slices, and long-window Figure-3 scenes against Monte Carlo (the level alone and through
+the API)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import special
 
 import psp_lang.api as api
 from psp_lang.inference import blocks
@@ -19,55 +21,103 @@ ROOT = Path(__file__).resolve().parent.parent
 CAR = ROOT / "examples" / "avoid_car_crash.psp"
 
 
-def _exact_area(X0: np.ndarray, X1: np.ndarray, Y0: np.ndarray, Y1: np.ndarray) -> float:
-    """Inclusion-exclusion over the subsets (an intersection of rectangles is a rectangle)."""
-    n = len(X0)
-    total = 0.0
-    for k in range(1, n + 1):
-        for sub in itertools.combinations(range(n), k):
-            s = list(sub)
-            w = max(0.0, min(X1[s]) - max(X0[s])) * max(0.0, min(Y1[s]) - max(Y0[s]))
-            total += (-1) ** (k + 1) * w
-    return total
+def _strips(rng: np.random.Generator, m: int, affine: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """m strips of a standard 2-D normal: a Figure-3 x block (affine in t) or random directions and limits
+    (some half-lines, some empty)."""
+    if affine:
+        t = 0.1 * np.arange(m)
+        nrm = np.hypot(1.0, t)
+        v = np.stack([1 / nrm, t / nrm], axis=1)
+        c = rng.uniform(-2, 2) + rng.uniform(-0.5, 0.5) * t
+        w = rng.uniform(0.5, 2.0)
+        return v, (c - w) / nrm, (c + w) / nrm
+    ang = np.sort(rng.uniform(0, np.pi, m))
+    v = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    a = rng.normal(0, 1.5, m)
+    b = a + rng.exponential(1.0, m)
+    b[rng.random(m) < 0.1] = np.inf
+    a[rng.random(m) < 0.1] = -np.inf
+    emp = rng.random(m) < 0.05  # some empty events
+    b[emp] = a[emp]
+    return v, a, b
 
 
-def _random_boxes(rng: np.random.Generator, c: int, n: int, path: bool) -> list[np.ndarray]:
-    if path:  # a moving box, as the steps of a scene (with turns)
-        cx = 0.2 + np.cumsum(rng.uniform(0.0, 0.05, (c, n)), axis=1)
-        cy = 0.5 + np.cumsum(rng.uniform(-0.05, 0.05, (c, n)), axis=1)
-        w, h = rng.uniform(0.05, 0.2, (c, n)), rng.uniform(0.05, 0.2, (c, n))
-        X0, X1, Y0, Y1 = cx - w, cx + w, cy - h, cy + h
-    else:
-        X0, Y0 = rng.random((c, n)), rng.random((c, n))
-        X1, Y1 = X0 + rng.random((c, n)) * 0.5, Y0 + rng.random((c, n)) * 0.5
-    X0, X1, Y0, Y1 = (np.clip(z, 0.0, 1.0) for z in (X0, X1, Y0, Y1))
-    empty = rng.random((c, n)) < 0.15
-    X1 = np.where(empty, X0, X1)  # some empty rectangles
-    return [X0, X1, Y0, Y1]
+def _union_mc(v: np.ndarray, a: np.ndarray, b: np.ndarray, S: np.ndarray, n: int,
+              rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    xi = rng.standard_normal((n, 2))
+    val = xi @ v.T
+    inside = (val >= a) & (val <= b)  # (n, m)
+    est = (inside.astype(float) @ S.T.astype(float) > 0).mean(axis=0)
+    return est, float(np.sqrt(0.25 / n))
 
 
-@pytest.mark.parametrize("path", [False, True])
-def test_union_area_exact(path: bool) -> None:
-    rng = np.random.default_rng(1)
-    X0, X1, Y0, Y1 = _random_boxes(rng, 40, 7, path)
-    got = cb.union_area(X0, X1, Y0, Y1)
-    for i in range(40):
-        ok = (X1[i] > X0[i]) & (Y1[i] > Y0[i])
-        want = _exact_area(X0[i][ok], X1[i][ok], Y0[i][ok], Y1[i][ok])
-        assert abs(got[i] - want) < 1e-12
+@pytest.mark.parametrize("affine", [True, False])
+def test_set_bounds_bracket_the_union(affine: bool) -> None:
+    rng = np.random.default_rng(5 + affine)
+    for _ in range(4):
+        m = 30
+        v, a, b = _strips(rng, m, affine)
+        ex = cb.exact_block(v, a, b)
+        S = rng.random((25, m)) < rng.uniform(0.1, 0.9, (25, 1))
+        S[0] = True
+        S[1, :] = False
+        S[2, :] = False
+        S[2, 7:19] = True  # one run
+        lo, hi = cb.set_bounds(ex, S, False), cb.set_bounds(ex, S, True)
+        est, se = _union_mc(v, a, b, S, 200_000, rng)
+        assert np.all(lo <= est + 5 * se) and np.all(est <= hi + 5 * se)
+        assert lo[1] == 0.0 and hi[1] == 0.0
+        if affine:  # one run and one sign change per point: both bounds are exact on any set
+            assert np.all(hi - lo < 1e-9)
 
 
-@pytest.mark.parametrize("r", [1, 2, 3, 5, 16])
-def test_group_bounds_bracket_the_union(r: int) -> None:
-    rng = np.random.default_rng(2 + r)
-    for path in (False, True):
-        X0, X1, Y0, Y1 = _random_boxes(rng, 60, 14, path)
-        exact = cb.union_area(X0, X1, Y0, Y1)
-        lo = cb.group_lower(X0, X1, Y0, Y1, r)
-        hi = cb.group_upper(X0, X1, Y0, Y1, r)
-        assert np.all(lo <= exact + 1e-13) and np.all(exact <= hi + 1e-13)
-        if r >= 14:
-            assert np.allclose(lo, exact, atol=1e-13) and np.allclose(hi, exact, atol=1e-13)
+def _dense_sweep(ex: cb.Exact, lo: np.ndarray, hi: np.ndarray, upper: bool) -> np.ndarray:
+    """The sweep's sums with every elementary interval's set formed explicitly (``set_bounds``)."""
+    out = []
+    for c in range(lo.shape[0]):
+        ok = hi[c] > lo[c]
+        ends = np.unique(np.concatenate([lo[c][ok], hi[c][ok], [-np.inf, np.inf]]))
+        L, R = ends[:-1], ends[1:]
+        mass = special.ndtr(R) - special.ndtr(L)
+        S = ok[None, :] & (lo[c][None, :] <= L[:, None]) & (hi[c][None, :] >= R[:, None])
+        out.append(float(np.sum(mass * cb.set_bounds(ex, S, upper))))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("affine", [True, False])
+def test_sweep_matches_the_explicit_sets(affine: bool) -> None:
+    rng = np.random.default_rng(8 + affine)
+    m = 40
+    v, a, b = _strips(rng, m, True)
+    ex = cb.exact_block(v, a, b)
+    vc, ac, bc = _strips(rng, m, affine)
+    fr = cb.frame(vc, ac, bc, np.ones(m))
+    edges = np.sort(rng.uniform(-3, 3, 7))
+    lo_o, hi_o, lo_i, hi_i = cb.cell_boxes(fr, edges[:-1], edges[1:])
+    for lo, hi, upper in ((lo_o, hi_o, True), (lo_i, hi_i, False)):
+        got = cb._sweep(ex, lo, hi, upper)
+        want = _dense_sweep(ex, lo, hi, upper)
+        assert np.allclose(got, want, atol=1e-9)
+
+
+def test_exact_fail_against_monte_carlo() -> None:
+    # two random strip families (the exact one affine or not): the level's bounds hold the union
+    rng = np.random.default_rng(17)
+    for affine in (True, False):
+        m = 50
+        vx, ax, bx = _strips(rng, m, affine)
+        vy, ay, by = _strips(rng, m, False)
+        v = np.stack([vx, vy], axis=1)
+        a, b = np.stack([ax, ay], axis=1), np.stack([bx, by], axis=1)
+        n = 200_000
+        X, Y = rng.standard_normal((n, 2)), rng.standard_normal((n, 2))
+        fx = ((X @ vx.T) >= ax) & ((X @ vx.T) <= bx)
+        fy = ((Y @ vy.T) >= ay) & ((Y @ vy.T) <= by)
+        est = float(np.any(fx & fy, axis=1).mean())
+        se = np.sqrt(max(est * (1 - est), 1 / n) / n)
+        ex = cb.exact_block(vx, ax, bx)
+        lo, hi = cb.exact_fail(ex, v, a, b, np.ones(m), np.zeros(m), np.arange(m), 0, 24)
+        assert lo <= est + 5 * se and est <= hi + 5 * se
 
 
 def test_cell_boxes_contain_every_slice() -> None:
@@ -155,7 +205,7 @@ def test_levels_against_monte_carlo(car: api.Program, seed: int, T: int) -> None
         assert lo <= est + 5 * se + 1e-9 and hi >= est - 5 * se - 1e-9
     assert r.lower_bound >= r0.lower_bound and r.upper_bound <= r0.upper_bound
     m, vals = _method_and_vals(car, p)
-    assert m.levels == 1 + len(blocks.COND_LEVELS)
+    assert m.levels == 2
     for level in range(1, m.levels):  # each level alone is sound too
         pl, ql = m.bounds(vals, set(), level)
         assert pl[0] <= est + 5 * se + 1e-9 and 1.0 - ql[0] >= est - 5 * se - 1e-9
@@ -164,10 +214,14 @@ def test_levels_against_monte_carlo(car: api.Program, seed: int, T: int) -> None
 def test_shipped_scene_tightens(car: api.Program) -> None:
     p = json.loads((ROOT / "examples" / "avoid_car_crash.T300.json").read_text())
     r0 = car.query(p, explain=False, tolerance=1.0)
-    r = car.query(p, explain=False, budget=30.0, tolerance=1e-6)
+    r = car.query(p, explain=False)  # default settings
     assert r0.upper_bound > 0.80  # level 0's upper bound: the best subset's Kounias / Dawson-Sankoff
-    assert r.upper_bound < 0.76 and r.lower_bound >= r0.lower_bound  # truth 0.7416 (Monte Carlo, se 2e-4)
-    assert r.lower_bound <= 0.7416 + 1e-3 <= r.upper_bound + 2e-3
+    assert r.upper_bound - r.lower_bound <= 5e-3 and r.lower_bound >= r0.lower_bound
+    truth, se = 0.7415674, 2e-4  # benchmarks/generality/truths.json (Monte Carlo)
+    assert r.lower_bound <= truth + 4 * se and truth - 4 * se <= r.upper_bound
+    # the level's cells are set by a work count: the same answer under any budget that lets it run
+    r2 = car.query(p, explain=False, budget=30.0, tolerance=1e-9)
+    assert (r2.lower_bound, r2.upper_bound) == (r.lower_bound, r.upper_bound)
 
 
 ONE_D_X = """
