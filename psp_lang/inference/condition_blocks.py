@@ -63,7 +63,8 @@ assumed). Bounds are clipped to [0, 1].
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import special
@@ -161,6 +162,26 @@ class Exact:
     q_hi: np.ndarray  # (m,)
     p_lo: np.ndarray  # (m - 1,) Pr(A_k and A_{k+1}) >=
     c_hi: np.ndarray  # (m - 1,) Pr(sign change between k and k + 1) <=
+    cache: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, compare=False, repr=False)
+
+
+def _cached(ex: Exact, kind: str, key: np.ndarray, fn: Callable[[Exact, np.ndarray, np.ndarray], np.ndarray]
+            ) -> np.ndarray:
+    """fn(ex, key // m, key % m) for sorted distinct pair keys, each pair computed once per Exact (the
+    values of one pair are the same numbers whichever call asks)."""
+    m = len(ex.a)
+    have_k, have_v = ex.cache.get(kind, (np.zeros(0, dtype=np.int64), np.zeros(0)))
+    at = np.minimum(np.searchsorted(have_k, key), max(len(have_k) - 1, 0))
+    hit = (have_k[at] == key) if len(have_k) else np.zeros(len(key), dtype=bool)
+    out = np.empty(len(key))
+    out[hit] = have_v[at[hit]]
+    new = key[~hit]
+    if len(new):
+        out[~hit] = fn(ex, new // m, new % m)
+        k2 = np.concatenate([have_k, new])
+        o = np.argsort(k2, kind="stable")
+        ex.cache[kind] = (k2[o], np.concatenate([have_v, out[~hit]])[o])
+    return out
 
 
 def _corr(v: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
@@ -225,19 +246,19 @@ def set_bounds(ex: Exact, S: np.ndarray, upper: bool) -> np.ndarray:
         val = S.astype(float) @ ex.q_hi - adj @ ex.p_lo
         if len(gr):
             key, inv = np.unique(gs * m + gt, return_inverse=True)
-            val -= np.bincount(gr, weights=_rect_lo(ex, key // m, key % m)[inv], minlength=N)
+            val -= np.bincount(gr, weights=_cached(ex, "rect", key, _rect_lo)[inv], minlength=N)
         val = val + SET_TOL * (size + 2)
         return np.where(size > 0, np.clip(val, 0.0, 1.0), 0.0)  # type: ignore[no-any-return]
     val = 1.0 - adj @ ex.c_hi
     if len(gr):
         key, inv = np.unique(gs * m + gt, return_inverse=True)
-        val -= np.bincount(gr, weights=_change_hi(ex, key // m, key % m)[inv], minlength=N)
+        val -= np.bincount(gr, weights=_cached(ex, "change", key, _change_hi)[inv], minlength=N)
     if len(rs):
         first_of = np.r_[True, ~same]
         last_of = np.r_[~same, True]
         rows = rs[first_of]
         key, inv = np.unique(ks[first_of] * m + ke[last_of], return_inverse=True)
-        val[rows] -= _ends_hi(ex, key // m, key % m)[inv]
+        val[rows] -= _cached(ex, "ends", key, _ends_hi)[inv]
     qmax = np.max(np.where(S, ex.q_lo[None, :], 0.0), axis=1)
     val = np.maximum(val - SET_TOL * (size + 2), qmax)
     return np.where(size > 0, np.clip(val, 0.0, 1.0), 0.0)  # type: ignore[no-any-return]
@@ -306,10 +327,10 @@ def _runs(plo: np.ndarray, phi: np.ndarray, live: np.ndarray, E: int
         ce = np.concatenate([parts[0][0], parts[1][0]])
         ee = np.concatenate([parts[0][1], parts[1][1]])
         ke = np.concatenate([parts[0][2], parts[1][2]])
-        keep = live[ce, ee]
-        ce, ee, ke = ce[keep], ee[keep], ke[keep]
-        o = np.lexsort((ke, ee, ce))
-        trip.append((ce[o] * E + ee[o], ke[o]))
+        g = ce * E + ee
+        keep = live.ravel()[g]
+        key = np.sort(g[keep] * m + ke[keep])
+        trip.append((key // m, key % m))
     (gs_, ks), (ge_, ke_) = trip
     if len(gs_) != len(ge_) or not np.array_equal(gs_, ge_):
         return None, ks, ke_
@@ -348,13 +369,13 @@ def _sweep(ex: Exact, lo: np.ndarray, hi: np.ndarray, upper: bool) -> np.ndarray
     grow, gs, gt = gs_[1:][same], ke_[:-1][same], ks[1:][same]  # gaps: a run's end and the next run's start
     if len(grow):
         key, inv = np.unique(gs * m + gt, return_inverse=True)
-        w = (_rect_lo if upper else _change_hi)(ex, key // m, key % m)[inv]
+        w = (_cached(ex, "rect", key, _rect_lo) if upper else _cached(ex, "change", key, _change_hi))[inv]
         flat_val -= np.bincount(grow, weights=w, minlength=c * E)
     if not upper and len(gs_):
         first_of = np.r_[True, ~same]
         last_of = np.r_[~same, True]
         key, inv = np.unique(ks[first_of] * m + ke_[last_of], return_inverse=True)
-        flat_val[gs_[first_of]] -= _ends_hi(ex, key // m, key % m)[inv]
+        flat_val[gs_[first_of]] -= _cached(ex, "ends", key, _ends_hi)[inv]
     val = flat_val.reshape(c, E)
     tol = SET_TOL * (cnt + 2.0) + 4.0 * (E + 1) * EPS * scale
     val = np.clip(val + tol if upper else val - tol, 0.0, 1.0)
