@@ -188,30 +188,33 @@ def _corr(v: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     return np.clip(v[i, 0] * v[j, 0] + v[i, 1] * v[j, 1], -1.0, 1.0)  # type: ignore[no-any-return]
 
 
+def _brackets(h: list[np.ndarray], k: list[np.ndarray], r: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """``bvn_bracket`` of several equal-length argument lists in one call: (lower ends, upper ends) per list."""
+    n = len(h[0])
+    lo, hi = bvn_bracket(np.concatenate(h), np.concatenate(k), np.concatenate(r))
+    return [lo[i * n:(i + 1) * n] for i in range(len(h))], [hi[i * n:(i + 1) * n] for i in range(len(h))]
+
+
 def _rect_lo(ex: Exact, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     """Lower bounds on Pr(A_i and A_j): the four corners of the bivariate normal, each bracketed."""
     r = _corr(ex.v, i, j)
-    bb, _ = bvn_bracket(ex.b[i], ex.b[j], r)
-    _, ab = bvn_bracket(ex.a[i], ex.b[j], r)
-    _, ba = bvn_bracket(ex.b[i], ex.a[j], r)
-    aa, _ = bvn_bracket(ex.a[i], ex.a[j], r)
-    return np.maximum(bb - ab - ba + aa - PAIR_TOL_E, 0.0)  # type: ignore[no-any-return]
+    lo, hi = _brackets([ex.b[i], ex.a[i], ex.b[i], ex.a[i]], [ex.b[j], ex.b[j], ex.a[j], ex.a[j]], [r, r, r, r])
+    return np.maximum(lo[0] - hi[1] - hi[2] + lo[3] - PAIR_TOL_E, 0.0)  # type: ignore[no-any-return]
 
 
 def _change_hi(ex: Exact, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     """Upper bounds on Pr(above at i and below at j) + Pr(below at i and above at j)."""
     r = _corr(ex.v, i, j)
-    _, hl = bvn_bracket(-ex.b[i], ex.a[j], -r)  # v_i.xi > b_i, v_j.xi < a_j
-    _, lh = bvn_bracket(ex.a[i], -ex.b[j], -r)
-    return np.minimum(hl + lh + PAIR_TOL_E, 1.0)  # type: ignore[no-any-return]
+    # v_i.xi > b_i and v_j.xi < a_j: (-v_i.xi < -b_i, v_j.xi < a_j), correlation -r; and the mirror
+    _, hi = _brackets([-ex.b[i], ex.a[i]], [ex.a[j], -ex.b[j]], [-r, -r])
+    return np.minimum(hi[0] + hi[1] + PAIR_TOL_E, 1.0)  # type: ignore[no-any-return]
 
 
 def _ends_hi(ex: Exact, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     """Upper bounds on Pr(above at i and at j) + Pr(below at i and at j)."""
     r = _corr(ex.v, i, j)
-    _, hh = bvn_bracket(-ex.b[i], -ex.b[j], r)
-    _, ll = bvn_bracket(ex.a[i], ex.a[j], r)
-    return np.minimum(hh + ll + PAIR_TOL_E, 1.0)  # type: ignore[no-any-return]
+    _, hi = _brackets([-ex.b[i], ex.a[i]], [-ex.b[j], ex.a[j]], [r, r])
+    return np.minimum(hi[0] + hi[1] + PAIR_TOL_E, 1.0)  # type: ignore[no-any-return]
 
 
 def exact_block(v: np.ndarray, a: np.ndarray, b: np.ndarray) -> Exact:
