@@ -387,6 +387,24 @@ def paper_avoid_car_crash(p: Params) -> Truth:
     return mc_se(14, draw, len(t))  # long windows: se <= 2e-4, chunks sized by the length
 
 
+def fig3_long(p: Params) -> Truth:
+    """Figure 3 on long interaction windows (h/fig3long): plain Monte Carlo of the four Gaussians (other car's
+    position and speed per axis), in doubles as the program computes them, sized for se <= 1.5e-4
+    (about 1e7 runs), independent of pspc and of paper_avoid_car_crash's own sampler."""
+    x, y, t = (np.asarray(p[k], float) for k in ("x", "y", "t"))
+    sd = math.sqrt(p["sigma_sq"])
+    th = p["Thresh"]
+
+    def draw(rng: np.random.Generator, n: int) -> np.ndarray:
+        xo, yo, sx, sy = (p[k] + sd * rng.standard_normal((n, 1)) for k in ("mu_x", "mu_y", "mu_sx", "mu_sy"))
+        dx = x[None, :] - (xo + t[None, :] * sx)
+        dy = y[None, :] - (yo + t[None, :] * sy)
+        safe_x = (dx > th) | (dx < -th)
+        safe_y = (dy > th) | (dy < -th)
+        return np.all(safe_x | safe_y, axis=1)
+    return mc_se(31, draw, len(t), se_target=1.5e-4)
+
+
 # ----------------------------------------------------------------------------- probes: magnitudes, point masses, rounding
 def poisson_support(lam: float) -> np.ndarray:
     """Counts 0..N with N far enough that the Poisson tail beyond it is below 1e-30."""
@@ -1382,6 +1400,7 @@ PROGRAMS: dict[str, tuple[Callable[[Params], Truth], str, Callable[[Params], Tru
     "paper_avoid_obstacle": (paper_avoid_obstacle, "other", paper_avoid_obstacle_mc),
     "paper_battery_aware_flight": (paper_battery_aware_flight, "other", paper_battery_aware_flight_mc),
     "paper_avoid_car_crash": (paper_avoid_car_crash_best, "other", paper_avoid_car_crash_other),
+    "fig3_long": (fig3_long, "other", None),
     "probe_lognormal": (probe_lognormal, "other", None),
     "probe_poisson_float": (probe_poisson_float, "discrete", None),
     "probe_int_ops": (probe_int_ops, "discrete", None),
