@@ -34,15 +34,17 @@ coefficients times the Cholesky factor) and each event becomes  v.xi in [alpha, 
   Pr(F_s F_t) over the greedy subset of J and the Dawson-Sankoff bound 2 S1/(k+1) - 2 S2/(k(k+1)) (every
   k >= 1 is valid; upper bounds of the pairs are used in S2).
 
-Levels 1+ (``condition_blocks``; two blocks and long windows only: at least COND_MIN_STEPS kept steps,
-else ``levels`` is 1): cells of one direction per block, the failures' union given the cell measured as a
-union of boxes in the two free directions (between an inner and an outer box per step), summed over the
-cells; finer cells and longer exact runs per level (COND_LEVELS). Level 1 tightens the upper bound
-(level 0's is only the best subset's Kounias / Dawson-Sankoff bound); the lower bound gains from level 3
-on (exact runs of the outer boxes). A level's rows that level 0 sent to the fallback get (0, 0) (their
-level-0 answer stands), and so do rows with fewer kept steps. Tried before and dropped: a product grid of
-the two whitened planes (T = 300: upper 0.810 -> 0.787 in 166 ms) and cells of one block with Hunter's
-bound on the other block's union (lower 0.709).
+Level 1 (``condition_blocks``; two blocks and long windows only: at least COND_MIN_STEPS kept steps,
+else ``levels`` is 1): one block measured exactly per set of steps (Hunter's chain along the set above,
+a sign-change cover below: both exact when each point's steps form one run, as Figure 3's x block), the
+other conditioned on one direction with cells, cut along its other direction at the steps' ends; its
+cell evaluations are COND_WORK / (kept steps), within COND_CELLS (a work count: the answer never depends
+on the machine's speed). Shipped T = 300 scene: [0.7253, 0.8096] at level 0, [0.7402, 0.7425] at level 1
+(truth 0.7416). A level's rows that level 0 sent to the fallback get (0, 0) (their level-0 answer
+stands), and so do rows with fewer kept steps. Tried before and dropped: a product grid of the two
+whitened planes (T = 300: upper 0.810 -> 0.787 in 166 ms), cells of one block with Hunter's bound on the
+other block's union (lower 0.709), and cells of one direction per block with unions of boxes in the two
+free directions (width 2.2e-2 in 338 ms).
 
 Floating point. (1) The program computes each L in doubles: its comparison may differ from the exact one
 only where the exact L is within a rounding band of the threshold. As in ``planar``, the standardised
