@@ -94,11 +94,12 @@ def test_one_direction_components_are_no_builders() -> None:
 
 @pytest.mark.parametrize("name", ["avoid_obstacle_any.psp", "battery_aware_flight.psp", "avoid_car_crash.psp"])
 def test_examples_answer_as_before(name: str) -> None:
-    """The paper's examples at T = 300: the bounds the engine gave before the cold-start work."""
+    """The paper's examples at T = 300: the bounds the engine gave before the cold-start work (at level 0:
+    tolerance 1.0; blocks' conditioning level refines the car's further)."""
     expected = {"avoid_obstacle_any.psp": (0.9999950855175491, 0.9999950855179284),
                 "battery_aware_flight.psp": (0.20579329749809278, 0.2057932975027158),
                 "avoid_car_crash.psp": (0.7252741862863198, 0.8095772187603729)}[name]
     ex = Path(__file__).resolve().parent.parent / "examples"
     p = json.loads((ex / name.replace(".psp", ".T300.json")).read_text())
-    r = api.load(ex / name).query(p)
+    r = api.load(ex / name).query(p, tolerance=1.0)
     assert (r.lower_bound, r.upper_bound) == expected

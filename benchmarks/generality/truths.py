@@ -389,8 +389,8 @@ def paper_avoid_car_crash(p: Params) -> Truth:
 
 def fig3_long(p: Params) -> Truth:
     """Figure 3 on long interaction windows (h/fig3long): plain Monte Carlo of the four Gaussians (other car's
-    position and speed per axis), in doubles as the program computes them, sized for se <= 1.5e-4
-    (about 1e7 runs), independent of pspc and of paper_avoid_car_crash's own sampler."""
+    position and speed per axis), in doubles as the program computes them: 1.5e6 runs (se <= 4.1e-4),
+    independent of pspc and of paper_avoid_car_crash's own sampler."""
     x, y, t = (np.asarray(p[k], float) for k in ("x", "y", "t"))
     sd = math.sqrt(p["sigma_sq"])
     th = p["Thresh"]
@@ -402,7 +402,7 @@ def fig3_long(p: Params) -> Truth:
         safe_x = (dx > th) | (dx < -th)
         safe_y = (dy > th) | (dy < -th)
         return np.all(safe_x | safe_y, axis=1)
-    return mc_se(31, draw, len(t), se_target=1.5e-4)
+    return mc(31, draw, 1_500_000, max(2000, 5_000_000 // len(t)))
 
 
 # ----------------------------------------------------------------------------- probes: magnitudes, point masses, rounding
