@@ -5,7 +5,6 @@ the API)."""
 
 from __future__ import annotations
 
-import itertools
 import json
 from pathlib import Path
 
