@@ -193,7 +193,7 @@ def car() -> api.Program:
     return api.load(str(CAR))
 
 
-@pytest.mark.parametrize("seed,T", [(11, 60), (12, 150), (13, 300), (14, 90)])
+@pytest.mark.parametrize("seed,T", [(11, 60), (12, 150), (13, 300), (14, 90), (15, 12)])
 def test_levels_against_monte_carlo(car: api.Program, seed: int, T: int) -> None:
     rng = np.random.default_rng(seed)
     p = _scene(rng, T)

@@ -34,7 +34,7 @@ coefficients times the Cholesky factor) and each event becomes  v.xi in [alpha, 
   Pr(F_s F_t) over the greedy subset of J and the Dawson-Sankoff bound 2 S1/(k+1) - 2 S2/(k(k+1)) (every
   k >= 1 is valid; upper bounds of the pairs are used in S2).
 
-Level 1 (``condition_blocks``; two blocks and long windows only: at least COND_MIN_STEPS kept steps,
+Level 1 (``condition_blocks``; two blocks and at least COND_MIN_STEPS kept steps,
 else ``levels`` is 1): one block measured exactly per set of steps (Hunter's chain along the set above,
 a sign-change cover below: both exact when each point's steps form one run, as Figure 3's x block), the
 other conditioned on one direction with cells, cut along its other direction at the steps' ends; its
@@ -100,7 +100,7 @@ BAND_FACTOR = 1.5  # margin on the bands' mass (as planar's factor on its own)
 STEP_TOL = 1e-15  # absolute error allowed per interval probability
 PAIR_TOL = 4e-15  # absolute error allowed per rectangle probability (four corner terms)
 R_TOL = 2e-15  # absolute rounding error of a correlation v_s.v_t (unit vectors, a few ulps each)
-COND_MIN_STEPS = 40  # levels 1+ (conditioning) only for components with at least this many kept steps
+COND_MIN_STEPS = 10  # level 1 (conditioning) only for components with at least this many kept steps
 COND_WORK = 9_600  # level 1: cell evaluations x kept steps (``condition_blocks.exact_fail``; ~30 ms at T = 300)
 COND_CELLS = (8, 256)  # the level's cell evaluations, at least and at most
 
