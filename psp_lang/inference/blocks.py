@@ -101,7 +101,7 @@ STEP_TOL = 1e-15  # absolute error allowed per interval probability
 PAIR_TOL = 4e-15  # absolute error allowed per rectangle probability (four corner terms)
 R_TOL = 2e-15  # absolute rounding error of a correlation v_s.v_t (unit vectors, a few ulps each)
 COND_MIN_STEPS = 10  # level 1 (conditioning) only for components with at least this many kept steps
-COND_WORK = 9_600  # level 1: cell evaluations x kept steps (``condition_blocks.exact_fail``; ~30 ms at T = 300)
+COND_WORK = 9_600  # level 1: cell evaluations x kept steps (``condition_blocks.exact_fail``; ~20 ms CPU at T = 300)
 COND_CELLS = (8, 256)  # the level's cell evaluations, at least and at most
 
 
