@@ -45,11 +45,17 @@ coefficients times the Cholesky factor) and each event becomes  v.xi in [alpha, 
   Pr(F_s F_t) over the greedy subset of J and the Dawson-Sankoff bound 2 S1/(k+1) - 2 S2/(k(k+1)) (every
   k >= 1 is valid; upper bounds of the pairs are used in S2).
 
-One level only: conditioning on cells of one block (levels 1+) is not built here; a product grid of the
-two blocks' whitened planes was tried and was too weak for its cost (T = 300: upper 0.810 -> 0.787 in
-166 ms, no gain on the lower bound), and so was conditioning on cells of one block with Hunter's bound on
-the other block's union (lower 0.709 at 32 x 32 cells against level 0's 0.725), so the orchestrator does
-not refine this method.
+Level 1 (``condition_blocks``; two blocks and at least COND_MIN_STEPS kept steps,
+else ``levels`` is 1): one block measured exactly per set of steps (Hunter's chain along the set above,
+a sign-change cover below: both exact when each point's steps form one run, as Figure 3's x block), the
+other conditioned on one direction with cells, cut along its other direction at the steps' ends; its
+cell evaluations are COND_WORK / (kept steps), within COND_CELLS (a work count: the answer never depends
+on the machine's speed). Shipped T = 300 scene: [0.7253, 0.8096] at level 0, [0.7402, 0.7425] at level 1
+(truth 0.7416). A level's rows that level 0 sent to the fallback get (0, 0) (their level-0 answer
+stands), and so do rows with fewer kept steps. Tried before and dropped: a product grid of the two
+whitened planes (T = 300: upper 0.810 -> 0.787 in 166 ms), cells of one block with Hunter's bound on the
+other block's union (lower 0.709), and cells of one direction per block with unions of boxes in the two
+free directions (width 2.2e-2 in 338 ms).
 
 Floating point. (1) The program computes each L in doubles: its comparison may differ from the exact one
 only where the exact L is within a rounding band of the threshold. As in ``planar``, the standardised
@@ -95,6 +101,7 @@ from scipy import special
 
 from .. import diagnostics as D
 from .bvn import NEAR_ONE, R_ERR
+from .condition_blocks import exact_block, exact_fail, self_gap
 from .covariance import cov_node
 from .formula import ORDER_OPS, SLACK, And, AtomRef, Formula, Kind, Not, nnf, tree_size
 from .methods import Bounds, Component, Context, PlanBounds
@@ -116,6 +123,9 @@ GAP = 9.0  # a corner whose limits are GAP conditional sds apart is Phi(min) to 
 EPS_GAP = 2e-19  # >= Phi(-(GAP - 1e-8)) = 1.13e-19 (the computed gap's error, see the module docstring)
 CLIP = 40.0  # limits beyond +-CLIP are clipped for the corners (moves each by less than 1e-300)
 R_NEAR = 1.0 - NEAR_ONE - R_ERR  # within NEAR_ONE of r = 1, the corners' low ends are taken at this r
+COND_MIN_STEPS = 10  # level 1 (conditioning) only for components with at least this many kept steps
+COND_WORK = 9_600  # level 1: cell evaluations x kept steps (``condition_blocks.exact_fail``; ~20 ms CPU at T = 300)
+COND_CELLS = (8, 256)  # the level's cell evaluations, at least and at most
 
 
 @dataclass(frozen=True)
@@ -206,6 +216,10 @@ class BlocksMethod:
         p = np.zeros(B)
         q = np.zeros(B)
         rows, good = _standardise(self.layout, vals)
+        if level > 0:  # the fallback's rows were answered at level 0 already: (0, 0) here
+            for row in np.flatnonzero(good).tolist():
+                p[row], q[row] = _conditioned(rows, row)
+            return np.clip(p, 0.0, 1.0), np.clip(q, 0.0, 1.0)
         emax = rows.e.max(axis=1, initial=0.0)
         for row in np.flatnonzero(good).tolist():
             p[row], q[row] = _level0(rows, row)
@@ -298,7 +312,8 @@ def build(ctx: Context, comp: Component) -> BlocksMethod | None:
                       formula_only=True)
         return ctx.plan_bounds(sub)
 
-    return BlocksMethod(st, fallback, row_doubles=40 * n * K)
+    levels = 2 if K == 2 and n >= COND_MIN_STEPS else 1
+    return BlocksMethod(st, fallback, levels=levels, row_doubles=40 * n * K)
 
 
 def _failure_literals(plan: Plan, f: Formula) -> list[tuple[int, bool]] | None:
@@ -603,6 +618,27 @@ def _level0(rows: _Rows, row: int) -> tuple[float, float]:
         if len(J) >= 2:
             l_fail = max(l_fail, _subset_lower(q_lo[J].tolist(), la, lb, phi[nt:].tolist()))
     return max(0.0, 1.0 - min(1.0, u_fail) - SLACK), max(0.0, l_fail - SLACK)
+
+
+def _conditioned(rows: _Rows, row: int) -> tuple[float, float]:
+    """(p_lo, q_lo) of one row by conditioning (``condition_blocks.exact_fail``); (0, 0) for a short window.
+    The block measured exactly is the one whose own union is nearer its chain value (``self_gap``); the
+    cell evaluations are set by the work count COND_WORK (never by time)."""
+    W = rows.W[row]
+    P = W[6].T  # (n, K) interval probabilities
+    a, b = rows.ab[row, 0].T, rows.ab[row, 1].T  # (n, K) the standardised limits, unclipped
+    v = np.stack([W[4].T, W[5].T], axis=2)  # (n, K, 2) unit directions
+    e = rows.e[row]
+    q_hi = np.minimum(np.prod(np.minimum(P + STEP_TOL, 1.0), axis=1) + e, 1.0)
+    keep = np.flatnonzero(q_hi > NEGLIGIBLE)
+    if len(keep) < COND_MIN_STEPS or a.shape[1] != 2:
+        return 0.0, 0.0  # (0, 0): the level adds nothing, the level-0 bound stands
+    cells = int(np.clip(COND_WORK // len(keep), *COND_CELLS))
+    orders = list(_orders(rows, row, keep))
+    exs = [exact_block(v[o, g], a[o, g], b[o, g]) for g, o in enumerate(orders)]
+    g = int(self_gap(exs[1]) < self_gap(exs[0]))
+    lo, hi = exact_fail(exs[g], v, a, b, q_hi, e, orders[g], g, cells)
+    return max(0.0, 1.0 - hi - SLACK), max(0.0, lo - SLACK)
 
 
 def _subset_lower(q: list[float], a: list[int], b: list[int], phi: list[float]) -> float:
