@@ -200,7 +200,7 @@ def test_sound_and_never_looser_than_the_chain(s: dict[str, object]) -> None:
     lo, up, method = _query(src, params)
     n = 200_000
     est = _mc(s, n, 7)
-    se = math.sqrt(max(est * (1 - est), 1e-6) / n)
+    se = math.sqrt(max(est * (1 - est), 4.0 / n) / n)  # 5 se >= 10 / n: no failure in n runs is likely at q < 1e-5
     assert lo <= est + 5 * se + 1e-9 and up >= est - 5 * se - 1e-9, (src, lo, up, est)
     if "hunter-chain" in method:
         old_lo, old_up, _ = _query(src, params, chain=True)
