@@ -322,3 +322,23 @@ def test_batch_with_a_singular_row(car: api.Program) -> None:
         if k != 1:
             est, se = _monte_carlo(p, 50_000, rng)
             assert r.lower_bound <= est + 5 * se and r.upper_bound >= est - 5 * se
+
+
+def test_a_large_batch_keeps_to_the_budget() -> None:
+    """The conditioning level costs about 20-60x level 0 per row: the orchestrator's forecast uses the
+    method's own ratio (refine_growth), so a batch of 200 Figure-3 rows stops at level 0 with a note instead
+    of spending about 200 x 20 ms past a 1 s budget."""
+    import json
+    import time
+    from pathlib import Path
+
+    import psp_lang
+    ex = Path(__file__).resolve().parent.parent / "examples"
+    prog = psp_lang.load(str(ex / "avoid_car_crash.psp"))
+    prm = json.loads((ex / "avoid_car_crash.T300.json").read_text())
+    prog.query(prm)
+    t0 = time.perf_counter()
+    b = prog.query_batch([prm] * 200, budget=0.5)
+    assert time.perf_counter() - t0 < 3.0
+    assert b.lower_bound[0] <= 0.741567 <= b.upper_bound[0]
+    assert any("refinement stopped" in n for n in b[0].notes)

@@ -203,6 +203,7 @@ class BlocksMethod:
     fallback_of: Callable[[], PlanBounds]  # the same component without this method (built on first use)
     name: str = "blocks"
     levels: int = 1
+    refine_growth: float = 60.0  # the conditioning level costs up to ~60x level 0 (the orchestrator's forecast)
     row_doubles: int = 0
     _fallback: PlanBounds | None = field(default=None, repr=False)
     layout: _Layout = field(init=False, repr=False)

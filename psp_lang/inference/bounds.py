@@ -719,7 +719,7 @@ def _refine(bp: BoundPlan, vals: np.ndarray, comp_p: np.ndarray, comp_q: np.ndar
             return
         m = bp.methods[pick]
         now = time.perf_counter()
-        if now + REFINE_GROWTH * spent[pick] > deadline:
+        if now + getattr(m, "refine_growth", REFINE_GROWTH) * spent[pick] > deadline:
             notes.add(D.bound_budget_spent(settings.budget, m.name, level[pick], m.levels,
                                            float(np.max(upper[open_rows] - lower[open_rows]))))
             return
