@@ -154,3 +154,16 @@ def test_small_batch_rows_of_chains_equal_the_rows_alone() -> None:
         b = prog.query_batch(rows, tolerance=1.0)
         for k, a in enumerate(alone):
             assert b.lower_bound[k] == a.lower_bound and b.upper_bound[k] == a.upper_bound, (src[:20], k)
+
+
+def test_markov_window_outside_every_set_and_huge_scales() -> None:
+    """Fuzzer round 2 (F1, F6): safe sets outside the recursion's window at every step (x > 15 after 3 unit
+    steps), and a two-sided goal at 1e79 against noise of sd 1e79, crashed markov's work estimate too."""
+    far = ("bool F() { double x = 0.0; bool ok = True; for (int i = 0; i < 3; i++) { "
+           "double n = Gaussian(0.0, 1.0); x = x + n; ok = ok && x > 15.0; } return ok; }")
+    r = psp_lang.load(source=far).query({})
+    assert r.lower_bound == 0.0 and r.upper_bound < 1e-9
+    huge = ("bool F() { double x = 0.0; bool ok = False; for (int i = 0; i < 3; i++) { "
+            "double n = Gaussian(0.0, 1e158); x = x + n; ok = ok || (x >= -1e79 && x <= 1e79); } return ok; }")
+    r = psp_lang.load(source=huge).query({})
+    assert r.lower_bound <= 0.8231115290 and r.upper_bound >= 0.8231115186  # the same program at scale 1
