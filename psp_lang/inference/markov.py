@@ -110,7 +110,7 @@ from .. import diagnostics as D
 from ..ir.program import RANDOM
 from ..operators import VEC
 from .formula import SLACK, And, AtomRef, DetRef, Formula, Kind, Not, Or, atom_set, junction, nnf, tree_size
-from .methods import Bounds, Component, Context, PlanBounds
+from .methods import Bounds, Component, Context, PlanBounds, tighten_with
 from .plan import Plan
 
 EPS = 2.0**-53
@@ -213,8 +213,7 @@ class MarkovChain:
             if self.fallback is None:
                 self.fallback = self.make_fallback()
             lo, hi, sub_notes = self.fallback(vals[wide])
-            p[wide] = np.maximum(p[wide], np.where(np.isfinite(lo), np.clip(lo, 0.0, 1.0), 0.0))
-            q[wide] = np.maximum(q[wide], np.where(np.isfinite(hi), np.clip(1.0 - hi, 0.0, 1.0), 0.0))
+            tighten_with(p, q, wide, lo, hi)
             notes.update(sub_notes)
         return p, q
 

@@ -85,7 +85,7 @@ from .. import diagnostics as D
 from ..operators import VEC
 from . import markov
 from .formula import SLACK, And, Formula, Kind, atom_set, tree_size
-from .methods import Bounds, Component, Context, PlanBounds
+from .methods import Bounds, Component, Context, PlanBounds, tighten_with
 
 EPS = 2.0**-53
 GL_M = 6
@@ -171,8 +171,7 @@ class Chain2:
             if self.fallback is None:
                 self.fallback = self.make_fallback()
             lo, hi, sub_notes = self.fallback(vals[wide])
-            p[wide] = np.maximum(p[wide], np.where(np.isfinite(lo), np.clip(lo, 0.0, 1.0), 0.0))
-            q[wide] = np.maximum(q[wide], np.where(np.isfinite(hi), np.clip(1.0 - hi, 0.0, 1.0), 0.0))
+            tighten_with(p, q, wide, lo, hi)
             notes.update(sub_notes)
         return p, q
 

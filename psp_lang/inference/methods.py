@@ -74,3 +74,11 @@ class ComponentMethod(Protocol):
 
 
 Builder = Callable[[Context, Component], "ComponentMethod | None"]
+
+
+def tighten_with(p: np.ndarray, q: np.ndarray, rows: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Where ``rows`` (a mask), raise the lower bounds p on Pr(true) and q on Pr(false), in place, to those a
+    second bound gives: an interval [lo, hi] on Pr(true) (a non-finite end gives nothing). Each side keeps the
+    better of two valid lower bounds, so the result is valid."""
+    p[rows] = np.maximum(p[rows], np.where(np.isfinite(lo), np.clip(lo, 0.0, 1.0), 0.0))
+    q[rows] = np.maximum(q[rows], np.where(np.isfinite(hi), np.clip(1.0 - hi, 0.0, 1.0), 0.0))

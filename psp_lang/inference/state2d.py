@@ -76,7 +76,7 @@ from .markov import (
     _prod,
     _ratio,
 )
-from .methods import Bounds, Component, Context, PlanBounds
+from .methods import Bounds, Component, Context, PlanBounds, tighten_with
 from .plan import Plan
 
 EPS = 2.0**-53
@@ -139,8 +139,7 @@ class CoupledChains:
             if self.fallback is None:
                 self.fallback = self.make_fallback()
             lo, hi, sub_notes = self.fallback(vals[wide])
-            p[wide] = np.maximum(p[wide], np.where(np.isfinite(lo), np.clip(lo, 0.0, 1.0), 0.0))
-            q[wide] = np.maximum(q[wide], np.where(np.isfinite(hi), np.clip(1.0 - hi, 0.0, 1.0), 0.0))
+            tighten_with(p, q, wide, lo, hi)
             notes.update(sub_notes)
         return p, q
 
