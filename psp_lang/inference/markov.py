@@ -100,7 +100,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -373,28 +373,11 @@ class MarkovChain:
                    w_lo: np.ndarray, w_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per row and step of a group, its true elementary intervals (clipped to the window), compacted to the
         most any row has, and a code on each (goal + 2 where the until part fails): (B, Tg, J) arrays."""
-        bg = np.sort(b[:, g.atoms], axis=2)  # (B, Tg, na)
-        span = np.abs(bg).max(axis=2, keepdims=True) + 1.0
-        reps = np.concatenate([bg[:, :, :1] - span, (bg[:, :, :-1] + bg[:, :, 1:]) / 2, bg[:, :, -1:] + span],
-                              axis=2)
-        truth = [VEC[op](lam[:, g.atoms[:, p]][:, :, None] * reps, thr[:, g.atoms[:, p]][:, :, None])
-                 for p, op in enumerate(g.ops)]
-        dets = [np.broadcast_to((vals[:, g.dets[:, p]] != 0)[:, :, None], reps.shape) for p in range(g.dets.shape[1])]
-        safe = _eval(g.safe, truth, dets, reps.shape, True)
-        goal = _eval(g.goal, truth, dets, reps.shape, False)
-        until = _eval(g.until, truth, dets, reps.shape, True)
-        inf = np.full(bg[:, :, :1].shape, np.inf)
-        left = np.maximum(np.concatenate([-inf, bg], axis=2), w_lo[:, g.steps][:, :, None])
-        right = np.minimum(np.concatenate([bg, inf], axis=2), w_hi[:, g.steps][:, :, None])
-        keep = safe & (right > left)
-        Jg = int(np.max(np.sum(keep, axis=2), initial=0))
-        order = np.argsort(~keep, axis=2, kind="stable")[:, :, :Jg]
-        left = np.take_along_axis(left, order, axis=2)
-        right = np.take_along_axis(right, order, axis=2)
-        kept = np.take_along_axis(keep, order, axis=2)
-        right = np.where(kept, right, left)
-        left = np.where(np.isfinite(left), left, 0.0)
-        right = np.where(np.isfinite(right), right, left)
+        bg, truth, dets, shape = step_truths(g.atoms, g.ops, g.dets, vals, lam, thr, b)
+        safe = _eval(g.safe, truth, dets, shape, True)
+        goal = _eval(g.goal, truth, dets, shape, False)
+        until = _eval(g.until, truth, dets, shape, True)
+        left, right, order = safe_intervals(bg, safe, w_lo[:, g.steps], w_hi[:, g.steps])
         # per interval one code: 1 where the goal holds, + 2 where the until part fails
         code = goal.astype(float) + 2.0 * ~until
         return left, right, np.take_along_axis(code, order, axis=2)
@@ -598,6 +581,41 @@ class _KernelPlan:
         return self.work[:size].reshape(shape)
 
 
+
+def step_truths(atoms: np.ndarray, ops: Sequence[str], det_cols: np.ndarray, vals: np.ndarray, lam: np.ndarray,
+                thr: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], tuple[int, ...]]:
+    """Per row and step of a group (its atoms (Tg, na) with their ops, its deterministic members' det columns):
+    the sorted breaks bg (B, Tg, na), and at one point inside each of the na + 1 elementary intervals they cut,
+    every atom's truth and every deterministic member's value; and that shape."""
+    bg = np.sort(b[:, atoms], axis=2)  # (B, Tg, na)
+    span = np.abs(bg).max(axis=2, keepdims=True) + 1.0
+    reps = np.concatenate([bg[:, :, :1] - span, (bg[:, :, :-1] + bg[:, :, 1:]) / 2, bg[:, :, -1:] + span], axis=2)
+    truth = [VEC[op](lam[:, atoms[:, p]][:, :, None] * reps, thr[:, atoms[:, p]][:, :, None])
+             for p, op in enumerate(ops)]
+    dets = [np.broadcast_to((vals[:, det_cols[:, p]] != 0)[:, :, None], reps.shape) for p in range(det_cols.shape[1])]
+    return bg, truth, dets, reps.shape
+
+
+def safe_intervals(bg: np.ndarray, safe: np.ndarray, w_lo: np.ndarray,
+                   w_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The elementary intervals of breaks bg (B, Tg, na) where ``safe`` holds, clipped to the window [w_lo, w_hi]
+    (B, Tg) and compacted to the most any row and step has (the rest zero-length): left and right ends, and the
+    positions (of the na + 1 intervals) they came from, (B, Tg, J) each."""
+    inf = np.full(bg[:, :, :1].shape, np.inf)
+    left = np.maximum(np.concatenate([-inf, bg], axis=2), w_lo[:, :, None])
+    right = np.minimum(np.concatenate([bg, inf], axis=2), w_hi[:, :, None])
+    keep = safe & (right > left)
+    J = int(np.max(np.sum(keep, axis=2), initial=0))
+    order = np.argsort(~keep, axis=2, kind="stable")[:, :, :J]
+    left = np.take_along_axis(left, order, axis=2)
+    right = np.take_along_axis(right, order, axis=2)
+    kept = np.take_along_axis(keep, order, axis=2)
+    right = np.where(kept, right, left)
+    left = np.where(np.isfinite(left), left, 0.0)
+    right = np.where(np.isfinite(right), right, left)
+    return left, right, order
+
+
 def _blocks(ys: np.ndarray, nb: int) -> np.ndarray:
     """(B, S, N) nodes as (B, S, nb, BLOCK) blocks, the last padded with its last node."""
     B, S, N = ys.shape
@@ -716,6 +734,29 @@ def _sig(plan: Plan, node: int, memo: dict[int, tuple[float, Counter[int]] | Non
     return out
 
 
+
+def step_ratios(plan: Plan, lins: dict[int, dict[int, int]], base: list[dict[int, int]],
+                atom_steps: list[tuple[int, int]], memo: dict[int, tuple[float, Counter[int]] | None],
+                cache: dict[tuple[int, int], Ratio | None]) -> tuple[dict[int, Ratio], list[Ratio]] | None:
+    """Each atom's direction as a symbolic multiple of its step's base direction (lam, by atom id, from
+    (atom, step) pairs) and each step's base as one of the step before's (kap; the first is 1); None when
+    some direction is not such a multiple."""
+    lam: dict[int, Ratio] = {}
+    for a, t in atom_steps:
+        u = base[t]
+        r = _ONE if lins[a] is u or lins[a] == u else _ratio(plan, lins[a], u, memo, cache)
+        if r is None:
+            return None
+        lam[a] = r
+    kap: list[Ratio] = [_ONE]
+    for t in range(1, len(base)):
+        r = _ONE if base[t - 1].items() <= base[t].items() else _ratio(plan, base[t], base[t - 1], memo, cache)
+        if r is None:
+            return None
+        kap.append(r)
+    return lam, kap
+
+
 def _ratio(plan: Plan, w: dict[int, int], u: dict[int, int], memo: dict[int, tuple[float, Counter[int]] | None],
            cache: dict[tuple[int, int], Ratio | None]) -> Ratio | None:
     """The symbolic ratio w / u over u's variables (one for all of them), or None."""
@@ -820,19 +861,10 @@ def build(ctx: Context, comp: Component) -> MarkovChain | None:
     for a in atoms:  # the first atom (by id) of each step gives its direction
         if not base[step_of_atom[a]]:
             base[step_of_atom[a]] = lins[a]
-    lam: dict[int, Ratio] = {}
-    for a in atoms:
-        u = base[step_of_atom[a]]
-        r = _ONE if lins[a] is u or lins[a] == u else _ratio(plan, lins[a], u, memo, cache)
-        if r is None:
-            return None
-        lam[a] = r
-    kap: list[Ratio] = [_ONE]
-    for t in range(1, T):
-        r = _ONE if base[t - 1].items() <= base[t].items() else _ratio(plan, base[t], base[t - 1], memo, cache)
-        if r is None:
-            return None
-        kap.append(r)
+    got = step_ratios(plan, lins, base, [(a, step_of_atom[a]) for a in atoms], memo, cache)
+    if got is None:
+        return None
+    lam, kap = got
     # the conjuncts: per-step safe parts; at most one OR of per-step goal parts; "until" parts (an OR of the
     # goal parts of every earlier step and a part of one later step: required until the goal is reached)
     safe: list[list[Formula]] = [[] for _ in range(T)]

@@ -82,7 +82,6 @@ import numpy as np
 from scipy import special
 
 from .. import diagnostics as D
-from ..operators import VEC
 from . import markov
 from .formula import SLACK, And, Formula, Kind, atom_set, tree_size
 from .methods import Bounds, Component, Context, PlanBounds, tighten_with
@@ -441,25 +440,9 @@ def _nodes(L: np.ndarray, H: np.ndarray, nj: np.ndarray, P: int) -> tuple[np.nda
 def _intervals(g: StepGroup, vals: np.ndarray, lam: np.ndarray, thr: np.ndarray, b: np.ndarray, w_lo: np.ndarray,
                w_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per row and step of a group, its true elementary intervals clipped to the window, compacted: (B, Tg, J)."""
-    bg = np.sort(b[:, g.atoms], axis=2)
-    span = np.abs(bg).max(axis=2, keepdims=True) + 1.0
-    reps = np.concatenate([bg[:, :, :1] - span, (bg[:, :, :-1] + bg[:, :, 1:]) / 2, bg[:, :, -1:] + span], axis=2)
-    truth = [VEC[op](lam[:, g.atoms[:, p]][:, :, None] * reps, thr[:, g.atoms[:, p]][:, :, None])
-             for p, op in enumerate(g.ops)]
-    dets = [np.broadcast_to((vals[:, g.dets[:, p]] != 0)[:, :, None], reps.shape) for p in range(g.dets.shape[1])]
-    safe = markov._eval(g.safe, truth, dets, reps.shape, True)
-    inf = np.full(bg[:, :, :1].shape, np.inf)
-    left = np.maximum(np.concatenate([-inf, bg], axis=2), w_lo[:, g.steps][:, :, None])
-    right = np.minimum(np.concatenate([bg, inf], axis=2), w_hi[:, g.steps][:, :, None])
-    keep = safe & (right > left)
-    Jg = int(np.max(np.sum(keep, axis=2), initial=0))
-    order = np.argsort(~keep, axis=2, kind="stable")[:, :, :Jg]
-    left = np.take_along_axis(left, order, axis=2)
-    right = np.take_along_axis(right, order, axis=2)
-    kept = np.take_along_axis(keep, order, axis=2)
-    right = np.where(kept, right, left)
-    left = np.where(np.isfinite(left), left, 0.0)
-    right = np.where(np.isfinite(right), right, left)
+    bg, truth, dets, shape = markov.step_truths(g.atoms, g.ops, g.dets, vals, lam, thr, b)
+    safe = markov._eval(g.safe, truth, dets, shape, True)
+    left, right, _ = markov.safe_intervals(bg, safe, w_lo[:, g.steps], w_hi[:, g.steps])
     return left, right
 
 

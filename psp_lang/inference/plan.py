@@ -41,12 +41,11 @@ class Plan:
     node_formula: dict[int, Formula] = field(default_factory=dict)  # the formula of each random bool node seen
 
 
-def gauss_literals(plan: Plan, f: Formula) -> tuple[list[Atom], list[bool]] | None:
-    """The literals of f (after nnf: an AND of them, or one) when each is a Gaussian order comparison, with
-    whether it is negated; None otherwise."""
+def gauss_literal_ids(plan: Plan, f: Formula) -> list[tuple[int, bool]] | None:
+    """The literals of f (after nnf: an AND of them, or one) when each is a Gaussian order comparison: (atom
+    id, whether it is negated); None otherwise."""
     g = nnf(f)
-    atoms: list[Atom] = []
-    negs: list[bool] = []
+    out: list[tuple[int, bool]] = []
     for lit in (g.children if isinstance(g, And) else (g,)):
         neg = isinstance(lit, Not)
         x = lit.child if isinstance(lit, Not) else lit
@@ -55,9 +54,16 @@ def gauss_literals(plan: Plan, f: Formula) -> tuple[list[Atom], list[bool]] | No
         a = plan.atoms[x.id]
         if a.kind != Kind.GAUSS or a.op not in ORDER_OPS:
             return None
-        atoms.append(a)
-        negs.append(neg)
-    return atoms, negs
+        out.append((x.id, neg))
+    return out
+
+
+def gauss_literals(plan: Plan, f: Formula) -> tuple[list[Atom], list[bool]] | None:
+    """``gauss_literal_ids`` as the atoms themselves and their negations."""
+    ids = gauss_literal_ids(plan, f)
+    if ids is None:
+        return None
+    return [plan.atoms[i] for i, _ in ids], [neg for _, neg in ids]
 
 
 def build_plan(ir: IRProgram) -> Plan:

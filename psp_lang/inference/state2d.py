@@ -66,18 +66,17 @@ from scipy import special
 
 from .. import diagnostics as D
 from .covariance import cov_node
-from .formula import SLACK, And, AtomRef, Formula, Kind, Not, atom_set, nnf, tree_size
+from .formula import SLACK, And, AtomRef, Formula, Kind, Not, atom_set, tree_size
 from .markov import (
-    _ONE,
     MarkovChain,
     Ratio,
     StepGroup,
     _padded,
     _prod,
-    _ratio,
+    step_ratios,
 )
 from .methods import Bounds, Component, Context, PlanBounds, tighten_with
-from .plan import Plan
+from .plan import Plan, gauss_literal_ids
 
 EPS = 2.0**-53
 MIN_CONJUNCTS = 3
@@ -293,22 +292,6 @@ def _run(chain: MarkovChain, vals: np.ndarray, notes: set[str], level: int) -> B
 # --- structure (plan time)
 
 
-def _literals(plan: Plan, f: Formula) -> list[tuple[int, bool]] | None:
-    """The literals of a pure conjunction of Gaussian order comparisons: (atom id, negated); None otherwise."""
-    g = nnf(f)
-    out: list[tuple[int, bool]] = []
-    for lit in (g.children if isinstance(g, And) else (g,)):
-        neg = isinstance(lit, Not)
-        x = lit.child if isinstance(lit, Not) else lit
-        if not isinstance(x, AtomRef):
-            return None
-        a = plan.atoms[x.id]
-        if a.kind != Kind.GAUSS or a.op not in ("lt", "le", "gt", "ge"):
-            return None
-        out.append((x.id, neg))
-    return out
-
-
 def _family(plan: Plan, supports: list[frozenset[int]], lits: list[tuple[int, bool]],
             lins: dict[int, dict[int, int]]) -> Family | None:
     """A family's chain structure (markov's symbolic ratios), or None."""
@@ -320,19 +303,10 @@ def _family(plan: Plan, supports: list[frozenset[int]], lits: list[tuple[int, bo
     memo: dict[int, tuple[float, Counter[int]] | None] = {}
     cache: dict[tuple[int, int], Ratio | None] = {}
     base = [lins[min(a for a, _ in atoms[t])] for t in range(T)]
-    lam: dict[int, Ratio] = {}
-    for t in range(T):
-        for a, _ in atoms[t]:
-            r = _ONE if lins[a] == base[t] else _ratio(plan, lins[a], base[t], memo, cache)
-            if r is None:
-                return None
-            lam[a] = r
-    kap: list[Ratio] = [_ONE]
-    for t in range(1, T):
-        r = _ONE if base[t - 1].items() <= base[t].items() else _ratio(plan, base[t], base[t - 1], memo, cache)
-        if r is None:
-            return None
-        kap.append(r)
+    got = step_ratios(plan, lins, base, [(a, t) for t in range(T) for a, _ in atoms[t]], memo, cache)
+    if got is None:
+        return None
+    lam, kap = got
     fresh = [sorted(supports[0])] + [sorted(supports[t] - supports[t - 1]) for t in range(1, T)]
     fc = _padded([tuple(base[t][v] for v in fresh[t]) for t in range(T)])
     fm = _padded([tuple(plan.bases[v].mean for v in fresh[t]) for t in range(T)])
@@ -398,7 +372,7 @@ def build(ctx: Context, comp: Component) -> CoupledChains | None:
         return None
     if tree_size(comp.formula, MAX_TREE)[0] > MAX_TREE:
         return None
-    lits = _literals(plan, comp.formula)
+    lits = gauss_literal_ids(plan, comp.formula)
     if lits is None or len(lits) < MIN_CONJUNCTS:
         return None
     bases, sym = plan.bases, plan.sym
